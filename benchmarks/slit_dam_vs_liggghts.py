@@ -31,7 +31,8 @@ def engine_run(theta, s_over_r, steps, dt, threads, seed, skin):
     code = f"""
 import json, time
 from dem.scenes.slit_dam import SlitDamParameters, build
-p = SlitDamParameters(theta={theta}, s_over_r={s_over_r}, dt={dt}, seed={seed}, no_barrier={s_over_r == 0})
+p = SlitDamParameters(theta={theta}, s_over_r={s_over_r}, dt={dt}, seed={seed}, no_barrier={s_over_r == 0},
+                      lattice_jitter=0.0)  # the peer's exact lattice
 sim, geo = build(p, threads={threads})
 sim.skin = {skin}
 sim.run({dt}, dt={dt})  # compile and warm up outside the timed loop

@@ -20,7 +20,8 @@ from .errors import SimulationError  # noqa: E402
 from .simulation import ContactParameters, Simulation  # noqa: E402
 
 __version__ = "0.1.0"
-# Changes whenever the contact law, the integration or a measurement changes in a way that can change results.
-PHYSICS_VERSION = 1
+# Changes whenever the contact law, the integration, a scene's default set-up or a measurement changes in a
+# way that can change results. 2: the slit-dam lattice is jittered by default (dem.scenes.slit_dam).
+PHYSICS_VERSION = 2
 
 __all__ = ["Simulation", "ContactParameters", "SimulationError", "__version__", "PHYSICS_VERSION"]

@@ -23,7 +23,7 @@ def test_constitutive_rule_returns_the_article_pair_for_30_degrees():
 
 def test_lattice_matches_the_peer_layout():
     # SPEC 2c: spacing 1.05 D, 18 across, 12 high, 36 long, x-major fill to 7,640, centred across W
-    p = SlitDamParameters()
+    p = SlitDamParameters(lattice_jitter=0.0)
     pts, radii = lattice(p)
     assert pts.shape == (7640, 3)
     assert radii.min() >= 0.05 * 0.95 and radii.max() <= 0.05 * 1.05
@@ -33,6 +33,22 @@ def test_lattice_matches_the_peer_layout():
     assert np.sum(np.isclose(pts[:, 0], 35.5 * 0.105)) == 80
     solid = np.sum(4 / 3 * math.pi * radii**3)
     assert solid == pytest.approx(4.0, rel=0.02)   # article: released volume 4.03 m^3
+
+
+def test_lattice_jitter_breaks_the_lanes_without_overlap():
+    exact, radii = lattice(SlitDamParameters(lattice_jitter=0.0))
+    pts, radii_j = lattice(SlitDamParameters())
+    np.testing.assert_array_equal(radii, radii_j)            # radii stay the peer's draw
+    offset = np.abs(pts - exact)
+    room = 0.5 * 1.05 * 0.1 - radii
+    assert np.all(offset <= room[:, None] + 1e-15)
+    assert offset[:, 1].mean() > 0.3 * room.mean()           # lanes broken: y offsets of the order of the room
+    from scipy.spatial import cKDTree
+    pairs = cKDTree(pts).query_pairs(0.106, output_type="ndarray")
+    gap = np.linalg.norm(pts[pairs[:, 0]] - pts[pairs[:, 1]], axis=1) - radii[pairs[:, 0]] - radii[pairs[:, 1]]
+    assert gap.min() >= -1e-12
+    other, _ = lattice(SlitDamParameters(seed=2))
+    assert not np.allclose(other, pts)
 
 
 def test_barrier_geometry():
@@ -53,7 +69,8 @@ def test_barrier_geometry():
 @pytest.mark.parametrize("kwargs, name", [({"theta": 90}, "theta"), ({"theta": -1}, "theta"),
                                           ({"s_over_r": 40}, "s_over_r"), ({"fidelity": "fast"}, "fidelity"),
                                           ({"phi": 50}, "phi"), ({"dt": 1.0}, "dt"), ({"r": 0}, "r"),
-                                          ({"seed": 1.5}, "seed")])
+                                          ({"seed": 1.5}, "seed"), ({"lattice_jitter": 2}, "lattice_jitter"),
+                                          ({"lattice_spacing": 1.0}, "lattice_spacing")])
 def test_parameter_errors_name_the_parameter(kwargs, name):
     with pytest.raises(ValueError, match=name):
         SlitDamParameters(**kwargs)

@@ -9,7 +9,12 @@ from x = x_barrier, leaving a central slit of width S = s_over_r · r; S/r = 0 c
 The mass is a cubic lattice of spacing 1.05 D, 18 sites across, 12 high, 36 long, filled x-major
 (x slowest, then z, then y, as ``shared/peers/liggghts_slit_dam.py``) up to ``n_grains`` and centred across
 the channel, back against x = 0; radii uniform in r (1 ± dispersion) from ``numpy.random.default_rng(seed)``,
-the same draw as the LIGGGHTS peer so that both engines start from identical states. The barrier face is
+the same draw as the LIGGGHTS peer. A perfect lattice is a trap: its columns 1.05 D apart never touch
+sideways, the grains of each y-column slide down the channel in their own lane, and slits that differ by
+less than a column spacing (S/r = 5 and 6) give bitwise the same run. So each centre is moved by a seeded
+uniform offset of up to ``lattice_jitter`` times its free room (spacing/2 − r_i, ≈ 2.5 mm) along each axis,
+which breaks the lanes without any overlap or injected energy; ``lattice_jitter = 0`` gives the peer's exact
+lattice (used by the side-by-side benchmark). The barrier face is
 ``release_gap`` downstream of the front of the block.
 
 Measurements (``dem.measurements``): K(t) upstream of the barrier face every observation interval; t0, the
@@ -78,6 +83,7 @@ class SlitDamParameters:
     barrier_thickness: float = 0.2
     release_gap: float = 3.4
     lattice_spacing: float = 1.05
+    lattice_jitter: float = 1.0
     k_n: float = 1.0e6
     restitution: float = 0.8
     mu_s: float | None = None
@@ -116,6 +122,8 @@ class SlitDamParameters:
         if self.wall_mu_r is None:
             object.__setattr__(self, "wall_mu_r", 2.0 * self.mu_r)
         check_range("n_grains", self.n_grains, 1, 36 * 18 * 12)
+        check_range("lattice_spacing", self.lattice_spacing, 1.0 + self.radius_dispersion, 3.0)
+        check_range("lattice_jitter", self.lattice_jitter, 0.0, 1.0)
         slit = self.s_over_r * self.r
         if slit > self.W:
             raise ValueError(f"s_over_r must be at most W/r = {self.W / self.r:g} (slit wider than the channel), "
@@ -160,6 +168,11 @@ def lattice(params: SlitDamParameters) -> tuple[np.ndarray, np.ndarray]:
                     (k.ravel() + 0.5) * spacing], axis=1)[:params.n_grains]
     rng = np.random.default_rng(params.seed)
     radii = d * (1.0 + rng.uniform(-params.radius_dispersion, params.radius_dispersion, params.n_grains)) / 2.0
+    if params.lattice_jitter > 0.0:
+        # each centre moves by up to lattice_jitter x its free room (spacing/2 - r_i) along each axis, so no
+        # two grains overlap; drawn after the radii so that the radii stay those of the LIGGGHTS peer
+        room = (0.5 * spacing - radii) * params.lattice_jitter
+        pts = pts + rng.uniform(-1.0, 1.0, (params.n_grains, 3)) * room[:, None]
     return pts, radii
 
 
