@@ -70,7 +70,7 @@ SETTING_COLUMNS: tuple[Column, ...] = (
     Column("phi", _F64, "deg", "friction angle φ of the granular material", "setting"),
     Column("s_over_r", _F64, "-", "slit opening S over mean grain radius r", "setting"),
     Column("seed", _I64, "-", "seed of the random grain-radius dispersion", "setting"),
-    Column("fidelity", _STR, "-", "resolution preset of the scene (smoke, quick, standard, paper)", "setting"),
+    Column("fidelity", _STR, "-", "resolution preset of the scene (smoke, tiny, quick, standard, paper)", "setting"),
     Column("no_barrier", _BOOL, "-", "true for the undisturbed reference run without barrier", "setting"),
     Column("mu_s", _F64, "-", "sliding friction coefficient μ_s", "setting"),
     Column("mu_r", _F64, "-", "rolling resistance coefficient μ_r", "setting"),

@@ -3,7 +3,7 @@
 A sweep names a fidelity and either a grid or a list of points::
 
     name = "theta-series"          # optional label, shown on the progress bar
-    fidelity = "standard"          # required: smoke | quick | standard | paper
+    fidelity = "standard"          # required: smoke | tiny | quick | standard | paper
     reference_s_over_r = 4.0       # optional, see below
 
     [grid]                         # every combination of the listed values
@@ -39,7 +39,7 @@ from pathlib import Path
 
 __all__ = ["FIDELITIES", "POINT_KEYS", "REQUIRED_KEYS", "Sweep", "SweepError", "parse_sweep", "load_sweep"]
 
-FIDELITIES = ("smoke", "quick", "standard", "paper")
+FIDELITIES = ("smoke", "tiny", "quick", "standard", "paper")
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,20 @@
-"""designkit: surrogate models of the clogging mechanism, E_m and E_K, and ``recommend_slit``.
+"""designkit: slit widths for slit-check dams from the DEM database.
 
-Not implemented yet: the package will be fitted from the ``database`` release once one is shipped.
+>>> from designkit import recommend_slit
+>>> rec = recommend_slit(0.5, theta=20, phi=30)       # boulders of r* = 0.5 m and larger
+>>> rec.s_min, rec.s_max, rec.mechanism, rec.warnings
+
+Modules: :mod:`designkit.models` (scikit-learn estimators of the mechanism, E_m and E_K over θ/φ, S/r, φ),
+:mod:`designkit.selection` (cross-validation by slope, calibration), :mod:`designkit.region` (the sampled
+region), :mod:`designkit.surrogate` (the models fitted to a release), :mod:`designkit.recommend`
+(``recommend_slit``), :mod:`designkit.plots` (design charts). Command line: ``python -m designkit --help``.
 """
+
+from .models import FEATURES, MECHANISMS, EfficiencyRegressor, MechanismClassifier
+from .recommend import OBJECTIVES, OutsideSampledRegion, Recommendation, recommend_slit
+from .region import SampledRegion
+from .surrogate import Surrogate, load_surrogate
+
+__all__ = ["recommend_slit", "Recommendation", "OutsideSampledRegion", "OBJECTIVES", "Surrogate",
+           "load_surrogate", "SampledRegion", "MechanismClassifier", "EfficiencyRegressor", "FEATURES",
+           "MECHANISMS"]

@@ -627,8 +627,8 @@ _GRID = '[grid]\ntheta = [30.0]\nphi = 30.0\ns_over_r = 4\nseed = 0\n'
 
 
 @pytest.mark.parametrize("text, expected", [
-    (_GRID, ["missing key 'fidelity'", "smoke, quick, standard, paper"]),
-    ('fidelity = "fast"\n' + _GRID, ["'fidelity' = 'fast'", "smoke, quick, standard, paper"]),
+    (_GRID, ["missing key 'fidelity'", "smoke, tiny, quick, standard, paper"]),
+    ('fidelity = "fast"\n' + _GRID, ["'fidelity' = 'fast'", "smoke, tiny, quick, standard, paper"]),
     ('fidelity = "quick"\n', ["exactly one of [grid]", "[[points]]"]),
     ('fidelity = "quick"\nseeds = [1]\n' + _GRID, ["unknown key 'seeds'", "fidelity"]),
     ('fidelity = "quick"\n' + _GRID + "thta = 3\n", ["[grid]", "unknown key 'thta'", "allowed keys: theta"]),
@@ -704,3 +704,9 @@ def test_campaign_with_the_real_scene_at_smoke_fidelity(tmp_path):
     assert len(database.load_series("kinetic_energy", database.WORKING, root=tmp_path)) > 0
     assert verify(tmp_path).ok
     assert run_campaign(sweep, root=tmp_path, workers=0, progress=False).skipped == 2
+
+
+def test_sweep_fidelities_are_the_scene_presets():
+    from dem.scenes.fidelity import FIDELITIES as SCENE_FIDELITIES
+
+    assert set(FIDELITIES) == set(SCENE_FIDELITIES)

@@ -60,7 +60,8 @@ class SlitDamParameters:
     over the mean grain radius [-] (0: closed barrier); seed : lattice radii draw; fidelity : preset name
     (:mod:`dem.scenes.fidelity`); no_barrier : the undisturbed reference run.
     r [m], radius_dispersion [-], density [kg/m³], n_grains, channel_length [m], W [m], H [m],
-    barrier_thickness [m], release_gap [m]: geometry (Table 3; barrier thickness is not in the article).
+    barrier_thickness [m], release_gap [m] (from the preset: 3.4 m, Table 3): geometry (barrier thickness is
+    not in the article).
     k_n [N/m], restitution [-], mu_s, mu_r, wall_mu_s, wall_mu_r [-]: contact law (wall: mu_s, 2 mu_r).
     dt [s], max_time [s], observe_interval [s], keep_downstream [m] (grains further than this past the
     barrier's back face are removed; None keeps the whole channel), rest_energy_per_grain [J],
@@ -81,7 +82,7 @@ class SlitDamParameters:
     W: float = 1.9
     H: float = 1.35
     barrier_thickness: float = 0.2
-    release_gap: float = 3.4
+    release_gap: float | None = None
     lattice_spacing: float = 1.05
     lattice_jitter: float = 1.0
     k_n: float = 1.0e6

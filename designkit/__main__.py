@@ -1,0 +1,80 @@
+"""Command line: ``python -m designkit recommend ...`` and ``python -m designkit select``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def _recommend(args) -> int:
+    from . import OutsideSampledRegion, recommend_slit
+
+    try:
+        rec = recommend_slit(args.r_star, args.theta, args.phi, objective=args.objective,
+                             on_outside=args.on_outside, release=args.release, root=args.root,
+                             fidelity=args.fidelity, workers=args.workers, progress=not args.json)
+    except OutsideSampledRegion as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 3
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(rec.to_dict(), indent=1))
+        return 0
+    lo, hi = rec.E_m_interval
+    klo, khi = rec.E_K_interval
+    print(f"Slit for boulders of r* = {rec.r_star:g} m and larger, theta = {rec.theta:g} deg, phi = {rec.phi:g} deg, "
+          f"objective {rec.objective}:")
+    print(f"  S = {rec.s_min:.3g} to {rec.s_max:.3g} m   (S/r* = {rec.s_over_r_min:.3g} to {rec.s_over_r_max:.3g})")
+    print(f"  mechanism {rec.mechanism} with probability {rec.probability:.2f}")
+    print(f"  E_m = {rec.E_m:.2f} (90 % interval {lo:.2f} to {hi:.2f}), "
+          f"E_K = {rec.E_K:.2f} (90 % interval {klo:.2f} to {khi:.2f})")
+    print(f"  source: {rec.source}, database release {rec.release}")
+    for line in rec.warnings:
+        print(f"  warning: {line}")
+    return 0
+
+
+def _select(args) -> int:
+    import pandas as pd
+
+    from .data import training_table
+    from .selection import compare_families
+
+    table = training_table(args.release, root=args.root)
+    scores = compare_families(table)
+    with pd.option_context("display.width", 160, "display.max_columns", 20):
+        print(f"{len(table)} barrier runs, {table['theta_over_phi'].round(6).nunique()} slopes; "
+              "leave-one-theta/phi-out cross-validation")
+        print(scores.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    if args.out:
+        scores.to_csv(args.out, index=False)
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m designkit", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    rec = sub.add_parser("recommend", help="recommended slit band for a boulder radius, slope and material")
+    rec.add_argument("--r-star", type=float, required=True, help="radius of the smallest boulder to stop [m]")
+    rec.add_argument("--theta", type=float, required=True, help="channel slope [deg]")
+    rec.add_argument("--phi", type=float, required=True, help="angle of repose of the material [deg]")
+    rec.add_argument("--objective", default="progressive", help="full_retention or progressive")
+    rec.add_argument("--on-outside", default="simulate", help="simulate (fresh DEM runs) or raise")
+    rec.add_argument("--fidelity", default="quick", help="DEM preset of fresh runs (default quick)")
+    rec.add_argument("--workers", type=int, default=None, help="processes for fresh runs (default: CPU count)")
+    rec.add_argument("--release", default=None, help="database release (default: the newest)")
+    rec.add_argument("--root", default=None, help="store folder (default: the shipped store)")
+    rec.add_argument("--json", action="store_true", help="print the result as JSON")
+    sel = sub.add_parser("select", help="cross-validated scores of the model families")
+    sel.add_argument("--release", default=None)
+    sel.add_argument("--root", default=None)
+    sel.add_argument("--out", default=None, help="also write the table to this CSV file")
+    args = parser.parse_args(argv)
+    return _recommend(args) if args.command == "recommend" else _select(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,46 @@
+"""The training table of the surrogates: one row per barrier run of a database release.
+
+Columns: the design coordinates of :data:`designkit.models.FEATURES` (θ/φ [-], S/r [-], φ [deg]), the
+outcomes ``mechanism`` (R, P, B, I), ``E_m`` [-], ``E_K`` [-], and ``theta`` [deg], ``seed``, ``fidelity``,
+``run_id`` for grouping and provenance. Undisturbed runs and runs without a mechanism or efficiency are
+left out (they describe no barrier).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+import database
+
+from .models import FEATURES
+
+__all__ = ["training_table", "design_matrix"]
+
+OUTCOMES = ("mechanism", "E_m", "E_K")
+
+
+def training_table(release: str | None = None, *, root=None, runs: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Barrier runs of ``release`` (newest when None) in store ``root``, or of the given ``runs`` frame."""
+    if runs is None:
+        runs = database.load(release, root=root)
+    runs = runs[~runs["no_barrier"].astype(bool)]
+    runs = runs.dropna(subset=list(OUTCOMES))
+    table = pd.DataFrame({
+        "theta_over_phi": runs["theta"].to_numpy(float) / runs["phi"].to_numpy(float),
+        "s_over_r": runs["s_over_r"].to_numpy(float),
+        "phi": runs["phi"].to_numpy(float),
+        "mechanism": runs["mechanism"].astype(str).to_numpy(),
+        "E_m": runs["E_m"].to_numpy(float),
+        "E_K": runs["E_K"].to_numpy(float),
+        "theta": runs["theta"].to_numpy(float),
+        "seed": runs["seed"].to_numpy(int),
+        "fidelity": runs["fidelity"].astype(str).to_numpy(),
+        "run_id": runs["run_id"].astype(str).to_numpy(),
+    })
+    return table.sort_values(list(FEATURES) + ["seed"]).reset_index(drop=True)
+
+
+def design_matrix(table: pd.DataFrame) -> np.ndarray:
+    """(n, 3) array of the design coordinates, in the order of FEATURES."""
+    return table[list(FEATURES)].to_numpy(float)

@@ -1,0 +1,158 @@
+"""Surrogate estimators over the design coordinates (θ/φ, S/r, φ), in scikit-learn's conventions.
+
+:class:`MechanismClassifier` gives the probability of each clogging mechanism (R, P, B, I; article Fig. 15);
+:class:`EfficiencyRegressor` gives the mean and standard deviation of an efficiency (E_m, Eq. 9, or E_K,
+Eq. 8). Each wraps one of a few model families, named by ``family``; which family serves the design
+guidance is decided by :mod:`designkit.selection` (cross-validation that leaves out whole θ/φ values).
+
+The inputs are the columns of :data:`FEATURES`: θ/φ [-], S/r [-], φ [deg]. They are standardised inside
+the estimators; a column with a single sampled value (φ in a release at one material) is left centred,
+so it does not move a prediction.
+
+Families
+--------
+classifier: ``"gaussian_process"`` (one-vs-rest Laplace GP, anisotropic RBF), ``"logistic"`` (multinomial
+logistic regression on degree-2 polynomial features), ``"random_forest"``.
+regressor: ``"gaussian_process"`` (anisotropic RBF + white noise, so replicate runs set the noise level),
+``"bayesian_polynomial"`` (Bayesian ridge on degree-2 polynomial features), ``"random_forest"`` (spread of
+the trees as the uncertainty).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from sklearn.base import BaseEstimator, ClassifierMixin, RegressorMixin
+from sklearn.ensemble import RandomForestClassifier, RandomForestRegressor
+from sklearn.gaussian_process import GaussianProcessClassifier, GaussianProcessRegressor
+from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+from sklearn.linear_model import BayesianRidge, LogisticRegression
+from sklearn.pipeline import make_pipeline
+from sklearn.preprocessing import PolynomialFeatures, StandardScaler
+from sklearn.utils.multiclass import unique_labels
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+__all__ = ["FEATURES", "MECHANISMS", "CLASSIFIER_FAMILIES", "REGRESSOR_FAMILIES", "MechanismClassifier",
+           "EfficiencyRegressor"]
+
+FEATURES = ("theta_over_phi", "s_over_r", "phi")
+MECHANISMS = ("R", "P", "B", "I")
+CLASSIFIER_FAMILIES = ("gaussian_process", "logistic", "random_forest")
+REGRESSOR_FAMILIES = ("gaussian_process", "bayesian_polynomial", "random_forest")
+
+
+def _rbf(n_features: int):
+    # inputs are standardised; a length scale under 0.5 standard deviations would let the model fall back
+    # to its prior between neighbouring sampled openings (S/r is sampled every ~0.3 standard deviations)
+    return RBF(length_scale=np.ones(n_features), length_scale_bounds=(0.5, 1e3))
+
+
+def _classifier_of(family: str, n_features: int, random_state):
+    if family == "gaussian_process":
+        kernel = ConstantKernel(1.0, (1e-2, 1e2)) * _rbf(n_features)
+        return GaussianProcessClassifier(kernel=kernel, random_state=random_state)
+    if family == "logistic":
+        return make_pipeline(PolynomialFeatures(2), StandardScaler(), LogisticRegression(C=1.0, max_iter=2000))
+    if family == "random_forest":
+        return RandomForestClassifier(n_estimators=200, min_samples_leaf=2, random_state=random_state)
+    raise ValueError(f"family must be one of {CLASSIFIER_FAMILIES}, got {family!r}")
+
+
+def _regressor_of(family: str, n_features: int, random_state):
+    if family == "gaussian_process":
+        kernel = (ConstantKernel(0.1, (1e-3, 1e1)) * _rbf(n_features)
+                  + WhiteKernel(1e-3, (1e-6, 1e0)))
+        return GaussianProcessRegressor(kernel=kernel, normalize_y=True, n_restarts_optimizer=2,
+                                        random_state=random_state)
+    if family == "bayesian_polynomial":
+        return make_pipeline(PolynomialFeatures(2), StandardScaler(), BayesianRidge())
+    if family == "random_forest":
+        return RandomForestRegressor(n_estimators=200, min_samples_leaf=2, random_state=random_state)
+    raise ValueError(f"family must be one of {REGRESSOR_FAMILIES}, got {family!r}")
+
+
+class MechanismClassifier(ClassifierMixin, BaseEstimator):
+    """Probabilities of the clogging mechanisms over the design coordinates.
+
+    family (str): one of :data:`CLASSIFIER_FAMILIES`.
+    random_state (int | None): seed of the family's randomness (forest bootstraps, GP optimiser restarts).
+
+    Learned: ``classes_`` (labels seen in fit, sorted), ``scaler_`` (the input standardisation),
+    ``model_`` (the fitted family; None when fit saw a single class, which is then predicted with
+    probability one), ``n_features_in_``.
+    """
+
+    def __init__(self, family: str = "gaussian_process", random_state: int | None = 0):
+        self.family = family
+        self.random_state = random_state
+
+    def fit(self, X, y):
+        X, y = validate_data(self, X, y, dtype=np.float64)
+        self.classes_ = unique_labels(y)
+        self.scaler_ = StandardScaler().fit(X)
+        Z = self.scaler_.transform(X)
+        if len(self.classes_) == 1:
+            _classifier_of(self.family, X.shape[1], self.random_state)  # still reject an unknown family
+            self.model_ = None
+        else:
+            self.model_ = _classifier_of(self.family, X.shape[1], self.random_state).fit(Z, y)
+        return self
+
+    def predict_proba(self, X) -> np.ndarray:
+        """(n, n_classes) probabilities, columns in the order of ``classes_``."""
+        check_is_fitted(self)
+        X = validate_data(self, X, dtype=np.float64, reset=False)
+        if self.model_ is None:
+            return np.ones((X.shape[0], 1))
+        return self.model_.predict_proba(self.scaler_.transform(X))
+
+    def predict(self, X) -> np.ndarray:
+        """The most probable mechanism of each row."""
+        check_is_fitted(self)
+        return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.classifier_tags.poor_score = True
+        return tags
+
+
+class EfficiencyRegressor(RegressorMixin, BaseEstimator):
+    """Mean and standard deviation of an efficiency (E_m or E_K) over the design coordinates.
+
+    family (str): one of :data:`REGRESSOR_FAMILIES`.
+    random_state (int | None): seed of the family's randomness.
+
+    Learned: ``scaler_``, ``model_``, ``n_features_in_``. ``predict(X, return_std=True)`` returns
+    ``(mean, std)``; std is the predictive standard deviation (observation noise included) [same unit as y].
+    """
+
+    def __init__(self, family: str = "gaussian_process", random_state: int | None = 0):
+        self.family = family
+        self.random_state = random_state
+
+    def fit(self, X, y):
+        X, y = validate_data(self, X, y, dtype=np.float64, y_numeric=True)
+        self.scaler_ = StandardScaler().fit(X)
+        self.model_ = _regressor_of(self.family, X.shape[1], self.random_state).fit(self.scaler_.transform(X), y)
+        return self
+
+    def predict(self, X, return_std: bool = False):
+        check_is_fitted(self)
+        X = validate_data(self, X, dtype=np.float64, reset=False)
+        Z = self.scaler_.transform(X)
+        if not return_std:
+            return self.model_.predict(Z)
+        if self.family == "random_forest":
+            trees = np.stack([tree.predict(Z) for tree in self.model_.estimators_])
+            return trees.mean(axis=0), trees.std(axis=0)
+        if self.family == "gaussian_process":
+            return self.model_.predict(Z, return_std=True)
+        # Bayesian ridge sits at the end of its pipeline
+        features = self.model_[:-1].transform(Z)
+        return self.model_[-1].predict(features, return_std=True)
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.regressor_tags.poor_score = True
+        return tags
+

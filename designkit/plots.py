@@ -1,0 +1,89 @@
+"""Design charts (matplotlib): each function draws on the ``ax`` it is given and returns it.
+
+- :func:`state_diagram`: mechanism regions in (S/r, θ/φ) with the sampled runs on top (article Fig. 16).
+- :func:`efficiency_curves`: E_m and E_K against S/r at one slope, with 90 % bands and the runs.
+- :func:`recommended_band`: the recommended S/r band of an objective against θ/φ.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .models import MECHANISMS
+
+__all__ = ["MECHANISM_COLOURS", "state_diagram", "efficiency_curves", "recommended_band"]
+
+MECHANISM_COLOURS = {"R": "#b2182b", "P": "#ef8a62", "B": "#67a9cf", "I": "#999999"}
+MECHANISM_NAMES = {"R": "rapid", "P": "progressive", "B": "bidimensional", "I": "ineffective"}
+
+
+def state_diagram(ax, surrogate, *, phi: float | None = None, resolution: int = 120):
+    """Most probable mechanism over the sampled S/r and θ/φ ranges at ``phi`` (default the most sampled)."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    table = surrogate.table
+    phi = float(table["phi"].mode()[0]) if phi is None else phi
+    rows = table[np.isclose(table["phi"], phi)]
+    s = np.linspace(table["s_over_r"].min(), table["s_over_r"].max(), resolution)
+    t = np.linspace(rows["theta_over_phi"].min(), rows["theta_over_phi"].max(), resolution)
+    S, T = np.meshgrid(s, t)
+    X = np.column_stack([T.ravel(), S.ravel(), np.full(S.size, phi)])
+    raw = surrogate.classifier.predict_proba(X)
+    labels = surrogate.classifier.classes_[np.argmax(raw, axis=1)]
+    index = np.array([MECHANISMS.index(m) for m in labels]).reshape(S.shape)
+    cmap = ListedColormap([MECHANISM_COLOURS[m] for m in MECHANISMS])
+    ax.pcolormesh(S, T, index, cmap=cmap, vmin=-0.5, vmax=len(MECHANISMS) - 0.5, alpha=0.35, shading="auto")
+    for m in MECHANISMS:
+        pts = rows[rows["mechanism"] == m]
+        ax.scatter(pts["s_over_r"], pts["theta_over_phi"], c=MECHANISM_COLOURS[m], edgecolors="k", s=40, zorder=3)
+    ax.legend(handles=[Patch(color=MECHANISM_COLOURS[m], label=f"{m}: {MECHANISM_NAMES[m]}") for m in MECHANISMS],
+              loc="upper right", fontsize="small")
+    ax.set_xlabel("S/r")
+    ax.set_ylabel(r"$\theta/\phi$")
+    ax.set_title(f"Clogging mechanism, phi = {phi:g} deg (release {surrogate.release})")
+    return ax
+
+
+def efficiency_curves(ax, surrogate, theta_over_phi: float, *, phi: float | None = None):
+    """E_m and E_K against S/r at one slope: surrogate means, 90 % bands, and the runs at that slope."""
+    table = surrogate.table
+    phi = float(table["phi"].mode()[0]) if phi is None else phi
+    s = np.linspace(table["s_over_r"].min(), table["s_over_r"].max(), 200)
+    pred = surrogate.predict(theta_over_phi, phi, s)
+    runs = table[np.isclose(table["theta_over_phi"], theta_over_phi, atol=1e-3) & np.isclose(table["phi"], phi)]
+    for name, colour in (("E_m", "tab:blue"), ("E_K", "tab:orange")):
+        mean, std = pred[name], pred[f"{name}_std"]
+        ax.plot(s, mean, color=colour, label=f"{name} (surrogate)")
+        ax.fill_between(s, mean - 1.645 * std, mean + 1.645 * std, color=colour, alpha=0.2)
+        ax.scatter(runs["s_over_r"], runs[name], color=colour, edgecolors="k", zorder=3, label=f"{name} (DEM runs)")
+    ax.set_xlabel("S/r")
+    ax.set_ylabel("efficiency")
+    ax.set_title(rf"$\theta/\phi$ = {theta_over_phi:.2f}, phi = {phi:g} deg")
+    ax.legend(fontsize="small")
+    return ax
+
+
+def recommended_band(ax, surrogate, *, objective: str = "progressive", phi: float | None = None,
+                     n: int = 25, r_star: float = 1.0):
+    """The recommended S/r band of ``objective`` against θ/φ, over the sampled slopes."""
+    from .recommend import recommend_slit
+
+    table = surrogate.table
+    phi = float(table["phi"].mode()[0]) if phi is None else phi
+    rows = table[np.isclose(table["phi"], phi)]
+    slopes = np.linspace(rows["theta_over_phi"].min(), rows["theta_over_phi"].max(), n)
+    lo, hi = [], []
+    for top in slopes:
+        rec = recommend_slit(r_star, top * phi, phi, objective=objective, on_outside="raise",
+                             release=surrogate.release, root=surrogate.root)
+        lo.append(rec.s_over_r_min)
+        hi.append(rec.s_over_r_max)
+    ax.fill_betweenx(slopes, lo, hi, color="tab:green", alpha=0.4, label=f"{objective} band")
+    ax.plot(lo, slopes, color="tab:green")
+    ax.plot(hi, slopes, color="tab:green")
+    ax.set_xlabel("S/r*")
+    ax.set_ylabel(r"$\theta/\phi$")
+    ax.set_title(f"Recommended openings, {objective}, phi = {phi:g} deg")
+    ax.legend(fontsize="small")
+    return ax

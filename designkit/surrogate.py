@@ -1,0 +1,103 @@
+"""The fitted surrogates of one database release, and the sampled region they may answer in.
+
+Models are fitted from the release's runs each time a :class:`Surrogate` is built (a second or two for a
+few hundred runs); nothing is read back from a pickle. :func:`load_surrogate` keeps one per (store, release,
+families) in memory, since releases are never rewritten.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from sklearn.exceptions import ConvergenceWarning
+
+import database
+from database.release import newest_release, read_manifest
+
+from .data import design_matrix, training_table
+from .models import MECHANISMS, EfficiencyRegressor, MechanismClassifier
+from .region import SampledRegion
+
+__all__ = ["Surrogate", "load_surrogate", "DEFAULT_CLASSIFIER", "DEFAULT_REGRESSOR"]
+
+# chosen by leave-one-theta/phi-out cross-validation on the shipped release (designkit.selection,
+# book chapter "Surrogate models"); rerun `python -m designkit select` when a release changes
+DEFAULT_CLASSIFIER = "gaussian_process"
+DEFAULT_REGRESSOR = "gaussian_process"
+
+_CACHE: dict[tuple, "Surrogate"] = {}
+
+
+class Surrogate:
+    """Mechanism classifier and E_m, E_K regressors fitted to one release.
+
+    table (pandas.DataFrame): the training table (:func:`designkit.data.training_table`).
+    release (str): the release's name; note (str): its manifest note; root: the store it came from.
+    classifier_family, regressor_family (str): model families (:mod:`designkit.models`).
+    """
+
+    def __init__(self, table: pd.DataFrame, release: str, *, note: str = "", root=None,
+                 classifier_family: str = DEFAULT_CLASSIFIER, regressor_family: str = DEFAULT_REGRESSOR):
+        if len(table) < 3:
+            raise ValueError(f"release {release!r} holds {len(table)} usable barrier runs; the surrogates need "
+                             f"at least 3")
+        self.table = table
+        self.release = release
+        self.note = note
+        self.root = root
+        X = design_matrix(table)
+        with warnings.catch_warnings():
+            # GP hyper-parameters at a bound (phi constant in a one-material release) are expected
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            self.classifier = MechanismClassifier(classifier_family).fit(X, table["mechanism"].to_numpy())
+            self.E_m_model = EfficiencyRegressor(regressor_family).fit(X, table["E_m"].to_numpy())
+            self.E_K_model = EfficiencyRegressor(regressor_family).fit(X, table["E_K"].to_numpy())
+        pairs = table[["theta_over_phi", "phi"]].to_numpy(float)
+        by_point: dict = {}
+        for (top, phi), s in zip(np.round(pairs, 9), table["s_over_r"].to_numpy(float)):
+            by_point.setdefault((top, phi), set()).add(float(s))
+        self.region = SampledRegion(pairs, {k: sorted(v) for k, v in by_point.items()})
+
+    @classmethod
+    def from_release(cls, release: str | None = None, *, root=None, **families) -> "Surrogate":
+        """Fit to ``release`` (the newest when None) of the store at ``root`` (default: the shipped store)."""
+        root = Path(root) if root is not None else database.DEFAULT_ROOT
+        manifest = read_manifest(root, release) if release is not None else newest_release(root)
+        if manifest is None:
+            raise database.ReleaseError(f"store {root} has no release; make one with `python -m database release`")
+        table = training_table(manifest["name"], root=root)
+        return cls(table, manifest["name"], note=manifest.get("note", ""), root=root, **families)
+
+    def predict(self, theta_over_phi: float, phi: float, s_over_r) -> dict:
+        """Predictions along S/r at one slope and material.
+
+        Returns a dict of arrays over ``s_over_r``: ``proba`` (n, 4), columns in the order of
+        :data:`designkit.models.MECHANISMS` (R, P, B, I; a class absent from the release has probability 0);
+        ``E_m``, ``E_m_std``, ``E_K``, ``E_K_std`` [-].
+        """
+        s = np.atleast_1d(np.asarray(s_over_r, dtype=float))
+        X = np.column_stack([np.full_like(s, theta_over_phi), s, np.full_like(s, phi)])
+        raw = self.classifier.predict_proba(X)
+        proba = np.zeros((len(s), len(MECHANISMS)))
+        for k, label in enumerate(self.classifier.classes_):
+            proba[:, MECHANISMS.index(label)] = raw[:, k]
+        E_m, E_m_std = self.E_m_model.predict(X, return_std=True)
+        E_K, E_K_std = self.E_K_model.predict(X, return_std=True)
+        return {"s_over_r": s, "proba": proba, "E_m": E_m, "E_m_std": E_m_std, "E_K": E_K, "E_K_std": E_K_std}
+
+
+def load_surrogate(release: str | None = None, *, root=None, **families) -> Surrogate:
+    """The surrogate of ``release``, fitted once per process and kept (releases never change)."""
+    root = Path(root).resolve() if root is not None else Path(database.DEFAULT_ROOT).resolve()
+    if release is None:
+        manifest = newest_release(root)
+        if manifest is None:
+            raise database.ReleaseError(f"store {root} has no release; make one with `python -m database release`")
+        release = manifest["name"]
+    key = (str(root), release, tuple(sorted(families.items())))
+    if key not in _CACHE:
+        _CACHE[key] = Surrogate.from_release(release, root=root, **families)
+    return _CACHE[key]

@@ -1,0 +1,241 @@
+"""designkit: estimators, sampled region, model selection, recommend_slit (in region, outside, bad input), CLI.
+
+The in-region tests use a store of synthetic runs whose mechanism follows a known rule in S/r, so the
+expected bands are known; the outside-region test makes real DEM runs at the "tiny" fidelity.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from sklearn.utils.estimator_checks import parametrize_with_checks
+
+import database
+import dem
+import designkit
+from designkit.__main__ import main as designkit_main
+from designkit.data import training_table
+from designkit.models import EfficiencyRegressor, MechanismClassifier
+from designkit.region import SampledRegion
+from designkit.selection import calibration_table, compare_families
+
+PROV = {"engine_version": "0.0-test", "physics_version": dem.PHYSICS_VERSION, "git_commit": "0" * 40,
+        "git_dirty": False}
+THETAS = (10.0, 20.0, 30.0, 35.0, 40.0)
+S_OVER_R = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0, 12.0)
+
+
+def rule_mechanism(s_over_r: float) -> str:
+    """The synthetic truth: R below 4, P from 4 to 6, B from 6 to 9, I from 9."""
+    return "R" if s_over_r < 3.9 else "P" if s_over_r < 5.9 else "B" if s_over_r < 8.9 else "I"
+
+
+def synthetic_result(theta: float, s_over_r: float, seed: int = 1, phi: float = 30.0) -> dict:
+    no_barrier = s_over_r is None
+    settings = {"theta": theta, "phi": phi, "s_over_r": 4.0 if no_barrier else s_over_r, "seed": seed,
+                "fidelity": "quick", "no_barrier": no_barrier, "r": 0.05, "W": 1.9, "H": 1.35,
+                "barrier_thickness": 0.2, "dt": 2e-4, "max_time": 60.0, "n_grains": 7640}
+    rng = np.random.default_rng(int(theta * 100 + (s_over_r or 0) * 10 + seed))
+    E_m = float(np.clip(1.0 - 0.08 * s_over_r + 0.02 * rng.standard_normal(), 0, 1)) if not no_barrier else None
+    E_K = float(0.6 - 0.03 * s_over_r + 0.02 * rng.standard_normal()) if not no_barrier else None
+    return {"settings": settings, **PROV, "host": "test-host", "start_utc": "2026-01-01T00:00:00Z",
+            "end_utc": "2026-01-01T00:01:00Z", "wall_seconds": 60.0, "particle_steps": 1000, "ended_by": "rest",
+            "E_m": E_m, "E_K": E_K, "mechanism": None if no_barrier else rule_mechanism(s_over_r),
+            "v_f": 4.0, "h_f": 0.4, "t0": 0.7, "m_tot": 1e4, "m_stop": 5e3, "m_base": 0.0,
+            "t_stop": [float("nan")] * 10, "t_stop_z": [0.0675 * (2 * k + 1) for k in range(10)],
+            "kinetic_energy": {"t": [0.0, 0.1], "K": [1.0, 0.5]}, "status": "ok", "error": None}
+
+
+@pytest.fixture(scope="module")
+def synthetic_store(tmp_path_factory):
+    root = tmp_path_factory.mktemp("store")
+    store = database.Store(root)
+    results = [synthetic_result(t, None) for t in THETAS]
+    results += [synthetic_result(t, s) for t in THETAS for s in S_OVER_R]
+    results += [synthetic_result(35.0, s, seed=2) for s in S_OVER_R]   # replicates at one slope
+    store.append_many(results)
+    database.create_release(store, "v0", note="development release: synthetic runs for the tests")
+    return root
+
+
+# ---------------------------------------------------------------------------------------------------
+# estimators
+# ---------------------------------------------------------------------------------------------------
+
+@parametrize_with_checks([MechanismClassifier("logistic"), EfficiencyRegressor("bayesian_polynomial")])
+def test_estimators_follow_scikit_learn(estimator, check):
+    check(estimator)
+
+
+@pytest.mark.slow
+@parametrize_with_checks([MechanismClassifier(), MechanismClassifier("random_forest"), EfficiencyRegressor(),
+                          EfficiencyRegressor("random_forest")])
+def test_slow_estimator_families_follow_scikit_learn(estimator, check):
+    check(estimator)
+
+
+def test_unknown_family_is_refused():
+    X = np.random.default_rng(0).uniform(size=(10, 3))
+    with pytest.raises(ValueError, match="family"):
+        MechanismClassifier("svm").fit(X, ["R", "I"] * 5)
+    with pytest.raises(ValueError, match="family"):
+        EfficiencyRegressor("svm").fit(X, X[:, 0])
+
+
+def test_single_class_is_predicted_with_certainty():
+    X = np.random.default_rng(0).uniform(size=(6, 3))
+    model = MechanismClassifier().fit(X, ["B"] * 6)
+    assert model.predict(X[:2]).tolist() == ["B", "B"]
+    np.testing.assert_array_equal(model.predict_proba(X[:2]), [[1.0], [1.0]])
+
+
+def test_classifier_learns_the_rule(synthetic_store):
+    table = training_table(root=synthetic_store)
+    X = table[["theta_over_phi", "s_over_r", "phi"]].to_numpy()
+    model = MechanismClassifier().fit(X, table["mechanism"])
+    s = np.array([2.5, 5.0, 7.5, 11.0])
+    pred = model.predict(np.column_stack([np.full(4, 0.8), s, np.full(4, 30.0)]))
+    assert pred.tolist() == ["R", "P", "B", "I"]
+
+
+def test_regressor_interval_covers_the_noise(synthetic_store):
+    table = training_table(root=synthetic_store)
+    X = table[["theta_over_phi", "s_over_r", "phi"]].to_numpy()
+    model = EfficiencyRegressor().fit(X, table["E_m"])
+    mean, std = model.predict(X, return_std=True)
+    assert np.all(std > 0)
+    assert np.sqrt(np.mean((mean - table["E_m"]) ** 2)) < 0.05      # noise sd 0.02 on a linear trend
+    assert np.mean(np.abs(mean - table["E_m"]) <= 1.645 * std) >= 0.8
+
+
+# ---------------------------------------------------------------------------------------------------
+# region and selection
+# ---------------------------------------------------------------------------------------------------
+
+def test_region_single_material_names_the_coordinate_and_amount():
+    pts = [(t / 30.0, 30.0) for t in THETAS]
+    region = SampledRegion(pts)
+    assert region.check(0.8, 30.0).inside                   # between sampled slopes
+    assert region.check(1.33, 30.5).inside                  # within the margin in phi (1 deg)
+    out = region.check(1.17, 36.0)
+    assert not out.inside and any("phi = 36" in r and "6 deg outside" in r for r in out.reasons)
+    steep = region.check(1.9, 30.0)
+    assert not steep.inside and any("theta/phi = 1.9" in r for r in steep.reasons)
+
+
+def test_region_two_materials_uses_the_hull():
+    pts = [(a, p) for a in (0.4, 0.8, 1.2) for p in (26.0, 30.0)]
+    region = SampledRegion(pts)
+    assert region.check(0.8, 28.0).inside
+    assert region.check(0.6, 30.5).inside                    # within the margin (0.1 scaled = 1 deg)
+    beyond = region.check(0.8, 33.0)                         # beyond the hull by 3 deg = 0.3 scaled
+    assert not beyond.inside and any("hull" in r for r in beyond.reasons)
+    assert not region.check(2.0, 28.0).inside
+
+
+def test_compare_families_scores_every_family(synthetic_store):
+    table = training_table(root=synthetic_store)
+    scores = compare_families(table)
+    assert set(scores["target"]) == {"mechanism", "E_m", "E_K"}
+    mech = scores[scores["target"] == "mechanism"].set_index("family")
+    assert np.all(np.isfinite(mech[["log_loss", "brier", "accuracy", "ece"]].to_numpy()))
+    assert mech.loc["gaussian_process", "accuracy"] > 0.8   # the rule depends on S/r only: slopes transfer
+    reg = scores[scores["target"] == "E_m"].set_index("family")
+    assert reg.loc["gaussian_process", "rmse"] < 0.06
+
+
+def test_calibration_table_counts_every_run():
+    proba = np.array([[0.9, 0.05, 0.05, 0.0], [0.3, 0.4, 0.2, 0.1], [0.1, 0.1, 0.1, 0.7]])
+    cal = calibration_table(["R", "B", "I"], proba, bins=5)
+    assert cal["count"].sum() == 3
+    def accuracy_of_bin(low):
+        return cal.loc[np.isclose(cal["bin_low"], low), "accuracy"].item()
+    # top probabilities 0.9 (right), 0.4 (wrong: P predicted, B true), 0.7 (right)
+    assert accuracy_of_bin(0.8) == 1.0 and accuracy_of_bin(0.4) == 0.0 and accuracy_of_bin(0.6) == 1.0
+
+
+# ---------------------------------------------------------------------------------------------------
+# recommend_slit
+# ---------------------------------------------------------------------------------------------------
+
+def test_full_retention_band_ends_where_rapid_clogging_ends(synthetic_store):
+    rec = designkit.recommend_slit(0.5, 35.0, 30.0, objective="full_retention", root=synthetic_store)
+    assert rec.source == "surrogate" and rec.release == "v0" and rec.mechanism == "R"
+    assert rec.s_over_r_min == pytest.approx(2.0)
+    assert 3.0 <= rec.s_over_r_max <= 4.5                   # truth: R below 3.9
+    assert rec.s_min == pytest.approx(0.5 * rec.s_over_r_min) and rec.s_max == pytest.approx(0.5 * rec.s_over_r_max)
+    assert rec.probability >= 0.5
+    assert rec.E_m_interval[0] <= rec.E_m <= rec.E_m_interval[1]
+    assert any("development release" in w for w in rec.warnings)
+
+
+def test_progressive_band_sits_on_the_progressive_range(synthetic_store):
+    rec = designkit.recommend_slit(0.3, 35.0, 30.0, root=synthetic_store)
+    assert rec.mechanism == "P"
+    assert 3.5 <= rec.s_over_r_min <= 4.5 and 5.0 <= rec.s_over_r_max <= 6.5
+    assert 0.0 <= rec.E_m_interval[0] <= rec.E_m <= rec.E_m_interval[1] <= 1.0
+    json.dumps(rec.to_dict())                                # serialisable as promised
+
+
+def test_gentle_slope_warns(synthetic_store):
+    rec = designkit.recommend_slit(0.5, 10.0, 30.0, root=synthetic_store)
+    assert any("theta is well below phi" in w for w in rec.warnings)
+
+
+@pytest.mark.parametrize("args, name", [((0.0, 35.0, 30.0), "r_star"), ((-1.0, 35.0, 30.0), "r_star"),
+                                        ((math.nan, 35.0, 30.0), "r_star"), ((0.5, 0.0, 30.0), "theta"),
+                                        ((0.5, 90.0, 30.0), "theta"), ((0.5, math.nan, 30.0), "theta"),
+                                        ((0.5, 35.0, -3.0), "phi"), ((0.5, 35.0, "30"), "phi")])
+def test_invalid_input_names_the_argument(synthetic_store, args, name):
+    with pytest.raises(ValueError, match=name):
+        designkit.recommend_slit(*args, root=synthetic_store)
+
+
+def test_bad_objective_and_policy_are_named(synthetic_store):
+    with pytest.raises(ValueError, match="objective"):
+        designkit.recommend_slit(0.5, 35.0, 30.0, objective="cheapest", root=synthetic_store)
+    with pytest.raises(ValueError, match="on_outside"):
+        designkit.recommend_slit(0.5, 35.0, 30.0, on_outside="guess", root=synthetic_store)
+
+
+def test_outside_region_raises_with_the_coordinate(synthetic_store):
+    with pytest.raises(designkit.OutsideSampledRegion, match="phi = 40") as info:
+        designkit.recommend_slit(0.5, 40.0, 40.0, on_outside="raise", root=synthetic_store)
+    assert info.value.reasons
+    with pytest.raises(designkit.OutsideSampledRegion, match="theta/phi"):
+        designkit.recommend_slit(0.5, 60.0, 30.0, on_outside="raise", root=synthetic_store)
+
+
+def test_outside_region_simulates_stores_and_answers(tmp_path):
+    root = tmp_path / "store"
+    store = database.Store(root)
+    store.append_many([synthetic_result(t, None) for t in THETAS]
+                      + [synthetic_result(t, s) for t in THETAS for s in S_OVER_R])
+    database.create_release(store, "v0", note="synthetic")
+    before = len(database.load("v0", root=root))
+    rec = designkit.recommend_slit(0.5, 20.0, 25.0, root=root, fidelity="tiny", s_over_r_values=[3.0, 8.0],
+                                   workers=0, progress=False)
+    assert rec.source == "dem" and rec.release == "v0-dem1"
+    runs = database.load(root=root)                          # the newest release is the new one
+    fresh = runs[np.isclose(runs["phi"], 25.0)]
+    assert len(runs) == before + 3 and len(fresh) == 3       # two openings and their undisturbed run
+    assert set(fresh["fidelity"]) == {"tiny"} and fresh["no_barrier"].sum() == 1
+    assert len(database.load("v0", root=root)) == before     # the old release is untouched
+    assert 3.0 <= rec.s_over_r_min <= rec.s_over_r_max <= 8.0
+    again = designkit.recommend_slit(0.5, 20.0, 25.0, root=root, on_outside="raise")
+    assert again.release == "v0-dem1" and again.source == "surrogate"
+
+
+def test_cli_prints_json(synthetic_store, capsys):
+    assert designkit_main(["recommend", "--r-star", "0.5", "--theta", "35", "--phi", "30", "--json",
+                           "--root", str(synthetic_store)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("s_min", "s_max", "s_over_r_min", "s_over_r_max", "mechanism", "probability", "E_m", "E_K",
+                "E_m_interval", "E_K_interval", "source", "release", "warnings"):
+        assert key in out
+    assert designkit_main(["recommend", "--r-star", "-1", "--theta", "35", "--phi", "30",
+                           "--root", str(synthetic_store)]) == 2
+    assert "r_star" in capsys.readouterr().err
