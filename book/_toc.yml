@@ -1,0 +1,9 @@
+format: jb-book
+root: index
+chapters:
+  - file: model
+  - file: verification
+  - file: validation
+  - file: fidelity
+  - file: performance
+  - file: design
