@@ -113,8 +113,10 @@ class Simulation:
     initial_overlap_tolerance : largest overlap at the start of a run, as a fraction of the radius [-].
     threads : numba threads for this run (default: numba's setting); parallel_threshold : fewest grains for
         which the threaded kernels are used [-].
-    energy_tolerance : in a dissipative system, the run stops when the total energy (kinetic, gravitational
-        and elastic) rises above its lowest value by more than this fraction of its scale [-].
+    energy_tolerance : the run stops when the total energy (kinetic, gravitational and elastic, with the
+        energy of removed grains) rises above its value at the start, or its lowest value since, by more
+        than this fraction of its scale (peak kinetic energy + M g r) [-]. Walls do no work (they do not
+        move), so no physical process here can add energy.
 
     Examples
     --------
@@ -175,6 +177,8 @@ class Simulation:
         self._removed_energy = 0.0
         self._energy_floor = math.inf
         self._kinetic_peak = 0.0
+        self._wall_overlaps_stale = True
+        self._elastic_start = 0.0
 
     # ------------------------------------------------------------------ setup
     def set_contact(self, **params) -> ContactParameters:
@@ -236,6 +240,8 @@ class Simulation:
         self._wdelta = np.concatenate([self._wdelta, np.zeros((n, nw))])
         self._x_ref = np.vstack([self._x_ref, x])
         self._list_valid = False
+        self._energy_floor = math.inf  # new grains bring their own energy: the check takes a new reference
+        self._wall_overlaps_stale = True
         if self.skin is None:
             self.skin = 0.25 * 2.0 * float(np.mean(r))
         return ids
@@ -277,6 +283,8 @@ class Simulation:
         n = self.n_particles
         self._wxi = np.concatenate([self._wxi, np.zeros((n, 1, 3))], axis=1)
         self._wdelta = np.concatenate([self._wdelta, np.zeros((n, 1))], axis=1)
+        self._wall_overlaps_stale = True
+        self._energy_floor = math.inf  # a wall added on grains stores energy: the check takes a new reference
         return int(self._wall_type.shape[0] - 1)
 
     def remove_particles(self, mask) -> int:
@@ -327,8 +335,14 @@ class Simulation:
         return stability_bound(max(p.k_n, p.k_t), float(self._mass.min()) / 2.0)
 
     def default_time_step(self) -> float:
-        """dt = time_step_fraction · t_c [s]."""
-        return self.time_step_fraction * self.contact_duration
+        """dt = time_step_fraction · t_c [s]; for an overdamped contact (the clamped law below c ≈ 0.135 has
+        ζ > 1 and no finite t_c) the undamped half-period π/ω0 of the lightest pair stands for t_c."""
+        t_c = self.contact_duration
+        if not math.isfinite(t_c):
+            m = float(self._mass.min())
+            t_c = math.pi / math.sqrt(self.contact.k_n / m)   # particle-wall, the shorter undamped one here
+            t_c = min(t_c, math.pi / math.sqrt(self.contact.k_n / (m / 2.0)))
+        return self.time_step_fraction * t_c
 
     def _require_particles(self):
         if self.n_particles == 0:
@@ -349,7 +363,7 @@ class Simulation:
         The steps run in chunks of ``chunk_steps``; after each chunk ``callback(sim)`` is called, and a true
         return value stops the run. Returns the number of steps done. Raises :class:`SimulationError` (with
         the step, grain and value) on NaN, on an overlap beyond ``max_overlap_fraction`` or on energy growth
-        in a dissipative system; the state is then left as it was at the end of the failing step.
+        (:attr:`energy_tolerance`); the state is then left as it was at the end of the failing step.
         """
         if not (_finite(duration) and duration >= 0.0):
             raise ValueError(f"duration must be a finite time >= 0 [s], got {duration!r}")
@@ -358,7 +372,7 @@ class Simulation:
         if self.n_particles == 0:
             self.time += duration
             return 0
-        dt = self.default_time_step() if dt is None else self._check_dt(dt)
+        dt = self._check_dt(self.default_time_step() if dt is None else dt)
         self.dt = dt
         if self.threads is not None:
             numba.set_num_threads(int(self.threads))
@@ -368,6 +382,13 @@ class Simulation:
             self._check_initial_overlaps(self._n_checked)
         self._n_checked = self.n_particles
         self._started = True
+        if not math.isfinite(self._energy_floor):
+            # the reference of the energy check is the state at the start, so that a gain in the first
+            # energy_check_steps steps is seen too
+            self._energy_floor = self.total_energy() + self._removed_energy
+            # the elastic energy stored at the start belongs to the scale too (a grain released from an overlap)
+            self._elastic_start = self._energy_floor - self._removed_energy - self._energy_of(
+                np.ones(self.n_particles, dtype=bool))
         total = int(round(duration / dt))
         cp = self.contact.as_array()
         err = np.zeros(4, dtype=np.int64)
@@ -381,6 +402,7 @@ class Simulation:
                 self._wxi, self._wdelta, self._row_start, self._nbr, self._xi, self._x_ref,
                 float(self.skin), self.time, dt, k, self.step_count, self._use_threads(), err, errval)
             self.rebuilds += rebuilds
+            self._wall_overlaps_stale = False
             self.step_count += done
             self.time += done * dt
             done_total += done
@@ -458,24 +480,30 @@ class Simulation:
         """Kinetic + gravitational + elastic energy of the grains present [J] (gravity's zero at the origin)."""
         if not self._list_valid:
             self._rebuild_list()
+        wdelta = self._wdelta
+        if self._wall_overlaps_stale and self._wall_type.shape[0]:
+            # grains or walls added since the last step have no stored wall overlap yet: take it from the geometry
+            wdelta = np.maximum(kernels.wall_overlaps(self._x, self._radius, self._wall_type, self._wall_geom), 0.0)
+            wdelta[:, self._wall_remove_at <= self.time] = 0.0
         elastic, _ = kernels.contact_state(self._x, self._radius, self._row_start, self._nbr, self._xi,
-                                           self._wdelta, self._wxi, self.contact.as_array())
+                                           wdelta, self._wxi, self.contact.as_array())
         return self._energy_of(np.ones(self.n_particles, dtype=bool)) + float(elastic)
 
     def _check_energy(self):
-        # a blow-up grows exponentially, so checking every energy_check_steps steps catches it in time
-        if not self.dissipative or self.step_count - self._energy_checked_at < self.energy_check_steps:
+        # a blow-up grows exponentially, so checking every energy_check_steps steps catches it in time; the
+        # check holds for a conservative system too, where no physical process can add energy either
+        if self.step_count - self._energy_checked_at < self.energy_check_steps:
             return
         self._energy_checked_at = self.step_count
         energy = self.total_energy() + self._removed_energy
         kinetic = self.kinetic_energy
         self._kinetic_peak = max(self._kinetic_peak, kinetic)
-        scale = self._kinetic_peak + float(np.sum(self._mass)) * float(np.linalg.norm(self.gravity)) * float(
-            np.mean(self._radius)) if self.n_particles else 1.0
+        scale = self._kinetic_peak + max(self._elastic_start, 0.0) + float(np.sum(self._mass)) * float(
+            np.linalg.norm(self.gravity)) * float(np.mean(self._radius)) if self.n_particles else 1.0
         if energy > self._energy_floor + self.energy_tolerance * max(scale, 1e-300):
             raise SimulationError(
                 f"total energy rose from {self._energy_floor:.6g} J to {energy:.6g} J by step {self.step_count} "
-                f"(t = {self.time:.6g} s) in a dissipative system: numerical instability (dt too large?)",
+                f"(t = {self.time:.6g} s): numerical instability (dt too large for the impacts?)",
                 kind="energy", step=self.step_count, value=energy)
         self._energy_floor = min(self._energy_floor, energy)
 

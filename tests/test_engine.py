@@ -471,13 +471,23 @@ def test_energy_injected_into_a_dissipative_system_raises_an_energy_error():
     assert chunk < err.step == sim.step_count < 2000  # caught after the injection, before the run's end
 
 
-def test_energy_check_does_not_apply_to_a_conservative_system():
+def test_energy_injected_into_a_conservative_system_raises_an_energy_error_too():
+    # no physical process can add energy with c = 1 and mu = 0 either, so the check holds there as well
     sim = moving_grains(restitution=1.0, mu_s=0.0, mu_r=0.0)
     assert not sim.dissipative
     chunk = 200
     energies = []
-    assert sim.run(2000 * 1e-4, dt=1e-4, chunk_steps=chunk, callback=boost_once(10.0, chunk, energies)) == 2000
-    assert energies[1] > 5 * energies[0] > 0  # the same injection as in the dissipative case
+    with pytest.raises(dem.SimulationError) as info:
+        sim.run(2000 * 1e-4, dt=1e-4, chunk_steps=chunk, callback=boost_once(10.0, chunk, energies))
+    assert info.value.kind == "energy" and energies[1] > 5 * energies[0] > 0
+    assert chunk < info.value.step < 2000
+
+
+def test_conservative_system_runs_without_a_false_energy_alarm():
+    sim = moving_grains(restitution=1.0, mu_s=0.0, mu_r=0.0)
+    e0 = sim.total_energy()
+    assert sim.run(4000 * 1e-4, dt=1e-4) == 4000
+    assert sim.total_energy() == pytest.approx(e0, rel=2e-3)
 
 
 # ---------------------------------------------------------------------------------------------------- 6. removal

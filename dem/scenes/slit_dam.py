@@ -49,6 +49,7 @@ from .fidelity import FIDELITIES, fidelity_settings
 
 G = 9.81
 N_LAYERS = 10
+MIN_WING = 1e-6  # [m]: a wing narrower than this is left out (a slit as wide as the channel, within rounding)
 
 
 @dataclass(frozen=True)
@@ -126,7 +127,7 @@ class SlitDamParameters:
         check_range("lattice_spacing", self.lattice_spacing, 1.0 + self.radius_dispersion, 3.0)
         check_range("lattice_jitter", self.lattice_jitter, 0.0, 1.0)
         slit = self.s_over_r * self.r
-        if slit > self.W:
+        if slit > self.W * (1.0 + 1e-9):
             raise ValueError(f"s_over_r must be at most W/r = {self.W / self.r:g} (slit wider than the channel), "
                              f"got {self.s_over_r}")
         check_range("max_time", self.max_time, 0.0, 1e5, lower_open=True)
@@ -202,9 +203,10 @@ def build(params: SlitDamParameters, threads: int | None = None) -> tuple[Simula
         if params.slit_width == 0.0:
             # closed barrier: one box, since two wings meeting at a seam would both push a grain there
             barrier_walls.append(sim.add_box((x_barrier, 0.0, 0.0), (x1, params.W, params.H)))
-        elif slit_lo > 0.0:
+        elif slit_lo > MIN_WING:
             barrier_walls.append(sim.add_box((x_barrier, 0.0, 0.0), (x1, slit_lo, params.H)))
             barrier_walls.append(sim.add_box((x_barrier, slit_hi, 0.0), (x1, params.W, params.H)))
+        # else: the slit spans the channel (within MIN_WING of each side wall): no wings, as without barrier
     sim.add_spheres(points, radii, params.density)
     x_remove = params.channel_length
     if params.keep_downstream is not None:
@@ -271,7 +273,7 @@ def run_slit_dam(params: SlitDamParameters, out_dir, *, threads: int | None = 1,
                 state["t_front"] = s.time
             else:
                 state["front"] = measurements.flow_front(x, v, s._radius, g=G)
-        if state["t0"] is not None and x.shape[0]:
+        if state["t0"] is not None and x.shape[0] and geometry["slit_y_max"] > geometry["slit_y_min"]:
             clogged, _, _ = measurements.clogging_layer_state(
                 x, v, w, m, inertia, params.r, x_barrier=geometry["x_barrier"], slit_y_min=geometry["slit_y_min"],
                 slit_y_max=geometry["slit_y_max"], H=params.H, n_layers=N_LAYERS)
@@ -390,9 +392,13 @@ def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
                 t_stop = measurements.clogging_times(np.asarray(state["clog_t"]), np.asarray(state["clogged"]), t0)
                 outcome["t_stop"] = [float(v) for v in t_stop]
         e_m = outcome["E_m"] if math.isfinite(outcome["E_m"]) else 0.0
-        outcome["mechanism_features"] = measurements.mechanism_features(np.asarray(outcome["t_stop"]), e_m,
-                                                                       H=params.H, g=G)
-        outcome["mechanism"] = measurements.classify_mechanism(np.asarray(outcome["t_stop"]), e_m, H=params.H, g=G)
+        if params.slit_width > 0.0:
+            outcome["mechanism_features"] = measurements.mechanism_features(np.asarray(outcome["t_stop"]), e_m,
+                                                                           H=params.H, g=G)
+            outcome["mechanism"] = measurements.classify_mechanism(np.asarray(outcome["t_stop"]), e_m,
+                                                                   H=params.H, g=G)
+        else:
+            warnings.append("closed barrier (S/r = 0): no slit, so no clogging times and no mechanism")
     if ended_by == "max_time":
         warnings.append("stopped by the time limit: late clogging may be read as ineffective")
     return {**base, **outcome, "warnings": warnings, "status": "ok", "error": None}
