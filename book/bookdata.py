@@ -6,12 +6,15 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
 REFERENCE = ROOT / "benchmarks" / "reference"
-RELEASE = "v0"
+RELEASE = "v0-partial"
+# the store the pages read: the shipped one, unless SLITDAM_BOOK_STORE names another (e.g. to preview a release)
+STORE = Path(os.environ.get("SLITDAM_BOOK_STORE", ROOT / "database" / "store"))
 
 
 def result(name: str) -> dict:
@@ -24,13 +27,13 @@ def runs():
     """One row per run of the book's release."""
     import database
 
-    return database.load(RELEASE)
+    return database.load(RELEASE, root=STORE)
 
 
 def series(name: str):
     import database
 
-    return database.load_series(name, RELEASE)
+    return database.load_series(name, RELEASE, root=STORE)
 
 
 def table4() -> list[dict]:
