@@ -9,9 +9,10 @@ contiguous range of S/r that meets the objective:
     characteristics"): the openings from the narrowest sampled one up to the widest whose probability of
     rapid clogging R is at least ``threshold``.
 ``"progressive"`` (energy breaking and filtering with a limited retained volume; the article's 6–7, or 6–8
-    in its conclusions): the contiguous range where progressive clogging P is at least ``threshold``; if the
-    surrogate sees none, the range where delayed clogging that still holds (P or B) is, with a warning that it
-    is bidimensional rather than progressive. Where several ranges qualify, the one of largest summed
+    in its conclusions): the contiguous range where progressive clogging P is at least ``threshold``; failing
+    that, where P is the most probable mechanism (with a warning giving its probability); failing that, where
+    delayed clogging that still holds (P or B) is at least ``threshold``, with a warning that it is
+    bidimensional rather than progressive. Where several ranges qualify, the one of largest summed
     probability is chosen.
 
 E_m and E_K are given at the centre of the band with a 90 % interval (mean ± 1.645 σ of the regressors,
@@ -136,6 +137,12 @@ def _band(objective: str, proba: np.ndarray, threshold: float) -> tuple[int, int
         return 0, _runs_of(feasible)[0][1], notes
     target = p["P"]
     feasible = target >= threshold
+    if not feasible.any():
+        # progressive clogging may still be the most likely outcome, only less certain than asked
+        feasible = np.argmax(proba, axis=1) == MECHANISMS.index("P")
+        if feasible.any():
+            notes.append(f"progressive clogging (P) is the most probable mechanism in this band, but with "
+                         f"probability {target[feasible].max():.2f} at most, under the threshold {threshold:g}")
     if not feasible.any():
         target = p["P"] + p["B"]
         feasible = target >= threshold

@@ -111,12 +111,15 @@ class SampledRegion:
         return best
 
     def s_over_r_values(self, theta_over_phi: float, phi: float) -> np.ndarray:
-        """Sorted S/r sampled at the nearest sampled slopes bracketing the query (their intersection range)."""
+        """Sorted S/r to scan at the query: those of the sampled pair it coincides with, or else those of its two
+        nearest sampled pairs within the range both cover."""
         if not self.s_over_r_by_point:
             raise ValueError("this region was built without the S/r of each sampled pair")
         q = np.array([theta_over_phi, phi], dtype=float)
         d = np.linalg.norm((self.points - q) / self.scale, axis=1)
         order = np.argsort(d)[:2]
+        if d[order[0]] < 1e-6:  # the query is a sampled pair: its own openings
+            order = order[:1]
         sets = [np.asarray(self.s_over_r_by_point[tuple(np.round(self.points[i], 9))]) for i in order]
         lo = max(s.min() for s in sets)
         hi = min(s.max() for s in sets)
