@@ -39,8 +39,8 @@ def state_diagram(ax, surrogate, *, phi: float | None = None, resolution: int = 
         ax.scatter(pts["s_over_r"], pts["theta_over_phi"], c=MECHANISM_COLOURS[m], edgecolors="k", s=40, zorder=3)
     ax.legend(handles=[Patch(color=MECHANISM_COLOURS[m], label=f"{m}: {MECHANISM_NAMES[m]}") for m in MECHANISMS],
               loc="upper right", fontsize="small")
-    ax.set_xlabel("S/r")
-    ax.set_ylabel(r"$\theta/\phi$")
+    ax.set_xlabel("S/r [-]")
+    ax.set_ylabel(r"$\theta/\phi$ [-]")
     ax.set_title(f"Clogging mechanism, phi = {phi:g} deg (release {surrogate.release})")
     return ax
 
@@ -57,8 +57,8 @@ def efficiency_curves(ax, surrogate, theta_over_phi: float, *, phi: float | None
         ax.plot(s, mean, color=colour, label=f"{name} (surrogate)")
         ax.fill_between(s, mean - 1.645 * std, mean + 1.645 * std, color=colour, alpha=0.2)
         ax.scatter(runs["s_over_r"], runs[name], color=colour, edgecolors="k", zorder=3, label=f"{name} (DEM runs)")
-    ax.set_xlabel("S/r")
-    ax.set_ylabel("efficiency")
+    ax.set_xlabel("S/r [-]")
+    ax.set_ylabel("efficiency [-]")
     ax.set_title(rf"$\theta/\phi$ = {theta_over_phi:.2f}, phi = {phi:g} deg")
     ax.legend(fontsize="small")
     return ax
@@ -82,8 +82,8 @@ def recommended_band(ax, surrogate, *, objective: str = "progressive", phi: floa
     ax.fill_betweenx(slopes, lo, hi, color="tab:green", alpha=0.4, label=f"{objective} band")
     ax.plot(lo, slopes, color="tab:green")
     ax.plot(hi, slopes, color="tab:green")
-    ax.set_xlabel("S/r*")
-    ax.set_ylabel(r"$\theta/\phi$")
+    ax.set_xlabel("S/r* [-]")
+    ax.set_ylabel(r"$\theta/\phi$ [-]")
     ax.set_title(f"Recommended openings, {objective}, phi = {phi:g} deg")
     ax.legend(fontsize="small")
     return ax
