@@ -115,8 +115,8 @@ class Simulation:
         which the threaded kernels are used [-].
     energy_tolerance : the run stops when the total energy (kinetic, gravitational and elastic, with the
         energy of removed grains) rises above its value at the start, or its lowest value since, by more
-        than this fraction of its scale (peak kinetic energy + M g r) [-]. Walls do no work (they do not
-        move), so no physical process here can add energy.
+        than this fraction of its scale (peak kinetic energy + elastic energy at the start + M g r) [-].
+        Walls do no work (they do not move), so no physical process here can add energy.
 
     Examples
     --------
@@ -340,8 +340,7 @@ class Simulation:
         t_c = self.contact_duration
         if not math.isfinite(t_c):
             m = float(self._mass.min())
-            t_c = math.pi / math.sqrt(self.contact.k_n / m)   # particle-wall, the shorter undamped one here
-            t_c = min(t_c, math.pi / math.sqrt(self.contact.k_n / (m / 2.0)))
+            t_c = math.pi / math.sqrt(self.contact.k_n / (m / 2.0))  # the lightest pair: the shorter one
         return self.time_step_fraction * t_c
 
     def _require_particles(self):
