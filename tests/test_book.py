@@ -18,7 +18,7 @@ pytestmark = pytest.mark.book
 
 HTML = Path(__file__).resolve().parent.parent / "book" / "_build" / "html"
 # chart pages and the least number of figures each must show
-CHART_PAGES = {"verification.html": 2, "validation.html": 4, "performance.html": 2, "design.html": 3}
+CHART_PAGES = {"verification.html": 2, "validation.html": 6, "performance.html": 2, "design.html": 3}
 
 
 def chromium() -> str:
