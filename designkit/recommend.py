@@ -35,7 +35,7 @@ import numpy as np
 import database
 from database.release import list_releases
 
-from .models import MECHANISMS
+from .models import MECHANISMS, Z90
 from .surrogate import load_surrogate
 
 __all__ = ["Recommendation", "OutsideSampledRegion", "recommend_slit", "OBJECTIVES", "S_OVER_R_STEP"]
@@ -43,7 +43,6 @@ __all__ = ["Recommendation", "OutsideSampledRegion", "recommend_slit", "OBJECTIV
 OBJECTIVES = ("full_retention", "progressive")
 ON_OUTSIDE = ("simulate", "raise")
 S_OVER_R_STEP = 0.1
-Z90 = 1.6448536269514722
 GENTLE_SLOPE = 0.5  # theta/phi below which the mass halts on the slope by itself (article, gentle slopes)
 
 

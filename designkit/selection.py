@@ -23,11 +23,10 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.model_selection import LeaveOneGroupOut
 
 from .data import design_matrix
-from .models import CLASSIFIER_FAMILIES, MECHANISMS, REGRESSOR_FAMILIES, EfficiencyRegressor, MechanismClassifier
+from .models import (CLASSIFIER_FAMILIES, MECHANISMS, REGRESSOR_FAMILIES, Z90, EfficiencyRegressor,
+                     MechanismClassifier)
 
 __all__ = ["out_of_fold_probabilities", "out_of_fold_regression", "calibration_table", "compare_families"]
-
-Z90 = 1.6448536269514722
 
 
 def _groups(table: pd.DataFrame) -> np.ndarray:

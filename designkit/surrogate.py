@@ -65,9 +65,7 @@ class Surrogate:
     def from_release(cls, release: str | None = None, *, root=None, **families) -> "Surrogate":
         """Fit to ``release`` (the newest when None) of the store at ``root`` (default: the shipped store)."""
         root = Path(root) if root is not None else database.DEFAULT_ROOT
-        manifest = read_manifest(root, release) if release is not None else newest_release(root)
-        if manifest is None:
-            raise database.ReleaseError(f"store {root} has no release; make one with `python -m database release`")
+        manifest = read_manifest(root, _release_name(root, release))
         table = training_table(manifest["name"], root=root)
         return cls(table, manifest["name"], note=manifest.get("note", ""), root=root, **families)
 
@@ -89,15 +87,20 @@ class Surrogate:
         return {"s_over_r": s, "proba": proba, "E_m": E_m, "E_m_std": E_m_std, "E_K": E_K, "E_K_std": E_K_std}
 
 
+def _release_name(root, release: str | None) -> str:
+    """``release``, or the name of the newest release of the store at ``root`` when None."""
+    if release is not None:
+        return release
+    manifest = newest_release(root)
+    if manifest is None:
+        raise database.ReleaseError(f"store {root} has no release; make one with `python -m database release`")
+    return manifest["name"]
+
+
 def load_surrogate(release: str | None = None, *, root=None, **families) -> Surrogate:
     """The surrogate of ``release``, fitted once per process and kept (releases never change)."""
     root = Path(root).resolve() if root is not None else Path(database.DEFAULT_ROOT).resolve()
-    if release is None:
-        manifest = newest_release(root)
-        if manifest is None:
-            raise database.ReleaseError(f"store {root} has no release; make one with `python -m database release`")
-        release = manifest["name"]
-    key = (str(root), release, tuple(sorted(families.items())))
+    key = (str(root), _release_name(root, release), tuple(sorted(families.items())))
     if key not in _CACHE:
-        _CACHE[key] = Surrogate.from_release(release, root=root, **families)
+        _CACHE[key] = Surrogate.from_release(key[1], root=root, **families)
     return _CACHE[key]

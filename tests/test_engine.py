@@ -16,6 +16,7 @@ import pytest
 
 import dem
 from dem.neighbours import build_half_list
+from shapes import add_box_of_planes
 
 G = 9.81
 R = 0.05
@@ -44,17 +45,6 @@ def pair_index(sim, i, j):
         if sim._nbr[k] == j:
             return k
     return None
-
-
-def add_box_of_planes(sim, lower, upper, top=False):
-    """Planes on the faces of the box [lower, upper] facing inwards (floor and four sides, optionally a lid)."""
-    for axis in range(3):
-        for side, corner in ((1.0, lower), (-1.0, upper)):
-            if axis == 2 and side < 0 and not top:
-                continue
-            normal = np.zeros(3)
-            normal[axis] = side
-            sim.add_plane(corner, normal)
 
 
 def settling_box(threads=None, parallel_threshold=2000, skin=None, seed=7):

@@ -45,6 +45,7 @@ import dem
 from dem import measurements
 from dem.contact import stability_bound
 from dem.scenes.slit_dam import SlitDamParameters, build, lattice, run_slit_dam
+from shapes import add_box_of_planes
 
 G = 9.81
 R = 0.05
@@ -54,17 +55,6 @@ K_N = 1.0e6
 
 
 # ---------------------------------------------------------------------------------------------------- helpers
-def add_box_of_planes(sim, lower, upper, top=True):
-    """Planes on the faces of the box [lower, upper] facing inwards (optionally without the lid)."""
-    for axis in range(3):
-        for side, corner in ((1.0, lower), (-1.0, upper)):
-            if axis == 2 and side < 0 and not top:
-                continue
-            normal = np.zeros(3)
-            normal[axis] = side
-            sim.add_plane(corner, normal)
-
-
 def box_overlap(x, r, lower, upper):
     """Overlap [m] of a sphere (centre x, radius r) with the axis-aligned box [lower, upper], computed here from
     the closest point (a centre inside the box gives r + its depth below the nearest face)."""
@@ -208,7 +198,7 @@ def test_stiff_contacts_with_the_automatic_time_step():
     rng = np.random.default_rng(4)
     sim = dem.Simulation(gravity=(0.0, 0.0, -G))
     sim.set_contact(k_n=1e9, restitution=0.5, mu_s=0.5, mu_r=0.05)
-    add_box_of_planes(sim, (0.0, 0.0, 0.0), (0.4, 0.4, 0.6))
+    add_box_of_planes(sim, (0.0, 0.0, 0.0), (0.4, 0.4, 0.6), top=True)
     box = ((0.15, 0.15, 0.0), (0.25, 0.25, 0.1))
     sim.add_box(*box)
     g = np.array([0.07, 0.2, 0.33])
@@ -321,7 +311,7 @@ def test_elastic_frictionless_box_conserves_energy():
     sim = dem.Simulation(gravity=(0.0, 0.0, -G))
     sim.set_contact(k_n=K_N, restitution=1.0, mu_s=0.0, mu_r=0.0)
     assert not sim.dissipative
-    add_box_of_planes(sim, (0.0, 0.0, 0.0), (0.4, 0.4, 0.4))
+    add_box_of_planes(sim, (0.0, 0.0, 0.0), (0.4, 0.4, 0.4), top=True)
     sim.add_box((0.15, 0.15, 0.0), (0.25, 0.25, 0.08))  # faces, edges and corners take part too
     g = np.array([0.08, 0.2, 0.32])
     pts = np.stack(np.meshgrid(g, g, [0.2, 0.32], indexing="ij"), -1).reshape(-1, 3)
@@ -482,7 +472,7 @@ def test_touching_lattice_in_the_scene_stays_stacked():
 def test_grains_touching_walls_at_the_start():
     sim = dem.Simulation(gravity=(0.0, 0.0, -G))
     sim.set_contact(k_n=K_N, restitution=0.5, mu_s=0.5, mu_r=0.05)
-    add_box_of_planes(sim, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), top=False)
+    add_box_of_planes(sim, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
     box = ((0.5, 0.5, 0.0), (0.7, 0.7, 0.2))
     sim.add_box(*box)
     delta = 1e-3 * R  # within initial_overlap_tolerance = 1 % of r
