@@ -10,8 +10,10 @@ the half-step ones, see ``pair_contacts``):
 2. (driver) rebuild the neighbour list if any did, carrying the tangential history over.
 3. ``pair_contacts``: normal spring-dashpot, tangential history spring with Coulomb cap, per pair.
 4. ``gather_and_walls``: sum pair forces per grain, add gravity and the wall contacts.
-5. ``rolling_shares`` and ``pair_rolling``: rolling torques (article Eq. 1), regularised (see below).
-6. ``kick``: add rolling torques, v += ½ dt F/m, ω += ½ dt T/I, check for NaN.
+5. ``rolling_shares``: per grain, the sums that regularise the rolling torques (article Eq. 1, see below),
+   and the rolling torques of its wall contacts (skipped when μ_r = μ_r,w = 0).
+6. ``kick``: add the pair rolling torques (``pair_rolling_torque``), v += ½ dt F/m, ω += ½ dt T/I, check for
+   NaN.
 
 Contact law (SPEC §1). Pair normal n points from j to i, overlap δ = r_i + r_j − |x_i − x_j|.
 The tangential force acts at the contact point: lever arms a_i = r_i − δ/2, a_j = r_j − δ/2 for a pair (they
@@ -159,8 +161,11 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, row_start, nbr, xi
     returned restitution within 1 % at dt = t_c/20 even for c = 0.2 (with the bare half-step velocity the
     error is first order in dt, a few per cent there).
 
-    Writes, per pair k: force on its first grain ``pf[k]`` [N], n × F_t ``pnxf[k]`` [N] (the torques are
-    −a_i n × F_t on i and −a_j n × F_t on j), overlap ``pdelta[k]`` [m] (≤ 0: no contact).
+    Writes, per pair k: overlap ``pdelta[k]`` [m] (0: no contact) and, for pairs in contact only, the force on
+    its first grain ``pf[k]`` [N] and n × F_t ``pnxf[k]`` [N] (the torques are −a_i n × F_t on i and
+    −a_j n × F_t on j); readers look at ``pf`` and ``pnxf`` only where ``pdelta > 0``. A pair out of contact
+    costs a distance and, once when its contact opens, the reset of its history; ``pdelta`` < 0 marks a pair
+    whose state is unknown (fresh list), so that its history is reset too.
     """
     n = x.shape[0]
     k_n = cp[K_N]
@@ -179,16 +184,12 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, row_start, nbr, xi
             d2 = dx * dx + dy * dy + dz * dz
             rsum = radius[i] + radius[j]
             if d2 >= rsum * rsum:
-                pdelta[k] = 0.0
-                pf[k, 0] = 0.0
-                pf[k, 1] = 0.0
-                pf[k, 2] = 0.0
-                pnxf[k, 0] = 0.0
-                pnxf[k, 1] = 0.0
-                pnxf[k, 2] = 0.0
-                xi[k, 0] = 0.0
-                xi[k, 1] = 0.0
-                xi[k, 2] = 0.0
+                if pdelta[k] != 0.0:
+                    # the contact opened (or, after a list build, its state is unknown): reset its history
+                    pdelta[k] = 0.0
+                    xi[k, 0] = 0.0
+                    xi[k, 1] = 0.0
+                    xi[k, 2] = 0.0
                 continue
             d = math.sqrt(d2)
             delta = rsum - d
@@ -243,13 +244,21 @@ def wall_geometry(wall_type, wall_geom, wi, x0, x1, x2, r):
     faces, edges or corners through the closest point of the box to the centre. A centre inside a box is
     pushed out through the nearest face.
     """
-    g = wall_geom[wi]
     if wall_type[wi] == PLANE:
-        dist = (x0 - g[0]) * g[3] + (x1 - g[1]) * g[4] + (x2 - g[2]) * g[5]
-        return r - dist, g[3], g[4], g[5], dist
-    q0 = min(max(x0, g[0]), g[3])
-    q1 = min(max(x1, g[1]), g[4])
-    q2 = min(max(x2, g[2]), g[5])
+        nx = wall_geom[wi, 3]
+        ny = wall_geom[wi, 4]
+        nz = wall_geom[wi, 5]
+        dist = (x0 - wall_geom[wi, 0]) * nx + (x1 - wall_geom[wi, 1]) * ny + (x2 - wall_geom[wi, 2]) * nz
+        return r - dist, nx, ny, nz, dist
+    lo0 = wall_geom[wi, 0]
+    lo1 = wall_geom[wi, 1]
+    lo2 = wall_geom[wi, 2]
+    hi0 = wall_geom[wi, 3]
+    hi1 = wall_geom[wi, 4]
+    hi2 = wall_geom[wi, 5]
+    q0 = min(max(x0, lo0), hi0)
+    q1 = min(max(x1, lo1), hi1)
+    q2 = min(max(x2, lo2), hi2)
     e0 = x0 - q0
     e1 = x1 - q1
     e2 = x2 - q2
@@ -258,33 +267,37 @@ def wall_geometry(wall_type, wall_geom, wi, x0, x1, x2, r):
         dist = math.sqrt(dist2)
         return r - dist, e0 / dist, e1 / dist, e2 / dist, dist
     # centre inside the box: nearest face
-    best = x0 - g[0]
+    best = x0 - lo0
     n0, n1, n2 = -1.0, 0.0, 0.0
-    if g[3] - x0 < best:
-        best = g[3] - x0
+    if hi0 - x0 < best:
+        best = hi0 - x0
         n0, n1, n2 = 1.0, 0.0, 0.0
-    if x1 - g[1] < best:
-        best = x1 - g[1]
+    if x1 - lo1 < best:
+        best = x1 - lo1
         n0, n1, n2 = 0.0, -1.0, 0.0
-    if g[4] - x1 < best:
-        best = g[4] - x1
+    if hi1 - x1 < best:
+        best = hi1 - x1
         n0, n1, n2 = 0.0, 1.0, 0.0
-    if x2 - g[2] < best:
-        best = x2 - g[2]
+    if x2 - lo2 < best:
+        best = x2 - lo2
         n0, n1, n2 = 0.0, 0.0, -1.0
-    if g[5] - x2 < best:
-        best = g[5] - x2
+    if hi2 - x2 < best:
+        best = hi2 - x2
         n0, n1, n2 = 0.0, 0.0, 1.0
     return r + best, n0, n1, n2, -best
 
 
-def gather_and_walls(x, v, w, tq, radius, mass, inv_I, gravity, row_start, trow_start, tpair, pf, pnxf, pdelta,
-                     wall_type, wall_geom, wall_active, wall_near, wxi, wdelta, cp, dt, step,
-                     f, tq_other, err, errval):
-    """Total force and non-rolling torque of every grain.
+def gather_and_walls(x, v, w, tq, radius, mass, inv_I, gravity, row_start, nbr, trow_start, tpair, owner, pf, pnxf,
+                     pdelta, wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta, cp, dt, step,
+                     f, tq_other, wstar, cstart, cpair, cother, n_pair_contacts, err, errval):
+    """Total force and non-rolling torque of every grain, and its rotation predicted for the next step.
 
     Sums its pair forces in list order, adds gravity m g and the contacts with every active wall that was
-    within r + skin at the last list build (``wall_near``; no other wall can be reached before the next one).
+    within r + skin at the last list build (``near_walls[i, :n_near[i]]``; no other wall can be reached before
+    the next one). Writes ``tq_other`` (torque without rolling resistance) [N m], ``wstar`` = ω + dt T_other/I
+    [rad/s], from which the rolling torques are regularised, and the grain's pair contacts of this step as a
+    compact list for the rolling passes: ``cpair[cstart[i] + c]`` is the pair index k (own row) or −(k + 1)
+    (k in the transposed row), ``cother`` the other grain, for c < ``n_pair_contacts[i]``.
     """
     n = x.shape[0]
     nw = wall_type.shape[0]
@@ -313,7 +326,7 @@ def gather_and_walls(x, v, w, tq, radius, mass, inv_I, gravity, row_start, trow_
         T0 = 0.0
         T1 = 0.0
         T2 = 0.0
-        nc = 0
+        c = cstart[i]
         for k in range(row_start[i], row_start[i + 1]):
             if pdelta[k] > 0.0:
                 a = r - 0.5 * pdelta[k]
@@ -323,7 +336,9 @@ def gather_and_walls(x, v, w, tq, radius, mass, inv_I, gravity, row_start, trow_
                 T0 -= a * pnxf[k, 0]
                 T1 -= a * pnxf[k, 1]
                 T2 -= a * pnxf[k, 2]
-                nc += 1
+                cpair[c] = k
+                cother[c] = nbr[k]
+                c += 1
         for t in range(trow_start[i], trow_start[i + 1]):
             k = tpair[t]
             if pdelta[k] > 0.0:
@@ -334,20 +349,21 @@ def gather_and_walls(x, v, w, tq, radius, mass, inv_I, gravity, row_start, trow_
                 T0 -= a * pnxf[k, 0]
                 T1 -= a * pnxf[k, 1]
                 T2 -= a * pnxf[k, 2]
-                nc += 1
-        for wi in range(nw):
-            if not (wall_active[wi] and wall_near[i, wi]):
-                wdelta[i, wi] = 0.0
-                wxi[i, wi, 0] = 0.0
-                wxi[i, wi, 1] = 0.0
-                wxi[i, wi, 2] = 0.0
-                continue
-            delta, n0, n1, n2, dist = wall_geometry(wall_type, wall_geom, wi, x[i, 0], x[i, 1], x[i, 2], r)
+                cpair[c] = -(k + 1)
+                cother[c] = owner[k]
+                c += 1
+        n_pair_contacts[i] = c - cstart[i]
+        for q in range(n_near[i]):
+            wi = near_walls[i, q]
+            delta = 0.0
+            if wall_active[wi]:
+                delta, n0, n1, n2, dist = wall_geometry(wall_type, wall_geom, wi, x[i, 0], x[i, 1], x[i, 2], r)
             if delta <= 0.0:
-                wdelta[i, wi] = 0.0
-                wxi[i, wi, 0] = 0.0
-                wxi[i, wi, 1] = 0.0
-                wxi[i, wi, 2] = 0.0
+                if wdelta[i, wi] != 0.0:  # the contact opened: reset its history
+                    wdelta[i, wi] = 0.0
+                    wxi[i, wi, 0] = 0.0
+                    wxi[i, wi, 1] = 0.0
+                    wxi[i, wi, 2] = 0.0
                 continue
             if delta > max_ov * r:
                 err[0] = ERR_OVERLAP_WALL
@@ -376,50 +392,42 @@ def gather_and_walls(x, v, w, tq, radius, mass, inv_I, gravity, row_start, trow_
             T1 -= a * t1
             T2 -= a * t2
             wdelta[i, wi] = delta
-            nc += 1
         f[i, 0] = F0
         f[i, 1] = F1
         f[i, 2] = F2
         tq_other[i, 0] = T0
         tq_other[i, 1] = T1
         tq_other[i, 2] = T2
+        wstar[i, 0] = w[i, 0] + dt * T0 * inv_I[i]
+        wstar[i, 1] = w[i, 1] + dt * T1 * inv_I[i]
+        wstar[i, 2] = w[i, 2] + dt * T2 * inv_I[i]
 
 
-def rolling_shares(w, radius, inv_I, tq_other, row_start, nbr, trow_start, tpair, owner, pdelta, wdelta, cp, dt,
+def rolling_shares(wstar, radius, inv_I, cstart, cother, n_pair_contacts, near_walls, n_near, wdelta, cp, dt,
                    qsum, tq_wall_roll):
     """Per grain: the sum Q_i of |ω*_rel| over its contacts, and the rolling torques of its wall contacts.
 
-    ω* = ω + dt T_other/I is the rotation predicted for the next step without rolling resistance.
+    ω* = ω + dt T_other/I (``wstar``, from :func:`gather_and_walls`) is the rotation predicted for the next
+    step without rolling resistance.
     """
-    n = w.shape[0]
-    nw = wdelta.shape[1]
+    n = wstar.shape[0]
     mu_r = cp[MU_R]
     mur_w = cp[MU_R_W]
     k_n = cp[K_N]
     for i in prange(n):
-        p0 = w[i, 0] + dt * tq_other[i, 0] * inv_I[i]
-        p1 = w[i, 1] + dt * tq_other[i, 1] * inv_I[i]
-        p2 = w[i, 2] + dt * tq_other[i, 2] * inv_I[i]
+        p0 = wstar[i, 0]
+        p1 = wstar[i, 1]
+        p2 = wstar[i, 2]
         total = 0.0
         if mu_r > 0.0:
-            for k in range(row_start[i], row_start[i + 1]):
-                if pdelta[k] > 0.0:
-                    j = nbr[k]
-                    total += math.sqrt((p0 - w[j, 0] - dt * tq_other[j, 0] * inv_I[j]) ** 2
-                                       + (p1 - w[j, 1] - dt * tq_other[j, 1] * inv_I[j]) ** 2
-                                       + (p2 - w[j, 2] - dt * tq_other[j, 2] * inv_I[j]) ** 2)
-            for t in range(trow_start[i], trow_start[i + 1]):
-                k = tpair[t]
-                if pdelta[k] > 0.0:
-                    j = owner[k]
-                    total += math.sqrt((p0 - w[j, 0] - dt * tq_other[j, 0] * inv_I[j]) ** 2
-                                       + (p1 - w[j, 1] - dt * tq_other[j, 1] * inv_I[j]) ** 2
-                                       + (p2 - w[j, 2] - dt * tq_other[j, 2] * inv_I[j]) ** 2)
+            for c in range(cstart[i], cstart[i] + n_pair_contacts[i]):
+                j = cother[c]
+                total += math.sqrt((p0 - wstar[j, 0]) ** 2 + (p1 - wstar[j, 1]) ** 2 + (p2 - wstar[j, 2]) ** 2)
         pmag = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
         n_wall = 0
         if mur_w > 0.0:
-            for wi in range(nw):
-                if wdelta[i, wi] > 0.0:
+            for q in range(n_near[i]):
+                if wdelta[i, near_walls[i, q]] > 0.0:
                     n_wall += 1
         total += n_wall * pmag
         qsum[i] = total
@@ -428,7 +436,8 @@ def rolling_shares(w, radius, inv_I, tq_other, row_start, nbr, trow_start, tpair
         R2 = 0.0
         if n_wall > 0 and pmag > 0.0:
             cap = pmag * pmag / (dt * total * inv_I[i])
-            for wi in range(nw):
+            for q in range(n_near[i]):
+                wi = near_walls[i, q]
                 if wdelta[i, wi] > 0.0:
                     mag = min(mur_w * k_n * wdelta[i, wi] * radius[i], cap)
                     R0 -= mag * p0 / pmag
@@ -439,53 +448,53 @@ def rolling_shares(w, radius, inv_I, tq_other, row_start, nbr, trow_start, tpair
         tq_wall_roll[i, 2] = R2
 
 
-def pair_rolling(w, radius, inv_I, tq_other, qsum, row_start, nbr, pdelta, cp, dt, prt):
-    """Rolling torque on the first grain of every pair in contact (the second gets the opposite) [N m].
+@njit(cache=True, inline="always")
+def pair_rolling_torque(wstar, radius, inv_I, qsum, pdelta, i, j, k, k_n, mu_r, dt):
+    """Rolling torque [N m] on the first grain i of pair k (the second, j, gets the opposite).
 
     M = −min(μ_r k_n δ r̃, |ω*_rel|² / (dt (Q_i/I_i + Q_j/I_j))) ω*_rel/|ω*_rel| (module docstring).
     """
-    n = w.shape[0]
+    p0 = wstar[i, 0] - wstar[j, 0]
+    p1 = wstar[i, 1] - wstar[j, 1]
+    p2 = wstar[i, 2] - wstar[j, 2]
+    pmag = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    if pmag == 0.0:
+        return 0.0, 0.0, 0.0
+    r_eff = radius[i] * radius[j] / (radius[i] + radius[j])
+    cap = pmag * pmag / (dt * (qsum[i] * inv_I[i] + qsum[j] * inv_I[j]))
+    mag = min(mu_r * k_n * pdelta[k] * r_eff, cap)
+    return -mag * p0 / pmag, -mag * p1 / pmag, -mag * p2 / pmag
+
+
+def kick(v, w, f, tq, tq_other, tq_wall_roll, wstar, qsum, radius, inv_m, inv_I, cstart, cpair, cother,
+         n_pair_contacts, pdelta, cp, dt, step, err, errval):
+    """Assemble the torque of every grain (with its pair rolling torques) and apply the second half kick.
+
+    Each pair's rolling torque is evaluated by both of its grains, with the same operands in the same order,
+    so the two are exactly opposite and no per-pair array is needed. Flags non-finite velocities.
+    """
+    n = v.shape[0]
     k_n = cp[K_N]
     mu_r = cp[MU_R]
-    for i in prange(n):
-        for k in range(row_start[i], row_start[i + 1]):
-            prt[k, 0] = 0.0
-            prt[k, 1] = 0.0
-            prt[k, 2] = 0.0
-            if mu_r <= 0.0 or pdelta[k] <= 0.0:
-                continue
-            j = nbr[k]
-            p0 = w[i, 0] + dt * tq_other[i, 0] * inv_I[i] - w[j, 0] - dt * tq_other[j, 0] * inv_I[j]
-            p1 = w[i, 1] + dt * tq_other[i, 1] * inv_I[i] - w[j, 1] - dt * tq_other[j, 1] * inv_I[j]
-            p2 = w[i, 2] + dt * tq_other[i, 2] * inv_I[i] - w[j, 2] - dt * tq_other[j, 2] * inv_I[j]
-            pmag = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
-            if pmag == 0.0:
-                continue
-            r_eff = radius[i] * radius[j] / (radius[i] + radius[j])
-            cap = pmag * pmag / (dt * (qsum[i] * inv_I[i] + qsum[j] * inv_I[j]))
-            mag = min(mu_r * k_n * pdelta[k] * r_eff, cap)
-            prt[k, 0] = -mag * p0 / pmag
-            prt[k, 1] = -mag * p1 / pmag
-            prt[k, 2] = -mag * p2 / pmag
-
-
-def kick(v, w, f, tq, tq_other, tq_wall_roll, inv_m, inv_I, row_start, trow_start, tpair, prt, dt, step,
-         err, errval):
-    """Assemble the torque of every grain and apply the second half kick; flag non-finite velocities."""
-    n = v.shape[0]
     for i in prange(n):
         T0 = tq_other[i, 0] + tq_wall_roll[i, 0]
         T1 = tq_other[i, 1] + tq_wall_roll[i, 1]
         T2 = tq_other[i, 2] + tq_wall_roll[i, 2]
-        for k in range(row_start[i], row_start[i + 1]):
-            T0 += prt[k, 0]
-            T1 += prt[k, 1]
-            T2 += prt[k, 2]
-        for t in range(trow_start[i], trow_start[i + 1]):
-            k = tpair[t]
-            T0 -= prt[k, 0]
-            T1 -= prt[k, 1]
-            T2 -= prt[k, 2]
+        if mu_r > 0.0:
+            for c in range(cstart[i], cstart[i] + n_pair_contacts[i]):
+                k = cpair[c]
+                if k >= 0:
+                    m0, m1, m2 = pair_rolling_torque(wstar, radius, inv_I, qsum, pdelta, i, cother[c], k, k_n,
+                                                     mu_r, dt)
+                    T0 += m0
+                    T1 += m1
+                    T2 += m2
+                else:
+                    m0, m1, m2 = pair_rolling_torque(wstar, radius, inv_I, qsum, pdelta, cother[c], i, -(k + 1),
+                                                     k_n, mu_r, dt)
+                    T0 -= m0
+                    T1 -= m1
+                    T2 -= m2
         tq[i, 0] = T0
         tq[i, 1] = T1
         tq[i, 2] = T2
@@ -513,6 +522,21 @@ def wall_overlaps(x, radius, wall_type, wall_geom):
                                                     radius[i])
             out[i, wi] = delta
     return out
+
+
+def near_wall_list(x, radius, wall_type, wall_geom, skin, near_walls, n_near):
+    """Per grain, the walls (ascending) within ``skin`` [m] of its surface: ``near_walls[i, :n_near[i]]``."""
+    n = x.shape[0]
+    nw = wall_type.shape[0]
+    for i in prange(n):
+        c = 0
+        for wi in range(nw):
+            delta, n0, n1, n2, dist = wall_geometry(wall_type, wall_geom, wi, x[i, 0], x[i, 1], x[i, 2],
+                                                    radius[i])
+            if delta > -skin:
+                near_walls[i, c] = wi
+                c += 1
+        n_near[i] = c
 
 
 @njit(cache=True)
@@ -551,10 +575,10 @@ gather_and_walls_threads = _compiled(gather_and_walls, "threads", True)
 gather_and_walls_serial = _compiled(gather_and_walls, "serial", False)
 rolling_shares_threads = _compiled(rolling_shares, "threads", True)
 rolling_shares_serial = _compiled(rolling_shares, "serial", False)
-pair_rolling_threads = _compiled(pair_rolling, "threads", True)
-pair_rolling_serial = _compiled(pair_rolling, "serial", False)
 kick_threads = _compiled(kick, "threads", True)
 kick_serial = _compiled(kick, "serial", False)
+near_wall_list_threads = _compiled(near_wall_list, "threads", True)
+near_wall_list_serial = _compiled(near_wall_list, "serial", False)
 
 
 @njit(cache=True)
@@ -569,21 +593,23 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
     """
     n = x.shape[0]
     m = nbr.shape[0]
-    trow_start, tpair = transpose_list(n, row_start, nbr)
-    pf = np.zeros((m, 3))
-    pnxf = np.zeros((m, 3))
-    pdelta = np.zeros(m)
-    prt = np.zeros((m, 3))
+    nw = wall_type.shape[0]
+    pf = np.empty((m, 3))
+    pnxf = np.empty((m, 3))
+    pdelta = np.full(m, -1.0)  # state unknown: pair_contacts resets the history of pairs found apart
     tq_other = np.zeros((n, 3))
     tq_wall_roll = np.zeros((n, 3))
+    wstar = np.zeros((n, 3))
     qsum = np.zeros(n)
-    owner = pair_owner(row_start)
-    wall_near = wall_overlaps(x, radius, wall_type, wall_geom) > -skin
-    nw = wall_type.shape[0]
+    n_pair_contacts = np.zeros(n, dtype=np.int64)
+    near_walls = np.empty((n, nw), dtype=np.int64)
+    n_near = np.zeros(n, dtype=np.int64)
     wall_active = np.ones(nw, dtype=np.bool_)
+    rolling = cp[MU_R] > 0.0 or cp[MU_R_W] > 0.0
     identity = np.arange(n)
     rebuilds = 0
     done = 0
+    fresh = True  # the per-list arrays below are made at the first step
     for s in range(n_steps):
         step = first_step + s
         t_new = time + (s + 1) * dt
@@ -595,41 +621,52 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
             moved = drift_serial(x, v, w, f, tq, inv_m, inv_I, dt, x_ref, 0.5 * skin)
         if moved > 0:
             new_row_start, new_nbr = build_half_list(x, radius, skin, parallel)
-            xi = carry_history(new_row_start, new_nbr, row_start, nbr, xi, identity)
+            xi = carry_history(new_row_start, new_nbr, row_start, nbr, xi, identity, parallel)
             row_start = new_row_start
             nbr = new_nbr
             m = nbr.shape[0]
-            trow_start, tpair = transpose_list(n, row_start, nbr)
-            owner = pair_owner(row_start)
-            wall_near = wall_overlaps(x, radius, wall_type, wall_geom) > -skin
-            pf = np.zeros((m, 3))
-            pnxf = np.zeros((m, 3))
-            pdelta = np.zeros(m)
-            prt = np.zeros((m, 3))
+            pf = np.empty((m, 3))
+            pnxf = np.empty((m, 3))
+            pdelta = np.full(m, -1.0)
             x_ref[:, :] = x
             rebuilds += 1
+            fresh = True
+        if fresh:
+            # walls within the skin at the list build (x_ref): no other wall can be reached before the next one
+            trow_start, tpair = transpose_list(n, row_start, nbr)
+            owner = pair_owner(row_start)
+            cstart = row_start + trow_start
+            cpair = np.empty(2 * m, dtype=np.int64)
+            cother = np.empty(2 * m, dtype=np.int64)
+            if parallel:
+                near_wall_list_threads(x_ref, radius, wall_type, wall_geom, skin, near_walls, n_near)
+            else:
+                near_wall_list_serial(x_ref, radius, wall_type, wall_geom, skin, near_walls, n_near)
+            fresh = False
         if parallel:
             pair_contacts_threads(x, v, w, f, tq, radius, mass, inv_m, inv_I, row_start, nbr, xi, cp, dt, step,
                                   pf, pnxf, pdelta, err, errval)
-            gather_and_walls_threads(x, v, w, tq, radius, mass, inv_I, gravity, row_start, trow_start, tpair, pf,
-                                     pnxf, pdelta, wall_type, wall_geom, wall_active, wall_near, wxi, wdelta,
-                                     cp, dt, step, f, tq_other, err, errval)
-            rolling_shares_threads(w, radius, inv_I, tq_other, row_start, nbr, trow_start, tpair, owner, pdelta,
-                                   wdelta, cp, dt, qsum, tq_wall_roll)
-            pair_rolling_threads(w, radius, inv_I, tq_other, qsum, row_start, nbr, pdelta, cp, dt, prt)
-            kick_threads(v, w, f, tq, tq_other, tq_wall_roll, inv_m, inv_I, row_start, trow_start, tpair, prt, dt,
-                         step, err, errval)
+            gather_and_walls_threads(x, v, w, tq, radius, mass, inv_I, gravity, row_start, nbr, trow_start, tpair,
+                                     owner, pf, pnxf, pdelta, wall_type, wall_geom, wall_active, near_walls, n_near,
+                                     wxi, wdelta, cp, dt, step, f, tq_other, wstar, cstart, cpair, cother,
+                                     n_pair_contacts, err, errval)
+            if rolling:
+                rolling_shares_threads(wstar, radius, inv_I, cstart, cother, n_pair_contacts, near_walls, n_near,
+                                       wdelta, cp, dt, qsum, tq_wall_roll)
+            kick_threads(v, w, f, tq, tq_other, tq_wall_roll, wstar, qsum, radius, inv_m, inv_I, cstart, cpair,
+                         cother, n_pair_contacts, pdelta, cp, dt, step, err, errval)
         else:
             pair_contacts_serial(x, v, w, f, tq, radius, mass, inv_m, inv_I, row_start, nbr, xi, cp, dt, step,
                                  pf, pnxf, pdelta, err, errval)
-            gather_and_walls_serial(x, v, w, tq, radius, mass, inv_I, gravity, row_start, trow_start, tpair, pf,
-                                    pnxf, pdelta, wall_type, wall_geom, wall_active, wall_near, wxi, wdelta,
-                                    cp, dt, step, f, tq_other, err, errval)
-            rolling_shares_serial(w, radius, inv_I, tq_other, row_start, nbr, trow_start, tpair, owner, pdelta,
-                                   wdelta, cp, dt, qsum, tq_wall_roll)
-            pair_rolling_serial(w, radius, inv_I, tq_other, qsum, row_start, nbr, pdelta, cp, dt, prt)
-            kick_serial(v, w, f, tq, tq_other, tq_wall_roll, inv_m, inv_I, row_start, trow_start, tpair, prt, dt,
-                        step, err, errval)
+            gather_and_walls_serial(x, v, w, tq, radius, mass, inv_I, gravity, row_start, nbr, trow_start, tpair,
+                                    owner, pf, pnxf, pdelta, wall_type, wall_geom, wall_active, near_walls, n_near,
+                                    wxi, wdelta, cp, dt, step, f, tq_other, wstar, cstart, cpair, cother,
+                                    n_pair_contacts, err, errval)
+            if rolling:
+                rolling_shares_serial(wstar, radius, inv_I, cstart, cother, n_pair_contacts, near_walls, n_near,
+                                      wdelta, cp, dt, qsum, tq_wall_roll)
+            kick_serial(v, w, f, tq, tq_other, tq_wall_roll, wstar, qsum, radius, inv_m, inv_I, cstart, cpair,
+                        cother, n_pair_contacts, pdelta, cp, dt, step, err, errval)
         done += 1
         if err[0] != 0:
             break

@@ -3,7 +3,10 @@
 The list holds every pair (i, j), i < j, whose centres are closer than r_i + r_j + skin when it is built; it
 stays valid until some grain has moved more than skin/2 since then (the driver checks this every step).
 Building is linear in the number of grains: grains are counting-sorted into cubic cells at least as wide as
-the largest cut-off, and each grain looks only at the 27 cells around its own.
+the largest cut-off, and each grain looks only at the 27 cells around its own. The scan runs cell by cell on
+a copy of the positions and radii in cell order (so that each neighbour block is read contiguously), reads
+the three cells of a z-column as one block, and finds the pairs in a single pass into a per-grain buffer
+(rows longer than ``ROW_CAPACITY`` trigger one rescan with a wider buffer).
 
 Layout (all int64): ``row_start[n+1]``, ``nbr[m]`` — the neighbours j > i of grain i are
 ``nbr[row_start[i]:row_start[i+1]]``, ascending. The transposed list (``trow_start``, ``tpair``) gives, for
@@ -83,43 +86,68 @@ def build_cells(x, cell_size):
     return lo, width, dims, cell_start, cell_list, cell_of
 
 
-def _scan_neighbours(x, radius, skin, dims, cell_start, cell_list, cell_of, row_start, nbr, count_only):
-    n = x.shape[0]
-    counts = np.zeros(n, dtype=np.int64)
-    for i in prange(n):
-        c = cell_of[i]
+def _scan_cells(xs, skin, dims, cell_start, cell_list, buf, counts):
+    """Candidates j > i of every grain i within r_i + r_j + skin, cell by cell.
+
+    ``xs`` holds (x, y, z, r) of the grains in cell order, so that each neighbour cell is read as one contiguous
+    block. Grain i belongs to exactly one cell, and only that cell's iteration writes ``counts[i]`` and
+    ``buf[i]``: the loop over cells is free of write conflicts. Rows longer than ``buf``'s width are counted
+    but not stored (the caller rescans with a wider buffer).
+    """
+    cap = buf.shape[1]
+    ncell = dims[0] * dims[1] * dims[2]
+    for c in prange(ncell):
+        first = cell_start[c]
+        last = cell_start[c + 1]
+        if first == last:
+            continue
         cz0 = c % dims[2]
         cy0 = (c // dims[2]) % dims[1]
         cx0 = c // (dims[1] * dims[2])
-        cnt = 0
+        for p in range(first, last):
+            counts[cell_list[p]] = 0
+        cz_lo = max(cz0 - 1, 0)
+        cz_hi = min(cz0 + 1, dims[2] - 1)
         for cx in range(max(cx0 - 1, 0), min(cx0 + 2, dims[0])):
             for cy in range(max(cy0 - 1, 0), min(cy0 + 2, dims[1])):
-                for cz in range(max(cz0 - 1, 0), min(cz0 + 2, dims[2])):
-                    cc = (cx * dims[1] + cy) * dims[2] + cz
-                    for p in range(cell_start[cc], cell_start[cc + 1]):
-                        j = cell_list[p]
-                        if j <= i:
-                            continue
-                        dx = x[i, 0] - x[j, 0]
-                        dy = x[i, 1] - x[j, 1]
-                        dz = x[i, 2] - x[j, 2]
-                        cut = radius[i] + radius[j] + skin
-                        if dx * dx + dy * dy + dz * dz < cut * cut:
-                            if not count_only:
-                                nbr[row_start[i] + cnt] = j
+                # the (up to) three cells along z are consecutive: their grains form one block of cell_list
+                q0 = cell_start[(cx * dims[1] + cy) * dims[2] + cz_lo]
+                q1 = cell_start[(cx * dims[1] + cy) * dims[2] + cz_hi + 1]
+                if q0 == q1:
+                    continue
+                for p in range(first, last):
+                    i = cell_list[p]
+                    x0 = xs[p, 0]
+                    x1 = xs[p, 1]
+                    x2 = xs[p, 2]
+                    ri = xs[p, 3] + skin
+                    cnt = counts[i]
+                    for q in range(q0, q1):
+                        j = cell_list[q]
+                        dx = x0 - xs[q, 0]
+                        dy = x1 - xs[q, 1]
+                        dz = x2 - xs[q, 2]
+                        cut = ri + xs[q, 3]
+                        # one rarely taken branch instead of a coin-flip one on j > i
+                        if (dx * dx + dy * dy + dz * dz < cut * cut) & (j > i):
+                            if cnt < cap:
+                                buf[i, cnt] = j
                             cnt += 1
-        counts[i] = cnt
-        if not count_only:
-            # canonical (ascending) order within the row, independent of the cell traversal
-            s = row_start[i]
-            for a in range(s + 1, s + cnt):
-                v = nbr[a]
-                b = a - 1
-                while b >= s and nbr[b] > v:
-                    nbr[b + 1] = nbr[b]
-                    b -= 1
-                nbr[b + 1] = v
-    return counts
+                    counts[i] = cnt
+
+
+def _compact_rows(buf, counts, row_start, nbr):
+    """Copy each grain's candidates into its CSR row, in ascending order (independent of the cell traversal)."""
+    n = counts.shape[0]
+    for i in prange(n):
+        s = row_start[i]
+        for a in range(counts[i]):
+            v = buf[i, a]
+            b = s + a - 1
+            while b >= s and nbr[b] > v:
+                nbr[b + 1] = nbr[b]
+                b -= 1
+            nbr[b + 1] = v
 
 
 def _compiled(func, variant: str, parallel: bool):
@@ -130,15 +158,12 @@ def _compiled(func, variant: str, parallel: bool):
     return njit(parallel=parallel, cache=True)(copy)
 
 
-_scan_threads = _compiled(_scan_neighbours, "threads", True)
-_scan_serial = _compiled(_scan_neighbours, "serial", False)
+_scan_threads = _compiled(_scan_cells, "threads", True)
+_scan_serial = _compiled(_scan_cells, "serial", False)
+_compact_threads = _compiled(_compact_rows, "threads", True)
+_compact_serial = _compiled(_compact_rows, "serial", False)
 
-
-@njit(cache=True)
-def _scan(parallel, x, radius, skin, dims, cell_start, cell_list, cell_of, row_start, nbr, count_only):
-    if parallel:
-        return _scan_threads(x, radius, skin, dims, cell_start, cell_list, cell_of, row_start, nbr, count_only)
-    return _scan_serial(x, radius, skin, dims, cell_start, cell_list, cell_of, row_start, nbr, count_only)
+ROW_CAPACITY = 32  # neighbours stored per grain in the first scan; a denser row triggers one wider rescan
 
 
 @njit(cache=True)
@@ -152,13 +177,33 @@ def build_half_list(x, radius, skin, parallel=False):
     for i in range(n):
         rmax = max(rmax, radius[i])
     lo, width, dims, cell_start, cell_list, cell_of = build_cells(x, 2.0 * rmax + skin)
+    xs = np.empty((n, 4))
+    for p in range(n):
+        i = cell_list[p]
+        xs[p, 0] = x[i, 0]
+        xs[p, 1] = x[i, 1]
+        xs[p, 2] = x[i, 2]
+        xs[p, 3] = radius[i]
+    counts = np.zeros(n, dtype=np.int64)
+    cap = ROW_CAPACITY
+    while True:
+        buf = np.empty((n, cap), dtype=np.int64)
+        if parallel:
+            _scan_threads(xs, skin, dims, cell_start, cell_list, buf, counts)
+        else:
+            _scan_serial(xs, skin, dims, cell_start, cell_list, buf, counts)
+        longest = counts.max() if n > 0 else 0
+        if longest <= cap:
+            break
+        cap = longest
     row_start = np.zeros(n + 1, dtype=np.int64)
-    dummy = np.empty(0, dtype=np.int64)
-    counts = _scan(parallel, x, radius, skin, dims, cell_start, cell_list, cell_of, row_start, dummy, True)
     for i in range(n):
         row_start[i + 1] = row_start[i] + counts[i]
     nbr = np.empty(row_start[n], dtype=np.int64)
-    _scan(parallel, x, radius, skin, dims, cell_start, cell_list, cell_of, row_start, nbr, False)
+    if parallel:
+        _compact_threads(buf, counts, row_start, nbr)
+    else:
+        _compact_serial(buf, counts, row_start, nbr)
     return row_start, nbr
 
 
@@ -179,8 +224,7 @@ def transpose_list(n, row_start, nbr):
     return trow_start, tpair
 
 
-@njit(cache=True)
-def carry_history(row_start, nbr, old_row_start, old_nbr, old_xi, new_to_old):
+def _carry_history(row_start, nbr, old_row_start, old_nbr, old_xi, new_to_old):
     """Tangential history of the new list, copied from the old one pair by pair.
 
     ``new_to_old[i]`` is the old index of new grain i (−1 for a grain that did not exist). The spring ξ of a
@@ -207,3 +251,18 @@ def carry_history(row_start, nbr, old_row_start, old_nbr, old_xi, new_to_old):
                     xi[k, 2] = sign * old_xi[ko, 2]
                     break
     return xi
+
+
+_carry_threads = _compiled(_carry_history, "threads", True)
+_carry_serial = _compiled(_carry_history, "serial", False)
+
+
+@njit(cache=True)
+def carry_history(row_start, nbr, old_row_start, old_nbr, old_xi, new_to_old, parallel=False):
+    """Tangential history of the new list, copied from the old one pair by pair (see ``_carry_history``).
+
+    ``parallel`` selects numba threads.
+    """
+    if parallel:
+        return _carry_threads(row_start, nbr, old_row_start, old_nbr, old_xi, new_to_old)
+    return _carry_serial(row_start, nbr, old_row_start, old_nbr, old_xi, new_to_old)
