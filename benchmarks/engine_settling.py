@@ -1,10 +1,12 @@
 """Engine speed on a dense packing settling under gravity, and numba start-up times.
 
-    python benchmarks/engine_settling.py [--grains 7640] [--steps 3000] [--repeats 3]
+    python benchmarks/engine_settling.py [--grains 1000 8000 64000] [--steps 3000] [--repeats 3]
 
-Prints particle-steps per second of the stepping loop with 1 and 2 threads (median of ``--repeats`` runs, each
-in a fresh process), and the start-up time of the first step in a fresh process with an empty numba cache
-(cold: compilation) and with the cache filled (cached).
+For each number of grains (a cubic lattice released in a box), prints particle-steps per second of the
+stepping loop with 1 and 2 threads (median of ``--repeats`` runs, each in a fresh process), the cost per
+particle-step [ns] (flat when the engine scales linearly) and the peak resident memory of the process; and the
+start-up time of the first step in a fresh process with an empty numba cache (cold: compilation) and with
+the cache filled (cached).
 """
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ import tempfile
 from pathlib import Path
 
 CODE = """
-import time
+import resource, time
 t_import = time.perf_counter()
 import numpy as np
 import dem
@@ -47,7 +49,8 @@ tic = time.perf_counter()
 sim.run({steps} * 1e-4, dt=1e-4, chunk_steps=1000)
 loop = time.perf_counter() - tic
 print("RESULT", {{"startup": startup, "first_step": first_step, "loop": loop, "rate": n * {steps} / loop,
-                 "contacts": sim.n_contacts, "rebuilds": sim.rebuilds}})
+                 "contacts": sim.n_contacts, "rebuilds": sim.rebuilds,
+                 "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}})
 """
 
 
@@ -63,7 +66,7 @@ def run(grains, steps, threads, cache_dir=None):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--grains", type=int, default=7640)
+    ap.add_argument("--grains", type=int, nargs="+", default=[1000, 8000, 64000])
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--no-startup", action="store_true")
@@ -76,15 +79,26 @@ def main():
         report["startup_cold_s"] = cold["startup"]
         report["startup_cached_s"] = cached["startup"]
         print(f"start-up to the first step done: cold cache {cold['startup']:.1f} s, cached {cached['startup']:.1f} s")
-    for threads in (1, 2):
-        rates = [run(a.grains, a.steps, threads)["rate"] for _ in range(a.repeats)]
-        report[f"rate_{threads}t"] = statistics.median(rates)
-        print(f"{a.grains} grains, {threads} thread(s): {statistics.median(rates) / 1e6:.2f} M particle-steps/s "
-              f"(median of {a.repeats}: {', '.join(f'{r / 1e6:.2f}' for r in rates)})")
-    print(f"2 threads / 1 thread: {report['rate_2t'] / report['rate_1t']:.2f}")
+    report["grains"] = {}
+    for grains in a.grains:
+        entry = {}
+        for threads in (1, 2):
+            results = [run(grains, a.steps, threads) for _ in range(a.repeats)]
+            rates = [r["rate"] for r in results]
+            rate = statistics.median(rates)
+            entry[f"rate_{threads}t"] = rate
+            entry[f"ns_per_particle_step_{threads}t"] = 1e9 / rate
+            entry[f"peak_rss_mb_{threads}t"] = max(r["peak_rss_mb"] for r in results)
+            entry["contacts_end"] = results[0]["contacts"]
+            print(f"{grains} grains, {threads} thread(s): {rate / 1e6:.2f} M particle-steps/s = {1e9 / rate:.0f} ns "
+                  f"per particle-step (median of {a.repeats}: {', '.join(f'{r / 1e6:.2f}' for r in rates)}); "
+                  f"peak memory {entry[f'peak_rss_mb_{threads}t']:.0f} MB")
+        entry["ratio_2t_1t"] = entry["rate_2t"] / entry["rate_1t"]
+        print(f"{grains} grains: 2 threads / 1 thread = {entry['ratio_2t_1t']:.2f}")
+        report["grains"][str(grains)] = entry
     out = Path(__file__).resolve().parent / "results"
     out.mkdir(exist_ok=True)
-    (out / f"engine_settling_{a.grains}.json").write_text(json.dumps(report, indent=1))
+    (out / "engine_settling.json").write_text(json.dumps(report, indent=1))
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ DEFAULT_PEER = HERE.parent.parent / "shared" / "peers" / "liggghts_slit_dam.py"
 def engine_run(theta, s_over_r, steps, dt, threads, seed, skin):
     """One run of this engine: loop seconds and kinetic energies at every 1000 steps."""
     code = f"""
-import json, time
+import json, resource, time
 from dem.scenes.slit_dam import SlitDamParameters, build
 p = SlitDamParameters(theta={theta}, s_over_r={s_over_r}, dt={dt}, seed={seed}, no_barrier={s_over_r == 0},
                       lattice_jitter=0.0)  # the peer's exact lattice
@@ -45,7 +45,8 @@ while sim.step_count - start < {steps} - 1:
     loop += time.perf_counter() - tic
     if sim.step_count % 1000 == 0:
         rows.append([sim.step_count, sim.n_particles, sim.kinetic_energy_translational, sim.kinetic_energy_rotational])
-print(json.dumps({{"loop_seconds": loop, "steps": sim.step_count - start, "rows": rows, "rebuilds": sim.rebuilds}}))
+print(json.dumps({{"loop_seconds": loop, "steps": sim.step_count - start, "rows": rows, "rebuilds": sim.rebuilds,
+                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])

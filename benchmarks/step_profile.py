@@ -45,6 +45,7 @@ def profile(sim, steps: int, parallel: bool) -> dict:
     err, errval = np.zeros(4, dtype=np.int64), np.zeros(1)
     tq_other, tq_wall_roll, wstar = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
     qsum, n_pair_contacts = np.zeros(n), np.zeros(n, dtype=np.int64)
+    f_own, tq_own, n_own = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, dtype=np.int64)
     near_walls, n_near = np.empty((n, nw), dtype=np.int64), np.zeros(n, dtype=np.int64)
     wall_active = np.ones(nw, dtype=np.bool_)
     rolling = cp[K.MU_R] > 0.0 or cp[K.MU_R_W] > 0.0
@@ -81,12 +82,12 @@ def profile(sim, steps: int, parallel: bool) -> dict:
             t2 = clock()
             seconds["rebuild"] += t2 - t1
             t1 = t2
-        pairs(x, v, w, f, tq, radius, mass, inv_m, inv_I, row_start, nbr, xi, cp, dt, step, pf, pnxf, pdelta, err,
-              errval)
+        pairs(x, v, w, f, tq, radius, mass, inv_m, inv_I, sim.gravity, row_start, nbr, xi, cp, dt, step, pf, pnxf,
+              pdelta, f_own, tq_own, cstart, cpair, cother, n_own, err, errval)
         t2 = clock()
-        gather(x, v, w, tq, radius, mass, inv_I, sim.gravity, row_start, nbr, trow_start, tpair, owner, pf, pnxf,
-               pdelta, wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta, cp, dt, step, f,
-               tq_other, wstar, cstart, cpair, cother, n_pair_contacts, err, errval)
+        gather(x, v, w, tq, radius, mass, inv_I, trow_start, tpair, owner, pf, pnxf, pdelta, f_own, tq_own, n_own,
+               wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta, cp, dt, step, f, tq_other, wstar,
+               cstart, cpair, cother, n_pair_contacts, err, errval)
         t3 = clock()
         if rolling:
             shares(wstar, radius, inv_I, cstart, cother, n_pair_contacts, near_walls, n_near, wdelta, cp, dt, qsum,
@@ -125,6 +126,7 @@ def main():
     warm_seconds = time.perf_counter() - tic
     twin = copy.deepcopy(sim)
     parallel = sim._use_threads()
+    profile(copy.deepcopy(sim), 50, parallel)  # compile the phase loop's own calls first
     prof = profile(sim, args.steps, parallel)
     tic = time.perf_counter()
     twin.run(args.steps * p.dt, dt=p.dt, chunk_steps=args.steps)

@@ -8,8 +8,9 @@ the half-step ones, see ``pair_contacts``):
 
 1. ``drift``: v += ½ dt F/m, ω += ½ dt T/I, x += dt v; count grains that moved more than skin/2.
 2. (driver) rebuild the neighbour list if any did, carrying the tangential history over.
-3. ``pair_contacts``: normal spring-dashpot, tangential history spring with Coulomb cap, per pair.
-4. ``gather_and_walls``: sum pair forces per grain, add gravity and the wall contacts.
+3. ``pair_contacts``: normal spring-dashpot, tangential history spring with Coulomb cap, per pair; per grain,
+   gravity plus the forces of its own row.
+4. ``gather_and_walls``: add the forces of the pairs in which the grain is second, and the wall contacts.
 5. ``rolling_shares``: per grain, the sums that regularise the rolling torques (article Eq. 1, see below),
    and the rolling torques of its wall contacts (skipped when μ_r = μ_r,w = 0).
 6. ``kick``: add the pair rolling torques (``pair_rolling_torque``), v += ½ dt F/m, ω += ½ dt T/I, check for
@@ -152,8 +153,8 @@ def drift(x, v, w, f, tq, inv_m, inv_I, dt, x_ref, half_skin):
     return moved
 
 
-def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, row_start, nbr, xi, cp, dt, step, pf, pnxf, pdelta,
-                  err, errval):
+def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start, nbr, xi, cp, dt, step, pf, pnxf,
+                  pdelta, f_own, tq_own, cstart, cpair, cother, n_own, err, errval):
     """Normal and tangential forces of every listed pair.
 
     Velocities enter at the end of the step, predicted from the half-step ones with the previous forces
@@ -166,6 +167,10 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, row_start, nbr, xi
     −a_j n × F_t on j); readers look at ``pf`` and ``pnxf`` only where ``pdelta > 0``. A pair out of contact
     costs a distance and, once when its contact opens, the reset of its history; ``pdelta`` < 0 marks a pair
     whose state is unknown (fresh list), so that its history is reset too.
+
+    Per grain i it also starts the sums that :func:`gather_and_walls` completes: ``f_own[i]`` = m_i g plus the
+    forces of the contacts in its own row, ``tq_own[i]`` their torques, and the first ``n_own[i]`` entries of
+    its compact contact list (``cpair``, ``cother`` from ``cstart[i]``).
     """
     n = x.shape[0]
     k_n = cp[K_N]
@@ -176,6 +181,13 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, row_start, nbr, xi
     clamp = cp[CLAMP] > 0.5
     max_ov = cp[MAX_OVERLAP]
     for i in prange(n):
+        F0 = mass[i] * gravity[0]
+        F1 = mass[i] * gravity[1]
+        F2 = mass[i] * gravity[2]
+        T0 = 0.0
+        T1 = 0.0
+        T2 = 0.0
+        c = cstart[i]
         for k in range(row_start[i], row_start[i + 1]):
             j = nbr[k]
             dx = x[i, 0] - x[j, 0]
@@ -226,14 +238,33 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, row_start, nbr, xi
                 fn = 0.0
             f0, f1, f2 = tangential_force(xi, k, vr0 - vn * n0, vr1 - vn * n1, vr2 - vn * n2, n0, n1, n2,
                                           fn, k_t, alpha_t * gamma_n, mu, dt * part)
-            pf[k, 0] = fn * n0 + f0
-            pf[k, 1] = fn * n1 + f1
-            pf[k, 2] = fn * n2 + f2
+            p0 = fn * n0 + f0
+            p1 = fn * n1 + f1
+            p2 = fn * n2 + f2
+            pf[k, 0] = p0
+            pf[k, 1] = p1
+            pf[k, 2] = p2
             t0, t1, t2 = _cross(n0, n1, n2, f0, f1, f2)
             pnxf[k, 0] = t0
             pnxf[k, 1] = t1
             pnxf[k, 2] = t2
             pdelta[k] = delta
+            F0 += p0
+            F1 += p1
+            F2 += p2
+            T0 -= a_i * t0
+            T1 -= a_i * t1
+            T2 -= a_i * t2
+            cpair[c] = k
+            cother[c] = j
+            c += 1
+        f_own[i, 0] = F0
+        f_own[i, 1] = F1
+        f_own[i, 2] = F2
+        tq_own[i, 0] = T0
+        tq_own[i, 1] = T1
+        tq_own[i, 2] = T2
+        n_own[i] = c - cstart[i]
 
 
 @njit(cache=True, inline="always")
@@ -287,12 +318,13 @@ def wall_geometry(wall_type, wall_geom, wi, x0, x1, x2, r):
     return r + best, n0, n1, n2, -best
 
 
-def gather_and_walls(x, v, w, tq, radius, mass, inv_I, gravity, row_start, nbr, trow_start, tpair, owner, pf, pnxf,
-                     pdelta, wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta, cp, dt, step,
+def gather_and_walls(x, v, w, tq, radius, mass, inv_I, trow_start, tpair, owner, pf, pnxf, pdelta, f_own, tq_own,
+                     n_own, wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta, cp, dt, step,
                      f, tq_other, wstar, cstart, cpair, cother, n_pair_contacts, err, errval):
     """Total force and non-rolling torque of every grain, and its rotation predicted for the next step.
 
-    Sums its pair forces in list order, adds gravity m g and the contacts with every active wall that was
+    Completes the sums begun by :func:`pair_contacts` (gravity and the grain's own row) with the pairs in which
+    it is the second grain, in list order, and adds the contacts with every active wall that was
     within r + skin at the last list build (``near_walls[i, :n_near[i]]``; no other wall can be reached before
     the next one). Writes ``tq_other`` (torque without rolling resistance) [N m], ``wstar`` = ω + dt T_other/I
     [rad/s], from which the rolling torques are regularised, and the grain's pair contacts of this step as a
@@ -320,25 +352,13 @@ def gather_and_walls(x, v, w, tq, radius, mass, inv_I, gravity, row_start, nbr, 
         o0 = w[i, 0] + g * tq[i, 0]
         o1 = w[i, 1] + g * tq[i, 1]
         o2 = w[i, 2] + g * tq[i, 2]
-        F0 = m * gravity[0]
-        F1 = m * gravity[1]
-        F2 = m * gravity[2]
-        T0 = 0.0
-        T1 = 0.0
-        T2 = 0.0
-        c = cstart[i]
-        for k in range(row_start[i], row_start[i + 1]):
-            if pdelta[k] > 0.0:
-                a = r - 0.5 * pdelta[k]
-                F0 += pf[k, 0]
-                F1 += pf[k, 1]
-                F2 += pf[k, 2]
-                T0 -= a * pnxf[k, 0]
-                T1 -= a * pnxf[k, 1]
-                T2 -= a * pnxf[k, 2]
-                cpair[c] = k
-                cother[c] = nbr[k]
-                c += 1
+        F0 = f_own[i, 0]
+        F1 = f_own[i, 1]
+        F2 = f_own[i, 2]
+        T0 = tq_own[i, 0]
+        T1 = tq_own[i, 1]
+        T2 = tq_own[i, 2]
+        c = cstart[i] + n_own[i]
         for t in range(trow_start[i], trow_start[i + 1]):
             k = tpair[t]
             if pdelta[k] > 0.0:
@@ -602,6 +622,9 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
     wstar = np.zeros((n, 3))
     qsum = np.zeros(n)
     n_pair_contacts = np.zeros(n, dtype=np.int64)
+    f_own = np.zeros((n, 3))
+    tq_own = np.zeros((n, 3))
+    n_own = np.zeros(n, dtype=np.int64)
     near_walls = np.empty((n, nw), dtype=np.int64)
     n_near = np.zeros(n, dtype=np.int64)
     wall_active = np.ones(nw, dtype=np.bool_)
@@ -644,10 +667,10 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
                 near_wall_list_serial(x_ref, radius, wall_type, wall_geom, skin, near_walls, n_near)
             fresh = False
         if parallel:
-            pair_contacts_threads(x, v, w, f, tq, radius, mass, inv_m, inv_I, row_start, nbr, xi, cp, dt, step,
-                                  pf, pnxf, pdelta, err, errval)
-            gather_and_walls_threads(x, v, w, tq, radius, mass, inv_I, gravity, row_start, nbr, trow_start, tpair,
-                                     owner, pf, pnxf, pdelta, wall_type, wall_geom, wall_active, near_walls, n_near,
+            pair_contacts_threads(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start, nbr, xi, cp, dt,
+                                  step, pf, pnxf, pdelta, f_own, tq_own, cstart, cpair, cother, n_own, err, errval)
+            gather_and_walls_threads(x, v, w, tq, radius, mass, inv_I, trow_start, tpair, owner, pf, pnxf, pdelta,
+                                     f_own, tq_own, n_own, wall_type, wall_geom, wall_active, near_walls, n_near,
                                      wxi, wdelta, cp, dt, step, f, tq_other, wstar, cstart, cpair, cother,
                                      n_pair_contacts, err, errval)
             if rolling:
@@ -656,10 +679,10 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
             kick_threads(v, w, f, tq, tq_other, tq_wall_roll, wstar, qsum, radius, inv_m, inv_I, cstart, cpair,
                          cother, n_pair_contacts, pdelta, cp, dt, step, err, errval)
         else:
-            pair_contacts_serial(x, v, w, f, tq, radius, mass, inv_m, inv_I, row_start, nbr, xi, cp, dt, step,
-                                 pf, pnxf, pdelta, err, errval)
-            gather_and_walls_serial(x, v, w, tq, radius, mass, inv_I, gravity, row_start, nbr, trow_start, tpair,
-                                    owner, pf, pnxf, pdelta, wall_type, wall_geom, wall_active, near_walls, n_near,
+            pair_contacts_serial(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start, nbr, xi, cp, dt,
+                                 step, pf, pnxf, pdelta, f_own, tq_own, cstart, cpair, cother, n_own, err, errval)
+            gather_and_walls_serial(x, v, w, tq, radius, mass, inv_I, trow_start, tpair, owner, pf, pnxf, pdelta,
+                                    f_own, tq_own, n_own, wall_type, wall_geom, wall_active, near_walls, n_near,
                                     wxi, wdelta, cp, dt, step, f, tq_other, wstar, cstart, cpair, cother,
                                     n_pair_contacts, err, errval)
             if rolling:
