@@ -128,11 +128,11 @@ def _scan_cells(xs, skin, dims, cell_start, cell_list, buf, counts):
                         dy = x1 - xs[q, 1]
                         dz = x2 - xs[q, 2]
                         cut = ri + xs[q, 3]
-                        # one rarely taken branch instead of a coin-flip one on j > i
-                        if (dx * dx + dy * dy + dz * dz < cut * cut) & (j > i):
-                            if cnt < cap:
-                                buf[i, cnt] = j
-                            cnt += 1
+                        # branch-free: every candidate is written to the next free slot, which only a hit keeps
+                        # (a row that outgrows the buffer overwrites its last slot and is rescanned anyway)
+                        hit = (dx * dx + dy * dy + dz * dz < cut * cut) & (j > i)
+                        buf[i, min(cnt, cap - 1)] = j
+                        cnt += hit
                     counts[i] = cnt
 
 
