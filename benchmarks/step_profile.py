@@ -41,7 +41,8 @@ def profile(sim, steps: int, parallel: bool) -> dict:
     n, nw = x.shape[0], wall_type.shape[0]
     v_ = "threads" if parallel else "serial"
     drift, pairs, gather = (getattr(K, f"{name}_{v_}") for name in ("drift", "pair_contacts", "gather_and_walls"))
-    shares, kick, near = (getattr(K, f"{name}_{v_}") for name in ("rolling_shares", "kick", "near_wall_list"))
+    shares, kick, near, owner_of = (getattr(K, f"{name}_{v_}")
+                                    for name in ("rolling_shares", "kick", "near_wall_list", "pair_owner"))
     err, errval = np.zeros(4, dtype=np.int64), np.zeros(1)
     tq_other, tq_wall_roll, wstar = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
     qsum, n_pair_contacts = np.zeros(n), np.zeros(n, dtype=np.int64)
@@ -57,7 +58,7 @@ def profile(sim, steps: int, parallel: bool) -> dict:
         m = nbr.shape[0]
         trow_start, tpair = transpose_list(n, row_start, nbr)
         near(x_ref, radius, wall_type, wall_geom, skin, near_walls, n_near)
-        return (np.empty((m, 3)), np.empty((m, 3)), np.full(m, -1.0), trow_start, tpair, K.pair_owner(row_start),
+        return (np.empty((m, 3)), np.empty((m, 3)), np.full(m, -1.0), trow_start, tpair, owner_of(row_start),
                 row_start + trow_start, np.empty(2 * m, dtype=np.int64), np.empty(2 * m, dtype=np.int64))
 
     t0 = clock()

@@ -559,12 +559,11 @@ def near_wall_list(x, radius, wall_type, wall_geom, skin, near_walls, n_near):
         n_near[i] = c
 
 
-@njit(cache=True)
 def pair_owner(row_start):
     """First grain of every pair of the half list, int64 (m,)."""
     n = row_start.shape[0] - 1
     owner = np.empty(row_start[n], dtype=np.int64)
-    for i in range(n):
+    for i in prange(n):
         for k in range(row_start[i], row_start[i + 1]):
             owner[k] = i
     return owner
@@ -599,6 +598,8 @@ kick_threads = _compiled(kick, "threads", True)
 kick_serial = _compiled(kick, "serial", False)
 near_wall_list_threads = _compiled(near_wall_list, "threads", True)
 near_wall_list_serial = _compiled(near_wall_list, "serial", False)
+pair_owner_threads = _compiled(pair_owner, "threads", True)
+pair_owner_serial = _compiled(pair_owner, "serial", False)
 
 
 @njit(cache=True)
@@ -608,7 +609,7 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
     """Advance the system by up to ``n_steps`` steps of ``dt`` [s] from ``time`` [s].
 
     ``parallel`` selects the threaded kernels. Stops early, with ``err[0] != 0``, at the first step that
-    produces an error. Returns the number of steps done, the (possibly rebuilt) neighbour list and tangential
+    produces an error; the state is then that at the end of the failing step. Returns the number of steps done, the (possibly rebuilt) neighbour list and tangential
     history, and the number of list rebuilds.
     """
     n = x.shape[0]
@@ -657,7 +658,10 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
         if fresh:
             # walls within the skin at the list build (x_ref): no other wall can be reached before the next one
             trow_start, tpair = transpose_list(n, row_start, nbr)
-            owner = pair_owner(row_start)
+            if parallel:
+                owner = pair_owner_threads(row_start)
+            else:
+                owner = pair_owner_serial(row_start)
             cstart = row_start + trow_start
             cpair = np.empty(2 * m, dtype=np.int64)
             cother = np.empty(2 * m, dtype=np.int64)

@@ -3,9 +3,9 @@
 The list holds every pair (i, j), i < j, whose centres are closer than r_i + r_j + skin when it is built; it
 stays valid until some grain has moved more than skin/2 since then (the driver checks this every step).
 Building is linear in the number of grains: grains are counting-sorted into cubic cells at least as wide as
-the largest cut-off, and each grain looks only at the 27 cells around its own. The scan runs cell by cell on
-a copy of the positions and radii in cell order (so that each neighbour block is read contiguously), reads
-the three cells of a z-column as one block, and finds the pairs in a single pass into a per-grain buffer
+the largest cut-off, and each grain looks only at the 27 cells around its own. The scan visits the grains in cell
+order on a copy of the positions and radii in that order (so that each neighbour block is read contiguously),
+reads the three cells of a z-column as one block, and finds the pairs in a single pass into a per-grain buffer
 (rows longer than ``ROW_CAPACITY`` trigger one rescan with a wider buffer).
 
 Layout (all int64): ``row_start[n+1]``, ``nbr[m]`` — the neighbours j > i of grain i are
@@ -34,7 +34,8 @@ def build_cells(x, cell_size):
     Returns
     -------
     lo : float64 (3,) grid origin [m]; width : float64, cell width [m]; dims : int64 (3,) cells per axis;
-    cell_start : int64 (ncell + 1,); cell_list : int64 (n,) grain indices sorted by cell; cell_of : int64 (n,)
+    cell_start : int64 (ncell + 1,); cell_list : int64 (n,) grain indices sorted by cell; cell_of : int64 (n,);
+    coord : int64 (n, 3) cell coordinates of each grain
     """
     n = x.shape[0]
     lo = np.empty(3)
@@ -66,11 +67,15 @@ def build_cells(x, cell_size):
         width *= 1.25
     ncell = dims[0] * dims[1] * dims[2]
     cell_of = np.empty(n, dtype=np.int64)
+    coord = np.empty((n, 3), dtype=np.int64)
     counts = np.zeros(ncell + 1, dtype=np.int64)
     for i in range(n):
         cx = min(int((x[i, 0] - lo[0]) / width), dims[0] - 1)
         cy = min(int((x[i, 1] - lo[1]) / width), dims[1] - 1)
         cz = min(int((x[i, 2] - lo[2]) / width), dims[2] - 1)
+        coord[i, 0] = cx
+        coord[i, 1] = cy
+        coord[i, 2] = cz
         c = (cx * dims[1] + cy) * dims[2] + cz
         cell_of[i] = c
         counts[c + 1] += 1
@@ -83,57 +88,58 @@ def build_cells(x, cell_size):
         c = cell_of[i]
         cell_list[fill[c]] = i
         fill[c] += 1
-    return lo, width, dims, cell_start, cell_list, cell_of
+    return lo, width, dims, cell_start, cell_list, cell_of, coord
 
 
-def _scan_cells(xs, skin, dims, cell_start, cell_list, buf, counts):
-    """Candidates j > i of every grain i within r_i + r_j + skin, cell by cell.
+def _scan_cells(xs, skin, dims, cell_start, cell_list, coord, buf, counts):
+    """Candidates j > i of every grain i within r_i + r_j + skin.
 
-    ``xs`` holds (x, y, z, r) of the grains in cell order, so that each neighbour cell is read as one contiguous
-    block. Grain i belongs to exactly one cell, and only that cell's iteration writes ``counts[i]`` and
-    ``buf[i]``: the loop over cells is free of write conflicts. Rows longer than ``buf``'s width are counted
-    but not stored (the caller rescans with a wider buffer).
+    The grains are visited in cell order; ``xs`` holds their (x, y, z, r) in that order, so that the grains
+    of each neighbour block are read contiguously (the three cells of a z-column form one block of
+    ``cell_list``). Each grain writes only ``counts[i]`` and ``buf[i]``, and the loop is over grains rather
+    than cells, so that threads share the work evenly however the grains are spread in space. Rows longer than
+    ``buf``'s width are counted but not stored (the caller rescans with a wider buffer).
     """
     cap = buf.shape[1]
-    ncell = dims[0] * dims[1] * dims[2]
-    for c in prange(ncell):
-        first = cell_start[c]
-        last = cell_start[c + 1]
-        if first == last:
-            continue
-        cz0 = c % dims[2]
-        cy0 = (c // dims[2]) % dims[1]
-        cx0 = c // (dims[1] * dims[2])
-        for p in range(first, last):
-            counts[cell_list[p]] = 0
+    n = xs.shape[0]
+    for p in prange(n):
+        i = cell_list[p]
+        cx0 = coord[i, 0]
+        cy0 = coord[i, 1]
+        cz0 = coord[i, 2]
         cz_lo = max(cz0 - 1, 0)
         cz_hi = min(cz0 + 1, dims[2] - 1)
+        x0 = xs[p, 0]
+        x1 = xs[p, 1]
+        x2 = xs[p, 2]
+        ri = xs[p, 3] + skin
+        cnt = 0
         for cx in range(max(cx0 - 1, 0), min(cx0 + 2, dims[0])):
             for cy in range(max(cy0 - 1, 0), min(cy0 + 2, dims[1])):
-                # the (up to) three cells along z are consecutive: their grains form one block of cell_list
                 q0 = cell_start[(cx * dims[1] + cy) * dims[2] + cz_lo]
                 q1 = cell_start[(cx * dims[1] + cy) * dims[2] + cz_hi + 1]
-                if q0 == q1:
-                    continue
-                for p in range(first, last):
-                    i = cell_list[p]
-                    x0 = xs[p, 0]
-                    x1 = xs[p, 1]
-                    x2 = xs[p, 2]
-                    ri = xs[p, 3] + skin
-                    cnt = counts[i]
-                    for q in range(q0, q1):
-                        j = cell_list[q]
-                        dx = x0 - xs[q, 0]
-                        dy = x1 - xs[q, 1]
-                        dz = x2 - xs[q, 2]
-                        cut = ri + xs[q, 3]
-                        # branch-free: every candidate is written to the next free slot, which only a hit keeps
-                        # (a row that outgrows the buffer overwrites its last slot and is rescanned anyway)
-                        hit = (dx * dx + dy * dy + dz * dz < cut * cut) & (j > i)
-                        buf[i, min(cnt, cap - 1)] = j
-                        cnt += hit
-                    counts[i] = cnt
+                for q in range(q0, q1):
+                    j = cell_list[q]
+                    dx = x0 - xs[q, 0]
+                    dy = x1 - xs[q, 1]
+                    dz = x2 - xs[q, 2]
+                    cut = ri + xs[q, 3]
+                    # branch-free: every candidate is written to the next free slot, which only a hit keeps
+                    # (a row that outgrows the buffer overwrites its last slot and is rescanned anyway)
+                    hit = (dx * dx + dy * dy + dz * dz < cut * cut) & (j > i)
+                    buf[i, min(cnt, cap - 1)] = j
+                    cnt += hit
+        counts[i] = cnt
+
+
+def _cell_ordered_copy(x, radius, cell_list, xs):
+    """(x, y, z, r) of the grains in cell order."""
+    for p in prange(cell_list.shape[0]):
+        i = cell_list[p]
+        xs[p, 0] = x[i, 0]
+        xs[p, 1] = x[i, 1]
+        xs[p, 2] = x[i, 2]
+        xs[p, 3] = radius[i]
 
 
 def _compact_rows(buf, counts, row_start, nbr):
@@ -162,6 +168,8 @@ _scan_threads = _compiled(_scan_cells, "threads", True)
 _scan_serial = _compiled(_scan_cells, "serial", False)
 _compact_threads = _compiled(_compact_rows, "threads", True)
 _compact_serial = _compiled(_compact_rows, "serial", False)
+_copy_threads = _compiled(_cell_ordered_copy, "threads", True)
+_copy_serial = _compiled(_cell_ordered_copy, "serial", False)
 
 ROW_CAPACITY = 32  # neighbours stored per grain in the first scan; a denser row triggers one wider rescan
 
@@ -176,22 +184,20 @@ def build_half_list(x, radius, skin, parallel=False):
     rmax = 0.0
     for i in range(n):
         rmax = max(rmax, radius[i])
-    lo, width, dims, cell_start, cell_list, cell_of = build_cells(x, 2.0 * rmax + skin)
+    lo, width, dims, cell_start, cell_list, cell_of, coord = build_cells(x, 2.0 * rmax + skin)
     xs = np.empty((n, 4))
-    for p in range(n):
-        i = cell_list[p]
-        xs[p, 0] = x[i, 0]
-        xs[p, 1] = x[i, 1]
-        xs[p, 2] = x[i, 2]
-        xs[p, 3] = radius[i]
+    if parallel:
+        _copy_threads(x, radius, cell_list, xs)
+    else:
+        _copy_serial(x, radius, cell_list, xs)
     counts = np.zeros(n, dtype=np.int64)
     cap = ROW_CAPACITY
     while True:
         buf = np.empty((n, cap), dtype=np.int64)
         if parallel:
-            _scan_threads(xs, skin, dims, cell_start, cell_list, buf, counts)
+            _scan_threads(xs, skin, dims, cell_start, cell_list, coord, buf, counts)
         else:
-            _scan_serial(xs, skin, dims, cell_start, cell_list, buf, counts)
+            _scan_serial(xs, skin, dims, cell_start, cell_list, coord, buf, counts)
         longest = counts.max() if n > 0 else 0
         if longest <= cap:
             break

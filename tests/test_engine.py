@@ -162,6 +162,8 @@ def test_serial_and_threaded_kernels_are_distinct_compilations():
              (kernels.rolling_shares_serial, kernels.rolling_shares_threads),
              (kernels.kick_serial, kernels.kick_threads), (neighbours._compact_serial, neighbours._compact_threads),
              (kernels.near_wall_list_serial, kernels.near_wall_list_threads),
+             (kernels.pair_owner_serial, kernels.pair_owner_threads), (neighbours._copy_serial, neighbours._copy_threads),
+             (neighbours._carry_serial, neighbours._carry_threads),
              (neighbours._scan_serial, neighbours._scan_threads)]
     for serial, threaded in pairs:
         assert serial.py_func.__qualname__ != threaded.py_func.__qualname__
