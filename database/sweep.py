@@ -12,7 +12,7 @@ A sweep names a fidelity and either a grid or a list of points::
     s_over_r = [4, 5, 6, 10]       # slit opening over grain radius [-]
     seed = [0, 1, 2]               # grain-size dispersion seed
     max_time = 120.0               # optional overrides: dt [s], max_time [s], n_grains,
-                                   # channel_length [m], mu_s, mu_r
+                                   # channel_length [m], mu_s, mu_r, k_n [N/m]
 
 or, instead of ``[grid]``, one table per point::
 
@@ -69,6 +69,7 @@ POINT_KEYS: dict[str, _Key] = {
     "channel_length": _Key(float, 0.0, _INF, True, "m"),
     "mu_s": _Key(float, 0.0, _INF, False, ""),
     "mu_r": _Key(float, 0.0, _INF, False, ""),
+    "k_n": _Key(float, 0.0, _INF, True, "N/m"),
 }
 REQUIRED_KEYS = ("theta", "phi", "s_over_r", "seed")
 _TOP_KEYS = ("name", "fidelity", "reference_s_over_r", "grid", "points")

@@ -1,0 +1,204 @@
+"""Speed against accuracy: the slit-dam scene's fidelity presets and numerical choices against ``paper``.
+
+Granular flow is chaotic, so a numerical choice only matters where it moves a result by more than the
+scatter between replicate runs with different seeds. This study runs the same points with every variant and
+compares each with the ``paper`` preset, next to the seed-to-seed scatter.
+
+Points: θ/φ = 0.67 and 1.17 (θ = 20° and 35° at φ = 30°), S/r = 4, 6, 10, seeds 1, 2, 3 (18 barrier runs
+and 6 undisturbed references per variant). Variants:
+
+* the presets ``paper``, ``standard``, ``quick`` (``dem.scenes.fidelity``);
+* ``standard`` with dt = t_c/10, t_c/20, t_c/50, t_c/100 (``dt_10`` … ``dt_100``);
+* ``standard`` with k_n = 1e5 and 1e7 N/m at the matched step dt = t_c(k_n)/25 (``kn_1e5``, ``kn_1e7``;
+  ``standard`` itself is k_n = 1e6).
+
+Runs go through the campaign runner into their own store (``--root``, default
+``benchmarks/runs/fidelity_store``), one sweep per variant, so that the study resumes after any interruption
+and never mixes with the design database. A run's id includes the git commit: run the whole study from one
+commit (a clean work tree); the analysis takes, for each variant and point, the newest successful run.
+
+    python benchmarks/fidelity_study.py run [--variants quick,standard,...] [--seeds 1,2,3] [--workers 2]
+    python benchmarks/fidelity_study.py analyse   # -> benchmarks/results/fidelity_study.csv and _summary.csv
+
+``run`` takes the variants in order of increasing cost unless ``--variants`` says otherwise. ``analyse``
+writes one row per variant and point (E_m, E_K, mechanism, v_f, the t_stop profile against ``paper``'s, wall
+seconds) and one row per variant: mean |ΔE_m|, |ΔE_K|, |Δv_f|/v_f and mechanism agreement against ``paper``
+over the points where both exist, the seed-to-seed standard deviation of E_m and E_K, and the median cost.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+DEFAULT_ROOT = HERE.parent / "runs" / "fidelity_store"
+RESULTS = HERE / "results"
+
+THETAS = (20.0, 35.0)
+PHI = 30.0
+S_OVER_R = (4.0, 6.0, 10.0)
+SEEDS = (1, 2, 3)
+REFERENCE_S_OVER_R = 4.0
+
+# name -> (preset, overrides); "dt_fraction" is turned into dt = fraction * t_c of the point
+VARIANTS = {
+    "paper": ("paper", {}),
+    "standard": ("standard", {}),
+    "quick": ("quick", {}),
+    "dt_10": ("standard", {"dt_fraction": 1 / 10}),
+    "dt_20": ("standard", {"dt_fraction": 1 / 20}),
+    "dt_50": ("standard", {"dt_fraction": 1 / 50}),
+    "dt_100": ("standard", {"dt_fraction": 1 / 100}),
+    "kn_1e5": ("standard", {"k_n": 1e5}),
+    "kn_1e7": ("standard", {"k_n": 1e7}),
+}
+# cheapest first: a partial study still has the cheap variants complete
+RUN_ORDER = ("quick", "dt_10", "standard", "dt_20", "kn_1e5", "paper", "dt_50", "kn_1e7", "dt_100")
+
+
+def variant_points(name: str, seeds=SEEDS) -> list[dict]:
+    """Sweep points of a variant: the study's (θ, S/r, seed) with the variant's overrides."""
+    from dem.scenes.slit_dam import SlitDamParameters
+
+    preset, overrides = VARIANTS[name]
+    points = []
+    for theta in THETAS:
+        for s_over_r in S_OVER_R:
+            for seed in seeds:
+                point = {"theta": theta, "phi": PHI, "s_over_r": s_over_r, "seed": int(seed)}
+                if "k_n" in overrides:
+                    point["k_n"] = overrides["k_n"]
+                if "dt_fraction" in overrides:
+                    t_c = SlitDamParameters(theta=theta, phi=PHI, s_over_r=s_over_r, seed=int(seed),
+                                            fidelity=preset).contact_duration
+                    point["dt"] = overrides["dt_fraction"] * t_c
+                points.append(point)
+    return points
+
+
+def variant_sweep(name: str, seeds=SEEDS):
+    from database.sweep import Sweep
+
+    preset, _ = VARIANTS[name]
+    return Sweep(name=f"fidelity-{name}", fidelity=preset, points=tuple(variant_points(name, seeds)),
+                 reference_s_over_r=REFERENCE_S_OVER_R, source=f"fidelity_study:{name}")
+
+
+def variant_of(row) -> str | None:
+    """Which variant a stored run belongs to, from its settings (None: not one of the study's)."""
+    from dem.scenes.fidelity import FIDELITIES
+
+    preset = row["fidelity"]
+    fraction = row["dt"] / row["contact_duration"] if row.get("contact_duration") else None
+    for name, (p, overrides) in VARIANTS.items():
+        if p != preset:
+            continue
+        k_n = overrides.get("k_n", 1e6)
+        if not math.isclose(row["k_n"], k_n, rel_tol=1e-9):
+            continue
+        wanted = overrides.get("dt_fraction", FIDELITIES[preset]["time_step_fraction"])
+        if fraction is not None and math.isclose(fraction, wanted, rel_tol=1e-6):
+            return name
+    return None
+
+
+def run(args) -> int:
+    from database.campaign import run_campaign
+
+    names = args.variants.split(",") if args.variants else list(RUN_ORDER)
+    seeds = tuple(int(s) for s in args.seeds.split(","))
+    for name in names:
+        if name not in VARIANTS:
+            raise SystemExit(f"--variants: unknown variant {name!r}; allowed: {', '.join(VARIANTS)}")
+    for name in names:
+        report = run_campaign(variant_sweep(name, seeds), root=args.root, workers=args.workers,
+                              progress=not args.no_progress)
+        print(f"{name}: {report}", flush=True)
+    return 0
+
+
+def analyse(args) -> int:
+    import json
+
+    import numpy as np
+    import pandas as pd
+
+    import database
+
+    runs = database.load("working", root=args.root, physics_version=args.physics_version)
+    runs = runs[~runs["no_barrier"] & runs["theta"].isin(THETAS) & runs["s_over_r"].isin(S_OVER_R)
+                & (runs["phi"] == PHI)].copy()
+    if runs.empty:
+        print("no barrier runs stored yet")
+        return 0
+
+    def t_c(row):
+        from dem.scenes.slit_dam import SlitDamParameters
+
+        return SlitDamParameters(**json.loads(row["settings_json"])).contact_duration
+
+    runs["contact_duration"] = runs.apply(t_c, axis=1)
+    runs["variant"] = [variant_of(r) for r in runs.to_dict("records")]
+    runs = runs[runs["variant"].notna()]
+    runs = runs.sort_values("end_utc").groupby(["variant", "theta", "s_over_r", "seed"]).tail(1)
+    t_stop = database.load_series("t_stop", "working", root=args.root, physics_version=args.physics_version)
+    profiles = {rid: g.sort_values("layer")["t_stop"].to_numpy() for rid, g in t_stop.groupby("run_id")}
+    key = ["theta", "s_over_r", "seed"]
+    paper = runs[runs["variant"] == "paper"].set_index(key)
+    rows = []
+    for r in runs.to_dict("records"):
+        k = tuple(r[c] for c in key)
+        row = {"variant": r["variant"], "theta": r["theta"], "s_over_r": r["s_over_r"], "seed": r["seed"],
+               "dt": r["dt"], "k_n": r["k_n"], "E_m": r["E_m"], "E_K": r["E_K"], "mechanism": r["mechanism"],
+               "v_f": r["v_f"], "ended_by": r["ended_by"], "wall_seconds": r["wall_seconds"],
+               "particle_steps": r["particle_steps"], "run_id": r["run_id"]}
+        if k in paper.index:
+            p = paper.loc[k]
+            row.update({"dE_m": r["E_m"] - p["E_m"], "dE_K": r["E_K"] - p["E_K"],
+                        "dv_f_rel": (r["v_f"] - p["v_f"]) / p["v_f"], "same_mechanism": r["mechanism"] == p["mechanism"]})
+            a, b = profiles.get(r["run_id"]), profiles.get(p["run_id"])
+            if a is not None and b is not None and len(a) == len(b):
+                both = np.isfinite(a) & np.isfinite(b)
+                row["t_stop_clogged_mismatch"] = float(np.mean(np.isfinite(a) != np.isfinite(b)))
+                row["t_stop_mae"] = float(np.mean(np.abs(a[both] - b[both]))) if both.any() else float("nan")
+        rows.append(row)
+    table = pd.DataFrame(rows).sort_values(["variant", "theta", "s_over_r", "seed"])
+    RESULTS.mkdir(exist_ok=True)
+    table.to_csv(RESULTS / "fidelity_study.csv", index=False)
+    summary = []
+    for name, g in table.groupby("variant"):
+        scatter = g.groupby(["theta", "s_over_r"])[["E_m", "E_K"]].std()
+        entry = {"variant": name, "runs": len(g), "median_wall_seconds": g["wall_seconds"].median(),
+                 "seed_std_E_m": scatter["E_m"].mean(), "seed_std_E_K": scatter["E_K"].mean()}
+        if "dE_m" in g:
+            compared = g.dropna(subset=["dE_m"])
+            entry.update({"compared_with_paper": len(compared), "mean_abs_dE_m": compared["dE_m"].abs().mean(),
+                          "mean_abs_dE_K": compared["dE_K"].abs().mean(),
+                          "mean_abs_dv_f_rel": compared["dv_f_rel"].abs().mean(),
+                          "mechanism_agreement": compared["same_mechanism"].astype(float).mean()})
+        summary.append(entry)
+    summary = pd.DataFrame(summary)
+    summary.to_csv(RESULTS / "fidelity_study_summary.csv", index=False)
+    print(summary.to_string(index=False))
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run the missing runs of the study")
+    r.add_argument("--variants", default=None, help=f"comma-separated, from {', '.join(VARIANTS)}")
+    r.add_argument("--seeds", default=",".join(map(str, SEEDS)))
+    r.add_argument("--workers", type=int, default=2)
+    r.add_argument("--no-progress", action="store_true")
+    a = sub.add_parser("analyse", help="tables of the stored runs against paper")
+    a.add_argument("--physics-version", type=int, default=None)
+    for p in (r, a):
+        p.add_argument("--root", default=str(DEFAULT_ROOT), help="the study's own store")
+    args = parser.parse_args(argv)
+    return run(args) if args.command == "run" else analyse(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
