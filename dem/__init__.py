@@ -7,7 +7,9 @@ an engineering decision the article leaves open.
 >>> import dem
 >>> sim = dem.Simulation(gravity=(0.0, 0.0, -9.81))
 """
+import hashlib as _hashlib
 import os as _os
+from pathlib import Path as _Path
 
 import numba as _numba
 
@@ -15,6 +17,30 @@ import numba as _numba
 # serial kernels that small systems use by 10-40x. A user's NUMBA_THREADING_LAYER still wins.
 if "NUMBA_THREADING_LAYER" not in _os.environ and "NUMBA_THREADING_LAYER_PRIORITY" not in _os.environ:
     _numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
+
+
+
+def _source_stamp() -> str:
+    """Hash of the engine's source files: names the folder of numba's compiled-kernel cache."""
+    digest = _hashlib.sha256()
+    root = _Path(__file__).resolve().parent
+    for path in sorted(root.rglob("*.py")):
+        digest.update(path.relative_to(root).as_posix().encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+# numba checks a cached kernel against its own source file only, not against the kernels it calls and has
+# compiled in: after an update that changes neighbours.py but not kernels.py, the cached stepping loop would
+# run the old neighbour code (or crash on a changed signature). One cache folder per version of the whole
+# engine's source avoids that. A user's NUMBA_CACHE_DIR still wins.
+if "NUMBA_CACHE_DIR" not in _os.environ:
+    _cache = _Path(_os.environ.get("XDG_CACHE_HOME") or _Path.home() / ".cache") / "slitdam" / "numba" / _source_stamp()
+    try:
+        _cache.mkdir(parents=True, exist_ok=True)
+        _numba.config.CACHE_DIR = str(_cache)
+    except OSError:  # no writable home: numba's default (beside the sources) is used
+        pass
 
 from .errors import SimulationError  # noqa: E402
 from .simulation import ContactParameters, Simulation  # noqa: E402

@@ -646,3 +646,25 @@ def test_vtk_output_of_grains_and_walls(tmp_path):
     assert header_attribute(grains, "NumberOfPoints") == [len(grid)]
     assert header_attribute(walls, "NumberOfPoints") == [5 * 4 + 8]  # a square per plane, a hexahedron per box
     assert header_attribute(walls, "NumberOfCells") == [6]
+
+
+def test_kernel_cache_folder_follows_the_engine_sources(tmp_path, monkeypatch):
+    # numba validates a cached kernel against its own file only; the cache folder is named after a hash of
+    # every engine source, so that changing any of them (e.g. neighbours.py alone) compiles afresh
+    import os
+
+    import numba
+
+    import dem
+    stamp = dem._source_stamp()
+    assert stamp == dem._source_stamp() and len(stamp) == 16
+    if "NUMBA_CACHE_DIR" not in os.environ:
+        assert numba.config.CACHE_DIR.endswith(os.path.join("slitdam", "numba", stamp))
+    root = tmp_path / "dem"
+    root.mkdir()
+    (root / "kernels.py").write_text("x = 1\n")
+    (root / "neighbours.py").write_text("y = 1\n")
+    monkeypatch.setattr(dem, "__file__", str(root / "__init__.py"))
+    before = dem._source_stamp()
+    (root / "neighbours.py").write_text("y = 2\n")
+    assert dem._source_stamp() != before
