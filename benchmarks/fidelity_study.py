@@ -13,7 +13,7 @@ and 6 undisturbed references per variant). Variants:
   ``standard`` itself is k_n = 1e6).
 
 Runs go through the campaign runner into their own store (``--root``, default
-``benchmarks/runs/fidelity_store``), one sweep per variant, so that the study resumes after any interruption
+``benchmarks/results/fidelity_store``, committed with the results), one sweep per variant, so that the study resumes after any interruption
 and never mixes with the design database. A run's id includes the git commit: run the whole study from one
 commit (a clean work tree); the analysis takes, for each variant and point, the newest successful run.
 
@@ -32,7 +32,7 @@ import math
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-DEFAULT_ROOT = HERE.parent / "runs" / "fidelity_store"
+DEFAULT_ROOT = HERE / "results" / "fidelity_store"
 RESULTS = HERE / "results"
 
 THETAS = (20.0, 35.0)
