@@ -13,8 +13,8 @@ and 6 undisturbed references per variant). Variants:
   ``standard`` itself is k_n = 1e6).
 
 Runs go through the campaign runner into their own store (``--root``, default
-``benchmarks/results/fidelity_store``, committed with the results), one sweep per variant, so that the study resumes after any interruption
-and never mixes with the design database. A run's id includes the git commit: run the whole study from one
+``benchmarks/results/fidelity_store``, committed with the results), one sweep per variant, so that the study
+resumes after any interruption and never mixes with the design database. A run's id includes the git commit: run the whole study from one
 commit (a clean work tree); the analysis takes, for each variant and point, the newest successful run.
 
     python benchmarks/fidelity_study.py run [--variants quick,standard,...] [--seeds 1,2,3] [--workers 2]
