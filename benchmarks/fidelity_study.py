@@ -14,8 +14,9 @@ and 6 undisturbed references per variant). Variants:
 
 Runs go through the campaign runner into their own store (``--root``, default
 ``benchmarks/results/fidelity_store``, committed with the results), one sweep per variant, so that the study
-resumes after any interruption and never mixes with the design database. A run's id includes the git commit: run the whole study from one
-commit (a clean work tree); the analysis takes, for each variant and point, the newest successful run.
+resumes after any interruption and never mixes with the design database. A run's id includes the git
+commit: run the whole study from one commit (a clean work tree); the analysis takes, for each variant and
+point, the newest successful run.
 
     python benchmarks/fidelity_study.py run [--variants quick,standard,...] [--seeds 1,2,3] [--workers 2]
     python benchmarks/fidelity_study.py analyse   # -> benchmarks/results/fidelity_study.csv and _summary.csv
@@ -156,7 +157,8 @@ def analyse(args) -> int:
         if k in paper.index:
             p = paper.loc[k]
             row.update({"dE_m": r["E_m"] - p["E_m"], "dE_K": r["E_K"] - p["E_K"],
-                        "dv_f_rel": (r["v_f"] - p["v_f"]) / p["v_f"], "same_mechanism": r["mechanism"] == p["mechanism"]})
+                        "dv_f_rel": (r["v_f"] - p["v_f"]) / p["v_f"],
+                        "same_mechanism": r["mechanism"] == p["mechanism"]})
             a, b = profiles.get(r["run_id"]), profiles.get(p["run_id"])
             if a is not None and b is not None and len(a) == len(b):
                 both = np.isfinite(a) & np.isfinite(b)

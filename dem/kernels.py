@@ -45,9 +45,10 @@ to rest, never reverse them, and a contact across which nothing rotates takes no
 driving torque is below the available μ_r F_n r̃ is therefore held exactly at rest (static rolling
 resistance), without chattering. Where several contacts share the hold and rotate slightly differently, each
 step leaves a little of the rotation: such grains creep slowly (two grains in a row on a 5° incline: about
-5e-6 m/s at dt = 1e-5 s, growing with dt; the xfail test in tests/test_engine.py). As in the article's Eq. 1 (and unlike LIGGGHTS' ``cdt``, which drops the
-component along the normal), the full ω_rel is resisted, spin about the contact normal included: otherwise a
-grain alone on the floor keeps spinning for ever.
+5e-6 m/s at dt = 1e-5 s, growing with dt; the xfail test in tests/test_engine.py). As in the article's
+Eq. 1 (and unlike LIGGGHTS' ``cdt``, which drops the component along the normal), the full ω_rel is
+resisted, spin about the contact normal included: otherwise a grain alone on the floor keeps spinning for
+ever.
 
 Contact parameters ``cp`` (float64 array):
 0 k_n [N/m], 1 k_t [N/m], 2 ζ particle–particle, 3 ζ particle–wall, 4 μ_s, 5 μ_r, 6 μ_s,w, 7 μ_r,w,
@@ -609,8 +610,8 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
     """Advance the system by up to ``n_steps`` steps of ``dt`` [s] from ``time`` [s].
 
     ``parallel`` selects the threaded kernels. Stops early, with ``err[0] != 0``, at the first step that
-    produces an error; the state is then that at the end of the failing step. Returns the number of steps done, the (possibly rebuilt) neighbour list and tangential
-    history, and the number of list rebuilds.
+    produces an error; the state is then that at the end of the failing step. Returns the number of steps
+    done, the (possibly rebuilt) neighbour list and tangential history, and the number of list rebuilds.
     """
     n = x.shape[0]
     m = nbr.shape[0]
