@@ -625,6 +625,30 @@ def test_neighbour_list_matches_brute_force(parallel, stray):
     assert found == expected
 
 
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_neighbour_rows_longer_than_the_first_buffer_are_rescanned(parallel):
+    # one grain of radius 0.3 m among small ones of 0.02 m: its row holds far more neighbours than the scan's
+    # first buffer (ROW_CAPACITY), which must trigger the wider rescan and lose none
+    from dem.neighbours import ROW_CAPACITY
+
+    rng = np.random.default_rng(5)
+    shell = rng.normal(size=(400, 3))
+    shell = 0.34 * shell / np.linalg.norm(shell, axis=1)[:, None]  # small grains just outside the big one
+    keep = [0]
+    for k in range(1, len(shell)):
+        if np.all(np.linalg.norm(shell[keep] - shell[k], axis=1) >= 0.04):
+            keep.append(k)
+    x = np.vstack([[0.0, 0.0, 0.0], shell[keep]])
+    radii = np.append(0.3, np.full(len(keep), 0.02))
+    skin = 0.03
+    expected, margin = brute_force_pairs(x, radii, skin)
+    assert margin > 1e-9
+    row_start, nbr = build_half_list(x, radii, skin, parallel)
+    assert row_start[1] - row_start[0] > 2 * ROW_CAPACITY  # the big grain's row outgrew the first buffer
+    found = {(i, int(j)) for i in range(len(x)) for j in nbr[row_start[i]:row_start[i + 1]]}
+    assert found == expected
+
 # ---------------------------------------------------------------------------------------------------- 10. VTK
 def header_attribute(path, name):
     head = path.read_bytes().split(b"<AppendedData")[0].decode()
