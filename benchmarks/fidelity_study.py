@@ -18,7 +18,8 @@ resumes after any interruption and never mixes with the design database. A run's
 commit: run the whole study from one commit (a clean work tree); the analysis takes, for each variant and
 point, the newest successful run.
 
-    python benchmarks/fidelity_study.py run [--variants quick,standard,...] [--seeds 1,2,3] [--workers 2]
+    python benchmarks/fidelity_study.py run [--variants quick,standard,...] [--seeds 1,2,3] [--points 35:4,20:4]
+                                            [--workers 2]
     python benchmarks/fidelity_study.py analyse   # -> benchmarks/results/fidelity_study.csv and _summary.csv
 
 ``run`` takes the variants in order of increasing cost unless ``--variants`` says otherwise. ``analyse``
@@ -58,31 +59,35 @@ VARIANTS = {
 RUN_ORDER = ("quick", "dt_10", "standard", "dt_20", "kn_1e5", "paper", "dt_50", "kn_1e7", "dt_100")
 
 
-def variant_points(name: str, seeds=SEEDS) -> list[dict]:
-    """Sweep points of a variant: the study's (θ, S/r, seed) with the variant's overrides."""
+def variant_points(name: str, seeds=SEEDS, points_wanted=None) -> list[dict]:
+    """Sweep points of a variant: the study's (θ, S/r, seed) with the variant's overrides.
+
+    points_wanted: (θ, S/r) pairs to keep (default: all of THETAS × S_OVER_R).
+    """
     from dem.scenes.slit_dam import SlitDamParameters
 
     preset, overrides = VARIANTS[name]
+    pairs = points_wanted or [(theta, s_over_r) for theta in THETAS for s_over_r in S_OVER_R]
     points = []
-    for theta in THETAS:
-        for s_over_r in S_OVER_R:
-            for seed in seeds:
-                point = {"theta": theta, "phi": PHI, "s_over_r": s_over_r, "seed": int(seed)}
-                if "k_n" in overrides:
-                    point["k_n"] = overrides["k_n"]
-                if "dt_fraction" in overrides:
-                    t_c = SlitDamParameters(theta=theta, phi=PHI, s_over_r=s_over_r, seed=int(seed),
-                                            fidelity=preset).contact_duration
-                    point["dt"] = overrides["dt_fraction"] * t_c
-                points.append(point)
+    for theta, s_over_r in pairs:
+        for seed in seeds:
+            point = {"theta": theta, "phi": PHI, "s_over_r": s_over_r, "seed": int(seed)}
+            if "k_n" in overrides:
+                point["k_n"] = overrides["k_n"]
+            if "dt_fraction" in overrides:
+                t_c = SlitDamParameters(theta=theta, phi=PHI, s_over_r=s_over_r, seed=int(seed),
+                                        fidelity=preset).contact_duration
+                point["dt"] = overrides["dt_fraction"] * t_c
+            points.append(point)
     return points
 
 
-def variant_sweep(name: str, seeds=SEEDS):
+def variant_sweep(name: str, seeds=SEEDS, points_wanted=None):
     from database.sweep import Sweep
 
     preset, _ = VARIANTS[name]
-    return Sweep(name=f"fidelity-{name}", fidelity=preset, points=tuple(variant_points(name, seeds)),
+    return Sweep(name=f"fidelity-{name}", fidelity=preset,
+                 points=tuple(variant_points(name, seeds, points_wanted)),
                  reference_s_over_r=REFERENCE_S_OVER_R, source=f"fidelity_study:{name}")
 
 
@@ -104,6 +109,20 @@ def variant_of(row) -> str | None:
     return None
 
 
+def parse_points(text: str) -> list[tuple[float, float]]:
+    """``"35:4,20:4"`` -> [(35.0, 4.0), (20.0, 4.0)]; each θ must be in THETAS and S/r in S_OVER_R."""
+    pairs = []
+    for item in text.split(","):
+        try:
+            theta, s_over_r = (float(v) for v in item.split(":"))
+        except ValueError:
+            raise SystemExit(f"--points: expected theta:s_over_r pairs such as 35:4, got {item!r}") from None
+        if theta not in THETAS or s_over_r not in S_OVER_R:
+            raise SystemExit(f"--points: {item!r} is not a study point; theta in {THETAS}, S/r in {S_OVER_R}")
+        pairs.append((theta, s_over_r))
+    return pairs
+
+
 def run(args) -> int:
     from database.campaign import run_campaign
 
@@ -112,8 +131,9 @@ def run(args) -> int:
     for name in names:
         if name not in VARIANTS:
             raise SystemExit(f"--variants: unknown variant {name!r}; allowed: {', '.join(VARIANTS)}")
+    points_wanted = parse_points(args.points) if args.points else None
     for name in names:
-        report = run_campaign(variant_sweep(name, seeds), root=args.root, workers=args.workers,
+        report = run_campaign(variant_sweep(name, seeds, points_wanted), root=args.root, workers=args.workers,
                               progress=not args.no_progress)
         print(f"{name}: {report}", flush=True)
     return 0
@@ -192,6 +212,8 @@ def main(argv=None) -> int:
     r = sub.add_parser("run", help="run the missing runs of the study")
     r.add_argument("--variants", default=None, help=f"comma-separated, from {', '.join(VARIANTS)}")
     r.add_argument("--seeds", default=",".join(map(str, SEEDS)))
+    r.add_argument("--points", default=None,
+                   help="only these (θ, S/r) points, as theta:s_over_r pairs, e.g. 35:4,20:4 (default: all)")
     r.add_argument("--workers", type=int, default=2)
     r.add_argument("--no-progress", action="store_true")
     a = sub.add_parser("analyse", help="tables of the stored runs against paper")
