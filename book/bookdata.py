@@ -12,7 +12,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
 REFERENCE = ROOT / "benchmarks" / "reference"
-RELEASE = "v0-partial-2"
+RELEASE = "v0"
 # the store the pages read: the shipped one, unless SLITDAM_BOOK_STORE names another (e.g. to preview a release)
 STORE = Path(os.environ.get("SLITDAM_BOOK_STORE", ROOT / "database" / "store"))
 

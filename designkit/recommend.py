@@ -11,9 +11,12 @@ contiguous range of S/r that meets the objective:
 ``"progressive"`` (energy breaking and filtering with a limited retained volume; the article's 6–7, or 6–8
     in its conclusions): the contiguous range where progressive clogging P is at least ``threshold``; failing
     that, where P is the most probable mechanism (with a warning giving its probability); failing that, where
-    delayed clogging that still holds (P or B) is at least ``threshold``, with a warning that it is
-    bidimensional rather than progressive. Where several ranges qualify, the one of largest summed
-    probability is chosen.
+    delayed clogging (P or B) is at least ``threshold`` and the predicted E_m is at least ``HOLDING_E_M``,
+    with a warning that it is bidimensional rather than progressive; failing that, the opening of highest
+    P(P), with a warning. Where several ranges qualify, the one of largest summed probability is chosen.
+    The E_m condition keeps out the late, low arches that form at wide slits on steep slopes: the mechanism
+    rule files them as B although they hold back a few per cent of the mass (the book's validation chapter),
+    and such an opening does not break the flow.
 
 E_m and E_K are given at the centre of the band with a 90 % interval (mean ± 1.645 σ of the regressors,
 E_m clipped to [0, 1], E_K to at most 1). ``mechanism`` is the most probable mechanism averaged over the band
@@ -43,6 +46,7 @@ __all__ = ["Recommendation", "OutsideSampledRegion", "recommend_slit", "OBJECTIV
 OBJECTIVES = ("full_retention", "progressive")
 ON_OUTSIDE = ("simulate", "raise")
 S_OVER_R_STEP = 0.1
+HOLDING_E_M = 0.5  # least predicted E_m of a bidimensional-clogging band (progressive objective, fallback)
 GENTLE_SLOPE = 0.5  # theta/phi below which the mass halts on the slope by itself (article, gentle slopes)
 
 
@@ -124,7 +128,13 @@ def _runs_of(mask: np.ndarray) -> list[tuple[int, int]]:
     return runs
 
 
-def _band(objective: str, proba: np.ndarray, threshold: float) -> tuple[int, int, list[str]]:
+def _band(objective: str, proba: np.ndarray, threshold: float,
+          E_m: np.ndarray | None = None) -> tuple[int, int, list[str]]:
+    """Indices [i, j] of the band along the scanned openings, and the notes that qualify it.
+
+    proba: (n, 4) mechanism probabilities (order MECHANISMS) along the scan; E_m: (n,) predicted retention
+    efficiency along the scan (the progressive objective's fallback to B needs it; None: no E_m condition).
+    """
     notes = []
     p = {m: proba[:, k] for k, m in enumerate(MECHANISMS)}
     if objective == "full_retention":
@@ -144,11 +154,13 @@ def _band(objective: str, proba: np.ndarray, threshold: float) -> tuple[int, int
                          f"probability {target[feasible].max():.2f} at most, under the threshold {threshold:g}")
     if not feasible.any():
         target = p["P"] + p["B"]
-        feasible = target >= threshold
+        holds = np.ones(len(target), dtype=bool) if E_m is None else np.asarray(E_m) >= HOLDING_E_M
+        feasible = (target >= threshold) & holds
         if not feasible.any():
-            k = int(np.argmax(target))
-            notes.append(f"no sampled opening clogs with delay (P or B) with probability >= {threshold:g}; the "
-                         f"band is the opening of highest P(P) + P(B) = {target[k]:.2f}")
+            k = int(np.argmax(p["P"]))
+            held = "" if E_m is None else f" and holds back E_m >= {HOLDING_E_M:g}"
+            notes.append(f"no sampled opening clogs with delay (P or B) with probability >= {threshold:g}{held}; "
+                         f"the band is the opening of highest P(P) = {p['P'][k]:.2f}")
             return k, k, notes
         notes.append("the surrogate predicts bidimensional (B) rather than progressive (P) clogging in this band: "
                      "delayed clogging by a single-layer arch, with a lower retention than progressive clogging")
@@ -235,7 +247,7 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     lo, hi = float(sampled.min()), float(sampled.max())
     grid = np.round(np.arange(lo, hi + 0.5 * S_OVER_R_STEP, S_OVER_R_STEP), 10)
     pred = surrogate.predict(theta_over_phi, phi, grid)
-    i, j, notes = _band(objective, pred["proba"], threshold)
+    i, j, notes = _band(objective, pred["proba"], threshold, pred["E_m"])
     mean_proba = pred["proba"][i:j + 1].mean(axis=0)
     k = int(np.argmax(mean_proba))
     centre = 0.5 * (grid[i] + grid[j])

@@ -180,6 +180,22 @@ def test_progressive_band_sits_on_the_progressive_range(synthetic_store):
     json.dumps(rec.to_dict())                                # serialisable as promised
 
 
+def test_progressive_fallback_to_b_needs_a_band_that_holds():
+    from designkit.recommend import HOLDING_E_M, _band
+    # columns R, P, B, I: P never likely; B likely at openings 1-2 (holding) and 4-6 (a late low arch)
+    proba = np.array([[0.8, 0.1, 0.1, 0.0], [0.1, 0.3, 0.5, 0.1], [0.0, 0.3, 0.4, 0.3], [0.0, 0.1, 0.1, 0.8],
+                      [0.0, 0.0, 0.9, 0.1], [0.0, 0.0, 0.9, 0.1], [0.0, 0.0, 0.9, 0.1]])
+    # without an E_m condition the widest range wins on summed probability
+    assert _band("progressive", proba, 0.5)[:2] == (4, 6)
+    E_m = np.array([0.95, 0.8, 0.6, 0.3, 0.05, 0.03, 0.02])
+    i, j, notes = _band("progressive", proba, 0.5, E_m)
+    assert (i, j) == (1, 2) and any("bidimensional" in n for n in notes)
+    assert E_m[i:j + 1].min() >= HOLDING_E_M
+    # when no B range holds either, the band is the opening most likely to clog progressively
+    i, j, notes = _band("progressive", proba, 0.5, np.full(7, 0.1))
+    assert i == j == 1 and any("highest P(P)" in n for n in notes)
+
+
 def test_gentle_slope_warns(synthetic_store):
     rec = designkit.recommend_slit(0.5, 10.0, 30.0, root=synthetic_store)
     assert any("theta is well below phi" in w for w in rec.warnings)
