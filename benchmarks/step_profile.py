@@ -39,6 +39,7 @@ def profile(sim, steps: int, parallel: bool) -> dict:
     wall_type, wall_geom, wxi, wdelta = sim._wall_type, sim._wall_geom, sim._wxi, sim._wdelta
     row_start, nbr, xi, x_ref = sim._row_start, sim._nbr, sim._xi, sim._x_ref
     n, nw = x.shape[0], wall_type.shape[0]
+    n_chunks = numba.get_num_threads() if parallel else 1
     v_ = "threads" if parallel else "serial"
     drift, pairs, gather = (getattr(K, f"{name}_{v_}") for name in ("drift", "pair_contacts", "gather_and_walls"))
     shares, kick, near, owner_of = (getattr(K, f"{name}_{v_}")
@@ -56,7 +57,7 @@ def profile(sim, steps: int, parallel: bool) -> dict:
 
     def per_list(row_start, nbr):
         m = nbr.shape[0]
-        trow_start, tpair = transpose_list(n, row_start, nbr)
+        trow_start, tpair = transpose_list(n, row_start, nbr, parallel, n_chunks)
         near(x_ref, radius, wall_type, wall_geom, skin, near_walls, n_near)
         return (np.empty((m, 3)), np.empty((m, 3)), np.full(m, -1.0), trow_start, tpair, owner_of(row_start),
                 row_start + trow_start, np.empty(2 * m, dtype=np.int64), np.empty(2 * m, dtype=np.int64))
@@ -74,7 +75,7 @@ def profile(sim, steps: int, parallel: bool) -> dict:
         t1 = clock()
         seconds["drift"] += t1 - t0
         if moved:
-            new_row_start, new_nbr = build_half_list(x, radius, skin, parallel)
+            new_row_start, new_nbr = build_half_list(x, radius, skin, parallel, n_chunks)
             xi = carry_history(new_row_start, new_nbr, row_start, nbr, xi, identity, parallel)
             row_start, nbr = new_row_start, new_nbr
             x_ref[:] = x

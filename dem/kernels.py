@@ -606,10 +606,11 @@ pair_owner_serial = _compiled(pair_owner, "serial", False)
 @njit(cache=True)
 def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
             wall_type, wall_geom, wall_remove_at, wxi, wdelta,
-            row_start, nbr, xi, x_ref, skin, time, dt, n_steps, first_step, parallel, err, errval):
+            row_start, nbr, xi, x_ref, skin, time, dt, n_steps, first_step, parallel, n_chunks, err, errval):
     """Advance the system by up to ``n_steps`` steps of ``dt`` [s] from ``time`` [s].
 
-    ``parallel`` selects the threaded kernels. Stops early, with ``err[0] != 0``, at the first step that
+    ``parallel`` selects the threaded kernels; ``n_chunks`` (the thread count) splits the list rebuild's
+    counting sorts among them (the result does not depend on it). Stops early, with ``err[0] != 0``, at the first step that
     produces an error; the state is then that at the end of the failing step. Returns the number of steps
     done, the (possibly rebuilt) neighbour list and tangential history, and the number of list rebuilds.
     """
@@ -645,7 +646,7 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
         else:
             moved = drift_serial(x, v, w, f, tq, inv_m, inv_I, dt, x_ref, 0.5 * skin)
         if moved > 0:
-            new_row_start, new_nbr = build_half_list(x, radius, skin, parallel)
+            new_row_start, new_nbr = build_half_list(x, radius, skin, parallel, n_chunks)
             xi = carry_history(new_row_start, new_nbr, row_start, nbr, xi, identity, parallel)
             row_start = new_row_start
             nbr = new_nbr
@@ -658,7 +659,7 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
             fresh = True
         if fresh:
             # walls within the skin at the list build (x_ref): no other wall can be reached before the next one
-            trow_start, tpair = transpose_list(n, row_start, nbr)
+            trow_start, tpair = transpose_list(n, row_start, nbr, parallel, n_chunks)
             if parallel:
                 owner = pair_owner_threads(row_start)
             else:

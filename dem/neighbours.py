@@ -22,73 +22,56 @@ import numpy as np
 from numba import njit, prange
 
 
-@njit(cache=True)
-def build_cells(x, cell_size):
-    """Counting-sort grains into cubic cells.
-
-    Parameters
-    ----------
-    x : float64 (n, 3) positions [m]
-    cell_size : float, smallest admissible cell width [m] (largest cut-off distance)
-
-    Returns
-    -------
-    lo : float64 (3,) grid origin [m]; width : float64, cell width [m]; dims : int64 (3,) cells per axis;
-    cell_start : int64 (ncell + 1,); cell_list : int64 (n,) grain indices sorted by cell; cell_of : int64 (n,);
-    coord : int64 (n, 3) cell coordinates of each grain
-    """
-    n = x.shape[0]
-    lo = np.empty(3)
-    hi = np.empty(3)
-    for a in range(3):
-        lo[a] = np.inf
-        hi[a] = -np.inf
-    for i in range(n):
-        for a in range(3):
-            if x[i, a] < lo[a]:
-                lo[a] = x[i, a]
-            if x[i, a] > hi[a]:
-                hi[a] = x[i, a]
-    if n == 0:
-        lo[:] = 0.0
-        hi[:] = 0.0
-    width = cell_size
-    dims = np.ones(3, dtype=np.int64)
-    # A stray grain far from the rest must not make the grid huge: widen the cells until the grid has at
-    # most a few cells per grain (wider cells are always correct, only slower).
-    max_cells = 4 * n + 64
-    while True:
-        total = 1
-        for a in range(3):
-            dims[a] = max(1, int((hi[a] - lo[a]) / width) + 1)
-            total *= dims[a]
-        if total <= max_cells:
-            break
-        width *= 1.25
-    ncell = dims[0] * dims[1] * dims[2]
-    cell_of = np.empty(n, dtype=np.int64)
-    coord = np.empty((n, 3), dtype=np.int64)
-    counts = np.zeros(ncell + 1, dtype=np.int64)
-    for i in range(n):
+def _assign_cells(x, lo, width, dims, cell_of, coord):
+    """Cell coordinates ``coord`` and flat cell index ``cell_of`` of every grain."""
+    for i in prange(x.shape[0]):
         cx = min(int((x[i, 0] - lo[0]) / width), dims[0] - 1)
         cy = min(int((x[i, 1] - lo[1]) / width), dims[1] - 1)
         cz = min(int((x[i, 2] - lo[2]) / width), dims[2] - 1)
         coord[i, 0] = cx
         coord[i, 1] = cy
         coord[i, 2] = cz
-        c = (cx * dims[1] + cy) * dims[2] + cz
-        cell_of[i] = c
-        counts[c + 1] += 1
-    for c in range(ncell):
-        counts[c + 1] += counts[c]
-    cell_start = counts.copy()
-    fill = counts[:-1].copy()
-    cell_list = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        c = cell_of[i]
-        cell_list[fill[c]] = i
-        fill[c] += 1
-    return lo, width, dims, cell_start, cell_list, cell_of, coord
+        cell_of[i] = (cx * dims[1] + cy) * dims[2] + cz
+
+
+def _count_chunks(keys, counts):
+    """``counts[c, key]``: how often each key occurs in chunk c of ``keys`` (chunks of equal length, in order)."""
+    n_chunks = counts.shape[0]
+    m = keys.shape[0]
+    for c in prange(n_chunks):
+        for k in range(c * m // n_chunks, (c + 1) * m // n_chunks):
+            counts[c, keys[k]] += 1
+
+
+def _fill_chunks(keys, offsets, order):
+    """Counting sort's scatter: ``order[offsets[c, key]++] = k`` for every k of chunk c, chunk by chunk.
+
+    With ``offsets`` from :func:`_chunk_offsets`, equal keys keep their order in ``keys`` whatever the number
+    of chunks (a stable sort), so the result does not depend on the thread count.
+    """
+    n_chunks = offsets.shape[0]
+    m = keys.shape[0]
+    for c in prange(n_chunks):
+        for k in range(c * m // n_chunks, (c + 1) * m // n_chunks):
+            key = keys[k]
+            order[offsets[c, key]] = k
+            offsets[c, key] += 1
+
+
+@njit(cache=True)
+def _chunk_offsets(counts):
+    """Exclusive prefix over (key, chunk) of ``counts[c, key]``: returns (start (n_keys + 1,), offsets)."""
+    n_chunks, n_keys = counts.shape
+    start = np.zeros(n_keys + 1, dtype=np.int64)
+    offsets = np.empty((n_chunks, n_keys), dtype=np.int64)
+    total = 0
+    for key in range(n_keys):
+        start[key] = total
+        for c in range(n_chunks):
+            offsets[c, key] = total
+            total += counts[c, key]
+    start[n_keys] = total
+    return start, offsets
 
 
 def _scan_cells(xs, skin, dims, cell_start, cell_list, coord, buf, counts):
@@ -164,6 +147,12 @@ def _compiled(func, variant: str, parallel: bool):
     return njit(parallel=parallel, cache=True)(copy)
 
 
+_assign_threads = _compiled(_assign_cells, "threads", True)
+_assign_serial = _compiled(_assign_cells, "serial", False)
+_count_threads = _compiled(_count_chunks, "threads", True)
+_count_serial = _compiled(_count_chunks, "serial", False)
+_fill_threads = _compiled(_fill_chunks, "threads", True)
+_fill_serial = _compiled(_fill_chunks, "serial", False)
 _scan_threads = _compiled(_scan_cells, "threads", True)
 _scan_serial = _compiled(_scan_cells, "serial", False)
 _compact_threads = _compiled(_compact_rows, "threads", True)
@@ -171,20 +160,85 @@ _compact_serial = _compiled(_compact_rows, "serial", False)
 _copy_threads = _compiled(_cell_ordered_copy, "threads", True)
 _copy_serial = _compiled(_cell_ordered_copy, "serial", False)
 
+@njit(cache=True)
+def build_cells(x, cell_size, parallel=False, n_chunks=1):
+    """Counting-sort grains into cubic cells.
+
+    Parameters
+    ----------
+    x : float64 (n, 3) positions [m]
+    cell_size : float, smallest admissible cell width [m] (largest cut-off distance)
+    parallel : bool, numba threads for the cell assignment and the sort; n_chunks : int, pieces the sort is
+        split into when parallel (the thread count); the result is the same for any thread or chunk count
+
+    Returns
+    -------
+    lo : float64 (3,) grid origin [m]; width : float64, cell width [m]; dims : int64 (3,) cells per axis;
+    cell_start : int64 (ncell + 1,); cell_list : int64 (n,) grain indices sorted by cell (ascending within a
+    cell); cell_of : int64 (n,); coord : int64 (n, 3) cell coordinates of each grain
+    """
+    n = x.shape[0]
+    lo = np.empty(3)
+    hi = np.empty(3)
+    for a in range(3):
+        lo[a] = np.inf
+        hi[a] = -np.inf
+    for i in range(n):
+        for a in range(3):
+            if x[i, a] < lo[a]:
+                lo[a] = x[i, a]
+            if x[i, a] > hi[a]:
+                hi[a] = x[i, a]
+    if n == 0:
+        lo[:] = 0.0
+        hi[:] = 0.0
+    width = cell_size
+    dims = np.ones(3, dtype=np.int64)
+    # A stray grain far from the rest must not make the grid huge: widen the cells until the grid has at
+    # most a few cells per grain (wider cells are always correct, only slower).
+    max_cells = 4 * n + 64
+    while True:
+        total = 1
+        for a in range(3):
+            dims[a] = max(1, int((hi[a] - lo[a]) / width) + 1)
+            total *= dims[a]
+        if total <= max_cells:
+            break
+        width *= 1.25
+    ncell = dims[0] * dims[1] * dims[2]
+    cell_of = np.empty(n, dtype=np.int64)
+    coord = np.empty((n, 3), dtype=np.int64)
+    cell_list = np.empty(n, dtype=np.int64)
+    if parallel:
+        _assign_threads(x, lo, width, dims, cell_of, coord)
+        counts = np.zeros((max(n_chunks, 1), ncell), dtype=np.int64)
+        _count_threads(cell_of, counts)
+        cell_start, offsets = _chunk_offsets(counts)
+        _fill_threads(cell_of, offsets, cell_list)
+    else:
+        _assign_serial(x, lo, width, dims, cell_of, coord)
+        counts = np.zeros((1, ncell), dtype=np.int64)
+        _count_serial(cell_of, counts)
+        cell_start, offsets = _chunk_offsets(counts)
+        _fill_serial(cell_of, offsets, cell_list)
+    return lo, width, dims, cell_start, cell_list, cell_of, coord
+
+
 ROW_CAPACITY = 32  # neighbours stored per grain in the first scan; a denser row triggers one wider rescan
 
 
 @njit(cache=True)
-def build_half_list(x, radius, skin, parallel=False):
+def build_half_list(x, radius, skin, parallel=False, n_chunks=1):
     """Verlet half list of all pairs i < j with |x_i − x_j| < r_i + r_j + skin.
 
-    ``parallel`` selects numba threads for the scan. Returns ``row_start`` (n+1,) and ``nbr`` (m,), both int64.
+    ``parallel`` selects numba threads, ``n_chunks`` the pieces the cell sort is split into (the thread count;
+    the list is the same for any). Returns ``row_start`` (n+1,) and ``nbr`` (m,), both int64.
     """
     n = x.shape[0]
     rmax = 0.0
     for i in range(n):
         rmax = max(rmax, radius[i])
-    lo, width, dims, cell_start, cell_list, cell_of, coord = build_cells(x, 2.0 * rmax + skin)
+    lo, width, dims, cell_start, cell_list, cell_of, coord = build_cells(x, 2.0 * rmax + skin, parallel, n_chunks)
     xs = np.empty((n, 4))
     if parallel:
         _copy_threads(x, radius, cell_list, xs)
@@ -214,19 +268,22 @@ def build_half_list(x, radius, skin, parallel=False):
 
 
 @njit(cache=True)
-def transpose_list(n, row_start, nbr):
-    """For each grain j, the pair indices k (ascending) with nbr[k] == j: returns (trow_start, tpair)."""
-    trow_start = np.zeros(n + 1, dtype=np.int64)
-    for k in range(nbr.shape[0]):
-        trow_start[nbr[k] + 1] += 1
-    for j in range(n):
-        trow_start[j + 1] += trow_start[j]
-    fill = trow_start[:-1].copy()
+def transpose_list(n, row_start, nbr, parallel=False, n_chunks=1):
+    """For each grain j, the pair indices k (ascending) with nbr[k] == j: returns (trow_start, tpair).
+
+    ``parallel`` selects numba threads: a stable counting sort of the pairs by second member, split into
+    ``n_chunks`` pieces of pairs (the thread count); the same result for any thread or chunk count.
+    """
+    counts = np.zeros((max(n_chunks, 1) if parallel else 1, n), dtype=np.int64)
     tpair = np.empty(nbr.shape[0], dtype=np.int64)
-    for k in range(nbr.shape[0]):
-        j = nbr[k]
-        tpair[fill[j]] = k
-        fill[j] += 1
+    if parallel:
+        _count_threads(nbr, counts)
+        trow_start, offsets = _chunk_offsets(counts)
+        _fill_threads(nbr, offsets, tpair)
+    else:
+        _count_serial(nbr, counts)
+        trow_start, offsets = _chunk_offsets(counts)
+        _fill_serial(nbr, offsets, tpair)
     return trow_start, tpair
 
 

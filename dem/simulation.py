@@ -393,13 +393,15 @@ class Simulation:
         err = np.zeros(4, dtype=np.int64)
         errval = np.zeros(1)
         done_total = 0
+        threaded = self._use_threads()
+        n_chunks = numba.get_num_threads() if threaded else 1
         while done_total < total:
             k = min(chunk_steps, total - done_total)
             done, self._row_start, self._nbr, self._xi, rebuilds = kernels.advance(
                 self._x, self._v, self._w, self._f, self._tq, self._radius, self._mass, 1.0 / self._mass,
                 1.0 / self.inertia, self.gravity, cp, self._wall_type, self._wall_geom, self._wall_remove_at,
                 self._wxi, self._wdelta, self._row_start, self._nbr, self._xi, self._x_ref,
-                float(self.skin), self.time, dt, k, self.step_count, self._use_threads(), err, errval)
+                float(self.skin), self.time, dt, k, self.step_count, threaded, n_chunks, err, errval)
             self.rebuilds += rebuilds
             self._wall_overlaps_stale = False
             self.step_count += done

@@ -613,7 +613,7 @@ def test_neighbour_list_matches_brute_force(parallel, stray):
     assert margin > 1e-9  # no pair sits on the cut-off, where rounding could decide
     d = np.linalg.norm(x[:, None] - x[None], axis=-1) + 10.0 * np.eye(len(x))
     assert np.all(d >= radii[:, None] + radii[None, :] - 1e-12)  # non-overlapping
-    row_start, nbr = build_half_list(x, radii, skin, parallel)
+    row_start, nbr = build_half_list(x, radii, skin, parallel, 3 if parallel else 1)
     n = len(x)
     assert row_start[0] == 0 and row_start[n] == len(nbr) and np.all(np.diff(row_start) >= 0)
     found = set()
@@ -624,6 +624,30 @@ def test_neighbour_list_matches_brute_force(parallel, stray):
     assert len(expected) > 500  # a dense enough packing to matter
     assert found == expected
 
+
+
+@pytest.mark.parametrize("n_chunks", [1, 2, 3, 8])
+def test_cell_sort_and_transposed_list_do_not_depend_on_the_chunk_count(n_chunks):
+    # the threaded counting sorts split the grains (cells) and the pairs (transposed list) into chunks; both
+    # must be stable sorts, equal to the serial result for any number of chunks
+    from dem.neighbours import build_cells, transpose_list
+
+    rng = np.random.default_rng(4)
+    x, radii = random_packing(500, rng)
+    serial = build_cells(x, 0.13, False, 1)
+    threaded = build_cells(x, 0.13, True, n_chunks)
+    for a, b in zip(serial, threaded):
+        assert np.array_equal(a, b)
+    cell_start, cell_list, cell_of = serial[3], serial[4], serial[5]
+    assert np.array_equal(cell_list, np.argsort(cell_of, kind="stable"))
+    assert np.array_equal(np.diff(cell_start), np.bincount(cell_of, minlength=len(cell_start) - 1))
+    row_start, nbr = build_half_list(x, radii, 0.025)
+    n = len(x)
+    trow_start, tpair = transpose_list(n, row_start, nbr, True, n_chunks)
+    assert np.array_equal(tpair, np.argsort(nbr, kind="stable"))
+    assert np.array_equal(np.diff(trow_start), np.bincount(nbr, minlength=n))
+    serial_t = transpose_list(n, row_start, nbr, False, 1)
+    assert np.array_equal(serial_t[0], trow_start) and np.array_equal(serial_t[1], tpair)
 
 
 @pytest.mark.parametrize("parallel", [False, True])
