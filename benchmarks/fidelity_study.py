@@ -24,7 +24,8 @@ point, the newest successful run.
 
 ``run`` takes the variants in order of increasing cost unless ``--variants`` says otherwise. ``analyse``
 writes one row per variant and point (E_m, E_K, mechanism, v_f, the t_stop profile against ``paper``'s, wall
-seconds) and one row per variant: mean |ΔE_m|, |ΔE_K|, |Δv_f|/v_f and mechanism agreement against ``paper``
+seconds; a run that stopped with an error is listed with ``ended_by = failed`` and its error) and one row per
+variant (its failed runs counted apart): mean |ΔE_m|, |ΔE_K|, |Δv_f|/v_f and mechanism agreement against ``paper``
 over the points where both exist, the seed-to-seed standard deviation of E_m and E_K, and the median cost.
 """
 from __future__ import annotations
@@ -185,13 +186,32 @@ def analyse(args) -> int:
                 row["t_stop_clogged_mismatch"] = float(np.mean(np.isfinite(a) != np.isfinite(b)))
                 row["t_stop_mae"] = float(np.mean(np.abs(a[both] - b[both]))) if both.any() else float("nan")
         rows.append(row)
+    # runs that stopped with an error (a refused time step, an overlap beyond the limit): kept in the table,
+    # with the error, where the variant has no successful run of that point
+    failed = database.Store(args.root).effective_runs(statuses=("failed",))
+    failed = failed[~failed["no_barrier"] & failed["theta"].isin(THETAS) & failed["s_over_r"].isin(S_OVER_R)
+                    & (failed["phi"] == PHI)].copy()
+    done = {(r["variant"], r["theta"], r["s_over_r"], r["seed"]) for r in rows}
+    if not failed.empty:
+        failed["contact_duration"] = failed.apply(t_c, axis=1)
+        for r in failed.to_dict("records"):
+            name = variant_of(r)
+            if name is None or (name, r["theta"], r["s_over_r"], r["seed"]) in done:
+                continue
+            rows.append({"variant": name, "theta": r["theta"], "s_over_r": r["s_over_r"], "seed": r["seed"],
+                         "dt": r["dt"], "k_n": r["k_n"], "ended_by": "failed", "wall_seconds": r["wall_seconds"],
+                         "run_id": r["run_id"], "error": r["error"]})
     table = pd.DataFrame(rows).sort_values(["variant", "theta", "s_over_r", "seed"])
     RESULTS.mkdir(exist_ok=True)
     table.to_csv(RESULTS / "fidelity_study.csv", index=False)
     summary = []
     for name, g in table.groupby("variant"):
         scatter = g.groupby(["theta", "s_over_r"])[["E_m", "E_K"]].std()
-        entry = {"variant": name, "runs": len(g), "median_wall_seconds": g["wall_seconds"].median(),
+        failed_runs = int((g["ended_by"] == "failed").sum())
+        g = g[g["ended_by"] != "failed"]
+        entry = {"variant": name, "runs": len(g), "failed": failed_runs,
+                 "median_wall_seconds": g["wall_seconds"].median(),
+                 "median_particle_steps": g["particle_steps"].median(),
                  "seed_std_E_m": scatter["E_m"].mean(), "seed_std_E_K": scatter["E_K"].mean()}
         if "dE_m" in g:
             compared = g.dropna(subset=["dE_m"])
