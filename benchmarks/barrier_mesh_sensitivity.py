@@ -30,7 +30,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 DEFAULT_PEER = HERE.parent.parent / "shared" / "peers" / "liggghts_slit_dam.py"
 OUT = HERE / "results" / "barrier_mesh_sensitivity.json"
-STEPS_REPORTED = (5000, 10000, 12500, 15000)
+STEPS_REPORTED = (5000, 10000, 13000, 15000)
 
 
 def load_peer(path: Path):
