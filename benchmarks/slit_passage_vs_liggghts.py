@@ -214,8 +214,8 @@ def flow(peer: Path, steps: int, seed: int) -> dict:
             a, b = rl[name], re_[name]
             va = float(f["vx"][a].mean()) if a.any() else float("nan")
             vb = float(v_e[b, 0].mean()) if b.any() else float("nan")
-            rows[name] = {"grains": [int(a.sum()), int(b.sum())], "kinetic": [float(ke_l[a].sum()), float(ke_e[b].sum())],
-                          "mean_vx": [va, vb]}
+            rows[name] = {"grains": [int(a.sum()), int(b.sum())],
+                          "kinetic": [float(ke_l[a].sum()), float(ke_e[b].sum())], "mean_vx": [va, vb]}
             print(f"   {name:28s} {a.sum():6d}/{b.sum():6d} {ke_l[a].sum():9.0f}/{ke_e[b].sum():9.0f} "
                   f"{va:7.2f}/{vb:7.2f}")
         result[str(step)] = rows

@@ -610,9 +610,10 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
     """Advance the system by up to ``n_steps`` steps of ``dt`` [s] from ``time`` [s].
 
     ``parallel`` selects the threaded kernels; ``n_chunks`` (the thread count) splits the list rebuild's
-    counting sorts among them (the result does not depend on it). Stops early, with ``err[0] != 0``, at the first step that
-    produces an error; the state is then that at the end of the failing step. Returns the number of steps
-    done, the (possibly rebuilt) neighbour list and tangential history, and the number of list rebuilds.
+    counting sorts among them (the result does not depend on it). Stops early, with ``err[0] != 0``, at the
+    first step that produces an error; the state is then that at the end of the failing step. Returns the
+    number of steps done, the (possibly rebuilt) neighbour list and tangential history, and the number of list
+    rebuilds.
     """
     n = x.shape[0]
     m = nbr.shape[0]
