@@ -40,7 +40,7 @@ def load_peer(path: Path):
     return module
 
 
-def refined_box_triangles(peer, x0, x1, y0, y1, z0, z1, k: int):
+def refined_box_triangles(x0, x1, y0, y1, z0, z1, k: int):
     """The peer's box faces, each split into k × k quads with the peer's vertex order (two triangles each)."""
     v = [np.array((x, y, z)) for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)]
     quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
@@ -57,6 +57,18 @@ def refined_box_triangles(peer, x0, x1, y0, y1, z0, z1, k: int):
     return tris
 
 
+def write_stl(path: Path, triangles) -> None:
+    """An ASCII STL file of ``triangles`` (each three (x, y, z) vertices [m]), as the peer writes its barrier."""
+    with open(path, "w") as f:
+        f.write("solid barrier\n")
+        for tri in triangles:
+            f.write(" facet normal 0 0 0\n  outer loop\n")
+            for p in tri:
+                f.write("   vertex %.6f %.6f %.6f\n" % tuple(p))
+            f.write("  endloop\n endfacet\n")
+        f.write("endsolid barrier\n")
+
+
 def liggghts_run(peer, theta, s_over_r, steps, dt, seed, skin, k):
     """One LIGGGHTS run with each barrier face split k × k; the kinetic energy every 1000 steps."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -64,16 +76,9 @@ def liggghts_run(peer, theta, s_over_r, steps, dt, seed, skin, k):
         x_barrier = peer.write_scene(out, theta, s_over_r, steps, dt, skin, seed, 0)
         slit = s_over_r * peer.D / 2
         t = peer.BARRIER_THICKNESS
-        tris = (refined_box_triangles(peer, x_barrier, x_barrier + t, 0.0, (peer.W - slit) / 2, 0.0, peer.H, k)
-                + refined_box_triangles(peer, x_barrier, x_barrier + t, (peer.W + slit) / 2, peer.W, 0.0, peer.H, k))
-        with open(out / "barrier.stl", "w") as f:
-            f.write("solid barrier\n")
-            for tri in tris:
-                f.write(" facet normal 0 0 0\n  outer loop\n")
-                for p in tri:
-                    f.write("   vertex %.6f %.6f %.6f\n" % p)
-                f.write("  endloop\n endfacet\n")
-            f.write("endsolid barrier\n")
+        tris = (refined_box_triangles(x_barrier, x_barrier + t, 0.0, (peer.W - slit) / 2, 0.0, peer.H, k)
+                + refined_box_triangles(x_barrier, x_barrier + t, (peer.W + slit) / 2, peer.W, 0.0, peer.H, k))
+        write_stl(out / "barrier.stl", tris)
         tic = time.perf_counter()
         result = peer.run(out)
         wall = time.perf_counter() - tic

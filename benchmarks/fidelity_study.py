@@ -140,6 +140,13 @@ def run(args) -> int:
     return 0
 
 
+def study_barrier_runs(frame):
+    """The barrier runs of ``frame`` (stored runs) at the study's points."""
+    keep = (~frame["no_barrier"] & frame["theta"].isin(THETAS) & frame["s_over_r"].isin(S_OVER_R)
+            & (frame["phi"] == PHI))
+    return frame[keep].copy()
+
+
 def analyse(args) -> int:
     import json
 
@@ -149,8 +156,7 @@ def analyse(args) -> int:
     import database
 
     runs = database.load("working", root=args.root, physics_version=args.physics_version)
-    runs = runs[~runs["no_barrier"] & runs["theta"].isin(THETAS) & runs["s_over_r"].isin(S_OVER_R)
-                & (runs["phi"] == PHI)].copy()
+    runs = study_barrier_runs(runs)
     if runs.empty:
         print("no barrier runs stored yet")
         return 0
@@ -189,8 +195,7 @@ def analyse(args) -> int:
     # runs that stopped with an error (a refused time step, an overlap beyond the limit): kept in the table,
     # with the error, where the variant has no successful run of that point
     failed = database.Store(args.root).effective_runs(statuses=("failed",))
-    failed = failed[~failed["no_barrier"] & failed["theta"].isin(THETAS) & failed["s_over_r"].isin(S_OVER_R)
-                    & (failed["phi"] == PHI)].copy()
+    failed = study_barrier_runs(failed)
     done = {(r["variant"], r["theta"], r["s_over_r"], r["seed"]) for r in rows}
     if not failed.empty:
         failed["contact_duration"] = failed.apply(t_c, axis=1)

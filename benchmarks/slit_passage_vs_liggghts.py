@@ -4,8 +4,8 @@ The benchmark scene (θ = 35°, S/r = 6, dt = 1e-4 s, the LIGGGHTS peer's lattic
 same kinetic energy in both engines until the grains jam at the slit, then this engine's is higher (about
 +16 % at step 15,000). Two checks narrow down where:
 
-1. ``contacts``: one grain against one wing (LIGGGHTS: the peer's 12-triangle box mesh; here: the analytic
-   box), no other grain: rolling down the slit's side face under gravity, hitting the slit's upstream vertical
+1. ``contacts``: one grain against one wing (LIGGGHTS: the peer's 12-triangle box mesh, from its own
+   ``box_triangles``; here: the analytic box), no other grain: rolling down the slit's side face under gravity, hitting the slit's upstream vertical
    edge off-centre and grazing, and an oblique impact on the upstream face. Prints position, velocity and
    spin of both after the contact. If these agree, the contact law at faces and edges is not the cause.
 2. ``flow``: the whole scene in both engines with the state written every 1,000 steps; the grains are sorted
@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from barrier_mesh_sensitivity import load_peer, write_stl  # same folder: the peer's mesh and its STL
+
 HERE = Path(__file__).resolve().parent
 DEFAULT_PEER = HERE.parent.parent / "shared" / "peers" / "liggghts_slit_dam.py"
 OUT = HERE / "results" / "slit_passage_vs_liggghts.json"
@@ -43,13 +45,6 @@ def contact_law():
     return p.k_n, p.restitution, p.mu_s, p.mu_r
 
 
-def box_triangles(x0, x1, y0, y1, z0, z1):
-    """A box as 12 triangles, in the peer's face and vertex order."""
-    v = [(x, y, z) for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)]
-    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
-    return [t for q in quads for t in ((v[q[0]], v[q[1]], v[q[2]]), (v[q[0]], v[q[2]], v[q[3]]))]
-
-
 def x_barrier_of_peer_lattice() -> float:
     from dem.scenes.slit_dam import SlitDamParameters, barrier_position, lattice
 
@@ -59,7 +54,7 @@ def x_barrier_of_peer_lattice() -> float:
 
 
 # ------------------------------------------------------------------------------------------- 1. one grain
-def liggghts_one_grain(pos, vel, gravity, steps, every, x_b, y_lo):
+def liggghts_one_grain(peer, pos, vel, gravity, steps, every, x_b, y_lo):
     k_n, e, mu_s, mu_r = contact_law()
     m = RHO * math.pi / 6 * (2 * R) ** 3
     ln = math.log(e)
@@ -67,14 +62,7 @@ def liggghts_one_grain(pos, vel, gravity, steps, every, x_b, y_lo):
     g_pp, g_pw = 2 * zeta * math.sqrt(k_n / (m / 2)), 2 * zeta * math.sqrt(k_n / m)  # per unit m_eff, as the peer
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        with open(out / "wing.stl", "w") as f:
-            f.write("solid wing\n")
-            for tri in box_triangles(x_b, x_b + T, 0.0, y_lo, 0.0, H):
-                f.write(" facet normal 0 0 0\n  outer loop\n")
-                for q in tri:
-                    f.write("   vertex %.6f %.6f %.6f\n" % q)
-                f.write("  endloop\n endfacet\n")
-            f.write("endsolid wing\n")
+        write_stl(out / "wing.stl", peer.box_triangles(x_b, x_b + T, 0.0, y_lo, 0.0, H))
         grav = "" if gravity is None else (f"fix gravity all gravity {np.linalg.norm(gravity)} vector "
                                            f"{gravity[0]} {gravity[1]} {gravity[2]}\n")
         kt = 2 / 7 * k_n
@@ -133,7 +121,8 @@ def engine_one_grain(pos, vel, gravity, steps, every, x_b, y_lo):
     return rows
 
 
-def contacts() -> dict:
+def contacts(peer_path: Path) -> dict:
+    peer = load_peer(peer_path)
     x_b = x_barrier_of_peer_lattice()
     y_lo = (W - S_OVER_R * R) / 2
     th = math.radians(THETA)
@@ -148,7 +137,7 @@ def contacts() -> dict:
     }
     result = {}
     for name, (pos, vel, gravity, steps, every) in cases.items():
-        a = liggghts_one_grain(pos, vel, gravity, steps, every, x_b, y_lo)
+        a = liggghts_one_grain(peer, pos, vel, gravity, steps, every, x_b, y_lo)
         b = engine_one_grain(pos, vel, gravity, steps, every, x_b, y_lo)
         step = max(b)
         la, lb = np.array(a[step]), np.array(b[step])
@@ -238,7 +227,7 @@ def main() -> int:
     report = json.loads(a.out.read_text()) if a.out.exists() else {}
     report["machine"] = platform.machine()
     if "contacts" in a.checks:
-        report["contacts"] = contacts()
+        report["contacts"] = contacts(a.peer)
     if "flow" in a.checks:
         report[f"flow_seed{a.seed}"] = flow(a.peer, a.steps, a.seed)
     a.out.parent.mkdir(parents=True, exist_ok=True)

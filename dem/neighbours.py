@@ -160,6 +160,28 @@ _compact_serial = _compiled(_compact_rows, "serial", False)
 _copy_threads = _compiled(_cell_ordered_copy, "threads", True)
 _copy_serial = _compiled(_cell_ordered_copy, "serial", False)
 
+
+@njit(cache=True)
+def counting_sort(keys, n_keys, parallel=False, n_chunks=1):
+    """Stable counting sort of ``keys`` (int64, each in [0, n_keys)): returns (start (n_keys + 1,), order).
+
+    ``order`` lists the indices k ascending by keys[k], equal keys in their order in ``keys``;
+    ``order[start[key]:start[key + 1]]`` are those of ``key``. ``parallel`` splits the keys into ``n_chunks``
+    pieces (the thread count) counted and scattered by the threads; the result is the same for any count.
+    """
+    counts = np.zeros((max(n_chunks, 1) if parallel else 1, n_keys), dtype=np.int64)
+    order = np.empty(keys.shape[0], dtype=np.int64)
+    if parallel:
+        _count_threads(keys, counts)
+        start, offsets = _chunk_offsets(counts)
+        _fill_threads(keys, offsets, order)
+    else:
+        _count_serial(keys, counts)
+        start, offsets = _chunk_offsets(counts)
+        _fill_serial(keys, offsets, order)
+    return start, order
+
+
 @njit(cache=True)
 def build_cells(x, cell_size, parallel=False, n_chunks=1):
     """Counting-sort grains into cubic cells.
@@ -208,19 +230,11 @@ def build_cells(x, cell_size, parallel=False, n_chunks=1):
     ncell = dims[0] * dims[1] * dims[2]
     cell_of = np.empty(n, dtype=np.int64)
     coord = np.empty((n, 3), dtype=np.int64)
-    cell_list = np.empty(n, dtype=np.int64)
     if parallel:
         _assign_threads(x, lo, width, dims, cell_of, coord)
-        counts = np.zeros((max(n_chunks, 1), ncell), dtype=np.int64)
-        _count_threads(cell_of, counts)
-        cell_start, offsets = _chunk_offsets(counts)
-        _fill_threads(cell_of, offsets, cell_list)
     else:
         _assign_serial(x, lo, width, dims, cell_of, coord)
-        counts = np.zeros((1, ncell), dtype=np.int64)
-        _count_serial(cell_of, counts)
-        cell_start, offsets = _chunk_offsets(counts)
-        _fill_serial(cell_of, offsets, cell_list)
+    cell_start, cell_list = counting_sort(cell_of, ncell, parallel, n_chunks)
     return lo, width, dims, cell_start, cell_list, cell_of, coord
 
 
@@ -274,17 +288,7 @@ def transpose_list(n, row_start, nbr, parallel=False, n_chunks=1):
     ``parallel`` selects numba threads: a stable counting sort of the pairs by second member, split into
     ``n_chunks`` pieces of pairs (the thread count); the same result for any thread or chunk count.
     """
-    counts = np.zeros((max(n_chunks, 1) if parallel else 1, n), dtype=np.int64)
-    tpair = np.empty(nbr.shape[0], dtype=np.int64)
-    if parallel:
-        _count_threads(nbr, counts)
-        trow_start, offsets = _chunk_offsets(counts)
-        _fill_threads(nbr, offsets, tpair)
-    else:
-        _count_serial(nbr, counts)
-        trow_start, offsets = _chunk_offsets(counts)
-        _fill_serial(nbr, offsets, tpair)
-    return trow_start, tpair
+    return counting_sort(nbr, n, parallel, n_chunks)
 
 
 def _carry_history(row_start, nbr, old_row_start, old_nbr, old_xi, new_to_old):

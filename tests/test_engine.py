@@ -625,7 +625,6 @@ def test_neighbour_list_matches_brute_force(parallel, stray):
     assert found == expected
 
 
-
 @pytest.mark.parametrize("n_chunks", [1, 2, 3, 8])
 def test_cell_sort_and_transposed_list_do_not_depend_on_the_chunk_count(n_chunks):
     # the threaded counting sorts split the grains (cells) and the pairs (transposed list) into chunks; both
@@ -672,6 +671,7 @@ def test_neighbour_rows_longer_than_the_first_buffer_are_rescanned(parallel):
     assert row_start[1] - row_start[0] > 2 * ROW_CAPACITY  # the big grain's row outgrew the first buffer
     found = {(i, int(j)) for i in range(len(x)) for j in nbr[row_start[i]:row_start[i + 1]]}
     assert found == expected
+
 
 # ---------------------------------------------------------------------------------------------------- 10. VTK
 def header_attribute(path, name):
