@@ -14,12 +14,14 @@ and 6 undisturbed references per variant). Variants:
 
 Runs go through the campaign runner into their own store (``--root``, default
 ``benchmarks/results/fidelity_store``, committed with the results), one sweep per variant, so that the study
-resumes after any interruption and never mixes with the design database. A run's id includes the git
-commit: run the whole study from one commit (a clean work tree); the analysis takes, for each variant and
-point, the newest successful run.
+resumes after any interruption and never mixes with the design database. Each run writes a checkpoint every
+five minutes into ``--work-dir`` (default ``runs/fidelity_study``, not committed); a run stopped part-way
+continues from it when the study is run again, so runs longer than a working day still finish. A run's id
+includes the git commit: run the study from a clean work tree; the analysis takes, for each variant and
+point, the newest successful run, whatever its commit (commits whose engine gives bitwise the same runs).
 
     python benchmarks/fidelity_study.py run [--variants quick,standard,...] [--seeds 1,2,3] [--points 35:4,20:4]
-                                            [--workers 2]
+                                            [--workers 2] [--threads 1] [--work-dir runs/fidelity_study]
     python benchmarks/fidelity_study.py analyse   # -> benchmarks/results/fidelity_study.csv and _summary.csv
 
 ``run`` takes the variants in order of increasing cost unless ``--variants`` says otherwise. ``analyse``
@@ -37,6 +39,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 DEFAULT_ROOT = HERE / "results" / "fidelity_store"
 RESULTS = HERE / "results"
+DEFAULT_WORK_DIR = HERE.parent / "runs" / "fidelity_study"  # not committed: checkpoints of runs in flight
 
 THETAS = (20.0, 35.0)
 PHI = 30.0
@@ -135,7 +138,7 @@ def run(args) -> int:
     points_wanted = parse_points(args.points) if args.points else None
     for name in names:
         report = run_campaign(variant_sweep(name, seeds, points_wanted), root=args.root, workers=args.workers,
-                              progress=not args.no_progress)
+                              threads=args.threads, work_dir=args.work_dir, progress=not args.no_progress)
         print(f"{name}: {report}", flush=True)
     return 0
 
@@ -240,6 +243,9 @@ def main(argv=None) -> int:
     r.add_argument("--points", default=None,
                    help="only these (θ, S/r) points, as theta:s_over_r pairs, e.g. 35:4,20:4 (default: all)")
     r.add_argument("--workers", type=int, default=2)
+    r.add_argument("--threads", type=int, default=1, help="engine threads per run")
+    r.add_argument("--work-dir", default=str(DEFAULT_WORK_DIR),
+                   help="runs' output folders; a run stopped part-way continues from its checkpoint there")
     r.add_argument("--no-progress", action="store_true")
     a = sub.add_parser("analyse", help="tables of the stored runs against paper")
     a.add_argument("--physics-version", type=int, default=None)

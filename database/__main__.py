@@ -42,7 +42,9 @@ def _parser() -> argparse.ArgumentParser:
                             "process)")
     where.add_argument("--scheduler", default=None, help="address of a Dask scheduler, e.g. tcp://host:8786")
     campaign.add_argument("--retry-failed", action="store_true", help="run again the runs that failed before")
-    campaign.add_argument("--work-dir", default=None, help="keep each run's output folder here as <run_id>/")
+    campaign.add_argument("--work-dir", default=None,
+                          help="keep each run's output folder here as <run_id>/; a run stopped part-way "
+                               "continues from its checkpoint there")
     campaign.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     listing = commands.add_parser("list", parents=[common], help="releases and stored runs")

@@ -182,7 +182,12 @@ def run_task(task: RunTask) -> dict:
         if task.work_dir:
             out_dir = Path(task.work_dir) / task.expected_run_id
             out_dir.mkdir(parents=True, exist_ok=True)
-            result = scene_fn(task.params, out_dir, threads=task.threads, progress=False, undisturbed=undisturbed)
+            # a run stopped part-way (its process ended) continues from its last checkpoint
+            from dem.scenes.common import CHECKPOINT
+
+            resume = {"resume": True} if (out_dir / CHECKPOINT).exists() else {}
+            result = scene_fn(task.params, out_dir, threads=task.threads, progress=False, undisturbed=undisturbed,
+                              **resume)
         else:
             with tempfile.TemporaryDirectory(prefix="slitdam-run-") as out_dir:
                 result = scene_fn(task.params, Path(out_dir), threads=task.threads, progress=False,
@@ -293,7 +298,9 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
         with its signature ``(params, out_dir, *, threads, progress, undisturbed) -> dict``.
     parameters_cls: the scene's parameters class, ``SlitDamParameters`` by default.
     work_dir: keep each run's output folder as ``work_dir/<run_id>``; by default a temporary folder is
-        used and removed once the run is stored.
+        used and removed once the run is stored. A run whose folder holds a checkpoint (the scene writes one
+        every few minutes) continues from it, with ``resume=True`` passed to the scene function: a campaign
+        stopped part-way loses at most those minutes of each run in flight.
     progress (bool): show a progress bar with the estimated time left.
     provenance (dict | None): the provenance runs are planned with (default: this installation's).
     threads (int): engine threads per run.

@@ -710,3 +710,64 @@ def test_sweep_fidelities_are_the_scene_presets():
     from dem.scenes.fidelity import FIDELITIES as SCENE_FIDELITIES
 
     assert set(FIDELITIES) == set(SCENE_FIDELITIES)
+
+
+class _RecordingScene:
+    """The real scene, noting whether each call was asked to resume."""
+
+    def __init__(self):
+        self.resumed = []
+
+    def __call__(self, params, out_dir, **kwargs):
+        from dem.scenes.slit_dam import run_slit_dam
+
+        self.resumed.append(bool(kwargs.get("resume", False)))
+        return run_slit_dam(params, out_dir, **kwargs)
+
+
+def test_campaign_continues_a_run_stopped_part_way_from_its_checkpoint(tmp_path, monkeypatch):
+    from dem.scenes import slit_dam
+    from dem.scenes.common import Interrupted
+
+    sweep = parse_sweep('fidelity = "smoke"\n[grid]\ntheta = 35.0\nphi = 30.0\ns_over_r = 4.0\nseed = 0\n')
+    straight = run_campaign(sweep, root=tmp_path / "straight", workers=0, progress=False,
+                            work_dir=tmp_path / "straight_work")
+    assert len(straight.succeeded) == 2
+
+    # the reference run's process ends after four observations, leaving its periodic checkpoint behind
+    reference = next(p for p in plan_runs(sweep) if p.params.no_barrier)
+    out_dir = tmp_path / "work" / reference.run_id
+    original = slit_dam.observe
+
+    def observe_then_stop(sim, **kw):
+        record, calls = kw["record"], []
+
+        def record_then_stop(s):
+            record(s)
+            calls.append(s.time)
+            if len(calls) == 4:
+                raise KeyboardInterrupt
+        kw["record"] = record_then_stop
+        return original(sim, **kw)
+
+    monkeypatch.setattr(slit_dam, "observe", observe_then_stop)
+    with pytest.raises(Interrupted):
+        slit_dam.run_slit_dam(reference.params, out_dir)
+    monkeypatch.setattr(slit_dam, "observe", original)
+    saved = json.loads((out_dir / "scene_state.json").read_text())
+    steps_per_observation = round(reference.params.observe_interval / reference.params.dt)
+    assert saved["wall_seconds"] > 0.0
+    assert saved["particle_steps"] == 4 * reference.params.n_grains * steps_per_observation
+
+    scene = _RecordingScene()
+    report = run_campaign(sweep, root=tmp_path / "resumed", workers=0, progress=False, scene_fn=scene,
+                          work_dir=tmp_path / "work")
+    assert len(report.succeeded) == 2 and not report.failed
+    assert sorted(scene.resumed) == [False, True]  # the reference resumed, the barrier run started afresh
+    assert not (out_dir / "checkpoint.npz").exists()
+    runs = {root: database.load(database.WORKING, root=tmp_path / root).set_index("run_id")
+            for root in ("straight", "resumed")}
+    assert set(runs["straight"].index) == set(runs["resumed"].index)
+    for column in ("E_m", "E_K", "m_stop", "particle_steps"):
+        assert runs["resumed"][column].equals(runs["straight"][column].loc[runs["resumed"].index]), column
+    assert runs["resumed"].loc[reference.run_id, "wall_seconds"] >= saved["wall_seconds"]

@@ -77,9 +77,16 @@ class Interrupted(Exception):
     """Raised after Ctrl-C once the checkpoint is written; ``--resume`` continues the run."""
 
 
-def save_state(out_dir: Path, sim: Simulation, state: dict) -> None:
+def save_state(out_dir: Path, sim: Simulation, state: dict, wall_seconds: float = 0.0,
+               particle_steps: int = 0) -> None:
+    """Write the checkpoint and the scene state; ``wall_seconds`` [s] and ``particle_steps`` of the stepping
+    since ``state`` was last brought up to date are added to the saved state's counters (not to ``state``), so
+    that a resumed run reports the cost of the whole run, not of its last part."""
     sim.save_checkpoint(out_dir / CHECKPOINT)
-    write_json_atomic(out_dir / SCENE_STATE, state)
+    saved = dict(state)
+    saved["wall_seconds"] = state["wall_seconds"] + wall_seconds
+    saved["particle_steps"] = state["particle_steps"] + particle_steps
+    write_json_atomic(out_dir / SCENE_STATE, saved)
 
 
 def load_state(out_dir: Path) -> tuple[Simulation, dict] | None:
@@ -94,14 +101,15 @@ def load_state(out_dir: Path) -> tuple[Simulation, dict] | None:
 def observe(sim: Simulation, *, interval: float, max_time: float, record: Callable[[Simulation], None],
             should_stop: Callable[[Simulation], str | None], dt: float, max_steps: int | None = None,
             progress: bool = False, describe: Callable[[Simulation], dict] | None = None,
-            checkpoint: Callable[[], None] | None = None, checkpoint_every: float = 300.0,
+            checkpoint: Callable[[float, int], None] | None = None, checkpoint_every: float = 300.0,
             vtk: Callable[[Simulation], None] | None = None, vtk_every: float | None = None) -> dict:
     """Step ``sim`` in chunks of ``interval`` [s] until ``should_stop`` says why, ``max_time`` [s] of simulated
     time or ``max_steps`` steps; returns ``{"ended_by", "wall_seconds", "particle_steps", "steps"}``.
 
     ``wall_seconds`` is the time spent stepping (measurements excluded); ``particle_steps`` is the sum over
-    steps of the grains present. ``checkpoint()`` is called every ``checkpoint_every`` wall seconds and on
-    Ctrl-C, after which :class:`Interrupted` is raised.
+    steps of the grains present. ``checkpoint(wall_seconds, particle_steps)``, given the cost of this call's
+    stepping so far, is called every ``checkpoint_every`` wall seconds and on Ctrl-C, after which
+    :class:`Interrupted` is raised.
     """
     steps_per_chunk = max(1, int(round(interval / dt)))
     bar = None
@@ -146,11 +154,11 @@ def observe(sim: Simulation, *, interval: float, max_time: float, record: Callab
                 if describe is not None:
                     bar.set_postfix(describe(sim), refresh=False)
             if checkpoint is not None and time.monotonic() - last_checkpoint > checkpoint_every:
-                checkpoint()
+                checkpoint(wall, particle_steps)
                 last_checkpoint = time.monotonic()
     except KeyboardInterrupt:
         if checkpoint is not None:
-            checkpoint()
+            checkpoint(wall, particle_steps)
         raise Interrupted(f"interrupted at t = {sim.time:.3f} s; checkpoint written, continue with --resume")
     finally:
         if bar is not None:

@@ -391,8 +391,8 @@ def run_heap(params: HeapParameters, out_dir, *, threads: int | None = 1, progre
         return {"on plate": state["n_plate"][-1] if state["n_plate"] else s.n_particles,
                 "K": f"{state['K_plate'][-1]:.3g} J" if state["K_plate"] else "-"}
 
-    def checkpoint():
-        save_state(out, sim, state)
+    def checkpoint(wall_seconds, particle_steps):
+        save_state(out, sim, state, wall_seconds, particle_steps)
 
     if not state["t"]:
         record(sim)

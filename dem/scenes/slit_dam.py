@@ -301,8 +301,8 @@ def run_slit_dam(params: SlitDamParameters, out_dir, *, threads: int | None = 1,
         return {"upstream": state["n_upstream"][-1] if state["n_upstream"] else s.n_particles,
                 "K": f"{state['K'][-1]:.3g} J" if state["K"] else "-"}
 
-    def checkpoint():
-        save_state(out, sim, state)
+    def checkpoint(wall_seconds, particle_steps):
+        save_state(out, sim, state, wall_seconds, particle_steps)
 
     def write_vtk(s: Simulation):
         (out / "vtk").mkdir(exist_ok=True)
