@@ -22,13 +22,14 @@ point, the newest successful run, whatever its commit (commits whose engine give
 
     python benchmarks/fidelity_study.py run [--variants quick,standard,...] [--seeds 1,2,3] [--points 35:4,20:4]
                                             [--workers 2] [--threads 1] [--work-dir runs/fidelity_study]
-    python benchmarks/fidelity_study.py analyse   # -> benchmarks/results/fidelity_study.csv and _summary.csv
+    python benchmarks/fidelity_study.py analyse   # -> benchmarks/results/fidelity_study{,_summary,_points}.csv
 
 ``run`` takes the variants in order of increasing cost unless ``--variants`` says otherwise. ``analyse``
 writes one row per variant and point (E_m, E_K, mechanism, v_f, the t_stop profile against ``paper``'s, wall
 seconds; a run that stopped with an error is listed with ``ended_by = failed`` and its error) and one row per
 variant (its failed runs counted apart): mean |ΔE_m|, |ΔE_K|, |Δv_f|/v_f and mechanism agreement against ``paper``
-over the points where both exist, the seed-to-seed standard deviation of E_m and E_K, and the median cost.
+over the points where both exist, the seed-to-seed standard deviation of E_m and E_K, and the median cost;
+and one row per variant and point (:func:`point_table`): mean error against ``paper`` next to the scatter.
 """
 from __future__ import annotations
 
@@ -231,7 +232,54 @@ def analyse(args) -> int:
     summary = pd.DataFrame(summary)
     summary.to_csv(RESULTS / "fidelity_study_summary.csv", index=False)
     print(summary.to_string(index=False))
+    points = point_table(table)
+    points.to_csv(RESULTS / "fidelity_study_points.csv", index=False)
+    print()
+    print(points.to_string(index=False))
     return 0
+
+
+def point_table(table):
+    """One row per variant and (θ, S/r): means over seeds, the error against ``paper`` and the noise band.
+
+    ``dE_m_mean`` and ``dE_K_mean`` are the means over n seeds of (variant − ``paper`` of the same seed).
+    ``scatter_E_m`` and ``scatter_E_K`` are the seed-to-seed standard deviation σ at the point, pooled over
+    every variant with two or more seeds there (Σ(n_i − 1) s_i² / Σ(n_i − 1)): the variants differ only in
+    numerics, and two or three seeds of one variant alone give a σ uncertain by a factor of two. Two chaotic
+    runs differ by σ√2 even without a numerical error, so a mean error over n seeds is *resolved* only when it
+    exceeds the noise band 2σ√(2/n) (``band_E_m``, ``band_E_K``); ``error_resolved`` is True when E_m's or
+    E_K's is (NaN where σ is unknown).
+    """
+    import numpy as np
+    import pandas as pd
+
+    ok = table[table["ended_by"] != "failed"]
+    rows = []
+    for (theta, s_over_r), at_point in ok.groupby(["theta", "s_over_r"]):
+        groups = [g for _, g in at_point.groupby("variant") if len(g) >= 2]
+        dof = sum(len(g) - 1 for g in groups)
+        scatter = {c: (np.sqrt(sum((len(g) - 1) * g[c].var() for g in groups) / dof) if dof else np.nan)
+                   for c in ("E_m", "E_K")}
+        for name, g in at_point.groupby("variant"):
+            row = {"variant": name, "theta": theta, "s_over_r": s_over_r, "seeds": len(g),
+                   "E_m_mean": g["E_m"].mean(), "E_K_mean": g["E_K"].mean(),
+                   "ended_by": ",".join(sorted(set(g["ended_by"]))),
+                   "median_wall_seconds": g["wall_seconds"].median(),
+                   "scatter_E_m": scatter["E_m"], "scatter_E_K": scatter["E_K"], "scatter_dof": dof}
+            compared = g.dropna(subset=["dE_m"]) if "dE_m" in g else g.iloc[:0]
+            row["compared_with_paper"] = len(compared)
+            if len(compared) and name != "paper":
+                n = len(compared)
+                row.update({"dE_m_mean": compared["dE_m"].mean(), "dE_K_mean": compared["dE_K"].mean(),
+                            "max_abs_dE_m": compared["dE_m"].abs().max(),
+                            "max_abs_dE_K": compared["dE_K"].abs().max(),
+                            "band_E_m": 2 * scatter["E_m"] * np.sqrt(2 / n),
+                            "band_E_K": 2 * scatter["E_K"] * np.sqrt(2 / n)})
+                if dof:
+                    row["error_resolved"] = bool(abs(row["dE_m_mean"]) > row["band_E_m"]
+                                                 or abs(row["dE_K_mean"]) > row["band_E_K"])
+            rows.append(row)
+    return pd.DataFrame(rows).sort_values(["variant", "theta", "s_over_r"])
 
 
 def main(argv=None) -> int:
