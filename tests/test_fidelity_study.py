@@ -1,0 +1,73 @@
+"""The fidelity study's analysis on synthetic runs: pooled scatter, noise band, variant recognition."""
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "fidelity_study.py"
+
+
+@pytest.fixture(scope="module")
+def study():
+    spec = importlib.util.spec_from_file_location("fidelity_study", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _runs(variant, E_m, E_K, paper=None, theta=35.0, s_over_r=4.0):
+    rows = []
+    for seed, (em, ek) in enumerate(zip(E_m, E_K), start=1):
+        row = {"variant": variant, "theta": theta, "s_over_r": s_over_r, "seed": seed, "E_m": em, "E_K": ek,
+               "ended_by": "rest", "wall_seconds": 100.0 * seed}
+        if paper is not None:
+            row["dE_m"] = em - paper[0][seed - 1]
+            row["dE_K"] = ek - paper[1][seed - 1]
+        rows.append(row)
+    return rows
+
+
+def test_point_table_pools_the_scatter_and_resolves_only_errors_beyond_the_band(study):
+    paper = ([0.90, 0.92, 0.91], [0.50, 0.52, 0.51])
+    close = ([0.905, 0.915, 0.912], [0.505, 0.515, 0.512])
+    far = ([0.99, 0.99, 0.98], [0.51, 0.52, 0.51])
+    table = pd.DataFrame(_runs("paper", *paper, paper=paper) + _runs("quick", *close, paper=paper)
+                         + _runs("kn_1e7", *far, paper=paper)
+                         + [{**_runs("kn_1e5", [0.0], [0.0])[0], "ended_by": "failed", "E_m": np.nan}])
+    points = study.point_table(table).set_index("variant")
+    assert "kn_1e5" not in points.index  # failed runs are not part of the means or the scatter
+    # pooled over the three variants with three seeds each: sqrt(sum 2 s_i^2 / 6)
+    variances = [np.var(v, ddof=1) for v in (paper[0], close[0], far[0])]
+    assert points.loc["quick", "scatter_E_m"] == pytest.approx(math.sqrt(np.mean(variances)))
+    assert points.loc["quick", "scatter_dof"] == 6
+    assert points.loc["quick", "band_E_m"] == pytest.approx(2 * points.loc["quick", "scatter_E_m"] * math.sqrt(2 / 3))
+    assert points.loc["quick", "dE_m_mean"] == pytest.approx(np.mean(np.subtract(close[0], paper[0])))
+    assert not points.loc["quick", "error_resolved"]
+    assert points.loc["kn_1e7", "error_resolved"]  # E_m higher by 0.077, far beyond the band
+    assert math.isnan(points.loc["paper", "dE_m_mean"])
+
+
+def test_point_table_leaves_the_verdict_open_without_replicate_seeds(study):
+    paper = ([0.90], [0.50])
+    table = pd.DataFrame(_runs("paper", *paper, paper=paper) + _runs("quick", [0.99], [0.60], paper=paper))
+    points = study.point_table(table).set_index("variant")
+    assert points.loc["quick", "scatter_dof"] == 0
+    assert math.isnan(points.loc["quick", "scatter_E_m"])
+    assert pd.isna(points.loc["quick"].get("error_resolved", np.nan))
+
+
+def test_stored_runs_are_assigned_to_their_variant(study):
+    from dem.scenes.fidelity import FIDELITIES
+
+    t_c = 2.0e-3
+    assert study.variant_of({"fidelity": "paper", "k_n": 1e6, "contact_duration": t_c,
+                             "dt": FIDELITIES["paper"]["time_step_fraction"] * t_c}) == "paper"
+    assert study.variant_of({"fidelity": "standard", "k_n": 1e6, "contact_duration": t_c, "dt": t_c / 100}) == "dt_100"
+    assert study.variant_of({"fidelity": "standard", "k_n": 1e7, "contact_duration": t_c,
+                             "dt": FIDELITIES["standard"]["time_step_fraction"] * t_c}) == "kn_1e7"
+    assert study.variant_of({"fidelity": "standard", "k_n": 1e6, "contact_duration": t_c, "dt": t_c / 33}) is None
