@@ -1,0 +1,161 @@
+"""Where do the two engines part in the jam? The benchmark scene with parts of the contact law changed.
+
+The benchmark scene (θ = 35°, S/r = 6, dt = 1e-4 s, the LIGGGHTS peer's lattice and contact law) gives the
+same kinetic energy in both engines until the grains jam at the slit, then this engine's is higher
+(``slit_passage_vs_liggghts.py``). Two differences of the contact laws' numerics are tested here:
+
+1. Rolling resistance. LIGGGHTS' ``cdt`` applies the full μ_r k_n δ r̃ along the relative rotation at every
+   step (it chatters as ω_rel → 0 and drops the spin about the normal); this engine caps each contact's torque
+   at its share of what would stop the grain's relative rotations within the step (``dem.kernels``, module
+   docstring), so a slowly rotating contact of a grain whose other contacts rotate fast gets a small fraction
+   of μ_r k_n δ r̃. Case ``no rolling``: μ_r = μ_r,w = 0 in both engines.
+2. Restitution. LIGGGHTS' dashpot acts on the half-step velocity, so at dt = 1e-4 s its head-on restitution
+   is not the 0.8 its damping is computed for; it is measured here with two grains in LIGGGHTS, and case
+   ``matched restitution`` runs this engine (whose restitution is within 0.1 % of the set value) at it.
+
+For each case both engines run the first ``--steps`` steps from the same lattice (LIGGGHTS is not rerun for
+case 2: its input is that of case 0); printed: kinetic energy (translational + rotational) every 1,000 steps
+from step 10,000, and the grains past the barrier at the end.
+
+    python benchmarks/jam_sensitivity_vs_liggghts.py [--steps 15000] [--seed 1] [--peer PATH]
+
+Needs ``liggghts`` (Debian package). Results: ``benchmarks/results/jam_sensitivity_vs_liggghts.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import re
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from slit_passage_vs_liggghts import DEFAULT_PEER, DT, S_OVER_R, THETA, read_dump
+
+HERE = Path(__file__).resolve().parent
+OUT = HERE / "results" / "jam_sensitivity_vs_liggghts.json"
+
+
+def liggghts(peer: Path, steps: int, seed: int, rolling: bool) -> dict:
+    """Kinetic energy every 1,000 steps and the final x of every grain, from LIGGGHTS."""
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run([sys.executable, str(peer), "--theta", str(THETA), "--s-over-r", str(S_OVER_R), "--steps",
+                        str(steps), "--dt", str(DT), "--seed", str(seed), "--dump-every", str(steps), "--out", tmp],
+                       capture_output=True, text=True, check=True)
+        script = Path(tmp) / "in.slit"
+        text = script.read_text()
+        if not rolling:
+            text, n = re.subn(r"(coefficientRollingFriction peratomtypepair 2)( \S+){4}", r"\1 0 0 0 0", text)
+            if n != 1:
+                raise SystemExit("the peer's input has no coefficientRollingFriction line to set to zero")
+        script.write_text(text)
+        log = subprocess.run(["liggghts", "-in", "in.slit"], cwd=tmp, capture_output=True, text=True, check=True)
+        rows = []
+        for line in log.stdout.splitlines():
+            parts = line.split()
+            if len(parts) == 4 and parts[0].isdigit() and parts[1].isdigit():
+                rows.append([int(parts[0]), int(parts[1]), float(parts[2]) + float(parts[3])])
+        frames = read_dump(Path(tmp) / "dump.slit")
+    return {"rows": rows, "x": frames[max(frames)]["x"]}
+
+
+def engine(steps: int, seed: int, **overrides) -> dict:
+    """Kinetic energy every 1,000 steps and the final x of every grain, from this engine (one thread)."""
+    import numba
+
+    from dem.scenes.slit_dam import SlitDamParameters, build
+
+    numba.set_num_threads(1)
+    p = SlitDamParameters(theta=THETA, s_over_r=S_OVER_R, dt=DT, seed=seed, lattice_jitter=0.0, **overrides)
+    sim, geometry = build(p, threads=1)
+    sim.skin = 0.025
+    rows = []
+    while sim.step_count < steps:
+        sim.run(1000 * DT, dt=DT, chunk_steps=1000)
+        rows.append([sim.step_count, sim.n_particles, sim.kinetic_energy])
+    return {"rows": rows, "x": sim.positions[:, 0].copy(), "x_barrier": geometry["x_barrier"],
+            "mu_r": p.mu_r, "wall_mu_r": p.wall_mu_r, "restitution": p.restitution}
+
+
+TWO_GRAINS = """LIGGGHTS data
+
+2 atoms
+2 atom types
+
+-1.0 1.0 xlo xhi
+-1.0 1.0 ylo yhi
+-1.0 1.0 zlo zhi
+
+Atoms
+
+1 1 0.1 2500.0 -0.0502 0.0 0.0
+2 1 0.1 2500.0 0.0502 0.0 0.0
+"""
+
+
+def liggghts_restitution(peer: Path) -> float:
+    """Head-on restitution of two D = 0.1 m grains at ±1 m/s in LIGGGHTS with the peer's contact law and dt."""
+    with tempfile.TemporaryDirectory() as tmp:
+        subprocess.run([sys.executable, str(peer), "--theta", str(THETA), "--s-over-r", str(S_OVER_R), "--steps",
+                        "1", "--dt", str(DT), "--out", tmp], capture_output=True, text=True, check=True)
+        keep = [line for line in (Path(tmp) / "in.slit").read_text().splitlines()
+                if line.split()[:1] in (["atom_style"], ["atom_modify"], ["boundary"], ["newton"], ["communicate"],
+                                        ["units"], ["neighbor"], ["neigh_modify"], ["pair_style"], ["pair_coeff"],
+                                        ["timestep"])
+                or line.startswith("fix m")]
+        keep.insert(keep.index("units si") + 1, "read_data data.two")
+        keep += ["fix integrate all nve/sphere", "set atom 1 vx 1.0", "set atom 2 vx -1.0",
+                 "thermo_style custom step ke", "thermo 100", "run 200"]
+        (Path(tmp) / "data.two").write_text(TWO_GRAINS)
+        (Path(tmp) / "in.two").write_text("\n".join(keep) + "\n")
+        log = subprocess.run(["liggghts", "-in", "in.two"], cwd=tmp, capture_output=True, text=True, check=True)
+    ke = {}
+    for line in log.stdout.splitlines():
+        parts = line.split()
+        if len(parts) == 2 and parts[0].isdigit() and re.fullmatch(r"[0-9.eE+-]+", parts[1]):
+            ke[int(parts[0])] = float(parts[1])
+    return (ke[200] / ke[0]) ** 0.5
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--steps", type=int, default=15000)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--peer", type=Path, default=DEFAULT_PEER)
+    ap.add_argument("--out", type=Path, default=OUT)
+    a = ap.parse_args()
+    report = {"machine": platform.machine(), "steps": a.steps, "seed": a.seed, "cases": {}}
+    e_liggghts = liggghts_restitution(a.peer)
+    report["liggghts_head_on_restitution"] = e_liggghts
+    print(f"LIGGGHTS head-on restitution at dt = {DT:g} s: {e_liggghts:.4f}")
+    base = liggghts(a.peer, a.steps, a.seed, rolling=True)
+    cases = {"as set": (base, {}),
+             "no rolling": (liggghts(a.peer, a.steps, a.seed, rolling=False), {"mu_r": 0.0, "wall_mu_r": 0.0}),
+             "matched restitution": (base, {"restitution": round(e_liggghts, 4)})}
+    for name, (lig, overrides) in cases.items():
+        eng = engine(a.steps, a.seed, **overrides)
+        x_b = eng["x_barrier"]
+        print(f"{name}: engine mu_r = {eng['mu_r']:.4g}, wall {eng['wall_mu_r']:.4g}, "
+              f"restitution {eng['restitution']:.4g}")
+        print(f"   {'step':>6s} {'K LIGGGHTS [J]':>15s} {'K engine [J]':>13s} {'engine/LIGGGHTS':>16s}")
+        lig_k = {row[0]: row[2] for row in lig["rows"]}
+        case = {"engine_settings": overrides, "kinetic": []}
+        for step, _, k in eng["rows"]:
+            if step >= min(10000, a.steps) and step in lig_k:
+                print(f"   {step:6d} {lig_k[step]:15.0f} {k:13.0f} {k / lig_k[step]:16.3f}")
+                case["kinetic"].append([step, lig_k[step], k])
+        passed = [int(np.sum(lig["x"] >= x_b)), int(np.sum(eng["x"] >= x_b))]
+        print(f"   grains past the barrier at step {a.steps}: LIGGGHTS {passed[0]}, engine {passed[1]}")
+        case["passed_barrier"] = passed
+        report["cases"][name] = case
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps(report, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
