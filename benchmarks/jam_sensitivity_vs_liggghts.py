@@ -2,7 +2,7 @@
 
 The benchmark scene (θ = 35°, S/r = 6, dt = 1e-4 s, the LIGGGHTS peer's lattice and contact law) gives the
 same kinetic energy in both engines until the grains jam at the slit, then this engine's is higher
-(``slit_passage_vs_liggghts.py``). Two differences of the contact laws' numerics are tested here:
+(``slit_passage_vs_liggghts.py``). Tested here: two differences of the contact laws' numerics, then the slit itself.
 
 1. Rolling resistance. LIGGGHTS' ``cdt`` applies the full μ_r k_n δ r̃ along the relative rotation at every
    step (it chatters as ω_rel → 0 and drops the spin about the normal); this engine caps each contact's torque
@@ -13,11 +13,15 @@ same kinetic energy in both engines until the grains jam at the slit, then this 
    is not the 0.8 its damping is computed for; it is measured here with two grains in LIGGGHTS, and case
    ``matched restitution`` runs this engine (whose restitution is within 0.1 % of the set value) at it.
 
+3. Closed barrier. The slit barrier replaced by a closed one: a primitive plane at the barrier's upstream
+   face in LIGGGHTS, the full-width box here (``S/r = 0``). If the jam against it agrees, the difference is at
+   the slit, not in the dense packing of grains against the barrier.
+
 For each case both engines run the first ``--steps`` steps from the same lattice (LIGGGHTS is not rerun for
 case 2: its input is that of case 0); printed: kinetic energy (translational + rotational) every 1,000 steps
 from step 10,000, and the grains past the barrier at the end.
 
-    python benchmarks/jam_sensitivity_vs_liggghts.py [--steps 15000] [--seed 1] [--peer PATH]
+    python benchmarks/jam_sensitivity_vs_liggghts.py [--steps 15000] [--seed 1] [--peer PATH] [--cases ...]
 
 Needs ``liggghts`` (Debian package). Results: ``benchmarks/results/jam_sensitivity_vs_liggghts.json``.
 """
@@ -34,16 +38,20 @@ from pathlib import Path
 
 import numpy as np
 
-from slit_passage_vs_liggghts import DEFAULT_PEER, DT, S_OVER_R, THETA, read_dump
+from slit_passage_vs_liggghts import DEFAULT_PEER, DT, S_OVER_R, THETA, read_dump, x_barrier_of_peer_lattice
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results" / "jam_sensitivity_vs_liggghts.json"
 
 
-def liggghts(peer: Path, steps: int, seed: int, rolling: bool) -> dict:
-    """Kinetic energy every 1,000 steps and the final x of every grain, from LIGGGHTS."""
+def liggghts(peer: Path, steps: int, seed: int, rolling: bool = True, closed_at: float | None = None) -> dict:
+    """Kinetic energy every 1,000 steps and the final x of every grain, from LIGGGHTS.
+
+    closed_at: x [m] of a plane closing the channel (a primitive wall) instead of the slit barrier's mesh.
+    """
     with tempfile.TemporaryDirectory() as tmp:
-        subprocess.run([sys.executable, str(peer), "--theta", str(THETA), "--s-over-r", str(S_OVER_R), "--steps",
+        s_over_r = 0.0 if closed_at is not None else S_OVER_R  # the peer writes no barrier for S/r = 0
+        subprocess.run([sys.executable, str(peer), "--theta", str(THETA), "--s-over-r", str(s_over_r), "--steps",
                         str(steps), "--dt", str(DT), "--seed", str(seed), "--dump-every", str(steps), "--out", tmp],
                        capture_output=True, text=True, check=True)
         script = Path(tmp) / "in.slit"
@@ -52,6 +60,10 @@ def liggghts(peer: Path, steps: int, seed: int, rolling: bool) -> dict:
             text, n = re.subn(r"(coefficientRollingFriction peratomtypepair 2)( \S+){4}", r"\1 0 0 0 0", text)
             if n != 1:
                 raise SystemExit("the peer's input has no coefficientRollingFriction line to set to zero")
+        if closed_at is not None:
+            wall = ("fix dam all wall/gran model hooke/stiffness tangential history rolling_friction cdt primitive "
+                    f"type 2 xplane {closed_at!r}\n")
+            text = text.replace("fix integrate all nve/sphere", wall + "fix integrate all nve/sphere")
         script.write_text(text)
         log = subprocess.run(["liggghts", "-in", "in.slit"], cwd=tmp, capture_output=True, text=True, check=True)
         rows = []
@@ -63,14 +75,14 @@ def liggghts(peer: Path, steps: int, seed: int, rolling: bool) -> dict:
     return {"rows": rows, "x": frames[max(frames)]["x"]}
 
 
-def engine(steps: int, seed: int, **overrides) -> dict:
+def engine(steps: int, seed: int, s_over_r: float = S_OVER_R, **overrides) -> dict:
     """Kinetic energy every 1,000 steps and the final x of every grain, from this engine (one thread)."""
     import numba
 
     from dem.scenes.slit_dam import SlitDamParameters, build
 
     numba.set_num_threads(1)
-    p = SlitDamParameters(theta=THETA, s_over_r=S_OVER_R, dt=DT, seed=seed, lattice_jitter=0.0, **overrides)
+    p = SlitDamParameters(theta=THETA, s_over_r=s_over_r, dt=DT, seed=seed, lattice_jitter=0.0, **overrides)
     sim, geometry = build(p, threads=1)
     sim.skin = 0.025
     rows = []
@@ -127,16 +139,27 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--peer", type=Path, default=DEFAULT_PEER)
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--cases", default="as set,no rolling,matched restitution,closed barrier",
+                    help="comma-separated (default: all)")
     a = ap.parse_args()
-    report = {"machine": platform.machine(), "steps": a.steps, "seed": a.seed, "cases": {}}
+    names = a.cases.split(",")
+    known = ("as set", "no rolling", "matched restitution", "closed barrier")
+    for name in names:
+        if name not in known:
+            raise SystemExit(f"--cases: {name!r} is not one of {', '.join(known)}")
+    report = json.loads(a.out.read_text()) if a.out.exists() else {"cases": {}}  # other cases are kept
+    report.update({"machine": platform.machine(), "steps": a.steps, "seed": a.seed})
     e_liggghts = liggghts_restitution(a.peer)
     report["liggghts_head_on_restitution"] = e_liggghts
     print(f"LIGGGHTS head-on restitution at dt = {DT:g} s: {e_liggghts:.4f}")
-    base = liggghts(a.peer, a.steps, a.seed, rolling=True)
-    cases = {"as set": (base, {}),
-             "no rolling": (liggghts(a.peer, a.steps, a.seed, rolling=False), {"mu_r": 0.0, "wall_mu_r": 0.0}),
-             "matched restitution": (base, {"restitution": round(e_liggghts, 4)})}
-    for name, (lig, overrides) in cases.items():
+    base = liggghts(a.peer, a.steps, a.seed) if {"as set", "matched restitution"} & set(names) else None
+    cases = {"as set": lambda: (base, {}),
+             "no rolling": lambda: (liggghts(a.peer, a.steps, a.seed, rolling=False), {"mu_r": 0.0, "wall_mu_r": 0.0}),
+             "matched restitution": lambda: (base, {"restitution": round(e_liggghts, 4)}),
+             "closed barrier": lambda: (liggghts(a.peer, a.steps, a.seed, closed_at=x_barrier_of_peer_lattice()),
+                                        {"s_over_r": 0.0})}
+    for name in a.cases.split(","):
+        lig, overrides = cases[name]()
         eng = engine(a.steps, a.seed, **overrides)
         x_b = eng["x_barrier"]
         print(f"{name}: engine mu_r = {eng['mu_r']:.4g}, wall {eng['wall_mu_r']:.4g}, "
