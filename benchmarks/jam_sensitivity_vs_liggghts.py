@@ -2,7 +2,7 @@
 
 The benchmark scene (θ = 35°, S/r = 6, dt = 1e-4 s, the LIGGGHTS peer's lattice and contact law) gives the
 same kinetic energy in both engines until the grains jam at the slit, then this engine's is higher
-(``slit_passage_vs_liggghts.py``). Tested here: two differences of the contact laws' numerics, then the slit itself.
+(``slit_passage_vs_liggghts.py``). Tested here: two differences of the contact laws' numerics, the slit itself, and the start.
 
 1. Rolling resistance. LIGGGHTS' ``cdt`` applies the full μ_r k_n δ r̃ along the relative rotation at every
    step (it chatters as ω_rel → 0 and drops the spin about the normal); this engine caps each contact's torque
@@ -17,11 +17,18 @@ same kinetic energy in both engines until the grains jam at the slit, then this 
    face in LIGGGHTS, the full-width box here (``S/r = 0``). If the jam against it agrees, the difference is at
    the slit, not in the dense packing of grains against the barrier.
 
+4. Jittered lattice. The exact lattice of the benchmark keeps the grains in lanes along x that do not touch
+   across the channel; with the analytic boxes of this engine nothing pushes a grain out of its lane, while
+   LIGGGHTS' mesh does (rounding). Case ``jittered lattice`` starts both engines from the scene's own start
+   (``lattice_jitter = 1``: each centre moved within its free room; the same positions written into the
+   peer's data file), and ``jittered lattice, nudged`` moves every centre by up to ±1 µm more in both: the
+   difference between the two is each engine's own chaotic spread.
+
 For each case both engines run the first ``--steps`` steps from the same lattice (LIGGGHTS is not rerun for
 case 2: its input is that of case 0); printed: kinetic energy (translational + rotational) every 1,000 steps
 from step 10,000, and the grains past the barrier at the end.
 
-    python benchmarks/jam_sensitivity_vs_liggghts.py [--steps 15000] [--seed 1] [--peer PATH] [--cases ...]
+    python benchmarks/jam_sensitivity_vs_liggghts.py [--steps 15000] [--seed 1] [--peer PATH] [--cases "a;b"]
 
 Needs ``liggghts`` (Debian package). Results: ``benchmarks/results/jam_sensitivity_vs_liggghts.json``.
 """
@@ -44,16 +51,35 @@ HERE = Path(__file__).resolve().parent
 OUT = HERE / "results" / "jam_sensitivity_vs_liggghts.json"
 
 
-def liggghts(peer: Path, steps: int, seed: int, rolling: bool = True, closed_at: float | None = None) -> dict:
+def set_positions(data: Path, positions: np.ndarray) -> None:
+    """Replace the grain centres in the peer's data file (``id type diameter density x y z`` lines), after
+    checking that its grains are those of ``positions`` in the same order (to within the jitter)."""
+    lines = data.read_text().splitlines()
+    start = lines.index("Atoms") + 2
+    n = positions.shape[0]
+    atoms = [line.split() for line in lines[start:start + n]]
+    old = np.array([[float(v) for v in a[4:7]] for a in atoms])
+    if old.shape != positions.shape or np.abs(old - positions).max() > 0.01:
+        raise SystemExit("the peer's lattice is not this engine's: cannot move its grains")
+    for k, (a, x) in enumerate(zip(atoms, positions)):
+        lines[start + k] = " ".join(a[:4] + [f"{c:.9f}" for c in x])
+    data.write_text("\n".join(lines) + "\n")
+
+
+def liggghts(peer: Path, steps: int, seed: int, rolling: bool = True, closed_at: float | None = None,
+             positions: np.ndarray | None = None) -> dict:
     """Kinetic energy every 1,000 steps and the final x of every grain, from LIGGGHTS.
 
     closed_at: x [m] of a plane closing the channel (a primitive wall) instead of the slit barrier's mesh.
+    positions: grain centres [m] to start from instead of the peer's exact lattice.
     """
     with tempfile.TemporaryDirectory() as tmp:
         s_over_r = 0.0 if closed_at is not None else S_OVER_R  # the peer writes no barrier for S/r = 0
         subprocess.run([sys.executable, str(peer), "--theta", str(THETA), "--s-over-r", str(s_over_r), "--steps",
                         str(steps), "--dt", str(DT), "--seed", str(seed), "--dump-every", str(steps), "--out", tmp],
                        capture_output=True, text=True, check=True)
+        if positions is not None:
+            set_positions(Path(tmp) / "data.slit", positions)
         script = Path(tmp) / "in.slit"
         text = script.read_text()
         if not rolling:
@@ -75,16 +101,38 @@ def liggghts(peer: Path, steps: int, seed: int, rolling: bool = True, closed_at:
     return {"rows": rows, "x": frames[max(frames)]["x"]}
 
 
-def engine(steps: int, seed: int, s_over_r: float = S_OVER_R, **overrides) -> dict:
-    """Kinetic energy every 1,000 steps and the final x of every grain, from this engine (one thread)."""
+MOVED = 1e-6  # [m]: how far each centre is moved to measure the runs' own chaotic spread
+
+
+def nudge(n: int) -> np.ndarray:
+    """Offsets of up to ±MOVED along each axis, the same for both engines."""
+    return np.random.default_rng(12345).uniform(-MOVED, MOVED, (n, 3))
+
+
+def jittered_lattice(seed: int, nudged: bool = False) -> np.ndarray:
+    """The scene's own start (``lattice_jitter = 1``): each centre moved within its free room of the lattice;
+    ``nudged``: then moved by up to ±MOVED more."""
+    from dem.scenes.slit_dam import SlitDamParameters, lattice
+
+    points, _ = lattice(SlitDamParameters(theta=THETA, s_over_r=S_OVER_R, dt=DT, seed=seed, lattice_jitter=1.0))
+    return points + nudge(points.shape[0]) if nudged else points
+
+
+def engine(steps: int, seed: int, s_over_r: float = S_OVER_R, lattice_jitter: float = 0.0, nudged: bool = False,
+           **overrides) -> dict:
+    """Kinetic energy every 1,000 steps and the final x of every grain, from this engine (one thread);
+    ``nudged``: every centre moved by up to ±MOVED before the first step."""
     import numba
 
     from dem.scenes.slit_dam import SlitDamParameters, build
 
     numba.set_num_threads(1)
-    p = SlitDamParameters(theta=THETA, s_over_r=s_over_r, dt=DT, seed=seed, lattice_jitter=0.0, **overrides)
+    p = SlitDamParameters(theta=THETA, s_over_r=s_over_r, dt=DT, seed=seed, lattice_jitter=lattice_jitter,
+                          **overrides)
     sim, geometry = build(p, threads=1)
     sim.skin = 0.025
+    if nudged:
+        sim._x += nudge(sim.n_particles)
     rows = []
     while sim.step_count < steps:
         sim.run(1000 * DT, dt=DT, chunk_steps=1000)
@@ -139,11 +187,11 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--peer", type=Path, default=DEFAULT_PEER)
     ap.add_argument("--out", type=Path, default=OUT)
-    ap.add_argument("--cases", default="as set,no rolling,matched restitution,closed barrier",
-                    help="comma-separated (default: all)")
+    ap.add_argument("--cases", default=None, help="semicolon-separated case names (default: all)")
     a = ap.parse_args()
-    names = a.cases.split(",")
-    known = ("as set", "no rolling", "matched restitution", "closed barrier")
+    known = ("as set", "no rolling", "matched restitution", "closed barrier", "jittered lattice",
+             "jittered lattice, nudged")
+    names = a.cases.split(";") if a.cases else list(known)
     for name in names:
         if name not in known:
             raise SystemExit(f"--cases: {name!r} is not one of {', '.join(known)}")
@@ -157,8 +205,13 @@ def main() -> int:
              "no rolling": lambda: (liggghts(a.peer, a.steps, a.seed, rolling=False), {"mu_r": 0.0, "wall_mu_r": 0.0}),
              "matched restitution": lambda: (base, {"restitution": round(e_liggghts, 4)}),
              "closed barrier": lambda: (liggghts(a.peer, a.steps, a.seed, closed_at=x_barrier_of_peer_lattice()),
-                                        {"s_over_r": 0.0})}
-    for name in a.cases.split(","):
+                                        {"s_over_r": 0.0}),
+             "jittered lattice": lambda: (liggghts(a.peer, a.steps, a.seed, positions=jittered_lattice(a.seed)),
+                                          {"lattice_jitter": 1.0}),
+             "jittered lattice, nudged": lambda: (
+                 liggghts(a.peer, a.steps, a.seed, positions=jittered_lattice(a.seed, nudged=True)),
+                 {"lattice_jitter": 1.0, "nudged": True})}
+    for name in names:
         lig, overrides = cases[name]()
         eng = engine(a.steps, a.seed, **overrides)
         x_b = eng["x_barrier"]
