@@ -19,7 +19,7 @@ same kinetic energy in both engines until the grains jam at the slit, then this 
 
 4. Jittered lattice. The exact lattice of the benchmark keeps the grains in lanes along x that do not touch
    across the channel; with the analytic boxes of this engine nothing pushes a grain out of its lane, while
-   LIGGGHTS' mesh does (rounding). Case ``jittered lattice`` starts both engines from the scene's own start
+   in LIGGGHTS something does (most likely the rounding of its mesh contacts). Case ``jittered lattice`` starts both engines from the scene's own start
    (``lattice_jitter = 1``: each centre moved within its free room; the same positions written into the
    peer's data file), and ``jittered lattice, nudged`` moves every centre by up to ±1 µm more in both: the
    difference between the two is each engine's own chaotic spread.
