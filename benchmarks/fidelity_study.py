@@ -10,7 +10,11 @@ and 6 undisturbed references per variant). Variants:
 * the presets ``paper``, ``standard``, ``quick`` (``dem.scenes.fidelity``);
 * ``standard`` with dt = t_c/10, t_c/20, t_c/50, t_c/100 (``dt_10`` … ``dt_100``);
 * ``standard`` with k_n = 1e5 and 1e7 N/m at the matched step dt = t_c(k_n)/25 (``kn_1e5``, ``kn_1e7``;
-  ``standard`` itself is k_n = 1e6).
+  ``standard`` itself is k_n = 1e6);
+* ``quick_60s``: ``quick`` as it was before this study's first results, stopped at 60 s of simulated time
+  (the presets now all stop at 150 s). Not run by default: its runs are the study's record of what the
+  shorter time limit costs. A run that ended by its stop rule before 60 s counts for ``quick`` and
+  ``quick_60s`` alike (:func:`variants_of`).
 
 Runs go through the campaign runner into their own store (``--root``, default
 ``benchmarks/results/fidelity_store``, committed with the results), one sweep per variant, so that the study
@@ -59,6 +63,8 @@ VARIANTS = {
     "dt_100": ("standard", {"dt_fraction": 1 / 100}),
     "kn_1e5": ("standard", {"k_n": 1e5}),
     "kn_1e7": ("standard", {"k_n": 1e7}),
+    # the quick preset before the study: stopped at 60 s, which cut off late clogging (not run by default)
+    "quick_60s": ("quick", {"max_time": 60.0}),
 }
 # cheapest first: a partial study still has the cheap variants complete
 RUN_ORDER = ("quick", "dt_10", "standard", "dt_20", "kn_1e5", "paper", "dt_50", "kn_1e7", "dt_100")
@@ -79,6 +85,8 @@ def variant_points(name: str, seeds=SEEDS, points_wanted=None) -> list[dict]:
             point = {"theta": theta, "phi": PHI, "s_over_r": s_over_r, "seed": int(seed)}
             if "k_n" in overrides:
                 point["k_n"] = overrides["k_n"]
+            if "max_time" in overrides:
+                point["max_time"] = overrides["max_time"]
             if "dt_fraction" in overrides:
                 t_c = SlitDamParameters(theta=theta, phi=PHI, s_over_r=s_over_r, seed=int(seed),
                                         fidelity=preset).contact_duration
@@ -96,12 +104,28 @@ def variant_sweep(name: str, seeds=SEEDS, points_wanted=None):
                  reference_s_over_r=REFERENCE_S_OVER_R, source=f"fidelity_study:{name}")
 
 
-def variant_of(row) -> str | None:
-    """Which variant a stored run belongs to, from its settings (None: not one of the study's)."""
+def same_time_limit(row, max_time: float) -> bool:
+    """Whether stored run ``row`` is what it would have been with the time limit ``max_time`` [s]: it had that
+    limit, or its stop rule (or a numerical failure) ended it before both limits (a run is deterministic up to
+    its end)."""
+    if math.isclose(row["max_time"], max_time, rel_tol=1e-9):
+        return True
+    ended_early = row.get("ended_by") in ("rest", "drained", "error")
+    t_end = row.get("t_end")
+    return bool(ended_early and t_end is not None and t_end <= min(row["max_time"], max_time) + 1e-9)
+
+
+def variants_of(row) -> list[str]:
+    """The study's variants a stored run belongs to, from its settings (empty: none of the study's).
+
+    A run belongs to every variant whose preset, k_n, dt / t_c and time limit it matches; a run that ended by
+    its stop rule before the time limit of several variants (``quick`` and ``quick_60s``) belongs to each.
+    """
     from dem.scenes.fidelity import FIDELITIES
 
     preset = row["fidelity"]
     fraction = row["dt"] / row["contact_duration"] if row.get("contact_duration") else None
+    names = []
     for name, (p, overrides) in VARIANTS.items():
         if p != preset:
             continue
@@ -109,9 +133,11 @@ def variant_of(row) -> str | None:
         if not math.isclose(row["k_n"], k_n, rel_tol=1e-9):
             continue
         wanted = overrides.get("dt_fraction", FIDELITIES[preset]["time_step_fraction"])
-        if fraction is not None and math.isclose(fraction, wanted, rel_tol=1e-6):
-            return name
-    return None
+        if fraction is None or not math.isclose(fraction, wanted, rel_tol=1e-6):
+            continue
+        if same_time_limit(row, overrides.get("max_time", FIDELITIES[preset]["max_time"])):
+            names.append(name)
+    return names
 
 
 def parse_points(text: str) -> list[tuple[float, float]]:
@@ -171,7 +197,8 @@ def analyse(args) -> int:
         return SlitDamParameters(**json.loads(row["settings_json"])).contact_duration
 
     runs["contact_duration"] = runs.apply(t_c, axis=1)
-    runs["variant"] = [variant_of(r) for r in runs.to_dict("records")]
+    runs["variant"] = [variants_of(r) for r in runs.to_dict("records")]
+    runs = runs.explode("variant")
     runs = runs[runs["variant"].notna()]
     runs = runs.sort_values("end_utc").groupby(["variant", "theta", "s_over_r", "seed"]).tail(1)
     t_stop = database.load_series("t_stop", "working", root=args.root, physics_version=args.physics_version)
@@ -204,12 +231,12 @@ def analyse(args) -> int:
     if not failed.empty:
         failed["contact_duration"] = failed.apply(t_c, axis=1)
         for r in failed.to_dict("records"):
-            name = variant_of(r)
-            if name is None or (name, r["theta"], r["s_over_r"], r["seed"]) in done:
-                continue
-            rows.append({"variant": name, "theta": r["theta"], "s_over_r": r["s_over_r"], "seed": r["seed"],
-                         "dt": r["dt"], "k_n": r["k_n"], "ended_by": "failed", "wall_seconds": r["wall_seconds"],
-                         "run_id": r["run_id"], "error": r["error"]})
+            for name in variants_of(r):
+                if (name, r["theta"], r["s_over_r"], r["seed"]) in done:
+                    continue
+                rows.append({"variant": name, "theta": r["theta"], "s_over_r": r["s_over_r"], "seed": r["seed"],
+                             "dt": r["dt"], "k_n": r["k_n"], "ended_by": "failed", "wall_seconds": r["wall_seconds"],
+                             "run_id": r["run_id"], "error": r["error"]})
     table = pd.DataFrame(rows).sort_values(["variant", "theta", "s_over_r", "seed"])
     RESULTS.mkdir(exist_ok=True)
     table.to_csv(RESULTS / "fidelity_study.csv", index=False)

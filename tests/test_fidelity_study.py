@@ -61,13 +61,29 @@ def test_point_table_leaves_the_verdict_open_without_replicate_seeds(study):
     assert pd.isna(points.loc["quick"].get("error_resolved", np.nan))
 
 
-def test_stored_runs_are_assigned_to_their_variant(study):
+def test_stored_runs_are_assigned_to_their_variants(study):
     from dem.scenes.fidelity import FIDELITIES
 
     t_c = 2.0e-3
-    assert study.variant_of({"fidelity": "paper", "k_n": 1e6, "contact_duration": t_c,
-                             "dt": FIDELITIES["paper"]["time_step_fraction"] * t_c}) == "paper"
-    assert study.variant_of({"fidelity": "standard", "k_n": 1e6, "contact_duration": t_c, "dt": t_c / 100}) == "dt_100"
-    assert study.variant_of({"fidelity": "standard", "k_n": 1e7, "contact_duration": t_c,
-                             "dt": FIDELITIES["standard"]["time_step_fraction"] * t_c}) == "kn_1e7"
-    assert study.variant_of({"fidelity": "standard", "k_n": 1e6, "contact_duration": t_c, "dt": t_c / 33}) is None
+
+    def run(fidelity, dt, k_n=1e6, max_time=None, ended_by="rest", t_end=30.0):
+        return {"fidelity": fidelity, "k_n": k_n, "contact_duration": t_c, "dt": dt, "ended_by": ended_by,
+                "max_time": FIDELITIES[fidelity]["max_time"] if max_time is None else max_time, "t_end": t_end}
+
+    paper_dt = FIDELITIES["paper"]["time_step_fraction"] * t_c
+    standard_dt = FIDELITIES["standard"]["time_step_fraction"] * t_c
+    quick_dt = FIDELITIES["quick"]["time_step_fraction"] * t_c
+    assert study.variants_of(run("paper", paper_dt)) == ["paper"]
+    assert study.variants_of(run("standard", t_c / 100)) == ["dt_100"]
+    assert study.variants_of(run("standard", standard_dt, k_n=1e7)) == ["kn_1e7"]
+    assert study.variants_of(run("standard", t_c / 33)) == []
+    # at rest before 60 s: the same run under either time limit
+    assert sorted(study.variants_of(run("quick", quick_dt, max_time=60.0))) == ["quick", "quick_60s"]
+    # cut off by the 60 s limit: only the old preset
+    assert study.variants_of(run("quick", quick_dt, max_time=60.0, ended_by="max_time", t_end=60.0)) == ["quick_60s"]
+    # at rest after 60 s under the longer limit: not what the 60 s run would have been
+    assert study.variants_of(run("quick", quick_dt, t_end=90.0)) == ["quick"]
+    assert study.variants_of(run("quick", quick_dt, ended_by=None, t_end=None)) == ["quick"]
+    # a numerical failure at 1 s under the old standard limit (120 s) is the same failure under the new one
+    assert study.variants_of(run("standard", t_c / 10, max_time=120.0, ended_by="error", t_end=1.0)) == ["dt_10"]
+    assert study.variants_of(run("standard", t_c / 10, max_time=120.0, ended_by="max_time", t_end=120.0)) == []

@@ -1,19 +1,27 @@
 """Named fidelity presets of the slit-dam scene: each a documented set of numerical choices.
 
-These are provisional values, to be replaced by the outcome of the speed-versus-accuracy study; each field
-can be overridden one by one in :class:`dem.scenes.slit_dam.SlitDamParameters`.
+Each field can be overridden one by one in :class:`dem.scenes.slit_dam.SlitDamParameters`. The time steps and
+the removal of passed grains are still provisional, pending the speed-versus-accuracy study
+(``benchmarks/fidelity_study.py``, book chapter "Speed versus accuracy"); the time limit is its first outcome:
 
 * ``paper``: as close to the article as its text allows: the full 7,640 grains and 20 m channel, dt = t_c/50,
-  up to 150 s (the article reports clogging up to ~50 s on gentle slopes and a reference run here clogged at
-  67 s), K(t) every 0.01 s.
-* ``standard``: dt = t_c/25 (≈ 1e-4 s, the LIGGGHTS peer's step), otherwise as ``paper`` but 120 s at most.
+  K(t) every 0.01 s.
+* ``standard``: dt = t_c/25 (≈ 1e-4 s, the LIGGGHTS peer's step), otherwise as ``paper``.
 * ``quick``: dt = t_c/12 (≈ 2.1e-4 s, under the stability bound 1.62 ms by a factor 7.6), grains removed 2 m
-  past the barrier (nothing downstream can push back through the slit), 60 s at most, K(t) every 0.02 s.
+  past the barrier (nothing downstream can push back through the slit), K(t) every 0.02 s, a rest of 1 s
+  (2 s in the others) to stop.
 * ``smoke``: 300 grains, 0.2 s — only to check that the scene runs end to end.
 * ``tiny``: 300 grains released 0.3 m from the barrier, 4.5 s at most (the E_K window
   ends 0.3 + 10 sqrt(H/g) = 4.0 s after release) — the cheapest run in which the flow
   reaches the barrier, so that every measurement (t0, E_K, E_m, mechanism) is defined; for tests of the
   pipeline, meaningless as physics.
+
+The three full presets stop at 150 s of simulated time at most. The time limit is not a numerical choice but
+part of what E_m and the mechanism mean: a run cut off while the slit still drains reads a late arch as no
+clogging. ``quick`` used to stop at 60 s and ``standard`` at 120 s; at θ/φ = 1.17, S/r = 6 every ``quick``
+run of the study was still draining at 60 s (E_m 0.37–0.39, read as ineffective), where a reference run
+of this scene clogged only at ≈ 67 s. What a run costs is what it costs; the study's
+``quick_60s`` variant keeps the old limit on record.
 
 Every preset but ``tiny`` releases the block 3.4 m upstream of the barrier (Table 3).
 
@@ -25,9 +33,9 @@ from __future__ import annotations
 FIDELITIES: dict[str, dict] = {
     "paper": {"release_gap": 3.4, "time_step_fraction": 1 / 50, "n_grains": 7640, "max_time": 150.0, "observe_interval": 0.01,
               "keep_downstream": None, "rest_energy_per_grain": 1e-5, "rest_duration": 2.0},
-    "standard": {"release_gap": 3.4, "time_step_fraction": 1 / 25, "n_grains": 7640, "max_time": 120.0, "observe_interval": 0.01,
+    "standard": {"release_gap": 3.4, "time_step_fraction": 1 / 25, "n_grains": 7640, "max_time": 150.0, "observe_interval": 0.01,
                  "keep_downstream": None, "rest_energy_per_grain": 1e-5, "rest_duration": 2.0},
-    "quick": {"release_gap": 3.4, "time_step_fraction": 1 / 12, "n_grains": 7640, "max_time": 60.0, "observe_interval": 0.02,
+    "quick": {"release_gap": 3.4, "time_step_fraction": 1 / 12, "n_grains": 7640, "max_time": 150.0, "observe_interval": 0.02,
               "keep_downstream": 2.0, "rest_energy_per_grain": 1e-5, "rest_duration": 1.0},
     "smoke": {"release_gap": 3.4, "time_step_fraction": 1 / 12, "n_grains": 300, "max_time": 0.2, "observe_interval": 0.02,
               "keep_downstream": 2.0, "rest_energy_per_grain": 1e-5, "rest_duration": 0.1},
