@@ -30,6 +30,8 @@ import os
 import re
 from pathlib import Path
 
+import pandas as pd
+
 from .provenance import utc_now
 from .schema import SCHEMA_VERSION
 
@@ -109,6 +111,9 @@ def newest_release(root: str | Path) -> dict | None:
 def create_release(store, name: str, *, physics_version: int | None = None, note: str = "") -> dict:
     """Freeze the store's successful runs as release ``name`` and return its manifest.
 
+    A run superseded by a run of the same experiment with a longer time limit is left out and listed in the
+    manifest's ``superseded`` (:func:`drop_superseded`).
+
     store (Store): the store to release.
     name (str): new release name, e.g. "v0"; letters, digits, '.', '_' and '-'; never reused.
     physics_version (int | None): release only runs of this physics version. Required when the store
@@ -139,6 +144,8 @@ def create_release(store, name: str, *, physics_version: int | None = None, note
     if selection.empty:
         raise ReleaseError(f"no successful run of physics version {physics_version}; stored versions: {versions}")
 
+    selection, superseded = drop_superseded(selection)
+
     parts = sorted(set(selection["part"]))
     files = {}
     for part in parts:
@@ -155,11 +162,37 @@ def create_release(store, name: str, *, physics_version: int | None = None, note
         "note": note,
         "n_runs": int(len(selection)),
         "runs": [{"run_id": r, "part": p} for r, p in sorted(zip(selection["run_id"], selection["part"]))],
+        "superseded": superseded,
         "files": files,
     }
     folder.mkdir(parents=True, exist_ok=True)
     _write_new_file(folder / f"{name}.json", json.dumps(manifest, indent=1, sort_keys=False) + "\n")
     return manifest
+
+
+def drop_superseded(runs):
+    """``runs`` without the runs superseded by a longer run of the same experiment, and the list of those.
+
+    Two runs are the same experiment when all their settings but the time limit ``max_time`` agree; the run
+    with the longer limit supersedes the other: up to the shorter run's end the two are the same run (a run
+    is deterministic), and past it only the longer one observed. Runs with equal settings (from two engine
+    commits, say) are both kept. Returns (kept runs, [{"run_id", "by"}] sorted by run_id).
+    """
+    if runs.empty:
+        return runs, []
+    keys, limits = [], []
+    for text in runs["settings_json"]:
+        settings = json.loads(text)
+        limits.append(float(settings.pop("max_time")))
+        keys.append(json.dumps(settings, sort_keys=True))
+    key, limit = pd.Series(keys, index=runs.index), pd.Series(limits, index=runs.index)
+    longest = limit.groupby(key).transform("max")
+    superseded = []
+    for index in runs.index[limit < longest]:
+        successors = runs.loc[(key == key[index]) & (limit == longest[index]), "run_id"]
+        superseded.append({"run_id": runs.at[index, "run_id"], "by": sorted(successors)})
+    kept = runs[limit >= longest]
+    return kept, sorted(superseded, key=lambda entry: entry["run_id"])
 
 
 def _write_new_file(path: Path, text: str) -> None:

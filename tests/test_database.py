@@ -330,6 +330,26 @@ def test_releases_newest_by_default_and_older_still_readable(tmp_path):
         database.load("v9", root=tmp_path)
 
 
+def test_release_leaves_out_runs_superseded_by_a_longer_time_limit(tmp_path):
+    store = Store(tmp_path)
+    short = make_result(0)
+    short["settings"]["max_time"] = 60.0
+    short["ended_by"] = "max_time"
+    long = make_result(0)
+    long["settings"]["max_time"] = 150.0
+    same_again = make_result(0)  # equal settings, another commit: both kept
+    same_again["settings"]["max_time"] = 150.0
+    same_again["git_commit"] = "1" * 40
+    other = make_result(1)
+    other["settings"]["max_time"] = 60.0  # no longer run of its experiment: kept
+    ids = {name: store.append(run).run_id for name, run in
+           (("short", short), ("long", long), ("same_again", same_again), ("other", other))}
+    manifest = create_release(store, "v1")
+    assert {r["run_id"] for r in manifest["runs"]} == {ids["long"], ids["same_again"], ids["other"]}
+    assert manifest["superseded"] == [{"run_id": ids["short"], "by": sorted([ids["long"], ids["same_again"]])}]
+    assert set(database.load("v1", root=tmp_path)["run_id"]) == {ids["long"], ids["same_again"], ids["other"]}
+
+
 def test_load_without_any_release_says_how_to_make_one(tmp_path):
     Store(tmp_path).append(make_result(0))
     with pytest.raises(ReleaseError, match="no release"):
