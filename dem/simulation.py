@@ -477,18 +477,31 @@ class Simulation:
             + 0.5 * np.sum(self.inertia[mask] * np.sum(self._w[mask] ** 2, axis=1))
         return float(kin - np.sum(m * (self._x[mask] @ self.gravity)))
 
-    def total_energy(self) -> float:
-        """Kinetic + gravitational + elastic energy of the grains present [J] (gravity's zero at the origin)."""
-        if not self._list_valid:
-            self._rebuild_list()
+    def _current_wall_overlaps(self) -> np.ndarray:
         wdelta = self._wdelta
         if self._wall_overlaps_stale and self._wall_type.shape[0]:
             # grains or walls added since the last step have no stored wall overlap yet: take it from the geometry
             wdelta = np.maximum(kernels.wall_overlaps(self._x, self._radius, self._wall_type, self._wall_geom), 0.0)
             wdelta[:, self._wall_remove_at <= self.time] = 0.0
+        return wdelta
+
+    def total_energy(self) -> float:
+        """Kinetic + gravitational + elastic energy of the grains present [J] (gravity's zero at the origin)."""
+        if not self._list_valid:
+            self._rebuild_list()
         elastic, _ = kernels.contact_state(self._x, self._radius, self._row_start, self._nbr, self._xi,
-                                           wdelta, self._wxi, self.contact.as_array())
+                                           self._current_wall_overlaps(), self._wxi, self.contact.as_array())
         return self._energy_of(np.ones(self.n_particles, dtype=bool)) + float(elastic)
+
+    def overlap_ratios(self) -> tuple[float, float]:
+        """(largest, mean) overlap δ/r [-] over the open contacts now, grain pairs (r of the smaller grain) and
+        walls together; (0, 0) when nothing touches. The rigid-limit check of a scene: the mean should stay
+        well under 1 %, so that the results do not depend on the stiffness."""
+        if not self._list_valid:
+            self._rebuild_list()
+        worst, mean = kernels.overlap_ratios(self._x, self._radius, self._row_start, self._nbr,
+                                             self._current_wall_overlaps())
+        return float(worst), float(mean)
 
     def _check_energy(self):
         # a blow-up grows exponentially, so checking every energy_check_steps steps catches it in time; the

@@ -716,3 +716,15 @@ def test_kernel_cache_folder_follows_the_engine_sources(tmp_path, monkeypatch):
     before = dem._source_stamp()
     (root / "neighbours.py").write_text("y = 2\n")
     assert dem._source_stamp() != before
+
+
+def test_overlap_ratios_of_a_pair_and_a_wall_contact():
+    sim = dem.Simulation(gravity=(0.0, 0.0, 0.0))
+    sim.set_contact(k_n=1e6, restitution=0.5, mu_s=0.5, mu_r=0.0)
+    sim.add_plane((0, 0, 0), (0, 0, 1))
+    # a pair overlapping by 2 mm (r = 0.05 and 0.04: ratio to the smaller), one grain 1 mm into the floor
+    sim.add_spheres([[0.0, 0.0, 0.5], [0.088, 0.0, 0.5], [1.0, 0.0, 0.049]], radii=[0.05, 0.04, 0.05],
+                    density=2500.0)
+    worst, mean = sim.overlap_ratios()
+    assert worst == pytest.approx(0.002 / 0.04)
+    assert mean == pytest.approx((0.002 / 0.04 + 0.001 / 0.05) / 2)

@@ -81,8 +81,11 @@ def test_smoke_run_writes_every_measurement(tmp_path):
     on_disk = json.loads((tmp_path / "result.json").read_text())
     for key in ("E_m", "E_K", "mechanism", "v_f", "h_f", "Fr", "t0", "t_stop", "m_tot", "m_stop", "m_base",
                 "ended_by", "settings", "engine_version", "physics_version", "git_commit", "wall_seconds",
-                "particle_steps", "status"):
+                "particle_steps", "status", "overlap_max", "overlap_mean_max"):
         assert key in on_disk, key
+    # the block settles on the floor under gravity: contacts open, overlaps small but not zero
+    assert 0.0 < result["overlap_mean_max"] <= result["overlap_max"] < 0.5
+    assert not any("rigid limit" in w for w in result["warnings"])
     assert result["status"] == "ok"
     assert result["ended_by"] == "max_time"  # 0.2 s is far too short to come to rest
     assert len(result["t_stop"]) == 10
@@ -139,3 +142,12 @@ def test_settings_round_trip_through_asdict():
     p = SlitDamParameters(fidelity="quick", theta=20)
     again = SlitDamParameters(**dataclasses.asdict(p))
     assert again == p
+
+
+def test_soft_contacts_are_flagged_outside_the_rigid_limit(tmp_path):
+    # k_n = 3e4 N/m: the 12-grain columns of the smoke block press into each other by several % of r
+    result = run_slit_dam(SlitDamParameters(fidelity="smoke", theta=35, s_over_r=4, k_n=3e4, no_barrier=True),
+                          tmp_path)
+    assert result["status"] == "ok"
+    assert result["overlap_mean_max"] > slit_dam.RIGID_MEAN_OVERLAP
+    assert any("rigid limit" in w for w in result["warnings"])

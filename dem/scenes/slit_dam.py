@@ -22,6 +22,9 @@ first observation with a grain touching the barrier; v_f, h_f, Fr at the last ob
 undisturbed run, before the front passes the barrier plane); E_K over t0 … t0 + 10 sqrt(H/g) against the
 undisturbed K(t); m_stop (mass at rest upstream at the end), m_base from the undisturbed run, E_m (Eq. 9);
 the ten-layer clogging times t_stop(z); the mechanism (``measurements.classify_mechanism``); ``ended_by``.
+Rigid-limit check: ``overlap_max`` and ``overlap_mean_max``, the largest and the mean contact overlap δ/r
+over the open contacts, each the highest of the observations; a result warns when the mean passes
+``RIGID_MEAN_OVERLAP`` (1 %), beyond which E_m and E_K may depend on the stiffness.
 
 Stop rule: the run ends ("rest") once the E_K window is past and the upstream kinetic energy has stayed below
 ``rest_energy_per_grain`` × (grains upstream) for ``rest_duration``; ("drained") once no grain is left
@@ -50,6 +53,7 @@ from .fidelity import FIDELITIES, fidelity_settings
 G = 9.81
 N_LAYERS = 10
 MIN_WING = 1e-6  # [m]: a wing narrower than this is left out (a slit as wide as the channel, within rounding)
+RIGID_MEAN_OVERLAP = 0.01  # [-]: the mean δ/r above which a run warns that it is not in the rigid limit
 
 
 @dataclass(frozen=True)
@@ -281,6 +285,10 @@ def run_slit_dam(params: SlitDamParameters, out_dir, *, threads: int | None = 1,
             state["clogged"].append([bool(c) for c in clogged])
         rest_level = params.rest_energy_per_grain * max(int(upstream.sum()), 1)
         track_rest(state, s.time, K, rest_level)
+        if x.shape[0]:
+            worst, mean = s.overlap_ratios()
+            state["overlap_max"] = max(state.get("overlap_max", 0.0), worst)
+            state["overlap_mean_max"] = max(state.get("overlap_mean_max", 0.0), mean)
 
     def should_stop(s: Simulation):
         reference = state["t0"] if not params.no_barrier else state["t_front"]
@@ -354,7 +362,8 @@ def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
                "m_tot": state["m_tot"], "m_stop": nan, "m_base": nan, "t_stop": [nan] * N_LAYERS,
                "t_stop_z": [(k + 0.5) * params.H / N_LAYERS for k in range(N_LAYERS)],
                "kinetic_energy": {"t": state["t"], "K": state["K"]}, "mechanism_features": None,
-               "removed_mass": sim.removed_mass}
+               "removed_mass": sim.removed_mass, "overlap_max": state.get("overlap_max", nan),
+               "overlap_mean_max": state.get("overlap_mean_max", nan)}
     if error is not None:
         return {**base, **outcome, "status": "failed", "error": f"{error.kind}: {error}"}
     front = state["front"] or {}
@@ -401,6 +410,9 @@ def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
             warnings.append("closed barrier (S/r = 0): no slit, so no clogging times and no mechanism")
     if ended_by == "max_time":
         warnings.append("stopped by the time limit: late clogging may be read as ineffective")
+    if outcome["overlap_mean_max"] > RIGID_MEAN_OVERLAP:
+        warnings.append(f"mean contact overlap reached {100 * outcome['overlap_mean_max']:.2g} % of the radius "
+                        f"(rigid limit: under {100 * RIGID_MEAN_OVERLAP:g} %): results may depend on k_n")
     return {**base, **outcome, "warnings": warnings, "status": "ok", "error": None}
 
 
