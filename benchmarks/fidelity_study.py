@@ -212,6 +212,10 @@ def analyse(args) -> int:
                "dt": r["dt"], "k_n": r["k_n"], "E_m": r["E_m"], "E_K": r["E_K"], "mechanism": r["mechanism"],
                "v_f": r["v_f"], "ended_by": r["ended_by"], "wall_seconds": r["wall_seconds"],
                "particle_steps": r["particle_steps"], "run_id": r["run_id"]}
+        extra = json.loads(r["extra_json"]) if isinstance(r.get("extra_json"), str) else {}
+        # the rigid-limit check (recorded by runs of engine commits since it was added; NaN before)
+        row["overlap_mean_max"] = extra.get("overlap_mean_max", float("nan"))
+        row["overlap_max"] = extra.get("overlap_max", float("nan"))
         if k in paper.index:
             p = paper.loc[k]
             row.update({"dE_m": r["E_m"] - p["E_m"], "dE_K": r["E_K"] - p["E_K"],
