@@ -22,7 +22,8 @@ resumes after any interruption and never mixes with the design database. Each ru
 five minutes into ``--work-dir`` (default ``runs/fidelity_study``, not committed); a run stopped part-way
 continues from it when the study is run again, so runs longer than a working day still finish. A run's id
 includes the git commit: run the study from a clean work tree; the analysis takes, for each variant and
-point, the newest successful run, whatever its commit (commits whose engine gives bitwise the same runs).
+point, the newest successful run, whatever its commit (the study's commits were checked to give bitwise the
+same runs where they ran the same settings; engine commits in general need not).
 
     python benchmarks/fidelity_study.py run [--variants quick,standard,...] [--seeds 1,2,3] [--points 35:4,20:4]
                                             [--workers 2] [--threads 1] [--work-dir runs/fidelity_study]
@@ -212,10 +213,9 @@ def analyse(args) -> int:
                "dt": r["dt"], "k_n": r["k_n"], "E_m": r["E_m"], "E_K": r["E_K"], "mechanism": r["mechanism"],
                "v_f": r["v_f"], "ended_by": r["ended_by"], "wall_seconds": r["wall_seconds"],
                "particle_steps": r["particle_steps"], "run_id": r["run_id"]}
-        extra = json.loads(r["extra_json"]) if isinstance(r.get("extra_json"), str) else {}
         # the rigid-limit check (recorded by runs of engine commits since it was added; NaN before)
-        row["overlap_mean_max"] = extra.get("overlap_mean_max", float("nan"))
-        row["overlap_max"] = extra.get("overlap_max", float("nan"))
+        row["overlap_mean_max"] = r.get("overlap_mean_max", float("nan"))
+        row["overlap_max"] = r.get("overlap_max", float("nan"))
         if k in paper.index:
             p = paper.loc[k]
             row.update({"dE_m": r["E_m"] - p["E_m"], "dE_K": r["E_K"] - p["E_K"],
@@ -276,7 +276,9 @@ def point_table(table):
     ``dE_m_mean`` and ``dE_K_mean`` are the means over n seeds of (variant − ``paper`` of the same seed).
     ``scatter_E_m`` and ``scatter_E_K`` are the seed-to-seed standard deviation σ at the point, pooled over
     every variant with two or more seeds there (Σ(n_i − 1) s_i² / Σ(n_i − 1)): the variants differ only in
-    numerics, and two or three seeds of one variant alone give a σ uncertain by a factor of two. Two chaotic
+    numerics, and two or three seeds of one variant alone give a σ uncertain by a factor of two. Each run
+    counts once (a run of two variants, ``quick`` and ``quick_60s``, in the first of them), and runs cut off
+    by the time limit are left out: their spread is the limit's, not the flow's. Two chaotic
     runs differ by σ√2 even without a numerical error, so a mean error over n seeds is *resolved* only when it
     exceeds the noise band 2σ√(2/n) (``band_E_m``, ``band_E_K``); ``error_resolved`` is True when E_m's or
     E_K's is (NaN where σ is unknown).
@@ -287,7 +289,9 @@ def point_table(table):
     ok = table[table["ended_by"] != "failed"]
     rows = []
     for (theta, s_over_r), at_point in ok.groupby(["theta", "s_over_r"]):
-        groups = [g for _, g in at_point.groupby("variant") if len(g) >= 2]
+        once = at_point[at_point["ended_by"] != "max_time"].dropna(subset=["E_m", "E_K"])
+        once = once.drop_duplicates("run_id") if "run_id" in once else once
+        groups = [g for _, g in once.groupby("variant") if len(g) >= 2]
         dof = sum(len(g) - 1 for g in groups)
         scatter = {c: (np.sqrt(sum((len(g) - 1) * g[c].var() for g in groups) / dof) if dof else np.nan)
                    for c in ("E_m", "E_K")}
@@ -310,6 +314,8 @@ def point_table(table):
                     row["error_resolved"] = bool(abs(row["dE_m_mean"]) > row["band_E_m"]
                                                  or abs(row["dE_K_mean"]) > row["band_E_K"])
             rows.append(row)
+    if not rows:
+        return pd.DataFrame()
     return pd.DataFrame(rows).sort_values(["variant", "theta", "s_over_r"])
 
 

@@ -98,7 +98,8 @@ def liggghts(peer: Path, steps: int, seed: int, rolling: bool = True, closed_at:
             if len(parts) == 4 and parts[0].isdigit() and parts[1].isdigit():
                 rows.append([int(parts[0]), int(parts[1]), float(parts[2]) + float(parts[3])])
         frames = read_dump(Path(tmp) / "dump.slit")
-    return {"rows": rows, "x": frames[max(frames)]["x"]}
+    last = frames[max(frames)]
+    return {"rows": rows, "x": last["x"], "y": last["y"], "z": last["z"]}
 
 
 MOVED = 1e-6  # [m]: how far each centre is moved to measure the runs' own chaotic spread
@@ -137,7 +138,10 @@ def engine(steps: int, seed: int, s_over_r: float = S_OVER_R, lattice_jitter: fl
     while sim.step_count < steps:
         sim.run(1000 * DT, dt=DT, chunk_steps=1000)
         rows.append([sim.step_count, sim.n_particles, sim.kinetic_energy])
-    return {"rows": rows, "x": sim.positions[:, 0].copy(), "x_barrier": geometry["x_barrier"],
+    x = sim.positions
+    return {"rows": rows, "x": x[:, 0].copy(), "y": x[:, 1].copy(), "z": x[:, 2].copy(),
+            "x_barrier": geometry["x_barrier"], "slit": (geometry["slit_y_min"], geometry["slit_y_max"]),
+            "H": p.H, "T": p.barrier_thickness,
             "mu_r": p.mu_r, "wall_mu_r": p.wall_mu_r, "restitution": p.restitution}
 
 
@@ -219,7 +223,7 @@ def main() -> int:
               f"restitution {eng['restitution']:.4g}")
         print(f"   {'step':>6s} {'K LIGGGHTS [J]':>15s} {'K engine [J]':>13s} {'engine/LIGGGHTS':>16s}")
         lig_k = {row[0]: row[2] for row in lig["rows"]}
-        case = {"engine_settings": overrides, "kinetic": []}
+        case = {"engine_settings": overrides, "steps": a.steps, "seed": a.seed, "kinetic": []}
         for step, _, k in eng["rows"]:
             if step >= min(10000, a.steps) and step in lig_k:
                 print(f"   {step:6d} {lig_k[step]:15.0f} {k:13.0f} {k / lig_k[step]:16.3f}")
@@ -227,6 +231,17 @@ def main() -> int:
         passed = [int(np.sum(lig["x"] >= x_b)), int(np.sum(eng["x"] >= x_b))]
         print(f"   grains past the barrier at step {a.steps}: LIGGGHTS {passed[0]}, engine {passed[1]}")
         case["passed_barrier"] = passed
+        # lanes: grains downstream of the barrier and below its crest, and those of them outside the slit's
+        # width (they have moved across the channel since the slit)
+        y_lo, y_hi = eng["slit"]
+        downstream = [(r["x"] >= x_b + eng["T"]) & (r["z"] < eng["H"]) for r in (lig, eng)]
+        across = [d & ((r["y"] < y_lo) | (r["y"] > y_hi)) for d, r in zip(downstream, (lig, eng))]
+        lanes = [len(np.unique(np.round(r["y"][d], 6))) for d, r in zip(downstream, (lig, eng))]
+        case["downstream_below_crest"] = [int(d.sum()) for d in downstream]
+        case["of_which_outside_slit_width"] = [int(c.sum()) for c in across]
+        case["distinct_y_of_those"] = lanes
+        print(f"   downstream below the crest: LIGGGHTS {downstream[0].sum()} ({across[0].sum()} outside the slit's "
+              f"width, {lanes[0]} distinct y), engine {downstream[1].sum()} ({across[1].sum()}, {lanes[1]})")
         report["cases"][name] = case
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(report, indent=1))

@@ -172,8 +172,12 @@ def run_task(task: RunTask) -> dict:
     """Run one planned run, store it, and return a summary {run_id, expected_run_id, status, error}.
 
     The scene's own exceptions are stored as a failed run; an exception from the store itself propagates,
-    and the campaign records the run as failed in its stead.
+    and the campaign records the run as failed in its stead. An interruption (Ctrl-C, the scene's
+    :class:`dem.scenes.common.Interrupted` once its checkpoint is written) is not a failure: nothing is
+    stored and it propagates, so that the next campaign continues the run.
     """
+    from dem.scenes.common import Interrupted
+
     scene_fn = task.scene_fn or _default_scene_fn()
     store = Store(task.root)
     start, clock = utc_now(), time.perf_counter()
@@ -194,6 +198,8 @@ def run_task(task: RunTask) -> dict:
                                   undisturbed=undisturbed)
         if not isinstance(result, dict):
             raise TypeError(f"scene returned {type(result).__name__}, expected the result dict")
+    except Interrupted:
+        raise
     except Exception:
         result = failed_result(task.params, task.provenance, traceback.format_exc(), start,
                                time.perf_counter() - clock)
@@ -305,6 +311,8 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
     provenance (dict | None): the provenance runs are planned with (default: this installation's).
     threads (int): engine threads per run.
     """
+    from dem.scenes.common import Interrupted
+
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
     provenance = provenance or current_provenance()
@@ -389,6 +397,8 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
                 planned_run = in_flight.pop(future)
                 try:
                     summary = future.result()
+                except Interrupted:
+                    raise  # the run's checkpoint is written; the next campaign continues it
                 except Exception as exc:
                     record_failure_here(planned_run, "".join(traceback.format_exception(exc)))
                     if getattr(executor, "restart_if_broken", lambda e: False)(exc):

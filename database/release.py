@@ -174,17 +174,21 @@ def drop_superseded(runs):
     """``runs`` without the runs superseded by a longer run of the same experiment, and the list of those.
 
     Two runs are the same experiment when all their settings but the time limit ``max_time`` agree; the run
-    with the longer limit supersedes the other: up to the shorter run's end the two are the same run (a run
-    is deterministic), and past it only the longer one observed. Runs with equal settings (from two engine
-    commits, say) are both kept. Returns (kept runs, [{"run_id", "by"}] sorted by run_id).
+    with the longer limit supersedes the other: at one engine commit the two are the same run up to the
+    shorter one's end (a run is deterministic), and past it only the longer one observed; from another commit
+    it is a replicate that observed longer. Runs with equal settings (from two engine commits, say) are both
+    kept, and runs of a scene without a time limit are never superseded. Returns (kept runs,
+    [{"run_id", "by"}] sorted by run_id).
     """
     if runs.empty:
         return runs, []
     keys, limits = [], []
-    for text in runs["settings_json"]:
+    for run_id, text in zip(runs["run_id"], runs["settings_json"]):
         settings = json.loads(text)
-        limits.append(float(settings.pop("max_time")))
-        keys.append(json.dumps(settings, sort_keys=True))
+        limit = settings.pop("max_time", None)
+        limits.append(float("inf") if limit is None else float(limit))
+        # a run without a time limit is its own experiment
+        keys.append(json.dumps(settings, sort_keys=True) if limit is not None else f"run {run_id}")
     key, limit = pd.Series(keys, index=runs.index), pd.Series(limits, index=runs.index)
     longest = limit.groupby(key).transform("max")
     superseded = []

@@ -770,10 +770,12 @@ def test_campaign_continues_a_run_stopped_part_way_from_its_checkpoint(tmp_path,
         kw["record"] = record_then_stop
         return original(sim, **kw)
 
+    # Ctrl-C in the reference run: the campaign stops, stores nothing, and keeps the checkpoint
     monkeypatch.setattr(slit_dam, "observe", observe_then_stop)
     with pytest.raises(Interrupted):
-        slit_dam.run_slit_dam(reference.params, out_dir)
+        run_campaign(sweep, root=tmp_path / "resumed", workers=0, progress=False, work_dir=tmp_path / "work")
     monkeypatch.setattr(slit_dam, "observe", original)
+    assert Store(tmp_path / "resumed").run_status() == {}
     saved = json.loads((out_dir / "scene_state.json").read_text())
     steps_per_observation = round(reference.params.observe_interval / reference.params.dt)
     assert saved["wall_seconds"] > 0.0
@@ -788,6 +790,10 @@ def test_campaign_continues_a_run_stopped_part_way_from_its_checkpoint(tmp_path,
     runs = {root: database.load(database.WORKING, root=tmp_path / root).set_index("run_id")
             for root in ("straight", "resumed")}
     assert set(runs["straight"].index) == set(runs["resumed"].index)
-    for column in ("E_m", "E_K", "m_stop", "particle_steps"):
+    for column in ("E_m", "E_K", "m_stop", "particle_steps", "t_end"):
         assert runs["resumed"][column].equals(runs["straight"][column].loc[runs["resumed"].index]), column
+    series = {root: database.load_series("kinetic_energy", database.WORKING, root=tmp_path / root)
+              .sort_values(["run_id", "t"]).reset_index(drop=True) for root in ("straight", "resumed")}
+    assert len(series["straight"]) > 10
+    pd.testing.assert_frame_equal(series["resumed"], series["straight"])  # bitwise: K(t) of both runs
     assert runs["resumed"].loc[reference.run_id, "wall_seconds"] >= saved["wall_seconds"]

@@ -24,7 +24,7 @@ def _runs(variant, E_m, E_K, paper=None, theta=35.0, s_over_r=4.0):
     rows = []
     for seed, (em, ek) in enumerate(zip(E_m, E_K), start=1):
         row = {"variant": variant, "theta": theta, "s_over_r": s_over_r, "seed": seed, "E_m": em, "E_K": ek,
-               "ended_by": "rest", "wall_seconds": 100.0 * seed}
+               "ended_by": "rest", "wall_seconds": 100.0 * seed, "run_id": f"{variant}-{seed}"}
         if paper is not None:
             row["dE_m"] = em - paper[0][seed - 1]
             row["dE_K"] = ek - paper[1][seed - 1]
@@ -50,6 +50,19 @@ def test_point_table_pools_the_scatter_and_resolves_only_errors_beyond_the_band(
     assert not points.loc["quick", "error_resolved"]
     assert points.loc["kn_1e7", "error_resolved"]  # E_m higher by 0.077, far beyond the band
     assert math.isnan(points.loc["paper", "dE_m_mean"])
+
+
+def test_point_table_counts_a_shared_run_once_and_leaves_time_limited_runs_out_of_the_scatter(study):
+    paper = ([0.90, 0.92, 0.91], [0.50, 0.52, 0.51])
+    quick = _runs("quick", [0.905, 0.915, 0.912], [0.505, 0.515, 0.512], paper=paper)
+    shared = [dict(row, variant="quick_60s") for row in quick]  # the same runs, rest before 60 s
+    cut = dict(_runs("quick_60s", [0.40], [0.45], paper=paper)[0], seed=4, run_id="cut", ended_by="max_time")
+    table = pd.DataFrame(_runs("paper", *paper, paper=paper) + quick + shared + [cut])
+    points = study.point_table(table).set_index("variant")
+    variances = [np.var(v, ddof=1) for v in (paper[0], [0.905, 0.915, 0.912])]
+    assert points.loc["quick", "scatter_dof"] == 4  # paper's and quick's three runs, each once
+    assert points.loc["quick", "scatter_E_m"] == pytest.approx(math.sqrt(np.mean(variances)))
+    assert points.loc["quick_60s", "seeds"] == 4  # the cut-off run is in its means, not in the scatter
 
 
 def test_point_table_leaves_the_verdict_open_without_replicate_seeds(study):

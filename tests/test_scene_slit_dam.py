@@ -128,6 +128,38 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, monkeypatch):
     assert not (tmp_path / "resumed" / "checkpoint.npz").exists()
 
 
+def test_ctrl_c_during_a_chunk_checkpoints_after_it_and_resumes_to_the_same_result(tmp_path, monkeypatch):
+    import os
+    import signal
+
+    params = SlitDamParameters(fidelity="smoke", theta=35, s_over_r=4, no_barrier=True)
+    straight = run_slit_dam(params, tmp_path / "straight")
+    original = slit_dam.observe
+    handler = signal.getsignal(signal.SIGINT)
+
+    def observe_with_ctrl_c(sim, **kw):
+        record, calls = kw["record"], []
+
+        def record_then_ctrl_c(s):
+            calls.append(s.time)
+            if len(calls) == 3:
+                os.kill(os.getpid(), signal.SIGINT)  # arrives in the middle of the observation
+            record(s)
+        kw["record"] = record_then_ctrl_c
+        return original(sim, **kw)
+
+    monkeypatch.setattr(slit_dam, "observe", observe_with_ctrl_c)
+    with pytest.raises(Interrupted):
+        run_slit_dam(params, tmp_path / "resumed")
+    saved = json.loads((tmp_path / "resumed" / "scene_state.json").read_text())
+    assert len(saved["t"]) == 1 + 3  # the start and three whole observations: the third was finished
+    monkeypatch.setattr(slit_dam, "observe", original)
+    resumed = run_slit_dam(params, tmp_path / "resumed", resume=True)
+    assert resumed["kinetic_energy"]["K"] == straight["kinetic_energy"]["K"]  # bitwise
+    assert resumed["particle_steps"] == straight["particle_steps"]
+    assert signal.getsignal(signal.SIGINT) is handler  # the handler is given back
+
+
 def test_cli_runs_and_rejects_bad_arguments(tmp_path, capsys):
     from dem.__main__ import main
     assert main(["run", "slit-dam", "--fidelity", "smoke", "--no-barrier", "--no-progress",

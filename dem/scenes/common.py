@@ -10,6 +10,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Callable
@@ -109,7 +111,9 @@ def observe(sim: Simulation, *, interval: float, max_time: float, record: Callab
     ``wall_seconds`` is the time spent stepping (measurements excluded); ``particle_steps`` is the sum over
     steps of the grains present. ``checkpoint(wall_seconds, particle_steps)``, given the cost of this call's
     stepping so far, is called every ``checkpoint_every`` wall seconds and on Ctrl-C, after which
-    :class:`Interrupted` is raised.
+    :class:`Interrupted` is raised. In the main thread Ctrl-C (SIGINT) is held until the chunk in progress is
+    stepped and recorded, so that its checkpoint sits between two observations, as the periodic ones do,
+    and the resumed run is the uninterrupted one.
     """
     steps_per_chunk = max(1, int(round(interval / dt)))
     bar = None
@@ -124,8 +128,14 @@ def observe(sim: Simulation, *, interval: float, max_time: float, record: Callab
     last_checkpoint = time.monotonic()
     next_vtk = sim.time
     ended_by = None
+    held = []  # SIGINTs received while a chunk was being stepped and recorded
+    previous_handler = None
+    if threading.current_thread() is threading.main_thread():
+        previous_handler = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
     try:
         while True:
+            if held:
+                raise KeyboardInterrupt
             if vtk is not None and vtk_every and sim.time >= next_vtk - 0.5 * dt:
                 vtk(sim)
                 next_vtk += vtk_every
@@ -161,6 +171,8 @@ def observe(sim: Simulation, *, interval: float, max_time: float, record: Callab
             checkpoint(wall, particle_steps)
         raise Interrupted(f"interrupted at t = {sim.time:.3f} s; checkpoint written, continue with --resume")
     finally:
+        if previous_handler is not None:
+            signal.signal(signal.SIGINT, previous_handler)
         if bar is not None:
             bar.close()
     return {"ended_by": ended_by, "wall_seconds": wall, "particle_steps": particle_steps, "steps": steps}
