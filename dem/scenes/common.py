@@ -129,8 +129,8 @@ def observe(sim: Simulation, *, interval: float, max_time: float, record: Callab
     next_vtk = sim.time
     ended_by = None
     held = []  # SIGINTs received while a chunk was being stepped and recorded
-    previous_handler = None
-    if threading.current_thread() is threading.main_thread():
+    holding = threading.current_thread() is threading.main_thread()
+    if holding:
         previous_handler = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
     try:
         while True:
@@ -171,8 +171,9 @@ def observe(sim: Simulation, *, interval: float, max_time: float, record: Callab
             checkpoint(wall, particle_steps)
         raise Interrupted(f"interrupted at t = {sim.time:.3f} s; checkpoint written, continue with --resume")
     finally:
-        if previous_handler is not None:
-            signal.signal(signal.SIGINT, previous_handler)
+        if holding:
+            # a handler installed from C is reported as None: give back Python's default then
+            signal.signal(signal.SIGINT, previous_handler if previous_handler is not None else signal.default_int_handler)
         if bar is not None:
             bar.close()
     return {"ended_by": ended_by, "wall_seconds": wall, "particle_steps": particle_steps, "steps": steps}
