@@ -173,7 +173,8 @@ def observe(sim: Simulation, *, interval: float, max_time: float, record: Callab
     finally:
         if holding:
             # a handler installed from C is reported as None: give back Python's default then
-            signal.signal(signal.SIGINT, previous_handler if previous_handler is not None else signal.default_int_handler)
+            restore = previous_handler if previous_handler is not None else signal.default_int_handler
+            signal.signal(signal.SIGINT, restore)
         if bar is not None:
             bar.close()
     return {"ended_by": ended_by, "wall_seconds": wall, "particle_steps": particle_steps, "steps": steps}
