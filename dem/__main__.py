@@ -161,7 +161,6 @@ def _warmup() -> int:
         sim.run(0.01)
         sim.remove_particles(np.array([False, False, True]))
         sim.total_energy()
-        sim.overlap_ratios()
     print(f"numba kernels compiled and cached in {time.perf_counter() - tic:.1f} s")
     return 0
 

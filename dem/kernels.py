@@ -704,42 +704,16 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
 
 
 @njit(cache=True)
-def overlap_ratios(x, radius, row_start, nbr, wdelta):
-    """Largest and mean overlap ratio δ/r_min [-] over the open contacts (pairs and walls); 0, 0 without any."""
-    n = x.shape[0]
-    worst = np.zeros(n)
-    total = np.zeros(n)
-    count = np.zeros(n, dtype=np.int64)
-    for i in prange(n):
-        for k in range(row_start[i], row_start[i + 1]):
-            j = nbr[k]
-            d = math.sqrt((x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2)
-            delta = radius[i] + radius[j] - d
-            if delta > 0.0:
-                ratio = delta / min(radius[i], radius[j])
-                worst[i] = max(worst[i], ratio)
-                total[i] += ratio
-                count[i] += 1
-        for wi in range(wdelta.shape[1]):
-            if wdelta[i, wi] > 0.0:
-                ratio = wdelta[i, wi] / radius[i]
-                worst[i] = max(worst[i], ratio)
-                total[i] += ratio
-                count[i] += 1
-    contacts = count.sum()
-    if contacts == 0:
-        return 0.0, 0.0
-    return worst.max(), total.sum() / contacts
-
-
-@njit(cache=True)
 def contact_state(x, radius, row_start, nbr, xi, wdelta, wxi, cp):
-    """Elastic energy stored in the contacts [J] and the largest overlap ratio δ/r_min [-] (pairs and walls)."""
+    """Elastic energy stored in the contacts [J], and the largest and mean overlap ratio δ/r_min [-] over the
+    open contacts, pairs and walls together (0 and 0 without any)."""
     n = x.shape[0]
     k_n = cp[K_N]
     k_t = cp[K_T]
     energy = np.zeros(n)
     ratio = np.zeros(n)
+    total = np.zeros(n)
+    count = np.zeros(n, dtype=np.int64)
     for i in prange(n):
         e = 0.0
         worst = 0.0
@@ -751,13 +725,20 @@ def contact_state(x, radius, row_start, nbr, xi, wdelta, wxi, cp):
                 e += 0.5 * k_n * delta * delta
                 e += 0.5 * k_t * (xi[k, 0] ** 2 + xi[k, 1] ** 2 + xi[k, 2] ** 2)
                 worst = max(worst, delta / min(radius[i], radius[j]))
+                total[i] += delta / min(radius[i], radius[j])
+                count[i] += 1
         for wi in range(wdelta.shape[1]):
             if wdelta[i, wi] > 0.0:
                 e += 0.5 * k_n * wdelta[i, wi] ** 2
                 e += 0.5 * k_t * (wxi[i, wi, 0] ** 2 + wxi[i, wi, 1] ** 2 + wxi[i, wi, 2] ** 2)
                 worst = max(worst, wdelta[i, wi] / radius[i])
+                total[i] += wdelta[i, wi] / radius[i]
+                count[i] += 1
         energy[i] = e
         ratio[i] = worst
-    return energy.sum(), ratio.max() if n > 0 else 0.0
+    contacts = count.sum()
+    if contacts == 0:
+        return energy.sum(), 0.0, 0.0
+    return energy.sum(), ratio.max(), total.sum() / contacts
 
 

@@ -489,8 +489,8 @@ class Simulation:
         """Kinetic + gravitational + elastic energy of the grains present [J] (gravity's zero at the origin)."""
         if not self._list_valid:
             self._rebuild_list()
-        elastic, _ = kernels.contact_state(self._x, self._radius, self._row_start, self._nbr, self._xi,
-                                           self._current_wall_overlaps(), self._wxi, self.contact.as_array())
+        elastic, _, _ = kernels.contact_state(self._x, self._radius, self._row_start, self._nbr, self._xi,
+                                              self._current_wall_overlaps(), self._wxi, self.contact.as_array())
         return self._energy_of(np.ones(self.n_particles, dtype=bool)) + float(elastic)
 
     def overlap_ratios(self) -> tuple[float, float]:
@@ -499,8 +499,8 @@ class Simulation:
         well under 1 %, so that the results do not depend on the stiffness."""
         if not self._list_valid:
             self._rebuild_list()
-        worst, mean = kernels.overlap_ratios(self._x, self._radius, self._row_start, self._nbr,
-                                             self._current_wall_overlaps())
+        _, worst, mean = kernels.contact_state(self._x, self._radius, self._row_start, self._nbr, self._xi,
+                                               self._current_wall_overlaps(), self._wxi, self.contact.as_array())
         return float(worst), float(mean)
 
     def _check_energy(self):
