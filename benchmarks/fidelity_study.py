@@ -39,6 +39,7 @@ and one row per variant and point (:func:`point_table`): mean error against ``pa
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 from pathlib import Path
 
@@ -119,24 +120,30 @@ def same_time_limit(row, max_time: float) -> bool:
 def variants_of(row) -> list[str]:
     """The study's variants a stored run belongs to, from its settings (empty: none of the study's).
 
-    A run belongs to every variant whose preset, k_n, dt / t_c and time limit it matches; a run that ended by
-    its stop rule before the time limit of several variants (``quick`` and ``quick_60s``) belongs to each.
+    A run belongs to every variant whose preset settings, k_n, dt / t_c and time limit it matches; a run that
+    ended by its stop rule before the time limit of several variants (``quick`` and ``quick_60s``) belongs to
+    each. Presets are compared by their settings, not their names: ``paper`` is ``standard`` at dt = t_c/50,
+    so a ``paper`` run is also the ``dt_50`` run of its point (and a ``standard`` run at t_c/50 the ``paper``
+    one), as the study's two ``dt_50`` runs at S/r = 4 confirmed bitwise.
     """
-    from dem.scenes.fidelity import FIDELITIES
+    from dem.scenes.fidelity import FIDELITIES, fidelity_settings
 
-    preset = row["fidelity"]
+    def preset_settings(name):  # everything of a preset but its time step and time limit
+        return {k: v for k, v in fidelity_settings(name).items() if k != "max_time"}
+
+    run_settings = preset_settings(row["fidelity"])
     fraction = row["dt"] / row["contact_duration"] if row.get("contact_duration") else None
     names = []
     for name, (p, overrides) in VARIANTS.items():
-        if p != preset:
+        if preset_settings(p) != run_settings:
             continue
         k_n = overrides.get("k_n", 1e6)
         if not math.isclose(row["k_n"], k_n, rel_tol=1e-9):
             continue
-        wanted = overrides.get("dt_fraction", FIDELITIES[preset]["time_step_fraction"])
+        wanted = overrides.get("dt_fraction", FIDELITIES[p]["time_step_fraction"])
         if fraction is None or not math.isclose(fraction, wanted, rel_tol=1e-6):
             continue
-        if same_time_limit(row, overrides.get("max_time", FIDELITIES[preset]["max_time"])):
+        if same_time_limit(row, overrides.get("max_time", FIDELITIES[p]["max_time"])):
             names.append(name)
     return names
 
@@ -165,10 +172,45 @@ def run(args) -> int:
             raise SystemExit(f"--variants: unknown variant {name!r}; allowed: {', '.join(VARIANTS)}")
     points_wanted = parse_points(args.points) if args.points else None
     for name in names:
-        report = run_campaign(variant_sweep(name, seeds, points_wanted), root=args.root, workers=args.workers,
-                              threads=args.threads, work_dir=args.work_dir, progress=not args.no_progress)
+        sweep = variant_sweep(name, seeds, points_wanted)
+        done = stored_coverage(args.root)
+        todo = tuple(p for p in sweep.points if (name, p["theta"], p["s_over_r"], p["seed"]) not in done)
+        if len(todo) < len(sweep.points):
+            print(f"{name}: {len(sweep.points) - len(todo)} of {len(sweep.points)} runs already stored "
+                  f"(this or an equivalent variant, any commit)", flush=True)
+        if not todo:
+            continue
+        sweep = dataclasses.replace(sweep, points=todo)
+        report = run_campaign(sweep, root=args.root, workers=args.workers, threads=args.threads,
+                              work_dir=args.work_dir, progress=not args.no_progress)
         print(f"{name}: {report}", flush=True)
     return 0
+
+
+def stored_coverage(root) -> set[tuple[str, float, float, int]]:
+    """(variant, θ, S/r, seed) of every barrier run in the study's store, successful or failed (a refused
+    setting is that variant's outcome at the point), from any commit, at this engine's physics version.
+
+    A run's id includes its commit, so the campaign runner alone would run a point again from a newer commit;
+    the analysis takes the newest run of each, and the study's commits give bitwise the same runs.
+    """
+    import json
+
+    import database
+    from dem import PHYSICS_VERSION
+    from dem.scenes.slit_dam import SlitDamParameters
+
+    try:
+        runs = database.load("working", root=root, physics_version=PHYSICS_VERSION, include_failed=True)
+    except database.ReleaseError:
+        return set()
+    runs = study_barrier_runs(runs)
+    done = set()
+    for r in runs.to_dict("records"):
+        r["contact_duration"] = SlitDamParameters(**json.loads(r["settings_json"])).contact_duration
+        for name in variants_of(r):
+            done.add((name, r["theta"], r["s_over_r"], int(r["seed"])))
+    return done
 
 
 def study_barrier_runs(frame):

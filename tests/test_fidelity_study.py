@@ -86,7 +86,10 @@ def test_stored_runs_are_assigned_to_their_variants(study):
     paper_dt = FIDELITIES["paper"]["time_step_fraction"] * t_c
     standard_dt = FIDELITIES["standard"]["time_step_fraction"] * t_c
     quick_dt = FIDELITIES["quick"]["time_step_fraction"] * t_c
-    assert study.variants_of(run("paper", paper_dt)) == ["paper"]
+    # presets are compared by their settings: paper is standard at t_c/50
+    assert study.variants_of(run("paper", paper_dt)) == ["paper", "dt_50"]
+    assert study.variants_of(run("standard", t_c / 50)) == ["paper", "dt_50"]
+    assert study.variants_of(run("paper", t_c / 100)) == ["dt_100"]
     assert study.variants_of(run("standard", t_c / 100)) == ["dt_100"]
     assert study.variants_of(run("standard", standard_dt, k_n=1e7)) == ["kn_1e7"]
     assert study.variants_of(run("standard", t_c / 33)) == []
@@ -100,3 +103,20 @@ def test_stored_runs_are_assigned_to_their_variants(study):
     # a numerical failure at 1 s under the old standard limit (120 s) is the same failure under the new one
     assert study.variants_of(run("standard", t_c / 10, max_time=120.0, ended_by="error", t_end=1.0)) == ["dt_10"]
     assert study.variants_of(run("standard", t_c / 10, max_time=120.0, ended_by="max_time", t_end=120.0)) == []
+
+
+def test_run_skips_what_an_equivalent_stored_run_already_covers(study, monkeypatch):
+    import argparse
+
+    import database.campaign
+
+    covered = {("dt_50", 35.0, 4.0, 1), ("dt_50", 35.0, 4.0, 2), ("quick", 35.0, 4.0, 1)}
+    monkeypatch.setattr(study, "stored_coverage", lambda root: covered)
+    sweeps = []
+    monkeypatch.setattr(database.campaign, "run_campaign", lambda sweep, **kw: sweeps.append(sweep) or "ran")
+    args = argparse.Namespace(variants="dt_50,quick", seeds="1,2", points="35:4", root="unused", workers=1,
+                              threads=1, work_dir="unused", no_progress=True)
+    assert study.run(args) == 0
+    # dt_50 fully covered (by paper's runs): no campaign; quick: only seed 2 left
+    assert [s.name for s in sweeps] == ["fidelity-quick"]
+    assert [(p["theta"], p["s_over_r"], p["seed"]) for p in sweeps[0].points] == [(35.0, 4.0, 2)]
