@@ -29,7 +29,8 @@ same runs where they ran the same settings; engine commits in general need not).
                                             [--workers 2] [--threads 1] [--work-dir runs/fidelity_study]
     python benchmarks/fidelity_study.py analyse   # -> benchmarks/results/fidelity_study{,_summary,_points}.csv
 
-``run`` takes the variants in order of increasing cost unless ``--variants`` says otherwise. ``analyse``
+``run`` takes the presets first, then the other variants in order of increasing cost, unless ``--variants``
+says otherwise, and skips every run a stored run of an equivalent variant already covers (:func:`stored_coverage`). ``analyse``
 writes one row per variant and point (E_m, E_K, mechanism, v_f, the t_stop profile against ``paper``'s, wall
 seconds; a run that stopped with an error is listed with ``ended_by = failed`` and its error) and one row per
 variant (its failed runs counted apart): mean |ΔE_m|, |ΔE_K|, |Δv_f|/v_f and mechanism agreement against ``paper``
@@ -68,8 +69,9 @@ VARIANTS = {
     # the quick preset before the study: stopped at 60 s, which cut off late clogging (not run by default)
     "quick_60s": ("quick", {"max_time": 60.0}),
 }
-# cheapest first: a partial study still has the cheap variants complete
-RUN_ORDER = ("quick", "dt_10", "standard", "dt_20", "kn_1e5", "paper", "dt_50", "kn_1e7", "dt_100")
+# the presets first (the comparisons that fix the defaults: quick and standard against paper, with the seed
+# scatter), then the numerical variants, cheapest first; dt_50 is paper's runs (variants_of)
+RUN_ORDER = ("quick", "standard", "paper", "dt_10", "dt_20", "kn_1e5", "kn_1e7", "dt_100")
 
 
 def variant_points(name: str, seeds=SEEDS, points_wanted=None) -> list[dict]:
