@@ -30,9 +30,9 @@ same runs where they ran the same settings; engine commits in general need not).
     python benchmarks/fidelity_study.py analyse   # -> benchmarks/results/fidelity_study{,_summary,_points}.csv
 
 ``run`` takes the presets first, then the other variants in order of increasing cost, unless ``--variants``
-says otherwise, and skips every run a stored run of an equivalent variant already covers (:func:`stored_coverage`). ``analyse``
-writes one row per variant and point (E_m, E_K, mechanism, v_f, the t_stop profile against ``paper``'s, wall
-seconds; a run that stopped with an error is listed with ``ended_by = failed`` and its error) and one row per
+says otherwise, and skips every run a stored run of an equivalent variant already covers
+(:func:`stored_coverage`). ``analyse`` writes one row per variant and point (E_m, E_K, mechanism, v_f, the
+t_stop profile against ``paper``'s, wall seconds; a run that stopped with an error is listed with ``ended_by = failed`` and its error) and one row per
 variant (its failed runs counted apart): mean |ΔE_m|, |ΔE_K|, |Δv_f|/v_f and mechanism agreement against ``paper``
 over the points where both exist, the seed-to-seed standard deviation of E_m and E_K, and the median cost;
 and one row per variant and point (:func:`point_table`): mean error against ``paper`` next to the scatter.
