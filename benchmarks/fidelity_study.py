@@ -28,6 +28,7 @@ same runs where they ran the same settings; engine commits in general need not).
     python benchmarks/fidelity_study.py run [--variants quick,standard,...] [--seeds 1,2,3] [--points 35:4,20:4]
                                             [--workers 2] [--threads 1] [--work-dir runs/fidelity_study]
     python benchmarks/fidelity_study.py analyse   # -> benchmarks/results/fidelity_study{,_summary,_points}.csv
+    python benchmarks/fidelity_study.py status    # stored and missing runs per variant
 
 ``run`` takes the presets first, then the other variants in order of increasing cost, unless ``--variants``
 says otherwise, and skips every run a stored run of an equivalent variant already covers
@@ -215,6 +216,23 @@ def stored_coverage(root) -> set[tuple[str, float, float, int]]:
     return done
 
 
+def status(args) -> int:
+    """Print, per variant, how many of the study's barrier runs are stored and which are missing."""
+    done = stored_coverage(args.root)
+    total_missing = 0
+    for name in [*RUN_ORDER, *(v for v in VARIANTS if v not in RUN_ORDER)]:
+        planned = [(p["theta"], p["s_over_r"], p["seed"]) for p in variant_points(name)]
+        missing = [p for p in planned if (name, *p) not in done]
+        if name in RUN_ORDER:
+            total_missing += len(missing)
+        listed = ", ".join(f"{t:g}:{s:g}/{seed}" for t, s, seed in missing) or "-"
+        note = "" if name in RUN_ORDER else " (not run by default)"
+        print(f"{name:>10}: {len(planned) - len(missing):2d} of {len(planned)} stored{note}; missing (θ:S/r/seed): "
+              f"{listed}")
+    print(f"{total_missing} runs of the default variants missing")
+    return 0
+
+
 def study_barrier_runs(frame):
     """The barrier runs of ``frame`` (stored runs) at the study's points."""
     keep = (~frame["no_barrier"] & frame["theta"].isin(THETAS) & frame["s_over_r"].isin(S_OVER_R)
@@ -378,10 +396,11 @@ def main(argv=None) -> int:
     r.add_argument("--no-progress", action="store_true")
     a = sub.add_parser("analyse", help="tables of the stored runs against paper")
     a.add_argument("--physics-version", type=int, default=None)
-    for p in (r, a):
+    st = sub.add_parser("status", help="which of the study's runs are stored and which are missing")
+    for p in (r, a, st):
         p.add_argument("--root", default=str(DEFAULT_ROOT), help="the study's own store")
     args = parser.parse_args(argv)
-    return run(args) if args.command == "run" else analyse(args)
+    return {"run": run, "analyse": analyse, "status": status}[args.command](args)
 
 
 if __name__ == "__main__":

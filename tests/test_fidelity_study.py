@@ -120,3 +120,16 @@ def test_run_skips_what_an_equivalent_stored_run_already_covers(study, monkeypat
     # dt_50 fully covered (by paper's runs): no campaign; quick: only seed 2 left
     assert [s.name for s in sweeps] == ["fidelity-quick"]
     assert [(p["theta"], p["s_over_r"], p["seed"]) for p in sweeps[0].points] == [(35.0, 4.0, 2)]
+
+
+def test_status_lists_the_missing_runs_of_each_variant(study, monkeypatch, capsys):
+    import argparse
+
+    covered = {("quick", t, s, seed) for t in study.THETAS for s in study.S_OVER_R for seed in study.SEEDS}
+    covered.discard(("quick", 20.0, 10.0, 3))
+    monkeypatch.setattr(study, "stored_coverage", lambda root: covered)
+    assert study.status(argparse.Namespace(root="unused")) == 0
+    lines = {line.split(":")[0].strip(): line for line in capsys.readouterr().out.splitlines()}
+    assert "17 of 18 stored" in lines["quick"] and lines["quick"].endswith("20:10/3")
+    assert "0 of 18 stored" in lines["paper"]
+    assert f"{1 + 18 * (len(study.RUN_ORDER) - 1)} runs of the default variants missing" in lines
