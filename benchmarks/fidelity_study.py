@@ -278,7 +278,9 @@ def analyse(args) -> int:
         # the rigid-limit check (recorded by runs of engine commits since it was added; NaN before)
         row["overlap_mean_max"] = r.get("overlap_mean_max", float("nan"))
         row["overlap_max"] = r.get("overlap_max", float("nan"))
-        if k in paper.index:
+        # against paper's run of the same point and seed; not against itself (paper, and dt_50 whose runs are
+        # paper's): that zero would be an identity, not a measurement
+        if k in paper.index and paper.loc[k]["run_id"] != r["run_id"]:
             p = paper.loc[k]
             row.update({"dE_m": r["E_m"] - p["E_m"], "dE_K": r["E_K"] - p["E_K"],
                         "dv_f_rel": (r["v_f"] - p["v_f"]) / p["v_f"],
@@ -323,9 +325,10 @@ def analyse(args) -> int:
                           "mechanism_agreement": compared["same_mechanism"].astype(float).mean()})
         summary.append(entry)
     summary = pd.DataFrame(summary)
+    points = point_table(table)
+    summary = summary.merge(verdicts(points), on="variant", how="left")
     summary.to_csv(RESULTS / "fidelity_study_summary.csv", index=False)
     print(summary.to_string(index=False))
-    points = point_table(table)
     points.to_csv(RESULTS / "fidelity_study_points.csv", index=False)
     print()
     print(points.to_string(index=False))
@@ -379,6 +382,25 @@ def point_table(table):
     if not rows:
         return pd.DataFrame()
     return pd.DataFrame(rows).sort_values(["variant", "theta", "s_over_r"])
+
+
+def verdicts(points):
+    """Per variant, over the study's points: at how many its mean error against ``paper`` could be judged (a
+    pooled σ exists) and at which of them it exceeds the noise band (``points_error_resolved``, "θ:S/r" joined
+    by spaces). A preset is fit to stand in for ``paper`` where its error is not resolved at any point; the
+    decision waits for all six points."""
+    import pandas as pd
+
+    rows = []
+    if points.empty or "error_resolved" not in points:
+        return pd.DataFrame(columns=["variant", "points_judged", "points_error_resolved"])
+    for name, g in points.groupby("variant"):
+        judged = g.dropna(subset=["error_resolved"])
+        resolved = judged[judged["error_resolved"].astype(bool)]
+        rows.append({"variant": name, "points_judged": len(judged),
+                     "points_error_resolved": " ".join(f"{t:g}:{s:g}" for t, s in
+                                                       zip(resolved["theta"], resolved["s_over_r"]))})
+    return pd.DataFrame(rows)
 
 
 def main(argv=None) -> int:

@@ -133,3 +133,16 @@ def test_status_lists_the_missing_runs_of_each_variant(study, monkeypatch, capsy
     assert "17 of 18 stored" in lines["quick"] and lines["quick"].endswith("20:10/3")
     assert "0 of 18 stored" in lines["paper"]
     assert f"{1 + 18 * (len(study.RUN_ORDER) - 1)} runs of the default variants missing" in lines
+
+
+def test_verdicts_name_the_points_where_an_error_exceeds_the_band(study):
+    points = pd.DataFrame([
+        {"variant": "quick", "theta": 35.0, "s_over_r": 4.0, "error_resolved": False},
+        {"variant": "quick", "theta": 20.0, "s_over_r": 6.0, "error_resolved": True},
+        {"variant": "quick", "theta": 20.0, "s_over_r": 10.0, "error_resolved": np.nan},  # no σ there yet
+        {"variant": "paper", "theta": 35.0, "s_over_r": 4.0, "error_resolved": np.nan},
+    ])
+    v = study.verdicts(points).set_index("variant")
+    assert v.loc["quick", "points_judged"] == 2
+    assert v.loc["quick", "points_error_resolved"] == "20:6"
+    assert v.loc["paper", "points_judged"] == 0 and v.loc["paper", "points_error_resolved"] == ""
