@@ -70,6 +70,8 @@ VARIANTS = {
     # the quick preset before the study: stopped at 60 s, which cut off late clogging (not run by default)
     "quick_60s": ("quick", {"max_time": 60.0}),
 }
+# variants whose time limit is not the presets' (left out of the pooled seed scatter, point_table)
+OTHER_TIME_LIMIT = tuple(name for name, (_, overrides) in VARIANTS.items() if "max_time" in overrides)
 # the presets first (the comparisons that fix the defaults: quick and standard against paper, with the seed
 # scatter), then the numerical variants, cheapest first; dt_50 is paper's runs (variants_of)
 RUN_ORDER = ("quick", "standard", "paper", "dt_10", "dt_20", "kn_1e5", "kn_1e7", "dt_100")
@@ -342,8 +344,10 @@ def point_table(table):
     ``scatter_E_m`` and ``scatter_E_K`` are the seed-to-seed standard deviation σ at the point, pooled over
     every variant with two or more seeds there (Σ(n_i − 1) s_i² / Σ(n_i − 1)): the variants differ only in
     numerics, and two or three seeds of one variant alone give a σ uncertain by a factor of two. Each run
-    counts once (a run of two variants, ``quick`` and ``quick_60s``, in the first of them), and runs cut off
-    by the time limit are left out: their spread is the limit's, not the flow's. Two chaotic
+    counts once, and only variants at the presets' time limit are pooled (``quick_60s`` is left out: E_m of a
+    run means the retained share when the run ends, so runs under another limit measure another quantity; its
+    runs that came to rest before 60 s count as the ``quick`` runs they are). A run ended by the limit is a
+    valid outcome under that limit (no arch within 150 s) and is pooled. Two chaotic
     runs differ by σ√2 even without a numerical error, so a mean error over n seeds is *resolved* only when it
     exceeds the noise band 2σ√(2/n) (``band_E_m``, ``band_E_K``); ``error_resolved`` is True when E_m's or
     E_K's is (NaN where σ is unknown).
@@ -354,7 +358,7 @@ def point_table(table):
     ok = table[table["ended_by"] != "failed"]
     rows = []
     for (theta, s_over_r), at_point in ok.groupby(["theta", "s_over_r"]):
-        once = at_point[at_point["ended_by"] != "max_time"].dropna(subset=["E_m", "E_K"])
+        once = at_point[~at_point["variant"].isin(OTHER_TIME_LIMIT)].dropna(subset=["E_m", "E_K"])
         once = once.drop_duplicates("run_id") if "run_id" in once else once
         groups = [g for _, g in once.groupby("variant") if len(g) >= 2]
         dof = sum(len(g) - 1 for g in groups)

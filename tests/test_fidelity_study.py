@@ -52,17 +52,20 @@ def test_point_table_pools_the_scatter_and_resolves_only_errors_beyond_the_band(
     assert math.isnan(points.loc["paper", "dE_m_mean"])
 
 
-def test_point_table_counts_a_shared_run_once_and_leaves_time_limited_runs_out_of_the_scatter(study):
+def test_point_table_counts_a_shared_run_once_and_pools_only_the_presets_time_limit(study):
     paper = ([0.90, 0.92, 0.91], [0.50, 0.52, 0.51])
-    quick = _runs("quick", [0.905, 0.915, 0.912], [0.505, 0.515, 0.512], paper=paper)
-    shared = [dict(row, variant="quick_60s") for row in quick]  # the same runs, rest before 60 s
-    cut = dict(_runs("quick_60s", [0.40], [0.45], paper=paper)[0], seed=4, run_id="cut", ended_by="max_time")
+    # quick's seed 3 drained to the 150 s limit without an arch: a valid outcome under that limit
+    quick = _runs("quick", [0.905, 0.915, 0.70], [0.505, 0.515, 0.512], paper=paper)
+    quick[2]["ended_by"] = "max_time"
+    shared = [dict(row, variant="quick_60s") for row in quick[:2]]  # the same runs, rest before 60 s
+    cut = dict(_runs("quick_60s", [0.40], [0.45], paper=paper)[0], seed=3, run_id="cut", ended_by="max_time")
     table = pd.DataFrame(_runs("paper", *paper, paper=paper) + quick + shared + [cut])
     points = study.point_table(table).set_index("variant")
-    variances = [np.var(v, ddof=1) for v in (paper[0], [0.905, 0.915, 0.912])]
-    assert points.loc["quick", "scatter_dof"] == 4  # paper's and quick's three runs, each once
+    variances = [np.var(v, ddof=1) for v in (paper[0], [0.905, 0.915, 0.70])]
+    assert study.OTHER_TIME_LIMIT == ("quick_60s",)
+    assert points.loc["quick", "scatter_dof"] == 4  # paper's and quick's three runs, each once; not quick_60s'
     assert points.loc["quick", "scatter_E_m"] == pytest.approx(math.sqrt(np.mean(variances)))
-    assert points.loc["quick_60s", "seeds"] == 4  # the cut-off run is in its means, not in the scatter
+    assert points.loc["quick_60s", "seeds"] == 3  # its own cut-off run is in its means, not in the scatter
 
 
 def test_point_table_leaves_the_verdict_open_without_replicate_seeds(study):
