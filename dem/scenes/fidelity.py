@@ -21,9 +21,10 @@ part of what E_m and the mechanism mean: a run cut off while the slit still drai
 clogging. ``quick`` used to stop at 60 s and ``standard`` at 120 s; at θ/φ = 1.17, S/r = 6 two of three
 ``quick`` runs of the study were still draining at 60 s (E_m 0.37 and 0.39, read as ineffective) while the
 third clogged before it (a bidimensional arch, E_m 0.43); run on to 150 s, the other two clogged too, at
-111 s and 80 s (E_m 0.22 and 0.34). Where the slit never clogs (θ/φ = 0.67, S/r = 10) the flow still
-drains at 150 s and E_m falls with the limit (0.54 at 60 s, 0.35 at 150 s): there the mechanism, not E_m,
-is the answer. What a run costs is what it costs; the study's
+111 s and 80 s (E_m 0.22 and 0.34). At θ/φ = 0.67, S/r = 10 an arch forms late or not at all: ``paper``
+(seed 1) clogged at 91 s, ``quick`` seed 2 at 113 s, while ``quick`` seeds 1 and 3 still drained at 150 s,
+where E_m keeps falling with the limit (seed 1: 0.54 at 60 s, 0.35 at 150 s). What a run costs is what it
+costs; the study's
 ``quick_60s`` variant keeps the old limit on record.
 
 Every preset but ``tiny`` releases the block 3.4 m upstream of the barrier (Table 3).
