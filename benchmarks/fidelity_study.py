@@ -8,7 +8,8 @@ Points: θ/φ = 0.67 and 1.17 (θ = 20° and 35° at φ = 30°), S/r = 4, 6, 10,
 and 6 undisturbed references per variant). Variants:
 
 * the presets ``paper``, ``standard``, ``quick`` (``dem.scenes.fidelity``);
-* ``standard`` with dt = t_c/10, t_c/20, t_c/50, t_c/100 (``dt_10`` … ``dt_100``);
+* ``standard`` with dt = t_c/10, t_c/20, t_c/50, t_c/100 (``dt_10`` … ``dt_100``; ``dt_50`` is ``paper``
+  by its settings, so ``paper``'s runs are its runs, :func:`variants_of`);
 * ``standard`` with k_n = 1e5 and 1e7 N/m at the matched step dt = t_c(k_n)/25 (``kn_1e5``, ``kn_1e7``;
   ``standard`` itself is k_n = 1e6);
 * ``quick_60s``: ``quick`` as it was before this study's first results, stopped at 60 s of simulated time
@@ -33,10 +34,11 @@ same runs where they ran the same settings; engine commits in general need not).
 ``run`` takes the presets first, then the other variants in order of increasing cost, unless ``--variants``
 says otherwise, and skips every run a stored run of an equivalent variant already covers
 (:func:`stored_coverage`). ``analyse`` writes one row per variant and point (E_m, E_K, mechanism, v_f, the
-t_stop profile against ``paper``'s, wall seconds; a run that stopped with an error is listed with ``ended_by = failed`` and its error) and one row per
-variant (its failed runs counted apart): mean |ΔE_m|, |ΔE_K|, |Δv_f|/v_f and mechanism agreement against ``paper``
-over the points where both exist, the seed-to-seed standard deviation of E_m and E_K, and the median cost;
-and one row per variant and point (:func:`point_table`): mean error against ``paper`` next to the scatter.
+t_stop profile against ``paper``'s, wall seconds; a run that stopped with an error is listed with
+``ended_by = failed`` and its error); one row per variant (its failed runs counted apart): mean |ΔE_m|, |ΔE_K|,
+|Δv_f|/v_f and mechanism agreement against ``paper`` over the points where both exist, the seed-to-seed
+standard deviation of E_m and E_K, the median cost and the verdicts (:func:`verdicts`); and one row per
+variant and point (:func:`point_table`): mean error against ``paper`` next to the scatter.
 """
 from __future__ import annotations
 
