@@ -33,7 +33,8 @@ same runs where they ran the same settings; engine commits in general need not).
 
 ``run`` takes the presets first, then the other variants in order of increasing cost, unless ``--variants``
 says otherwise, and skips every run a stored run of an equivalent variant already covers
-(:func:`stored_coverage`). ``analyse`` writes one row per variant and point (E_m, E_K, mechanism, v_f, the
+(:func:`stored_coverage`); it runs ``--workers`` one-worker campaigns at once, one per variant, θ and seed
+(the runs that share a reference). ``analyse`` writes one row per variant and point (E_m, E_K, mechanism, v_f, the
 t_stop profile against ``paper``'s, wall seconds; a run that stopped with an error is listed with
 ``ended_by = failed`` and its error); one row per variant (its failed runs counted apart): mean |ΔE_m|, |ΔE_K|,
 |Δv_f|/v_f and mechanism agreement against ``paper`` over the points where both exist, the seed-to-seed
@@ -178,19 +179,36 @@ def run(args) -> int:
         if name not in VARIANTS:
             raise SystemExit(f"--variants: unknown variant {name!r}; allowed: {', '.join(VARIANTS)}")
     points_wanted = parse_points(args.points) if args.points else None
+    done = stored_coverage(args.root)
+    groups = []  # one sweep per (variant, θ, seed): its barrier runs share one undisturbed reference
     for name in names:
         sweep = variant_sweep(name, seeds, points_wanted)
-        done = stored_coverage(args.root)
-        todo = tuple(p for p in sweep.points if (name, p["theta"], p["s_over_r"], p["seed"]) not in done)
+        todo = [p for p in sweep.points if (name, p["theta"], p["s_over_r"], p["seed"]) not in done]
         if len(todo) < len(sweep.points):
             print(f"{name}: {len(sweep.points) - len(todo)} of {len(sweep.points)} runs already stored "
                   f"(this or an equivalent variant, any commit)", flush=True)
-        if not todo:
-            continue
-        sweep = dataclasses.replace(sweep, points=todo)
-        report = run_campaign(sweep, root=args.root, workers=args.workers, threads=args.threads,
-                              work_dir=args.work_dir, progress=not args.no_progress)
-        print(f"{name}: {report}", flush=True)
+        keys = list(dict.fromkeys((p["theta"], p["seed"]) for p in todo))
+        for theta, seed in keys:
+            points = tuple(p for p in todo if (p["theta"], p["seed"]) == (theta, seed))
+            groups.append((f"{name} θ={theta:g} seed {seed}", dataclasses.replace(sweep, points=points)))
+
+    def one(group):
+        label, sweep = group
+        report = run_campaign(sweep, root=args.root, workers=1, threads=args.threads, work_dir=args.work_dir,
+                              progress=not args.no_progress)
+        print(f"{label}: {report}", flush=True)
+
+    # each group is a one-worker campaign; `workers` of them run at once, in the order above, so no core idles
+    # while another variant's last run finishes
+    if args.workers <= 1:
+        for group in groups:
+            one(group)
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=args.workers) as pool:
+            for future in [pool.submit(one, group) for group in groups]:
+                future.result()
     return 0
 
 

@@ -149,3 +149,27 @@ def test_verdicts_name_the_points_where_an_error_exceeds_the_band(study):
     assert v.loc["quick", "points_judged"] == 2
     assert v.loc["quick", "points_error_resolved"] == "20:6"
     assert v.loc["paper", "points_judged"] == 0 and v.loc["paper", "points_error_resolved"] == ""
+
+
+def test_run_groups_the_missing_runs_by_reference_and_keeps_every_core_busy(study, monkeypatch):
+    import argparse
+    import threading
+
+    import database.campaign
+
+    monkeypatch.setattr(study, "stored_coverage", lambda root: {("quick", 20.0, 4.0, 1)})
+    calls, lock = [], threading.Lock()
+
+    def fake_campaign(sweep, **kw):
+        with lock:
+            calls.append((sweep, kw["workers"]))
+        return "ran"
+
+    monkeypatch.setattr(database.campaign, "run_campaign", fake_campaign)
+    args = argparse.Namespace(variants="quick", seeds="1,2", points="20:4,20:6,35:4", root="unused", workers=2,
+                              threads=1, work_dir="unused", no_progress=True)
+    assert study.run(args) == 0
+    assert all(workers == 1 for _, workers in calls)  # each group a one-worker campaign, two at once
+    groups = sorted(tuple((p["theta"], p["s_over_r"], p["seed"]) for p in sweep.points) for sweep, _ in calls)
+    # one sweep per (θ, seed), so its barrier runs share their reference; the stored run is left out
+    assert groups == [((20.0, 4.0, 2), (20.0, 6.0, 2)), ((20.0, 6.0, 1),), ((35.0, 4.0, 1),), ((35.0, 4.0, 2),)]
