@@ -151,7 +151,7 @@ def test_verdicts_name_the_points_where_an_error_exceeds_the_band(study):
     assert v.loc["paper", "points_judged"] == 0 and v.loc["paper", "points_error_resolved"] == ""
 
 
-def test_run_groups_the_missing_runs_by_reference_and_keeps_every_core_busy(study, monkeypatch):
+def test_run_groups_the_missing_runs_by_reference_into_one_worker_campaigns(study, monkeypatch):
     import argparse
     import threading
 
