@@ -219,11 +219,8 @@ def stored_coverage(root) -> set[tuple[str, float, float, int]]:
     A run's id includes its commit, so the campaign runner alone would run a point again from a newer commit;
     the analysis takes the newest run of each, and the study's commits give bitwise the same runs.
     """
-    import json
-
     import database
     from dem import PHYSICS_VERSION
-    from dem.scenes.slit_dam import SlitDamParameters
 
     try:
         runs = database.load("working", root=root, physics_version=PHYSICS_VERSION, include_failed=True)
@@ -232,7 +229,7 @@ def stored_coverage(root) -> set[tuple[str, float, float, int]]:
     runs = study_barrier_runs(runs)
     done = set()
     for r in runs.to_dict("records"):
-        r["contact_duration"] = SlitDamParameters(**json.loads(r["settings_json"])).contact_duration
+        r["contact_duration"] = stored_contact_duration(r)
         for name in variants_of(r):
             done.add((name, r["theta"], r["s_over_r"], int(r["seed"])))
     return done
@@ -255,6 +252,15 @@ def status(args) -> int:
     return 0
 
 
+def stored_contact_duration(row) -> float:
+    """t_c [s] of a stored run, from its settings."""
+    import json
+
+    from dem.scenes.slit_dam import SlitDamParameters
+
+    return SlitDamParameters(**json.loads(row["settings_json"])).contact_duration
+
+
 def study_barrier_runs(frame):
     """The barrier runs of ``frame`` (stored runs) at the study's points."""
     keep = (~frame["no_barrier"] & frame["theta"].isin(THETAS) & frame["s_over_r"].isin(S_OVER_R)
@@ -263,8 +269,6 @@ def study_barrier_runs(frame):
 
 
 def analyse(args) -> int:
-    import json
-
     import numpy as np
     import pandas as pd
 
@@ -276,12 +280,7 @@ def analyse(args) -> int:
         print("no barrier runs stored yet")
         return 0
 
-    def t_c(row):
-        from dem.scenes.slit_dam import SlitDamParameters
-
-        return SlitDamParameters(**json.loads(row["settings_json"])).contact_duration
-
-    runs["contact_duration"] = runs.apply(t_c, axis=1)
+    runs["contact_duration"] = runs.apply(stored_contact_duration, axis=1)
     runs["variant"] = [variants_of(r) for r in runs.to_dict("records")]
     runs = runs.explode("variant")
     runs = runs[runs["variant"].notna()]
@@ -319,7 +318,7 @@ def analyse(args) -> int:
     failed = study_barrier_runs(failed)
     done = {(r["variant"], r["theta"], r["s_over_r"], r["seed"]) for r in rows}
     if not failed.empty:
-        failed["contact_duration"] = failed.apply(t_c, axis=1)
+        failed["contact_duration"] = failed.apply(stored_contact_duration, axis=1)
         for r in failed.to_dict("records"):
             for name in variants_of(r):
                 if (name, r["theta"], r["s_over_r"], r["seed"]) in done:

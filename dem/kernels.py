@@ -724,15 +724,17 @@ def contact_state(x, radius, row_start, nbr, xi, wdelta, wxi, cp):
             if delta > 0.0:
                 e += 0.5 * k_n * delta * delta
                 e += 0.5 * k_t * (xi[k, 0] ** 2 + xi[k, 1] ** 2 + xi[k, 2] ** 2)
-                worst = max(worst, delta / min(radius[i], radius[j]))
-                total[i] += delta / min(radius[i], radius[j])
+                r_ij = delta / min(radius[i], radius[j])
+                worst = max(worst, r_ij)
+                total[i] += r_ij
                 count[i] += 1
         for wi in range(wdelta.shape[1]):
             if wdelta[i, wi] > 0.0:
                 e += 0.5 * k_n * wdelta[i, wi] ** 2
                 e += 0.5 * k_t * (wxi[i, wi, 0] ** 2 + wxi[i, wi, 1] ** 2 + wxi[i, wi, 2] ** 2)
-                worst = max(worst, wdelta[i, wi] / radius[i])
-                total[i] += wdelta[i, wi] / radius[i]
+                r_iw = wdelta[i, wi] / radius[i]
+                worst = max(worst, r_iw)
+                total[i] += r_iw
                 count[i] += 1
         energy[i] = e
         ratio[i] = worst
