@@ -29,7 +29,7 @@ same runs where they ran the same settings; engine commits in general need not).
     python benchmarks/fidelity_study.py run [--variants quick,standard,...] [--seeds 1,2,3] [--points 35:4,20:4]
                                             [--workers 2] [--threads 1] [--work-dir runs/fidelity_study]
     python benchmarks/fidelity_study.py analyse   # -> benchmarks/results/fidelity_study{,_summary,_points}.csv
-    python benchmarks/fidelity_study.py status    # stored and missing runs per variant
+    python benchmarks/fidelity_study.py status    # stored and missing runs per variant, their rough cost
 
 ``run`` takes the presets first, then the other variants in order of increasing cost, unless ``--variants``
 says otherwise, and skips every run a stored run of an equivalent variant already covers
@@ -212,43 +212,94 @@ def run(args) -> int:
     return 0
 
 
+def stored_study_runs(root):
+    """Every barrier run in the study's store at the study's points, successful or failed (a refused setting
+    is that variant's outcome at the point), from any commit, at this engine's physics version: one row per
+    variant the run belongs to (:func:`variants_of`), with columns variant, theta, s_over_r, seed, status,
+    wall_seconds.
+    """
+    import pandas as pd
+
+    import database
+    from dem import PHYSICS_VERSION
+
+    columns = ["variant", "theta", "s_over_r", "seed", "status", "wall_seconds"]
+    try:
+        runs = database.load("working", root=root, physics_version=PHYSICS_VERSION, include_failed=True)
+    except database.ReleaseError:
+        return pd.DataFrame(columns=columns)
+    rows = []
+    for r in study_barrier_runs(runs).to_dict("records"):
+        r["contact_duration"] = stored_contact_duration(r)
+        for name in variants_of(r):
+            rows.append({"variant": name, "theta": r["theta"], "s_over_r": r["s_over_r"], "seed": int(r["seed"]),
+                         "status": r["status"], "wall_seconds": r["wall_seconds"]})
+    return pd.DataFrame(rows, columns=columns)
+
+
 def stored_coverage(root) -> set[tuple[str, float, float, int]]:
-    """(variant, θ, S/r, seed) of every barrier run in the study's store, successful or failed (a refused
-    setting is that variant's outcome at the point), from any commit, at this engine's physics version.
+    """(variant, θ, S/r, seed) of every barrier run in the study's store (:func:`stored_study_runs`).
 
     A run's id includes its commit, so the campaign runner alone would run a point again from a newer commit;
     the analysis takes the newest run of each, and the study's commits give bitwise the same runs.
     """
-    import database
-    from dem import PHYSICS_VERSION
+    runs = stored_study_runs(root)
+    return set(zip(runs["variant"], runs["theta"], runs["s_over_r"], runs["seed"].astype(int)))
 
-    try:
-        runs = database.load("working", root=root, physics_version=PHYSICS_VERSION, include_failed=True)
-    except database.ReleaseError:
-        return set()
-    runs = study_barrier_runs(runs)
-    done = set()
-    for r in runs.to_dict("records"):
-        r["contact_duration"] = stored_contact_duration(r)
-        for name in variants_of(r):
-            done.add((name, r["theta"], r["s_over_r"], int(r["seed"])))
-    return done
+
+def steps_per_quick_step(name: str) -> float:
+    """Time steps a run of variant ``name`` takes per step of ``quick`` over the same simulated time [-]
+    (dt = fraction × t_c, t_c ∝ k_n^-1/2)."""
+    from dem.scenes.fidelity import FIDELITIES
+
+    preset, overrides = VARIANTS[name]
+    fraction = overrides.get("dt_fraction", FIDELITIES[preset]["time_step_fraction"])
+    return FIDELITIES["quick"]["time_step_fraction"] / fraction * math.sqrt(overrides.get("k_n", 1e6) / 1e6)
+
+
+def estimated_wall_seconds(costs, name: str, theta: float, s_over_r: float) -> float:
+    """Rough wall-clock cost [s] of one run of variant ``name`` at (θ, S/r), from the stored successful runs
+    ``costs`` (:func:`stored_study_runs`): the median cost of ``quick`` there times the variant's cost ratio to
+    ``quick``, the median over the points where both ran (where it has not run yet, its steps per ``quick``
+    step, :func:`steps_per_quick_step`). NaN without a ``quick`` run at the point.
+
+    The ratio hides that a run's length depends on its outcome (a slit that never clogs steps the full time
+    limit, and ``quick`` removes passed grains): it is a planning figure, not a measurement.
+    """
+    import numpy as np
+
+    ok = costs[(costs["status"] == "ok") & (costs["wall_seconds"] > 0)]
+    medians = ok.groupby(["variant", "theta", "s_over_r"])["wall_seconds"].median()
+    if ("quick", theta, s_over_r) not in medians:
+        return float("nan")
+    base = medians[("quick", theta, s_over_r)]
+    if name == "quick":
+        return float(base)
+    ratios = [medians[(name, t, s)] / medians[("quick", t, s)]
+              for (v, t, s) in medians.index if v == name and ("quick", t, s) in medians]
+    ratio = float(np.median(ratios)) if ratios else steps_per_quick_step(name)
+    return float(base * ratio)
 
 
 def status(args) -> int:
-    """Print, per variant, how many of the study's barrier runs are stored and which are missing."""
-    done = stored_coverage(args.root)
-    total_missing = 0
+    """Print, per variant, how many of the study's barrier runs are stored, which are missing and roughly
+    what the missing ones cost (:func:`estimated_wall_seconds`)."""
+    runs = stored_study_runs(args.root)
+    done = set(zip(runs["variant"], runs["theta"], runs["s_over_r"], runs["seed"].astype(int)))
+    total_missing, total_hours = 0, 0.0
     for name in [*RUN_ORDER, *(v for v in VARIANTS if v not in RUN_ORDER)]:
         planned = [(p["theta"], p["s_over_r"], p["seed"]) for p in variant_points(name)]
         missing = [p for p in planned if (name, *p) not in done]
+        hours = sum(estimated_wall_seconds(runs, name, t, s) for t, s, _ in missing) / 3600.0
         if name in RUN_ORDER:
             total_missing += len(missing)
+            total_hours += hours
         listed = ", ".join(f"{t:g}:{s:g}/{seed}" for t, s, seed in missing) or "-"
         note = "" if name in RUN_ORDER else " (not run by default)"
-        print(f"{name:>10}: {len(planned) - len(missing):2d} of {len(planned)} stored{note}; missing (θ:S/r/seed): "
-              f"{listed}")
-    print(f"{total_missing} runs of the default variants missing")
+        print(f"{name:>10}: {len(planned) - len(missing):2d} of {len(planned)} stored{note}; missing, ≈ {hours:.1f} "
+              f"core-hours (θ:S/r/seed): {listed}")
+    print(f"{total_missing} runs of the default variants missing, ≈ {total_hours:.0f} core-hours at the stored runs' "
+          f"pace (each point's quick cost times the variant's median cost ratio to quick)")
     return 0
 
 

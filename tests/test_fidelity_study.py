@@ -128,14 +128,36 @@ def test_run_skips_what_an_equivalent_stored_run_already_covers(study, monkeypat
 def test_status_lists_the_missing_runs_of_each_variant(study, monkeypatch, capsys):
     import argparse
 
-    covered = {("quick", t, s, seed) for t in study.THETAS for s in study.S_OVER_R for seed in study.SEEDS}
-    covered.discard(("quick", 20.0, 10.0, 3))
-    monkeypatch.setattr(study, "stored_coverage", lambda root: covered)
+    rows = [{"variant": "quick", "theta": t, "s_over_r": s, "seed": seed, "status": "ok", "wall_seconds": 360.0}
+            for t in study.THETAS for s in study.S_OVER_R for seed in study.SEEDS if (t, s, seed) != (20.0, 10.0, 3)]
+    monkeypatch.setattr(study, "stored_study_runs", lambda root: pd.DataFrame(rows))
     assert study.status(argparse.Namespace(root="unused")) == 0
     lines = {line.split(":")[0].strip(): line for line in capsys.readouterr().out.splitlines()}
     assert "17 of 18 stored" in lines["quick"] and lines["quick"].endswith("20:10/3")
+    assert "≈ 0.1 core-hours" in lines["quick"]  # the missing run priced at quick's 360 s there
     assert "0 of 18 stored" in lines["paper"]
-    assert f"{1 + 18 * (len(study.RUN_ORDER) - 1)} runs of the default variants missing" in lines
+    # paper has no run yet: 18 runs at quick's cost times its steps per quick step, 50/12
+    assert f"≈ {18 * 360 * 50 / 12 / 3600:.1f} core-hours" in lines["paper"]
+    total = [line for line in lines.values() if line.endswith("median cost ratio to quick)")]
+    assert total and total[0].startswith(f"{1 + 18 * (len(study.RUN_ORDER) - 1)} runs of the default variants missing")
+
+
+def test_cost_estimate_scales_quick_by_the_variants_measured_ratio(study):
+    costs = pd.DataFrame([
+        {"variant": "quick", "theta": 35.0, "s_over_r": 4.0, "seed": 1, "status": "ok", "wall_seconds": 100.0},
+        {"variant": "quick", "theta": 35.0, "s_over_r": 4.0, "seed": 2, "status": "ok", "wall_seconds": 120.0},
+        {"variant": "quick", "theta": 20.0, "s_over_r": 6.0, "seed": 1, "status": "ok", "wall_seconds": 200.0},
+        {"variant": "standard", "theta": 35.0, "s_over_r": 4.0, "seed": 1, "status": "ok", "wall_seconds": 330.0},
+        # a refused run records no cost and is left out
+        {"variant": "standard", "theta": 35.0, "s_over_r": 4.0, "seed": 2, "status": "failed", "wall_seconds": 0.0},
+    ])
+    # standard ran where quick took 110 s (median) for 330 s: three times quick
+    assert study.estimated_wall_seconds(costs, "standard", 20.0, 6.0) == pytest.approx(600.0)
+    assert study.estimated_wall_seconds(costs, "quick", 20.0, 6.0) == pytest.approx(200.0)
+    # no kn_1e7 run yet: steps per quick step, (25 / 12) * sqrt(10)
+    assert study.steps_per_quick_step("kn_1e7") == pytest.approx(25 / 12 * math.sqrt(10))
+    assert study.estimated_wall_seconds(costs, "kn_1e7", 20.0, 6.0) == pytest.approx(200.0 * 25 / 12 * math.sqrt(10))
+    assert math.isnan(study.estimated_wall_seconds(costs, "paper", 35.0, 10.0))  # no quick run there
 
 
 def test_verdicts_name_the_points_where_an_error_exceeds_the_band(study):
