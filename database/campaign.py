@@ -80,6 +80,8 @@ class CampaignReport:
     skipped (int): of those, already stored (successfully, or failed and not retried).
     succeeded (list of str), failed (dict run_id -> error): runs made by this campaign.
     unexpected_ids (dict expected -> stored): runs whose stored id differs from the planned one.
+    ok_run_ids (list of str): the stored ids of the planned runs stored successfully once the campaign ends
+        (run now or before), sorted.
     """
 
     planned: int = 0
@@ -87,6 +89,7 @@ class CampaignReport:
     succeeded: list = field(default_factory=list)
     failed: dict = field(default_factory=dict)
     unexpected_ids: dict = field(default_factory=dict)
+    ok_run_ids: list = field(default_factory=list)
 
     def summary(self) -> str:
         return (f"{self.planned} runs planned, {self.skipped} already stored, {len(self.succeeded)} run now, "
@@ -326,6 +329,7 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
     to_run = [p for p in plan if p.run_id not in stored or (retry_failed and stored[p.run_id] == "failed")]
     report.skipped = len(plan) - len(to_run)
     if not to_run:
+        report.ok_run_ids = sorted(p.run_id for p in plan if p.run_id in ok)
         return report
 
     if client is not None:
@@ -414,6 +418,7 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
         raise
     executor.close()
     bar.close()
+    report.ok_run_ids = sorted(stored_as.get(p.run_id, p.run_id) for p in plan if p.run_id in ok)
     if report.unexpected_ids:
         warnings.warn(
             f"{len(report.unexpected_ids)} runs were stored under another run_id than planned, so a later "

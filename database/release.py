@@ -108,8 +108,9 @@ def newest_release(root: str | Path) -> dict | None:
     return manifests[-1] if manifests else None
 
 
-def create_release(store, name: str, *, physics_version: int | None = None, note: str = "") -> dict:
-    """Freeze the store's successful runs as release ``name`` and return its manifest.
+def create_release(store, name: str, *, physics_version: int | None = None, note: str = "",
+                   run_ids=None) -> dict:
+    """Freeze the store's successful runs (or the runs ``run_ids``) as release ``name``; return its manifest.
 
     A run superseded by a run of the same experiment with a longer time limit is left out and listed in the
     manifest's ``superseded`` (:func:`drop_superseded`).
@@ -119,9 +120,12 @@ def create_release(store, name: str, *, physics_version: int | None = None, note
     physics_version (int | None): release only runs of this physics version. Required when the store
         holds more than one; otherwise the single version present.
     note (str): free text kept in the manifest, e.g. "development release".
+    run_ids (iterable of str | None): release exactly these runs (an earlier release's and some new ones, say)
+        instead of every successful run; each must be stored and successful, and all of one physics version.
 
-    Raises ReleaseError if the name is taken or invalid or there is nothing to release, and
-    MixedPhysicsError if the store holds several physics versions and none was named.
+    Raises ReleaseError if the name is taken or invalid, there is nothing to release or a run of ``run_ids``
+    is not a stored successful run, and MixedPhysicsError if the runs to release are of several physics
+    versions and none was named (with ``run_ids``: if they are of several versions at all).
     """
     if not _NAME.match(name) or name == WORKING:
         raise ReleaseError(f"invalid release name {name!r}: use letters, digits, '.', '_' or '-' "
@@ -130,6 +134,16 @@ def create_release(store, name: str, *, physics_version: int | None = None, note
     if (folder / f"{name}.json").exists():
         raise ReleaseError(f"release {name!r} already exists; releases are never rewritten, choose a new name")
     selection = store.effective_runs(statuses=("ok",))
+    if run_ids is not None:
+        wanted = sorted(set(run_ids))
+        absent = sorted(set(wanted) - set(selection["run_id"]))
+        if absent:
+            raise ReleaseError(f"{len(absent)} of the {len(wanted)} runs to release are not successful runs of "
+                               f"store {store.root}: {', '.join(absent[:5])}{' ...' if len(absent) > 5 else ''}")
+        selection = selection[selection["run_id"].isin(wanted)]
+        versions = sorted({int(v) for v in selection["physics_version"]})
+        if len(versions) > 1:
+            raise MixedPhysicsError(f"the runs to release are of physics versions {versions}; a release holds one")
     versions = sorted({int(v) for v in selection["physics_version"]})
     if not versions:
         raise ReleaseError(f"store {store.root} holds no successful run to release")

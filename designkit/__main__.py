@@ -55,15 +55,21 @@ def _select(args) -> int:
 
 
 def main(argv=None) -> int:
+    from dem.scenes.fidelity import FIDELITIES
+
+    from .recommend import OBJECTIVES, ON_OUTSIDE
+
     parser = argparse.ArgumentParser(prog="python -m designkit", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     rec = sub.add_parser("recommend", help="recommended slit band for a boulder radius, slope and material")
     rec.add_argument("--r-star", type=float, required=True, help="radius of the smallest boulder to stop [m]")
     rec.add_argument("--theta", type=float, required=True, help="channel slope [deg]")
     rec.add_argument("--phi", type=float, required=True, help="angle of repose of the material [deg]")
-    rec.add_argument("--objective", default="progressive", help="full_retention or progressive")
-    rec.add_argument("--on-outside", default="simulate", help="simulate (fresh DEM runs) or raise")
-    rec.add_argument("--fidelity", default="quick", help="DEM preset of fresh runs (default quick)")
+    rec.add_argument("--objective", default="progressive", choices=OBJECTIVES)
+    rec.add_argument("--on-outside", default="simulate", choices=ON_OUTSIDE,
+                     help="simulate (fresh DEM runs, then answer) or raise (refuse) outside the sampled region")
+    rec.add_argument("--fidelity", default="quick", choices=tuple(FIDELITIES),
+                     help="DEM preset of fresh runs (default quick)")
     rec.add_argument("--workers", type=int, default=None, help="processes for fresh runs (default: CPU count)")
     rec.add_argument("--release", default=None, help="database release (default: the newest)")
     rec.add_argument("--root", default=None, help="store folder (default: the shipped store)")

@@ -18,8 +18,9 @@ contiguous range of S/r that meets the objective:
     rule files them as B although they hold back a few per cent of the mass (the book's validation chapter),
     and such an opening does not break the flow.
 
-E_m and E_K are given at the centre of the band with a 90 % interval (mean ± 1.645 σ of the regressors,
-E_m clipped to [0, 1], E_K to at most 1). ``mechanism`` is the most probable mechanism averaged over the band
+E_m and E_K are given at the centre of the band with a nominal 90 % interval (mean ± 1.645 σ of the
+regressors, E_m clipped to [0, 1], E_K to at most 1); how often such intervals hold a held-out run is measured
+by ``python -m designkit select`` (column ``coverage_90``), and on v0 it is less than 90 %. ``mechanism`` is the most probable mechanism averaged over the band
 and ``probability`` that average.
 
 A query outside the sampled region (:mod:`designkit.region`) is not extrapolated: ``on_outside="simulate"``
@@ -37,6 +38,7 @@ import numpy as np
 
 import database
 from database.release import list_releases
+from dem.constitutive import max_repose_angle
 
 from .models import MECHANISMS, Z90
 from .surrogate import load_surrogate
@@ -67,7 +69,7 @@ class Recommendation:
     mechanism (str): most probable clogging mechanism over the band (R, P, B, I); probability (float): its
         probability averaged over the band.
     E_m, E_K [-]: retention and energy-breaking efficiency at the band centre; E_m_interval, E_K_interval:
-        90 % intervals.
+        nominal 90 % intervals (module docstring).
     source (str): "surrogate" (answered by the models of a shipped or earlier release) or "dem" (fresh DEM
         runs were made for this query first).
     release (str): the database release the answer comes from.
@@ -105,9 +107,12 @@ def _check_inputs(r_star, theta, phi, objective, on_outside):
             raise ValueError(f"{name} must be a number, got NaN")
     if not (r_star > 0.0 and math.isfinite(r_star)):
         raise ValueError(f"r_star must be a finite radius > 0 m, got {r_star}")
-    for name, value in (("theta", theta), ("phi", phi)):
-        if not 0.0 < value < 90.0:
-            raise ValueError(f"{name} must lie in (0, 90) degrees, got {value}")
+    if not 0.0 < theta < 90.0:
+        raise ValueError(f"theta must lie in (0, 90) degrees, got {theta}")
+    phi_max = max_repose_angle()
+    if not 0.0 < phi <= phi_max:
+        raise ValueError(f"phi must lie in (0, {phi_max:.2f}] degrees (the angles of repose the contact law's "
+                         f"friction reaches, article Eq. 6), got {phi}")
     if objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     if on_outside not in ON_OUTSIDE:
@@ -179,25 +184,40 @@ def _interval(mean: float, std: float, lo: float | None, hi: float | None) -> tu
 
 
 def _simulate(theta, phi, s_over_r_values, *, fidelity, seeds, root, workers, progress, base_release) -> str:
-    """Run the sweep at (theta, phi), store it, release the store; return the new release's name."""
+    """Run the sweep at (theta, phi), store it, and release ``base_release``'s runs with the fresh ones; return
+    the new release's name.
+
+    Raises ReleaseError, before any run, if ``base_release`` is of another physics version than the engine
+    (its runs and the fresh ones could not form one release).
+    """
     from database.campaign import run_campaign
     from database.sweep import parse_sweep
+    from dem import PHYSICS_VERSION
 
+    store = database.Store(root)
+    manifests = {m["name"]: m for m in list_releases(store.root)}
+    base = manifests[base_release]
+    if int(base["physics_version"]) != PHYSICS_VERSION:
+        raise database.ReleaseError(
+            f"release {base_release!r} holds runs of physics version {base['physics_version']}, the engine makes "
+            f"version {PHYSICS_VERSION}: fresh runs could not join it; answer from a release of version "
+            f"{PHYSICS_VERSION} (release=...) or regenerate {base_release!r}'s campaign with this engine")
     values = ", ".join(f"{float(s):g}" for s in s_over_r_values)
     seeds_text = ", ".join(str(int(s)) for s in seeds)
     text = (f'name = "recommend-theta{theta:g}-phi{phi:g}"\nfidelity = "{fidelity}"\n'
             f"[grid]\ntheta = {float(theta)!r}\nphi = {float(phi)!r}\ns_over_r = [{values}]\nseed = [{seeds_text}]\n")
     sweep = parse_sweep(text, source="recommend_slit")
     report = run_campaign(sweep, root=root, workers=workers, progress=progress)
-    store = database.Store(root)
-    names = {m["name"] for m in list_releases(store.root)}
     k = 1
-    while f"{base_release}-dem{k}" in names:
+    while f"{base_release}-dem{k}" in manifests:
         k += 1
     name = f"{base_release}-dem{k}"
-    database.create_release(store, name, note=f"{base_release} and DEM runs made by recommend_slit at theta = "
-                                              f"{theta:g} deg, phi = {phi:g} deg, fidelity {fidelity} "
-                                              f"({report.summary()})")
+    # the base release as it was, and the fresh runs: not every run the store holds (runs of other campaigns,
+    # longer reruns of the base release's points) that would change the answers at the points already sampled
+    run_ids = [r["run_id"] for r in base["runs"]] + list(report.ok_run_ids)
+    database.create_release(store, name, run_ids=run_ids,
+                            note=f"{base_release} and DEM runs made by recommend_slit at theta = {theta:g} deg, "
+                                 f"phi = {phi:g} deg, fidelity {fidelity} ({report.summary()})")
     return name
 
 
@@ -208,7 +228,8 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     """Recommended band of slit widths S [m] for boulders of radius ``r_star`` and larger.
 
     r_star (float): radius of the smallest boulder to control [m], > 0.
-    theta (float): channel slope [deg], in (0, 90); phi (float): angle of repose of the material [deg], in (0, 90).
+    theta (float): channel slope [deg], in (0, 90); phi (float): angle of repose of the material [deg], in
+        (0, 35.95] (:func:`dem.constitutive.max_repose_angle`, the largest the contact law's friction reaches).
     objective (str): "full_retention" or "progressive" (module docstring).
     on_outside (str): "simulate" (fresh DEM runs, then answer) or "raise" (:class:`OutsideSampledRegion`).
     threshold (float): probability a mechanism needs over the band, in (0, 1).
@@ -264,7 +285,7 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     if j == len(grid) - 1:
         warn.append(f"the band reaches the widest sampled opening S/r = {hi:g}; wider ones were not sampled")
     if "development" in surrogate.note.lower():
-        warn.append(f"release {surrogate.release!r} is a development release: {surrogate.note}")
+        warn.append(f"release {surrogate.release!r} is a development release; its note: {surrogate.note}")
     fidelities = sorted(set(surrogate.table["fidelity"]))
     if fidelities != ["paper"]:
         warn.append(f"the runs behind this answer are at fidelity {', '.join(fidelities)}, not the article's; "

@@ -9,9 +9,11 @@ and φ over ``scale_phi`` [deg] (default 10°). A query is inside when
 2. its distance to the nearest sampled pair is at most ``max_distance`` (scaled units).
 
 A coordinate that the release sampled at a single value (φ = 30° in v0) has a degenerate hull: there,
-condition 1 asks that the query be within ``margin`` of that value in scaled units (default 0.1: ±1° of φ).
-The default ``max_distance`` of 0.25 accepts θ/φ anywhere between two sampled slopes of the v0 grid
-(largest gap 0.34) and nothing further than a quarter of the article's span from every sampled slope.
+condition 1 asks that the query be within ``margin`` of that value in scaled units. The default margin is 0:
+the surrogates answer inside the sampled hull only and never extrapolate (a margin of 0.1 would accept ±1° of
+φ around a single sampled material, or θ/φ 0.1 beyond the gentlest and steepest sampled slopes). The default
+``max_distance`` of 0.25 accepts θ/φ anywhere between two sampled slopes of the v0 grid (largest gap 0.34)
+and nothing further than a quarter of the article's span from every sampled slope.
 
 :meth:`SampledRegion.check` says which coordinate is out and by how much.
 """
@@ -24,6 +26,8 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 __all__ = ["SampledRegion", "RegionCheck"]
+
+ROUNDING = 1e-6  # scaled units: a query this close to the hull is on it (sampled pairs are rounded to 1e-9)
 
 
 @dataclass(frozen=True)
@@ -49,7 +53,7 @@ class SampledRegion:
     """
 
     def __init__(self, points, s_over_r_by_point: dict | None = None, *, scale_theta_over_phi: float = 1.0,
-                 scale_phi: float = 10.0, margin: float = 0.1, max_distance: float = 0.25):
+                 scale_phi: float = 10.0, margin: float = 0.0, max_distance: float = 0.25):
         pts = np.unique(np.round(np.asarray(points, dtype=float).reshape(-1, 2), 9), axis=0)
         if pts.shape[0] == 0:
             raise ValueError("points must hold at least one sampled (theta/phi, phi) pair")
@@ -76,13 +80,13 @@ class SampledRegion:
         units = ("", " deg")
         if self._hull is not None:
             outside_by = self._hull_distance(zq)
-            if outside_by > self.margin:
+            if outside_by > self.margin + ROUNDING:
                 reasons.append(f"(theta/phi, phi) = ({q[0]:.3g}, {q[1]:.3g} deg) is {outside_by:.3g} scaled units "
                                f"outside the hull of the sampled pairs (allowed margin {self.margin})")
         else:
             for k in range(2):
                 lo, hi = z[:, k].min(), z[:, k].max()
-                if zq[k] < lo - self.margin or zq[k] > hi + self.margin:
+                if zq[k] < lo - self.margin - ROUNDING or zq[k] > hi + self.margin + ROUNDING:
                     edge = lo if zq[k] < lo else hi
                     by = abs(zq[k] - edge) * self.scale[k]
                     span = (f"{lo * self.scale[k]:.3g}" if not self._varying[k]

@@ -23,8 +23,11 @@ from .region import SampledRegion
 
 __all__ = ["Surrogate", "load_surrogate", "DEFAULT_CLASSIFIER", "DEFAULT_REGRESSOR"]
 
-# chosen by leave-one-theta/phi-out cross-validation on the shipped release (designkit.selection,
-# book chapter "Surrogate models"); rerun `python -m designkit select` when a release changes
+# chosen by leave-one-theta/phi-out cross-validation on release v0 (designkit.selection, book chapter
+# "Design: choosing the slit"): the classifier's log loss ties with the logistic one's (1.064 against
+# 1.062) at a lower calibration error (ECE 0.07 against 0.10; logistic has the lower Brier score, 0.55
+# against 0.58), the regressor has the lowest RMSE for E_m and E_K; rerun `python -m designkit select`
+# when a release changes
 DEFAULT_CLASSIFIER = "gaussian_process"
 DEFAULT_REGRESSOR = "gaussian_process"
 

@@ -119,7 +119,12 @@ def test_region_single_material_names_the_coordinate_and_amount():
     pts = [(t / 30.0, 30.0) for t in THETAS]
     region = SampledRegion(pts)
     assert region.check(0.8, 30.0).inside                   # between sampled slopes
-    assert region.check(1.33, 30.5).inside                  # within the margin in phi (1 deg)
+    assert region.check(40.0 / 30.0, 30.0).inside           # the steepest sampled slope itself
+    beyond = region.check(41.0 / 30.0, 30.0)                # no extrapolation by default, not even 1 deg
+    assert not beyond.inside and any("theta/phi = 1.367" in r and "0.0333 outside" in r for r in beyond.reasons)
+    other = region.check(1.33, 30.5)                        # a material that was not sampled
+    assert not other.inside and any("phi = 30.5" in r and "0.5 deg outside" in r for r in other.reasons)
+    assert SampledRegion(pts, margin=0.1).check(1.33, 30.5).inside   # a margin of 0.1 scaled = 1 deg
     out = region.check(1.17, 36.0)
     assert not out.inside and any("phi = 36" in r and "6 deg outside" in r for r in out.reasons)
     steep = region.check(1.9, 30.0)
@@ -130,7 +135,8 @@ def test_region_two_materials_uses_the_hull():
     pts = [(a, p) for a in (0.4, 0.8, 1.2) for p in (26.0, 30.0)]
     region = SampledRegion(pts)
     assert region.check(0.8, 28.0).inside
-    assert region.check(0.6, 30.5).inside                    # within the margin (0.1 scaled = 1 deg)
+    assert not region.check(0.6, 30.5).inside                # beyond the hull, however little
+    assert SampledRegion(pts, margin=0.1).check(0.6, 30.5).inside   # within a margin of 0.1 scaled = 1 deg
     beyond = region.check(0.8, 33.0)                         # beyond the hull by 3 deg = 0.3 scaled
     assert not beyond.inside and any("hull" in r for r in beyond.reasons)
     assert not region.check(2.0, 28.0).inside
@@ -204,10 +210,12 @@ def test_gentle_slope_warns(synthetic_store):
 @pytest.mark.parametrize("args, name", [((0.0, 35.0, 30.0), "r_star"), ((-1.0, 35.0, 30.0), "r_star"),
                                         ((math.nan, 35.0, 30.0), "r_star"), ((0.5, 0.0, 30.0), "theta"),
                                         ((0.5, 90.0, 30.0), "theta"), ((0.5, math.nan, 30.0), "theta"),
-                                        ((0.5, 35.0, -3.0), "phi"), ((0.5, 35.0, "30"), "phi")])
+                                        ((0.5, 35.0, -3.0), "phi"), ((0.5, 35.0, "30"), "phi"),
+                                        ((0.5, 35.0, 40.0), r"phi must lie in \(0, 35\.95\]")])
 def test_invalid_input_names_the_argument(synthetic_store, args, name):
-    with pytest.raises(ValueError, match=name):
+    with pytest.raises(ValueError, match=name) as info:
         designkit.recommend_slit(*args, root=synthetic_store)
+    assert not isinstance(info.value, designkit.OutsideSampledRegion)  # bad input, not an unsampled point
 
 
 def test_bad_objective_and_policy_are_named(synthetic_store):
@@ -218,8 +226,8 @@ def test_bad_objective_and_policy_are_named(synthetic_store):
 
 
 def test_outside_region_raises_with_the_coordinate(synthetic_store):
-    with pytest.raises(designkit.OutsideSampledRegion, match="phi = 40") as info:
-        designkit.recommend_slit(0.5, 40.0, 40.0, on_outside="raise", root=synthetic_store)
+    with pytest.raises(designkit.OutsideSampledRegion, match="phi = 33") as info:
+        designkit.recommend_slit(0.5, 33.0, 33.0, on_outside="raise", root=synthetic_store)
     assert info.value.reasons
     with pytest.raises(designkit.OutsideSampledRegion, match="theta/phi"):
         designkit.recommend_slit(0.5, 60.0, 30.0, on_outside="raise", root=synthetic_store)
@@ -231,18 +239,51 @@ def test_outside_region_simulates_stores_and_answers(tmp_path):
     store.append_many([synthetic_result(t, None) for t in THETAS]
                       + [synthetic_result(t, s) for t in THETAS for s in S_OVER_R])
     database.create_release(store, "v0", note="synthetic")
-    before = len(database.load("v0", root=root))
+    v0_ids = set(database.load("v0", root=root)["run_id"])
+    # after the release the store gains runs the new release must leave out: a replicate of another campaign
+    # and a run of an older physics version (with it the store holds two versions)
+    store.append(synthetic_result(35.0, 4.0, seed=2))
+    older = synthetic_result(35.0, 5.0, seed=3)
+    store.append({**older, "physics_version": dem.PHYSICS_VERSION - 1})
     rec = designkit.recommend_slit(0.5, 20.0, 25.0, root=root, fidelity="tiny", s_over_r_values=[3.0, 8.0],
                                    workers=0, progress=False)
     assert rec.source == "dem" and rec.release == "v0-dem1"
     runs = database.load(root=root)                          # the newest release is the new one
     fresh = runs[np.isclose(runs["phi"], 25.0)]
-    assert len(runs) == before + 3 and len(fresh) == 3       # two openings and their undisturbed run
+    assert len(fresh) == 3                                   # two openings and their undisturbed run
+    assert set(runs["run_id"]) == v0_ids | set(fresh["run_id"])   # v0 as it was and the fresh runs, no other
     assert set(fresh["fidelity"]) == {"tiny"} and fresh["no_barrier"].sum() == 1
-    assert len(database.load("v0", root=root)) == before     # the old release is untouched
+    assert set(database.load("v0", root=root)["run_id"]) == v0_ids     # the old release is untouched
     assert 3.0 <= rec.s_over_r_min <= rec.s_over_r_max <= 8.0
     again = designkit.recommend_slit(0.5, 20.0, 25.0, root=root, on_outside="raise")
     assert again.release == "v0-dem1" and again.source == "surrogate"
+
+
+def test_outside_region_refuses_before_running_when_the_release_is_of_another_physics_version(tmp_path):
+    root = tmp_path / "store"
+    store = database.Store(root)
+    old = [synthetic_result(t, None) for t in THETAS] + [synthetic_result(t, s) for t in THETAS for s in S_OVER_R]
+    store.append_many([{**r, "physics_version": dem.PHYSICS_VERSION - 1} for r in old])
+    database.create_release(store, "v0", note="synthetic, older physics")
+    with pytest.raises(database.ReleaseError, match="physics version"):
+        designkit.recommend_slit(0.5, 20.0, 25.0, root=root, fidelity="tiny", s_over_r_values=[3.0],
+                                 workers=0, progress=False)
+    assert len(database.Store(root).effective_runs()) == len(old)    # no run was made
+
+
+def test_release_of_named_runs(tmp_path):
+    store = database.Store(tmp_path / "store")
+    results = [synthetic_result(35.0, s) for s in (3.0, 4.0, 5.0)]
+    store.append_many(results + [{**synthetic_result(35.0, 6.0), "physics_version": dem.PHYSICS_VERSION - 1}])
+    runs = store.effective_runs()
+    ids = sorted(runs["run_id"])
+    current = sorted(runs.loc[runs["physics_version"] == dem.PHYSICS_VERSION, "run_id"])
+    manifest = database.create_release(store, "some", run_ids=current[:2])
+    assert sorted(r["run_id"] for r in manifest["runs"]) == current[:2]
+    with pytest.raises(database.MixedPhysicsError):
+        database.create_release(store, "mixed", run_ids=ids)
+    with pytest.raises(database.ReleaseError, match="not successful runs"):
+        database.create_release(store, "absent", run_ids=[current[0], "no-such-run"])
 
 
 def test_cli_prints_json(synthetic_store, capsys):
