@@ -32,6 +32,7 @@ refits and answers with ``source="dem"``; ``on_outside="raise"`` raises :class:`
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -183,9 +184,27 @@ def _interval(mean: float, std: float, lo: float | None, hi: float | None) -> tu
     return float(a), float(b)
 
 
-def _simulate(theta, phi, s_over_r_values, *, fidelity, seeds, root, workers, progress, base_release) -> str:
+def _announce(theta, phi, s_over_r_values, seeds, fidelity, base_release, nearest, root) -> None:
+    """Say on stderr what the fresh DEM runs are and what the same runs cost at the nearest sampled slope."""
+    runs = database.load(base_release, root=root)
+    at = np.isclose(runs["theta"] / runs["phi"], nearest[0]) & np.isclose(runs["phi"], nearest[1])
+    same = at & (runs["no_barrier"].astype(bool) | runs["s_over_r"].isin([float(v) for v in s_over_r_values]))
+    cost = float(runs.loc[same, "wall_seconds"].sum()) * len(seeds)
+    fidelities = ", ".join(sorted(set(runs.loc[same, "fidelity"].astype(str)))) or "-"
+    print(f"recommend_slit: theta = {theta:g} deg, phi = {phi:g} deg is outside the region release "
+          f"{base_release!r} sampled; running {len(s_over_r_values) * len(seeds)} barrier runs (S/r "
+          f"{', '.join(f'{float(v):g}' for v in s_over_r_values)}; seeds {', '.join(map(str, seeds))}) and their "
+          f"undisturbed runs at fidelity {fidelity!r}. The same runs at the nearest sampled slope (theta/phi = "
+          f"{nearest[0]:.3g}, phi = {nearest[1]:g} deg; fidelity {fidelities}) took {cost / 3600:.2g} core-hours. "
+          f"Each run is stored as it finishes, and asking again after an interruption skips the stored ones; "
+          f"on_outside='raise' refuses instead.",
+          file=sys.stderr, flush=True)
+
+
+def _simulate(theta, phi, s_over_r_values, *, fidelity, seeds, root, workers, progress, base_release,
+              nearest) -> str:
     """Run the sweep at (theta, phi), store it, and release ``base_release``'s runs with the fresh ones; return
-    the new release's name.
+    the new release's name. ``nearest``: the nearest sampled (θ/φ, φ), for the announcement when ``progress``.
 
     Raises ReleaseError, before any run, if ``base_release`` is of another physics version than the engine
     (its runs and the fresh ones could not form one release).
@@ -207,6 +226,8 @@ def _simulate(theta, phi, s_over_r_values, *, fidelity, seeds, root, workers, pr
     text = (f'name = "recommend-theta{theta:g}-phi{phi:g}"\nfidelity = "{fidelity}"\n'
             f"[grid]\ntheta = {float(theta)!r}\nphi = {float(phi)!r}\ns_over_r = [{values}]\nseed = [{seeds_text}]\n")
     sweep = parse_sweep(text, source="recommend_slit")
+    if progress:
+        _announce(theta, phi, s_over_r_values, seeds, fidelity, base_release, nearest, root)
     report = run_campaign(sweep, root=root, workers=workers, progress=progress)
     k = 1
     while f"{base_release}-dem{k}" in manifests:
@@ -256,7 +277,8 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
         if s_over_r_values is None:
             s_over_r_values = surrogate.region.s_over_r_values(*check.nearest)
         new_release = _simulate(theta, phi, s_over_r_values, fidelity=fidelity, seeds=seeds, root=root,
-                                workers=workers, progress=progress, base_release=surrogate.release)
+                                workers=workers, progress=progress, base_release=surrogate.release,
+                                nearest=check.nearest)
         surrogate = load_surrogate(new_release, root=root)
         check = surrogate.region.check(theta_over_phi, phi)
         if not check.inside:

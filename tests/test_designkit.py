@@ -259,6 +259,16 @@ def test_outside_region_simulates_stores_and_answers(tmp_path):
     assert again.release == "v0-dem1" and again.source == "surrogate"
 
 
+def test_outside_region_announces_the_runs_and_their_cost_at_the_nearest_slope(synthetic_store, capsys):
+    from designkit.recommend import _announce
+
+    _announce(20.0, 25.0, [3.0, 8.0], (1, 2), "quick", "v0", (20.0 / 30.0, 30.0), synthetic_store)
+    message = capsys.readouterr().err
+    assert "running 4 barrier runs (S/r 3, 8; seeds 1, 2)" in message
+    # at theta/phi = 0.667 the release holds the two openings and the undisturbed run, 60 s each, once per seed
+    assert "took 0.1 core-hours" in message and "fidelity quick" in message
+
+
 def test_outside_region_refuses_before_running_when_the_release_is_of_another_physics_version(tmp_path):
     root = tmp_path / "store"
     store = database.Store(root)
