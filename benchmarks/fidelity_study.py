@@ -367,6 +367,7 @@ def analyse(args) -> int:
     # with the error, where the variant has no successful run of that point
     failed = database.Store(args.root).effective_runs(statuses=("failed",))
     failed = study_barrier_runs(failed)
+    failed = failed[failed["physics_version"].isin(set(runs["physics_version"]))]
     done = {(r["variant"], r["theta"], r["s_over_r"], r["seed"]) for r in rows}
     if not failed.empty:
         failed["contact_duration"] = failed.apply(stored_contact_duration, axis=1)
@@ -374,6 +375,7 @@ def analyse(args) -> int:
             for name in variants_of(r):
                 if (name, r["theta"], r["s_over_r"], r["seed"]) in done:
                     continue
+                done.add((name, r["theta"], r["s_over_r"], r["seed"]))
                 rows.append({"variant": name, "theta": r["theta"], "s_over_r": r["s_over_r"], "seed": r["seed"],
                              "dt": r["dt"], "k_n": r["k_n"], "ended_by": "failed", "wall_seconds": r["wall_seconds"],
                              "run_id": r["run_id"], "error": r["error"]})
@@ -382,13 +384,17 @@ def analyse(args) -> int:
     table.to_csv(RESULTS / "fidelity_study.csv", index=False)
     summary = []
     for name, g in table.groupby("variant"):
-        scatter = g.groupby(["theta", "s_over_r"])[["E_m", "E_K"]].std()
         failed_runs = int((g["ended_by"] == "failed").sum())
         g = g[g["ended_by"] != "failed"]
+        # the variant's own seed scatter, pooled over its points (Σ(n_i − 1) s_i² / Σ(n_i − 1)); its points
+        # differ between variants, so compare it with point_table's scatter at a point, not across variants
+        by_point = g.groupby(["theta", "s_over_r"])[["E_m", "E_K"]]
+        dof_i, var_i = by_point.count() - 1, by_point.var()
+        pooled = np.sqrt((dof_i * var_i).sum() / dof_i.sum()) if dof_i["E_m"].sum() else {"E_m": np.nan, "E_K": np.nan}
         entry = {"variant": name, "runs": len(g), "failed": failed_runs,
                  "median_wall_seconds": g["wall_seconds"].median(),
                  "median_particle_steps": g["particle_steps"].median(),
-                 "seed_std_E_m": scatter["E_m"].mean(), "seed_std_E_K": scatter["E_K"].mean()}
+                 "seed_std_E_m": pooled["E_m"], "seed_std_E_K": pooled["E_K"]}
         if "dE_m" in g:
             compared = g.dropna(subset=["dE_m"])
             entry.update({"compared_with_paper": len(compared), "mean_abs_dE_m": compared["dE_m"].abs().mean(),
@@ -407,51 +413,91 @@ def analyse(args) -> int:
     return 0
 
 
-def point_table(table):
-    """One row per variant and (θ, S/r): means over seeds, the error against ``paper`` and the noise band.
+# Equivalence margins: an error against ``paper`` smaller than this is one a designer would not act on (five
+# per cent of the released mass retained, or of the flow's kinetic energy broken). Fixed for the study, not
+# fitted to its results.
+MARGIN_E_M = 0.05
+MARGIN_E_K = 0.05
+TARGETS = (("E_m", MARGIN_E_M), ("E_K", MARGIN_E_K))
 
-    ``dE_m_mean`` and ``dE_K_mean`` are the means over n seeds of (variant − ``paper`` of the same seed).
+
+def point_table(table):
+    """One row per variant and (θ, S/r): means over seeds, the error against ``paper`` next to the scatter, and
+    whether the error is resolved, excluded or neither.
+
     ``scatter_E_m`` and ``scatter_E_K`` are the seed-to-seed standard deviation σ at the point, pooled over
-    every variant with two or more seeds there (Σ(n_i − 1) s_i² / Σ(n_i − 1)): the variants differ only in
-    numerics, and two or three seeds of one variant alone give a σ uncertain by a factor of two. Each run
-    counts once, and only variants at the presets' time limit are pooled (``quick_60s`` is left out: E_m of a
-    run means the retained share when the run ends, so runs under another limit measure another quantity; its
-    runs that came to rest before 60 s count as the ``quick`` runs they are). A run ended by the limit is a
-    valid outcome under that limit (no arch within 150 s) and is pooled. Two chaotic
-    runs differ by σ√2 even without a numerical error, so a mean error over n seeds is *resolved* only when it
-    exceeds the noise band 2σ√(2/n) (``band_E_m``, ``band_E_K``); ``error_resolved`` is True when E_m's or
-    E_K's is (NaN where σ is unknown).
+    every variant with two or more seeds there (Σ(n_i − 1) s_i² / Σ(n_i − 1), ``scatter_dof`` degrees of
+    freedom): the variants differ only in numerics, and two or three seeds of one variant alone give a σ
+    uncertain by a factor of two. Each run counts once, and only variants at the presets' time limit are pooled
+    (``quick_60s`` is left out: E_m of a run means the retained share when the run ends, so runs under another
+    limit measure another quantity; its runs that came to rest before 60 s count as the ``quick`` runs they
+    are). A run ended by the limit is a valid outcome under that limit (no arch within 150 s) and is pooled.
+
+    For a variant other than ``paper`` (and not ``dt_50``, whose runs are ``paper``'s), with n_v seeds at the
+    point and n_p of ``paper``: ``error_E_m`` is the difference of the two means over all their seeds (chaotic runs
+    of one seed are not paired: the seed only jitters the start), its standard error se = σ √(1/n_v + 1/n_p),
+    and for E_m and E_K alike:
+
+    * ``band_E_m``: t(0.975, dof) · se. The error is *resolved* (``resolved_E_m``) when |error_E_m| exceeds it:
+      the variant differs from ``paper`` beyond the noise of chaotic runs (two-sided, 5 %), however little.
+    * ``bound_E_m``: |error_E_m| + t(0.95, dof) · se, the largest error the runs do not exclude (the upper end of
+      the 90 % confidence interval of the error's size), and ``least_E_m``: |error_E_m| − t(0.95, dof) · se, the
+      smallest they do not exclude.
+    * ``verdict_E_m``: "equivalent" when the bound is below the margin ``MARGIN_E_M`` (the variant stands in
+      for ``paper`` there: two one-sided tests, 5 %), "different" when even the smallest error not excluded
+      exceeds the margin, else "undecided".
+    * ``decidable_E_m``: whether three seeds of the variant and of ``paper`` could show equivalence at all at
+      this scatter (t(0.95, dof) · σ √(2/3) below the margin); where they cannot, "not resolved" says nothing.
+
+    ``verdict`` combines E_m and E_K ("different" if either is, "equivalent" if both are, else "undecided"). ``failed`` counts the variant's refused runs at
+    the point (in no mean). NaN where σ is unknown (no replicate seeds) or ``paper`` has no run there.
     """
     import numpy as np
     import pandas as pd
+    from scipy.stats import t as student_t
 
-    ok = table[table["ended_by"] != "failed"]
     rows = []
-    for (theta, s_over_r), at_point in ok.groupby(["theta", "s_over_r"]):
-        once = at_point[~at_point["variant"].isin(OTHER_TIME_LIMIT)].dropna(subset=["E_m", "E_K"])
+    for (theta, s_over_r), at_point in table.groupby(["theta", "s_over_r"]):
+        ok = at_point[at_point["ended_by"] != "failed"].dropna(subset=["E_m", "E_K"])
+        once = ok[~ok["variant"].isin(OTHER_TIME_LIMIT)]
         once = once.drop_duplicates("run_id") if "run_id" in once else once
         groups = [g for _, g in once.groupby("variant") if len(g) >= 2]
         dof = sum(len(g) - 1 for g in groups)
         scatter = {c: (np.sqrt(sum((len(g) - 1) * g[c].var() for g in groups) / dof) if dof else np.nan)
-                   for c in ("E_m", "E_K")}
-        for name, g in at_point.groupby("variant"):
+                   for c, _ in TARGETS}
+        paper = ok[ok["variant"] == "paper"]
+        paper_ids = set(paper["run_id"]) if "run_id" in paper else set()
+        for name, every in at_point.groupby("variant"):
+            g = every[(every["ended_by"] != "failed")].dropna(subset=["E_m", "E_K"])
             row = {"variant": name, "theta": theta, "s_over_r": s_over_r, "seeds": len(g),
+                   "failed": int((every["ended_by"] == "failed").sum()),
                    "E_m_mean": g["E_m"].mean(), "E_K_mean": g["E_K"].mean(),
-                   "ended_by": ",".join(sorted(set(g["ended_by"]))),
+                   "ended_by": ",".join(sorted(set(every["ended_by"]))),
                    "median_wall_seconds": g["wall_seconds"].median(),
-                   "scatter_E_m": scatter["E_m"], "scatter_E_K": scatter["E_K"], "scatter_dof": dof}
-            compared = g.dropna(subset=["dE_m"]) if "dE_m" in g else g.iloc[:0]
-            row["compared_with_paper"] = len(compared)
-            if len(compared) and name != "paper":
-                n = len(compared)
-                row.update({"dE_m_mean": compared["dE_m"].mean(), "dE_K_mean": compared["dE_K"].mean(),
-                            "max_abs_dE_m": compared["dE_m"].abs().max(),
-                            "max_abs_dE_K": compared["dE_K"].abs().max(),
-                            "band_E_m": 2 * scatter["E_m"] * np.sqrt(2 / n),
-                            "band_E_K": 2 * scatter["E_K"] * np.sqrt(2 / n)})
-                if dof:
-                    row["error_resolved"] = bool(abs(row["dE_m_mean"]) > row["band_E_m"]
-                                                 or abs(row["dE_K_mean"]) > row["band_E_K"])
+                   "scatter_E_m": scatter["E_m"], "scatter_E_K": scatter["E_K"], "scatter_dof": dof,
+                   "paper_seeds": len(paper)}
+            identical = "run_id" in g and bool(set(g["run_id"]) & paper_ids)  # paper itself, and dt_50
+            if len(g) and len(paper) and not identical:
+                row["compared_with_paper"] = len(g)
+                verdicts = []
+                for c, margin in TARGETS:
+                    d = g[c].mean() - paper[c].mean()
+                    row[f"error_{c}"] = d
+                    if not dof:
+                        continue
+                    se = scatter[c] * np.sqrt(1 / len(g) + 1 / len(paper))
+                    band = student_t.ppf(0.975, dof) * se
+                    bound = abs(d) + student_t.ppf(0.95, dof) * se
+                    least = abs(d) - student_t.ppf(0.95, dof) * se
+                    verdict = "equivalent" if bound < margin else "different" if least > margin else "undecided"
+                    row.update({f"band_{c}": band, f"resolved_{c}": abs(d) > band, f"bound_{c}": bound,
+                                f"least_{c}": least, f"verdict_{c}": verdict,
+                                f"decidable_{c}": bool(student_t.ppf(0.95, dof) * scatter[c] * np.sqrt(2 / 3)
+                                                       < margin)})
+                    verdicts.append(verdict)
+                if verdicts:
+                    row["verdict"] = ("different" if "different" in verdicts else
+                                      "equivalent" if all(v == "equivalent" for v in verdicts) else "undecided")
             rows.append(row)
     if not rows:
         return pd.DataFrame()
@@ -459,22 +505,51 @@ def point_table(table):
 
 
 def verdicts(points):
-    """Per variant, over the study's points: at how many its mean error against ``paper`` could be judged (a
-    pooled σ exists) and at which of them it exceeds the noise band (``points_error_resolved``, "θ:S/r" joined
-    by spaces). A preset is fit to stand in for ``paper`` where its error is not resolved at any point; the
-    decision waits for all six points."""
+    """Per variant, over the study's points, the decision rule of the book's fidelity chapter.
+
+    points_judged: points with a verdict (a pooled σ and a ``paper`` run); points_different, points_equivalent
+    and points_undecided: those points as "θ:S/r" joined by spaces (an undecided point is marked "*" where
+    E_m cannot be decided with three seeds at its scatter, ``decidable_E_m``); points_failed: points where the
+    variant had a refused run. ``stands_in`` is True when the variant may stand in for ``paper``: no failed
+    run and no error shown beyond the margin anywhere, E_K equivalent at all six points and E_m equivalent at every point where
+    three seeds could decide it; False when a failure or an error beyond the margin rules it out; NaN while
+    undecided. ``points_resolved``: the points where an error is resolved however small (E_m or E_K).
+    """
+    import numpy as np
     import pandas as pd
 
+    columns = ["variant", "points_judged", "points_resolved", "points_different", "points_equivalent",
+               "points_undecided",
+               "points_failed", "stands_in"]
+    if points.empty or "verdict" not in points:
+        return pd.DataFrame(columns=columns)
+
+    def names(frame):
+        return " ".join(f"{t:g}:{s:g}" for t, s in zip(frame["theta"], frame["s_over_r"]))
+
     rows = []
-    if points.empty or "error_resolved" not in points:
-        return pd.DataFrame(columns=["variant", "points_judged", "points_error_resolved"])
+    n_points = len(THETAS) * len(S_OVER_R)
     for name, g in points.groupby("variant"):
-        judged = g.dropna(subset=["error_resolved"])
-        resolved = judged[judged["error_resolved"].astype(bool)]
-        rows.append({"variant": name, "points_judged": len(judged),
-                     "points_error_resolved": " ".join(f"{t:g}:{s:g}" for t, s in
-                                                       zip(resolved["theta"], resolved["s_over_r"]))})
-    return pd.DataFrame(rows)
+        judged = g.dropna(subset=["verdict"])
+        different = judged[judged["verdict"] == "different"]
+        equivalent = judged[judged["verdict"] == "equivalent"]
+        undecided = judged[judged["verdict"] == "undecided"]
+        failed = g[g["failed"] > 0]
+        marks = [f"{t:g}:{s:g}{'' if bool(dec) else '*'}" for t, s, dec in
+                 zip(undecided["theta"], undecided["s_over_r"], undecided["decidable_E_m"])]
+        if len(failed) or len(different):
+            stands_in = False
+        else:
+            k_ok = (judged["verdict_E_K"] == "equivalent").sum() == n_points
+            m_ok = all(v == "equivalent" or not bool(dec)
+                       for v, dec in zip(judged["verdict_E_m"], judged["decidable_E_m"]))
+            stands_in = True if (k_ok and m_ok and len(judged) == n_points) else np.nan
+        resolved = judged[judged["resolved_E_m"].astype(bool) | judged["resolved_E_K"].astype(bool)]
+        rows.append({"variant": name, "points_judged": len(judged), "points_resolved": names(resolved),
+                     "points_different": names(different),
+                     "points_equivalent": names(equivalent), "points_undecided": " ".join(marks),
+                     "points_failed": names(failed), "stands_in": stands_in})
+    return pd.DataFrame(rows, columns=columns)
 
 
 def main(argv=None) -> int:

@@ -32,7 +32,9 @@ def _runs(variant, E_m, E_K, paper=None, theta=35.0, s_over_r=4.0):
     return rows
 
 
-def test_point_table_pools_the_scatter_and_resolves_only_errors_beyond_the_band(study):
+def test_point_table_pools_the_scatter_resolves_errors_beyond_the_band_and_excludes_small_ones(study):
+    from scipy.stats import t as student_t
+
     paper = ([0.90, 0.92, 0.91], [0.50, 0.52, 0.51])
     close = ([0.905, 0.915, 0.912], [0.505, 0.515, 0.512])
     far = ([0.99, 0.99, 0.98], [0.51, 0.52, 0.51])
@@ -40,16 +42,47 @@ def test_point_table_pools_the_scatter_and_resolves_only_errors_beyond_the_band(
                          + _runs("kn_1e7", *far, paper=paper)
                          + [{**_runs("kn_1e5", [0.0], [0.0])[0], "ended_by": "failed", "E_m": np.nan}])
     points = study.point_table(table).set_index("variant")
-    assert "kn_1e5" not in points.index  # failed runs are not part of the means or the scatter
+    # a failed run is in no mean and no scatter, but counted
+    assert points.loc["kn_1e5", "seeds"] == 0 and points.loc["kn_1e5", "failed"] == 1
+    assert pd.isna(points.loc["kn_1e5", "verdict"])
     # pooled over the three variants with three seeds each: sqrt(sum 2 s_i^2 / 6)
     variances = [np.var(v, ddof=1) for v in (paper[0], close[0], far[0])]
-    assert points.loc["quick", "scatter_E_m"] == pytest.approx(math.sqrt(np.mean(variances)))
+    sigma = math.sqrt(np.mean(variances))
+    assert points.loc["quick", "scatter_E_m"] == pytest.approx(sigma)
     assert points.loc["quick", "scatter_dof"] == 6
-    assert points.loc["quick", "band_E_m"] == pytest.approx(2 * points.loc["quick", "scatter_E_m"] * math.sqrt(2 / 3))
-    assert points.loc["quick", "dE_m_mean"] == pytest.approx(np.mean(np.subtract(close[0], paper[0])))
-    assert not points.loc["quick", "error_resolved"]
-    assert points.loc["kn_1e7", "error_resolved"]  # E_m higher by 0.077, far beyond the band
-    assert math.isnan(points.loc["paper", "dE_m_mean"])
+    se = sigma * math.sqrt(1 / 3 + 1 / 3)
+    assert points.loc["quick", "band_E_m"] == pytest.approx(student_t.ppf(0.975, 6) * se)
+    error = np.mean(close[0]) - np.mean(paper[0])
+    assert points.loc["quick", "error_E_m"] == pytest.approx(error)
+    assert points.loc["quick", "bound_E_m"] == pytest.approx(abs(error) + student_t.ppf(0.95, 6) * se)
+    # quick: within 0.004 of paper at a scatter of 0.01, so any error beyond 0.05 is excluded
+    assert points.loc["quick", "verdict_E_m"] == "equivalent" and points.loc["quick", "verdict"] == "equivalent"
+    # kn_1e7: E_m higher by 0.077, resolved, and shown to be beyond the margin of 0.05
+    assert points.loc["kn_1e7", "resolved_E_m"] and points.loc["kn_1e7", "least_E_m"] > study.MARGIN_E_M
+    assert points.loc["kn_1e7", "verdict_E_m"] == "different" and points.loc["kn_1e7", "verdict"] == "different"
+    # quick's E_K error of 0.0033 at a scatter of 0.01 is not resolved
+    assert not points.loc["quick", "resolved_E_K"]
+    assert pd.isna(points.loc["paper", "verdict"]) and pd.isna(points.loc["paper", "error_E_m"])
+
+
+def test_point_table_tells_a_resolved_error_from_one_that_matters(study):
+    # a step that shifts E_m by 0.01 at a scatter of 0.002: resolved, but shown to be smaller than the margin
+    paper = ([0.900, 0.902, 0.898], [0.50, 0.51, 0.505])
+    shifted = ([0.910, 0.912, 0.908], [0.50, 0.51, 0.505])
+    table = pd.DataFrame(_runs("paper", *paper, paper=paper) + _runs("dt_10", *shifted, paper=paper))
+    row = study.point_table(table).set_index("variant").loc["dt_10"]
+    assert row["resolved_E_m"] and row["verdict_E_m"] == "equivalent"
+
+
+def test_point_table_calls_an_error_undecided_where_the_scatter_hides_it(study):
+    # a wide slit that arches over in some runs only: E_m scatters by ~0.2, so three seeds can neither
+    # resolve the 0.1 difference nor exclude one of 0.05
+    paper = ([0.30, 0.60, 0.40], [0.50, 0.51, 0.50])
+    quick = ([0.35, 0.70, 0.55], [0.50, 0.51, 0.505])
+    table = pd.DataFrame(_runs("paper", *paper, paper=paper) + _runs("quick", *quick, paper=paper))
+    row = study.point_table(table).set_index("variant").loc["quick"]
+    assert row["verdict_E_m"] == "undecided" and not row["decidable_E_m"]
+    assert row["verdict_E_K"] == "equivalent" and row["verdict"] == "undecided"
 
 
 def test_point_table_counts_a_shared_run_once_and_pools_only_the_presets_time_limit(study):
@@ -74,7 +107,8 @@ def test_point_table_leaves_the_verdict_open_without_replicate_seeds(study):
     points = study.point_table(table).set_index("variant")
     assert points.loc["quick", "scatter_dof"] == 0
     assert math.isnan(points.loc["quick", "scatter_E_m"])
-    assert pd.isna(points.loc["quick"].get("error_resolved", np.nan))
+    assert points.loc["quick", "error_E_m"] == pytest.approx(0.09)  # the error is measured,
+    assert "verdict" not in points or pd.isna(points.loc["quick", "verdict"])  # but not judged without a σ
 
 
 def test_stored_runs_are_assigned_to_their_variants(study):
@@ -160,17 +194,31 @@ def test_cost_estimate_scales_quick_by_the_variants_measured_ratio(study):
     assert math.isnan(study.estimated_wall_seconds(costs, "paper", 35.0, 10.0))  # no quick run there
 
 
-def test_verdicts_name_the_points_where_an_error_exceeds_the_band(study):
-    points = pd.DataFrame([
-        {"variant": "quick", "theta": 35.0, "s_over_r": 4.0, "error_resolved": False},
-        {"variant": "quick", "theta": 20.0, "s_over_r": 6.0, "error_resolved": True},
-        {"variant": "quick", "theta": 20.0, "s_over_r": 10.0, "error_resolved": np.nan},  # no σ there yet
-        {"variant": "paper", "theta": 35.0, "s_over_r": 4.0, "error_resolved": np.nan},
-    ])
-    v = study.verdicts(points).set_index("variant")
-    assert v.loc["quick", "points_judged"] == 2
-    assert v.loc["quick", "points_error_resolved"] == "20:6"
-    assert v.loc["paper", "points_judged"] == 0 and v.loc["paper", "points_error_resolved"] == ""
+def test_verdicts_apply_the_decision_rule(study):
+    def point(variant, theta, s_over_r, m, k, decidable=True, failed=0):
+        verdict = "different" if "different" in (m, k) else "equivalent" if m == k == "equivalent" else "undecided"
+        return {"variant": variant, "theta": theta, "s_over_r": s_over_r, "failed": failed, "verdict_E_m": m,
+                "verdict_E_K": k, "decidable_E_m": decidable, "verdict": verdict,
+                "resolved_E_m": m == "different", "resolved_E_K": k == "different"}
+
+    six = [(t, s) for t in study.THETAS for s in study.S_OVER_R]
+    # E_K equivalent everywhere, E_m equivalent where three seeds can decide it, undecidable at two points
+    fit = [point("quick", t, s, "undecided" if s == 10.0 else "equivalent", "equivalent", decidable=s != 10.0)
+           for t, s in six]
+    # the same, but E_m undecided at a point where it could be decided: not yet
+    open_ = [point("standard", t, s, "undecided" if (t, s) == (35.0, 4.0) else "equivalent", "equivalent")
+             for t, s in six]
+    wrong = [point("kn_1e5", 20.0, 4.0, "equivalent", "different")]
+    refused = [point("kn_1e7", 35.0, 4.0, "equivalent", "equivalent", failed=1)]
+    partial = [point("dt_10", 20.0, 4.0, "equivalent", "equivalent")]
+    v = study.verdicts(pd.DataFrame(fit + open_ + wrong + refused + partial)).set_index("variant")
+    assert v.loc["quick", "stands_in"] is True or v.loc["quick", "stands_in"] == True  # noqa: E712
+    assert v.loc["quick", "points_undecided"] == "20:10* 35:10*"
+    assert v.loc["quick", "points_judged"] == 6
+    assert pd.isna(v.loc["standard", "stands_in"]) and v.loc["standard", "points_undecided"] == "35:4"
+    assert v.loc["kn_1e5", "stands_in"] == False and v.loc["kn_1e5", "points_different"] == "20:4"  # noqa: E712
+    assert v.loc["kn_1e7", "stands_in"] == False and v.loc["kn_1e7", "points_failed"] == "35:4"  # noqa: E712
+    assert pd.isna(v.loc["dt_10", "stands_in"])  # one point judged of six
 
 
 def test_run_groups_the_missing_runs_by_reference_into_one_worker_campaigns(study, monkeypatch):
