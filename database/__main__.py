@@ -6,7 +6,8 @@
     python -m database release NAME [--physics-version N] [--note TEXT]
     python -m database schema
 
-Every command takes ``--root DIR`` (default: the repository's store, database/store). Exit status: 0 on
+Every command but ``schema`` takes ``--root DIR`` (default: the repository's store, database/store; ``list``
+and ``verify`` refuse a folder that does not exist). Exit status: 0 on
 success, 1 when ``verify`` finds a problem or a campaign stored failed runs, 2 on invalid input.
 """
 
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 import pandas as pd
 
@@ -37,7 +39,7 @@ def _parser() -> argparse.ArgumentParser:
     campaign = commands.add_parser("campaign", parents=[common], help="run the missing runs of a sweep file")
     campaign.add_argument("sweep", help="sweep TOML file (see database.sweep)")
     where = campaign.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, default=None,
+    where.add_argument("--workers", type=_non_negative_int, default=None,
                        help="local worker processes, one engine thread each (default: CPU count; 0: in this "
                             "process)")
     where.add_argument("--scheduler", default=None, help="address of a Dask scheduler, e.g. tcp://host:8786")
@@ -88,8 +90,21 @@ def _list(args) -> int:
     return 0
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0 (0 runs in this process), got {text!r}")
+    return value
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.command in ("list", "verify") and args.root is not None and not Path(args.root).is_dir():
+        print(f"error: --root {args.root}: no such store folder", file=sys.stderr)
+        return 2
     try:
         if args.command == "campaign":
             report = run_campaign(args.sweep, root=args.root, workers=args.workers, scheduler=args.scheduler,

@@ -316,6 +316,10 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
     """
     from dem.scenes.common import Interrupted
 
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
+        raise ValueError(f"workers must be an integer >= 0 (0 runs in this process) or None, got {workers!r}")
+    if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
+        raise ValueError(f"threads must be an integer >= 1, got {threads!r}")
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
     provenance = provenance or current_provenance()

@@ -15,8 +15,10 @@ A release is a JSON manifest ``<root>/releases/<name>.json``::
       "files": {"parts/<part>/runs.parquet": "<sha256>", ...}
     }
 
-A release holds every successful run stored when it was made (of one physics version), so a newer release
-normally contains an older one. The part files it lists are never rewritten or removed, which keeps every
+A release holds every successful run stored when it was made (of one physics version), except runs
+superseded by a rerun with a longer time limit (:func:`drop_superseded`), or exactly the runs it was given
+(``run_ids``: an earlier release and fresh runs, as ``designkit.recommend_slit`` makes them), so a newer
+release normally contains an older one. The part files it lists are never rewritten or removed, which keeps every
 older release readable. ``load()`` reads the release with the highest sequence unless told otherwise.
 
 Runs of different physics versions answer different equations and must not be pooled: making a release

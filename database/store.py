@@ -396,6 +396,38 @@ class Store:
 
 # -- records: one result dict turned into rows ----------------------------------------------------------------
 
+ENDED_BY_OK = ("rest", "drained", "max_time")  # the stop rules of a complete run
+
+
+def problems_of_successful_run(row: dict, kinetic_energy=None) -> list[str]:
+    """What contradicts ``status = 'ok'`` in a runs-table row (and its K(t) series, if given): an error text, a
+    stop other than ``ENDED_BY_OK`` (a run cut off by a step limit, or one that stopped with an error), a
+    non-finite or non-positive m_tot, a non-finite kinetic energy, or a barrier run without finite E_m and E_K.
+    Empty when nothing does. A numerical blow-up must reach the store as a failed run, never as garbage."""
+    import math
+
+    problems = []
+    if row.get("error"):
+        problems.append(f"it carries an error ({str(row['error'])[:80]!r})")
+    if row.get("ended_by") not in ENDED_BY_OK:
+        problems.append(f"ended_by is {row.get('ended_by')!r}, not one of {ENDED_BY_OK}")
+
+    def finite(value):
+        return value is not None and isinstance(value, (int, float)) and math.isfinite(value)
+
+    if row.get("m_tot") is not None and not (finite(row["m_tot"]) and row["m_tot"] > 0):
+        problems.append(f"m_tot is {row['m_tot']!r}")
+    if not row.get("no_barrier"):
+        for name in ("E_m", "E_K"):
+            if not finite(row.get(name)):
+                problems.append(f"{name} is {row.get(name)!r} on a barrier run")
+    if kinetic_energy:
+        values = kinetic_energy.get("K", []) if isinstance(kinetic_energy, dict) else []
+        if any(not finite(float(v)) for v in values):
+            problems.append("its kinetic energy series K(t) holds non-finite values")
+    return problems
+
+
 
 @dataclass
 class _Record:
@@ -425,6 +457,11 @@ def _record_of_result(result: dict) -> _Record:
         row[name] = _coerce(name, result.get(name))
     row["status"] = status
     row["error"] = None if result.get("error") is None else str(result["error"])
+    if status == "ok":
+        problems = problems_of_successful_run(row, result.get("kinetic_energy"))
+        if problems:
+            raise ValueError(f"run {run_id} is marked ok but " + "; ".join(problems) + ": store it as failed "
+                             f"(status 'failed' with its error) or not at all")
     row["recorded_utc"] = utc_now()
     row["settings_json"] = json.dumps(_plain(settings), sort_keys=True)
 

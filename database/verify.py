@@ -23,7 +23,7 @@ import pyarrow.parquet as pq
 from .provenance import compute_run_id
 from .release import list_releases, sha256_file
 from .schema import SCHEMA_VERSION, check_arrow_schema
-from .store import PART_FILES, STATUSES, Store
+from .store import PART_FILES, STATUSES, Store, problems_of_successful_run
 
 __all__ = ["VerifyReport", "verify"]
 
@@ -129,6 +129,9 @@ def _verify_part(folder: Path, report: VerifyReport) -> dict[str, tuple[str, int
             report.problems.append(f"part {name}: run {run_id} does not hash to its own inputs ({expected})")
         if row["status"] not in STATUSES:
             report.problems.append(f"part {name}: run {run_id} has status {row['status']!r}")
+        if row["status"] == "ok":
+            for problem in problems_of_successful_run(row):
+                report.problems.append(f"part {name}: run {run_id} is marked ok but {problem}")
         found[run_id] = (row["status"], row["physics_version"])
     if sorted(found) != sorted(meta.get("run_ids", [])):
         report.problems.append(f"part {name}: runs differ from the run_ids in part.json")

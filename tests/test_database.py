@@ -16,6 +16,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import re
 import multiprocessing
 import os
 import signal
@@ -164,6 +165,46 @@ def test_stored_run_is_skipped_and_failed_attempts_are_kept(tmp_path):
     # a success is never shadowed by a later failure
     assert not store.append(make_result(1, status="failed")).written
     assert len(database.load(database.WORKING, root=tmp_path)) == 2
+
+
+@pytest.mark.parametrize("change, named", [
+    ({"E_m": float("nan")}, "E_m is nan on a barrier run"),
+    ({"E_K": float("inf")}, "E_K is inf"),
+    ({"ended_by": "error", "error": "NaN in the positions at step 12"}, "carries an error"),
+    ({"ended_by": "max_steps"}, "ended_by is 'max_steps'"),
+    ({"ended_by": None}, "ended_by is None"),
+    ({"m_tot": 0.0}, "m_tot is 0.0"),
+    ({"kinetic_energy": {"t": [0.0, 0.1], "K": [1.0, float("nan")]}}, "non-finite values"),
+])
+def test_a_run_marked_ok_that_blew_up_is_refused_and_nothing_is_written(tmp_path, change, named):
+    store = Store(tmp_path)
+    kept = store.append(make_result(0))
+    with pytest.raises(ValueError, match=re.escape(named)):
+        store.append({**make_result(1), **change})
+    assert store.run_status() == {kept.run_id: "ok"}           # the earlier run is untouched, nothing added
+    assert database.verify(tmp_path).ok
+    # stored as what it is, a failed run, it is kept
+    assert store.append({**make_result(1), **change, "status": "failed", "error": "blew up"}).written
+
+
+def test_verify_flags_a_stored_run_marked_ok_that_blew_up(tmp_path, monkeypatch):
+    import database.store
+
+    # a part written by a store without the check (an older version of this code, say)
+    monkeypatch.setattr(database.store, "problems_of_successful_run", lambda row, kinetic_energy=None: [])
+    Store(tmp_path).append({**make_result(0), "E_m": float("nan")})
+    monkeypatch.undo()
+    report = database.verify(tmp_path)
+    assert not report.ok and any("marked ok but E_m is nan" in p for p in report.problems)
+
+
+def test_an_undisturbed_run_needs_no_efficiencies():
+    from database.store import problems_of_successful_run
+
+    row = {"no_barrier": True, "ended_by": "rest", "E_m": None, "E_K": None, "m_tot": 1e4, "error": None}
+    assert problems_of_successful_run(row) == []
+    assert problems_of_successful_run({**row, "no_barrier": False}) == ["E_m is None on a barrier run",
+                                                                          "E_K is None on a barrier run"]
 
 
 def test_two_processes_writing_at_once_lose_nothing(tmp_path):
@@ -706,6 +747,22 @@ def test_cli_rejects_a_bad_sweep_file_and_lists_the_store(tmp_path, capsys):
     assert all(run_id in out for run_id in ids)
     assert cli_main(["schema"]) == 0
     assert f"version {database.SCHEMA_VERSION}" in capsys.readouterr().out
+
+
+def test_cli_refuses_negative_workers_and_a_missing_store_writing_nothing(tmp_path, capsys):
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('fidelity = "quick"\n' + _GRID)
+    with pytest.raises(SystemExit) as info:
+        cli_main(["campaign", str(sweep), "--workers", "-1", "--root", str(tmp_path / "store")])
+    assert info.value.code == 2 and "--workers: must be an integer >= 0" in capsys.readouterr().err
+    assert not (tmp_path / "store").exists()
+    with pytest.raises(ValueError, match="workers must be an integer >= 0"):
+        run_campaign(sweep, root=tmp_path / "store", workers=-1)
+    assert not (tmp_path / "store").exists()
+    for command in ("verify", "list"):
+        assert cli_main([command, "--root", str(tmp_path / "no-such-store")]) == 2
+        assert "no such store folder" in capsys.readouterr().err
+
 
 
 # ---------------------------------------------------------------------------------------------------
