@@ -10,7 +10,8 @@ class SimulationError(RuntimeError):
     step : int, the step at which the problem was detected
     particle : int or None, the id of the grain concerned
     value : float, the offending value (overlap ratio, energy, ...)
-    kind : str, one of ``"nan"``, ``"overlap"``, ``"energy"``
+    kind : str, one of ``"nan"``, ``"overlap"``, ``"energy"`` (or ``"reference"``: a slit-dam barrier run
+        whose undisturbed reference run failed)
     """
 
     def __init__(self, message: str, *, kind: str, step: int, particle: int | None = None,

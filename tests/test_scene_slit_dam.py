@@ -70,10 +70,20 @@ def test_barrier_geometry():
                                           ({"s_over_r": 40}, "s_over_r"), ({"fidelity": "fast"}, "fidelity"),
                                           ({"phi": 50}, "phi"), ({"dt": 1.0}, "dt"), ({"r": 0}, "r"),
                                           ({"seed": 1.5}, "seed"), ({"lattice_jitter": 2}, "lattice_jitter"),
-                                          ({"lattice_spacing": 1.0}, "lattice_spacing")])
+                                          ({"lattice_spacing": 1.0}, "lattice_spacing"),
+                                          ({"seed": -1}, "seed"),
+                                          # the grains would leave the channel before reaching the barrier
+                                          ({"channel_length": 5.0}, "channel_length must exceed 7.430 m")])
 def test_parameter_errors_name_the_parameter(kwargs, name):
     with pytest.raises(ValueError, match=name):
         SlitDamParameters(**kwargs)
+
+
+def test_a_channel_just_longer_than_the_barrier_is_accepted():
+    # the bound is where the barrier's downstream face may stand at the latest: the built barrier is upstream
+    params = SlitDamParameters(channel_length=7.431)
+    sim, geometry = build(params)
+    assert geometry["x_barrier"] + params.barrier_thickness < params.channel_length
 
 
 def test_smoke_run_writes_every_measurement(tmp_path):
@@ -97,6 +107,25 @@ def test_smoke_run_writes_every_measurement(tmp_path):
     # the grains fall and accelerate: K(t) grows from zero during the first 0.2 s on a 35 degree slope
     K = result["kinetic_energy"]["K"]
     assert K[0] == 0.0 and K[-1] > 0.0
+
+
+def test_a_barrier_run_whose_reference_failed_fails_unrun(tmp_path):
+    failed_reference = {"status": "failed", "error": "nan: NaN in the velocities at step 120"}
+    result = run_slit_dam(SlitDamParameters(fidelity="smoke", theta=35, s_over_r=4), tmp_path,
+                          undisturbed=failed_reference)
+    assert result["status"] == "failed" and "undisturbed reference run failed" in result["error"]
+    assert result["particle_steps"] == 0 and math.isnan(result["E_m"])
+    assert json.loads((tmp_path / "result.json").read_text())["status"] == "failed"
+
+
+def test_a_reference_cut_off_by_a_step_limit_is_not_reused(tmp_path):
+    params = SlitDamParameters(fidelity="smoke", theta=35, s_over_r=4)
+    run_slit_dam(params, tmp_path, max_steps=20)
+    reference = tmp_path / "undisturbed" / "result.json"
+    assert json.loads(reference.read_text())["ended_by"] == "max_steps"
+    result = run_slit_dam(params, tmp_path)
+    assert json.loads(reference.read_text())["ended_by"] == "max_time"  # run again, to its end
+    assert result["status"] == "ok" and result["ended_by"] == "max_time"
 
 
 def test_interrupted_run_resumes_to_the_same_result(tmp_path, monkeypatch):

@@ -174,8 +174,8 @@ class HeapParameters:
         if isinstance(self.n_grains, bool) or not isinstance(self.n_grains, (int, np.integer)):
             raise ValueError(f"n_grains must be an integer, got {self.n_grains!r}")
         check_range("n_grains", self.n_grains, 2, 10**6)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
-            raise ValueError(f"seed must be an integer, got {self.seed!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         check_range("width_in_D", self.width_in_D, 3.0, 1e4)
         check_range("height_in_D", self.height_in_D, 1.0, 1e4)
         check_range("thickness_in_D", self.thickness_in_D, 1.0, 1e4)

@@ -113,8 +113,8 @@ class SlitDamParameters:
         check_range("H", self.H, 0.0, 100.0, lower_open=True)
         check_range("W", self.W, 0.0, 100.0, lower_open=True)
         check_range("barrier_thickness", self.barrier_thickness, 0.0, 100.0, lower_open=True)
-        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool):
-            raise ValueError(f"seed must be an integer, got {self.seed!r}")
+        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         preset = fidelity_settings(self.fidelity)
         for name, value in preset.items():
             if getattr(self, name) is None:
@@ -130,6 +130,15 @@ class SlitDamParameters:
         check_range("n_grains", self.n_grains, 1, 36 * 18 * 12)
         check_range("lattice_spacing", self.lattice_spacing, 1.0 + self.radius_dispersion, 3.0)
         check_range("lattice_jitter", self.lattice_jitter, 0.0, 1.0)
+        # the barrier stands release_gap past the block's front (barrier_position), which lies at most `rows`
+        # lattice spacings down the channel (the lattice fills 18 × 12 grains per row across the channel)
+        rows = (int(self.n_grains) - 1) // (18 * 12) + 1
+        x_face = (rows * self.lattice_spacing * 2.0 * self.r + self.r + self.release_gap + self.barrier_thickness)
+        check_range("channel_length", self.channel_length, 0.0, 1e4, lower_open=True)
+        if self.channel_length <= x_face:
+            raise ValueError(f"channel_length must exceed {x_face:.3f} m, where the barrier's downstream face may "
+                             f"stand ({rows} lattice rows of grains, release_gap = {self.release_gap:g} m and "
+                             f"barrier_thickness = {self.barrier_thickness:g} m), got {self.channel_length!r}")
         slit = self.s_over_r * self.r
         if slit > self.W * (1.0 + 1e-9):
             raise ValueError(f"s_over_r must be at most W/r = {self.W / self.r:g} (slit wider than the channel), "
@@ -239,7 +248,16 @@ def run_slit_dam(params: SlitDamParameters, out_dir, *, threads: int | None = 1,
     out.mkdir(parents=True, exist_ok=True)
     if not params.no_barrier and undisturbed is None:
         undisturbed = _undisturbed_for(params, out / "undisturbed", threads=threads, progress=progress,
-                                       max_steps=max_steps)
+                                       max_steps=max_steps, resume=resume)
+    if not params.no_barrier and undisturbed is not None and undisturbed.get("status", "ok") != "ok":
+        # without its reference a barrier run has no m_base and no K(t) to compare with: fail it unrun
+        sim, geometry = build(params, threads)
+        state = _fresh_state(params, sim, geometry)
+        reason = SimulationError(f"its undisturbed reference run failed ({undisturbed.get('error')}), so E_m and "
+                                 f"E_K cannot be measured", kind="reference", step=0)
+        result = _result(params, sim, state, "error", params.dt, undisturbed, reason)
+        _write_outputs(out, result, state)
+        return result
     loaded = load_state(out) if resume else None
     if loaded is not None:
         sim, state = loaded
@@ -348,7 +366,9 @@ def _undisturbed_for(params, out: Path, **kwargs) -> dict:
         import json
         with open(existing) as fh:
             previous = json.load(fh)
-        if previous.get("settings") == _jsonable_settings(reference) and previous.get("status") == "ok":
+        # only a complete reference: one cut off by a step limit (a short look with max_steps) is run again
+        if (previous.get("settings") == _jsonable_settings(reference) and previous.get("status") == "ok"
+                and previous.get("ended_by") in ("rest", "drained", "max_time")):
             return previous
     return run_slit_dam(reference, out, **kwargs)
 

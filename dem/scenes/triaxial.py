@@ -141,6 +141,7 @@ class TriaxialParameters:
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
                 raise ValueError(f"{name} must be an integer, got {value!r}")
         check_range("n_grains", self.n_grains, 8, 10**6)
+        check_range("seed", self.seed, 0, 2**63 - 1)
         check_range("confining_pressure", self.confining_pressure, 0.0, 1e9, lower_open=True)
         check_range("inertial_number", self.inertial_number, 0.0, 0.1, lower_open=True)
         check_range("max_axial_strain", self.max_axial_strain, 0.0, 0.6, lower_open=True)
