@@ -402,8 +402,10 @@ ENDED_BY_OK = ("rest", "drained", "max_time")  # the stop rules of a complete ru
 def problems_of_successful_run(row: dict, kinetic_energy=None) -> list[str]:
     """What contradicts ``status = 'ok'`` in a runs-table row (and its K(t) series, if given): an error text, a
     stop other than ``ENDED_BY_OK`` (a run cut off by a step limit, or one that stopped with an error), a
-    non-finite or non-positive m_tot, a non-finite kinetic energy, or a barrier run without finite E_m and E_K.
-    Empty when nothing does. A numerical blow-up must reach the store as a failed run, never as garbage."""
+    non-finite or non-positive m_tot, a non-finite kinetic energy, or an infinite E_m or E_K. Empty when
+    nothing does. A numerical blow-up must reach the store as a failed run, never as garbage. (E_m and E_K may
+    be NaN: undefined, not wrong, when the flow never reached the barrier, the run ended before E_K's window
+    closed, or the undisturbed mass stopped upstream entirely.)"""
     import math
 
     problems = []
@@ -417,10 +419,10 @@ def problems_of_successful_run(row: dict, kinetic_energy=None) -> list[str]:
 
     if row.get("m_tot") is not None and not (finite(row["m_tot"]) and row["m_tot"] > 0):
         problems.append(f"m_tot is {row['m_tot']!r}")
-    if not row.get("no_barrier"):
-        for name in ("E_m", "E_K"):
-            if not finite(row.get(name)):
-                problems.append(f"{name} is {row.get(name)!r} on a barrier run")
+    for name in ("E_m", "E_K"):
+        value = row.get(name)
+        if isinstance(value, (int, float)) and math.isinf(value):
+            problems.append(f"{name} is {value!r}")
     if kinetic_energy:
         values = kinetic_energy.get("K", []) if isinstance(kinetic_energy, dict) else []
         if any(not finite(float(v)) for v in values):

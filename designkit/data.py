@@ -3,7 +3,9 @@
 Columns: the design coordinates of :data:`designkit.models.FEATURES` (θ/φ [-], S/r [-], φ [deg]), the
 outcomes ``mechanism`` (R, P, B, I), ``E_m`` [-], ``E_K`` [-], and ``theta`` [deg], ``seed``, ``fidelity``,
 ``run_id`` for grouping and provenance. Undisturbed runs and runs without a mechanism or efficiency are
-left out (they describe no barrier).
+left out (they describe no barrier), and so are runs whose friction was set by hand rather than from their
+φ by Eq. 6 (``dem.constitutive.friction_from_repose_angle``, walls at μ_s and 2 μ_r): their φ does not describe
+their material.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ def training_table(release: str | None = None, *, root=None, runs: pd.DataFrame 
         runs = database.load(release, root=root)
     runs = runs[~runs["no_barrier"].astype(bool)]
     runs = runs.dropna(subset=list(OUTCOMES))
+    runs = runs[[_friction_is_the_materials(r) for r in runs.to_dict("records")]]
     table = pd.DataFrame({
         "theta_over_phi": runs["theta"].to_numpy(float) / runs["phi"].to_numpy(float),
         "s_over_r": runs["s_over_r"].to_numpy(float),
@@ -39,6 +42,18 @@ def training_table(release: str | None = None, *, root=None, runs: pd.DataFrame 
         "run_id": runs["run_id"].astype(str).to_numpy(),
     })
     return table.sort_values(list(FEATURES) + ["seed"]).reset_index(drop=True)
+
+
+def _friction_is_the_materials(run: dict) -> bool:
+    """Whether a stored run's friction is Eq. 6's for its φ (True where the store does not say)."""
+    from dem.constitutive import friction_from_repose_angle
+
+    stored = {name: run.get(name) for name in ("mu_s", "mu_r", "wall_mu_s", "wall_mu_r")}
+    if any(v is None or not np.isfinite(v) for v in stored.values()):
+        return True
+    mu_s, mu_r = friction_from_repose_angle(float(run["phi"]))
+    expected = {"mu_s": mu_s, "mu_r": mu_r, "wall_mu_s": mu_s, "wall_mu_r": 2.0 * mu_r}
+    return all(np.isclose(stored[k], expected[k], rtol=1e-9, atol=0.0) for k in expected)
 
 
 def design_matrix(table: pd.DataFrame) -> np.ndarray:

@@ -168,7 +168,7 @@ def test_stored_run_is_skipped_and_failed_attempts_are_kept(tmp_path):
 
 
 @pytest.mark.parametrize("change, named", [
-    ({"E_m": float("nan")}, "E_m is nan on a barrier run"),
+    ({"E_m": float("-inf")}, "E_m is -inf"),
     ({"E_K": float("inf")}, "E_K is inf"),
     ({"ended_by": "error", "error": "NaN in the positions at step 12"}, "carries an error"),
     ({"ended_by": "max_steps"}, "ended_by is 'max_steps'"),
@@ -192,19 +192,20 @@ def test_verify_flags_a_stored_run_marked_ok_that_blew_up(tmp_path, monkeypatch)
 
     # a part written by a store without the check (an older version of this code, say)
     monkeypatch.setattr(database.store, "problems_of_successful_run", lambda row, kinetic_energy=None: [])
-    Store(tmp_path).append({**make_result(0), "E_m": float("nan")})
+    Store(tmp_path).append({**make_result(0), "E_m": float("inf"), "ended_by": "max_steps"})
     monkeypatch.undo()
     report = database.verify(tmp_path)
-    assert not report.ok and any("marked ok but E_m is nan" in p for p in report.problems)
+    assert not report.ok and any("marked ok but E_m is inf" in p for p in report.problems)
+    assert any("ended_by is 'max_steps'" in p for p in report.problems)
 
 
-def test_an_undisturbed_run_needs_no_efficiencies():
+def test_an_undefined_efficiency_is_not_garbage():
     from database.store import problems_of_successful_run
 
-    row = {"no_barrier": True, "ended_by": "rest", "E_m": None, "E_K": None, "m_tot": 1e4, "error": None}
-    assert problems_of_successful_run(row) == []
-    assert problems_of_successful_run({**row, "no_barrier": False}) == ["E_m is None on a barrier run",
-                                                                          "E_K is None on a barrier run"]
+    row = {"no_barrier": False, "ended_by": "rest", "E_m": 0.4, "E_K": float("nan"), "m_tot": 1e4, "error": None}
+    assert problems_of_successful_run(row) == []  # E_K undefined: the run ended before its window closed
+    assert problems_of_successful_run({**row, "no_barrier": True, "E_m": None, "E_K": None}) == []
+    assert problems_of_successful_run({**row, "E_K": float("inf")}) == ["E_K is inf"]
 
 
 def test_two_processes_writing_at_once_lose_nothing(tmp_path):

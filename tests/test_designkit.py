@@ -115,6 +115,18 @@ def test_regressor_interval_covers_the_noise(synthetic_store):
 # region and selection
 # ---------------------------------------------------------------------------------------------------
 
+def test_training_table_leaves_out_runs_whose_friction_was_set_by_hand(synthetic_store):
+    from dem.constitutive import friction_from_repose_angle
+
+    mu_s, mu_r = friction_from_repose_angle(30.0)
+    runs = database.load(root=synthetic_store).assign(mu_s=mu_s, mu_r=mu_r, wall_mu_s=mu_s, wall_mu_r=2 * mu_r)
+    n = len(training_table(runs=runs))
+    assert n == int((~runs["no_barrier"]).sum())                # Eq. 6's friction for phi = 30: all kept
+    frictionless = runs.copy()
+    frictionless.loc[frictionless.index[~frictionless["no_barrier"]][0], "mu_s"] = 0.0
+    assert len(training_table(runs=frictionless)) == n - 1      # its phi = 30 labels no material
+
+
 def test_region_single_material_names_the_coordinate_and_amount():
     pts = [(t / 30.0, 30.0) for t in THETAS]
     region = SampledRegion(pts)

@@ -286,7 +286,11 @@ def test_scene_at_dt_just_under_the_bound_runs_or_fails_clearly(tmp_path):
     else:
         # a dense block at the bound of a single pair is unstable; that must be a named SimulationError
         assert result["status"] == "failed"
-        assert result["error"].split(":")[0] in ("overlap", "energy", "nan"), result["error"]
+        # (for the barrier run, its undisturbed reference may be the run that failed: it then says why)
+        kind = result["error"].split(":")[0]
+        if kind == "reference":
+            kind = result["error"].split("(", 1)[1].split(":")[0]
+        assert kind in ("overlap", "energy", "nan"), result["error"]
         assert math.isnan(result["E_m"])  # no measurement from a failed run
 
 

@@ -123,10 +123,16 @@ class SlitDamParameters:
             mu_s, mu_r = friction_from_repose_angle(self.phi)
             object.__setattr__(self, "mu_s", mu_s if self.mu_s is None else self.mu_s)
             object.__setattr__(self, "mu_r", mu_r if self.mu_r is None else self.mu_r)
+        # overrides (a frictionless check, say) are contact parameters, not a material: phi then only labels
+        # the run, and designkit leaves such runs out of its training table
+        check_range("mu_s", self.mu_s, 0.0, 2.0)
+        check_range("mu_r", self.mu_r, 0.0, 1.0)
         if self.wall_mu_s is None:
             object.__setattr__(self, "wall_mu_s", self.mu_s)
         if self.wall_mu_r is None:
             object.__setattr__(self, "wall_mu_r", 2.0 * self.mu_r)
+        check_range("wall_mu_s", self.wall_mu_s, 0.0, 2.0)
+        check_range("wall_mu_r", self.wall_mu_r, 0.0, 2.0)
         check_range("n_grains", self.n_grains, 1, 36 * 18 * 12)
         check_range("lattice_spacing", self.lattice_spacing, 1.0 + self.radius_dispersion, 3.0)
         check_range("lattice_jitter", self.lattice_jitter, 0.0, 1.0)
