@@ -37,7 +37,8 @@ says otherwise, and skips every run a stored run of an equivalent variant alread
 (the runs that share a reference). ``analyse`` writes one row per variant and point (E_m, E_K, mechanism, v_f, the
 t_stop profile against ``paper``'s, wall seconds; a run that stopped with an error is listed with
 ``ended_by = failed`` and its error); one row per variant (its failed runs counted apart): mean |ΔE_m|, |ΔE_K|,
-|Δv_f|/v_f and mechanism agreement against ``paper`` over the points where both exist, the seed-to-seed
+|Δv_f|/v_f and mechanism agreement against ``paper`` over the points where both exist (next to the agreement
+two independent runs would reach by chance, :func:`chance_agreement`), the seed-to-seed
 standard deviation of E_m and E_K, the median cost and the verdicts (:func:`verdicts`); and one row per
 variant and point (:func:`point_table`): mean error against ``paper`` next to the scatter.
 """
@@ -382,6 +383,7 @@ def analyse(args) -> int:
     table = pd.DataFrame(rows).sort_values(["variant", "theta", "s_over_r", "seed"])
     RESULTS.mkdir(exist_ok=True)
     table.to_csv(RESULTS / "fidelity_study.csv", index=False)
+    chance = chance_agreement(table)
     summary = []
     for name, g in table.groupby("variant"):
         failed_runs = int((g["ended_by"] == "failed").sum())
@@ -400,7 +402,10 @@ def analyse(args) -> int:
             entry.update({"compared_with_paper": len(compared), "mean_abs_dE_m": compared["dE_m"].abs().mean(),
                           "mean_abs_dE_K": compared["dE_K"].abs().mean(),
                           "mean_abs_dv_f_rel": compared["dv_f_rel"].abs().mean(),
-                          "mechanism_agreement": compared["same_mechanism"].astype(float).mean()})
+                          "mechanism_agreement": compared["same_mechanism"].astype(float).mean(),
+                          "mechanism_agreement_by_chance": float(np.mean([chance.get((t, s_r), np.nan) for t, s_r
+                                                                          in zip(compared["theta"],
+                                                                                 compared["s_over_r"])]))})
         summary.append(entry)
     summary = pd.DataFrame(summary)
     points = point_table(table)
@@ -419,6 +424,16 @@ def analyse(args) -> int:
 MARGIN_E_M = 0.05
 MARGIN_E_K = 0.05
 TARGETS = (("E_m", MARGIN_E_M), ("E_K", MARGIN_E_K))
+
+
+def chance_agreement(table) -> dict:
+    """(θ, S/r) -> the probability that two independent runs there name the same mechanism, Σ_k p_k², with
+    p_k the share of mechanism k among the point's successful runs at the presets' time limit (each run once).
+    ``mechanism_agreement`` of a variant is read against its mean over the runs compared."""
+    ok = table[(table["ended_by"] != "failed") & ~table["variant"].isin(OTHER_TIME_LIMIT)].dropna(subset=["mechanism"])
+    ok = ok.drop_duplicates("run_id") if "run_id" in ok else ok
+    return {point: float((g["mechanism"].value_counts(normalize=True) ** 2).sum())
+            for point, g in ok.groupby(["theta", "s_over_r"])}
 
 
 def point_table(table):

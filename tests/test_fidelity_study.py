@@ -74,6 +74,16 @@ def test_point_table_tells_a_resolved_error_from_one_that_matters(study):
     assert row["resolved_E_m"] and row["verdict_E_m"] == "equivalent"
 
 
+def test_chance_agreement_of_mechanisms_counts_each_run_once(study):
+    rows = [{"variant": v, "theta": 35.0, "s_over_r": 4.0, "seed": i, "mechanism": m, "ended_by": "rest",
+             "run_id": f"{v}-{i}"} for v, i, m in (("paper", 1, "R"), ("quick", 1, "R"), ("quick", 2, "P"),
+                                                    ("quick", 3, "B"))]
+    rows.append({**rows[1], "variant": "quick_60s"})  # the same run under the other limit's name: left out
+    rows.append({**rows[0], "variant": "dt_50"})      # paper's run under its other name: once
+    chance = study.chance_agreement(pd.DataFrame(rows))
+    assert chance[(35.0, 4.0)] == pytest.approx(0.5 ** 2 + 0.25 ** 2 + 0.25 ** 2)
+
+
 def test_point_table_calls_an_error_undecided_where_the_scatter_hides_it(study):
     # a wide slit that arches over in some runs only: E_m scatters by ~0.2, so three seeds can neither
     # resolve the 0.1 difference nor exclude one of 0.05
