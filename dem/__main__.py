@@ -15,6 +15,24 @@ import math
 import sys
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def _warn_without_checkpoint(folder) -> None:
+    from pathlib import Path
+
+    from .scenes.common import CHECKPOINT
+    if not (Path(folder) / CHECKPOINT).exists():
+        print(f"note: no checkpoint in {folder}: the run starts from the beginning", file=sys.stderr)
+
+
 def _slit_dam(args) -> int:
     from .scenes.common import Interrupted
     from .scenes.slit_dam import SlitDamParameters, run_slit_dam
@@ -22,6 +40,8 @@ def _slit_dam(args) -> int:
     if out is None:
         print("error: --out DIR (or --resume DIR) is required", file=sys.stderr)
         return 2
+    if args.resume is not None:
+        _warn_without_checkpoint(args.resume)
     overrides = {k: v for k, v in {"dt": args.dt, "max_time": args.max_time, "n_grains": args.n_grains}.items()
                  if v is not None}
     try:
@@ -36,6 +56,9 @@ def _slit_dam(args) -> int:
     except Interrupted as exc:
         print(str(exc), file=sys.stderr)
         return 130
+    except ValueError as exc:  # a checkpoint of other settings: nothing was run or overwritten
+        print(f"error: {exc} (repeat the original run's options with --resume)", file=sys.stderr)
+        return 2
     keys = ["status", "ended_by", "mechanism", "E_m", "E_K", "v_f", "h_f", "Fr", "t0", "m_tot", "m_stop", "m_base",
             "wall_seconds", "particle_steps", "error"]
     summary = {k: result.get(k) for k in keys}
@@ -63,6 +86,8 @@ def _heap(args) -> int:
     if out is None:
         print("error: --out DIR (or --resume DIR) is required", file=sys.stderr)
         return 2
+    if args.resume is not None:
+        _warn_without_checkpoint(args.resume)
     overrides = {k: v for k, v in {"mu_s": args.mu_s, "mu_r": args.mu_r, "k_n": args.k_n, "n_grains": args.n_grains,
                                    "thickness_in_D": args.thickness_in_d, "max_time": args.max_time,
                                    "t_open": args.t_open, "dt": args.dt, "seed": args.seed}.items() if v is not None}
@@ -77,6 +102,9 @@ def _heap(args) -> int:
     except Interrupted as exc:
         print(str(exc), file=sys.stderr)
         return 130
+    except ValueError as exc:
+        print(f"error: {exc} (repeat the original run's options with --resume)", file=sys.stderr)
+        return 2
     _print_summary(result, ["status", "ended_by", "phi_deg", "phi_left_deg", "phi_right_deg", "n_left", "n_grains",
                             "t_end", "wall_seconds", "particle_steps", "warnings", "error"], out)
     return 0 if result["status"] == "ok" else 1
@@ -119,7 +147,7 @@ def _add_heap_parser(scenes) -> None:
     hp.add_argument("--max-steps", type=int, help="stop after this many steps")
     hp.add_argument("--seed", type=int)
     hp.add_argument("--fidelity", choices=sorted(HEAP_FIDELITIES), default="paper")
-    hp.add_argument("--threads", type=int, default=None, help="numba threads (default: all cores)")
+    hp.add_argument("--threads", type=_positive_int, default=None, help="numba threads (default: all cores)")
     hp.add_argument("--no-progress", action="store_true")
     hp.add_argument("--out", help="output folder")
     hp.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR")
@@ -139,7 +167,7 @@ def _add_triaxial_parser(scenes) -> None:
     tp.add_argument("--max-steps", type=int, help="cap on the steps of each phase")
     tp.add_argument("--seed", type=int)
     tp.add_argument("--fidelity", choices=sorted(TRIAXIAL_FIDELITIES), default="paper")
-    tp.add_argument("--threads", type=int, default=None, help="numba threads (default: all cores)")
+    tp.add_argument("--threads", type=_positive_int, default=None, help="numba threads (default: all cores)")
     tp.add_argument("--no-progress", action="store_true")
     tp.add_argument("--out", help="output folder")
 
@@ -183,7 +211,7 @@ def main(argv=None) -> int:
     sd.add_argument("--max-steps", type=int, help="stop after this many steps")
     sd.add_argument("--max-time", type=float, help="simulated time limit [s]")
     sd.add_argument("--n-grains", type=int, help="number of grains (default 7640)")
-    sd.add_argument("--threads", type=int, default=None, help="numba threads (default: all cores)")
+    sd.add_argument("--threads", type=_positive_int, default=None, help="numba threads (default: all cores)")
     sd.add_argument("--vtk-every", type=float, help="write ParaView files every this many simulated seconds")
     sd.add_argument("--no-progress", action="store_true")
     sd.add_argument("--out", help="output folder")

@@ -197,6 +197,13 @@ def test_cli_runs_and_rejects_bad_arguments(tmp_path, capsys):
     assert '"status": "ok"' in printed
     assert main(["run", "slit-dam", "--theta", "95", "--out", str(tmp_path / "bad")]) == 2
     assert "theta must lie in" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as info:
+        main(["run", "slit-dam", "--threads", "0", "--out", str(tmp_path / "bad")])
+    assert info.value.code == 2 and "--threads: must be an integer >= 1" in capsys.readouterr().err
+    # --resume on a folder without a checkpoint says that it starts afresh
+    assert main(["run", "slit-dam", "--fidelity", "smoke", "--no-barrier", "--no-progress",
+                 "--resume", str(tmp_path / "empty")]) == 0
+    assert "no checkpoint in" in capsys.readouterr().err
 
 
 def test_settings_round_trip_through_asdict():
