@@ -133,18 +133,19 @@ def plan_runs(sweep: Sweep, parameters_cls=None, provenance: dict | None = None)
     provenance = provenance or current_provenance()
     ref_opening = reference_s_over_r(sweep, parameters_cls)
 
-    def planned(point, no_barrier, reference):
+    def planned(point, no_barrier, reference, of=None):
         kwargs = dict(point, fidelity=sweep.fidelity, no_barrier=no_barrier)
         try:
             params = parameters_cls(**kwargs)
         except (TypeError, ValueError) as exc:
-            raise SweepError(f"{sweep.source}: point {point} is rejected by {parameters_cls.__name__}: {exc}") from exc
+            what = f"point {point}" if of is None else f"the undisturbed reference run of point {of}"
+            raise SweepError(f"{sweep.source}: {what} is rejected by {parameters_cls.__name__}: {exc}") from exc
         settings = dataclasses.asdict(params)
         return PlannedRun(params, settings, compute_run_id(settings, **provenance), reference)
 
     references, barriers = {}, {}
     for point in sweep.points:
-        ref = planned(dict(point, s_over_r=ref_opening), True, None)
+        ref = planned(dict(point, s_over_r=ref_opening), True, None, of=point)
         references.setdefault(ref.run_id, ref)
         run = planned(point, False, ref.run_id)
         barriers.setdefault(run.run_id, run)

@@ -59,9 +59,9 @@ class _Key:
 
 _INF = math.inf
 POINT_KEYS: dict[str, _Key] = {
-    "theta": _Key(float, 0.0, 90.0, True, "deg"),
+    "theta": _Key(float, 0.0, 90.0, False, "deg"),  # theta = 0: a flat channel
     "phi": _Key(float, 0.0, 90.0, True, "deg"),
-    "s_over_r": _Key(float, 0.0, _INF, True, ""),
+    "s_over_r": _Key(float, 0.0, _INF, False, ""),  # S/r = 0: a closed barrier
     "seed": _Key(int, 0, _INF, False, ""),
     "dt": _Key(float, 0.0, _INF, True, "s"),
     "max_time": _Key(float, 0.0, _INF, True, "s"),

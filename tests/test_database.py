@@ -696,7 +696,7 @@ _GRID = '[grid]\ntheta = [30.0]\nphi = 30.0\ns_over_r = 4\nseed = 0\n'
     ('fidelity = "quick"\n' + _GRID + "thta = 3\n", ["[grid]", "unknown key 'thta'", "allowed keys: theta"]),
     ('fidelity = "quick"\n' + _GRID.replace("theta = [30.0]", "theta = []"), ["'theta' is an empty list"]),
     ('fidelity = "quick"\n' + _GRID.replace("theta = [30.0]", "theta = [30.0, 95.0]"),
-     ["'theta' = 95.0", "out of range", "0.0 < theta < 90.0", "deg"]),
+     ["'theta' = 95.0", "out of range", "0.0 <= theta < 90.0", "deg"]),
     ('fidelity = "quick"\n' + _GRID.replace("seed = 0", "seed = 1.5"), ["'seed' = 1.5", "integer"]),
     ('fidelity = "quick"\n' + _GRID.replace("phi = 30.0", 'phi = "steep"'), ["'phi' = 'steep'", "number"]),
     ('fidelity = "quick"\n' + _GRID.replace("seed = 0\n", ""), ["missing required key 'seed'"]),
@@ -712,6 +712,16 @@ def test_sweep_validation_errors_name_the_key_and_what_is_allowed(text, expected
     assert message.startswith("bad.toml: ")
     for fragment in expected:
         assert fragment in message, (fragment, message)
+
+
+def test_sweep_takes_the_scenes_extremes_and_names_a_rejected_reference():
+    closed = parse_sweep('fidelity = "quick"\n[grid]\ntheta = 0.0\nphi = 30.0\ns_over_r = 0.0\nseed = 1\n')
+    assert closed.points[0]["s_over_r"] == 0.0 and closed.points[0]["theta"] == 0.0
+    plan = plan_runs(closed, provenance=PROV)
+    assert [p.params.no_barrier for p in plan] == [True, False]
+    steep = parse_sweep('fidelity = "quick"\n[grid]\ntheta = 20.0\nphi = 40.0\ns_over_r = 4.0\nseed = 1\n')
+    with pytest.raises(SweepError, match=r"the undisturbed reference run of point .*'phi': 40\.0.*phi must lie"):
+        plan_runs(steep, provenance=PROV)
 
 
 def test_sweep_grid_and_points_expand_to_the_same_points():
