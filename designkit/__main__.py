@@ -29,8 +29,8 @@ def _recommend(args) -> int:
           f"objective {rec.objective}:")
     print(f"  S = {rec.s_min:.3g} to {rec.s_max:.3g} m   (S/r* = {rec.s_over_r_min:.3g} to {rec.s_over_r_max:.3g})")
     print(f"  mechanism {rec.mechanism} with probability {rec.probability:.2f}")
-    print(f"  E_m = {rec.E_m:.2f} (nominal 90 % interval {lo:.2f} to {hi:.2f}), "
-          f"E_K = {rec.E_K:.2f} (nominal 90 % interval {klo:.2f} to {khi:.2f})")
+    print(f"  E_m = {rec.E_m:.2f} (90 % interval {lo:.2f} to {hi:.2f}), "
+          f"E_K = {rec.E_K:.2f} (90 % interval {klo:.2f} to {khi:.2f})")
     print(f"  source: {rec.source}, database release {rec.release}")
     for line in rec.warnings:
         print(f"  warning: {line}")

@@ -18,10 +18,10 @@ contiguous range of S/r that meets the objective:
     rule files them as B although they hold back a few per cent of the mass (the book's validation chapter),
     and such an opening does not break the flow.
 
-E_m and E_K are given at the centre of the band with a nominal 90 % interval (mean ± 1.645 σ of the
-regressors, E_m clipped to [0, 1], E_K to at most 1); how often such intervals hold a held-out run is measured
-by ``python -m designkit select`` (column ``coverage_90``), and on v0 it is less than 90 %. ``mechanism`` is the most probable mechanism averaged over the band
-and ``probability`` that average.
+E_m and E_K are given at the centre of the band with a 90 % interval, mean ± 1.645 σ with the regressors' σ
+calibrated so that such intervals hold 90 % of the release's runs in leave-one-slope-out cross-validation
+(:class:`designkit.surrogate.Surrogate`), E_m clipped to [0, 1], E_K to at most 1. ``mechanism`` is the
+most probable mechanism averaged over the band and ``probability`` that average.
 
 A query outside the sampled region (:mod:`designkit.region`) is not extrapolated: ``on_outside="simulate"``
 runs the DEM sweep it needs (every S/r of ``s_over_r_values``, default those of the nearest sampled slope, at
@@ -70,7 +70,7 @@ class Recommendation:
     mechanism (str): most probable clogging mechanism over the band (R, P, B, I); probability (float): its
         probability averaged over the band.
     E_m, E_K [-]: retention and energy-breaking efficiency at the band centre; E_m_interval, E_K_interval:
-        nominal 90 % intervals (module docstring).
+        calibrated 90 % intervals (module docstring).
     source (str): "surrogate" (answered by the models of a shipped or earlier release) or "dem" (fresh DEM
         runs were made for this query first).
     release (str): the database release the answer comes from.

@@ -21,7 +21,7 @@ from .data import design_matrix, training_table
 from .models import MECHANISMS, EfficiencyRegressor, MechanismClassifier
 from .region import SampledRegion
 
-__all__ = ["Surrogate", "load_surrogate", "DEFAULT_CLASSIFIER", "DEFAULT_REGRESSOR"]
+__all__ = ["Surrogate", "load_surrogate", "calibration_factor", "DEFAULT_CLASSIFIER", "DEFAULT_REGRESSOR"]
 
 # chosen by leave-one-theta/phi-out cross-validation on release v0 (designkit.selection, book chapter
 # "Design: choosing the slit"): the classifier's log loss ties with the logistic one's (1.064 against
@@ -40,6 +40,12 @@ class Surrogate:
     table (pandas.DataFrame): the training table (:func:`designkit.data.training_table`).
     release (str): the release's name; note (str): its manifest note; root: the store it came from.
     classifier_family, regressor_family (str): model families (:mod:`designkit.models`).
+
+    The regressors' σ is calibrated: ``interval_scale[target]`` is the factor (never below 1) by which σ must
+    grow for mean ± 1.645 σ to hold 90 % of the release's runs when each slope is left out of the fit in turn
+    (:func:`calibration_factor`); :meth:`predict` returns the calibrated σ. Leaving a slope out is the
+    situation of a query between sampled slopes, and at the gentlest and steepest slopes a harder one, so the
+    factor errs on the wide side. A release of fewer than three slopes keeps the factor at 1.
     """
 
     def __init__(self, table: pd.DataFrame, release: str, *, note: str = "", root=None,
@@ -58,6 +64,8 @@ class Surrogate:
             self.classifier = MechanismClassifier(classifier_family).fit(X, table["mechanism"].to_numpy())
             self.E_m_model = EfficiencyRegressor(regressor_family).fit(X, table["E_m"].to_numpy())
             self.E_K_model = EfficiencyRegressor(regressor_family).fit(X, table["E_K"].to_numpy())
+            self.interval_scale = {target: calibration_factor(table, target, regressor_family)
+                                   for target in ("E_m", "E_K")}
         pairs = table[["theta_over_phi", "phi"]].to_numpy(float)
         by_point: dict = {}
         for (top, phi), s in zip(np.round(pairs, 9), table["s_over_r"].to_numpy(float)):
@@ -77,7 +85,7 @@ class Surrogate:
 
         Returns a dict of arrays over ``s_over_r``: ``proba`` (n, 4), columns in the order of
         :data:`designkit.models.MECHANISMS` (R, P, B, I; a class absent from the release has probability 0);
-        ``E_m``, ``E_m_std``, ``E_K``, ``E_K_std`` [-].
+        ``E_m``, ``E_m_std``, ``E_K``, ``E_K_std`` [-] (σ calibrated, see the class docstring).
         """
         s = np.atleast_1d(np.asarray(s_over_r, dtype=float))
         X = np.column_stack([np.full_like(s, theta_over_phi), s, np.full_like(s, phi)])
@@ -87,7 +95,24 @@ class Surrogate:
             proba[:, MECHANISMS.index(label)] = raw[:, k]
         E_m, E_m_std = self.E_m_model.predict(X, return_std=True)
         E_K, E_K_std = self.E_K_model.predict(X, return_std=True)
-        return {"s_over_r": s, "proba": proba, "E_m": E_m, "E_m_std": E_m_std, "E_K": E_K, "E_K_std": E_K_std}
+        return {"s_over_r": s, "proba": proba, "E_m": E_m, "E_m_std": E_m_std * self.interval_scale["E_m"],
+                "E_K": E_K, "E_K_std": E_K_std * self.interval_scale["E_K"]}
+
+
+def calibration_factor(table: pd.DataFrame, target: str, family: str = DEFAULT_REGRESSOR) -> float:
+    """Factor (>= 1) on the regressor's σ that makes mean ± 1.645 σ hold 90 % of the runs of ``table`` in
+    leave-one-slope-out cross-validation: the 90 % quantile of |y − mean| / σ over the out-of-fold
+    predictions, over 1.645 (the smallest such |z| at or above the quantile, so that at least 90 % are held).
+    1 with fewer than three slopes (too few folds to say)."""
+    from .models import Z90
+    from .selection import _groups, out_of_fold_regression
+
+    if len(np.unique(_groups(table))) < 3:
+        return 1.0
+    mean, std = out_of_fold_regression(table, target, family)
+    y = table[target].to_numpy(float)
+    z = np.abs(y - mean) / np.maximum(std, 1e-12)
+    return float(max(1.0, np.quantile(z, 0.9, method="higher") / Z90))
 
 
 def _release_name(root, release: str | None) -> str:

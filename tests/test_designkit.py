@@ -127,6 +127,27 @@ def test_training_table_leaves_out_runs_whose_friction_was_set_by_hand(synthetic
     assert len(training_table(runs=frictionless)) == n - 1      # its phi = 30 labels no material
 
 
+def test_intervals_are_calibrated_to_hold_ninety_percent_of_left_out_slopes(synthetic_store):
+    from designkit.models import Z90
+    from designkit.selection import out_of_fold_regression
+    from designkit.surrogate import Surrogate, calibration_factor
+
+    table = training_table(root=synthetic_store)
+    for target in ("E_m", "E_K"):
+        factor = calibration_factor(table, target)
+        mean, std = out_of_fold_regression(table, target, "gaussian_process")
+        held = np.mean(np.abs(table[target].to_numpy() - mean) <= Z90 * factor * std)
+        assert factor >= 1.0 and held >= 0.9
+        if factor > 1.0:  # the factor is the least that does it: a little less holds fewer than 90 %
+            assert np.mean(np.abs(table[target].to_numpy() - mean) <= Z90 * 0.99 * factor * std) < 0.9
+    surrogate = Surrogate(table, "v0")
+    X = np.array([[35.0 / 30.0, 5.0, 30.0]])
+    raw = surrogate.E_K_model.predict(X, return_std=True)[1]
+    assert surrogate.predict(35.0 / 30.0, 30.0, [5.0])["E_K_std"] == pytest.approx(raw * surrogate.interval_scale["E_K"])
+    two_slopes = table[table["theta"].isin([20.0, 35.0])]
+    assert calibration_factor(two_slopes, "E_m") == 1.0      # too few folds to say
+
+
 def test_region_single_material_names_the_coordinate_and_amount():
     pts = [(t / 30.0, 30.0) for t in THETAS]
     region = SampledRegion(pts)
