@@ -8,6 +8,8 @@ import sys
 
 
 def _recommend(args) -> int:
+    import database
+
     from . import OutsideSampledRegion, recommend_slit
 
     try:
@@ -18,6 +20,9 @@ def _recommend(args) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 3
     except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except database.ReleaseError as exc:  # no such release, or one fresh runs cannot join
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.json:

@@ -51,7 +51,10 @@ def _friction_is_the_materials(run: dict) -> bool:
     stored = {name: run.get(name) for name in ("mu_s", "mu_r", "wall_mu_s", "wall_mu_r")}
     if any(v is None or not np.isfinite(v) for v in stored.values()):
         return True
-    mu_s, mu_r = friction_from_repose_angle(float(run["phi"]))
+    try:
+        mu_s, mu_r = friction_from_repose_angle(float(run["phi"]))
+    except ValueError:  # a phi beyond Eq. 6's domain: its friction can only have been set by hand
+        return False
     expected = {"mu_s": mu_s, "mu_r": mu_r, "wall_mu_s": mu_s, "wall_mu_r": 2.0 * mu_r}
     return all(np.isclose(stored[k], expected[k], rtol=1e-9, atol=0.0) for k in expected)
 

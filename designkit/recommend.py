@@ -189,13 +189,17 @@ def _announce(theta, phi, s_over_r_values, seeds, fidelity, base_release, neares
     runs = database.load(base_release, root=root)
     at = np.isclose(runs["theta"] / runs["phi"], nearest[0]) & np.isclose(runs["phi"], nearest[1])
     same = at & (runs["no_barrier"].astype(bool) | runs["s_over_r"].isin([float(v) for v in s_over_r_values]))
-    cost = float(runs.loc[same, "wall_seconds"].sum()) * len(seeds)
+    # one run per opening and one undisturbed run (a release may hold several, from several engine commits)
+    kind = runs.loc[same].assign(key=lambda r: np.where(r["no_barrier"].astype(bool), -1.0, r["s_over_r"]))
+    cost = float(kind.groupby("key")["wall_seconds"].median().sum()) * len(seeds)
+    priced = int(kind.loc[kind["key"] >= 0, "key"].nunique())
     fidelities = ", ".join(sorted(set(runs.loc[same, "fidelity"].astype(str)))) or "-"
     print(f"recommend_slit: theta = {theta:g} deg, phi = {phi:g} deg is outside the region release "
           f"{base_release!r} sampled; running {len(s_over_r_values) * len(seeds)} barrier runs (S/r "
           f"{', '.join(f'{float(v):g}' for v in s_over_r_values)}; seeds {', '.join(map(str, seeds))}) and their "
           f"undisturbed runs at fidelity {fidelity!r}. The same runs at the nearest sampled slope (theta/phi = "
-          f"{nearest[0]:.3g}, phi = {nearest[1]:g} deg; fidelity {fidelities}) took {cost / 3600:.2g} core-hours. "
+          f"{nearest[0]:.3g}, phi = {nearest[1]:g} deg; fidelity {fidelities}; {priced} of the "
+          f"{len(s_over_r_values)} openings sampled there) took {cost / 3600:.2g} core-hours. "
           f"Each run is stored as it finishes, and asking again after an interruption skips the stored ones; "
           f"on_outside='raise' refuses instead.",
           file=sys.stderr, flush=True)

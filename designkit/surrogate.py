@@ -7,6 +7,7 @@ families) in memory, since releases are never rewritten.
 
 from __future__ import annotations
 
+import math
 import warnings
 from pathlib import Path
 
@@ -102,8 +103,8 @@ class Surrogate:
 def calibration_factor(table: pd.DataFrame, target: str, family: str = DEFAULT_REGRESSOR) -> float:
     """Factor (>= 1) on the regressor's σ that makes mean ± 1.645 σ hold 90 % of the runs of ``table`` in
     leave-one-slope-out cross-validation: the 90 % quantile of |y − mean| / σ over the out-of-fold
-    predictions, over 1.645 (the smallest such |z| at or above the quantile, so that at least 90 % are held).
-    1 with fewer than three slopes (too few folds to say)."""
+    predictions, over 1.645: the ⌈0.9 n⌉-th smallest |z| (nudged up by 1e-9 against rounding), the least factor
+    that holds at least 90 % of the n runs. 1 with fewer than three slopes (too few folds to say)."""
     from .models import Z90
     from .selection import _groups, out_of_fold_regression
 
@@ -111,8 +112,9 @@ def calibration_factor(table: pd.DataFrame, target: str, family: str = DEFAULT_R
         return 1.0
     mean, std = out_of_fold_regression(table, target, family)
     y = table[target].to_numpy(float)
-    z = np.abs(y - mean) / np.maximum(std, 1e-12)
-    return float(max(1.0, np.quantile(z, 0.9, method="higher") / Z90))
+    z = np.sort(np.abs(y - mean) / np.maximum(std, 1e-12))
+    needed = z[math.ceil(0.9 * len(z)) - 1] * (1.0 + 1e-9)
+    return float(max(1.0, needed / Z90))
 
 
 def _release_name(root, release: str | None) -> str:

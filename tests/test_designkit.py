@@ -148,6 +148,12 @@ def test_intervals_are_calibrated_to_hold_ninety_percent_of_left_out_slopes(synt
     assert calibration_factor(two_slopes, "E_m") == 1.0      # too few folds to say
 
 
+def test_training_table_leaves_out_a_hand_set_friction_beyond_eq6(synthetic_store):
+    runs = database.load(root=synthetic_store).assign(mu_s=0.5, mu_r=0.1, wall_mu_s=0.5, wall_mu_r=0.2)
+    runs.loc[runs.index[~runs["no_barrier"]][0], "phi"] = 50.0   # no material of Eq. 6 has phi = 50
+    assert len(training_table(runs=runs)) == 0                   # none matches Eq. 6; none raises
+
+
 def test_region_single_material_names_the_coordinate_and_amount():
     pts = [(t / 30.0, 30.0) for t in THETAS]
     region = SampledRegion(pts)
@@ -299,7 +305,20 @@ def test_outside_region_announces_the_runs_and_their_cost_at_the_nearest_slope(s
     message = capsys.readouterr().err
     assert "running 4 barrier runs (S/r 3, 8; seeds 1, 2)" in message
     # at theta/phi = 0.667 the release holds the two openings and the undisturbed run, 60 s each, once per seed
-    assert "took 0.1 core-hours" in message and "fidelity quick" in message
+    assert "took 0.1 core-hours" in message and "fidelity quick" in message and "2 of the 2 openings" in message
+
+
+def test_announced_cost_counts_one_undisturbed_run_per_slope(tmp_path, capsys):
+    from designkit.recommend import _announce
+
+    store = database.Store(tmp_path / "store")
+    other_commit = {**synthetic_result(20.0, None), "git_commit": "1" * 40}  # the same reference, rerun
+    store.append_many([synthetic_result(20.0, None), other_commit, synthetic_result(20.0, 3.0)])
+    database.create_release(store, "v0")
+    _announce(20.0, 25.0, [3.0, 9.0], (1,), "quick", "v0", (20.0 / 30.0, 30.0), tmp_path / "store")
+    message = capsys.readouterr().err
+    # one reference (60 s) and the one opening sampled there (60 s): 120 s, not 180 s
+    assert f"took {120 / 3600:.2g} core-hours" in message and "1 of the 2 openings" in message
 
 
 def test_outside_region_refuses_before_running_when_the_release_is_of_another_physics_version(tmp_path):
