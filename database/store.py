@@ -463,7 +463,7 @@ def _record_of_result(result: dict) -> _Record:
         problems = problems_of_successful_run(row, result.get("kinetic_energy"))
         if problems:
             raise ValueError(f"run {run_id} is marked ok but " + "; ".join(problems) + ": store it as failed "
-                             f"(status 'failed' with its error) or not at all")
+                             "(status 'failed' with its error) or not at all")
     row["recorded_utc"] = utc_now()
     row["settings_json"] = json.dumps(_plain(settings), sort_keys=True)
 

@@ -29,12 +29,13 @@ def _warn_without_checkpoint(folder) -> None:
     from pathlib import Path
 
     from .scenes.common import CHECKPOINT
-    if not (Path(folder) / CHECKPOINT).exists():
+    # a barrier run stopped during its undisturbed reference has the checkpoint in undisturbed/
+    if not any((Path(folder) / sub / CHECKPOINT).exists() for sub in (".", "undisturbed")):
         print(f"note: no checkpoint in {folder}: the run starts from the beginning", file=sys.stderr)
 
 
 def _slit_dam(args) -> int:
-    from .scenes.common import Interrupted
+    from .scenes.common import CheckpointMismatch, Interrupted
     from .scenes.slit_dam import SlitDamParameters, run_slit_dam
     out = args.resume or args.out
     if out is None:
@@ -56,7 +57,7 @@ def _slit_dam(args) -> int:
     except Interrupted as exc:
         print(str(exc), file=sys.stderr)
         return 130
-    except ValueError as exc:  # a checkpoint of other settings: nothing was run or overwritten
+    except CheckpointMismatch as exc:  # nothing was run or overwritten
         print(f"error: {exc} (repeat the original run's options with --resume)", file=sys.stderr)
         return 2
     keys = ["status", "ended_by", "mechanism", "E_m", "E_K", "v_f", "h_f", "Fr", "t0", "m_tot", "m_stop", "m_base",
@@ -80,7 +81,7 @@ def _print_summary(result: dict, keys: list[str], out) -> None:
 
 
 def _heap(args) -> int:
-    from .scenes.common import Interrupted
+    from .scenes.common import CheckpointMismatch, Interrupted
     from .scenes.heap import HeapParameters, run_heap
     out = args.resume or args.out
     if out is None:
@@ -102,7 +103,7 @@ def _heap(args) -> int:
     except Interrupted as exc:
         print(str(exc), file=sys.stderr)
         return 130
-    except ValueError as exc:
+    except CheckpointMismatch as exc:
         print(f"error: {exc} (repeat the original run's options with --resume)", file=sys.stderr)
         return 2
     _print_summary(result, ["status", "ended_by", "phi_deg", "phi_left_deg", "phi_right_deg", "n_left", "n_grains",

@@ -79,6 +79,10 @@ class Interrupted(Exception):
     """Raised after Ctrl-C once the checkpoint is written; ``--resume`` continues the run."""
 
 
+class CheckpointMismatch(ValueError):
+    """``resume`` found a checkpoint written with other settings; nothing was run or overwritten."""
+
+
 def save_state(out_dir: Path, sim: Simulation, state: dict, wall_seconds: float = 0.0,
                particle_steps: int = 0) -> None:
     """Write the checkpoint and the scene state; ``wall_seconds`` [s] and ``particle_steps`` of the stepping

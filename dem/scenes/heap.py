@@ -64,7 +64,7 @@ from ..contact import contact_duration, damping_ratio, stability_bound
 from ..errors import SimulationError
 from ..provenance import provenance, utc_now
 from ..simulation import Simulation
-from .common import (RESULT, Interrupted, at_rest, check_range, load_state, observe, save_state,
+from .common import (RESULT, CheckpointMismatch, Interrupted, at_rest, check_range, load_state, observe, save_state,
                      track_rest, write_json_atomic)
 
 G = 9.81
@@ -355,7 +355,7 @@ def run_heap(params: HeapParameters, out_dir, *, threads: int | None = 1, progre
     if loaded is not None:
         sim, state = loaded
         if state["settings"] != _jsonable_settings(params):
-            raise ValueError(f"resume: the checkpoint in {out} was made with other settings")
+            raise CheckpointMismatch(f"resume: the checkpoint in {out} was made with other settings")
         if threads is not None:
             sim.threads = threads
     else:

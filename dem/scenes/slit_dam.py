@@ -46,7 +46,7 @@ from ..contact import contact_duration, normal_damping, stability_bound
 from ..errors import SimulationError
 from ..provenance import provenance, utc_now
 from ..simulation import Simulation
-from .common import (RESULT, Interrupted, at_rest, check_range, load_state, observe, save_state,
+from .common import (RESULT, CheckpointMismatch, Interrupted, at_rest, check_range, load_state, observe, save_state,
                      track_rest, write_json_atomic)
 from .fidelity import FIDELITIES, fidelity_settings
 
@@ -268,7 +268,7 @@ def run_slit_dam(params: SlitDamParameters, out_dir, *, threads: int | None = 1,
     if loaded is not None:
         sim, state = loaded
         if state["settings"] != _jsonable_settings(params):
-            raise ValueError(f"--resume: the checkpoint in {out} was made with other settings")
+            raise CheckpointMismatch(f"--resume: the checkpoint in {out} was made with other settings")
         if threads is not None:
             sim.threads = threads
     else:
