@@ -287,20 +287,27 @@ def status(args) -> int:
     what the missing ones cost (:func:`estimated_wall_seconds`)."""
     runs = stored_study_runs(args.root)
     done = set(zip(runs["variant"], runs["theta"], runs["s_over_r"], runs["seed"].astype(int)))
-    total_missing, total_hours = 0, 0.0
+    import numpy as np
+
+    total_missing, total_hours, total_unpriced = 0, 0.0, 0
     for name in [*RUN_ORDER, *(v for v in VARIANTS if v not in RUN_ORDER)]:
         planned = [(p["theta"], p["s_over_r"], p["seed"]) for p in variant_points(name)]
         missing = [p for p in planned if (name, *p) not in done]
-        hours = sum(estimated_wall_seconds(runs, name, t, s) for t, s, _ in missing) / 3600.0
+        costs = [estimated_wall_seconds(runs, name, t, s) for t, s, _ in missing]
+        hours = float(np.nansum(costs)) / 3600.0
+        unpriced = int(np.isnan(costs).sum()) if costs else 0
         if name in RUN_ORDER:
             total_missing += len(missing)
             total_hours += hours
+            total_unpriced += unpriced
         listed = ", ".join(f"{t:g}:{s:g}/{seed}" for t, s, seed in missing) or "-"
         note = "" if name in RUN_ORDER else " (not run by default)"
+        unpriced_note = f" (+{unpriced} unpriced: no quick run at their point)" if unpriced else ""
         print(f"{name:>10}: {len(planned) - len(missing):2d} of {len(planned)} stored{note}; missing, ≈ {hours:.1f} "
-              f"core-hours (θ:S/r/seed): {listed}")
-    print(f"{total_missing} runs of the default variants missing, ≈ {total_hours:.0f} core-hours at the stored runs' "
-          f"pace (each point's quick cost times the variant's median cost ratio to quick)")
+              f"core-hours{unpriced_note} (θ:S/r/seed): {listed}")
+    unpriced_note = f", {total_unpriced} of them unpriced" if total_unpriced else ""
+    print(f"{total_missing} runs of the default variants missing{unpriced_note}, ≈ {total_hours:.0f} core-hours at "
+          f"the stored runs' pace (each point's quick cost times the variant's median cost ratio to quick)")
     return 0
 
 
@@ -391,8 +398,9 @@ def analyse(args) -> int:
         # the variant's own seed scatter, pooled over its points (Σ(n_i − 1) s_i² / Σ(n_i − 1)); its points
         # differ between variants, so compare it with point_table's scatter at a point, not across variants
         by_point = g.groupby(["theta", "s_over_r"])[["E_m", "E_K"]]
-        dof_i, var_i = by_point.count() - 1, by_point.var()
-        pooled = np.sqrt((dof_i * var_i).sum() / dof_i.sum()) if dof_i["E_m"].sum() else {"E_m": np.nan, "E_K": np.nan}
+        dof_i, var_i = (by_point.count() - 1).clip(lower=0), by_point.var().fillna(0.0)
+        pooled = {c: np.sqrt((dof_i[c] * var_i[c]).sum() / dof_i[c].sum()) if dof_i[c].sum() else np.nan
+                  for c in ("E_m", "E_K")}
         entry = {"variant": name, "runs": len(g), "failed": failed_runs,
                  "median_wall_seconds": g["wall_seconds"].median(),
                  "median_particle_steps": g["particle_steps"].median(),
@@ -427,13 +435,18 @@ TARGETS = (("E_m", MARGIN_E_M), ("E_K", MARGIN_E_K))
 
 
 def chance_agreement(table) -> dict:
-    """(θ, S/r) -> the probability that two independent runs there name the same mechanism, Σ_k p_k², with
-    p_k the share of mechanism k among the point's successful runs at the presets' time limit (each run once).
+    """(θ, S/r) -> the probability that two independent runs there name the same mechanism, estimated from the
+    point's n successful runs at the presets' time limit (each run once) as Σ_k n_k (n_k − 1) / (n (n − 1)),
+    the share of agreeing pairs of distinct runs (Σ_k (n_k/n)² would count a run paired with itself).
     ``mechanism_agreement`` of a variant is read against its mean over the runs compared."""
     ok = table[(table["ended_by"] != "failed") & ~table["variant"].isin(OTHER_TIME_LIMIT)].dropna(subset=["mechanism"])
     ok = ok.drop_duplicates("run_id") if "run_id" in ok else ok
-    return {point: float((g["mechanism"].value_counts(normalize=True) ** 2).sum())
-            for point, g in ok.groupby(["theta", "s_over_r"])}
+    chance = {}
+    for point, g in ok.groupby(["theta", "s_over_r"]):
+        counts, n = g["mechanism"].value_counts().to_numpy(), len(g)
+        if n >= 2:
+            chance[point] = float((counts * (counts - 1)).sum() / (n * (n - 1)))
+    return chance
 
 
 def point_table(table):

@@ -81,7 +81,8 @@ def test_chance_agreement_of_mechanisms_counts_each_run_once(study):
     rows.append({**rows[1], "variant": "quick_60s"})  # the same run under the other limit's name: left out
     rows.append({**rows[0], "variant": "dt_50"})      # paper's run under its other name: once
     chance = study.chance_agreement(pd.DataFrame(rows))
-    assert chance[(35.0, 4.0)] == pytest.approx(0.5 ** 2 + 0.25 ** 2 + 0.25 ** 2)
+    # R, R, P, B: of the six pairs of distinct runs one agrees (the two R)
+    assert chance[(35.0, 4.0)] == pytest.approx(1 / 6)
 
 
 def test_point_table_calls_an_error_undecided_where_the_scatter_hides_it(study):
