@@ -105,14 +105,20 @@ def calibration_factor(table: pd.DataFrame, target: str, family: str = DEFAULT_R
     leave-one-slope-out cross-validation: the 90 % quantile of |y − mean| / σ over the out-of-fold
     predictions, over 1.645: the ⌈0.9 n⌉-th smallest |z| (nudged up by 1e-9 against rounding), the least factor
     that holds at least 90 % of the n runs. 1 with fewer than three slopes (too few folds to say)."""
-    from .models import Z90
     from .selection import _groups, out_of_fold_regression
 
     if len(np.unique(_groups(table))) < 3:
         return 1.0
     mean, std = out_of_fold_regression(table, target, family)
-    y = table[target].to_numpy(float)
-    z = np.sort(np.abs(y - mean) / np.maximum(std, 1e-12))
+    return factor_holding_ninety_percent(table[target].to_numpy(float), mean, std)
+
+
+def factor_holding_ninety_percent(y, mean, std) -> float:
+    """The least factor c >= 1 such that |y − mean| <= 1.645 c σ for at least 90 % of the values (see
+    :func:`calibration_factor`)."""
+    from .models import Z90
+
+    z = np.sort(np.abs(np.asarray(y, float) - mean) / np.maximum(std, 1e-12))
     needed = z[math.ceil(0.9 * len(z)) - 1] * (1.0 + 1e-9)
     return float(max(1.0, needed / Z90))
 

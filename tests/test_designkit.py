@@ -130,22 +130,26 @@ def test_training_table_leaves_out_runs_whose_friction_was_set_by_hand(synthetic
 def test_intervals_are_calibrated_to_hold_ninety_percent_of_left_out_slopes(synthetic_store):
     from designkit.models import Z90
     from designkit.selection import out_of_fold_regression
-    from designkit.surrogate import Surrogate, calibration_factor
+    from designkit.surrogate import Surrogate, calibration_factor, factor_holding_ninety_percent
 
     table = training_table(root=synthetic_store)
-    for target in ("E_m", "E_K"):
-        factor = calibration_factor(table, target)
-        mean, std = out_of_fold_regression(table, target, "gaussian_process")
-        held = np.mean(np.abs(table[target].to_numpy() - mean) <= Z90 * factor * std)
-        assert factor >= 1.0 and held >= 0.9
-        if factor > 1.0:  # the factor is the least that does it: a little less holds fewer than 90 %
-            assert np.mean(np.abs(table[target].to_numpy() - mean) <= Z90 * 0.99 * factor * std) < 0.9
     surrogate = Surrogate(table, "v0")
+    for target in ("E_m", "E_K"):
+        mean, std = out_of_fold_regression(table, target, "gaussian_process")
+        y = table[target].to_numpy()
+        factor = factor_holding_ninety_percent(y, mean, std)
+        assert surrogate.interval_scale[target] == pytest.approx(factor)  # the surrogate's, from the same folds
+        assert factor >= 1.0 and np.mean(np.abs(y - mean) <= Z90 * factor * std) >= 0.9
+        if factor > 1.0:  # the least factor that does it: a little less holds fewer than 90 %
+            assert np.mean(np.abs(y - mean) <= Z90 * 0.99 * factor * std) < 0.9
     X = np.array([[35.0 / 30.0, 5.0, 30.0]])
     raw = surrogate.E_K_model.predict(X, return_std=True)[1]
     assert surrogate.predict(35.0 / 30.0, 30.0, [5.0])["E_K_std"] == pytest.approx(raw * surrogate.interval_scale["E_K"])
     two_slopes = table[table["theta"].isin([20.0, 35.0])]
     assert calibration_factor(two_slopes, "E_m") == 1.0      # too few folds to say
+    # ten values, nine within 1.645 σ at z <= 1, one at z = 3: the ninth smallest decides, at 1/1.645 -> 1
+    z = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9 * Z90 * 1.2, 3.0 * Z90])
+    assert factor_holding_ninety_percent(z, np.zeros(10), np.ones(10)) == pytest.approx(1.08, rel=1e-6)
 
 
 def test_training_table_leaves_out_a_hand_set_friction_beyond_eq6(synthetic_store):
