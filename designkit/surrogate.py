@@ -7,7 +7,10 @@ families) in memory, since releases are never rewritten.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import os
 import warnings
 from pathlib import Path
 
@@ -46,11 +49,14 @@ class Surrogate:
     grow for mean ± 1.645 σ to hold 90 % of the release's runs when each slope is left out of the fit in turn
     (:func:`calibration_factor`); :meth:`predict` returns the calibrated σ. Leaving a slope out is the
     situation of a query between sampled slopes, and at the gentlest and steepest slopes a harder one, so the
-    factor errs on the wide side. A release of fewer than three slopes keeps the factor at 1.
+    factor errs on the wide side. A release of fewer than three slopes keeps the factor at 1. ``interval_scale``
+    may be given (:meth:`from_release` reads it from its cache, ``CALIBRATION_CACHE``, when the release, the
+    families and designkit's model code are those it was computed for).
     """
 
     def __init__(self, table: pd.DataFrame, release: str, *, note: str = "", root=None,
-                 classifier_family: str = DEFAULT_CLASSIFIER, regressor_family: str = DEFAULT_REGRESSOR):
+                 classifier_family: str = DEFAULT_CLASSIFIER, regressor_family: str = DEFAULT_REGRESSOR,
+                 interval_scale: dict | None = None):
         if len(table) < 3:
             raise ValueError(f"release {release!r} holds {len(table)} usable barrier runs; the surrogates need "
                              f"at least 3")
@@ -65,8 +71,10 @@ class Surrogate:
             self.classifier = MechanismClassifier(classifier_family).fit(X, table["mechanism"].to_numpy())
             self.E_m_model = EfficiencyRegressor(regressor_family).fit(X, table["E_m"].to_numpy())
             self.E_K_model = EfficiencyRegressor(regressor_family).fit(X, table["E_K"].to_numpy())
-            self.interval_scale = {target: calibration_factor(table, target, regressor_family)
-                                   for target in ("E_m", "E_K")}
+            if interval_scale is None:
+                interval_scale = {target: calibration_factor(table, target, regressor_family)
+                                  for target in ("E_m", "E_K")}
+            self.interval_scale = {target: float(interval_scale[target]) for target in ("E_m", "E_K")}
         pairs = table[["theta_over_phi", "phi"]].to_numpy(float)
         by_point: dict = {}
         for (top, phi), s in zip(np.round(pairs, 9), table["s_over_r"].to_numpy(float)):
@@ -79,7 +87,23 @@ class Surrogate:
         root = Path(root) if root is not None else database.DEFAULT_ROOT
         manifest = read_manifest(root, _release_name(root, release))
         table = training_table(manifest["name"], root=root)
-        return cls(table, manifest["name"], note=manifest.get("note", ""), root=root, **families)
+        regressor = families.get("regressor_family", DEFAULT_REGRESSOR)
+        cached = CALIBRATION_CACHE / f"{_calibration_key(manifest, regressor)}.json"
+        try:
+            scale = json.loads(cached.read_text())
+        except (OSError, ValueError):
+            scale = None
+        surrogate = cls(table, manifest["name"], note=manifest.get("note", ""), root=root, interval_scale=scale,
+                        **families)
+        if scale is None:
+            try:  # a cache only: a folder that cannot be written costs the next load the fits, nothing else
+                cached.parent.mkdir(parents=True, exist_ok=True)
+                partial = cached.with_suffix(f".{os.getpid()}.tmp")
+                partial.write_text(json.dumps(surrogate.interval_scale))
+                os.replace(partial, cached)
+            except OSError:
+                pass
+        return surrogate
 
     def predict(self, theta_over_phi: float, phi: float, s_over_r) -> dict:
         """Predictions along S/r at one slope and material.
@@ -98,6 +122,23 @@ class Surrogate:
         E_K, E_K_std = self.E_K_model.predict(X, return_std=True)
         return {"s_over_r": s, "proba": proba, "E_m": E_m, "E_m_std": E_m_std * self.interval_scale["E_m"],
                 "E_K": E_K, "E_K_std": E_K_std * self.interval_scale["E_K"]}
+
+
+# interval calibration factors of released surrogates, computed once per release, regressor family and model code
+CALIBRATION_CACHE = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "slitdam" / "designkit"
+
+
+def _calibration_key(manifest: dict, regressor_family: str) -> str:
+    """What a calibration factor depends on: the release (its manifest lists its runs and their files'
+    digests), the regressor family, scikit-learn's version and designkit's model and table code."""
+    import sklearn
+
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256(json.dumps(manifest, sort_keys=True).encode())
+    digest.update(f"{regressor_family} {sklearn.__version__}".encode())
+    for name in ("data.py", "models.py", "selection.py", "surrogate.py"):
+        digest.update((here / name).read_bytes())
+    return digest.hexdigest()[:24]
 
 
 def calibration_factor(table: pd.DataFrame, target: str, family: str = DEFAULT_REGRESSOR) -> float:

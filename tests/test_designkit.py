@@ -152,6 +152,25 @@ def test_intervals_are_calibrated_to_hold_ninety_percent_of_left_out_slopes(synt
     assert factor_holding_ninety_percent(z, np.zeros(10), np.ones(10)) == pytest.approx(1.08, rel=1e-6)
 
 
+def test_calibration_factors_are_computed_once_per_release(synthetic_store, tmp_path, monkeypatch):
+    import designkit.surrogate as surrogate_module
+    from designkit.surrogate import Surrogate
+
+    monkeypatch.setattr(surrogate_module, "CALIBRATION_CACHE", tmp_path / "cache")
+    first = Surrogate.from_release(root=synthetic_store)
+    assert len(list((tmp_path / "cache").glob("*.json"))) == 1
+
+    def no_refit(*args, **kwargs):
+        raise AssertionError("the factors of this release are cached")
+
+    monkeypatch.setattr(surrogate_module, "calibration_factor", no_refit)
+    again = Surrogate.from_release(root=synthetic_store)
+    assert again.interval_scale == first.interval_scale
+    # another regressor family is another calibration: not taken from the cache
+    with pytest.raises(AssertionError, match="cached"):
+        Surrogate.from_release(root=synthetic_store, regressor_family="bayesian_polynomial")
+
+
 def test_training_table_leaves_out_a_hand_set_friction_beyond_eq6(synthetic_store):
     runs = database.load(root=synthetic_store).assign(mu_s=0.5, mu_r=0.1, wall_mu_s=0.5, wall_mu_r=0.2)
     runs.loc[runs.index[~runs["no_barrier"]][0], "phi"] = 50.0   # no material of Eq. 6 has phi = 50
