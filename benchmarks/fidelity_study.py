@@ -367,9 +367,7 @@ def analyse(args) -> int:
                         "same_mechanism": r["mechanism"] == p["mechanism"]})
             a, b = profiles.get(r["run_id"]), profiles.get(p["run_id"])
             if a is not None and b is not None and len(a) == len(b):
-                both = np.isfinite(a) & np.isfinite(b)
-                row["t_stop_clogged_mismatch"] = float(np.mean(np.isfinite(a) != np.isfinite(b)))
-                row["t_stop_mae"] = float(np.mean(np.abs(a[both] - b[both]))) if both.any() else float("nan")
+                row["t_stop_clogged_mismatch"], row["t_stop_mae"] = t_stop_profile_gap(a, b)
         rows.append(row)
     # runs that stopped with an error (a refused time step, an overlap beyond the limit): kept in the table,
     # with the error, where the variant has no successful run of that point
@@ -417,6 +415,11 @@ def analyse(args) -> int:
         summary.append(entry)
     summary = pd.DataFrame(summary)
     points = point_table(table)
+    if not points.empty:
+        points = points.merge(t_stop_baseline(table, profiles), on=["theta", "s_over_r"], how="left")
+        if "t_stop_mae" in table:
+            mae = table.groupby(["variant", "theta", "s_over_r"])["t_stop_mae"].mean().rename("t_stop_mae_mean")
+            points = points.merge(mae.reset_index(), on=["variant", "theta", "s_over_r"], how="left")
     summary = summary.merge(verdicts(points), on="variant", how="left")
     summary.to_csv(RESULTS / "fidelity_study_summary.csv", index=False)
     print(summary.to_string(index=False))
@@ -432,6 +435,39 @@ def analyse(args) -> int:
 MARGIN_E_M = 0.05
 MARGIN_E_K = 0.05
 TARGETS = (("E_m", MARGIN_E_M), ("E_K", MARGIN_E_K))
+
+
+def t_stop_profile_gap(a, b) -> tuple[float, float]:
+    """Two runs' t_stop profiles (per layer, NaN where a layer never clogged): the share of layers that clogged
+    in one run only, and the mean |difference| [s] over the layers that clogged in both (NaN if none)."""
+    import numpy as np
+
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    both = np.isfinite(a) & np.isfinite(b)
+    mismatch = float(np.mean(np.isfinite(a) != np.isfinite(b)))
+    return mismatch, (float(np.mean(np.abs(a[both] - b[both]))) if both.any() else float("nan"))
+
+
+def t_stop_baseline(table, profiles):
+    """Per (θ, S/r), the t_stop gap between two chaotic runs without a numerical difference: the mean of
+    :func:`t_stop_profile_gap` over all pairs of distinct runs at the point (each run once, presets' time
+    limit). A variant's ``t_stop_mae`` against ``paper`` is read against ``t_stop_mae_seeds``."""
+    import itertools
+
+    import numpy as np
+    import pandas as pd
+
+    ok = table[(table["ended_by"] != "failed") & ~table["variant"].isin(OTHER_TIME_LIMIT)]
+    ok = ok.drop_duplicates("run_id")
+    rows = []
+    for (theta, s_over_r), g in ok.groupby(["theta", "s_over_r"]):
+        found = [profiles[r] for r in g["run_id"] if r in profiles]
+        gaps = [t_stop_profile_gap(a, b) for a, b in itertools.combinations(found, 2) if len(a) == len(b)]
+        rows.append({"theta": theta, "s_over_r": s_over_r,
+                     "t_stop_mismatch_seeds": np.mean([m for m, _ in gaps]) if gaps else np.nan,
+                     "t_stop_mae_seeds": np.nanmean([d for _, d in gaps]) if any(np.isfinite(d) for _, d in gaps)
+                     else np.nan})
+    return pd.DataFrame(rows, columns=["theta", "s_over_r", "t_stop_mismatch_seeds", "t_stop_mae_seeds"])
 
 
 def chance_agreement(table) -> dict:

@@ -85,6 +85,18 @@ def test_chance_agreement_of_mechanisms_counts_each_run_once(study):
     assert chance[(35.0, 4.0)] == pytest.approx(1 / 6)
 
 
+def test_t_stop_baseline_compares_every_pair_of_distinct_runs(study):
+    nan = float("nan")
+    profiles = {"p1": [1.0, 2.0, nan], "q1": [1.5, 3.0, nan], "q2": [1.0, nan, nan]}
+    rows = [{"variant": v, "theta": 20.0, "s_over_r": 6.0, "seed": i, "ended_by": "rest", "run_id": rid}
+            for v, i, rid in (("paper", 1, "p1"), ("quick", 1, "q1"), ("quick", 2, "q2"))]
+    rows.append({**rows[1], "variant": "quick_60s"})  # the same run again: not a pair with itself
+    base = study.t_stop_baseline(pd.DataFrame(rows), profiles).iloc[0]
+    # pairs p1-q1: no mismatch, |0.5| and |1.0| -> 0.75; p1-q2: 1 of 3 layers, 0; q1-q2: 1 of 3, 0.5
+    assert base["t_stop_mismatch_seeds"] == pytest.approx((0 + 1 / 3 + 1 / 3) / 3)
+    assert base["t_stop_mae_seeds"] == pytest.approx((0.75 + 0.0 + 0.5) / 3)
+
+
 def test_point_table_calls_an_error_undecided_where_the_scatter_hides_it(study):
     # a wide slit that arches over in some runs only: E_m scatters by ~0.2, so three seeds can neither
     # resolve the 0.1 difference nor exclude one of 0.05
