@@ -407,6 +407,7 @@ def problems_of_successful_run(row: dict, kinetic_energy=None) -> list[str]:
     be NaN: undefined, not wrong, when the flow never reached the barrier, the run ended before E_K's window
     closed, or the undisturbed mass stopped upstream entirely.)"""
     import math
+    import numbers
 
     problems = []
     if row.get("error"):
@@ -425,7 +426,7 @@ def problems_of_successful_run(row: dict, kinetic_energy=None) -> list[str]:
             problems.append(f"{name} is {value!r}")
     if kinetic_energy:
         values = kinetic_energy.get("K", []) if isinstance(kinetic_energy, dict) else []
-        if any(not finite(float(v)) for v in values):
+        if any(not (isinstance(v, numbers.Real) and finite(float(v))) for v in values):
             problems.append("its kinetic energy series K(t) holds non-finite values")
     return problems
 

@@ -175,6 +175,7 @@ def test_stored_run_is_skipped_and_failed_attempts_are_kept(tmp_path):
     ({"ended_by": None}, "ended_by is None"),
     ({"m_tot": 0.0}, "m_tot is 0.0"),
     ({"kinetic_energy": {"t": [0.0, 0.1], "K": [1.0, float("nan")]}}, "non-finite values"),
+    ({"kinetic_energy": {"t": [0.0, 0.1], "K": [1.0, None]}}, "non-finite values"),
 ])
 def test_a_run_marked_ok_that_blew_up_is_refused_and_nothing_is_written(tmp_path, change, named):
     store = Store(tmp_path)
