@@ -1,8 +1,10 @@
 """Named fidelity presets of the slit-dam scene: each a documented set of numerical choices.
 
-Each field can be overridden one by one in :class:`dem.scenes.slit_dam.SlitDamParameters`. The time steps and
-the removal of passed grains are still provisional, pending the speed-versus-accuracy study
-(``benchmarks/fidelity_study.py``, book chapter "Speed versus accuracy"); the time limit is its first outcome:
+Each field can be overridden one by one in :class:`dem.scenes.slit_dam.SlitDamParameters`. The presets are
+judged by the speed-versus-accuracy study (``benchmarks/fidelity_study.py``, book chapter "Speed versus
+accuracy"): ``quick`` passes its decision rule at all six points and so builds the design database, with one
+question open, whether removing passed grains makes late arches rarer at wide slits on gentle slopes; the
+time limit is the study's first outcome:
 
 * ``paper``: as close to the article as its text allows: the full 7,640 grains and 20 m channel, dt = t_c/50,
   K(t) every 0.01 s.
