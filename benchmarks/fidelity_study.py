@@ -430,8 +430,8 @@ def analyse(args) -> int:
 
 
 # Equivalence margins: an error against ``paper`` smaller than this is one a designer would not act on (five
-# per cent of the released mass retained, or of the flow's kinetic energy broken). Fixed for the study, not
-# fitted to its results.
+# per cent of the released mass retained, or of the flow's kinetic energy broken). Set before the verdicts were
+# computed and not to be tuned to them (most runs were known by then: a judgement, not a blind choice).
 MARGIN_E_M = 0.05
 MARGIN_E_K = 0.05
 TARGETS = (("E_m", MARGIN_E_M), ("E_K", MARGIN_E_K))
