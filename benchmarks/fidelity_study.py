@@ -244,7 +244,11 @@ def stored_coverage(root) -> set[tuple[str, float, float, int]]:
     A run's id includes its commit, so the campaign runner alone would run a point again from a newer commit;
     the analysis takes the newest run of each, and the study's commits give bitwise the same runs.
     """
-    runs = stored_study_runs(root)
+    return _coverage(stored_study_runs(root))
+
+
+def _coverage(runs) -> set[tuple[str, float, float, int]]:
+    """(variant, θ, S/r, seed) of each row of :func:`stored_study_runs`' frame."""
     return set(zip(runs["variant"], runs["theta"], runs["s_over_r"], runs["seed"].astype(int)))
 
 
@@ -286,7 +290,7 @@ def status(args) -> int:
     """Print, per variant, how many of the study's barrier runs are stored, which are missing and roughly
     what the missing ones cost (:func:`estimated_wall_seconds`)."""
     runs = stored_study_runs(args.root)
-    done = set(zip(runs["variant"], runs["theta"], runs["s_over_r"], runs["seed"].astype(int)))
+    done = _coverage(runs)
     import numpy as np
 
     total_missing, total_hours, total_unpriced = 0, 0.0, 0

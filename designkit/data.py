@@ -4,8 +4,8 @@ Columns: the design coordinates of :data:`designkit.models.FEATURES` (θ/φ [-],
 outcomes ``mechanism`` (R, P, B, I), ``E_m`` [-], ``E_K`` [-], and ``theta`` [deg], ``seed``, ``fidelity``,
 ``run_id`` for grouping and provenance. Undisturbed runs and runs without a mechanism or efficiency are
 left out (they describe no barrier), and so are runs whose friction was set by hand rather than from their
-φ by Eq. 6 (``dem.constitutive.friction_from_repose_angle``, walls at μ_s and 2 μ_r): their φ does not describe
-their material.
+φ as the slit-dam scene derives it (``dem.scenes.slit_dam.SlitDamParameters``: Eq. 6, walls at μ_s and
+2 μ_r): their φ does not describe their material.
 """
 
 from __future__ import annotations
@@ -45,18 +45,19 @@ def training_table(release: str | None = None, *, root=None, runs: pd.DataFrame 
 
 
 def _friction_is_the_materials(run: dict) -> bool:
-    """Whether a stored run's friction is Eq. 6's for its φ (True where the store does not say)."""
-    from dem.constitutive import friction_from_repose_angle
+    """Whether a stored run's friction is the one the slit-dam scene derives from its φ (True where the store
+    does not say)."""
+    from dem.scenes.slit_dam import SlitDamParameters
 
-    stored = {name: run.get(name) for name in ("mu_s", "mu_r", "wall_mu_s", "wall_mu_r")}
+    names = ("mu_s", "mu_r", "wall_mu_s", "wall_mu_r")
+    stored = {name: run.get(name) for name in names}
     if any(v is None or not np.isfinite(v) for v in stored.values()):
         return True
     try:
-        mu_s, mu_r = friction_from_repose_angle(float(run["phi"]))
+        derived = SlitDamParameters(phi=float(run["phi"]))
     except ValueError:  # a phi beyond Eq. 6's domain: its friction can only have been set by hand
         return False
-    expected = {"mu_s": mu_s, "mu_r": mu_r, "wall_mu_s": mu_s, "wall_mu_r": 2.0 * mu_r}
-    return all(np.isclose(stored[k], expected[k], rtol=1e-9, atol=0.0) for k in expected)
+    return all(np.isclose(stored[k], getattr(derived, k), rtol=1e-9, atol=0.0) for k in names)
 
 
 def design_matrix(table: pd.DataFrame) -> np.ndarray:
