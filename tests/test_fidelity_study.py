@@ -266,3 +266,53 @@ def test_run_groups_the_missing_runs_by_reference_into_one_worker_campaigns(stud
     groups = sorted(tuple((p["theta"], p["s_over_r"], p["seed"]) for p in sweep.points) for sweep, _ in calls)
     # one sweep per (θ, seed), so its barrier runs share their reference; the stored run is left out
     assert groups == [((20.0, 4.0, 2), (20.0, 6.0, 2)), ((20.0, 6.0, 1),), ((35.0, 4.0, 1),), ((35.0, 4.0, 2),)]
+
+
+@pytest.fixture(scope="module")
+def downstream():
+    path = SCRIPT.parent / "downstream_grains.py"
+    spec = importlib.util.spec_from_file_location("downstream_grains", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _checkpoint(folder, x, v, x_remove=20.0, no_barrier=False, t=(0.5, 42.0)):
+    import json
+
+    folder.mkdir()
+    settings = {"fidelity": "standard", "theta": 20.0, "s_over_r": 10.0, "seed": 2, "no_barrier": no_barrier,
+                "barrier_thickness": 0.2, "channel_length": 20.0}
+    state = {"settings": settings, "geometry": {"x_barrier": 7.0, "x_remove": x_remove}, "t": list(t)}
+    (folder / "scene_state.json").write_text(json.dumps(state))
+    np.savez(folder / "checkpoint.npz", x=np.asarray(x, float), v=np.asarray(v, float))
+
+
+def test_downstream_grains_bands_the_passed_grains_and_skips_runs_that_remove_them(downstream, tmp_path):
+    work = tmp_path / "runs"
+    work.mkdir()
+    # x_back = 7.2: one grain upstream, one in the slit, then one per band past the back face
+    x = [[5.0, 1.0, 0.05], [7.1, 1.0, 0.05], [7.4, 1.0, 0.05], [8.0, 1.0, 0.3], [9.5, 1.0, 0.05], [15.0, 1.0, 0.05]]
+    v = [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.005, 0.0, 0.0], [-0.2, 0.0, 0.0], [2.0, 0.0, 0.0], [5.0, 0.0, 0.0]]
+    _checkpoint(work / "keeps", x, v)
+    _checkpoint(work / "removes", x, v, x_remove=9.2)  # quick-like: its passed grains tell nothing
+    _checkpoint(work / "reference", x, v, no_barrier=True)
+    (work / "no_checkpoint_yet").mkdir()
+    out = tmp_path / "downstream.csv"
+    assert downstream.main(["--work-dir", str(work), "--out", str(out)]) == 0
+    table = pd.read_csv(out)
+    assert list(table["run_dir"]) == ["keeps"]
+    row = table.iloc[0]
+    assert (row["t"], row["n_upstream"], row["n_passed"]) == (42.0, 1, 4)
+    assert (row["n_near"], row["n_rest_near"], row["n_back_near"]) == (1, 1, 0)
+    assert (row["n_mid"], row["n_back_mid"], row["vx_min_mid"], row["z_max_mid"]) == (1, 1, -0.2, 0.3)
+    assert (row["n_far"], row["vx_min_far"], row["vx_median_far"], row["n_back_far"]) == (2, 2.0, 3.5, 0)
+    # called again on the same checkpoint: no second row; a later checkpoint of the run: appended
+    assert downstream.main(["--work-dir", str(work), "--out", str(out)]) == 0
+    assert len(pd.read_csv(out)) == 1
+    import shutil
+
+    shutil.rmtree(work / "keeps")
+    _checkpoint(work / "keeps", x, v, t=(43.0,))
+    assert downstream.main(["--work-dir", str(work), "--out", str(out)]) == 0
+    assert list(pd.read_csv(out)["t"]) == [42.0, 43.0]
