@@ -76,15 +76,22 @@ VARIANTS = {
 }
 # variants whose time limit is not the presets' (left out of the pooled seed scatter, point_table)
 OTHER_TIME_LIMIT = tuple(name for name, (_, overrides) in VARIANTS.items() if "max_time" in overrides)
+# Time limit [s] of an E_K-window run (``run --e-k-only``): E_K's window closes at t0 + 10 sqrt(H/g) = t0 + 3.71 s,
+# and the study's runs reach the barrier at t0 = 0.93-1.25 s; v_f is measured before t0. Such a run is its
+# variant's full run up to 6 s, so it gives that run's v_f and E_K (not its E_m, mechanism or t_stop) at a
+# twenty-fifth of a 150 s run's cost or less.
+E_K_TIME_LIMIT = 6.0
+E_K_WINDOW = "e_k_window"  # ended_by of an E_K-window run in the analysis tables
 # the presets first (the comparisons that fix the defaults: quick and standard against paper, with the seed
 # scatter), then the numerical variants, cheapest first; dt_50 is paper's runs (variants_of)
 RUN_ORDER = ("quick", "standard", "paper", "dt_10", "dt_20", "kn_1e5", "kn_1e7", "dt_100")
 
 
-def variant_points(name: str, seeds=SEEDS, points_wanted=None) -> list[dict]:
+def variant_points(name: str, seeds=SEEDS, points_wanted=None, e_k_only=False) -> list[dict]:
     """Sweep points of a variant: the study's (θ, S/r, seed) with the variant's overrides.
 
-    points_wanted: (θ, S/r) pairs to keep (default: all of THETAS × S_OVER_R).
+    points_wanted: (θ, S/r) pairs to keep (default: all of THETAS × S_OVER_R); e_k_only: stop each run (and
+    its reference) at E_K_TIME_LIMIT.
     """
     from dem.scenes.slit_dam import SlitDamParameters
 
@@ -98,6 +105,8 @@ def variant_points(name: str, seeds=SEEDS, points_wanted=None) -> list[dict]:
                 point["k_n"] = overrides["k_n"]
             if "max_time" in overrides:
                 point["max_time"] = overrides["max_time"]
+            if e_k_only:
+                point["max_time"] = E_K_TIME_LIMIT
             if "dt_fraction" in overrides:
                 t_c = SlitDamParameters(theta=theta, phi=PHI, s_over_r=s_over_r, seed=int(seed),
                                         fidelity=preset).contact_duration
@@ -106,12 +115,12 @@ def variant_points(name: str, seeds=SEEDS, points_wanted=None) -> list[dict]:
     return points
 
 
-def variant_sweep(name: str, seeds=SEEDS, points_wanted=None):
+def variant_sweep(name: str, seeds=SEEDS, points_wanted=None, e_k_only=False):
     from database.sweep import Sweep
 
     preset, _ = VARIANTS[name]
-    return Sweep(name=f"fidelity-{name}", fidelity=preset,
-                 points=tuple(variant_points(name, seeds, points_wanted)),
+    return Sweep(name=f"fidelity-{name}" + ("-e_k" if e_k_only else ""), fidelity=preset,
+                 points=tuple(variant_points(name, seeds, points_wanted, e_k_only)),
                  reference_s_over_r=REFERENCE_S_OVER_R, source=f"fidelity_study:{name}")
 
 
@@ -126,15 +135,9 @@ def same_time_limit(row, max_time: float) -> bool:
     return bool(ended_early and t_end is not None and t_end <= min(row["max_time"], max_time) + 1e-9)
 
 
-def variants_of(row) -> list[str]:
-    """The study's variants a stored run belongs to, from its settings (empty: none of the study's).
-
-    A run belongs to every variant whose preset settings, k_n, dt / t_c and time limit it matches; a run that
-    ended by its stop rule before the time limit of several variants (``quick`` and ``quick_60s``) belongs to
-    each. Presets are compared by their settings, not their names: ``paper`` is ``standard`` at dt = t_c/50,
-    so a ``paper`` run is also the ``dt_50`` run of its point (and a ``standard`` run at t_c/50 the ``paper``
-    one), as the study's two ``dt_50`` runs at S/r = 4 confirmed bitwise.
-    """
+def _matching_variants(row) -> list[tuple[str, float]]:
+    """(variant, its time limit [s]) for every variant whose preset settings, k_n and dt / t_c run ``row``
+    matches, whatever its time limit."""
     from dem.scenes.fidelity import FIDELITIES, fidelity_settings
 
     def preset_settings(name):  # everything of a preset but its time step and time limit
@@ -142,7 +145,7 @@ def variants_of(row) -> list[str]:
 
     run_settings = preset_settings(row["fidelity"])
     fraction = row["dt"] / row["contact_duration"] if row.get("contact_duration") else None
-    names = []
+    found = []
     for name, (p, overrides) in VARIANTS.items():
         if preset_settings(p) != run_settings:
             continue
@@ -152,9 +155,34 @@ def variants_of(row) -> list[str]:
         wanted = overrides.get("dt_fraction", FIDELITIES[p]["time_step_fraction"])
         if fraction is None or not math.isclose(fraction, wanted, rel_tol=1e-6):
             continue
-        if same_time_limit(row, overrides.get("max_time", FIDELITIES[p]["max_time"])):
-            names.append(name)
-    return names
+        found.append((name, overrides.get("max_time", FIDELITIES[p]["max_time"])))
+    return found
+
+
+def is_e_k_run(row) -> bool:
+    """Whether stored run ``row`` is an E_K-window run: stopped by a time limit of E_K_TIME_LIMIT."""
+    return bool(row.get("ended_by") == "max_time" and math.isclose(row["max_time"], E_K_TIME_LIMIT, rel_tol=1e-9))
+
+
+def e_k_variants_of(row) -> list[str]:
+    """The variants of which stored run ``row`` is an E_K-window run (:data:`E_K_TIME_LIMIT`): up to its end it
+    is the variant's full run (a run is deterministic up to its end), so its v_f and E_K are those of the full
+    run, while its E_m, mechanism and t_stop mean nothing. Empty for a run that is not one."""
+    if not is_e_k_run(row):
+        return []
+    return [name for name, limit in _matching_variants(row) if limit > E_K_TIME_LIMIT]
+
+
+def variants_of(row) -> list[str]:
+    """The study's variants a stored run belongs to, from its settings (empty: none of the study's).
+
+    A run belongs to every variant whose preset settings, k_n, dt / t_c and time limit it matches; a run that
+    ended by its stop rule before the time limit of several variants (``quick`` and ``quick_60s``) belongs to
+    each. Presets are compared by their settings, not their names: ``paper`` is ``standard`` at dt = t_c/50,
+    so a ``paper`` run is also the ``dt_50`` run of its point (and a ``standard`` run at t_c/50 the ``paper``
+    one), as the study's two ``dt_50`` runs at S/r = 4 confirmed bitwise.
+    """
+    return [name for name, limit in _matching_variants(row) if same_time_limit(row, limit)]
 
 
 def parse_points(text: str) -> list[tuple[float, float]]:
@@ -180,13 +208,19 @@ def run(args) -> int:
         if name not in VARIANTS:
             raise SystemExit(f"--variants: unknown variant {name!r}; allowed: {', '.join(VARIANTS)}")
     points_wanted = parse_points(args.points) if args.points else None
-    done = stored_coverage(args.root)
+    e_k_only = bool(getattr(args, "e_k_only", False))
+    if e_k_only and any("max_time" in VARIANTS[name][1] for name in names):
+        raise SystemExit("--e-k-only: not for a variant with its own time limit "
+                         f"({', '.join(n for n in names if 'max_time' in VARIANTS[n][1])})")
+    # a full run covers a point for either kind of run; an E_K-window run only for another one
+    done = stored_coverage(args.root, with_e_k_runs=e_k_only)
     groups = []  # one sweep per (variant, θ, seed): its barrier runs share one undisturbed reference
     for name in names:
-        sweep = variant_sweep(name, seeds, points_wanted)
+        sweep = variant_sweep(name, seeds, points_wanted, e_k_only)
         todo = [p for p in sweep.points if (name, p["theta"], p["s_over_r"], p["seed"]) not in done]
         if len(todo) < len(sweep.points):
-            print(f"{name}: {len(sweep.points) - len(todo)} of {len(sweep.points)} runs already stored "
+            what = "runs (full or E_K-window)" if e_k_only else "runs"
+            print(f"{name}: {len(sweep.points) - len(todo)} of {len(sweep.points)} {what} already stored "
                   f"(this or an equivalent variant, any commit)", flush=True)
         keys = list(dict.fromkeys((p["theta"], p["seed"]) for p in todo))
         for theta, seed in keys:
@@ -216,15 +250,15 @@ def run(args) -> int:
 def stored_study_runs(root):
     """Every barrier run in the study's store at the study's points, successful or failed (a refused setting
     is that variant's outcome at the point), from any commit, at this engine's physics version: one row per
-    variant the run belongs to (:func:`variants_of`), with columns variant, theta, s_over_r, seed, status,
-    wall_seconds.
+    variant the run belongs to (:func:`variants_of`, and :func:`e_k_variants_of` with ``e_k_only`` True), with
+    columns variant, theta, s_over_r, seed, status, wall_seconds, e_k_only.
     """
     import pandas as pd
 
     import database
     from dem import PHYSICS_VERSION
 
-    columns = ["variant", "theta", "s_over_r", "seed", "status", "wall_seconds"]
+    columns = ["variant", "theta", "s_over_r", "seed", "status", "wall_seconds", "e_k_only"]
     try:
         runs = database.load("working", root=root, physics_version=PHYSICS_VERSION, include_failed=True)
     except database.ReleaseError:
@@ -232,23 +266,29 @@ def stored_study_runs(root):
     rows = []
     for r in study_barrier_runs(runs).to_dict("records"):
         r["contact_duration"] = stored_contact_duration(r)
-        for name in variants_of(r):
-            rows.append({"variant": name, "theta": r["theta"], "s_over_r": r["s_over_r"], "seed": int(r["seed"]),
-                         "status": r["status"], "wall_seconds": r["wall_seconds"]})
+        for names, e_k_only in ((variants_of(r), False), (e_k_variants_of(r), True)):
+            for name in names:
+                rows.append({"variant": name, "theta": r["theta"], "s_over_r": r["s_over_r"],
+                             "seed": int(r["seed"]), "status": r["status"], "wall_seconds": r["wall_seconds"],
+                             "e_k_only": e_k_only})
     return pd.DataFrame(rows, columns=columns)
 
 
-def stored_coverage(root) -> set[tuple[str, float, float, int]]:
-    """(variant, θ, S/r, seed) of every barrier run in the study's store (:func:`stored_study_runs`).
+def stored_coverage(root, with_e_k_runs=False) -> set[tuple[str, float, float, int]]:
+    """(variant, θ, S/r, seed) of every full barrier run in the study's store (:func:`stored_study_runs`), and
+    of every E_K-window run too with ``with_e_k_runs``.
 
     A run's id includes its commit, so the campaign runner alone would run a point again from a newer commit;
     the analysis takes the newest run of each, and the study's commits give bitwise the same runs.
     """
-    return _coverage(stored_study_runs(root))
+    return _coverage(stored_study_runs(root), with_e_k_runs)
 
 
-def _coverage(runs) -> set[tuple[str, float, float, int]]:
-    """(variant, θ, S/r, seed) of each row of :func:`stored_study_runs`' frame."""
+def _coverage(runs, with_e_k_runs=False) -> set[tuple[str, float, float, int]]:
+    """(variant, θ, S/r, seed) of each row of :func:`stored_study_runs`' frame (its full runs only, unless
+    ``with_e_k_runs``)."""
+    if not with_e_k_runs and "e_k_only" in runs:
+        runs = runs[~runs["e_k_only"].astype(bool)]
     return set(zip(runs["variant"], runs["theta"], runs["s_over_r"], runs["seed"].astype(int)))
 
 
@@ -274,6 +314,8 @@ def estimated_wall_seconds(costs, name: str, theta: float, s_over_r: float) -> f
     import numpy as np
 
     ok = costs[(costs["status"] == "ok") & (costs["wall_seconds"] > 0)]
+    if "e_k_only" in ok:
+        ok = ok[~ok["e_k_only"].astype(bool)]  # an E_K-window run costs a fraction of the run it stands for
     medians = ok.groupby(["variant", "theta", "s_over_r"])["wall_seconds"].median()
     if ("quick", theta, s_over_r) not in medians:
         return float("nan")
@@ -288,9 +330,12 @@ def estimated_wall_seconds(costs, name: str, theta: float, s_over_r: float) -> f
 
 def status(args) -> int:
     """Print, per variant, how many of the study's barrier runs are stored, which are missing and roughly
-    what the missing ones cost (:func:`estimated_wall_seconds`)."""
+    what the missing ones cost (:func:`estimated_wall_seconds`); a missing run marked "(E_K)" has its E_K-window
+    run stored."""
     runs = stored_study_runs(args.root)
     done = _coverage(runs)
+    e_k_done = (_coverage(runs[runs["e_k_only"].astype(bool)], with_e_k_runs=True) if "e_k_only" in runs
+                else set())
     import numpy as np
 
     total_missing, total_hours, total_unpriced = 0, 0.0, 0
@@ -304,7 +349,8 @@ def status(args) -> int:
             total_missing += len(missing)
             total_hours += hours
             total_unpriced += unpriced
-        listed = ", ".join(f"{t:g}:{s:g}/{seed}" for t, s, seed in missing) or "-"
+        listed = ", ".join(f"{t:g}:{s:g}/{seed}" + (" (E_K)" if (name, t, s, seed) in e_k_done else "")
+                           for t, s, seed in missing) or "-"
         note = "" if name in RUN_ORDER else " (not run by default)"
         unpriced_note = f" (+{unpriced} unpriced: no quick run at their point)" if unpriced else ""
         print(f"{name:>10}: {len(planned) - len(missing):2d} of {len(planned)} stored{note}; missing, ≈ {hours:.1f} "
@@ -344,10 +390,18 @@ def analyse(args) -> int:
         return 0
 
     runs["contact_duration"] = runs.apply(stored_contact_duration, axis=1)
-    runs["variant"] = [variants_of(r) for r in runs.to_dict("records")]
-    runs = runs.explode("variant")
-    runs = runs[runs["variant"].notna()]
-    runs = runs.sort_values("end_utc").groupby(["variant", "theta", "s_over_r", "seed"]).tail(1)
+    records = runs.to_dict("records")
+    full = runs.assign(variant=[variants_of(r) for r in records], e_k_only=False)
+    window = runs.assign(variant=[e_k_variants_of(r) for r in records], e_k_only=True)
+    # an E_K-window run is its variant's full run cut at 6 s: its v_f and E_K stand for the full run's where
+    # that is not stored; its E_m, mechanism and t_stop mean nothing
+    window.loc[:, ["E_m", "mechanism"]] = np.nan
+    key4 = ["variant", "theta", "s_over_r", "seed"]
+    full, window = (f.explode("variant").dropna(subset=["variant"]).sort_values("end_utc").groupby(key4).tail(1)
+                    for f in (full, window))
+    have_full = set(map(tuple, full[key4].to_numpy().tolist()))
+    window = window[[tuple(k) not in have_full for k in window[key4].to_numpy().tolist()]]
+    runs = pd.concat([full, window], ignore_index=True)
     t_stop = database.load_series("t_stop", "working", root=args.root, physics_version=args.physics_version)
     profiles = {rid: g.sort_values("layer")["t_stop"].to_numpy() for rid, g in t_stop.groupby("run_id")}
     key = ["theta", "s_over_r", "seed"]
@@ -357,8 +411,8 @@ def analyse(args) -> int:
         k = tuple(r[c] for c in key)
         row = {"variant": r["variant"], "theta": r["theta"], "s_over_r": r["s_over_r"], "seed": r["seed"],
                "dt": r["dt"], "k_n": r["k_n"], "E_m": r["E_m"], "E_K": r["E_K"], "mechanism": r["mechanism"],
-               "v_f": r["v_f"], "ended_by": r["ended_by"], "wall_seconds": r["wall_seconds"],
-               "particle_steps": r["particle_steps"], "run_id": r["run_id"]}
+               "v_f": r["v_f"], "ended_by": E_K_WINDOW if r["e_k_only"] else r["ended_by"],
+               "wall_seconds": r["wall_seconds"], "particle_steps": r["particle_steps"], "run_id": r["run_id"]}
         # the rigid-limit check (recorded by runs of engine commits since it was added; NaN before)
         row["overlap_mean_max"] = r.get("overlap_mean_max", float("nan"))
         row["overlap_max"] = r.get("overlap_max", float("nan"))
@@ -367,11 +421,12 @@ def analyse(args) -> int:
         if k in paper.index and paper.loc[k]["run_id"] != r["run_id"]:
             p = paper.loc[k]
             row.update({"dE_m": r["E_m"] - p["E_m"], "dE_K": r["E_K"] - p["E_K"],
-                        "dv_f_rel": (r["v_f"] - p["v_f"]) / p["v_f"],
-                        "same_mechanism": r["mechanism"] == p["mechanism"]})
-            a, b = profiles.get(r["run_id"]), profiles.get(p["run_id"])
-            if a is not None and b is not None and len(a) == len(b):
-                row["t_stop_clogged_mismatch"], row["t_stop_mae"] = t_stop_profile_gap(a, b)
+                        "dv_f_rel": (r["v_f"] - p["v_f"]) / p["v_f"]})
+            if not (r["e_k_only"] or p["e_k_only"]):
+                row["same_mechanism"] = r["mechanism"] == p["mechanism"]
+                a, b = profiles.get(r["run_id"]), profiles.get(p["run_id"])
+                if a is not None and b is not None and len(a) == len(b):
+                    row["t_stop_clogged_mismatch"], row["t_stop_mae"] = t_stop_profile_gap(a, b)
         rows.append(row)
     # runs that stopped with an error (a refused time step, an overlap beyond the limit): kept in the table,
     # with the error, where the variant has no successful run of that point
@@ -397,21 +452,24 @@ def analyse(args) -> int:
     for name, g in table.groupby("variant"):
         failed_runs = int((g["ended_by"] == "failed").sum())
         g = g[g["ended_by"] != "failed"]
+        full_runs = g[g["ended_by"] != E_K_WINDOW]
         # the variant's own seed scatter, pooled over its points (Σ(n_i − 1) s_i² / Σ(n_i − 1)); its points
         # differ between variants, so compare it with point_table's scatter at a point, not across variants
         by_point = g.groupby(["theta", "s_over_r"])[["E_m", "E_K"]]
         dof_i, var_i = (by_point.count() - 1).clip(lower=0), by_point.var().fillna(0.0)
         pooled = {c: np.sqrt((dof_i[c] * var_i[c]).sum() / dof_i[c].sum()) if dof_i[c].sum() else np.nan
                   for c in ("E_m", "E_K")}
-        entry = {"variant": name, "runs": len(g), "failed": failed_runs,
-                 "median_wall_seconds": g["wall_seconds"].median(),
-                 "median_particle_steps": g["particle_steps"].median(),
+        entry = {"variant": name, "runs": len(full_runs), "e_k_window_runs": len(g) - len(full_runs),
+                 "failed": failed_runs,
+                 "median_wall_seconds": full_runs["wall_seconds"].median(),
+                 "median_particle_steps": full_runs["particle_steps"].median(),
                  "seed_std_E_m": pooled["E_m"], "seed_std_E_K": pooled["E_K"]}
         if "dE_m" in g:
             compared = g.dropna(subset=["dE_m"])
+            compared_k = g.dropna(subset=["dE_K"])  # E_K-window runs too
             entry.update({"compared_with_paper": len(compared), "mean_abs_dE_m": compared["dE_m"].abs().mean(),
-                          "mean_abs_dE_K": compared["dE_K"].abs().mean(),
-                          "mean_abs_dv_f_rel": compared["dv_f_rel"].abs().mean(),
+                          "mean_abs_dE_K": compared_k["dE_K"].abs().mean(),
+                          "mean_abs_dv_f_rel": compared_k["dv_f_rel"].abs().mean(),
                           "mechanism_agreement": compared["same_mechanism"].astype(float).mean(),
                           "mechanism_agreement_by_chance": float(np.mean([chance.get((t, s_r), np.nan) for t, s_r
                                                                           in zip(compared["theta"],
@@ -461,7 +519,7 @@ def t_stop_baseline(table, profiles):
     import numpy as np
     import pandas as pd
 
-    ok = table[(table["ended_by"] != "failed") & ~table["variant"].isin(OTHER_TIME_LIMIT)]
+    ok = table[~table["ended_by"].isin(("failed", E_K_WINDOW)) & ~table["variant"].isin(OTHER_TIME_LIMIT)]
     ok = ok.drop_duplicates("run_id")
     rows = []
     for (theta, s_over_r), g in ok.groupby(["theta", "s_over_r"]):
@@ -493,9 +551,11 @@ def point_table(table):
     """One row per variant and (θ, S/r): means over seeds, the error against ``paper`` next to the scatter, and
     whether the error is resolved, excluded or neither.
 
-    ``scatter_E_m`` and ``scatter_E_K`` are the seed-to-seed standard deviation σ at the point, pooled over
-    every variant with two or more seeds there (Σ(n_i − 1) s_i² / Σ(n_i − 1), ``scatter_dof`` degrees of
-    freedom): the variants differ only in numerics, and two or three seeds of one variant alone give a σ
+    ``seeds`` and ``seeds_E_K`` count the variant's runs with E_m and with E_K (an E_K-window run, ``ended_by``
+    "e_k_window", has E_K and v_f only; :data:`E_K_TIME_LIMIT`), ``paper_seeds`` and ``paper_seeds_E_K``
+    ``paper``'s. ``scatter_E_m`` and ``scatter_E_K`` are the seed-to-seed standard deviation σ at the point,
+    pooled over every variant with two or more values there (Σ(n_i − 1) s_i² / Σ(n_i − 1), ``scatter_dof`` and
+    ``scatter_dof_E_K`` degrees of freedom): the variants differ only in numerics, and two or three seeds of one variant alone give a σ
     uncertain by a factor of two. Each run counts once, and only variants at the presets' time limit are pooled
     (``quick_60s`` is left out: E_m of a run means the retained share when the run ends, so runs under another
     limit measure another quantity; its runs that came to rest before 60 s count as the ``quick`` runs they
@@ -517,8 +577,9 @@ def point_table(table):
     * ``decidable_E_m``: whether three seeds of the variant and of ``paper`` could show equivalence at all at
       this scatter (t(0.95, dof) · σ √(2/3) below the margin); where they cannot, "not resolved" says nothing.
 
-    ``verdict`` combines E_m and E_K ("different" if either is, "equivalent" if both are, else "undecided"). ``failed`` counts the variant's refused runs at
-    the point (in no mean). NaN where σ is unknown (no replicate seeds) or ``paper`` has no run there.
+    ``verdict`` combines E_m and E_K ("different" if either is, "equivalent" if both are, else "undecided"; a
+    point with E_K-window runs only is at best "undecided"). ``failed`` counts the variant's refused runs at the
+    point (in no mean). NaN where σ is unknown (no replicate seeds) or ``paper`` has no run there.
     """
     import numpy as np
     import pandas as pd
@@ -526,46 +587,56 @@ def point_table(table):
 
     rows = []
     for (theta, s_over_r), at_point in table.groupby(["theta", "s_over_r"]):
-        ok = at_point[at_point["ended_by"] != "failed"].dropna(subset=["E_m", "E_K"])
+        ok = at_point[at_point["ended_by"] != "failed"]
         once = ok[~ok["variant"].isin(OTHER_TIME_LIMIT)]
         once = once.drop_duplicates("run_id") if "run_id" in once else once
-        groups = [g for _, g in once.groupby("variant") if len(g) >= 2]
-        dof = sum(len(g) - 1 for g in groups)
-        scatter = {c: (np.sqrt(sum((len(g) - 1) * g[c].var() for g in groups) / dof) if dof else np.nan)
-                   for c, _ in TARGETS}
+        scatter, dof = {}, {}
+        for c, _ in TARGETS:  # per quantity: an E_K-window run has E_K, not E_m
+            groups = [g[c].dropna() for _, g in once.groupby("variant")]
+            groups = [v for v in groups if len(v) >= 2]
+            dof[c] = sum(len(v) - 1 for v in groups)
+            scatter[c] = np.sqrt(sum((len(v) - 1) * v.var() for v in groups) / dof[c]) if dof[c] else np.nan
         paper = ok[ok["variant"] == "paper"]
         paper_ids = set(paper["run_id"]) if "run_id" in paper else set()
         for name, every in at_point.groupby("variant"):
-            g = every[(every["ended_by"] != "failed")].dropna(subset=["E_m", "E_K"])
-            row = {"variant": name, "theta": theta, "s_over_r": s_over_r, "seeds": len(g),
+            g = every[(every["ended_by"] != "failed")]
+            row = {"variant": name, "theta": theta, "s_over_r": s_over_r, "seeds": int(g["E_m"].notna().sum()),
+                   "seeds_E_K": int(g["E_K"].notna().sum()),
                    "failed": int((every["ended_by"] == "failed").sum()),
                    "E_m_mean": g["E_m"].mean(), "E_K_mean": g["E_K"].mean(),
                    "ended_by": ",".join(sorted(set(every["ended_by"]))),
-                   "median_wall_seconds": g["wall_seconds"].median(),
-                   "scatter_E_m": scatter["E_m"], "scatter_E_K": scatter["E_K"], "scatter_dof": dof,
-                   "paper_seeds": len(paper)}
+                   "median_wall_seconds": g.loc[g["ended_by"] != E_K_WINDOW, "wall_seconds"].median(),
+                   "scatter_E_m": scatter["E_m"], "scatter_E_K": scatter["E_K"], "scatter_dof": dof["E_m"],
+                   "scatter_dof_E_K": dof["E_K"], "paper_seeds": int(paper["E_m"].notna().sum()),
+                   "paper_seeds_E_K": int(paper["E_K"].notna().sum())}
             identical = "run_id" in g and bool(set(g["run_id"]) & paper_ids)  # paper itself, and dt_50
             if len(g) and len(paper) and not identical:
-                row["compared_with_paper"] = len(g)
-                verdicts = []
+                for c, margin in TARGETS:  # from the point's scatter alone, whether or not the variant has c
+                    if dof[c]:
+                        row[f"decidable_{c}"] = bool(student_t.ppf(0.95, dof[c]) * scatter[c] * np.sqrt(2 / 3)
+                                                     < margin)
+                judged = {}  # quantity -> verdict, where measured and a σ is known
                 for c, margin in TARGETS:
-                    d = g[c].mean() - paper[c].mean()
+                    mine, theirs = g[c].dropna(), paper[c].dropna()
+                    if c == "E_m":
+                        row["compared_with_paper"] = len(mine)
+                    if not (len(mine) and len(theirs)):
+                        continue  # not measured (E_m of E_K-window runs)
+                    d = mine.mean() - theirs.mean()
                     row[f"error_{c}"] = d
-                    if not dof:
+                    if not dof[c]:
                         continue
-                    se = scatter[c] * np.sqrt(1 / len(g) + 1 / len(paper))
-                    band = student_t.ppf(0.975, dof) * se
-                    bound = abs(d) + student_t.ppf(0.95, dof) * se
-                    least = abs(d) - student_t.ppf(0.95, dof) * se
+                    t95, t975 = student_t.ppf(0.95, dof[c]), student_t.ppf(0.975, dof[c])
+                    se = scatter[c] * np.sqrt(1 / len(mine) + 1 / len(theirs))
+                    band, bound, least = t975 * se, abs(d) + t95 * se, abs(d) - t95 * se
                     verdict = "equivalent" if bound < margin else "different" if least > margin else "undecided"
                     row.update({f"band_{c}": band, f"resolved_{c}": abs(d) > band, f"bound_{c}": bound,
-                                f"least_{c}": least, f"verdict_{c}": verdict,
-                                f"decidable_{c}": bool(student_t.ppf(0.95, dof) * scatter[c] * np.sqrt(2 / 3)
-                                                       < margin)})
-                    verdicts.append(verdict)
-                if verdicts:
-                    row["verdict"] = ("different" if "different" in verdicts else
-                                      "equivalent" if all(v == "equivalent" for v in verdicts) else "undecided")
+                                f"least_{c}": least, f"verdict_{c}": verdict})
+                    judged[c] = verdict
+                if judged:  # equivalent only if every quantity is shown to be
+                    v = list(judged.values())
+                    row["verdict"] = ("different" if "different" in v else "equivalent"
+                                      if len(v) == len(TARGETS) and all(x == "equivalent" for x in v) else "undecided")
             rows.append(row)
     if not rows:
         return pd.DataFrame()
@@ -578,7 +649,9 @@ def verdicts(points):
     points_judged: points with a verdict (a pooled σ and a ``paper`` run); points_different, points_equivalent
     and points_undecided: those points as "θ:S/r" joined by spaces (an undecided point is marked "*" where
     E_m cannot be decided with three seeds at its scatter, ``decidable_E_m``); points_failed: points where the
-    variant had a refused run. ``stands_in`` is True when the variant may stand in for ``paper``: no failed
+    variant had a refused run; "(E_K)" marks a point judged on E_K alone (E_K-window runs: they cannot show a
+    difference in E_m, so such a point counts towards ``stands_in`` only where E_m is undecidable anyway).
+    ``stands_in`` is True when the variant may stand in for ``paper``: no failed
     run and no error shown beyond the margin anywhere, E_K equivalent at all six points and E_m equivalent at every point where
     three seeds could decide it; False when a failure or an error beyond the margin rules it out; NaN while
     undecided. ``points_resolved``: the points where an error is resolved however small (E_m or E_K).
@@ -603,16 +676,19 @@ def verdicts(points):
         equivalent = judged[judged["verdict"] == "equivalent"]
         undecided = judged[judged["verdict"] == "undecided"]
         failed = g[g["failed"] > 0]
-        marks = [f"{t:g}:{s:g}{'' if bool(dec) else '*'}" for t, s, dec in
-                 zip(undecided["theta"], undecided["s_over_r"], undecided["decidable_E_m"])]
+        e_m_measured = (undecided["verdict_E_m"].notna() if "verdict_E_m" in undecided
+                        else pd.Series(False, index=undecided.index))
+        marks = [f"{t:g}:{s:g}{'' if bool(dec) else '*'}{'' if measured else '(E_K)'}" for t, s, dec, measured in
+                 zip(undecided["theta"], undecided["s_over_r"], undecided["decidable_E_m"], e_m_measured)]
         if len(failed) or len(different):
             stands_in = False
         else:
             k_ok = (judged["verdict_E_K"] == "equivalent").sum() == n_points
-            m_ok = all(v == "equivalent" or not bool(dec)
+            m_ok = all(v == "equivalent" or (dec is not None and dec == dec and not bool(dec))
                        for v, dec in zip(judged["verdict_E_m"], judged["decidable_E_m"]))
             stands_in = True if (k_ok and m_ok and len(judged) == n_points) else np.nan
-        resolved = judged[judged["resolved_E_m"].astype(bool) | judged["resolved_E_K"].astype(bool)]
+        resolved = judged[judged["resolved_E_m"].fillna(False).astype(bool)
+                          | judged["resolved_E_K"].fillna(False).astype(bool)]
         rows.append({"variant": name, "points_judged": len(judged), "points_resolved": names(resolved),
                      "points_different": names(different),
                      "points_equivalent": names(equivalent), "points_undecided": " ".join(marks),
@@ -633,6 +709,10 @@ def main(argv=None) -> int:
     r.add_argument("--work-dir", default=str(DEFAULT_WORK_DIR),
                    help="runs' output folders; a run stopped part-way continues from its checkpoint there")
     r.add_argument("--no-progress", action="store_true")
+    r.add_argument("--e-k-only", action="store_true",
+                   help=f"stop each run at {E_K_TIME_LIMIT:g} s, once E_K's window has closed: the full run's v_f and "
+                        "E_K for a fraction of its cost (not its E_m, mechanism or t_stop); for points whose "
+                        "full run is neither stored nor an E_K-window run")
     a = sub.add_parser("analyse", help="tables of the stored runs against paper")
     a.add_argument("--physics-version", type=int, default=None)
     st = sub.add_parser("status", help="which of the study's runs are stored and which are missing")

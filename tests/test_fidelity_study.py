@@ -171,7 +171,7 @@ def test_run_skips_what_an_equivalent_stored_run_already_covers(study, monkeypat
     import database.campaign
 
     covered = {("dt_50", 35.0, 4.0, 1), ("dt_50", 35.0, 4.0, 2), ("quick", 35.0, 4.0, 1)}
-    monkeypatch.setattr(study, "stored_coverage", lambda root: covered)
+    monkeypatch.setattr(study, "stored_coverage", lambda root, with_e_k_runs=False: covered)
     sweeps = []
     monkeypatch.setattr(database.campaign, "run_campaign", lambda sweep, **kw: sweeps.append(sweep) or "ran")
     args = argparse.Namespace(variants="dt_50,quick", seeds="1,2", points="35:4", root="unused", workers=1,
@@ -250,7 +250,7 @@ def test_run_groups_the_missing_runs_by_reference_into_one_worker_campaigns(stud
 
     import database.campaign
 
-    monkeypatch.setattr(study, "stored_coverage", lambda root: {("quick", 20.0, 4.0, 1)})
+    monkeypatch.setattr(study, "stored_coverage", lambda root, with_e_k_runs=False: {("quick", 20.0, 4.0, 1)})
     calls, lock = [], threading.Lock()
 
     def fake_campaign(sweep, **kw):
@@ -316,3 +316,73 @@ def test_downstream_grains_bands_the_passed_grains_and_skips_runs_that_remove_th
     _checkpoint(work / "keeps", x, v, t=(43.0,))
     assert downstream.main(["--work-dir", str(work), "--out", str(out)]) == 0
     assert list(pd.read_csv(out)["t"]) == [42.0, 43.0]
+
+
+def test_an_e_k_window_run_stands_for_its_variants_full_run_in_e_k_only(study):
+    from dem.scenes.fidelity import FIDELITIES
+
+    t_c = 2.0e-3
+    quick_dt = FIDELITIES["quick"]["time_step_fraction"] * t_c
+    base = {"fidelity": "quick", "k_n": 1e6, "contact_duration": t_c, "dt": quick_dt}
+    window = dict(base, max_time=study.E_K_TIME_LIMIT, ended_by="max_time", t_end=study.E_K_TIME_LIMIT)
+    assert study.is_e_k_run(window)
+    # the E_K-window run of quick and of quick_60s alike (both limits are past the window), a full run of neither
+    assert sorted(study.e_k_variants_of(window)) == ["quick", "quick_60s"]
+    assert study.variants_of(window) == []
+    # a run cut by another limit is no E_K-window run; one at rest before 6 s is the full run itself
+    assert study.e_k_variants_of(dict(window, max_time=60.0, t_end=60.0)) == []
+    at_rest = dict(window, ended_by="rest", t_end=5.0)
+    assert study.e_k_variants_of(at_rest) == [] and sorted(study.variants_of(at_rest)) == ["quick", "quick_60s"]
+
+
+def test_point_table_judges_e_k_window_runs_on_e_k_alone(study):
+    paper = ([0.30, 0.60, 0.40], [0.50, 0.51, 0.50])
+    table = pd.DataFrame(_runs("paper", *paper, paper=paper)
+                         + _runs("quick", [0.35, 0.70, 0.55], [0.50, 0.51, 0.505], paper=paper)
+                         + [dict(r, E_m=np.nan, dE_m=np.nan, ended_by=study.E_K_WINDOW, wall_seconds=5.0)
+                            for r in _runs("dt_100", [0.0] * 3, [0.502, 0.508, 0.504], paper=paper)])
+    points = study.point_table(table).set_index("variant")
+    row = points.loc["dt_100"]
+    assert (row["seeds"], row["seeds_E_K"]) == (0, 3)
+    assert row["verdict_E_K"] == "equivalent" and pd.isna(row["verdict_E_m"]) and pd.isna(row["error_E_m"])
+    assert row["verdict"] == "undecided"  # E_m not measured: equivalence is not shown
+    assert not row["decidable_E_m"]  # from the point's scatter: three seeds could not decide E_m here anyway
+    assert pd.isna(row["median_wall_seconds"])  # an E_K-window run's cost is not the full run's
+    # the E_K scatter pools dt_100's three values (dof 2 + 2 + 2), the E_m scatter only the full runs (2 + 2)
+    assert (row["scatter_dof"], row["scatter_dof_E_K"]) == (4, 6)
+    six = [(t, s) for t in study.THETAS for s in study.S_OVER_R]
+    rows = [{"variant": "dt_100", "theta": t, "s_over_r": s, "failed": 0, "verdict_E_m": "equivalent",
+             "verdict_E_K": "equivalent", "decidable_E_m": True, "verdict": "equivalent", "resolved_E_m": False,
+             "resolved_E_K": False} for t, s in six if s != 10.0]
+    rows += [{**{k: row[k] for k in ("verdict_E_K", "decidable_E_m", "verdict", "resolved_E_K")},
+              "variant": "dt_100", "theta": t, "s_over_r": 10.0, "failed": 0, "verdict_E_m": np.nan,
+              "resolved_E_m": np.nan} for t in study.THETAS]
+    v = study.verdicts(pd.DataFrame(rows)).set_index("variant").loc["dt_100"]
+    assert v["points_undecided"] == "20:10*(E_K) 35:10*(E_K)" and v["points_resolved"] == ""
+    assert v["stands_in"] == True  # noqa: E712  E_m undecidable where it was not run
+    rows[-1]["decidable_E_m"] = True  # where E_m could be decided, a point judged on E_K alone is not enough
+    assert pd.isna(study.verdicts(pd.DataFrame(rows)).set_index("variant").loc["dt_100", "stands_in"])
+
+
+def test_run_e_k_only_stops_at_the_window_and_counts_either_kind_of_stored_run(study, monkeypatch):
+    import argparse
+
+    import database.campaign
+
+    seen = {}
+
+    def coverage(root, with_e_k_runs=False):
+        seen["with_e_k_runs"] = with_e_k_runs
+        return {("dt_100", 20.0, 10.0, 1)}
+
+    monkeypatch.setattr(study, "stored_coverage", coverage)
+    sweeps = []
+    monkeypatch.setattr(database.campaign, "run_campaign", lambda sweep, **kw: sweeps.append(sweep) or "ran")
+    args = argparse.Namespace(variants="dt_100", seeds="1,2", points="20:10", root="unused", workers=1, threads=1,
+                              work_dir="unused", no_progress=True, e_k_only=True)
+    assert study.run(args) == 0
+    assert seen["with_e_k_runs"] is True
+    assert [(p["seed"], p["max_time"]) for s in sweeps for p in s.points] == [(2, study.E_K_TIME_LIMIT)]
+    assert sweeps[0].name == "fidelity-dt_100-e_k"
+    with pytest.raises(SystemExit, match="own time limit"):
+        study.run(argparse.Namespace(**{**vars(args), "variants": "quick_60s"}))
