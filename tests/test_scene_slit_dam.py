@@ -219,3 +219,28 @@ def test_soft_contacts_are_flagged_outside_the_rigid_limit(tmp_path):
     assert result["status"] == "ok"
     assert result["overlap_mean_max"] > slit_dam.RIGID_MEAN_OVERLAP
     assert any("rigid limit" in w for w in result["warnings"])
+
+
+def test_a_run_cut_once_the_e_k_window_has_closed_measures_the_full_runs_e_k(tmp_path):
+    # the premise of the fidelity study's E_K-window runs: a run is deterministic up to its end, so one cut by
+    # its time limit after t0 + 10 sqrt(H/g) gives the full run's t0 and E_K to the last bit
+    from dem.scenes.slit_dam import SlitDamParameters, run_slit_dam
+
+    # a long rest duration, so that the 300 grains jammed at a narrow slit do not end the full run at the
+    # window's end by the stop rule
+    common = {"fidelity": "tiny", "s_over_r": 2.0, "rest_duration": 10.0}
+    full_params = SlitDamParameters(**common, max_time=5.0)
+    full_ref = run_slit_dam(SlitDamParameters(**common, max_time=5.0, no_barrier=True), tmp_path / "ref")
+    full = run_slit_dam(full_params, tmp_path / "full", undisturbed=full_ref)
+    cut_at = full["t0"] + 10.0 * full_params.time_scale + 0.05
+    assert cut_at < full["t_end"] - 0.5  # a real cut: the full run goes on past it
+    cut_ref = run_slit_dam(SlitDamParameters(**common, max_time=cut_at, no_barrier=True), tmp_path / "ref_cut")
+    cut = run_slit_dam(SlitDamParameters(**common, max_time=cut_at), tmp_path / "cut", undisturbed=cut_ref)
+    assert cut["ended_by"] == "max_time" and full["status"] == cut["status"] == "ok"
+    assert math.isfinite(full["E_K"])
+    assert (cut["t0"], cut["E_K"]) == (full["t0"], full["E_K"])
+    # K(t) the same up to the cut (its last sample is taken at the cut itself, off the observation grid)
+    n = len(cut["kinetic_energy"]["K"]) - 1
+    assert n > 100
+    for key in ("t", "K"):
+        assert cut["kinetic_energy"][key][:n] == full["kinetic_energy"][key][:n]
