@@ -8,7 +8,8 @@ back to the slit. This script reads the checkpoints of slit-dam runs in flight t
 samples each at several simulated times) and appends, per run and checkpoint time, where the passed grains
 are and how they move:
 
-    python benchmarks/downstream_grains.py [--work-dir runs/fidelity_study] [--out benchmarks/results/downstream_grains.csv]
+    python benchmarks/downstream_grains.py [--work-dir runs/fidelity_study]
+                                           [--out benchmarks/results/downstream_grains.csv]
 
 Columns (x along the channel, z normal to its floor, all relative to the barrier's downstream face x_back):
 n_upstream (grains with x < x_barrier), n_passed (x > x_back), and per band of x − x_back (0–0.5, 0.5–2 and

@@ -28,19 +28,25 @@ same runs where they ran the same settings; engine commits in general need not).
 
     python benchmarks/fidelity_study.py run [--variants quick,standard,...] [--seeds 1,2,3] [--points 35:4,20:4]
                                             [--workers 2] [--threads 1] [--work-dir runs/fidelity_study]
+                                            [--e-k-only]
     python benchmarks/fidelity_study.py analyse   # -> benchmarks/results/fidelity_study{,_summary,_points}.csv
     python benchmarks/fidelity_study.py status    # stored and missing runs per variant, their rough cost
 
-``run`` takes the presets first, then the other variants in order of increasing cost, unless ``--variants``
-says otherwise, and skips every run a stored run of an equivalent variant already covers
-(:func:`stored_coverage`); it runs ``--workers`` one-worker campaigns at once, one per variant, θ and seed
-(the runs that share a reference). ``analyse`` writes one row per variant and point (E_m, E_K, mechanism, v_f, the
-t_stop profile against ``paper``'s, wall seconds; a run that stopped with an error is listed with
-``ended_by = failed`` and its error); one row per variant (its failed runs counted apart): mean |ΔE_m|, |ΔE_K|,
-|Δv_f|/v_f and mechanism agreement against ``paper`` over the points where both exist (next to the agreement
-two independent runs would reach by chance, :func:`chance_agreement`), the seed-to-seed
-standard deviation of E_m and E_K, the median cost and the verdicts (:func:`verdicts`); and one row per
-variant and point (:func:`point_table`): mean error against ``paper`` next to the scatter.
+``run`` takes the presets first, then the other variants in order of increasing cost, unless ``--variants`` says
+otherwise, and skips every run a stored run of an equivalent variant already covers (:func:`stored_coverage`); it
+runs ``--workers`` one-worker campaigns at once, one per variant, θ and seed (the runs that share a reference). With
+``--e-k-only`` it makes E_K-window runs instead (:data:`E_K_TIME_LIMIT`): each run and its reference stop at 6 s,
+once E_K's window has closed, which gives the full run's v_f and E_K bit for bit for a twenty-fifth of its cost or
+less, where neither the full run nor such a run is stored; the analysis uses them for v_f and E_K where the full run
+is missing, and for nothing else.
+
+``analyse`` writes one row per variant, point and seed (E_m, E_K, mechanism, v_f, the t_stop profile against
+``paper``'s, wall seconds; a run that stopped with an error is listed with ``ended_by = failed`` and its error, an
+E_K-window run with ``ended_by = e_k_window``); one row per variant (its failed runs counted apart): mean |ΔE_m|,
+|ΔE_K|, |Δv_f|/v_f and mechanism agreement against ``paper`` over the points where both exist (next to the agreement
+two independent runs would reach by chance, :func:`chance_agreement`), the seed-to-seed standard deviation of E_m
+and E_K, the median cost and the verdicts (:func:`verdicts`); and one row per variant and point
+(:func:`point_table`): mean error against ``paper`` next to the scatter.
 """
 from __future__ import annotations
 
@@ -553,13 +559,14 @@ def point_table(table):
 
     ``seeds`` and ``seeds_E_K`` count the variant's runs with E_m and with E_K (an E_K-window run, ``ended_by``
     "e_k_window", has E_K and v_f only; :data:`E_K_TIME_LIMIT`), ``paper_seeds`` and ``paper_seeds_E_K``
-    ``paper``'s. ``scatter_E_m`` and ``scatter_E_K`` are the seed-to-seed standard deviation σ at the point,
-    pooled over every variant with two or more values there (Σ(n_i − 1) s_i² / Σ(n_i − 1), ``scatter_dof`` and
-    ``scatter_dof_E_K`` degrees of freedom): the variants differ only in numerics, and two or three seeds of one variant alone give a σ
-    uncertain by a factor of two. Each run counts once, and only variants at the presets' time limit are pooled
-    (``quick_60s`` is left out: E_m of a run means the retained share when the run ends, so runs under another
-    limit measure another quantity; its runs that came to rest before 60 s count as the ``quick`` runs they
-    are). A run ended by the limit is a valid outcome under that limit (no arch within 150 s) and is pooled.
+    ``paper``'s. ``scatter_E_m`` and ``scatter_E_K`` are the seed-to-seed standard deviation σ at the point, pooled
+    over every variant with two or more values there (Σ(n_i − 1) s_i² / Σ(n_i − 1), ``scatter_dof`` and
+    ``scatter_dof_E_K`` degrees of freedom): the variants differ only in numerics, and two or three seeds of one
+    variant alone give a σ uncertain by a factor of two. Each run counts once, and only variants at the presets'
+    time limit are pooled (``quick_60s`` is left out: E_m of a run means the retained share when the run ends, so
+    runs under another limit measure another quantity; its runs that came to rest before 60 s count as the ``quick``
+    runs they are). A run ended by the limit is a valid outcome under that limit (no arch within 150 s) and is
+    pooled.
 
     For a variant other than ``paper`` (and not ``dt_50``, whose runs are ``paper``'s), with n_v seeds at the
     point and n_p of ``paper``: ``error_E_m`` is the difference of the two means over all their seeds (chaotic runs
@@ -651,10 +658,10 @@ def verdicts(points):
     E_m cannot be decided with three seeds at its scatter, ``decidable_E_m``); points_failed: points where the
     variant had a refused run; "(E_K)" marks a point judged on E_K alone (E_K-window runs: they cannot show a
     difference in E_m, so such a point counts towards ``stands_in`` only where E_m is undecidable anyway).
-    ``stands_in`` is True when the variant may stand in for ``paper``: no failed
-    run and no error shown beyond the margin anywhere, E_K equivalent at all six points and E_m equivalent at every point where
-    three seeds could decide it; False when a failure or an error beyond the margin rules it out; NaN while
-    undecided. ``points_resolved``: the points where an error is resolved however small (E_m or E_K).
+    ``stands_in`` is True when the variant may stand in for ``paper``: no failed run and no error shown beyond the
+    margin anywhere, E_K equivalent at all six points and E_m equivalent at every point where three seeds could
+    decide it; False when a failure or an error beyond the margin rules it out; NaN while undecided.
+    ``points_resolved``: the points where an error is resolved however small (E_m or E_K).
     """
     import numpy as np
     import pandas as pd
