@@ -422,6 +422,8 @@ def analyse(args) -> int:
         # the rigid-limit check (recorded by runs of engine commits since it was added; NaN before)
         row["overlap_mean_max"] = r.get("overlap_mean_max", float("nan"))
         row["overlap_max"] = r.get("overlap_max", float("nan"))
+        # grains removed this far [m] past the barrier's back face (NaN: kept until the channel's end)
+        row["keep_downstream"] = r.get("keep_downstream", float("nan"))
         # against paper's run of the same point and seed; not against itself (paper, and dt_50 whose runs are
         # paper's): that zero would be an identity, not a measurement
         if k in paper.index and paper.loc[k]["run_id"] != r["run_id"]:
