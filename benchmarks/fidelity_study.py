@@ -83,7 +83,7 @@ VARIANTS = {
 # variants whose time limit is not the presets' (left out of the pooled seed scatter, point_table)
 OTHER_TIME_LIMIT = tuple(name for name, (_, overrides) in VARIANTS.items() if "max_time" in overrides)
 # Time limit [s] of an E_K-window run (``run --e-k-only``): E_K's window closes at t0 + 10 sqrt(H/g) = t0 + 3.71 s,
-# and the study's runs reach the barrier at t0 = 0.93-1.25 s; v_f is measured before t0. Such a run is its
+# and the study's runs reach the barrier at t0 = 0.94-1.25 s; v_f is measured before t0. Such a run is its
 # variant's full run up to 6 s, so it gives that run's v_f and E_K (not its E_m, mechanism or t_stop) at a
 # twenty-fifth of a 150 s run's cost or less.
 E_K_TIME_LIMIT = 6.0
