@@ -359,8 +359,10 @@ def status(args) -> int:
                            for t, s, seed in missing) or "-"
         note = "" if name in RUN_ORDER else " (not run by default)"
         unpriced_note = f" (+{unpriced} unpriced: no quick run at their point)" if unpriced else ""
-        print(f"{name:>10}: {len(planned) - len(missing):2d} of {len(planned)} stored{note}; missing, ≈ {hours:.1f} "
-              f"core-hours{unpriced_note} (θ:S/r/seed): {listed}")
+        e_k_known = sum((name, *p) in done or (name, *p) in e_k_done for p in planned)
+        e_k_note = f", E_K at {e_k_known} (with E_K-window runs)" if e_k_known > len(planned) - len(missing) else ""
+        print(f"{name:>10}: {len(planned) - len(missing):2d} of {len(planned)} stored{e_k_note}{note}; missing, "
+              f"≈ {hours:.1f} core-hours{unpriced_note} (θ:S/r/seed): {listed}")
     unpriced_note = f", {total_unpriced} of them unpriced" if total_unpriced else ""
     print(f"{total_missing} runs of the default variants missing{unpriced_note}, ≈ {total_hours:.0f} core-hours at "
           f"the stored runs' pace (each point's quick cost times the variant's median cost ratio to quick)")

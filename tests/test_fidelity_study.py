@@ -195,6 +195,14 @@ def test_status_lists_the_missing_runs_of_each_variant(study, monkeypatch, capsy
     assert "0 of 18 stored" in lines["paper"]
     # paper has no run yet: 18 runs at quick's cost times its steps per quick step, 50/12
     assert f"≈ {18 * 360 * 50 / 12 / 3600:.1f} core-hours" in lines["paper"]
+    # an E_K-window run of paper: still missing as a full run, but marked, and counted for E_K
+    window = {"variant": "paper", "theta": 20.0, "s_over_r": 10.0, "seed": 1, "status": "ok", "wall_seconds": 30.0,
+              "e_k_only": True}
+    frame = pd.DataFrame([dict(r, e_k_only=False) for r in rows] + [window])
+    monkeypatch.setattr(study, "stored_study_runs", lambda root: frame)
+    assert study.status(argparse.Namespace(root="unused")) == 0
+    paper_line = [line for line in capsys.readouterr().out.splitlines() if line.strip().startswith("paper:")][0]
+    assert "0 of 18 stored, E_K at 1 (with E_K-window runs)" in paper_line and "20:10/1 (E_K)" in paper_line
     total = [line for line in lines.values() if line.endswith("median cost ratio to quick)")]
     assert total and total[0].startswith(f"{1 + 18 * (len(study.RUN_ORDER) - 1)} runs of the default variants missing")
 
