@@ -4,9 +4,9 @@ Each field can be overridden one by one in :class:`dem.scenes.slit_dam.SlitDamPa
 judged by the speed-versus-accuracy study (``benchmarks/fidelity_study.py``, book chapter "Speed versus
 accuracy"): ``quick`` passes its decision rule at all six points and so builds the design database. Its removal
 of the grains 2 m past the barrier could act on the flow upstream only through a grain coming back against the
-slope, and none was seen to: in checkpoints of the study's runs that keep them, no grain past the barrier
-moved back or lay at rest, and beyond 2 m the slowest moved away at 1.2 m/s
-(``benchmarks/downstream_grains.py``). The time limit is the study's first outcome:
+slope, and none was seen to: in checkpoints of the study's runs that keep them, no grain beyond 2 m moved back
+or lay at rest, the slowest moving away at 0.7 m/s (``benchmarks/downstream_grains.py``). The time limit is the
+study's first outcome:
 
 * ``paper``: as close to the article as its text allows: the full 7,640 grains and 20 m channel, dt = t_c/50,
   K(t) every 0.01 s.
