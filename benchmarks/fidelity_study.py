@@ -36,9 +36,9 @@ same runs where they ran the same settings; engine commits in general need not).
 otherwise, and skips every run a stored run of an equivalent variant already covers (:func:`stored_coverage`); it
 runs ``--workers`` one-worker campaigns at once, one per variant, θ and seed (the runs that share a reference). With
 ``--e-k-only`` it makes E_K-window runs instead (:data:`E_K_TIME_LIMIT`): each run and its reference stop at 6 s,
-once E_K's window has closed, which gives the full run's v_f and E_K bit for bit for a twenty-fifth of its cost or
-less, where neither the full run nor such a run is stored; the analysis uses them for v_f and E_K where the full run
-is missing, and for nothing else.
+once E_K's window has closed, which gives the full run's v_f and E_K bit for bit for a tenth to a twentieth of the
+cost of a run that goes on for minutes, where neither the full run nor such a run is stored; the analysis uses them
+for v_f and E_K where the full run is missing, and for nothing else.
 
 ``analyse`` writes one row per variant, point and seed (E_m, E_K, mechanism, v_f, the t_stop profile against
 ``paper``'s, wall seconds; a run that stopped with an error is listed with ``ended_by = failed`` and its error, an
@@ -84,8 +84,9 @@ VARIANTS = {
 OTHER_TIME_LIMIT = tuple(name for name, (_, overrides) in VARIANTS.items() if "max_time" in overrides)
 # Time limit [s] of an E_K-window run (``run --e-k-only``): E_K's window closes at t0 + 10 sqrt(H/g) = t0 + 3.71 s,
 # and the study's runs reach the barrier at t0 = 0.94-1.25 s; v_f is measured before t0. Such a run is its
-# variant's full run up to 6 s, so it gives that run's v_f and E_K (not its E_m, mechanism or t_stop) at a
-# twenty-fifth of a 150 s run's cost or less.
+# variant's full run up to 6 s, so it gives that run's v_f and E_K (not its E_m, mechanism or t_stop) for a tenth
+# to a twentieth of the cost of a run that goes on for minutes (the first seconds, all grains upstream, are the
+# dearest): paper 340-490 s against 6,100 s at theta/phi 0.67, S/r 10.
 E_K_TIME_LIMIT = 6.0
 E_K_WINDOW = "e_k_window"  # ended_by of an E_K-window run in the analysis tables
 # the presets first (the comparisons that fix the defaults: quick and standard against paper, with the seed
