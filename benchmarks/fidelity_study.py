@@ -696,7 +696,7 @@ def verdicts(points):
             stands_in = False
         else:
             k_ok = (judged["verdict_E_K"] == "equivalent").sum() == n_points
-            m_ok = all(v == "equivalent" or (dec is not None and dec == dec and not bool(dec))
+            m_ok = all(v == "equivalent" or (pd.notna(dec) and not bool(dec))  # E_m undecidable at dec = False
                        for v, dec in zip(judged["verdict_E_m"], judged["decidable_E_m"]))
             stands_in = True if (k_ok and m_ok and len(judged) == n_points) else np.nan
         resolved = judged[judged["resolved_E_m"].fillna(False).astype(bool)
