@@ -36,9 +36,10 @@ same runs where they ran the same settings; engine commits in general need not).
 otherwise, and skips every run a stored run of an equivalent variant already covers (:func:`stored_coverage`); it
 runs ``--workers`` one-worker campaigns at once, one per variant, θ and seed (the runs that share a reference). With
 ``--e-k-only`` it makes E_K-window runs instead (:data:`E_K_TIME_LIMIT`): each run and its reference stop at 6 s,
-once E_K's window has closed, which gives the full run's v_f and E_K bit for bit for a tenth to a twentieth of the
-cost of a run that goes on for minutes, where neither the full run nor such a run is stored; the analysis uses them
-for v_f and E_K where the full run is missing, and for nothing else.
+once E_K's window has closed, which gives the full run's v_f and E_K bit for bit on the same machine for a tenth to
+a twentieth of the cost of a run that goes on for minutes, where neither the full run nor such a run is stored; the
+analysis uses them for v_f and E_K where the full run is missing, and for nothing else. (On a CPU of another
+instruction set a run is another realization: ``benchmarks/reference_pairing.py``.)
 
 ``analyse`` writes one row per variant, point and seed (E_m, E_K, mechanism, v_f, the t_stop profile against
 ``paper``'s, wall seconds; a run that stopped with an error is listed with ``ended_by = failed`` and its error, an
