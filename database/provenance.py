@@ -16,7 +16,6 @@ import datetime as _dt
 import hashlib
 import json
 import math
-import socket
 from pathlib import Path
 
 __all__ = [
@@ -114,8 +113,10 @@ def current_provenance() -> dict:
 
 
 def host_name() -> str:
-    """Name of this machine."""
-    return socket.gethostname()
+    """Host name of this machine with, in brackets, the CPU the kernels are compiled for
+    (:func:`dem.provenance.host_name`)."""
+    from dem.provenance import host_name as dem_host_name
+    return dem_host_name()
 
 
 def utc_now() -> _dt.datetime:

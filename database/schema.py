@@ -105,7 +105,8 @@ PROVENANCE_COLUMNS: tuple[Column, ...] = (
            "dem.PHYSICS_VERSION: changes whenever the contact law or a measurement changes", "provenance"),
     Column("git_commit", _STR, "-", "commit of the code that ran", "provenance"),
     Column("git_dirty", _BOOL, "-", "true if tracked files differed from that commit", "provenance"),
-    Column("host", _STR, "-", "host name of the machine that ran it", "provenance"),
+    Column("host", _STR, "-", "host name of the machine that ran it, with the CPU the kernels were compiled "
+           "for in brackets (runs are bitwise reproducible only on the same CPU)", "provenance"),
     Column("start_utc", _UTC, "UTC", "wall-clock start", "provenance"),
     Column("end_utc", _UTC, "UTC", "wall-clock end", "provenance"),
     Column("wall_seconds", _F64, "s", "elapsed wall-clock time", "provenance"),

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import datetime as _dt
+import os
 import socket
 import subprocess
 from pathlib import Path
@@ -26,8 +27,24 @@ def git_state(path: str | Path | None = None) -> tuple[str, bool]:
     return commit, bool(status.strip())
 
 
+def cpu_name() -> str:
+    """The CPU numba compiles the kernels for: ``NUMBA_CPU_NAME`` if set, else LLVM's name for the host's
+    processor (e.g. "znver3", "rocketlake"). Runs are bitwise reproducible only between machines where it
+    is the same: another instruction set rounds differently, and the chaotic flow makes of it another
+    realization (book, fidelity chapter)."""
+    forced = os.environ.get("NUMBA_CPU_NAME")
+    if forced:
+        return forced
+    try:
+        import llvmlite.binding as llvm
+        return str(llvm.get_host_cpu_name())
+    except (ImportError, RuntimeError, OSError):
+        return "unknown"
+
+
 def host_name() -> str:
-    return socket.gethostname()
+    """Host name of this machine with, in brackets, the CPU the kernels are compiled for."""
+    return f"{socket.gethostname()} ({cpu_name()})"
 
 
 def utc_now() -> str:

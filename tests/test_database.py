@@ -866,3 +866,19 @@ def test_campaign_continues_a_run_stopped_part_way_from_its_checkpoint(tmp_path,
     assert len(series["straight"]) > 10
     pd.testing.assert_frame_equal(series["resumed"], series["straight"])  # bitwise: K(t) of both runs
     assert runs["resumed"].loc[reference.run_id, "wall_seconds"] >= saved["wall_seconds"]
+
+
+def test_host_names_the_cpu_the_kernels_are_compiled_for(monkeypatch):
+    # runs are bitwise reproducible only on the same CPU, so the store must say which one ran each run
+    import socket
+
+    from database.provenance import host_name
+    from dem.provenance import cpu_name
+
+    monkeypatch.delenv("NUMBA_CPU_NAME", raising=False)
+    import llvmlite.binding as llvm
+    assert cpu_name() == llvm.get_host_cpu_name()
+    assert host_name() == f"{socket.gethostname()} ({llvm.get_host_cpu_name()})"
+    monkeypatch.setenv("NUMBA_CPU_NAME", "generic")
+    assert cpu_name() == "generic"
+    assert host_name().endswith("(generic)")
