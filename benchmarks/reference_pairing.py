@@ -11,7 +11,7 @@ realizations, and a barrier run may be measured against a reference from another
 This script finds, in a store, every group of undisturbed runs with the same settings and seed whose K(t)
 differ (distinct realizations; references that stop at another time limit but are the same run are one
 realization), recomputes E_K of every stored barrier run of those settings and seed against each realization
-(:func:`dem.measurements.energy_breaking_efficiency`, as the scene does) and writes the shift
+(:func:`dem.scenes.slit_dam.energy_breaking_against`, the scene's own rule) and writes the shift
 
     shift = E_K(against realization b) − E_K(against realization a)
 
@@ -31,8 +31,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from dem import measurements
-from dem.scenes.slit_dam import G
+import database
+from dem import PHYSICS_VERSION
+from dem.scenes.slit_dam import G, energy_breaking_against
 
 ROOT = Path(__file__).resolve().parent
 # settings that make two undisturbed runs the same run up to their time limit
@@ -41,15 +42,10 @@ SAME_RUN = ["theta", "phi", "seed", "dt", "k_n", "fidelity", "n_grains", "channe
 
 
 def load(root: Path) -> tuple[pd.DataFrame, dict[str, tuple[np.ndarray, np.ndarray]]]:
-    """The store's successful runs and their K(t) series (t [s], K [J]) by run id."""
-    parts = sorted(p for p in (root / "parts").iterdir() if (p / "runs.parquet").exists())
-    runs = pd.concat([pd.read_parquet(p / "runs.parquet") for p in parts], ignore_index=True)
-    runs = runs[runs["status"] == "ok"]
-    series = {}
-    for p in parts:
-        k = pd.read_parquet(p / "kinetic_energy.parquet")
-        for run_id, g in k.groupby("run_id"):
-            series[run_id] = (g["t"].to_numpy(), g["K"].to_numpy())
+    """The store's successful runs at this physics version and their K(t) series (t [s], K [J]) by run id."""
+    runs = database.load("working", root=root, physics_version=PHYSICS_VERSION)
+    k = database.load_series("kinetic_energy", "working", root=root, physics_version=PHYSICS_VERSION)
+    series = {run_id: (g["t"].to_numpy(), g["K"].to_numpy()) for run_id, g in k.groupby("run_id")}
     return runs, series
 
 
@@ -61,13 +57,11 @@ def same_realization(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.n
 
 
 def e_k_against(barrier: pd.Series, series, reference: pd.Series) -> float:
-    """E_K of a stored barrier run measured against the given undisturbed run (the scene's rule)."""
-    t_b, K_b = series[barrier["run_id"]]
+    """E_K of a stored barrier run measured against the given undisturbed run, by the scene's rule."""
     t_u, K_u = series[reference["run_id"]]
-    window = 10.0 * math.sqrt(barrier["H"] / G)
-    if reference["ended_by"] in ("rest", "drained") and t_u[-1] < barrier["t0"] + window:
-        t_u, K_u = np.append(t_u, barrier["t0"] + window), np.append(K_u, K_u[-1])
-    return measurements.energy_breaking_efficiency(t_b, K_b, t_u, K_u, barrier["t0"], window)
+    t_b, K_b = series[barrier["run_id"]]
+    undisturbed = {"kinetic_energy": {"t": t_u, "K": K_u}, "ended_by": reference["ended_by"]}
+    return energy_breaking_against(t_b, K_b, undisturbed, barrier["t0"], 10.0 * math.sqrt(barrier["H"] / G))
 
 
 def pairing_table(runs: pd.DataFrame, series) -> pd.DataFrame:
@@ -94,7 +88,8 @@ def pairing_table(runs: pd.DataFrame, series) -> pd.DataFrame:
                              "reference_a": a["run_id"], "reference_b": b["run_id"],
                              "m_base_a": a["m_base"], "m_base_b": b["m_base"],
                              "stored_E_K": bar["E_K"], "E_K_a": e_a, "E_K_b": e_b, "shift": e_b - e_a})
-    return pd.DataFrame(rows)
+    columns = ["theta", "seed", "dt", "k_n", "s_over_r", "barrier_run", "reference_a", "reference_b"]
+    return pd.DataFrame(rows).sort_values(columns, ignore_index=True) if rows else pd.DataFrame(rows)
 
 
 def main(argv=None) -> None:

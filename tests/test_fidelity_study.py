@@ -1,23 +1,17 @@
 """The fidelity study's analysis on synthetic runs: pooled scatter, noise band, variant recognition."""
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
-
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "fidelity_study.py"
+from scripts import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def study():
-    spec = importlib.util.spec_from_file_location("fidelity_study", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("fidelity_study")
 
 
 def _runs(variant, E_m, E_K, paper=None, theta=35.0, s_over_r=4.0):
@@ -278,11 +272,7 @@ def test_run_groups_the_missing_runs_by_reference_into_one_worker_campaigns(stud
 
 @pytest.fixture(scope="module")
 def downstream():
-    path = SCRIPT.parent / "downstream_grains.py"
-    spec = importlib.util.spec_from_file_location("downstream_grains", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("downstream_grains")
 
 
 def _checkpoint(folder, x, v, x_remove=20.0, no_barrier=False, t=(0.5, 42.0)):

@@ -1,24 +1,18 @@
 """benchmarks/reference_pairing.py on synthetic runs: realizations are told apart by K(t), E_K is recomputed."""
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 import pytest
+from scripts import load_benchmark
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "reference_pairing.py"
 H = 0.1  # m: E_K's window is 10 sqrt(H/g) = 1.01 s
 T0 = 1.0  # s
 
 
 @pytest.fixture(scope="module")
 def pairing():
-    spec = importlib.util.spec_from_file_location("reference_pairing", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("reference_pairing")
 
 
 def _row(pairing, run_id, *, no_barrier, seed=1, start="2026-01-01T00:00", ended_by="drained", t0=T0):

@@ -379,6 +379,20 @@ def _undisturbed_for(params, out: Path, **kwargs) -> dict:
     return run_slit_dam(reference, out, **kwargs)
 
 
+def energy_breaking_against(t_barrier, K_barrier, undisturbed: dict, t0: float, window: float) -> float:
+    """E_K of a barrier run's K(t) (t [s], K [J]) against its undisturbed run's result (``kinetic_energy``
+    with ``t`` and ``K``, and ``ended_by``) over t0 … t0 + window [s] (:func:`measurements.energy_breaking_efficiency`).
+    An undisturbed run that ended at rest or drained before the window closed keeps its last K."""
+    t_u = np.asarray(undisturbed["kinetic_energy"]["t"], dtype=float)
+    K_u = np.asarray(undisturbed["kinetic_energy"]["K"], dtype=float)
+    if undisturbed.get("ended_by") in ("rest", "drained") and t_u[-1] < t0 + window:
+        # the undisturbed mass had stopped or left: its K stays at its last value
+        t_u = np.append(t_u, t0 + window)
+        K_u = np.append(K_u, K_u[-1])
+    return measurements.energy_breaking_efficiency(np.asarray(t_barrier), np.asarray(K_barrier), t_u, K_u, t0,
+                                                   window)
+
+
 def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
     base = {"settings": dataclasses.asdict(params), **provenance(), "start_utc": state["start_utc"],
             "end_utc": utc_now(), "wall_seconds": state["wall_seconds"], "particle_steps": state["particle_steps"],
@@ -411,16 +425,9 @@ def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
         except ValueError as exc:
             warnings.append(f"E_m undefined: {exc}")
         if t0 is not None and undisturbed is not None:
-            t_u = np.asarray(undisturbed["kinetic_energy"]["t"], dtype=float)
-            K_u = np.asarray(undisturbed["kinetic_energy"]["K"], dtype=float)
-            window = 10.0 * params.time_scale
-            if undisturbed.get("ended_by") in ("rest", "drained") and t_u[-1] < t0 + window:
-                # the undisturbed mass had stopped or left: its K stays at its last value
-                t_u = np.append(t_u, t0 + window)
-                K_u = np.append(K_u, K_u[-1])
             try:
-                outcome["E_K"] = measurements.energy_breaking_efficiency(
-                    np.asarray(state["t"]), np.asarray(state["K"]), t_u, K_u, t0, window)
+                outcome["E_K"] = energy_breaking_against(state["t"], state["K"], undisturbed, t0,
+                                                         10.0 * params.time_scale)
             except ValueError as exc:
                 warnings.append(f"E_K undefined: {exc}")
             if state["clog_t"]:
