@@ -133,7 +133,7 @@ def engine(steps: int, seed: int, s_over_r: float = S_OVER_R, lattice_jitter: fl
     sim, geometry = build(p, threads=1)
     sim.skin = 0.025
     if nudged:
-        sim._x += nudge(sim.n_particles)
+        sim.state.x += nudge(sim.n_particles)
     rows = []
     while sim.step_count < steps:
         sim.run(1000 * DT, dt=DT, chunk_steps=1000)

@@ -117,7 +117,7 @@ def engine_one_grain(pos, vel, gravity, steps, every, x_b, y_lo):
     rows = {}
     for _ in range(steps // every):
         sim.run(every * DT, dt=DT, chunk_steps=every)
-        rows[sim.step_count] = [*sim._x[0], *sim._v[0], *sim._w[0]]
+        rows[sim.step_count] = [*sim.state.x[0], *sim.state.v[0], *sim.state.w[0]]
     return rows
 
 
@@ -193,8 +193,8 @@ def flow(peer: Path, steps: int, seed: int) -> dict:
         f = frames[step]
         m_l = RHO * 4 / 3 * np.pi * f["radius"] ** 3
         ke_l = 0.5 * m_l * (f["vx"] ** 2 + f["vy"] ** 2 + f["vz"] ** 2)
-        x_e, v_e = sim._x, sim._v
-        ke_e = 0.5 * sim._mass * (v_e ** 2).sum(axis=1)
+        x_e, v_e = sim.state.x, sim.state.v
+        ke_e = 0.5 * sim.state.mass * (v_e ** 2).sum(axis=1)
         print(f"step {step}: translational kinetic energy LIGGGHTS {ke_l.sum():.0f} J, engine {ke_e.sum():.0f} J")
         print(f"   {'region':28s} {'grains':>13s} {'kinetic energy [J]':>20s} {'mean v_x [m/s]':>16s}")
         rl, re_ = regions(f["x"], x_b), regions(x_e[:, 0], x_b)

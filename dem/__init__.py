@@ -31,9 +31,9 @@ def _source_stamp() -> str:
 
 
 # numba checks a cached kernel against its own source file only, not against the kernels it calls and has
-# compiled in: after an update that changes neighbours.py but not kernels.py, the cached stepping loop would
-# run the old neighbour code (or crash on a changed signature). One cache folder per version of the whole
-# engine's source avoids that. A user's NUMBA_CACHE_DIR still wins.
+# compiled in: after an update that changes kernels/neighbours.py but not kernels/integration.py, the cached
+# stepping loop would run the old neighbour code (or crash on a changed signature). One cache folder per version
+# of the whole engine's source avoids that. A user's NUMBA_CACHE_DIR still wins.
 if "NUMBA_CACHE_DIR" not in _os.environ:
     _cache = _Path(_os.environ.get("XDG_CACHE_HOME") or _Path.home() / ".cache") / "slitdam" / "numba" / _source_stamp()
     try:
@@ -43,11 +43,13 @@ if "NUMBA_CACHE_DIR" not in _os.environ:
         pass
 
 from .errors import SimulationError  # noqa: E402
-from .simulation import ContactParameters, Simulation  # noqa: E402
+from .contact import ContactParameters  # noqa: E402
+from .simulation import Simulation  # noqa: E402
+from .state import SimulationState  # noqa: E402
 
 __version__ = "0.1.0"
 # Changes whenever the contact law, the integration, a scene's default set-up or a measurement changes in a
 # way that can change results. 2: the slit-dam lattice is jittered by default (dem.scenes.slit_dam).
 PHYSICS_VERSION = 2
 
-__all__ = ["Simulation", "ContactParameters", "SimulationError", "__version__", "PHYSICS_VERSION"]
+__all__ = ["Simulation", "SimulationState", "ContactParameters", "SimulationError", "__version__", "PHYSICS_VERSION"]

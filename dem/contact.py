@@ -1,6 +1,8 @@
-"""Contact law parameters: damping from restitution, contact duration, stability bound.
+"""The contact model: its parameters, the damping calibration, the contact duration t_c and the stability bound.
 
-The normal law is a linear spring-dashpot (SPEC §1, Marchelli et al. 2020 Fig. 2):
+Every scene and the engine take t_c and the time-step bound from here, so a new contact law changes this
+module and :mod:`dem.kernels.contact_law` only. The normal law is a linear spring-dashpot (SPEC §1,
+Marchelli et al. 2020 Fig. 2):
 
     F_n = k_n δ − γ_n v_n,    γ_n = 2 ζ sqrt(k_n m_eff)
 
@@ -21,8 +23,12 @@ All quantities SI. Functions here run once per simulation setup, in Python; the 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
+import numpy as np
 from scipy.optimize import brentq
+
+from .kernels import contact_law as slots
 
 
 def damping_ratio(restitution: float) -> float:
@@ -110,6 +116,109 @@ def contact_duration(k_n: float, m_eff: float, gamma_n: float) -> float:
 def stability_bound(k_n: float, m_eff: float) -> float:
     """Largest stable explicit time step 2 sqrt(m_eff / k_n) [s] of the undamped linear spring."""
     return 2.0 * math.sqrt(m_eff / k_n)
+
+
+def pair_contact_duration(k_n: float, mass: float, restitution: float, clamp: bool = False) -> float:
+    """Damped duration t_c [s] of a contact between two grains of mass ``mass`` [kg] (m_eff = m/2), normal
+    stiffness k_n [N/m] and restitution c [-]; ``clamp`` selects the damping of the clamped law."""
+    m_eff = mass / 2.0
+    return contact_duration(k_n, m_eff, normal_damping(k_n, m_eff, restitution, clamp))
+
+
+def pair_time_step_bound(k: float, mass: float) -> float:
+    """Stability bound 2 sqrt(m_eff / k) [s] of two grains of mass ``mass`` [kg] (m_eff = m/2) on a spring of
+    stiffness k [N/m] (the stiffer of k_n and k_t)."""
+    return stability_bound(k, mass / 2.0)
+
+
+@dataclass(frozen=True)
+class ContactParameters:
+    """Contact law of SPEC §1 (the equations: :mod:`dem.kernels.contact_law`).
+
+    k_n : normal stiffness [N/m]; k_t : tangential stiffness [N/m] (default 2/7 k_n);
+    restitution : normal restitution coefficient c in (0, 1] particle–particle;
+    mu_s : sliding friction coefficient [-]; mu_r : rolling coefficient [-] (Eq. 1);
+    alpha_t : tangential damping as a fraction of the normal dashpot, γ_t = α_t γ_n [-];
+    wall_restitution, wall_mu_s, wall_mu_r : particle–wall values (defaults: c, μ_s and 2 μ_r, Table 3);
+    normal_clamp : clamp F_n ≥ 0 (no attraction) with a recalibrated damping ratio (module docstring);
+    max_overlap_fraction : a run stops when an overlap exceeds this fraction of the smaller radius [-].
+    """
+
+    k_n: float = 1.0e6
+    k_t: float | None = None
+    restitution: float = 0.8
+    mu_s: float = 0.58
+    mu_r: float = 0.068
+    alpha_t: float = 0.0
+    wall_restitution: float | None = None
+    wall_mu_s: float | None = None
+    wall_mu_r: float | None = None
+    normal_clamp: bool = False
+    max_overlap_fraction: float = 0.5
+
+    def resolved(self) -> "ContactParameters":
+        """The same parameters with every default filled in and every value checked."""
+        k_t = 2.0 / 7.0 * self.k_n if self.k_t is None else self.k_t
+        c_w = self.restitution if self.wall_restitution is None else self.wall_restitution
+        mu_s_w = self.mu_s if self.wall_mu_s is None else self.wall_mu_s
+        mu_r_w = 2.0 * self.mu_r if self.wall_mu_r is None else self.wall_mu_r
+        out = ContactParameters(self.k_n, k_t, self.restitution, self.mu_s, self.mu_r, self.alpha_t, c_w,
+                                mu_s_w, mu_r_w, bool(self.normal_clamp), self.max_overlap_fraction)
+        _positive("k_n", out.k_n)
+        _positive("k_t", out.k_t)
+        for name in ("restitution", "wall_restitution"):
+            value = getattr(out, name)
+            if not (_finite(value) and 0.0 < value <= 1.0):
+                raise ValueError(f"{name} must lie in (0, 1], got {value!r}")
+        for name in ("mu_s", "mu_r", "alpha_t", "wall_mu_s", "wall_mu_r"):
+            value = getattr(out, name)
+            if not (_finite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not (_finite(out.max_overlap_fraction) and 0.0 < out.max_overlap_fraction <= 1.0):
+            raise ValueError(f"max_overlap_fraction must lie in (0, 1], got {out.max_overlap_fraction!r}")
+        return out
+
+    def zeta(self, restitution: float) -> float:
+        """Damping ratio ζ [-] of this law (clamped or not) for a restitution c [-]."""
+        return clamped_damping_ratio(restitution) if self.normal_clamp else damping_ratio(restitution)
+
+    def contact_duration(self, lightest_mass: float) -> float:
+        """Damped duration t_c [s] of the shortest contact: the lightest pair (m_eff = m/2) or the lightest
+        grain on a wall (m_eff = m), for the lightest grain's mass [kg]."""
+        m = float(lightest_mass)
+        t_pp = contact_duration(self.k_n, m / 2.0, 2.0 * self.zeta(self.restitution) * math.sqrt(self.k_n * m / 2.0))
+        t_pw = contact_duration(self.k_n, m, 2.0 * self.zeta(self.wall_restitution) * math.sqrt(self.k_n * m))
+        return min(t_pp, t_pw)
+
+    def time_step_bound(self, lightest_mass: float) -> float:
+        """Stability bound 2 sqrt(m_eff,min / k) [s] of the explicit scheme (lightest pair, stiffest spring)."""
+        return pair_time_step_bound(max(self.k_n, self.k_t), float(lightest_mass))
+
+    def as_array(self) -> np.ndarray:
+        """The kernels' parameter array ``cp`` (slots of :mod:`dem.kernels.contact_law`)."""
+        p = self.resolved()
+        cp = np.zeros(slots.N_CONTACT_PARAMS)
+        cp[slots.K_N] = p.k_n
+        cp[slots.K_T] = p.k_t
+        cp[slots.ZETA_PP] = p.zeta(p.restitution)
+        cp[slots.ZETA_PW] = p.zeta(p.wall_restitution)
+        cp[slots.MU_S] = p.mu_s
+        cp[slots.MU_R] = p.mu_r
+        cp[slots.MU_S_W] = p.wall_mu_s
+        cp[slots.MU_R_W] = p.wall_mu_r
+        cp[slots.ALPHA_T] = p.alpha_t
+        cp[slots.CLAMP] = 1.0 if p.normal_clamp else 0.0
+        cp[slots.MAX_OVERLAP] = p.max_overlap_fraction
+        return cp
+
+
+def _finite(value) -> bool:
+    return isinstance(value, (int, float, np.floating, np.integer)) and math.isfinite(value)
+
+
+def _positive(name: str, value) -> None:
+    if not (_finite(value) and value > 0.0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
 
 
 def _check_restitution(restitution: float) -> None:

@@ -30,7 +30,7 @@ def contact_time_of_run(sim, duration, dt):
     """Run step by step; return the time spent with at least one contact [s]."""
     in_contact = []
     sim.run(duration, dt=dt, chunk_steps=1, callback=lambda s: in_contact.append(s.n_contacts > 0 or
-                                                                                  np.any(s._wdelta > 0)))
+                                                                                  np.any(s.state.wdelta > 0)))
     return sum(in_contact) * dt
 
 

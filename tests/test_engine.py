@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import dem
-from dem.neighbours import build_half_list
+from dem.kernels import build_half_list
 from shapes import add_box_of_planes
 
 G = 9.81
@@ -32,17 +32,17 @@ def pair_history(sim):
     ids = sim.ids
     out = {}
     for i in range(sim.n_particles):
-        for k in range(sim._row_start[i], sim._row_start[i + 1]):
-            a, b = int(ids[i]), int(ids[sim._nbr[k]])
-            xi = sim._xi[k].copy()
+        for k in range(sim.state.row_start[i], sim.state.row_start[i + 1]):
+            a, b = int(ids[i]), int(ids[sim.state.nbr[k]])
+            xi = sim.state.xi[k].copy()
             out[(a, b) if a < b else (b, a)] = xi if a < b else -xi
     return out
 
 
 def pair_index(sim, i, j):
     """Index k of the pair (i, j), i < j (grain indices), in the neighbour list, or None if it is not listed."""
-    for k in range(sim._row_start[i], sim._row_start[i + 1]):
-        if sim._nbr[k] == j:
+    for k in range(sim.state.row_start[i], sim.state.row_start[i + 1]):
+        if sim.state.nbr[k] == j:
             return k
     return None
 
@@ -155,16 +155,21 @@ def test_thread_counts_and_kernel_paths_give_bitwise_identical_runs(numba_thread
 def test_serial_and_threaded_kernels_are_distinct_compilations():
     # numba names cache files after a function's qualified name and first line, not its compile options: the
     # two variants of each kernel must carry different names, or the first compiled would serve for both
-    from dem import kernels, neighbours
-    pairs = [(kernels.drift_serial, kernels.drift_threads),
-             (kernels.pair_contacts_serial, kernels.pair_contacts_threads),
-             (kernels.gather_and_walls_serial, kernels.gather_and_walls_threads),
-             (kernels.rolling_shares_serial, kernels.rolling_shares_threads),
-             (kernels.kick_serial, kernels.kick_threads), (neighbours._compact_serial, neighbours._compact_threads),
-             (kernels.near_wall_list_serial, kernels.near_wall_list_threads),
-             (kernels.pair_owner_serial, kernels.pair_owner_threads), (neighbours._copy_serial, neighbours._copy_threads),
-             (neighbours._carry_serial, neighbours._carry_threads),
-             (neighbours._scan_serial, neighbours._scan_threads)]
+    from dem import kernels
+    from dem.kernels import neighbours
+    pairs = [kernels.drift, kernels.pair_contacts, kernels.gather_and_walls, kernels.rolling_shares, kernels.kick,
+             neighbours._compact_rows, kernels.near_wall_list, kernels.pair_owner, neighbours._cell_ordered_copy,
+             kernels.carry_history, neighbours._scan_cells, neighbours._assign_cells, neighbours._count_chunks,
+             neighbours._fill_chunks]
+    drivers = [kernels.advance, kernels.build_half_list, kernels.build_cells, kernels.transpose_list,
+               neighbours.counting_sort]
+    for serial, threaded in drivers:  # serial code in both, each variant calling kernels of its own kind
+        assert serial.py_func.__qualname__ != threaded.py_func.__qualname__
+        assert not serial.targetoptions.get("parallel") and not threaded.targetoptions.get("parallel")
+        called = {name: value for name, value in threaded.py_func.__globals__.items()
+                  if name in threaded.py_func.__code__.co_names and hasattr(value, "targetoptions")}
+        assert called and all(v.py_func.__qualname__.endswith("_threads") for v in called.values()
+                              if v.py_func.__qualname__.endswith(("_serial", "_threads")))
     for serial, threaded in pairs:
         assert serial.py_func.__qualname__ != threaded.py_func.__qualname__
         assert not serial.targetoptions.get("parallel") and threaded.targetoptions.get("parallel")
@@ -194,7 +199,7 @@ def test_sphere_on_an_incline_stays_put_while_far_grain_forces_list_rebuilds():
     drift = []
     sim.run(0.5, dt=dt, chunk_steps=500, callback=lambda s: drift.append(np.abs(s.positions[0] - x0).max()))
     assert sim.rebuilds - rebuilds0 > 100  # 0.5 s at 5 m/s is 200 half-skins
-    assert np.any(sim._wxi[0, 0] != 0.0)  # the tangential spring is loaded: it is what holds the grain
+    assert np.any(sim.state.wxi[0, 0] != 0.0)  # the tangential spring is loaded: it is what holds the grain
     assert max(drift) < 1e-8, f"the grain moved {max(drift):.3g} m in 0.5 s"  # [m]
 
 
@@ -224,9 +229,9 @@ def test_tangential_history_is_dropped_when_a_contact_opens():
 
     def watch(s):
         k = pair_index(s, 0, 1)
-        gap = np.linalg.norm(s._x[0] - s._x[1]) - 2 * R
-        xi = s._xi[k].copy() if k is not None else None
-        record.append((gap, xi, s._x[2, 2] - (-0.5) - R, s._wxi[2, 0].copy()))
+        gap = np.linalg.norm(s.state.x[0] - s.state.x[1]) - 2 * R
+        xi = s.state.xi[k].copy() if k is not None else None
+        record.append((gap, xi, s.state.x[2, 2] - (-0.5) - R, s.state.wxi[2, 0].copy()))
 
     sim.run(0.02, dt=sim.contact_duration / 100, chunk_steps=4, callback=watch)
     gaps = np.array([r[0] for r in record])
@@ -246,7 +251,7 @@ def test_tangential_history_is_dropped_when_a_contact_opens():
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "rolling-torque cap in dem/kernels.py (rolling_shares: cap = |w*|^2/(dt Q_i/I_i) for the wall contacts; "
+    "rolling-torque cap in dem/kernels/forces.py (rolling_shares: cap = |w*|^2/(dt Q_i/I_i) for the wall contacts; "
     "pair_rolling: cap = |w*_rel|^2/(dt (Q_i/I_i + Q_j/I_j))): each contact takes only its share of what would "
     "stop the predicted rotation, so when the two grains rotate slightly differently a step leaves part of it "
     "and the pair rolls down together at v ~ 0.5 dt m/s^2 (4.7e-6, 9.5e-6, 2.1e-5 m/s at dt = 1e-5, 2e-5, 4e-5 s, "
@@ -419,7 +424,7 @@ def test_nan_injected_between_chunks_raises_a_nan_error():
 
     def inject(s):
         if s.step_count == chunk:
-            s._v[0, 0] = np.nan
+            s.state.v[0, 0] = np.nan
 
     with pytest.raises(dem.SimulationError) as info:
         sim.run(1000 * 1e-5, dt=1e-5, chunk_steps=chunk, callback=inject)
@@ -446,7 +451,7 @@ def boost_once(factor, at_step, energies):
     def callback(s):
         if s.step_count == at_step:
             energies.append(s.total_energy())
-            s._v *= factor
+            s.state.v *= factor
             energies.append(s.total_energy())
     return callback
 
@@ -613,7 +618,7 @@ def test_neighbour_list_matches_brute_force(parallel, stray):
     assert margin > 1e-9  # no pair sits on the cut-off, where rounding could decide
     d = np.linalg.norm(x[:, None] - x[None], axis=-1) + 10.0 * np.eye(len(x))
     assert np.all(d >= radii[:, None] + radii[None, :] - 1e-12)  # non-overlapping
-    row_start, nbr = build_half_list(x, radii, skin, parallel, 3 if parallel else 1)
+    row_start, nbr = build_half_list(x, radii, skin, 3 if parallel else 1, parallel=parallel)
     n = len(x)
     assert row_start[0] == 0 and row_start[n] == len(nbr) and np.all(np.diff(row_start) >= 0)
     found = set()
@@ -629,12 +634,12 @@ def test_neighbour_list_matches_brute_force(parallel, stray):
 def test_cell_sort_and_transposed_list_do_not_depend_on_the_chunk_count(n_chunks):
     # the threaded counting sorts split the grains (cells) and the pairs (transposed list) into chunks; both
     # must be stable sorts, equal to the serial result for any number of chunks
-    from dem.neighbours import build_cells, transpose_list
+    from dem.kernels import build_cells, transpose_list
 
     rng = np.random.default_rng(4)
     x, radii = random_packing(500, rng)
-    serial = build_cells(x, 0.13, False, 1)
-    threaded = build_cells(x, 0.13, True, n_chunks)
+    serial = build_cells(x, 0.13, 1)
+    threaded = build_cells(x, 0.13, n_chunks, parallel=True)
     for a, b in zip(serial, threaded):
         assert np.array_equal(a, b)
     cell_start, cell_list, cell_of = serial[3], serial[4], serial[5]
@@ -642,10 +647,10 @@ def test_cell_sort_and_transposed_list_do_not_depend_on_the_chunk_count(n_chunks
     assert np.array_equal(np.diff(cell_start), np.bincount(cell_of, minlength=len(cell_start) - 1))
     row_start, nbr = build_half_list(x, radii, 0.025)
     n = len(x)
-    trow_start, tpair = transpose_list(n, row_start, nbr, True, n_chunks)
+    trow_start, tpair = transpose_list(n, row_start, nbr, n_chunks, parallel=True)
     assert np.array_equal(tpair, np.argsort(nbr, kind="stable"))
     assert np.array_equal(np.diff(trow_start), np.bincount(nbr, minlength=n))
-    serial_t = transpose_list(n, row_start, nbr, False, 1)
+    serial_t = transpose_list(n, row_start, nbr, 1)
     assert np.array_equal(serial_t[0], trow_start) and np.array_equal(serial_t[1], tpair)
 
 
@@ -653,7 +658,7 @@ def test_cell_sort_and_transposed_list_do_not_depend_on_the_chunk_count(n_chunks
 def test_neighbour_rows_longer_than_the_first_buffer_are_rescanned(parallel):
     # one grain of radius 0.3 m among small ones of 0.02 m: its row holds far more neighbours than the scan's
     # first buffer (ROW_CAPACITY), which must trigger the wider rescan and lose none
-    from dem.neighbours import ROW_CAPACITY
+    from dem.kernels import ROW_CAPACITY
 
     rng = np.random.default_rng(5)
     shell = rng.normal(size=(400, 3))
@@ -667,7 +672,7 @@ def test_neighbour_rows_longer_than_the_first_buffer_are_rescanned(parallel):
     skin = 0.03
     expected, margin = brute_force_pairs(x, radii, skin)
     assert margin > 1e-9
-    row_start, nbr = build_half_list(x, radii, skin, parallel)
+    row_start, nbr = build_half_list(x, radii, skin, parallel=parallel)
     assert row_start[1] - row_start[0] > 2 * ROW_CAPACITY  # the big grain's row outgrew the first buffer
     found = {(i, int(j)) for i in range(len(x)) for j in nbr[row_start[i]:row_start[i + 1]]}
     assert found == expected
@@ -710,11 +715,12 @@ def test_kernel_cache_folder_follows_the_engine_sources(tmp_path, monkeypatch):
         assert numba.config.CACHE_DIR.endswith(os.path.join("slitdam", "numba", stamp))
     root = tmp_path / "dem"
     root.mkdir()
-    (root / "kernels.py").write_text("x = 1\n")
-    (root / "neighbours.py").write_text("y = 1\n")
+    (root / "kernels").mkdir()
+    (root / "kernels" / "integration.py").write_text("x = 1\n")
+    (root / "kernels" / "neighbours.py").write_text("y = 1\n")
     monkeypatch.setattr(dem, "__file__", str(root / "__init__.py"))
     before = dem._source_stamp()
-    (root / "neighbours.py").write_text("y = 2\n")
+    (root / "kernels" / "neighbours.py").write_text("y = 2\n")
     assert dem._source_stamp() != before
 
 

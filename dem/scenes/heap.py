@@ -366,9 +366,9 @@ def run_heap(params: HeapParameters, out_dir, *, threads: int | None = 1, progre
 
     def record(s: Simulation):
         if s.n_particles:
-            s.remove_particles(s._x[:, 2] < geometry["remove_below"])
-        mask = on_plate(s._x, s._radius, geometry["half_width"]) if s.n_particles else np.zeros(0, bool)
-        K = measurements.kinetic_energy(s._v, s._w, s._mass, s.inertia, mask=mask) if s.n_particles else 0.0
+            s.remove_particles(s.state.x[:, 2] < geometry["remove_below"])
+        mask = on_plate(s.state.x, s.state.radius, geometry["half_width"]) if s.n_particles else np.zeros(0, bool)
+        K = measurements.kinetic_energy(s.state.v, s.state.w, s.state.mass, s.inertia, mask=mask) if s.n_particles else 0.0
         state["t"].append(s.time)
         state["K_plate"].append(K)
         state["n_plate"].append(int(mask.sum()))
@@ -429,7 +429,7 @@ def _result(params, sim, state, ended_by, error) -> dict:
         return {**base, **outcome, "warnings": [], "status": "failed", "error": f"{error.kind}: {error}"}
     warnings = []
     if sim.n_particles:
-        outcome.update(heap_repose_angle(sim._x, sim._radius, half_width=geometry["half_width"]))
+        outcome.update(heap_repose_angle(sim.state.x, sim.state.radius, half_width=geometry["half_width"]))
     for name in ("left", "right"):
         flank = outcome["flanks"].get(name, {})
         if "error" in flank:
@@ -449,11 +449,11 @@ def _result(params, sim, state, ended_by, error) -> dict:
 
 
 def _write_outputs(out: Path, sim: Simulation, result: dict, state: dict) -> None:
-    mask = on_plate(sim._x, sim._radius, state["geometry"]["half_width"]) if sim.n_particles else []
+    mask = on_plate(sim.state.x, sim.state.radius, state["geometry"]["half_width"]) if sim.n_particles else []
     with open(out / "heap_final.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(["id", "x", "y", "z", "radius", "on_plate"])
-        for pid, p, r, m in zip(sim._ids, sim._x, sim._radius, mask):
+        for pid, p, r, m in zip(sim.state.ids, sim.state.x, sim.state.radius, mask):
             writer.writerow([int(pid), repr(float(p[0])), repr(float(p[1])), repr(float(p[2])), repr(float(r)), int(m)])
     with open(out / "heap_kinetic_energy.csv", "w", newline="") as fh:
         writer = csv.writer(fh)

@@ -280,27 +280,27 @@ def run_slit_dam(params: SlitDamParameters, out_dir, *, threads: int | None = 1,
     barrier_walls = np.asarray(geometry["barrier_walls"], dtype=np.int64)
 
     def record(s: Simulation):
-        x = s._x
+        x = s.state.x
         if x.shape[0]:
             s.remove_particles(x[:, 0] > geometry["x_remove"])
-        x, v, w = s._x, s._v, s._w
-        m, inertia = s._mass, s.inertia
+        x, v, w = s.state.x, s.state.v, s.state.w
+        m, inertia = s.state.mass, s.inertia
         upstream = x[:, 0] < geometry["x_barrier"]
         K = measurements.kinetic_energy(v, w, m, inertia, mask=upstream) if x.shape[0] else 0.0
         state["t"].append(s.time)
         state["K"].append(K)
         state["n_upstream"].append(int(upstream.sum()))
-        touching = barrier_walls.size and bool(np.any(s._wdelta[:, barrier_walls] > 0.0))
+        touching = barrier_walls.size and bool(np.any(s.state.wdelta[:, barrier_walls] > 0.0))
         if state["t0"] is None and not params.no_barrier:
             if touching:
                 state["t0"] = s.time
             elif x.shape[0]:
-                state["front"] = measurements.flow_front(x, v, s._radius, g=G)
+                state["front"] = measurements.flow_front(x, v, s.state.radius, g=G)
         if params.no_barrier and state["t_front"] is None and x.shape[0]:
             if x[:, 0].max() >= geometry["x_barrier"]:
                 state["t_front"] = s.time
             else:
-                state["front"] = measurements.flow_front(x, v, s._radius, g=G)
+                state["front"] = measurements.flow_front(x, v, s.state.radius, g=G)
         if state["t0"] is not None and x.shape[0] and geometry["slit_y_max"] > geometry["slit_y_min"]:
             clogged, _, _ = measurements.clogging_layer_state(
                 x, v, w, m, inertia, params.r, x_barrier=geometry["x_barrier"], slit_y_min=geometry["slit_y_min"],
@@ -409,7 +409,7 @@ def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
     front = state["front"] or {}
     outcome.update(v_f=front.get("v_f", nan), h_f=front.get("h_f", nan), Fr=front.get("Fr", nan))
     x_b = state["geometry"]["x_barrier"]
-    m_stop = measurements.mass_at_rest_upstream(sim._x, sim._v, sim._mass, x_b) if sim.n_particles else 0.0
+    m_stop = measurements.mass_at_rest_upstream(sim.state.x, sim.state.v, sim.state.mass, x_b) if sim.n_particles else 0.0
     outcome["m_stop"] = m_stop
     warnings = []
     if params.no_barrier:

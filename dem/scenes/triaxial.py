@@ -18,15 +18,14 @@ I = ε̇ D sqrt(ρ/σ0) (``inertial_number``, quasi-static for I ≲ 1e-3), and 
 I and the one met, ε̇ D sqrt(ρ/p̄) with p̄ the mean stress of phase 2. ψ must be checked to be independent of
 it by runs at two rates.
 
-Walls and stresses. The engine's walls are fixed planes; the servo moves them between chunks of
-``servo_interval_steps`` steps by writing the plane's point into ``Simulation._wall_geom`` in place (an
-internal of the engine, used here deliberately: each chunk is one call of :func:`dem.kernels.advance`, which
-reads the geometry afresh and re-selects the walls within r + skin of each grain at its start, and no
-neighbour-list rebuild is needed since the list holds grain pairs only). Walls must therefore move only
-between chunks, never inside one. A wall carries no velocity, so its
+Walls and stresses. The engine's walls are fixed while a run lasts; the servo moves them between chunks of
+``servo_interval_steps`` steps with :meth:`dem.Simulation.move_plane` (each chunk is one call of
+:func:`dem.kernels.advance`, which reads the geometry afresh and re-selects the walls within r + skin of each
+grain at its start, and no neighbour-list rebuild is needed since the list holds grain pairs only). Walls
+therefore move only between chunks, never inside one. A wall carries no velocity, so its
 dashpot sees a moving wall as fixed; the error is the dashpot force at the wall speed, under 2 % of the wall
 force at the rates used here. The stress on a wall is Σ k_n δ_iw over the grains touching it (δ from
-``Simulation._wdelta``, damping ignored) over the face area, the product of the other two wall spacings; σ_i
+``Simulation.wall_overlaps``, damping ignored) over the face area, the product of the other two wall spacings; σ_i
 is the mean of the pair. p, q = :func:`dem.measurements.stress_invariants` (q = σ_z − σ_x, Eq. 2).
 
 Servo (both phases, per axis, the two walls moving symmetrically): each update moves each wall of a pair by
@@ -221,7 +220,7 @@ def _set_phase_contact(sim: Simulation, params: TriaxialParameters, *, mu_s: flo
 
 def wall_forces(sim: Simulation) -> tuple[np.ndarray, np.ndarray]:
     """Normal force Σ k_n δ on each of the six walls [N] (damping ignored) and the grains touching each."""
-    delta = sim._wdelta  # overlaps at the last force evaluation, shape (n, 6)
+    delta = sim.wall_overlaps  # overlaps at the last force evaluation, shape (n, 6)
     touching = delta > 0.0
     return sim.contact.k_n * np.where(touching, delta, 0.0).sum(axis=0), touching.sum(axis=0)
 
@@ -236,11 +235,13 @@ def wall_stresses(sim: Simulation, walls: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 def _place_walls(sim: Simulation, walls: np.ndarray) -> None:
-    # Engine internal: plane rows of _wall_geom are (point, normal). advance() reads them, and picks the walls
-    # near each grain, at the start of every chunk, so a move between chunks needs nothing else.
+    # the engine re-selects the walls near each grain at the start of every run call, so a move between
+    # chunks needs nothing else; each plane keeps its other coordinates
     for a in range(3):
-        sim._wall_geom[2 * a, a] = walls[a, 0]
-        sim._wall_geom[2 * a + 1, a] = walls[a, 1]
+        for side in range(2):
+            point = sim.walls[2 * a + side]["point"]
+            point[a] = walls[a, side]
+            sim.move_plane(2 * a + side, point)
 
 
 def _servo_step(params, walls, sigma, n_touch, axes, interval, max_rate, integral=None) -> None:
@@ -299,7 +300,7 @@ def run_triaxial(params: TriaxialParameters, out_dir, *, threads: int | None = 1
     def isotropic(s: Simulation):
         sigma, n_touch = wall_stresses(s, walls)
         iso["updates"] += 1
-        v_rms = math.sqrt(np.mean(np.sum(s._v**2, axis=1)))
+        v_rms = math.sqrt(np.mean(np.sum(s.state.v**2, axis=1)))
         ok = np.all(np.abs(sigma / params.confining_pressure - 1.0) < params.stress_tolerance) and \
             v_rms < params.settle_velocity_number * v_scale
         iso["streak"] = iso["streak"] + 1 if ok else 0

@@ -16,12 +16,13 @@ thread count).
 """
 from __future__ import annotations
 
-import types
-
 import numpy as np
 from numba import njit, prange
 
+from .variants import variants
 
+
+@variants
 def _assign_cells(x, lo, width, dims, cell_of, coord):
     """Cell coordinates ``coord`` and flat cell index ``cell_of`` of every grain."""
     for i in prange(x.shape[0]):
@@ -34,6 +35,7 @@ def _assign_cells(x, lo, width, dims, cell_of, coord):
         cell_of[i] = (cx * dims[1] + cy) * dims[2] + cz
 
 
+@variants
 def _count_chunks(keys, counts):
     """``counts[c, key]``: how often each key occurs in chunk c of ``keys`` (chunks of equal length, in order)."""
     n_chunks = counts.shape[0]
@@ -43,6 +45,7 @@ def _count_chunks(keys, counts):
             counts[c, keys[k]] += 1
 
 
+@variants
 def _fill_chunks(keys, offsets, order):
     """Counting sort's scatter: ``order[offsets[c, key]++] = k`` for every k of chunk c, chunk by chunk.
 
@@ -74,6 +77,7 @@ def _chunk_offsets(counts):
     return start, offsets
 
 
+@variants
 def _scan_cells(xs, skin, dims, cell_start, cell_list, coord, buf, counts):
     """Candidates j > i of every grain i within r_i + r_j + skin.
 
@@ -115,6 +119,7 @@ def _scan_cells(xs, skin, dims, cell_start, cell_list, coord, buf, counts):
         counts[i] = cnt
 
 
+@variants
 def _cell_ordered_copy(x, radius, cell_list, xs):
     """(x, y, z, r) of the grains in cell order."""
     for p in prange(cell_list.shape[0]):
@@ -125,6 +130,7 @@ def _cell_ordered_copy(x, radius, cell_list, xs):
         xs[p, 3] = radius[i]
 
 
+@variants
 def _compact_rows(buf, counts, row_start, nbr):
     """Copy each grain's candidates into its CSR row, in ascending order (independent of the cell traversal)."""
     n = counts.shape[0]
@@ -139,59 +145,33 @@ def _compact_rows(buf, counts, row_start, nbr):
             nbr[b + 1] = v
 
 
-def _compiled(func, variant: str, parallel: bool):
-    # distinct qualified names: numba's cache files are named after them, not after the compile options
-    copy = types.FunctionType(func.__code__, func.__globals__, f"{func.__name__}_{variant}", func.__defaults__,
-                              func.__closure__)
-    copy.__qualname__ = f"{func.__qualname__}_{variant}"
-    return njit(parallel=parallel, cache=True)(copy)
-
-
-_assign_threads = _compiled(_assign_cells, "threads", True)
-_assign_serial = _compiled(_assign_cells, "serial", False)
-_count_threads = _compiled(_count_chunks, "threads", True)
-_count_serial = _compiled(_count_chunks, "serial", False)
-_fill_threads = _compiled(_fill_chunks, "threads", True)
-_fill_serial = _compiled(_fill_chunks, "serial", False)
-_scan_threads = _compiled(_scan_cells, "threads", True)
-_scan_serial = _compiled(_scan_cells, "serial", False)
-_compact_threads = _compiled(_compact_rows, "threads", True)
-_compact_serial = _compiled(_compact_rows, "serial", False)
-_copy_threads = _compiled(_cell_ordered_copy, "threads", True)
-_copy_serial = _compiled(_cell_ordered_copy, "serial", False)
-
-
-@njit(cache=True)
-def counting_sort(keys, n_keys, parallel=False, n_chunks=1):
+@variants(loops=False)
+def counting_sort(keys, n_keys, n_chunks=1):
     """Stable counting sort of ``keys`` (int64, each in [0, n_keys)): returns (start (n_keys + 1,), order).
 
     ``order`` lists the indices k ascending by keys[k], equal keys in their order in ``keys``;
-    ``order[start[key]:start[key + 1]]`` are those of ``key``. ``parallel`` splits the keys into ``n_chunks``
-    pieces (the thread count) counted and scattered by the threads; the result is the same for any count.
+    ``order[start[key]:start[key + 1]]`` are those of ``key``. The keys are split into ``n_chunks`` pieces (the
+    thread count; 1 for the serial variant) counted and scattered chunk by chunk; the result is the same for
+    any count.
     """
-    counts = np.zeros((max(n_chunks, 1) if parallel else 1, n_keys), dtype=np.int64)
+    counts = np.zeros((max(n_chunks, 1), n_keys), dtype=np.int64)
     order = np.empty(keys.shape[0], dtype=np.int64)
-    if parallel:
-        _count_threads(keys, counts)
-        start, offsets = _chunk_offsets(counts)
-        _fill_threads(keys, offsets, order)
-    else:
-        _count_serial(keys, counts)
-        start, offsets = _chunk_offsets(counts)
-        _fill_serial(keys, offsets, order)
+    _count_chunks(keys, counts)
+    start, offsets = _chunk_offsets(counts)
+    _fill_chunks(keys, offsets, order)
     return start, order
 
 
-@njit(cache=True)
-def build_cells(x, cell_size, parallel=False, n_chunks=1):
+@variants(loops=False)
+def build_cells(x, cell_size, n_chunks=1):
     """Counting-sort grains into cubic cells.
 
     Parameters
     ----------
     x : float64 (n, 3) positions [m]
     cell_size : float, smallest admissible cell width [m] (largest cut-off distance)
-    parallel : bool, numba threads for the cell assignment and the sort; n_chunks : int, pieces the sort is
-        split into when parallel (the thread count); the result is the same for any thread or chunk count
+    n_chunks : int, pieces the sort is split into (the thread count); the result is the same for any thread or
+        chunk count
 
     Returns
     -------
@@ -230,42 +210,33 @@ def build_cells(x, cell_size, parallel=False, n_chunks=1):
     ncell = dims[0] * dims[1] * dims[2]
     cell_of = np.empty(n, dtype=np.int64)
     coord = np.empty((n, 3), dtype=np.int64)
-    if parallel:
-        _assign_threads(x, lo, width, dims, cell_of, coord)
-    else:
-        _assign_serial(x, lo, width, dims, cell_of, coord)
-    cell_start, cell_list = counting_sort(cell_of, ncell, parallel, n_chunks)
+    _assign_cells(x, lo, width, dims, cell_of, coord)
+    cell_start, cell_list = counting_sort(cell_of, ncell, n_chunks)
     return lo, width, dims, cell_start, cell_list, cell_of, coord
 
 
 ROW_CAPACITY = 32  # neighbours stored per grain in the first scan; a denser row triggers one wider rescan
 
 
-@njit(cache=True)
-def build_half_list(x, radius, skin, parallel=False, n_chunks=1):
-    """Verlet half list of all pairs i < j with |x_i − x_j| < r_i + r_j + skin.
+@variants(loops=False)
+def build_half_list(x, radius, skin, n_chunks=1):
+    """Verlet half list of all pairs i < j with |x_i − x_j| < r_i + r_j + skin [m].
 
-    ``parallel`` selects numba threads, ``n_chunks`` the pieces the cell sort is split into (the thread count;
-    the list is the same for any). Returns ``row_start`` (n+1,) and ``nbr`` (m,), both int64.
+    ``n_chunks`` is the number of pieces the cell sort is split into (the thread count; the list is the same
+    for any). Returns ``row_start`` (n+1,) and ``nbr`` (m,), both int64.
     """
     n = x.shape[0]
     rmax = 0.0
     for i in range(n):
         rmax = max(rmax, radius[i])
-    lo, width, dims, cell_start, cell_list, cell_of, coord = build_cells(x, 2.0 * rmax + skin, parallel, n_chunks)
+    lo, width, dims, cell_start, cell_list, cell_of, coord = build_cells(x, 2.0 * rmax + skin, n_chunks)
     xs = np.empty((n, 4))
-    if parallel:
-        _copy_threads(x, radius, cell_list, xs)
-    else:
-        _copy_serial(x, radius, cell_list, xs)
+    _cell_ordered_copy(x, radius, cell_list, xs)
     counts = np.zeros(n, dtype=np.int64)
     cap = ROW_CAPACITY
     while True:
         buf = np.empty((n, cap), dtype=np.int64)
-        if parallel:
-            _scan_threads(xs, skin, dims, cell_start, cell_list, coord, buf, counts)
-        else:
-            _scan_serial(xs, skin, dims, cell_start, cell_list, coord, buf, counts)
+        _scan_cells(xs, skin, dims, cell_start, cell_list, coord, buf, counts)
         longest = counts.max() if n > 0 else 0
         if longest <= cap:
             break
@@ -274,24 +245,22 @@ def build_half_list(x, radius, skin, parallel=False, n_chunks=1):
     for i in range(n):
         row_start[i + 1] = row_start[i] + counts[i]
     nbr = np.empty(row_start[n], dtype=np.int64)
-    if parallel:
-        _compact_threads(buf, counts, row_start, nbr)
-    else:
-        _compact_serial(buf, counts, row_start, nbr)
+    _compact_rows(buf, counts, row_start, nbr)
     return row_start, nbr
 
 
-@njit(cache=True)
-def transpose_list(n, row_start, nbr, parallel=False, n_chunks=1):
+@variants(loops=False)
+def transpose_list(n, row_start, nbr, n_chunks=1):
     """For each grain j, the pair indices k (ascending) with nbr[k] == j: returns (trow_start, tpair).
 
-    ``parallel`` selects numba threads: a stable counting sort of the pairs by second member, split into
-    ``n_chunks`` pieces of pairs (the thread count); the same result for any thread or chunk count.
+    A stable counting sort of the pairs by second member, split into ``n_chunks`` pieces of pairs (the thread
+    count); the same result for any thread or chunk count.
     """
-    return counting_sort(nbr, n, parallel, n_chunks)
+    return counting_sort(nbr, n, n_chunks)
 
 
-def _carry_history(row_start, nbr, old_row_start, old_nbr, old_xi, new_to_old):
+@variants
+def carry_history(row_start, nbr, old_row_start, old_nbr, old_xi, new_to_old):
     """Tangential history of the new list, copied from the old one pair by pair.
 
     ``new_to_old[i]`` is the old index of new grain i (−1 for a grain that did not exist). The spring ξ of a
@@ -319,17 +288,3 @@ def _carry_history(row_start, nbr, old_row_start, old_nbr, old_xi, new_to_old):
                     break
     return xi
 
-
-_carry_threads = _compiled(_carry_history, "threads", True)
-_carry_serial = _compiled(_carry_history, "serial", False)
-
-
-@njit(cache=True)
-def carry_history(row_start, nbr, old_row_start, old_nbr, old_xi, new_to_old, parallel=False):
-    """Tangential history of the new list, copied from the old one pair by pair (see ``_carry_history``).
-
-    ``parallel`` selects numba threads.
-    """
-    if parallel:
-        return _carry_threads(row_start, nbr, old_row_start, old_nbr, old_xi, new_to_old)
-    return _carry_serial(row_start, nbr, old_row_start, old_nbr, old_xi, new_to_old)

@@ -1,0 +1,100 @@
+"""The state of a simulation: every array and counter a run's continuation depends on, in one object.
+
+:class:`SimulationState` is what :meth:`dem.Simulation.save_checkpoint` writes and
+:meth:`dem.Simulation.load_checkpoint` restores, field by field over :func:`dataclasses.fields`, so a field
+added here is checkpointed without further edits. Arrays are float64 unless noted; n grains, n_w walls,
+m listed pairs. Read it (``sim.state``) for measurements without copies; change it only through
+:class:`dem.Simulation`'s methods.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+
+def _empty(*shape, dtype=float):
+    return field(default_factory=lambda: np.zeros(shape, dtype=dtype))
+
+
+@dataclass
+class SimulationState:
+    """Grains, walls, contact history, clock and the energy check's reference.
+
+    Grains: x (n, 3) centres [m]; v (n, 3) velocities [m/s]; w (n, 3) angular velocities [rad/s];
+    f (n, 3) total force at the last step [N]; tq (n, 3) torque at the last step [N m]; radius (n,) [m];
+    mass (n,) [kg]; ids (n,) int64, never reused; next_id, the id of the next grain added.
+    Walls: wall_type (n_w,) int64 (:data:`dem.kernels.PLANE`, :data:`dem.kernels.BOX`); wall_geom (n_w, 6)
+    point and unit normal, or lower and upper corner [m]; wall_remove_at (n_w,) [s] (inf: kept);
+    wxi (n, n_w, 3) tangential springs of the wall contacts [m]; wdelta (n, n_w) their overlaps at the last
+    force evaluation [m] (0: no contact).
+    Neighbour list: row_start (n+1,) int64 and nbr (m,) int64 (Verlet half list in CSR form); xi (m, 3)
+    tangential springs of the pairs [m]; x_ref (n, 3) centres at the last list build [m]; list_valid, False
+    once grains were added or removed.
+    Clock: time [s]; step_count; dt, the last time step [s] (None before a run); rebuilds of the list.
+    Removed grains: removed_mass [kg], removed_count, removed_energy (their kinetic + gravitational energy
+    when removed) [J].
+    Checks: started, True after the first run; n_checked, grains whose initial overlaps were checked;
+    energy_floor, the lowest total energy seen (inf: no reference yet) [J]; kinetic_peak [J];
+    elastic_start, elastic energy stored at the reference [J]; energy_checked_at, step of the last energy
+    check; wall_overlaps_stale, True while grains or walls were added since the last step (wdelta then
+    does not describe them).
+    """
+
+    x: np.ndarray = _empty(0, 3)
+    v: np.ndarray = _empty(0, 3)
+    w: np.ndarray = _empty(0, 3)
+    f: np.ndarray = _empty(0, 3)
+    tq: np.ndarray = _empty(0, 3)
+    radius: np.ndarray = _empty(0)
+    mass: np.ndarray = _empty(0)
+    ids: np.ndarray = _empty(0, dtype=np.int64)
+    next_id: int = 0
+    wall_type: np.ndarray = _empty(0, dtype=np.int64)
+    wall_geom: np.ndarray = _empty(0, 6)
+    wall_remove_at: np.ndarray = _empty(0)
+    wxi: np.ndarray = _empty(0, 0, 3)
+    wdelta: np.ndarray = _empty(0, 0)
+    row_start: np.ndarray = _empty(1, dtype=np.int64)
+    nbr: np.ndarray = _empty(0, dtype=np.int64)
+    xi: np.ndarray = _empty(0, 3)
+    x_ref: np.ndarray = _empty(0, 3)
+    list_valid: bool = False
+    time: float = 0.0
+    step_count: int = 0
+    dt: float | None = None
+    rebuilds: int = 0
+    removed_mass: float = 0.0
+    removed_count: int = 0
+    removed_energy: float = 0.0
+    started: bool = False
+    n_checked: int = 0
+    energy_floor: float = math.inf
+    kinetic_peak: float = 0.0
+    elastic_start: float = 0.0
+    energy_checked_at: int = -(10**18)
+    wall_overlaps_stale: bool = True
+
+    @property
+    def n_particles(self) -> int:
+        return int(self.x.shape[0])
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The array fields by name."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if isinstance(getattr(self, f.name), np.ndarray)}
+
+    def scalars(self) -> dict:
+        """The non-array fields by name (JSON-ready: int, float, bool or None)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if not isinstance(getattr(self, f.name), np.ndarray)}
+
+    @classmethod
+    def from_parts(cls, arrays: dict, scalars: dict) -> "SimulationState":
+        """The state from :meth:`arrays` and :meth:`scalars` as saved; refuses a missing or unknown field."""
+        names = {f.name for f in fields(cls)}
+        given = set(arrays) | set(scalars)
+        if given != names:
+            missing, unknown = sorted(names - given), sorted(given - names)
+            raise ValueError(f"checkpoint state does not match this engine: missing {missing}, unknown {unknown}")
+        return cls(**{k: np.array(v) for k, v in arrays.items()}, **scalars)
