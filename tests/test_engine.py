@@ -129,6 +129,45 @@ def test_restart_from_a_checkpoint_is_bitwise(tmp_path):
     assert resumed.step_count == sim.step_count == n_first + n_second
 
 
+def test_a_checkpoint_restores_every_state_field_and_setting(tmp_path):
+    # the checkpoint saves the state object whole: every field of SimulationState must come back equal, and
+    # the simulation must keep nothing outside its state, its settings and its contact law, so that a field
+    # added anywhere else (where no checkpoint would see it) fails here
+    from dataclasses import fields
+
+    from dem.simulation import SETTINGS
+    from dem.state import SimulationState
+    sim = settling_box()
+    sim.run(3000 * sim.default_time_step())
+    sim.remove_particles(np.arange(sim.n_particles) == 3)
+    sim.add_spheres([[0.35, 0.35, 1.8]], radii=R, density=RHO)  # a new energy reference, taken on loaded contacts
+    sim.run(50 * sim.default_time_step())
+    # not the defaults: the reference holds elastic energy, the wall overlaps are current, grains were removed
+    assert sim.state.elastic_start > 0.0 and not sim.state.wall_overlaps_stale and sim.removed_count == 1
+    assert set(vars(sim)) == set(SETTINGS) | {"gravity", "contact", "state"}
+    path = sim.save_checkpoint(tmp_path / "state.npz")
+    resumed = dem.Simulation.load_checkpoint(path)
+    for f in fields(SimulationState):
+        a, b = getattr(sim.state, f.name), getattr(resumed.state, f.name)
+        if isinstance(a, np.ndarray):
+            assert a.dtype == b.dtype and np.array_equal(a, b), f.name
+        else:
+            assert a == b and type(a) is type(b), f.name
+    for name in SETTINGS:
+        assert getattr(resumed, name) == getattr(sim, name), name
+    assert resumed.contact == sim.contact and np.array_equal(resumed.gravity, sim.gravity)
+
+
+def test_a_checkpoint_of_another_state_layout_is_refused(tmp_path):
+    sim = settling_box()
+    path = sim.save_checkpoint(tmp_path / "state.npz")
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files if k != "xi"}  # a field missing
+    np.savez(tmp_path / "partial.npz", **arrays)
+    with pytest.raises(ValueError, match="missing \\['xi'\\]"):
+        dem.Simulation.load_checkpoint(tmp_path / "partial.npz")
+
+
 # ---------------------------------------------------------------------------------------------------- 2. threads
 def test_thread_counts_and_kernel_paths_give_bitwise_identical_runs(numba_threads):
     def run(threads, parallel_threshold):
