@@ -7,7 +7,7 @@ compares each with the ``paper`` preset, next to the seed-to-seed scatter.
 Points: θ/φ = 0.67 and 1.17 (θ = 20° and 35° at φ = 30°), S/r = 4, 6, 10, seeds 1, 2, 3 (18 barrier runs
 and 6 undisturbed references per variant). Variants:
 
-* the presets ``paper``, ``standard``, ``quick`` (``dem.scenes.fidelity``);
+* the presets ``paper``, ``standard``, ``quick`` (``dem.scenes.presets``);
 * ``standard`` with dt = t_c/10, t_c/20, t_c/50, t_c/100 (``dt_10`` … ``dt_100``; ``dt_50`` is ``paper``
   by its settings, so ``paper``'s runs are its runs, :func:`variants_of`);
 * ``standard`` with k_n = 1e5 and 1e7 N/m at the matched step dt = t_c(k_n)/25 (``kn_1e5``, ``kn_1e7``;
@@ -146,7 +146,7 @@ def same_time_limit(row, max_time: float) -> bool:
 def _matching_variants(row) -> list[tuple[str, float]]:
     """(variant, its time limit [s]) for every variant whose preset settings, k_n and dt / t_c run ``row``
     matches, whatever its time limit."""
-    from dem.scenes.fidelity import FIDELITIES, fidelity_settings
+    from dem.scenes.presets import SLIT_DAM_PRESETS, fidelity_settings
 
     def preset_settings(name):  # everything of a preset but its time step and time limit
         return {k: v for k, v in fidelity_settings(name).items() if k != "max_time"}
@@ -160,10 +160,10 @@ def _matching_variants(row) -> list[tuple[str, float]]:
         k_n = overrides.get("k_n", 1e6)
         if not math.isclose(row["k_n"], k_n, rel_tol=1e-9):
             continue
-        wanted = overrides.get("dt_fraction", FIDELITIES[p]["time_step_fraction"])
+        wanted = overrides.get("dt_fraction", SLIT_DAM_PRESETS[p]["time_step_fraction"])
         if fraction is None or not math.isclose(fraction, wanted, rel_tol=1e-6):
             continue
-        found.append((name, overrides.get("max_time", FIDELITIES[p]["max_time"])))
+        found.append((name, overrides.get("max_time", SLIT_DAM_PRESETS[p]["max_time"])))
     return found
 
 
@@ -303,11 +303,11 @@ def _coverage(runs, with_e_k_runs=False) -> set[tuple[str, float, float, int]]:
 def steps_per_quick_step(name: str) -> float:
     """Time steps a run of variant ``name`` takes per step of ``quick`` over the same simulated time [-]
     (dt = fraction × t_c, t_c ∝ k_n^-1/2)."""
-    from dem.scenes.fidelity import FIDELITIES
+    from dem.scenes.presets import SLIT_DAM_PRESETS
 
     preset, overrides = VARIANTS[name]
-    fraction = overrides.get("dt_fraction", FIDELITIES[preset]["time_step_fraction"])
-    return FIDELITIES["quick"]["time_step_fraction"] / fraction * math.sqrt(overrides.get("k_n", 1e6) / 1e6)
+    fraction = overrides.get("dt_fraction", SLIT_DAM_PRESETS[preset]["time_step_fraction"])
+    return SLIT_DAM_PRESETS["quick"]["time_step_fraction"] / fraction * math.sqrt(overrides.get("k_n", 1e6) / 1e6)
 
 
 def estimated_wall_seconds(costs, name: str, theta: float, s_over_r: float) -> float:

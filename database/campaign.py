@@ -177,10 +177,10 @@ def run_task(task: RunTask) -> dict:
 
     The scene's own exceptions are stored as a failed run; an exception from the store itself propagates,
     and the campaign records the run as failed in its stead. An interruption (Ctrl-C, the scene's
-    :class:`dem.scenes.common.Interrupted` once its checkpoint is written) is not a failure: nothing is
+    :class:`dem.scenes.runner.Interrupted` once its checkpoint is written) is not a failure: nothing is
     stored and it propagates, so that the next campaign continues the run.
     """
-    from dem.scenes.common import Interrupted
+    from dem.scenes.runner import Interrupted
 
     scene_fn = task.scene_fn or _default_scene_fn()
     store = Store(task.root)
@@ -191,7 +191,7 @@ def run_task(task: RunTask) -> dict:
             out_dir = Path(task.work_dir) / task.expected_run_id
             out_dir.mkdir(parents=True, exist_ok=True)
             # a run stopped part-way (its process ended) continues from its last checkpoint
-            from dem.scenes.common import CHECKPOINT
+            from dem.scenes.runner import CHECKPOINT
 
             resume = {"resume": True} if (out_dir / CHECKPOINT).exists() else {}
             result = scene_fn(task.params, out_dir, threads=task.threads, progress=False, undisturbed=undisturbed,
@@ -315,7 +315,7 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
     provenance (dict | None): the provenance runs are planned with (default: this installation's).
     threads (int): engine threads per run.
     """
-    from dem.scenes.common import Interrupted
+    from dem.scenes.runner import Interrupted
 
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
         raise ValueError(f"workers must be an integer >= 0 (0 runs in this process) or None, got {workers!r}")

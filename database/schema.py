@@ -22,6 +22,9 @@ from dataclasses import dataclass
 
 import pyarrow as pa
 
+from dem.scenes.parameters import declared as _declared
+from dem.scenes.slit_dam import SlitDamParameters as _SlitDamParameters
+
 __all__ = [
     "SCHEMA_VERSION",
     "Column",
@@ -65,25 +68,16 @@ _STR = pa.string()
 _BOOL = pa.bool_()
 _UTC = pa.timestamp("us", tz="UTC")
 
-SETTING_COLUMNS: tuple[Column, ...] = (
-    Column("theta", _F64, "deg", "channel inclination θ", "setting"),
-    Column("phi", _F64, "deg", "friction angle φ of the granular material", "setting"),
-    Column("s_over_r", _F64, "-", "slit opening S over mean grain radius r", "setting"),
-    Column("seed", _I64, "-", "seed of the random grain-radius dispersion", "setting"),
-    Column("fidelity", _STR, "-", "resolution preset of the scene (smoke, tiny, quick, standard, paper)", "setting"),
-    Column("no_barrier", _BOOL, "-", "true for the undisturbed reference run without barrier", "setting"),
-    Column("mu_s", _F64, "-", "sliding friction coefficient μ_s", "setting"),
-    Column("mu_r", _F64, "-", "rolling resistance coefficient μ_r", "setting"),
-    Column("r", _F64, "m", "mean grain radius", "setting"),
-    Column("W", _F64, "m", "channel width", "setting"),
-    Column("H", _F64, "m", "height of the barrier and channel walls", "setting"),
-    Column("barrier_thickness", _F64, "m", "barrier thickness along the flow", "setting"),
-    Column("dt", _F64, "s", "integration time step", "setting"),
-    Column("max_time", _F64, "s", "simulated time after which a run is stopped", "setting"),
-    Column("n_grains", _I64, "-", "number of grains released", "setting"),
-    Column("channel_length", _F64, "m", "channel length", "setting"),
-    Column("k_n", _F64, "N/m", "normal contact stiffness", "setting"),
-)
+def _setting_column(name: str, type_: pa.DataType) -> Column:
+    """A settings column with the unit and description the scene declares (:mod:`dem.scenes.parameters`)."""
+    spec = _declared(_SlitDamParameters)[name]
+    return Column(name, type_, spec.unit, spec.doc, "setting")
+
+
+SETTING_COLUMNS: tuple[Column, ...] = tuple(_setting_column(name, type_) for name, type_ in (
+    ("theta", _F64), ("phi", _F64), ("s_over_r", _F64), ("seed", _I64), ("fidelity", _STR), ("no_barrier", _BOOL),
+    ("mu_s", _F64), ("mu_r", _F64), ("r", _F64), ("W", _F64), ("H", _F64), ("barrier_thickness", _F64),
+    ("dt", _F64), ("max_time", _F64), ("n_grains", _I64), ("channel_length", _F64), ("k_n", _F64)))
 
 OUTCOME_COLUMNS: tuple[Column, ...] = (
     Column("E_m", _F64, "-", "retention efficiency (m_stop - m_base)/(m_tot - m_base), Eq. 9; NaN without barrier",

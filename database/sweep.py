@@ -23,10 +23,12 @@ or, instead of ``[grid]``, one table per point::
     seed = 0
 
 Every barrier point needs an undisturbed run (no barrier) with the same settings except the slit; the
-campaign runs it once and shares it among all openings. Because the slit is one of the reference run's
-settings, the reference is made with one fixed opening: ``reference_s_over_r`` if given, else the
-``s_over_r`` default of the scene's parameters, else the smallest opening of the sweep. Give it
-explicitly to share references between sweeps.
+campaign runs it once and shares it among all openings. The reference has no slit (its ``s_over_r`` is
+None), so its identity does not depend on the openings of the sweep; ``reference_s_over_r`` is still read
+for older sweep files but changes nothing.
+
+The point keys, their kinds, bounds and units are the slit-dam scene's parameters declared for sweeps
+(:class:`dem.scenes.slit_dam.SlitDamParameters`, :mod:`dem.scenes.parameters`).
 """
 
 from __future__ import annotations
@@ -37,9 +39,14 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from dem.scenes.parameters import declared as _declared
+from dem.scenes.presets import SLIT_DAM_PRESETS as _PRESETS
+from dem.scenes.slit_dam import SlitDamParameters as _SlitDamParameters
+
 __all__ = ["FIDELITIES", "POINT_KEYS", "REQUIRED_KEYS", "Sweep", "SweepError", "parse_sweep", "load_sweep"]
 
-FIDELITIES = ("smoke", "tiny", "quick", "standard", "paper")
+#: the slit-dam scene's presets (:mod:`dem.scenes.presets`)
+FIDELITIES = tuple(_PRESETS)
 
 
 @dataclass(frozen=True)
@@ -49,28 +56,31 @@ class _Key:
     high: float
     low_open: bool
     unit: str
+    high_open: bool = True
 
     def describe(self, name: str) -> str:
         low = f"{self.low} {'<' if self.low_open else '<='} " if math.isfinite(self.low) else ""
-        high = f" < {self.high}" if math.isfinite(self.high) else ""
+        high = f" {'<' if self.high_open else '<='} {self.high}" if math.isfinite(self.high) else ""
         kind = "integer" if self.kind is int else "number"
         return f"{kind} with {low}{name}{high}{' [' + self.unit + ']' if self.unit else ''}"
 
 
 _INF = math.inf
-POINT_KEYS: dict[str, _Key] = {
-    "theta": _Key(float, 0.0, 90.0, False, "deg"),  # theta = 0: a flat channel
-    "phi": _Key(float, 0.0, 90.0, True, "deg"),
-    "s_over_r": _Key(float, 0.0, _INF, False, ""),  # S/r = 0: a closed barrier
-    "seed": _Key(int, 0, _INF, False, ""),
-    "dt": _Key(float, 0.0, _INF, True, "s"),
-    "max_time": _Key(float, 0.0, _INF, True, "s"),
-    "n_grains": _Key(int, 0, _INF, True, ""),
-    "channel_length": _Key(float, 0.0, _INF, True, "m"),
-    "mu_s": _Key(float, 0.0, _INF, False, ""),
-    "mu_r": _Key(float, 0.0, _INF, False, ""),
-    "k_n": _Key(float, 0.0, _INF, True, "N/m"),
-}
+
+
+def _point_keys() -> dict[str, _Key]:
+    """The keys a sweep may set: the slit-dam parameters declared ``sweep=True``, with their declared kind,
+    bounds and unit (:mod:`dem.scenes.parameters`)."""
+    keys = {}
+    for name, spec in _declared(_SlitDamParameters).items():
+        if spec.sweep:
+            keys[name] = _Key(spec.kind, -_INF if spec.low is None else spec.low,
+                              _INF if spec.high is None else spec.high, spec.low_open,
+                              "" if spec.unit == "-" else spec.unit, spec.high_open or spec.high is None)
+    return keys
+
+
+POINT_KEYS: dict[str, _Key] = _point_keys()
 REQUIRED_KEYS = ("theta", "phi", "s_over_r", "seed")
 _TOP_KEYS = ("name", "fidelity", "reference_s_over_r", "grid", "points")
 
@@ -195,6 +205,7 @@ def _number(where: str, name: str, value, spec: _Key, fail):
     else:
         value = float(value)
     below = value <= spec.low if spec.low_open else value < spec.low
-    if not math.isfinite(value) or below or value >= spec.high:
+    above = value >= spec.high if spec.high_open else value > spec.high
+    if not math.isfinite(value) or below or above:
         fail(f"{where} = {value!r} is out of range; allowed: {spec.describe(name)}")
     return value

@@ -60,7 +60,7 @@ def _select(args) -> int:
 
 
 def main(argv=None) -> int:
-    from dem.scenes.fidelity import FIDELITIES
+    from dem.scenes.presets import SLIT_DAM_PRESETS
 
     from .recommend import OBJECTIVES, ON_OUTSIDE
 
@@ -73,7 +73,7 @@ def main(argv=None) -> int:
     rec.add_argument("--objective", default="progressive", choices=OBJECTIVES)
     rec.add_argument("--on-outside", default="simulate", choices=ON_OUTSIDE,
                      help="simulate (fresh DEM runs, then answer) or raise (refuse) outside the sampled region")
-    rec.add_argument("--fidelity", default="quick", choices=tuple(FIDELITIES),
+    rec.add_argument("--fidelity", default="quick", choices=tuple(SLIT_DAM_PRESETS),
                      help="DEM preset of fresh runs (default quick)")
     rec.add_argument("--workers", type=int, default=None, help="processes for fresh runs (default: CPU count)")
     rec.add_argument("--release", default=None, help="database release (default: the newest)")

@@ -260,7 +260,7 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     threshold (float): probability a mechanism needs over the band, in (0, 1).
     release (str | None): database release to answer from (newest when None).
     root: store folder (default: the shipped store).
-    fidelity (str): DEM preset of fresh runs (dem.scenes.fidelity); s_over_r_values: their openings
+    fidelity (str): DEM preset of fresh runs (dem.scenes.presets); s_over_r_values: their openings
         (default: those sampled at the nearest slope); seeds: their lattice seeds; workers: their process
         pool size (default one per CPU; 0 runs in this process); progress (bool): progress bar of fresh runs.
 

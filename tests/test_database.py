@@ -796,7 +796,7 @@ def test_campaign_with_the_real_scene_at_smoke_fidelity(tmp_path):
 
 
 def test_sweep_fidelities_are_the_scene_presets():
-    from dem.scenes.fidelity import FIDELITIES as SCENE_FIDELITIES
+    from dem.scenes.presets import SLIT_DAM_PRESETS as SCENE_FIDELITIES
 
     assert set(FIDELITIES) == set(SCENE_FIDELITIES)
 
@@ -815,8 +815,8 @@ class _RecordingScene:
 
 
 def test_campaign_continues_a_run_stopped_part_way_from_its_checkpoint(tmp_path, monkeypatch):
-    from dem.scenes import slit_dam
-    from dem.scenes.common import Interrupted
+    from dem.scenes import runner
+    from dem.scenes.runner import Interrupted
 
     sweep = parse_sweep('fidelity = "smoke"\n[grid]\ntheta = 35.0\nphi = 30.0\ns_over_r = 4.0\nseed = 0\n')
     straight = run_campaign(sweep, root=tmp_path / "straight", workers=0, progress=False,
@@ -826,7 +826,7 @@ def test_campaign_continues_a_run_stopped_part_way_from_its_checkpoint(tmp_path,
     # the reference run's process ends after four observations, leaving its periodic checkpoint behind
     reference = next(p for p in plan_runs(sweep) if p.params.no_barrier)
     out_dir = tmp_path / "work" / reference.run_id
-    original = slit_dam.observe
+    original = runner.observe
 
     def observe_then_stop(sim, **kw):
         record, calls = kw["record"], []
@@ -840,10 +840,10 @@ def test_campaign_continues_a_run_stopped_part_way_from_its_checkpoint(tmp_path,
         return original(sim, **kw)
 
     # Ctrl-C in the reference run: the campaign stops, stores nothing, and keeps the checkpoint
-    monkeypatch.setattr(slit_dam, "observe", observe_then_stop)
+    monkeypatch.setattr(runner, "observe", observe_then_stop)
     with pytest.raises(Interrupted):
         run_campaign(sweep, root=tmp_path / "resumed", workers=0, progress=False, work_dir=tmp_path / "work")
-    monkeypatch.setattr(slit_dam, "observe", original)
+    monkeypatch.setattr(runner, "observe", original)
     assert Store(tmp_path / "resumed").run_status() == {}
     saved = json.loads((out_dir / "scene_state.json").read_text())
     steps_per_observation = round(reference.params.observe_interval / reference.params.dt)

@@ -129,17 +129,17 @@ def test_point_table_leaves_the_verdict_open_without_replicate_seeds(study):
 
 
 def test_stored_runs_are_assigned_to_their_variants(study):
-    from dem.scenes.fidelity import FIDELITIES
+    from dem.scenes.presets import SLIT_DAM_PRESETS
 
     t_c = 2.0e-3
 
     def run(fidelity, dt, k_n=1e6, max_time=None, ended_by="rest", t_end=30.0):
         return {"fidelity": fidelity, "k_n": k_n, "contact_duration": t_c, "dt": dt, "ended_by": ended_by,
-                "max_time": FIDELITIES[fidelity]["max_time"] if max_time is None else max_time, "t_end": t_end}
+                "max_time": SLIT_DAM_PRESETS[fidelity]["max_time"] if max_time is None else max_time, "t_end": t_end}
 
-    paper_dt = FIDELITIES["paper"]["time_step_fraction"] * t_c
-    standard_dt = FIDELITIES["standard"]["time_step_fraction"] * t_c
-    quick_dt = FIDELITIES["quick"]["time_step_fraction"] * t_c
+    paper_dt = SLIT_DAM_PRESETS["paper"]["time_step_fraction"] * t_c
+    standard_dt = SLIT_DAM_PRESETS["standard"]["time_step_fraction"] * t_c
+    quick_dt = SLIT_DAM_PRESETS["quick"]["time_step_fraction"] * t_c
     # presets are compared by their settings: paper is standard at t_c/50
     assert study.variants_of(run("paper", paper_dt)) == ["paper", "dt_50"]
     assert study.variants_of(run("standard", t_c / 50)) == ["paper", "dt_50"]
@@ -317,10 +317,10 @@ def test_downstream_grains_bands_the_passed_grains_and_skips_runs_that_remove_th
 
 
 def test_an_e_k_window_run_stands_for_its_variants_full_run_in_e_k_only(study):
-    from dem.scenes.fidelity import FIDELITIES
+    from dem.scenes.presets import SLIT_DAM_PRESETS
 
     t_c = 2.0e-3
-    quick_dt = FIDELITIES["quick"]["time_step_fraction"] * t_c
+    quick_dt = SLIT_DAM_PRESETS["quick"]["time_step_fraction"] * t_c
     base = {"fidelity": "quick", "k_n": 1e6, "contact_duration": t_c, "dt": quick_dt}
     window = dict(base, max_time=study.E_K_TIME_LIMIT, ended_by="max_time", t_end=study.E_K_TIME_LIMIT)
     assert study.is_e_k_run(window)

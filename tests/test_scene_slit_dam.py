@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from dem.constitutive import friction_from_repose_angle, max_repose_angle, repose_angle_eq6
-from dem.scenes import slit_dam
-from dem.scenes.common import Interrupted
+from dem.scenes import runner, slit_dam
+from dem.scenes.runner import Interrupted
 from dem.scenes.slit_dam import SlitDamParameters, build, lattice, run_slit_dam
 
 
@@ -132,7 +132,7 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, monkeypatch):
     params = SlitDamParameters(fidelity="smoke", no_barrier=True)
     straight = run_slit_dam(params, tmp_path / "straight")
 
-    original = slit_dam.observe
+    original = runner.observe
     calls = {"n": 0}
 
     def interrupting_observe(sim, **kw):
@@ -146,11 +146,11 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, monkeypatch):
         kw["record"] = record_then_interrupt
         return original(sim, **kw)
 
-    monkeypatch.setattr(slit_dam, "observe", interrupting_observe)
+    monkeypatch.setattr(runner, "observe", interrupting_observe)
     with pytest.raises(Interrupted):
         run_slit_dam(params, tmp_path / "resumed")
     assert (tmp_path / "resumed" / "checkpoint.npz").exists()
-    monkeypatch.setattr(slit_dam, "observe", original)
+    monkeypatch.setattr(runner, "observe", original)
     resumed = run_slit_dam(params, tmp_path / "resumed", resume=True)
     assert resumed["kinetic_energy"]["t"] == straight["kinetic_energy"]["t"]
     assert resumed["kinetic_energy"]["K"] == straight["kinetic_energy"]["K"]  # bitwise
@@ -163,7 +163,7 @@ def test_ctrl_c_during_a_chunk_checkpoints_after_it_and_resumes_to_the_same_resu
 
     params = SlitDamParameters(fidelity="smoke", theta=35, s_over_r=4, no_barrier=True)
     straight = run_slit_dam(params, tmp_path / "straight")
-    original = slit_dam.observe
+    original = runner.observe
     handler = signal.getsignal(signal.SIGINT)
 
     def observe_with_ctrl_c(sim, **kw):
@@ -177,12 +177,12 @@ def test_ctrl_c_during_a_chunk_checkpoints_after_it_and_resumes_to_the_same_resu
         kw["record"] = record_then_ctrl_c
         return original(sim, **kw)
 
-    monkeypatch.setattr(slit_dam, "observe", observe_with_ctrl_c)
+    monkeypatch.setattr(runner, "observe", observe_with_ctrl_c)
     with pytest.raises(Interrupted):
         run_slit_dam(params, tmp_path / "resumed")
     saved = json.loads((tmp_path / "resumed" / "scene_state.json").read_text())
     assert len(saved["t"]) == 1 + 3  # the start and three whole observations: the third was finished
-    monkeypatch.setattr(slit_dam, "observe", original)
+    monkeypatch.setattr(runner, "observe", original)
     resumed = run_slit_dam(params, tmp_path / "resumed", resume=True)
     assert resumed["kinetic_energy"]["K"] == straight["kinetic_energy"]["K"]  # bitwise
     assert resumed["particle_steps"] == straight["particle_steps"]

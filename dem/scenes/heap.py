@@ -59,24 +59,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import measurements
-from ..contact import contact_duration, damping_ratio, stability_bound
-from ..errors import SimulationError
+from .. import Simulation, measurements
+from ..contact import pair_contact_duration, pair_time_step_bound
 from ..provenance import provenance, utc_now
-from ..simulation import Simulation
-from .common import (RESULT, CheckpointMismatch, Interrupted, at_rest, check_range, load_state, observe, save_state,
-                     track_rest, write_json_atomic)
+from .parameters import check_range, jsonable_settings
+from .presets import HEAP_PRESETS
+from .runner import Observer, at_rest, run_scene, track_rest
 
 G = 9.81
 #: Table 1 of the article: particle-particle rolling coefficient for each grain diameter D [m].
 TABLE1_MU_R = {0.002: 0.05, 0.005: 0.04, 0.010: 0.02}
-#: Table 1: number of grains.
-TABLE1_N_GRAINS = 10640
-#: Presets that fill the fields left None: "paper" is Table 1; "smoke" only checks that the scene runs.
-FIDELITIES = {
-    "paper": {"n_grains": TABLE1_N_GRAINS, "max_time_after_open_in_tau": 400.0},
-    "smoke": {"n_grains": 300, "max_time_after_open_in_tau": 2.0},
-}
 REMOVE_BELOW_IN_D = 2.0       # grains whose centre is this far below the plate top have left it [D]
 SIDE_WALL_SETBACK_IN_D = 0.01  # set-back of the upper side walls from the gate planes [D]
 PLATE_THICKNESS_IN_D = 2.0
@@ -144,9 +136,9 @@ class HeapParameters:
     fidelity: str = "paper"
 
     def __post_init__(self):
-        if self.fidelity not in FIDELITIES:
-            raise ValueError(f"fidelity must be one of {sorted(FIDELITIES)}, got {self.fidelity!r}")
-        preset = FIDELITIES[self.fidelity]
+        if self.fidelity not in HEAP_PRESETS:
+            raise ValueError(f"fidelity must be one of {sorted(HEAP_PRESETS)}, got {self.fidelity!r}")
+        preset = HEAP_PRESETS[self.fidelity]
         check_range("D", self.D, 0.0, 10.0, lower_open=True)
         check_range("mu_s", self.mu_s, 0.0, 10.0)
         check_range("density", self.density, 0.0, 1e5, lower_open=True)
@@ -189,7 +181,7 @@ class HeapParameters:
         check_range("t_open", self.t_open, 0.0, 1e5)
         if self.dt is None:
             self._set("dt", self.time_step_fraction * self.contact_duration)
-        check_range("dt", self.dt, 0.0, stability_bound(max(self.k_n, self.k_t), self.mass / 2.0), lower_open=True)
+        check_range("dt", self.dt, 0.0, pair_time_step_bound(max(self.k_n, self.k_t), self.mass), lower_open=True)
         if self.max_time is None:
             self._set("max_time", self.t_open + preset["max_time_after_open_in_tau"] * self.time_scale)
         check_range("max_time", self.max_time, 0.0, 1e5, lower_open=True)
@@ -221,9 +213,7 @@ class HeapParameters:
     @property
     def contact_duration(self) -> float:
         """Damped duration t_c [s] of a grain–grain contact (m_eff = m/2)."""
-        m_eff = self.mass / 2.0
-        gamma = 2.0 * damping_ratio(self.restitution) * math.sqrt(self.k_n * m_eff)
-        return contact_duration(self.k_n, m_eff, gamma)
+        return pair_contact_duration(self.k_n, self.mass, self.restitution)
 
     @property
     def lattice_shape(self) -> tuple[int, int, int]:
@@ -329,15 +319,59 @@ def heap_repose_angle(positions, radii, *, half_width: float, plate_top: float =
     return out
 
 
-def _fresh_state(params, sim, geometry) -> dict:
-    return {"settings": _jsonable_settings(params), "geometry": geometry, "n_start": sim.n_particles,
-            "t": [], "K_plate": [], "n_plate": [], "n_total": [], "below_since": None, "K_before_open": None,
-            "wall_seconds": 0.0, "particle_steps": 0, "start_utc": utc_now()}
+class HeapScene:
+    """The heap scene's hooks for :func:`dem.scenes.runner.run_scene` (use :func:`run_heap`)."""
 
+    name = "heap"
 
-def _jsonable_settings(params):
-    import json
-    return json.loads(json.dumps(dataclasses.asdict(params)))
+    def build(self, params, threads):
+        return build(params, threads)
+
+    def fresh_state(self, params, sim, geometry) -> dict:
+        return {"settings": jsonable_settings(params), "geometry": geometry, "n_start": sim.n_particles,
+                "t": [], "K_plate": [], "n_plate": [], "n_total": [], "below_since": None, "K_before_open": None,
+                "wall_seconds": 0.0, "particle_steps": 0, "start_utc": utc_now()}
+
+    def observer(self, params, sim, state) -> Observer:
+        geometry = state["geometry"]
+        rest_level_per_grain = params.rest_energy_ratio * params.mass * G * params.D
+
+        def record(s: Simulation):
+            if s.n_particles:
+                s.remove_particles(s.state.x[:, 2] < geometry["remove_below"])
+            st = s.state
+            mask = on_plate(st.x, st.radius, geometry["half_width"]) if s.n_particles else np.zeros(0, bool)
+            K = measurements.kinetic_energy(st.v, st.w, st.mass, s.inertia, mask=mask) if s.n_particles else 0.0
+            state["t"].append(s.time)
+            state["K_plate"].append(K)
+            state["n_plate"].append(int(mask.sum()))
+            state["n_total"].append(s.n_particles)
+            if s.time <= params.t_open:
+                state["K_before_open"] = K  # the reservoir's settling, judged at the last look before the gates go
+                return
+            track_rest(state, s.time, K, rest_level_per_grain * max(int(mask.sum()), 1))
+
+        def should_stop(s: Simulation):
+            if s.time < params.t_open:
+                return None
+            if state["n_plate"] and state["n_plate"][-1] == 0:
+                return "drained"
+            if at_rest(state, s.time, params.rest_duration):
+                return "rest"
+            return None
+
+        def describe(s: Simulation):
+            return {"on plate": state["n_plate"][-1] if state["n_plate"] else s.n_particles,
+                    "K": f"{state['K_plate'][-1]:.3g} J" if state["K_plate"] else "-"}
+
+        return Observer(record=record, should_stop=should_stop, describe=describe,
+                        interval=params.observe_interval, max_time=params.max_time, dt=params.dt)
+
+    def result(self, params, sim, state, ended_by, error) -> dict:
+        return _result(params, sim, state, ended_by, error)
+
+    def write_outputs(self, out: Path, sim, result: dict, state: dict) -> None:
+        _write_outputs(out, sim, state)
 
 
 def run_heap(params: HeapParameters, out_dir, *, threads: int | None = 1, progress: bool = False,
@@ -347,70 +381,10 @@ def run_heap(params: HeapParameters, out_dir, *, threads: int | None = 1, progre
     Also writes ``heap_final.csv`` (id, x, y, z, radius, on_plate of every grain at the end) and
     ``heap_kinetic_energy.csv`` (t, kinetic energy of the grains on the plate, grains on the plate and in
     all). Numerical failure (:class:`dem.SimulationError`) gives ``status = "failed"`` and no angle. Ctrl-C
-    writes a checkpoint that ``resume=True`` continues.
+    writes a checkpoint that ``resume=True`` continues (:func:`dem.scenes.runner.run_scene`).
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    loaded = load_state(out) if resume else None
-    if loaded is not None:
-        sim, state = loaded
-        if state["settings"] != _jsonable_settings(params):
-            raise CheckpointMismatch(f"resume: the checkpoint in {out} was made with other settings")
-        if threads is not None:
-            sim.threads = threads
-    else:
-        sim, geometry = build(params, threads)
-        state = _fresh_state(params, sim, geometry)
-    geometry = state["geometry"]
-    rest_level_per_grain = params.rest_energy_ratio * params.mass * G * params.D
-
-    def record(s: Simulation):
-        if s.n_particles:
-            s.remove_particles(s.state.x[:, 2] < geometry["remove_below"])
-        mask = on_plate(s.state.x, s.state.radius, geometry["half_width"]) if s.n_particles else np.zeros(0, bool)
-        K = measurements.kinetic_energy(s.state.v, s.state.w, s.state.mass, s.inertia, mask=mask) if s.n_particles else 0.0
-        state["t"].append(s.time)
-        state["K_plate"].append(K)
-        state["n_plate"].append(int(mask.sum()))
-        state["n_total"].append(s.n_particles)
-        if s.time <= params.t_open:
-            state["K_before_open"] = K  # the reservoir's settling, judged at the last look before the gates go
-            return
-        track_rest(state, s.time, K, rest_level_per_grain * max(int(mask.sum()), 1))
-
-    def should_stop(s: Simulation):
-        if s.time < params.t_open:
-            return None
-        if state["n_plate"] and state["n_plate"][-1] == 0:
-            return "drained"
-        if at_rest(state, s.time, params.rest_duration):
-            return "rest"
-        return None
-
-    def describe(s: Simulation):
-        return {"on plate": state["n_plate"][-1] if state["n_plate"] else s.n_particles,
-                "K": f"{state['K_plate'][-1]:.3g} J" if state["K_plate"] else "-"}
-
-    def checkpoint(wall_seconds, particle_steps):
-        save_state(out, sim, state, wall_seconds, particle_steps)
-
-    if not state["t"]:
-        record(sim)
-    error = None
-    try:
-        loop = observe(sim, interval=params.observe_interval, max_time=params.max_time, record=record,
-                       should_stop=should_stop, dt=params.dt, max_steps=max_steps, progress=progress,
-                       describe=describe, checkpoint=checkpoint, checkpoint_every=checkpoint_every)
-    except SimulationError as exc:
-        error = exc
-        loop = {"ended_by": "error", "wall_seconds": 0.0, "particle_steps": 0, "steps": 0}
-    except Interrupted:
-        raise
-    state["wall_seconds"] += loop["wall_seconds"]
-    state["particle_steps"] += loop["particle_steps"]
-    result = _result(params, sim, state, loop["ended_by"], error)
-    _write_outputs(out, sim, result, state)
-    return result
+    return run_scene(HeapScene(), params, out_dir, threads=threads, progress=progress, resume=resume,
+                     max_steps=max_steps, checkpoint_every=checkpoint_every)
 
 
 def _result(params, sim, state, ended_by, error) -> dict:
@@ -429,7 +403,7 @@ def _result(params, sim, state, ended_by, error) -> dict:
         return {**base, **outcome, "warnings": [], "status": "failed", "error": f"{error.kind}: {error}"}
     warnings = []
     if sim.n_particles:
-        outcome.update(heap_repose_angle(sim.state.x, sim.state.radius, half_width=geometry["half_width"]))
+        outcome.update(heap_repose_angle(sim.positions, sim.radii, half_width=geometry["half_width"]))
     for name in ("left", "right"):
         flank = outcome["flanks"].get(name, {})
         if "error" in flank:
@@ -448,7 +422,7 @@ def _result(params, sim, state, ended_by, error) -> dict:
     return {**base, **outcome, "warnings": warnings, "status": "ok", "error": None}
 
 
-def _write_outputs(out: Path, sim: Simulation, result: dict, state: dict) -> None:
+def _write_outputs(out: Path, sim: Simulation, state: dict) -> None:
     mask = on_plate(sim.state.x, sim.state.radius, state["geometry"]["half_width"]) if sim.n_particles else []
     with open(out / "heap_final.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
@@ -459,6 +433,3 @@ def _write_outputs(out: Path, sim: Simulation, result: dict, state: dict) -> Non
         writer = csv.writer(fh)
         writer.writerow(["t", "K_plate", "n_plate", "n_total"])
         writer.writerows(zip(state["t"], state["K_plate"], state["n_plate"], state["n_total"]))
-    write_json_atomic(out / RESULT, result)
-    for name in ("checkpoint.npz", "scene_state.json"):
-        (out / name).unlink(missing_ok=True)

@@ -33,22 +33,22 @@ keeps going until the window of a barrier run at the same settings would be cove
 """
 from __future__ import annotations
 
+import csv
 import dataclasses
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .. import measurements
+from .. import Simulation, SimulationError, measurements
 from ..constitutive import friction_from_repose_angle
-from ..contact import contact_duration, normal_damping, stability_bound
-from ..errors import SimulationError
+from ..contact import pair_contact_duration, pair_time_step_bound
 from ..provenance import provenance, utc_now
-from ..simulation import Simulation
-from .common import (RESULT, CheckpointMismatch, Interrupted, at_rest, check_range, load_state, observe, save_state,
-                     track_rest, write_json_atomic)
-from .fidelity import FIDELITIES, fidelity_settings
+from .parameters import check_range, jsonable_settings, setting, validate
+from .presets import SLIT_DAM_PRESETS, fidelity_settings
+from .runner import RESULT, Observer, at_rest, run_scene, track_rest, write_outputs
 
 G = 9.81
 N_LAYERS = 10
@@ -63,7 +63,7 @@ class SlitDamParameters:
     theta : channel slope [deg], 0 <= theta < 90; phi : angle of repose [deg] turned into (mu_s, mu_r) by
     :func:`dem.constitutive.friction_from_repose_angle` unless mu_s and mu_r are given; s_over_r : slit width
     over the mean grain radius [-] (0: closed barrier); seed : lattice radii draw; fidelity : preset name
-    (:mod:`dem.scenes.fidelity`); no_barrier : the undisturbed reference run.
+    (:mod:`dem.scenes.presets`); no_barrier : the undisturbed reference run.
     r [m], radius_dispersion [-], density [kg/m³], n_grains, channel_length [m], W [m], H [m],
     barrier_thickness [m], release_gap [m] (from the preset: 3.4 m, Table 3): geometry (barrier thickness is
     not in the article).
@@ -73,48 +73,50 @@ class SlitDamParameters:
     rest_duration [s]: numerics, from the fidelity preset unless given.
     """
 
-    theta: float = 35.0
-    phi: float = 30.0
-    s_over_r: float = 6.0
-    seed: int = 1
-    fidelity: str = "standard"
-    no_barrier: bool = False
-    r: float = 0.05
-    radius_dispersion: float = 0.05
-    density: float = 2500.0
-    n_grains: int | None = None
-    channel_length: float = 20.0
-    W: float = 1.9
-    H: float = 1.35
-    barrier_thickness: float = 0.2
-    release_gap: float | None = None
-    lattice_spacing: float = 1.05
-    lattice_jitter: float = 1.0
-    k_n: float = 1.0e6
-    restitution: float = 0.8
-    mu_s: float | None = None
-    mu_r: float | None = None
-    wall_mu_s: float | None = None
-    wall_mu_r: float | None = None
-    dt: float | None = None
-    max_time: float | None = None
-    observe_interval: float | None = None
-    keep_downstream: float | None = None
-    rest_energy_per_grain: float | None = None
-    rest_duration: float | None = None
+    theta: float = setting(35.0, "deg", 0.0, 90.0, high_open=True, doc="channel inclination θ", sweep=True)
+    phi: float = setting(30.0, "deg", 0.0, 90.0, low_open=True, high_open=True,
+                         doc="friction angle φ of the granular material", sweep=True)
+    s_over_r: float | None = setting(6.0, "-", 0.0, 1e6, doc="slit opening S over mean grain radius r (0: closed; "
+                                     "None without barrier)", sweep=True)
+    seed: int = setting(1, "-", 0, None, kind=int, doc="seed of the lattice radii and jitter", sweep=True)
+    fidelity: str = setting("standard", "-", choices=tuple(SLIT_DAM_PRESETS),
+                            doc="resolution preset of the scene (dem.scenes.presets)")
+    no_barrier: bool = setting(False, "-", kind=bool, doc="the undisturbed reference run without barrier")
+    r: float = setting(0.05, "m", 0.0, 10.0, low_open=True, doc="mean grain radius")
+    radius_dispersion: float = setting(0.05, "-", 0.0, 0.5, doc="radii uniform in r (1 ± this)")
+    density: float = setting(2500.0, "kg/m³", 0.0, 1e5, low_open=True, doc="grain density")
+    n_grains: int | None = setting(None, "-", 1, 36 * 18 * 12, kind=int, doc="number of grains released",
+                                   sweep=True)
+    channel_length: float = setting(20.0, "m", 0.0, 1e4, low_open=True, doc="channel length", sweep=True)
+    W: float = setting(1.9, "m", 0.0, 100.0, low_open=True, doc="channel width")
+    H: float = setting(1.35, "m", 0.0, 100.0, low_open=True, doc="height of the barrier and channel walls")
+    barrier_thickness: float = setting(0.2, "m", 0.0, 100.0, low_open=True, doc="barrier thickness along the flow")
+    release_gap: float | None = setting(None, "m", 0.0, 1e3, doc="from the block's front to the barrier face")
+    lattice_spacing: float = setting(1.05, "-", 1.0, 3.0, doc="lattice spacing over the mean diameter")
+    lattice_jitter: float = setting(1.0, "-", 0.0, 1.0, doc="jitter as a fraction of each grain's free room")
+    k_n: float = setting(1.0e6, "N/m", 0.0, 1e12, low_open=True, doc="normal contact stiffness", sweep=True)
+    restitution: float = setting(0.8, "-", 0.0, 1.0, low_open=True, doc="restitution coefficient c")
+    mu_s: float | None = setting(None, "-", 0.0, 2.0, doc="sliding friction coefficient μ_s", sweep=True)
+    mu_r: float | None = setting(None, "-", 0.0, 1.0, doc="rolling resistance coefficient μ_r", sweep=True)
+    wall_mu_s: float | None = setting(None, "-", 0.0, 2.0, doc="particle-wall sliding friction")
+    wall_mu_r: float | None = setting(None, "-", 0.0, 2.0, doc="particle-wall rolling coefficient")
+    dt: float | None = setting(None, "s", 0.0, None, low_open=True, doc="integration time step", sweep=True)
+    max_time: float | None = setting(None, "s", 0.0, 1e5, low_open=True,
+                                     doc="simulated time after which a run is stopped", sweep=True)
+    observe_interval: float | None = setting(None, "s", 0.0, 10.0, low_open=True, doc="time between observations")
+    keep_downstream: float | None = setting(None, "m", 0.0, 1e4, doc="grains further past the barrier are removed")
+    rest_energy_per_grain: float | None = setting(None, "J", 0.0, None, low_open=True,
+                                                  doc="rest threshold of the upstream kinetic energy per grain")
+    rest_duration: float | None = setting(None, "s", 0.0, 1e5, doc="how long the upstream mass must stay at rest")
 
     def __post_init__(self):
-        if self.fidelity not in FIDELITIES:
-            raise ValueError(f"fidelity must be one of {sorted(FIDELITIES)}, got {self.fidelity!r}")
-        check_range("theta", self.theta, 0.0, 90.0, upper_open=True)
-        check_range("s_over_r", self.s_over_r, 0.0, 1e6)
-        check_range("r", self.r, 0.0, 10.0, lower_open=True)
-        check_range("radius_dispersion", self.radius_dispersion, 0.0, 0.5)
-        check_range("H", self.H, 0.0, 100.0, lower_open=True)
-        check_range("W", self.W, 0.0, 100.0, lower_open=True)
-        check_range("barrier_thickness", self.barrier_thickness, 0.0, 100.0, lower_open=True)
-        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool) or self.seed < 0:
-            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        validate(self, ("fidelity", "theta", "s_over_r", "r", "radius_dispersion", "H", "W", "barrier_thickness",
+                        "seed", "no_barrier", "density"))
+        if self.no_barrier:
+            # the undisturbed run has no slit: its settings (and so its run id) must not depend on one
+            object.__setattr__(self, "s_over_r", None)
+        elif self.s_over_r is None:
+            raise ValueError("s_over_r must be given for a run with a barrier (only no_barrier=True has none)")
         preset = fidelity_settings(self.fidelity)
         for name, value in preset.items():
             if getattr(self, name) is None:
@@ -125,36 +127,32 @@ class SlitDamParameters:
             object.__setattr__(self, "mu_r", mu_r if self.mu_r is None else self.mu_r)
         # overrides (a frictionless check, say) are contact parameters, not a material: phi then only labels
         # the run, and designkit leaves such runs out of its training table
-        check_range("mu_s", self.mu_s, 0.0, 2.0)
-        check_range("mu_r", self.mu_r, 0.0, 1.0)
         if self.wall_mu_s is None:
             object.__setattr__(self, "wall_mu_s", self.mu_s)
         if self.wall_mu_r is None:
             object.__setattr__(self, "wall_mu_r", 2.0 * self.mu_r)
-        check_range("wall_mu_s", self.wall_mu_s, 0.0, 2.0)
-        check_range("wall_mu_r", self.wall_mu_r, 0.0, 2.0)
-        check_range("n_grains", self.n_grains, 1, 36 * 18 * 12)
+        validate(self, ("mu_s", "mu_r", "wall_mu_s", "wall_mu_r", "n_grains"))
         check_range("lattice_spacing", self.lattice_spacing, 1.0 + self.radius_dispersion, 3.0)
-        check_range("lattice_jitter", self.lattice_jitter, 0.0, 1.0)
+        validate(self, ("lattice_jitter",))
         # the barrier stands release_gap past the block's front (barrier_position), which lies at most `rows`
         # lattice spacings down the channel (the lattice fills 18 × 12 grains per row across the channel)
         rows = (int(self.n_grains) - 1) // (18 * 12) + 1
         x_face = (rows * self.lattice_spacing * 2.0 * self.r + self.r + self.release_gap + self.barrier_thickness)
-        check_range("channel_length", self.channel_length, 0.0, 1e4, lower_open=True)
+        validate(self, ("channel_length",))
         if self.channel_length <= x_face:
             raise ValueError(f"channel_length must exceed {x_face:.3f} m, where the barrier's downstream face may "
                              f"stand ({rows} lattice rows of grains, release_gap = {self.release_gap:g} m and "
                              f"barrier_thickness = {self.barrier_thickness:g} m), got {self.channel_length!r}")
-        slit = self.s_over_r * self.r
-        if slit > self.W * (1.0 + 1e-9):
+        if self.slit_width > self.W * (1.0 + 1e-9):
             raise ValueError(f"s_over_r must be at most W/r = {self.W / self.r:g} (slit wider than the channel), "
                              f"got {self.s_over_r}")
-        check_range("max_time", self.max_time, 0.0, 1e5, lower_open=True)
+        validate(self, ("max_time", "k_n", "restitution", "phi", "release_gap", "keep_downstream",
+                        "rest_energy_per_grain", "rest_duration"))
         if self.dt is None:
-            object.__setattr__(self, "dt", FIDELITIES[self.fidelity]["time_step_fraction"] * self.contact_duration)
-        bound = stability_bound(self.k_n, self.lightest_mass / 2.0)
-        check_range("dt", self.dt, 0.0, bound, lower_open=True)
-        check_range("observe_interval", self.observe_interval, 0.0, 10.0, lower_open=True)
+            object.__setattr__(self, "dt",
+                               SLIT_DAM_PRESETS[self.fidelity]["time_step_fraction"] * self.contact_duration)
+        check_range("dt", self.dt, 0.0, pair_time_step_bound(self.k_n, self.lightest_mass), lower_open=True)
+        validate(self, ("observe_interval",))
 
     @property
     def lightest_mass(self) -> float:
@@ -164,13 +162,12 @@ class SlitDamParameters:
     @property
     def contact_duration(self) -> float:
         """Damped duration t_c [s] of a contact between the two lightest grains."""
-        m_eff = self.lightest_mass / 2.0
-        return contact_duration(self.k_n, m_eff, normal_damping(self.k_n, m_eff, self.restitution, False))
+        return pair_contact_duration(self.k_n, self.lightest_mass, self.restitution)
 
     @property
     def slit_width(self) -> float:
-        """S [m]."""
-        return self.s_over_r * self.r
+        """S [m] (0 without barrier)."""
+        return 0.0 if self.s_over_r is None else self.s_over_r * self.r
 
     @property
     def time_scale(self) -> float:
@@ -235,10 +232,99 @@ def build(params: SlitDamParameters, threads: int | None = None) -> tuple[Simula
     return sim, geometry
 
 
-def _fresh_state(params, sim, geometry) -> dict:
-    return {"settings": dataclasses.asdict(params), "geometry": geometry, "m_tot": float(sim.masses.sum()),
-            "t": [], "K": [], "n_upstream": [], "clog_t": [], "clogged": [], "t0": None, "t_front": None,
-            "front": None, "below_since": None, "wall_seconds": 0.0, "particle_steps": 0, "start_utc": utc_now()}
+class SlitDamScene:
+    """The slit-dam scene's hooks for :func:`dem.scenes.runner.run_scene` (use :func:`run_slit_dam`)."""
+
+    name = "slit-dam"
+
+    def __init__(self, undisturbed: dict | None = None):
+        self.undisturbed = undisturbed  # result of the matching no-barrier run (barrier runs only)
+
+    def build(self, params, threads):
+        return build(params, threads)
+
+    def fresh_state(self, params, sim, geometry) -> dict:
+        return {"settings": jsonable_settings(params), "geometry": geometry, "m_tot": float(sim.masses.sum()),
+                "t": [], "K": [], "n_upstream": [], "clog_t": [], "clogged": [], "t0": None, "t_front": None,
+                "front": None, "below_since": None, "wall_seconds": 0.0, "particle_steps": 0,
+                "start_utc": utc_now()}
+
+    def observer(self, params, sim, state) -> Observer:
+        geometry = state["geometry"]
+        window = 10.0 * params.time_scale
+        barrier_walls = np.asarray(geometry["barrier_walls"], dtype=np.int64)
+
+        def record(s: Simulation):
+            if s.n_particles:
+                s.remove_particles(s.state.x[:, 0] > geometry["x_remove"])
+            x, v, w = s.state.x, s.state.v, s.state.w
+            m, inertia = s.state.mass, s.inertia
+            upstream = x[:, 0] < geometry["x_barrier"]
+            K = measurements.kinetic_energy(v, w, m, inertia, mask=upstream) if x.shape[0] else 0.0
+            state["t"].append(s.time)
+            state["K"].append(K)
+            state["n_upstream"].append(int(upstream.sum()))
+            touching = barrier_walls.size and bool(np.any(s.state.wdelta[:, barrier_walls] > 0.0))
+            if state["t0"] is None and not params.no_barrier:
+                if touching:
+                    state["t0"] = s.time
+                elif x.shape[0]:
+                    state["front"] = measurements.flow_front(x, v, s.state.radius, g=G)
+            if params.no_barrier and state["t_front"] is None and x.shape[0]:
+                if x[:, 0].max() >= geometry["x_barrier"]:
+                    state["t_front"] = s.time
+                else:
+                    state["front"] = measurements.flow_front(x, v, s.state.radius, g=G)
+            if state["t0"] is not None and x.shape[0] and geometry["slit_y_max"] > geometry["slit_y_min"]:
+                clogged, _, _ = measurements.clogging_layer_state(
+                    x, v, w, m, inertia, params.r, x_barrier=geometry["x_barrier"],
+                    slit_y_min=geometry["slit_y_min"], slit_y_max=geometry["slit_y_max"], H=params.H,
+                    n_layers=N_LAYERS)
+                state["clog_t"].append(s.time)
+                state["clogged"].append([bool(c) for c in clogged])
+            rest_level = params.rest_energy_per_grain * max(int(upstream.sum()), 1)
+            track_rest(state, s.time, K, rest_level)
+            if x.shape[0]:
+                worst, mean = s.overlap_ratios()
+                state["overlap_max"] = max(state.get("overlap_max", 0.0), worst)
+                state["overlap_mean_max"] = max(state.get("overlap_mean_max", 0.0), mean)
+
+        def should_stop(s: Simulation):
+            reference = state["t0"] if not params.no_barrier else state["t_front"]
+            if reference is None:
+                # the front has not reached the barrier: stop only when everything is at rest upstream
+                if at_rest(state, s.time, params.rest_duration):
+                    return "rest"
+                return None
+            if s.time < reference + window + (1.0 if params.no_barrier else 0.0):
+                return None
+            if state["n_upstream"] and state["n_upstream"][-1] == 0:
+                return "drained"
+            if at_rest(state, s.time, params.rest_duration):
+                return "rest"
+            return None
+
+        def describe(s: Simulation):
+            return {"upstream": state["n_upstream"][-1] if state["n_upstream"] else s.n_particles,
+                    "K": f"{state['K'][-1]:.3g} J" if state["K"] else "-"}
+
+        return Observer(record=record, should_stop=should_stop, describe=describe,
+                        interval=params.observe_interval, max_time=params.max_time, dt=params.dt)
+
+    def result(self, params, sim, state, ended_by, error) -> dict:
+        return _result(params, sim, state, ended_by, params.dt, self.undisturbed, error)
+
+    def write_outputs(self, out: Path, sim, result: dict, state: dict) -> None:
+        with open(out / "kinetic_energy.csv", "w", newline="") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(["t", "K", "n_upstream"])
+            writer.writerows(zip(state["t"], state["K"], state["n_upstream"]))
+        if state["clog_t"]:
+            with open(out / "clogging.csv", "w", newline="") as fh:
+                writer = csv.writer(fh)
+                writer.writerow(["t"] + [f"layer_{k}" for k in range(N_LAYERS)])
+                for t, row in zip(state["clog_t"], state["clogged"]):
+                    writer.writerow([t] + [int(c) for c in row])
 
 
 def run_slit_dam(params: SlitDamParameters, out_dir, *, threads: int | None = 1, progress: bool = False,
@@ -248,132 +334,36 @@ def run_slit_dam(params: SlitDamParameters, out_dir, *, threads: int | None = 1,
 
     For a barrier run, ``undisturbed`` is the result of the matching no-barrier run; when None it is run
     (or reused from ``out_dir/undisturbed`` if already there with the same settings). Numerical failure
-    (:class:`dem.SimulationError`) gives a result with ``status = "failed"`` and no measurements.
+    (:class:`dem.SimulationError`) gives a result with ``status = "failed"`` and no measurements; the rest is
+    :func:`dem.scenes.runner.run_scene`'s.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if not params.no_barrier and undisturbed is None:
         undisturbed = _undisturbed_for(params, out / "undisturbed", threads=threads, progress=progress,
                                        max_steps=max_steps, resume=resume)
+    scene = SlitDamScene(undisturbed)
     if not params.no_barrier and undisturbed is not None and undisturbed.get("status", "ok") != "ok":
         # without its reference a barrier run has no m_base and no K(t) to compare with: fail it unrun
         sim, geometry = build(params, threads)
-        state = _fresh_state(params, sim, geometry)
+        state = scene.fresh_state(params, sim, geometry)
         reason = SimulationError(f"its undisturbed reference run failed ({undisturbed.get('error')}), so E_m and "
                                  f"E_K cannot be measured", kind="reference", step=0)
-        result = _result(params, sim, state, "error", params.dt, undisturbed, reason)
-        _write_outputs(out, result, state)
+        result = scene.result(params, sim, state, "error", reason)
+        write_outputs(scene, out, sim, result, state)
         return result
-    loaded = load_state(out) if resume else None
-    if loaded is not None:
-        sim, state = loaded
-        if state["settings"] != _jsonable_settings(params):
-            raise CheckpointMismatch(f"--resume: the checkpoint in {out} was made with other settings")
-        if threads is not None:
-            sim.threads = threads
-    else:
-        sim, geometry = build(params, threads)
-        state = _fresh_state(params, sim, geometry)
-    geometry = state["geometry"]
-    dt = params.dt
-    window = 10.0 * params.time_scale
-    barrier_walls = np.asarray(geometry["barrier_walls"], dtype=np.int64)
-
-    def record(s: Simulation):
-        x = s.state.x
-        if x.shape[0]:
-            s.remove_particles(x[:, 0] > geometry["x_remove"])
-        x, v, w = s.state.x, s.state.v, s.state.w
-        m, inertia = s.state.mass, s.inertia
-        upstream = x[:, 0] < geometry["x_barrier"]
-        K = measurements.kinetic_energy(v, w, m, inertia, mask=upstream) if x.shape[0] else 0.0
-        state["t"].append(s.time)
-        state["K"].append(K)
-        state["n_upstream"].append(int(upstream.sum()))
-        touching = barrier_walls.size and bool(np.any(s.state.wdelta[:, barrier_walls] > 0.0))
-        if state["t0"] is None and not params.no_barrier:
-            if touching:
-                state["t0"] = s.time
-            elif x.shape[0]:
-                state["front"] = measurements.flow_front(x, v, s.state.radius, g=G)
-        if params.no_barrier and state["t_front"] is None and x.shape[0]:
-            if x[:, 0].max() >= geometry["x_barrier"]:
-                state["t_front"] = s.time
-            else:
-                state["front"] = measurements.flow_front(x, v, s.state.radius, g=G)
-        if state["t0"] is not None and x.shape[0] and geometry["slit_y_max"] > geometry["slit_y_min"]:
-            clogged, _, _ = measurements.clogging_layer_state(
-                x, v, w, m, inertia, params.r, x_barrier=geometry["x_barrier"], slit_y_min=geometry["slit_y_min"],
-                slit_y_max=geometry["slit_y_max"], H=params.H, n_layers=N_LAYERS)
-            state["clog_t"].append(s.time)
-            state["clogged"].append([bool(c) for c in clogged])
-        rest_level = params.rest_energy_per_grain * max(int(upstream.sum()), 1)
-        track_rest(state, s.time, K, rest_level)
-        if x.shape[0]:
-            worst, mean = s.overlap_ratios()
-            state["overlap_max"] = max(state.get("overlap_max", 0.0), worst)
-            state["overlap_mean_max"] = max(state.get("overlap_mean_max", 0.0), mean)
-
-    def should_stop(s: Simulation):
-        reference = state["t0"] if not params.no_barrier else state["t_front"]
-        if reference is None:
-            # the front has not reached the barrier: stop only when everything is at rest upstream
-            if at_rest(state, s.time, params.rest_duration):
-                return "rest"
-            return None
-        if s.time < reference + window + (1.0 if params.no_barrier else 0.0):
-            return None
-        if state["n_upstream"] and state["n_upstream"][-1] == 0:
-            return "drained"
-        if at_rest(state, s.time, params.rest_duration):
-            return "rest"
-        return None
-
-    def describe(s: Simulation):
-        return {"upstream": state["n_upstream"][-1] if state["n_upstream"] else s.n_particles,
-                "K": f"{state['K'][-1]:.3g} J" if state["K"] else "-"}
-
-    def checkpoint(wall_seconds, particle_steps):
-        save_state(out, sim, state, wall_seconds, particle_steps)
-
-    def write_vtk(s: Simulation):
-        (out / "vtk").mkdir(exist_ok=True)
-        s.write_vtk(out / "vtk" / f"slit_{int(round(s.time * 1000)):07d}")
-
-    if not state["t"]:
-        record(sim)
-    error = None
-    try:
-        loop = observe(sim, interval=params.observe_interval, max_time=params.max_time, record=record,
-                       should_stop=should_stop, dt=dt, max_steps=max_steps, progress=progress, describe=describe,
-                       checkpoint=checkpoint, checkpoint_every=checkpoint_every,
-                       vtk=write_vtk if vtk_every else None, vtk_every=vtk_every)
-    except SimulationError as exc:
-        error = exc
-        loop = {"ended_by": "error", "wall_seconds": 0.0, "particle_steps": 0, "steps": 0}
-    except Interrupted:
-        raise
-    state["wall_seconds"] += loop["wall_seconds"]
-    state["particle_steps"] += loop["particle_steps"]
-    result = _result(params, sim, state, loop["ended_by"], dt, undisturbed, error)
-    _write_outputs(out, result, state)
-    return result
-
-
-def _jsonable_settings(params):
-    import json
-    return json.loads(json.dumps(dataclasses.asdict(params)))
+    return run_scene(scene, params, out, threads=threads, progress=progress, resume=resume, max_steps=max_steps,
+                     vtk_every=vtk_every, checkpoint_every=checkpoint_every)
 
 
 def _undisturbed_for(params, out: Path, **kwargs) -> dict:
     reference = dataclasses.replace(params, no_barrier=True)
     existing = out / RESULT
     if existing.exists():
-        import json
         with open(existing) as fh:
             previous = json.load(fh)
         # only a complete reference: one cut off by a step limit (a short look with max_steps) is run again
-        if (previous.get("settings") == _jsonable_settings(reference) and previous.get("status") == "ok"
+        if (previous.get("settings") == jsonable_settings(reference) and previous.get("status") == "ok"
                 and previous.get("ended_by") in ("rest", "drained", "max_time")):
             return previous
     return run_slit_dam(reference, out, **kwargs)
@@ -394,7 +384,8 @@ def energy_breaking_against(t_barrier, K_barrier, undisturbed: dict, t0: float, 
 
 
 def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
-    base = {"settings": dataclasses.asdict(params), **provenance(), "start_utc": state["start_utc"],
+    base = {"scene": "slit-dam", "settings": dataclasses.asdict(params), **provenance(),
+            "start_utc": state["start_utc"],
             "end_utc": utc_now(), "wall_seconds": state["wall_seconds"], "particle_steps": state["particle_steps"],
             "dt": dt, "ended_by": ended_by, "t_end": sim.time, "geometry": state["geometry"]}
     nan = float("nan")
@@ -447,20 +438,3 @@ def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
         warnings.append(f"mean contact overlap reached {100 * outcome['overlap_mean_max']:.2g} % of the radius "
                         f"(rigid limit: under {100 * RIGID_MEAN_OVERLAP:g} %): results may depend on k_n")
     return {**base, **outcome, "warnings": warnings, "status": "ok", "error": None}
-
-
-def _write_outputs(out: Path, result: dict, state: dict) -> None:
-    import csv
-    with open(out / "kinetic_energy.csv", "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(["t", "K", "n_upstream"])
-        writer.writerows(zip(state["t"], state["K"], state["n_upstream"]))
-    if state["clog_t"]:
-        with open(out / "clogging.csv", "w", newline="") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(["t"] + [f"layer_{k}" for k in range(N_LAYERS)])
-            for t, row in zip(state["clog_t"], state["clogged"]):
-                writer.writerow([t] + [int(c) for c in row])
-    write_json_atomic(out / RESULT, result)
-    for name in ("checkpoint.npz", "scene_state.json"):
-        (out / name).unlink(missing_ok=True)

@@ -50,23 +50,19 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .. import measurements
-from ..contact import contact_duration, damping_ratio, stability_bound
-from ..errors import SimulationError
+from .. import Simulation, measurements
+from ..contact import pair_contact_duration, pair_time_step_bound
 from ..provenance import provenance, utc_now
-from ..simulation import Simulation
-from .common import RESULT, write_json_atomic
-from .common import check_range
+from .parameters import check_range, jsonable_settings
+from .presets import TRIAXIAL_PRESETS
+from .runner import Observer, run_scene
 
 AXES = ("x", "y", "z")
-#: Presets that fill the fields left None: "paper" is the article's sample size; "smoke" only checks the plumbing.
-FIDELITIES = {"paper": {"n_grains": 8000}, "smoke": {"n_grains": 216}}
 
 
 @dataclass(frozen=True)
@@ -121,8 +117,8 @@ class TriaxialParameters:
     fidelity: str = "paper"
 
     def __post_init__(self):
-        if self.fidelity not in FIDELITIES:
-            raise ValueError(f"fidelity must be one of {sorted(FIDELITIES)}, got {self.fidelity!r}")
+        if self.fidelity not in TRIAXIAL_PRESETS:
+            raise ValueError(f"fidelity must be one of {sorted(TRIAXIAL_PRESETS)}, got {self.fidelity!r}")
         check_range("mu_s", self.mu_s, 0.0, 10.0)
         check_range("mu_r", self.mu_r, 0.0, 10.0)
         check_range("D", self.D, 0.0, 100.0, lower_open=True)
@@ -134,7 +130,7 @@ class TriaxialParameters:
         check_range("restitution", self.restitution, 0.0, 1.0, lower_open=True)
         check_range("alpha_t", self.alpha_t, 0.0, 100.0)
         if self.n_grains is None:
-            object.__setattr__(self, "n_grains", FIDELITIES[self.fidelity]["n_grains"])
+            object.__setattr__(self, "n_grains", TRIAXIAL_PRESETS[self.fidelity]["n_grains"])
         for name in ("n_grains", "seed", "servo_interval_steps", "settle_updates"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
@@ -148,7 +144,7 @@ class TriaxialParameters:
         check_range("time_step_fraction", self.time_step_fraction, 0.0, 0.5, lower_open=True)
         if self.dt is None:
             object.__setattr__(self, "dt", self.time_step_fraction * self.contact_duration)
-        check_range("dt", self.dt, 0.0, stability_bound(max(self.k_n, self.k_t), self.mass / 2.0), lower_open=True)
+        check_range("dt", self.dt, 0.0, pair_time_step_bound(max(self.k_n, self.k_t), self.mass), lower_open=True)
         check_range("servo_interval_steps", self.servo_interval_steps, 1, 10**6)
         check_range("servo_gain", self.servo_gain, 0.0, 1.0, lower_open=True)
         check_range("servo_integral_gain", self.servo_integral_gain, 0.0, self.servo_gain)
@@ -167,8 +163,7 @@ class TriaxialParameters:
     @property
     def contact_duration(self) -> float:
         """Damped duration t_c [s] of a grain–grain contact."""
-        m_eff = self.mass / 2.0
-        return contact_duration(self.k_n, m_eff, 2.0 * damping_ratio(self.restitution) * math.sqrt(self.k_n * m_eff))
+        return pair_contact_duration(self.k_n, self.mass, self.restitution)
 
     @property
     def strain_rate(self) -> float:
@@ -264,146 +259,169 @@ def _servo_step(params, walls, sigma, n_touch, axes, interval, max_rate, integra
         walls[a, 1] -= u
 
 
+class TriaxialScene:
+    """The triaxial test's hooks for :func:`dem.scenes.runner.run_scene` (use :func:`run_triaxial`).
+
+    One observation per servo update (every ``servo_interval_steps`` steps); the state holds the phase, the
+    wall positions, the servo's integral term and the stress–strain rows, so a checkpoint resumes either
+    phase. ``max_steps`` caps the steps of each phase.
+    """
+
+    name = "triaxial"
+
+    def __init__(self, max_steps: int | None = None):
+        self.max_steps = max_steps
+
+    def build(self, params, threads):
+        sim, walls = build(params, threads)
+        return sim, {"walls0": walls.tolist()}
+
+    def fresh_state(self, params, sim, geometry) -> dict:
+        return {"settings": jsonable_settings(params), "geometry": geometry, "phase": 1,
+                "walls": geometry["walls0"], "solid": sim.n_particles * math.pi / 6.0 * params.D**3,
+                "iso": {"ended_by": None, "time": 0.0, "streak": 0, "updates": 0}, "phase2": None, "rows": [],
+                "warnings": [], "wall_seconds": 0.0, "particle_steps": 0, "start_utc": utc_now()}
+
+    @staticmethod
+    def phase2_duration(params) -> float:
+        """Time limit of phase 2 [s], generous: the strain rule ends the phase."""
+        return 1.5 * params.max_axial_strain / params.strain_rate + 10 * params.servo_interval_steps * params.dt
+
+    def observer(self, params, sim, state) -> Observer:
+        max_steps = self.max_steps
+        dt = params.dt
+        interval = params.servo_interval_steps * dt
+        v_scale = math.sqrt(params.confining_pressure / params.density)
+        walls = np.array(state["walls"], dtype=float)
+        iso, rows, warnings = state["iso"], state["rows"], state["warnings"]
+        eps_dot = params.strain_rate
+
+        def start_phase2(s: Simulation):
+            if iso["ended_by"] == "max_time":
+                warnings.append("phase 1 did not settle within isotropic_max_time")
+            elif iso["ended_by"] == "max_steps":
+                warnings.append("phase 1 stopped by the step limit before the sample settled")
+            iso["time"] = s.time
+            lengths0 = walls[:, 1] - walls[:, 0]
+            iso["packing_fraction"] = state["solid"] / float(np.prod(lengths0))
+            iso["lengths"] = lengths0.tolist()
+            state["phase2"] = {"ended_by": None, "t_start": s.time, "steps_start": s.step_count, "acc": [],
+                               "next": 0.0, "integral": [0.0, 0.0, 0.0]}
+            state["phase"] = 2
+            _set_phase_contact(s, params, mu_s=params.mu_s, mu_r=params.mu_r)
+
+        def isotropic(s: Simulation):
+            """One servo update of phase 1; True once the phase ends."""
+            sigma, n_touch = wall_stresses(s, walls)
+            iso["updates"] += 1
+            v_rms = math.sqrt(np.mean(np.sum(s.state.v**2, axis=1)))
+            ok = np.all(np.abs(sigma / params.confining_pressure - 1.0) < params.stress_tolerance) and \
+                v_rms < params.settle_velocity_number * v_scale
+            iso["streak"] = iso["streak"] + 1 if ok else 0
+            iso["sigma"], iso["v_rms"] = sigma.tolist(), v_rms
+            if iso["streak"] >= params.settle_updates:
+                iso["ended_by"] = "settled"
+                return True
+            if max_steps is not None and s.step_count >= max_steps:
+                iso["ended_by"] = "max_steps"
+                return True
+            _servo_step(params, walls, sigma, n_touch, (0, 1, 2), interval, params.isotropic_strain_rate)
+            _place_walls(s, walls)
+            if s.time >= params.isotropic_max_time - 0.5 * dt:
+                iso["ended_by"] = "max_time"
+                return True
+            return False
+
+        def strain_state():
+            lengths0 = np.asarray(iso["lengths"])
+            lengths = walls[:, 1] - walls[:, 0]
+            return (lengths0[2] - lengths[2]) / lengths0[2], 1.0 - float(np.prod(lengths)) / float(np.prod(lengths0))
+
+        def add_row(s: Simulation):
+            phase2 = state["phase2"]
+            acc = np.array(phase2["acc"])
+            sigma = acc[:, :3].mean(axis=0)
+            eps_z, eps_v = strain_state()
+            p, q = measurements.stress_invariants(*sigma)
+            rows.append({"t": s.time, "eps_z": eps_z, "eps_v": eps_v, "sigma_x": sigma[0], "sigma_y": sigma[1],
+                         "sigma_z": sigma[2], "p": p, "q": q, "q_over_p": q / p if p > 0.0 else math.nan,
+                         "n_contacts_walls": float(acc[:, 3].mean())})
+            phase2["acc"] = []
+
+        def axial(s: Simulation):
+            """One servo update of phase 2; sets ``phase2["ended_by"]`` when the test ends."""
+            phase2 = state["phase2"]
+            lengths0 = np.asarray(iso["lengths"])
+            sigma, n_touch = wall_stresses(s, walls)
+            phase2["acc"].append([*sigma, float(n_touch.sum())])
+            eps_z, _ = strain_state()
+            if not rows or eps_z >= phase2["next"] - 1e-12:
+                add_row(s)
+                phase2["next"] = (math.floor(eps_z / params.record_strain + 1e-9) + 1) * params.record_strain
+            if eps_z >= params.max_axial_strain - 1e-12:
+                phase2["ended_by"] = "strain"
+                return
+            if max_steps is not None and s.step_count - phase2["steps_start"] >= max_steps:
+                if phase2["acc"]:
+                    add_row(s)
+                phase2["ended_by"] = "max_steps"
+                return
+            integral = np.array(phase2["integral"])
+            _servo_step(params, walls, sigma, n_touch, (0, 1), interval, params.isotropic_strain_rate, integral)
+            phase2["integral"] = integral.tolist()
+            du = min(0.5 * eps_dot * lengths0[2] * interval, 0.5 * (params.max_axial_strain - eps_z) * lengths0[2])
+            walls[2, 0] += du
+            walls[2, 1] -= du
+            _place_walls(s, walls)
+            if s.time - phase2["t_start"] >= self.phase2_duration(params) - 0.5 * dt:
+                phase2["ended_by"] = "max_time"
+
+        def record(s: Simulation):
+            if state["phase"] == 1:
+                if isotropic(s):
+                    start_phase2(s)
+            else:
+                axial(s)
+            state["walls"] = walls.tolist()
+
+        def should_stop(s: Simulation):
+            return state["phase2"]["ended_by"] if state["phase"] == 2 else None
+
+        def describe(s: Simulation):
+            if state["phase"] == 1:
+                sigma = iso.get("sigma", [0.0, 0.0, 0.0])
+                return {"phase": "isotropic", "sigma/sigma0": np.round(np.asarray(sigma) / params.confining_pressure,
+                                                                        3).tolist()}
+            return {"phase": "axial", "eps_z": f"{strain_state()[0]:.4f}",
+                    "q/p": f"{rows[-1]['q_over_p']:.3f}" if rows else "-"}
+
+        return Observer(record=record, should_stop=should_stop, describe=describe, interval=interval,
+                        max_time=params.isotropic_max_time + self.phase2_duration(params) + 2 * interval, dt=dt,
+                        record_at_start=False)
+
+    def result(self, params, sim, state, ended_by, error) -> dict:
+        phase2 = state["phase2"] or {"ended_by": None}
+        if phase2["ended_by"] is None and error is None:
+            phase2["ended_by"] = "max_time"
+        return _result(params, sim, state["rows"], state["iso"], phase2,
+                       {"wall": state["wall_seconds"], "particle_steps": state["particle_steps"]},
+                       list(state["warnings"]), error, state["start_utc"], params.strain_rate)
+
+    def write_outputs(self, out: Path, sim, result: dict, state: dict) -> None:
+        _write_outputs(out, state["rows"])
+
+
 def run_triaxial(params: TriaxialParameters, out_dir, *, threads: int | None = 1, progress: bool = False,
-                 max_steps: int | None = None) -> dict:
+                 max_steps: int | None = None, resume: bool = False, checkpoint_every: float = 300.0) -> dict:
     """Run one triaxial test into ``out_dir``; returns the result dict, also written to ``result.json``.
 
     The stress–strain record goes to ``triaxial_stress_strain.csv``. ``max_steps`` caps the steps of each
     phase (for smoke runs: phase 1 then ends unsettled, with a warning). Numerical failure
-    (:class:`dem.SimulationError`) gives ``status = "failed"``.
+    (:class:`dem.SimulationError`) gives ``status = "failed"``. Ctrl-C writes a checkpoint that
+    ``resume=True`` continues (:func:`dem.scenes.runner.run_scene`).
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    start_utc = utc_now()
-    sim, walls = build(params, threads)
-    dt = params.dt
-    n = params.servo_interval_steps
-    interval = n * dt
-    v_scale = math.sqrt(params.confining_pressure / params.density)
-    solid = sim.n_particles * math.pi / 6.0 * params.D**3
-    clock = {"wall": 0.0, "particle_steps": 0}
-    iso = {"ended_by": None, "time": 0.0, "streak": 0, "updates": 0}
-    rows: list[dict] = []
-    warnings: list[str] = []
-    bar = None
-
-    def timed_run(duration, callback):
-        tic = time.perf_counter()
-        steps_before = sim.step_count
-        try:
-            sim.run(duration, dt=dt, chunk_steps=n, callback=callback)
-        finally:
-            clock["wall"] += time.perf_counter() - tic
-            clock["particle_steps"] += (sim.step_count - steps_before) * sim.n_particles
-
-    # ---------------------------------------------------------------- phase 1: isotropic, frictionless
-    def isotropic(s: Simulation):
-        sigma, n_touch = wall_stresses(s, walls)
-        iso["updates"] += 1
-        v_rms = math.sqrt(np.mean(np.sum(s.state.v**2, axis=1)))
-        ok = np.all(np.abs(sigma / params.confining_pressure - 1.0) < params.stress_tolerance) and \
-            v_rms < params.settle_velocity_number * v_scale
-        iso["streak"] = iso["streak"] + 1 if ok else 0
-        iso["sigma"], iso["v_rms"] = sigma.tolist(), v_rms
-        if bar is not None and iso["updates"] % 20 == 0:
-            bar.set_postfix({"sigma/sigma0": np.round(sigma / params.confining_pressure, 3).tolist(),
-                             "v_rms": f"{v_rms:.2g}"}, refresh=False)
-            bar.update(round(s.time - bar.n, 3))
-        if iso["streak"] >= params.settle_updates:
-            iso["ended_by"] = "settled"
-            return True
-        if max_steps is not None and s.step_count >= max_steps:
-            iso["ended_by"] = "max_steps"
-            return True
-        _servo_step(params, walls, sigma, n_touch, (0, 1, 2), interval, params.isotropic_strain_rate)
-        _place_walls(s, walls)
-        return False
-
-    error = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=params.isotropic_max_time, desc="isotropic", unit="s", dynamic_ncols=True)
-    try:
-        timed_run(params.isotropic_max_time, isotropic)
-    except SimulationError as exc:
-        error = exc
-    if bar is not None:
-        bar.close()
-        bar = None
-    if iso["ended_by"] is None and error is None:
-        iso["ended_by"] = "max_time"
-        warnings.append("phase 1 did not settle within isotropic_max_time")
-    elif iso["ended_by"] == "max_steps":
-        warnings.append("phase 1 stopped by the step limit before the sample settled")
-    iso["time"] = sim.time
-    lengths0 = walls[:, 1] - walls[:, 0]
-    volume0 = float(np.prod(lengths0))
-    iso["packing_fraction"] = solid / volume0
-    iso["lengths"] = lengths0.tolist()
-
-    # ---------------------------------------------------------------- phase 2: axial compression
-    eps_dot = params.strain_rate
-    axial_speed = 0.5 * eps_dot * lengths0[2]
-    phase2 = {"ended_by": None, "t_start": sim.time, "steps_start": sim.step_count, "acc": [], "next": 0.0,
-              "integral": np.zeros(3)}
-
-    def strain_state():
-        lengths = walls[:, 1] - walls[:, 0]
-        return (lengths0[2] - lengths[2]) / lengths0[2], 1.0 - float(np.prod(lengths)) / volume0
-
-    def add_row(s: Simulation):
-        acc = np.array(phase2["acc"])
-        sigma = acc[:, :3].mean(axis=0)
-        eps_z, eps_v = strain_state()
-        p, q = measurements.stress_invariants(*sigma)
-        rows.append({"t": s.time, "eps_z": eps_z, "eps_v": eps_v, "sigma_x": sigma[0], "sigma_y": sigma[1],
-                     "sigma_z": sigma[2], "p": p, "q": q, "q_over_p": q / p if p > 0.0 else math.nan,
-                     "n_contacts_walls": float(acc[:, 3].mean())})
-        phase2["acc"] = []
-
-    def axial(s: Simulation):
-        sigma, n_touch = wall_stresses(s, walls)
-        phase2["acc"].append([*sigma, float(n_touch.sum())])
-        eps_z, _ = strain_state()
-        if not rows or eps_z >= phase2["next"] - 1e-12:
-            add_row(s)
-            phase2["next"] = (math.floor(eps_z / params.record_strain + 1e-9) + 1) * params.record_strain
-            if bar is not None:
-                bar.update(round(eps_z - bar.n, 4))
-                bar.set_postfix({"q/p": f"{rows[-1]['q_over_p']:.3f}"}, refresh=False)
-        if eps_z >= params.max_axial_strain - 1e-12:
-            phase2["ended_by"] = "strain"
-            return True
-        if max_steps is not None and s.step_count - phase2["steps_start"] >= max_steps:
-            if phase2["acc"]:
-                add_row(s)
-            phase2["ended_by"] = "max_steps"
-            return True
-        _servo_step(params, walls, sigma, n_touch, (0, 1), interval, params.isotropic_strain_rate, phase2["integral"])
-        du = min(axial_speed * interval, 0.5 * (params.max_axial_strain - eps_z) * lengths0[2])
-        walls[2, 0] += du
-        walls[2, 1] -= du
-        _place_walls(s, walls)
-        return False
-
-    if error is None:
-        _set_phase_contact(sim, params, mu_s=params.mu_s, mu_r=params.mu_r)
-        if progress:
-            from tqdm import tqdm
-            bar = tqdm(total=params.max_axial_strain, desc="axial strain", dynamic_ncols=True)
-        # a generous time limit: the strain rule ends the phase
-        duration = 1.5 * params.max_axial_strain / eps_dot + 10 * interval
-        try:
-            timed_run(duration, axial)
-        except SimulationError as exc:
-            error = exc
-        if bar is not None:
-            bar.close()
-        if phase2["ended_by"] is None and error is None:
-            phase2["ended_by"] = "max_time"
-    result = _result(params, sim, rows, iso, phase2, clock, warnings, error, start_utc, eps_dot)
-    _write_outputs(out, rows, result)
-    return result
+    return run_scene(TriaxialScene(max_steps), params, out_dir, threads=threads, progress=progress, resume=resume,
+                     checkpoint_every=checkpoint_every)
 
 
 def _result(params, sim, rows, iso, phase2, clock, warnings, error, start_utc, eps_dot) -> dict:
@@ -438,10 +456,9 @@ def _result(params, sim, rows, iso, phase2, clock, warnings, error, start_utc, e
     return {**base, **outcome, "warnings": warnings, "status": "ok", "error": None}
 
 
-def _write_outputs(out: Path, rows: list[dict], result: dict) -> None:
+def _write_outputs(out: Path, rows: list[dict]) -> None:
     columns = ["t", "eps_z", "eps_v", "sigma_x", "sigma_y", "sigma_z", "p", "q", "q_over_p", "n_contacts_walls"]
     with open(out / "triaxial_stress_strain.csv", "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=columns)
         writer.writeheader()
         writer.writerows(rows)
-    write_json_atomic(out / RESULT, result)

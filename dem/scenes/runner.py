@@ -1,9 +1,11 @@
-"""Machinery every scene shares: the observation loop, progress, checkpoints, and result files.
+"""The one scene runner: resume, the observation loop, progress, checkpoints, failure records and outputs.
 
-A scene supplies its parameters, builds a :class:`dem.Simulation`, and gives :func:`observe` two hooks:
-``record(sim)`` takes its measurements every observation interval and ``should_stop(sim)`` returns the reason
-to stop (or None). Everything else — chunked stepping, the progress bar, periodic and Ctrl-C checkpoints,
-resuming — lives here once.
+A scene is an object with the hooks of :class:`Scene`: it builds its :class:`dem.Simulation` and its state
+(a JSON-ready dict), gives the runner what to record at every observation and when to stop, and turns the
+end state into its result. :func:`run_scene` does everything else once for every scene — resuming from a
+checkpoint (refused when the settings differ), chunked stepping (:func:`observe`), the progress bar,
+periodic and Ctrl-C checkpoints, ParaView output, turning a :class:`dem.SimulationError` into a failed
+result, and writing ``result.json`` — so adding a scene is one module.
 """
 from __future__ import annotations
 
@@ -14,11 +16,13 @@ import signal
 import threading
 import time
 from pathlib import Path
-from typing import Callable
+from dataclasses import dataclass
+from typing import Callable, Protocol
 
 import numpy as np
 
-from ..simulation import Simulation
+from .. import Simulation, SimulationError
+from .parameters import jsonable_settings
 
 CHECKPOINT = "checkpoint.npz"
 SCENE_STATE = "scene_state.json"
@@ -48,17 +52,6 @@ def _jsonable(value):
     if isinstance(value, Path):
         return str(value)
     return value
-
-
-def check_range(name, value, lo, hi, lower_open=False, upper_open=False):
-    """Raise ValueError naming ``name`` unless ``value`` is a finite number in the given interval."""
-    ok = isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value)
-    if ok:
-        ok = (value > lo if lower_open else value >= lo) and (value < hi if upper_open else value <= hi)
-    if not ok:
-        lb = "(" if lower_open else "["
-        ub = ")" if upper_open else "]"
-        raise ValueError(f"{name} must lie in {lb}{lo}, {hi}{ub}, got {value!r}")
 
 
 def track_rest(state: dict, time: float, kinetic: float, level: float) -> None:
@@ -182,3 +175,103 @@ def observe(sim: Simulation, *, interval: float, max_time: float, record: Callab
         if bar is not None:
             bar.close()
     return {"ended_by": ended_by, "wall_seconds": wall, "particle_steps": particle_steps, "steps": steps}
+
+
+@dataclass
+class Observer:
+    """What a scene asks of the observation loop (see :func:`observe`): ``record(sim)`` every ``interval``
+    [s], ``should_stop(sim)`` → reason or None, ``describe(sim)`` → progress-bar fields, up to ``max_time``
+    [s] of simulated time in steps of ``dt`` [s]; ``record_at_start``: also record the state before the
+    first step."""
+
+    record: Callable[[Simulation], None]
+    should_stop: Callable[[Simulation], str | None]
+    interval: float
+    max_time: float
+    dt: float
+    describe: Callable[[Simulation], dict] | None = None
+    record_at_start: bool = True
+
+
+class Scene(Protocol):
+    """The hooks a scene gives :func:`run_scene` (one object per scene, e.g. :data:`dem.scenes.heap.HEAP`).
+
+    name: the scene's name on the command line and in results ("slit-dam", "heap", "triaxial").
+    build(params, threads) → (sim, geometry dict); fresh_state(params, sim, geometry) → the scene's state
+    dict, JSON-ready, with at least "settings" (:func:`dem.scenes.parameters.jsonable_settings`),
+    "geometry", "wall_seconds", "particle_steps", "start_utc"; observer(params, sim, state) →
+    :class:`Observer`; result(params, sim, state, ended_by, error) → the result dict (error: a
+    :class:`dem.SimulationError` or None); write_outputs(out, sim, result, state): files beside result.json.
+    """
+
+    name: str
+
+    def build(self, params, threads): ...
+
+    def fresh_state(self, params, sim, geometry) -> dict: ...
+
+    def observer(self, params, sim, state) -> Observer: ...
+
+    def result(self, params, sim, state, ended_by, error) -> dict: ...
+
+    def write_outputs(self, out: Path, sim, result: dict, state: dict) -> None: ...
+
+
+def run_scene(scene: Scene, params, out_dir, *, threads: int | None = 1, progress: bool = False,
+              resume: bool = False, max_steps: int | None = None, vtk_every: float | None = None,
+              checkpoint_every: float = 300.0) -> dict:
+    """Run ``scene`` with ``params`` into ``out_dir``; returns the result dict, also written to ``result.json``.
+
+    resume: continue from the checkpoint in ``out_dir`` if there is one (:class:`CheckpointMismatch` when it
+    was made with other settings; nothing is run or overwritten then). Ctrl-C writes a checkpoint and raises
+    :class:`Interrupted`; a checkpoint is also written every ``checkpoint_every`` wall seconds. Numerical
+    failure (:class:`dem.SimulationError`) gives a result with ``status = "failed"``. ``vtk_every`` [s]
+    writes ParaView files of the grains and walls into ``out_dir/vtk``.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    loaded = load_state(out) if resume else None
+    if loaded is not None:
+        sim, state = loaded
+        if state["settings"] != jsonable_settings(params):
+            raise CheckpointMismatch(f"resume: the checkpoint in {out} was made with other settings")
+        if threads is not None:
+            sim.threads = threads
+    else:
+        sim, geometry = scene.build(params, threads)
+        state = scene.fresh_state(params, sim, geometry)
+    obs = scene.observer(params, sim, state)
+
+    def checkpoint(wall_seconds, particle_steps):
+        save_state(out, sim, state, wall_seconds, particle_steps)
+
+    def write_vtk(s: Simulation):
+        (out / "vtk").mkdir(exist_ok=True)
+        s.write_vtk(out / "vtk" / f"{scene.name}_{int(round(s.time * 1000)):07d}")
+
+    if not state.get("observing"):
+        if obs.record_at_start:
+            obs.record(sim)  # the state at the start
+        state["observing"] = True
+    error = None
+    try:
+        loop = observe(sim, interval=obs.interval, max_time=obs.max_time, record=obs.record,
+                       should_stop=obs.should_stop, dt=obs.dt, max_steps=max_steps, progress=progress,
+                       describe=obs.describe, checkpoint=checkpoint, checkpoint_every=checkpoint_every,
+                       vtk=write_vtk if vtk_every else None, vtk_every=vtk_every)
+    except SimulationError as exc:
+        error = exc
+        loop = {"ended_by": "error", "wall_seconds": 0.0, "particle_steps": 0, "steps": 0}
+    state["wall_seconds"] += loop["wall_seconds"]
+    state["particle_steps"] += loop["particle_steps"]
+    result = scene.result(params, sim, state, loop["ended_by"], error)
+    write_outputs(scene, out, sim, result, state)
+    return result
+
+
+def write_outputs(scene: Scene, out: Path, sim, result: dict, state: dict) -> None:
+    """The scene's files, then ``result.json``; the checkpoint is removed once the result is written."""
+    scene.write_outputs(out, sim, result, state)
+    write_json_atomic(out / RESULT, result)
+    for name in (CHECKPOINT, SCENE_STATE):
+        (out / name).unlink(missing_ok=True)

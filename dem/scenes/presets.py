@@ -1,6 +1,7 @@
-"""Named fidelity presets of the slit-dam scene: each a documented set of numerical choices.
+"""Every scene's named fidelity presets, in one place: each a documented set of numerical choices.
 
-Each field can be overridden one by one in :class:`dem.scenes.slit_dam.SlitDamParameters`. The presets are
+Slit dam (:data:`SLIT_DAM_PRESETS`). Each field can be overridden one by one in
+:class:`dem.scenes.slit_dam.SlitDamParameters`. The presets are
 judged by the speed-versus-accuracy study (``benchmarks/fidelity_study.py``, book chapter "Speed versus
 accuracy"): ``quick`` passes its decision rule at all six points and so builds the design database. Its removal
 of the grains 2 m past the barrier could act on the flow upstream only through a grain coming back against the
@@ -35,25 +36,42 @@ Every preset but ``tiny`` releases the block 3.4 m upstream of the barrier (Tabl
 
 ``rest_energy_per_grain`` is the article's negligible energy of a control-volume layer (1e-5 J) per grain
 upstream; ``rest_duration`` is how long the upstream mass must stay below it.
+
+Heap (:data:`HEAP_PRESETS`, :class:`dem.scenes.heap.HeapParameters`): ``paper`` is Table 1 (10,640 grains, up
+to 400 τ after the gates open, τ = sqrt(D/g)); ``smoke`` only checks that the scene runs.
+
+Triaxial (:data:`TRIAXIAL_PRESETS`, :class:`dem.scenes.triaxial.TriaxialParameters`): ``paper`` is the
+article's sample size (8,000 grains); ``smoke`` (216 grains) only checks the plumbing.
 """
 from __future__ import annotations
 
-FIDELITIES: dict[str, dict] = {
-    "paper": {"release_gap": 3.4, "time_step_fraction": 1 / 50, "n_grains": 7640, "max_time": 150.0, "observe_interval": 0.01,
-              "keep_downstream": None, "rest_energy_per_grain": 1e-5, "rest_duration": 2.0},
-    "standard": {"release_gap": 3.4, "time_step_fraction": 1 / 25, "n_grains": 7640, "max_time": 150.0, "observe_interval": 0.01,
-                 "keep_downstream": None, "rest_energy_per_grain": 1e-5, "rest_duration": 2.0},
-    "quick": {"release_gap": 3.4, "time_step_fraction": 1 / 12, "n_grains": 7640, "max_time": 150.0, "observe_interval": 0.02,
-              "keep_downstream": 2.0, "rest_energy_per_grain": 1e-5, "rest_duration": 1.0},
+#: the heap test's number of grains, Table 1 of the article
+TABLE1_N_GRAINS = 10640
+
+SLIT_DAM_PRESETS: dict[str, dict] = {
     "smoke": {"release_gap": 3.4, "time_step_fraction": 1 / 12, "n_grains": 300, "max_time": 0.2, "observe_interval": 0.02,
               "keep_downstream": 2.0, "rest_energy_per_grain": 1e-5, "rest_duration": 0.1},
     "tiny": {"release_gap": 0.3, "time_step_fraction": 1 / 12, "n_grains": 300, "max_time": 4.5,
              "observe_interval": 0.02, "keep_downstream": 0.5, "rest_energy_per_grain": 1e-5, "rest_duration": 0.1},
+    "quick": {"release_gap": 3.4, "time_step_fraction": 1 / 12, "n_grains": 7640, "max_time": 150.0, "observe_interval": 0.02,
+              "keep_downstream": 2.0, "rest_energy_per_grain": 1e-5, "rest_duration": 1.0},
+    "standard": {"release_gap": 3.4, "time_step_fraction": 1 / 25, "n_grains": 7640, "max_time": 150.0, "observe_interval": 0.01,
+                 "keep_downstream": None, "rest_energy_per_grain": 1e-5, "rest_duration": 2.0},
+    "paper": {"release_gap": 3.4, "time_step_fraction": 1 / 50, "n_grains": 7640, "max_time": 150.0, "observe_interval": 0.01,
+              "keep_downstream": None, "rest_energy_per_grain": 1e-5, "rest_duration": 2.0},
 }
 
 
+HEAP_PRESETS: dict[str, dict] = {
+    "paper": {"n_grains": TABLE1_N_GRAINS, "max_time_after_open_in_tau": 400.0},
+    "smoke": {"n_grains": 300, "max_time_after_open_in_tau": 2.0},
+}
+
+TRIAXIAL_PRESETS: dict[str, dict] = {"paper": {"n_grains": 8000}, "smoke": {"n_grains": 216}}
+
+
 def fidelity_settings(name: str) -> dict:
-    """The preset's values of SlitDamParameters fields (everything but the time-step fraction)."""
-    if name not in FIDELITIES:
-        raise ValueError(f"fidelity must be one of {sorted(FIDELITIES)}, got {name!r}")
-    return {k: v for k, v in FIDELITIES[name].items() if k != "time_step_fraction"}
+    """The slit-dam preset's values of SlitDamParameters fields (everything but the time-step fraction)."""
+    if name not in SLIT_DAM_PRESETS:
+        raise ValueError(f"fidelity must be one of {sorted(SLIT_DAM_PRESETS)}, got {name!r}")
+    return {k: v for k, v in SLIT_DAM_PRESETS[name].items() if k != "time_step_fraction"}

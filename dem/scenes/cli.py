@@ -1,0 +1,263 @@
+"""The command line of the scenes (``python -m dem``): ``python -m dem run slit-dam --theta 35 --phi 30 --s-over-r 6 --out DIR``.
+
+Also ``python -m dem run heap --D 0.005 --out DIR`` (heap formation, SPEC 2a) and
+``python -m dem run triaxial --mu-s 0.5 --mu-r 0.05 --out DIR`` (triaxial test, SPEC 2b).
+
+Writes ``DIR/result.json`` (every measurement, all settings, provenance) and the time series beside it. A
+barrier run also runs (or reuses) its undisturbed reference in ``DIR/undisturbed``. Ctrl-C writes a checkpoint
+that ``--resume DIR`` continues.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def _warn_without_checkpoint(folder) -> None:
+    from pathlib import Path
+
+    from .runner import CHECKPOINT
+    # a barrier run stopped during its undisturbed reference has the checkpoint in undisturbed/
+    if not any((Path(folder) / sub / CHECKPOINT).exists() for sub in (".", "undisturbed")):
+        print(f"note: no checkpoint in {folder}: the run starts from the beginning", file=sys.stderr)
+
+
+def _slit_dam(args) -> int:
+    from .runner import CheckpointMismatch, Interrupted
+    from .slit_dam import SlitDamParameters, run_slit_dam
+    out = args.resume or args.out
+    if out is None:
+        print("error: --out DIR (or --resume DIR) is required", file=sys.stderr)
+        return 2
+    if args.resume is not None:
+        _warn_without_checkpoint(args.resume)
+    overrides = {k: v for k, v in {"dt": args.dt, "max_time": args.max_time, "n_grains": args.n_grains}.items()
+                 if v is not None}
+    try:
+        params = SlitDamParameters(theta=args.theta, phi=args.phi, s_over_r=args.s_over_r, seed=args.seed,
+                                   fidelity=args.fidelity, no_barrier=args.no_barrier, **overrides)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        result = run_slit_dam(params, out, threads=args.threads, progress=not args.no_progress,
+                              resume=args.resume is not None, max_steps=args.max_steps, vtk_every=args.vtk_every)
+    except Interrupted as exc:
+        print(str(exc), file=sys.stderr)
+        return 130
+    except CheckpointMismatch as exc:  # nothing was run or overwritten
+        print(f"error: {exc} (repeat the original run's options with --resume)", file=sys.stderr)
+        return 2
+    keys = ["status", "ended_by", "mechanism", "E_m", "E_K", "v_f", "h_f", "Fr", "t0", "m_tot", "m_stop", "m_base",
+            "wall_seconds", "particle_steps", "error"]
+    summary = {k: result.get(k) for k in keys}
+    if summary["wall_seconds"]:
+        summary["particle_steps_per_second"] = summary["particle_steps"] / summary["wall_seconds"]
+    print(json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in summary.items()},
+                     indent=1))
+    print(f"written: {out}/result.json")
+    return 0 if result["status"] == "ok" else 1
+
+
+def _print_summary(result: dict, keys: list[str], out) -> None:
+    summary = {k: result.get(k) for k in keys}
+    if summary.get("wall_seconds"):
+        summary["particle_steps_per_second"] = summary["particle_steps"] / summary["wall_seconds"]
+    print(json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in summary.items()},
+                     indent=1))
+    print(f"written: {out}/result.json")
+
+
+def _heap(args) -> int:
+    from .runner import CheckpointMismatch, Interrupted
+    from .heap import HeapParameters, run_heap
+    out = args.resume or args.out
+    if out is None:
+        print("error: --out DIR (or --resume DIR) is required", file=sys.stderr)
+        return 2
+    if args.resume is not None:
+        _warn_without_checkpoint(args.resume)
+    overrides = {k: v for k, v in {"mu_s": args.mu_s, "mu_r": args.mu_r, "k_n": args.k_n, "n_grains": args.n_grains,
+                                   "thickness_in_D": args.thickness_in_d, "max_time": args.max_time,
+                                   "t_open": args.t_open, "dt": args.dt, "seed": args.seed}.items() if v is not None}
+    try:
+        params = HeapParameters(D=args.D, fidelity=args.fidelity, **overrides)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        result = run_heap(params, out, threads=args.threads, progress=not args.no_progress, max_steps=args.max_steps,
+                          resume=args.resume is not None)
+    except Interrupted as exc:
+        print(str(exc), file=sys.stderr)
+        return 130
+    except CheckpointMismatch as exc:
+        print(f"error: {exc} (repeat the original run's options with --resume)", file=sys.stderr)
+        return 2
+    _print_summary(result, ["status", "ended_by", "phi_deg", "phi_left_deg", "phi_right_deg", "n_left", "n_grains",
+                            "t_end", "wall_seconds", "particle_steps", "warnings", "error"], out)
+    return 0 if result["status"] == "ok" else 1
+
+
+def _triaxial(args) -> int:
+    from .runner import CheckpointMismatch, Interrupted
+    from .triaxial import TriaxialParameters, run_triaxial
+    out = args.resume or args.out
+    if out is None:
+        print("error: --out DIR (or --resume DIR) is required", file=sys.stderr)
+        return 2
+    if args.resume is not None:
+        _warn_without_checkpoint(args.resume)
+    overrides = {k: v for k, v in {"n_grains": args.n_grains, "inertial_number": args.inertial_number,
+                                   "max_axial_strain": args.max_axial_strain, "k_n": args.k_n, "dt": args.dt,
+                                   "seed": args.seed}.items() if v is not None}
+    try:
+        params = TriaxialParameters(mu_s=args.mu_s, mu_r=args.mu_r, fidelity=args.fidelity, **overrides)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        result = run_triaxial(params, out, threads=args.threads, progress=not args.no_progress,
+                              max_steps=args.max_steps, resume=args.resume is not None)
+    except Interrupted as exc:
+        print(str(exc), file=sys.stderr)
+        return 130
+    except CheckpointMismatch as exc:
+        print(f"error: {exc} (repeat the original run's options with --resume)", file=sys.stderr)
+        return 2
+    _print_summary(result, ["status", "ended_by", "psi_peak", "psi_res", "eta_peak", "eta_res", "eps_peak",
+                            "strain_rate", "inertial_number", "inertial_number_measured", "n_grains", "wall_seconds",
+                            "particle_steps", "warnings", "error"], out)
+    return 0 if result["status"] == "ok" else 1
+
+
+def _add_heap_parser(scenes) -> None:
+    from .presets import HEAP_PRESETS
+    hp = scenes.add_parser("heap", help="heap formation after Zhou et al. 2002 (SPEC 2a)")
+    hp.add_argument("--D", type=float, default=0.005,
+                    help="grain diameter [m] > 0; Table 1: 0.002, 0.005, 0.01 (others need --mu-r)")
+    hp.add_argument("--mu-s", type=float, help="particle-particle sliding friction [-] (default 0.4)")
+    hp.add_argument("--mu-r", type=float, help="particle-particle rolling coefficient [-] (default: Table 1 by D)")
+    hp.add_argument("--k-n", type=float, help="normal stiffness [N/m] (default 1e6; softer is faster)")
+    hp.add_argument("--n-grains", type=int, help="number of grains (default 10640)")
+    hp.add_argument("--thickness-in-d", type=float, help="container thickness in grain diameters (default 12)")
+    hp.add_argument("--t-open", type=float, help="gate opening time [s]")
+    hp.add_argument("--max-time", type=float, help="simulated time limit [s]")
+    hp.add_argument("--dt", type=float, help="time step [s] (default t_c/50)")
+    hp.add_argument("--max-steps", type=int, help="stop after this many steps")
+    hp.add_argument("--seed", type=int)
+    hp.add_argument("--fidelity", choices=sorted(HEAP_PRESETS), default="paper")
+    hp.add_argument("--threads", type=_positive_int, default=None, help="numba threads (default: all cores)")
+    hp.add_argument("--no-progress", action="store_true")
+    hp.add_argument("--out", help="output folder")
+    hp.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR")
+
+
+def _add_triaxial_parser(scenes) -> None:
+    from .presets import TRIAXIAL_PRESETS
+    tp = scenes.add_parser("triaxial", help="triaxial test: internal friction angle (SPEC 2b)")
+    tp.add_argument("--mu-s", type=float, default=0.58, help="sliding friction of the shear phase [-] >= 0")
+    tp.add_argument("--mu-r", type=float, default=0.068, help="rolling coefficient of the shear phase [-] >= 0")
+    tp.add_argument("--n-grains", type=int, help="number of grains (default 8000)")
+    tp.add_argument("--inertial-number", type=float,
+                    help="I = strain rate * D * sqrt(rho/p), in (0, 0.1] (default 5e-4; quasi-static below ~1e-3)")
+    tp.add_argument("--max-axial-strain", type=float, help="end of the axial phase, in (0, 0.6] (default 0.3)")
+    tp.add_argument("--k-n", type=float, help="normal stiffness [N/m] (default 1e6)")
+    tp.add_argument("--dt", type=float, help="time step [s] (default t_c/25)")
+    tp.add_argument("--max-steps", type=int, help="cap on the steps of each phase")
+    tp.add_argument("--seed", type=int)
+    tp.add_argument("--fidelity", choices=sorted(TRIAXIAL_PRESETS), default="paper")
+    tp.add_argument("--threads", type=_positive_int, default=None, help="numba threads (default: all cores)")
+    tp.add_argument("--no-progress", action="store_true")
+    tp.add_argument("--out", help="output folder")
+    tp.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR")
+
+
+def add_setting_flags(parser, params_cls, names) -> None:
+    """One ``--flag`` per declared setting of ``params_cls`` (:mod:`dem.scenes.parameters`): its type, choices,
+    default, and a help text with its description, unit and range."""
+    import dataclasses
+
+    from .parameters import declared
+    specs = declared(params_cls)
+    defaults = {f.name: f.default for f in dataclasses.fields(params_cls)}
+    for name in names:
+        spec = specs[name]
+        unit = f" [{spec.unit}]" if spec.unit not in ("", "-") else ""
+        if spec.choices is not None:
+            parser.add_argument("--" + name.replace("_", "-"), choices=list(spec.choices), default=defaults[name],
+                                help=f"{spec.doc} (default {defaults[name]})")
+            continue
+        filled = " (default: from the fidelity preset)" if defaults[name] is None else f" (default {defaults[name]})"
+        parser.add_argument("--" + name.replace("_", "-"), type=spec.kind, default=defaults[name],
+                            help=f"{spec.doc}{unit}, in {spec.interval()}{filled}")
+
+
+def _warmup() -> int:
+    import time
+
+    import numpy as np
+
+    from .. import Simulation
+    tic = time.perf_counter()
+    for threshold in (0, 10**9):  # threaded kernels, then serial ones
+        sim = Simulation(gravity=(0.0, 0.0, -9.81), parallel_threshold=threshold)
+        sim.set_contact(k_n=1e6, restitution=0.5, mu_s=0.5, mu_r=0.05)
+        sim.add_plane((0, 0, 0), (0, 0, 1))
+        sim.add_box((0.3, -0.2, 0.0), (0.5, 0.2, 0.3))
+        sim.add_spheres(np.array([[0.0, 0.0, 0.06], [0.0, 0.0, 0.17], [0.11, 0.0, 0.06]]), radii=0.05,
+                        density=2500.0, velocities=[[1.0, 0, 0], [0, 0, 0], [0, 0, 0]])
+        sim.run(0.01)
+        sim.remove_particles(np.array([False, False, True]))
+        sim.total_energy()
+    print(f"numba kernels compiled and cached in {time.perf_counter() - tic:.1f} s")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m dem", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run a scene")
+    scenes = run.add_subparsers(dest="scene", required=True)
+    sd = scenes.add_parser("slit-dam", help="slit-check dam (SPEC 2c)")
+    from .slit_dam import SlitDamParameters
+    add_setting_flags(sd, SlitDamParameters, ("theta", "phi", "s_over_r", "seed", "fidelity", "dt", "max_time",
+                                              "n_grains"))
+    sd.add_argument("--no-barrier", action="store_true", help="the undisturbed reference run")
+    sd.add_argument("--max-steps", type=int, help="stop after this many steps")
+    sd.add_argument("--threads", type=_positive_int, default=None, help="numba threads (default: all cores)")
+    sd.add_argument("--vtk-every", type=float, help="write ParaView files every this many simulated seconds")
+    sd.add_argument("--no-progress", action="store_true")
+    sd.add_argument("--out", help="output folder")
+    sd.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR")
+    _add_heap_parser(scenes)
+    _add_triaxial_parser(scenes)
+    sub.add_parser("warmup", help="compile and cache every numba kernel (serial and threaded) with a tiny run")
+    args = parser.parse_args(argv)
+    if args.command == "warmup":
+        return _warmup()
+    if args.command == "run" and args.scene == "slit-dam":
+        return _slit_dam(args)
+    if args.command == "run" and args.scene == "heap":
+        return _heap(args)
+    if args.command == "run" and args.scene == "triaxial":
+        return _triaxial(args)
+    parser.error("unknown command")
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
