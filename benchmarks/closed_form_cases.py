@@ -1,6 +1,6 @@
 """Closed-form cases of the contact law, numerical against analytical, written for the book.
 
-The same cases as tests/test_contact_closed_form.py (which asserts the tolerances), run here over a range
+The same cases as tests/dem/test_contact_closed_form.py (which asserts the tolerances), run here over a range
 of time steps and kept as curves: the book's verification chapter plots them without running the engine.
 
     python benchmarks/closed_form_cases.py            # writes benchmarks/results/closed_form.json (~1 min)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-from scripts import load_benchmark
+from tests.scripts import load_benchmark
 
 H = 0.1  # m: E_K's window is 10 sqrt(H/g) = 1.01 s
 T0 = 1.0  # s

@@ -45,7 +45,7 @@ import dem
 from dem import measurements
 from dem.contact import stability_bound
 from dem.scenes.slit_dam import SlitDamParameters, build, lattice, run_slit_dam
-from shapes import add_box_of_planes
+from tests.shapes import add_box_of_planes
 
 G = 9.81
 R = 0.05

@@ -16,7 +16,7 @@ import pytest
 
 import dem
 from dem.neighbours import build_half_list
-from shapes import add_box_of_planes
+from tests.shapes import add_box_of_planes
 
 G = 9.81
 R = 0.05

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
-from scripts import load_benchmark
+from tests.scripts import load_benchmark
 
 
 @pytest.fixture(scope="module")

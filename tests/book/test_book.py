@@ -16,7 +16,7 @@ import pytest
 
 pytestmark = pytest.mark.book
 
-HTML = Path(__file__).resolve().parent.parent / "book" / "_build" / "html"
+HTML = Path(__file__).resolve().parents[2] / "book" / "_build" / "html"
 # chart pages and the least number of figures each must show
 CHART_PAGES = {"verification.html": 2, "validation.html": 6, "performance.html": 2, "design.html": 3}
 
