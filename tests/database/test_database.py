@@ -39,12 +39,12 @@ from database.__main__ import main as cli_main
 from database.campaign import plan_runs, run_campaign
 from database.provenance import compute_run_id, run_id_of_result
 from database.sweep import FIDELITIES, SweepError, load_sweep, parse_sweep
+from tests.conftest import synthetic_provenance
 
-TESTS_DIR = Path(__file__).resolve().parent
+REPO = Path(__file__).resolve().parents[2]  # for child processes that import this module
 EXACT = 1e-12
 
-# Provenance of the synthetic runs: fixed, so no test depends on the state of the work tree.
-PROV = {"engine_version": "0.0-test", "physics_version": 1, "git_commit": "0" * 40, "git_dirty": False}
+PROV = synthetic_provenance(physics_version=1)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -229,7 +229,7 @@ def test_two_processes_writing_at_once_lose_nothing(tmp_path):
 _KILLED_WRITER = textwrap.dedent("""
     import pathlib, sys, time
     sys.path.insert(0, sys.argv[1])
-    import test_database as t
+    from tests.database import test_database as t
     import database.store as store_module
     root, marker, mode = sys.argv[2:5]
     store = store_module.Store(root)
@@ -257,7 +257,7 @@ _KILLED_WRITER = textwrap.dedent("""
 @pytest.mark.parametrize("mode", ["before_rename", "mid_file"])
 def test_writer_killed_mid_write_loses_no_earlier_run(tmp_path, mode):
     root, marker = tmp_path / "store", tmp_path / "marker"
-    writer = subprocess.Popen([sys.executable, "-c", _KILLED_WRITER, str(TESTS_DIR), str(root), str(marker), mode])
+    writer = subprocess.Popen([sys.executable, "-c", _KILLED_WRITER, str(REPO), str(root), str(marker), mode])
     try:
         deadline = time.monotonic() + 60
         while not marker.exists():
@@ -577,7 +577,7 @@ def test_campaign_on_a_dask_local_cluster(tmp_path):
 _INTERRUPTED_CAMPAIGN = textwrap.dedent("""
     import sys
     sys.path.insert(0, sys.argv[1])
-    import test_database as t
+    from tests.database import test_database as t
     from database.campaign import run_campaign
     from database.sweep import parse_sweep
     run_campaign(parse_sweep(t.LONG_SWEEP), root=sys.argv[2], workers=0, progress=False, provenance=t.PROV,
@@ -597,7 +597,7 @@ seed = 0
 def test_campaign_resumes_after_being_killed(tmp_path):
     root, log = tmp_path / "store", tmp_path / "log"
     log.mkdir()
-    runner = subprocess.Popen([sys.executable, "-c", _INTERRUPTED_CAMPAIGN, str(TESTS_DIR), str(root)])
+    runner = subprocess.Popen([sys.executable, "-c", _INTERRUPTED_CAMPAIGN, str(REPO), str(root)])
     try:
         deadline = time.monotonic() + 60
         while len(Store(root).run_status()) < 3:

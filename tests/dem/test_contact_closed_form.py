@@ -10,20 +10,7 @@ import pytest
 
 import dem
 from dem.contact import clamped_restitution, damping_ratio
-
-G = 9.81
-R = 0.05
-RHO = 2500.0
-MASS = RHO * 4.0 / 3.0 * math.pi * R**3
-K_N = 1.0e6
-
-
-def two_spheres(c, clamp=False, speed=0.5):
-    sim = dem.Simulation(gravity=(0.0, 0.0, 0.0))
-    sim.set_contact(k_n=K_N, restitution=c, mu_s=0.0, mu_r=0.0, normal_clamp=clamp)
-    sim.add_spheres([[-R - 1e-3, 0, 0], [R + 1e-3, 0, 0]], radii=R, density=RHO,
-                    velocities=[[speed, 0, 0], [-speed, 0, 0]])
-    return sim
+from tests.dem.conftest import G, K_N, MASS, R, RHO, head_on_pair, incline_gravity
 
 
 def contact_time_of_run(sim, duration, dt):
@@ -59,7 +46,7 @@ def test_slit_dam_grain_time_scales():
 @pytest.mark.parametrize("clamp", [False, True])
 @pytest.mark.parametrize("c", [0.2, 0.5, 0.8, 1.0])
 def test_head_on_particle_particle_impact_returns_c(c, clamp):
-    sim = two_spheres(c, clamp)
+    sim = head_on_pair(c, normal_clamp=clamp)
     t_c = sim.contact_duration
     dt = t_c / 100.0
     sim.run(3 * t_c + 2e-3 / 0.5, dt=dt)
@@ -72,7 +59,7 @@ def test_head_on_particle_particle_impact_returns_c(c, clamp):
 def test_head_on_impact_at_coarse_time_steps_returns_c(c, fraction):
     # the coarsest step fraction of t_c that keeps c within 1 %: strong damping needs finer steps
     # (measured: c = 0.2 returns -11 % at t_c/20, -7 % at t_c/30, -0.4 % at t_c/50)
-    sim = two_spheres(c)
+    sim = head_on_pair(c)
     sim.time_step_fraction = fraction
     sim.run(3 * sim.contact_duration + 4e-3)
     v = sim.velocities
@@ -96,7 +83,7 @@ def test_contact_duration(c):
     # t_c = pi / (omega0 sqrt(1 - zeta^2)), omega0 = sqrt(k_n / m_eff); step resolution t_c/200
     zeta = damping_ratio(c)
     expected_pp = math.pi / (math.sqrt(K_N / (MASS / 2)) * math.sqrt(1 - zeta**2))
-    sim = two_spheres(c)
+    sim = head_on_pair(c)
     measured = contact_time_of_run(sim, 2 * expected_pp + 4e-3, expected_pp / 200)
     assert measured == pytest.approx(expected_pp, rel=0.01)
 
@@ -166,7 +153,7 @@ def test_rolling_down_an_incline(theta, mu_r, expected):
     # a = 5/7 g (sin theta - mu_r cos theta); reference values to 3 decimals
     th = math.radians(theta)
     assert 5 / 7 * G * (math.sin(th) - mu_r * math.cos(th)) == pytest.approx(expected, abs=1e-3)
-    gravity = (G * math.sin(th), 0.0, -G * math.cos(th))
+    gravity = incline_gravity(theta)
     sim, z0 = resting_sphere(gravity=gravity, mu_s=0.5, mu_r=0.0, wall_mu_r=mu_r)
     sim.add_spheres([[0, 0, z0]], radii=R, density=RHO)
     record = []
@@ -178,8 +165,7 @@ def test_rolling_down_an_incline(theta, mu_r, expected):
 
 
 def test_at_rest_on_an_incline_when_rolling_resistance_suffices():
-    th = math.radians(5.0)  # mu_r = 0.1 >= tan(5 deg) = 0.087
-    gravity = (G * math.sin(th), 0.0, -G * math.cos(th))
+    gravity = incline_gravity(5.0)  # mu_r = 0.1 >= tan(5 deg) = 0.087
     # alpha_t damps the elastic ringing of the tangential spring, so that a creep would show as a drift
     sim, z0 = resting_sphere(gravity=gravity, mu_s=0.5, mu_r=0.0, wall_mu_r=0.1, alpha_t=0.5)
     sim.add_spheres([[0, 0, z0]], radii=R, density=RHO)

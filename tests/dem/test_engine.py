@@ -16,13 +16,7 @@ import pytest
 
 import dem
 from dem.neighbours import build_half_list
-from tests.shapes import add_box_of_planes
-
-G = 9.81
-R = 0.05
-RHO = 2500.0
-MASS = RHO * 4.0 / 3.0 * math.pi * R**3
-K_N = 1.0e6
+from tests.dem.conftest import G, K_N, MASS, R, RHO, add_box_of_planes, incline_gravity
 
 
 # ---------------------------------------------------------------------------------------------------- helpers
@@ -171,11 +165,6 @@ def test_serial_and_threaded_kernels_are_distinct_compilations():
 
 
 # ---------------------------------------------------------------------------------------------------- 3. history
-def incline_gravity(theta_deg):
-    th = math.radians(theta_deg)
-    return (G * math.sin(th), 0.0, -G * math.cos(th))
-
-
 def test_sphere_on_an_incline_stays_put_while_far_grain_forces_list_rebuilds():
     # theta = 5 deg: rolling resistance holds it when mu_r,w >= tan(theta) = 0.087, friction when
     # tan(theta) <= mu_s; the wall's tangential spring takes up m g sin(theta) within the first steps

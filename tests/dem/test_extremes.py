@@ -45,13 +45,7 @@ import dem
 from dem import measurements
 from dem.contact import stability_bound
 from dem.scenes.slit_dam import SlitDamParameters, build, lattice, run_slit_dam
-from tests.shapes import add_box_of_planes
-
-G = 9.81
-R = 0.05
-RHO = 2500.0
-MASS = RHO * 4.0 / 3.0 * math.pi * R**3
-K_N = 1.0e6
+from tests.dem.conftest import G, K_N, MASS, R, RHO, add_box_of_planes, head_on_pair
 
 
 # ---------------------------------------------------------------------------------------------------- helpers
@@ -100,17 +94,6 @@ def undisturbed_tiny(tmp_path_factory):
     result = run_slit_dam(SlitDamParameters(fidelity="tiny", no_barrier=True), tmp_path_factory.mktemp("undisturbed"))
     assert result["status"] == "ok"
     return result
-
-
-def head_on_pair(restitution, v0=0.5, **contact):
-    """Two grains 2 mm apart closing head-on at 2 v0 along x, no gravity, frictionless unless told."""
-    sim = dem.Simulation(gravity=(0.0, 0.0, 0.0))
-    contact.setdefault("mu_s", 0.0)
-    contact.setdefault("mu_r", 0.0)
-    sim.set_contact(k_n=K_N, restitution=restitution, **contact)
-    sim.add_spheres([[-R - 1e-3, 0, 0], [R + 1e-3, 0, 0]], radii=R, density=RHO,
-                    velocities=[[v0, 0, 0], [-v0, 0, 0]])
-    return sim
 
 
 def watch_pair(sim, duration, dt=None):

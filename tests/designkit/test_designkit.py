@@ -21,9 +21,9 @@ from designkit.data import training_table
 from designkit.models import EfficiencyRegressor, MechanismClassifier
 from designkit.region import SampledRegion
 from designkit.selection import calibration_table, compare_families
+from tests.conftest import synthetic_provenance
 
-PROV = {"engine_version": "0.0-test", "physics_version": dem.PHYSICS_VERSION, "git_commit": "0" * 40,
-        "git_dirty": False}
+PROV = synthetic_provenance(dem.PHYSICS_VERSION)
 THETAS = (10.0, 20.0, 30.0, 35.0, 40.0)
 S_OVER_R = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0, 12.0)
 
