@@ -45,7 +45,11 @@ from pathlib import Path
 
 import numpy as np
 
-from slit_passage_vs_liggghts import DEFAULT_PEER, DT, S_OVER_R, THETA, read_dump, x_barrier_of_peer_lattice
+# the benchmark scene and the peer's dumps, from slit_passage_vs_liggghts.py in this folder
+if __package__:  # imported as benchmarks.jam_sensitivity_vs_liggghts
+    from .slit_passage_vs_liggghts import DEFAULT_PEER, DT, S_OVER_R, THETA, read_dump, x_barrier_of_peer_lattice
+else:  # run as python benchmarks/jam_sensitivity_vs_liggghts.py: this folder is on sys.path
+    from slit_passage_vs_liggghts import DEFAULT_PEER, DT, S_OVER_R, THETA, read_dump, x_barrier_of_peer_lattice
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results" / "jam_sensitivity_vs_liggghts.json"

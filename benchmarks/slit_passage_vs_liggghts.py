@@ -29,7 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from barrier_mesh_sensitivity import load_peer, write_stl  # same folder: the peer's mesh and its STL
+# the peer's mesh and its STL, from barrier_mesh_sensitivity.py in this folder
+if __package__:  # imported as benchmarks.slit_passage_vs_liggghts
+    from .barrier_mesh_sensitivity import load_peer, write_stl
+else:  # run as python benchmarks/slit_passage_vs_liggghts.py: this folder is on sys.path
+    from barrier_mesh_sensitivity import load_peer, write_stl
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_PEER = HERE.parent.parent / "shared" / "peers" / "liggghts_slit_dam.py"

@@ -6,12 +6,9 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
-from tests.scripts import load_benchmark
 
-
-@pytest.fixture(scope="module")
-def study():
-    return load_benchmark("fidelity_study")
+from benchmarks import downstream_grains as downstream
+from benchmarks import fidelity_study as study
 
 
 def _runs(variant, E_m, E_K, paper=None, theta=35.0, s_over_r=4.0):
@@ -26,7 +23,7 @@ def _runs(variant, E_m, E_K, paper=None, theta=35.0, s_over_r=4.0):
     return rows
 
 
-def test_point_table_pools_the_scatter_resolves_errors_beyond_the_band_and_excludes_small_ones(study):
+def test_point_table_pools_the_scatter_resolves_errors_beyond_the_band_and_excludes_small_ones():
     from scipy.stats import t as student_t
 
     paper = ([0.90, 0.92, 0.91], [0.50, 0.52, 0.51])
@@ -59,7 +56,7 @@ def test_point_table_pools_the_scatter_resolves_errors_beyond_the_band_and_exclu
     assert pd.isna(points.loc["paper", "verdict"]) and pd.isna(points.loc["paper", "error_E_m"])
 
 
-def test_point_table_tells_a_resolved_error_from_one_that_matters(study):
+def test_point_table_tells_a_resolved_error_from_one_that_matters():
     # a step that shifts E_m by 0.01 at a scatter of 0.002: resolved, but shown to be smaller than the margin
     paper = ([0.900, 0.902, 0.898], [0.50, 0.51, 0.505])
     shifted = ([0.910, 0.912, 0.908], [0.50, 0.51, 0.505])
@@ -68,7 +65,7 @@ def test_point_table_tells_a_resolved_error_from_one_that_matters(study):
     assert row["resolved_E_m"] and row["verdict_E_m"] == "equivalent"
 
 
-def test_chance_agreement_of_mechanisms_counts_each_run_once(study):
+def test_chance_agreement_of_mechanisms_counts_each_run_once():
     rows = [{"variant": v, "theta": 35.0, "s_over_r": 4.0, "seed": i, "mechanism": m, "ended_by": "rest",
              "run_id": f"{v}-{i}"} for v, i, m in (("paper", 1, "R"), ("quick", 1, "R"), ("quick", 2, "P"),
                                                     ("quick", 3, "B"))]
@@ -79,7 +76,7 @@ def test_chance_agreement_of_mechanisms_counts_each_run_once(study):
     assert chance[(35.0, 4.0)] == pytest.approx(1 / 6)
 
 
-def test_t_stop_baseline_compares_every_pair_of_distinct_runs(study):
+def test_t_stop_baseline_compares_every_pair_of_distinct_runs():
     nan = float("nan")
     profiles = {"p1": [1.0, 2.0, nan], "q1": [1.5, 3.0, nan], "q2": [1.0, nan, nan]}
     rows = [{"variant": v, "theta": 20.0, "s_over_r": 6.0, "seed": i, "ended_by": "rest", "run_id": rid}
@@ -91,7 +88,7 @@ def test_t_stop_baseline_compares_every_pair_of_distinct_runs(study):
     assert base["t_stop_mae_seeds"] == pytest.approx((0.75 + 0.0 + 0.5) / 3)
 
 
-def test_point_table_calls_an_error_undecided_where_the_scatter_hides_it(study):
+def test_point_table_calls_an_error_undecided_where_the_scatter_hides_it():
     # a wide slit that arches over in some runs only: E_m scatters by ~0.2, so three seeds can neither
     # resolve the 0.1 difference nor exclude one of 0.05
     paper = ([0.30, 0.60, 0.40], [0.50, 0.51, 0.50])
@@ -102,7 +99,7 @@ def test_point_table_calls_an_error_undecided_where_the_scatter_hides_it(study):
     assert row["verdict_E_K"] == "equivalent" and row["verdict"] == "undecided"
 
 
-def test_point_table_counts_a_shared_run_once_and_pools_only_the_presets_time_limit(study):
+def test_point_table_counts_a_shared_run_once_and_pools_only_the_presets_time_limit():
     paper = ([0.90, 0.92, 0.91], [0.50, 0.52, 0.51])
     # quick's seed 3 drained to the 150 s limit without an arch: a valid outcome under that limit
     quick = _runs("quick", [0.905, 0.915, 0.70], [0.505, 0.515, 0.512], paper=paper)
@@ -118,7 +115,7 @@ def test_point_table_counts_a_shared_run_once_and_pools_only_the_presets_time_li
     assert points.loc["quick_60s", "seeds"] == 3  # its own cut-off run is in its means, not in the scatter
 
 
-def test_point_table_leaves_the_verdict_open_without_replicate_seeds(study):
+def test_point_table_leaves_the_verdict_open_without_replicate_seeds():
     paper = ([0.90], [0.50])
     table = pd.DataFrame(_runs("paper", *paper, paper=paper) + _runs("quick", [0.99], [0.60], paper=paper))
     points = study.point_table(table).set_index("variant")
@@ -128,7 +125,7 @@ def test_point_table_leaves_the_verdict_open_without_replicate_seeds(study):
     assert "verdict" not in points or pd.isna(points.loc["quick", "verdict"])  # but not judged without a σ
 
 
-def test_stored_runs_are_assigned_to_their_variants(study):
+def test_stored_runs_are_assigned_to_their_variants():
     from dem.scenes.fidelity import FIDELITIES
 
     t_c = 2.0e-3
@@ -159,7 +156,7 @@ def test_stored_runs_are_assigned_to_their_variants(study):
     assert study.variants_of(run("standard", t_c / 10, max_time=120.0, ended_by="max_time", t_end=120.0)) == []
 
 
-def test_run_skips_what_an_equivalent_stored_run_already_covers(study, monkeypatch):
+def test_run_skips_what_an_equivalent_stored_run_already_covers(monkeypatch):
     import argparse
 
     import database.campaign
@@ -176,7 +173,7 @@ def test_run_skips_what_an_equivalent_stored_run_already_covers(study, monkeypat
     assert [(p["theta"], p["s_over_r"], p["seed"]) for p in sweeps[0].points] == [(35.0, 4.0, 2)]
 
 
-def test_status_lists_the_missing_runs_of_each_variant(study, monkeypatch, capsys):
+def test_status_lists_the_missing_runs_of_each_variant(monkeypatch, capsys):
     import argparse
 
     rows = [{"variant": "quick", "theta": t, "s_over_r": s, "seed": seed, "status": "ok", "wall_seconds": 360.0}
@@ -201,7 +198,7 @@ def test_status_lists_the_missing_runs_of_each_variant(study, monkeypatch, capsy
     assert total and total[0].startswith(f"{1 + 18 * (len(study.RUN_ORDER) - 1)} runs of the default variants missing")
 
 
-def test_cost_estimate_scales_quick_by_the_variants_measured_ratio(study):
+def test_cost_estimate_scales_quick_by_the_variants_measured_ratio():
     costs = pd.DataFrame([
         {"variant": "quick", "theta": 35.0, "s_over_r": 4.0, "seed": 1, "status": "ok", "wall_seconds": 100.0},
         {"variant": "quick", "theta": 35.0, "s_over_r": 4.0, "seed": 2, "status": "ok", "wall_seconds": 120.0},
@@ -219,7 +216,7 @@ def test_cost_estimate_scales_quick_by_the_variants_measured_ratio(study):
     assert math.isnan(study.estimated_wall_seconds(costs, "paper", 35.0, 10.0))  # no quick run there
 
 
-def test_verdicts_apply_the_decision_rule(study):
+def test_verdicts_apply_the_decision_rule():
     def point(variant, theta, s_over_r, m, k, decidable=True, failed=0):
         verdict = "different" if "different" in (m, k) else "equivalent" if m == k == "equivalent" else "undecided"
         return {"variant": variant, "theta": theta, "s_over_r": s_over_r, "failed": failed, "verdict_E_m": m,
@@ -246,7 +243,7 @@ def test_verdicts_apply_the_decision_rule(study):
     assert pd.isna(v.loc["dt_10", "stands_in"])  # one point judged of six
 
 
-def test_run_groups_the_missing_runs_by_reference_into_one_worker_campaigns(study, monkeypatch):
+def test_run_groups_the_missing_runs_by_reference_into_one_worker_campaigns(monkeypatch):
     import argparse
     import threading
 
@@ -270,11 +267,6 @@ def test_run_groups_the_missing_runs_by_reference_into_one_worker_campaigns(stud
     assert groups == [((20.0, 4.0, 2), (20.0, 6.0, 2)), ((20.0, 6.0, 1),), ((35.0, 4.0, 1),), ((35.0, 4.0, 2),)]
 
 
-@pytest.fixture(scope="module")
-def downstream():
-    return load_benchmark("downstream_grains")
-
-
 def _checkpoint(folder, x, v, x_remove=20.0, no_barrier=False, t=(0.5, 42.0)):
     import json
 
@@ -286,7 +278,7 @@ def _checkpoint(folder, x, v, x_remove=20.0, no_barrier=False, t=(0.5, 42.0)):
     np.savez(folder / "checkpoint.npz", x=np.asarray(x, float), v=np.asarray(v, float))
 
 
-def test_downstream_grains_bands_the_passed_grains_and_skips_runs_that_remove_them(downstream, tmp_path):
+def test_downstream_grains_bands_the_passed_grains_and_skips_runs_that_remove_them(tmp_path):
     work = tmp_path / "runs"
     work.mkdir()
     # x_back = 7.2: one grain upstream, one in the slit, then one per band past the back face
@@ -316,7 +308,7 @@ def test_downstream_grains_bands_the_passed_grains_and_skips_runs_that_remove_th
     assert list(pd.read_csv(out)["t"]) == [42.0, 43.0]
 
 
-def test_an_e_k_window_run_stands_for_its_variants_full_run_in_e_k_only(study):
+def test_an_e_k_window_run_stands_for_its_variants_full_run_in_e_k_only():
     from dem.scenes.fidelity import FIDELITIES
 
     t_c = 2.0e-3
@@ -333,7 +325,7 @@ def test_an_e_k_window_run_stands_for_its_variants_full_run_in_e_k_only(study):
     assert study.e_k_variants_of(at_rest) == [] and sorted(study.variants_of(at_rest)) == ["quick", "quick_60s"]
 
 
-def test_point_table_judges_e_k_window_runs_on_e_k_alone(study):
+def test_point_table_judges_e_k_window_runs_on_e_k_alone():
     paper = ([0.30, 0.60, 0.40], [0.50, 0.51, 0.50])
     table = pd.DataFrame(_runs("paper", *paper, paper=paper)
                          + _runs("quick", [0.35, 0.70, 0.55], [0.50, 0.51, 0.505], paper=paper)
@@ -362,7 +354,7 @@ def test_point_table_judges_e_k_window_runs_on_e_k_alone(study):
     assert pd.isna(study.verdicts(pd.DataFrame(rows)).set_index("variant").loc["dt_100", "stands_in"])
 
 
-def test_run_e_k_only_stops_at_the_window_and_counts_either_kind_of_stored_run(study, monkeypatch):
+def test_run_e_k_only_stops_at_the_window_and_counts_either_kind_of_stored_run(monkeypatch):
     import argparse
 
     import database.campaign

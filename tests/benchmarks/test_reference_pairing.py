@@ -4,15 +4,11 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-from tests.scripts import load_benchmark
+
+from benchmarks import reference_pairing as pairing
 
 H = 0.1  # m: E_K's window is 10 sqrt(H/g) = 1.01 s
 T0 = 1.0  # s
-
-
-@pytest.fixture(scope="module")
-def pairing():
-    return load_benchmark("reference_pairing")
 
 
 def _row(pairing, run_id, *, no_barrier, seed=1, start="2026-01-01T00:00", ended_by="drained", t0=T0):
@@ -23,7 +19,7 @@ def _row(pairing, run_id, *, no_barrier, seed=1, start="2026-01-01T00:00", ended
     return row
 
 
-def test_references_that_part_are_two_realizations_and_e_k_is_recomputed(pairing):
+def test_references_that_part_are_two_realizations_and_e_k_is_recomputed():
     t = np.linspace(0.0, 10.0, 1001)
     t_short = t[t <= 6.0 + 1e-12]
     series = {
@@ -51,7 +47,7 @@ def test_references_that_part_are_two_realizations_and_e_k_is_recomputed(pairing
     assert row["shift"] == pytest.approx(50.0 / 100.0 - 50.0 / 120.0, rel=1e-12)
 
 
-def test_identical_references_give_no_rows(pairing):
+def test_identical_references_give_no_rows():
     t = np.linspace(0.0, 10.0, 1001)
     series = {"ref_a": (t, np.full_like(t, 100.0)), "ref_c": (t, np.full_like(t, 100.0)),
               "bar": (t, np.full_like(t, 50.0))}
@@ -60,7 +56,7 @@ def test_identical_references_give_no_rows(pairing):
     assert pairing.pairing_table(runs, series).empty
 
 
-def test_same_realization_leaves_out_the_shorter_runs_last_observation(pairing):
+def test_same_realization_leaves_out_the_shorter_runs_last_observation():
     t = np.array([0.0, 1.0, 2.0, 3.0])
     a = (t, np.array([1.0, 2.0, 3.0, 4.0]))
     cut = (np.array([0.0, 1.0, 1.5]), np.array([1.0, 2.0, 2.5]))  # last chunk cut short at its limit
