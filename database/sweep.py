@@ -27,13 +27,19 @@ campaign runs it once and shares it among all openings. Because the slit is one 
 settings, the reference is made with one fixed opening: ``reference_s_over_r`` if given, else the
 ``s_over_r`` default of the scene's parameters, else the smallest opening of the sweep. Give it
 explicitly to share references between sweeps.
+
+:class:`Sweep` itself holds these rules: one built in Python, ``Sweep(name=..., fidelity=..., points=[...])``,
+is refused with the same SweepError as the file that says the same; :func:`parse_sweep` only decodes the
+TOML and expands the grid (checking its axes, so that an error names the ``[grid]`` key).
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import numbers
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,19 +82,22 @@ _TOP_KEYS = ("name", "fidelity", "reference_s_over_r", "grid", "points")
 
 
 class SweepError(ValueError):
-    """A sweep file is malformed; the message names the file, the key and what is allowed."""
+    """A sweep is malformed; the message names its source, the key and what is allowed."""
 
 
 @dataclass(frozen=True)
 class Sweep:
-    """A validated sweep.
+    """A validated sweep, whether parsed from a file or built in Python.
 
     name (str): label of the sweep.
     fidelity (str): one of :data:`FIDELITIES`.
-    points (tuple of dict): barrier points, each a dict of :data:`POINT_KEYS` (at least the required ones),
-        floats as floats and integers as ints, without duplicates, in file order.
+    points (sequence of dict): barrier points, each a dict of :data:`POINT_KEYS` (at least the required ones);
+        stored as a tuple of new dicts, floats as floats and integers as ints, without duplicates, in order.
     reference_s_over_r (float | None): slit opening given to the undisturbed reference runs.
-    source (str): file the sweep came from.
+    source (str): where the sweep came from (its file), named in every error.
+
+    Raises SweepError, naming the source, the key and the allowed values or range, for anything
+    :func:`parse_sweep` would refuse in a file.
     """
 
     name: str
@@ -96,6 +105,31 @@ class Sweep:
     points: tuple
     reference_s_over_r: float | None = None
     source: str = "<string>"
+
+    def __post_init__(self):
+        def fail(message):
+            raise SweepError(f"{self.source}: {message}")
+
+        if self.fidelity is None:
+            fail(f"missing key 'fidelity'; allowed values: {', '.join(FIDELITIES)}")
+        if self.fidelity not in FIDELITIES:
+            fail(f"key 'fidelity' = {self.fidelity!r} is not allowed; allowed values: {', '.join(FIDELITIES)}")
+        if not isinstance(self.name, str):
+            fail("key 'name' must be a string")
+        reference = self.reference_s_over_r
+        if reference is not None:
+            reference = _number("key 'reference_s_over_r'", "reference_s_over_r", reference, POINT_KEYS["s_over_r"],
+                                fail)
+        points = _read_points(self.points, fail)
+        unique, seen = [], set()
+        for point in points:
+            key = tuple(sorted(point.items()))
+            if key not in seen:
+                seen.add(key)
+                unique.append(point)
+        # frozen: the normalised values replace the given ones once, here
+        object.__setattr__(self, "points", tuple(unique))
+        object.__setattr__(self, "reference_s_over_r", reference)
 
 
 def load_sweep(path: str | Path) -> Sweep:
@@ -109,7 +143,8 @@ def load_sweep(path: str | Path) -> Sweep:
 
 
 def parse_sweep(text: str, source: str = "<string>") -> Sweep:
-    """Validate sweep TOML ``text``; raise SweepError naming ``source`` and the offending key."""
+    """The sweep of TOML ``text``: decoded, its grid expanded, validated by :class:`Sweep`; raise SweepError
+    naming ``source`` and the offending key."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -121,33 +156,14 @@ def parse_sweep(text: str, source: str = "<string>") -> Sweep:
     unknown = sorted(set(data) - set(_TOP_KEYS))
     if unknown:
         fail(f"unknown key {unknown[0]!r}; allowed top-level keys: {', '.join(_TOP_KEYS)}")
-    fidelity = data.get("fidelity")
-    if fidelity is None:
-        fail(f"missing key 'fidelity'; allowed values: {', '.join(FIDELITIES)}")
-    if fidelity not in FIDELITIES:
-        fail(f"key 'fidelity' = {fidelity!r} is not allowed; allowed values: {', '.join(FIDELITIES)}")
-    name = data.get("name", Path(source).stem if source != "<string>" else "sweep")
-    if not isinstance(name, str):
-        fail("key 'name' must be a string")
-    reference = data.get("reference_s_over_r")
-    if reference is not None:
-        reference = _number("key 'reference_s_over_r'", "reference_s_over_r", reference, POINT_KEYS["s_over_r"], fail)
-
     has_grid, has_points = "grid" in data, "points" in data
     if has_grid == has_points:
         fail("give exactly one of [grid] (every combination of values) or [[points]] (a list of points)"
              + ("; both were given" if has_grid else ""))
-    if has_grid:
-        points = _expand_grid(data["grid"], fail)
-    else:
-        points = _read_points(data["points"], fail)
-    unique, seen = [], set()
-    for point in points:
-        key = tuple(sorted(point.items()))
-        if key not in seen:
-            seen.add(key)
-            unique.append(point)
-    return Sweep(name=name, fidelity=fidelity, points=tuple(unique), reference_s_over_r=reference, source=source)
+    points = _expand_grid(data["grid"], fail) if has_grid else data["points"]
+    return Sweep(name=data.get("name", Path(source).stem if source != "<string>" else "sweep"),
+                 fidelity=data.get("fidelity"), points=points, reference_s_over_r=data.get("reference_s_over_r"),
+                 source=source)
 
 
 def _expand_grid(grid, fail) -> list[dict]:
@@ -165,8 +181,12 @@ def _expand_grid(grid, fail) -> list[dict]:
 
 
 def _read_points(points, fail) -> list[dict]:
-    if not isinstance(points, list) or not points or not all(isinstance(p, dict) for p in points):
-        fail("[[points]] must be a non-empty list of tables, one [[points]] header per point")
+    """Each point checked by :func:`_check_keys` and :func:`_number`, as a new dict; errors name the points
+    as in a sweep file, [[points]] #1, #2, ..."""
+    if (not isinstance(points, Sequence) or isinstance(points, str) or not points
+            or not all(isinstance(p, dict) for p in points)):
+        fail("[[points]] must be a non-empty list of tables, one [[points]] header per point "
+             "(points: a non-empty sequence of dicts)")
     result = []
     for number, point in enumerate(points, start=1):
         where = f"[[points]] #{number}"
@@ -176,7 +196,7 @@ def _read_points(points, fail) -> list[dict]:
 
 
 def _check_keys(where: str, table: dict, fail) -> None:
-    unknown = sorted(set(table) - set(POINT_KEYS))
+    unknown = sorted(set(table) - set(POINT_KEYS), key=str)
     if unknown:
         fail(f"{where}: unknown key {unknown[0]!r}; allowed keys: {', '.join(POINT_KEYS)}")
     missing = [k for k in REQUIRED_KEYS if k not in table]
@@ -186,10 +206,10 @@ def _check_keys(where: str, table: dict, fail) -> None:
 
 def _number(where: str, name: str, value, spec: _Key, fail):
     """``value`` of key ``name`` checked against ``spec``, as float or int; ``where`` locates it in the file."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):  # numpy scalars too, from Python
         fail(f"{where} = {value!r} must be a {spec.describe(name)}")
     if spec.kind is int:
-        if isinstance(value, float) and not value.is_integer():
+        if not isinstance(value, numbers.Integral) and not float(value).is_integer():
             fail(f"{where} = {value!r} must be an {spec.describe(name)}")
         value = int(value)
     else:

@@ -38,7 +38,7 @@ from database import MixedPhysicsError, ReleaseError, SchemaVersionError, Store,
 from database.__main__ import main as cli_main
 from database.campaign import plan_runs, run_campaign
 from database.provenance import compute_run_id, run_id_of_result
-from database.sweep import FIDELITIES, SweepError, load_sweep, parse_sweep
+from database.sweep import FIDELITIES, Sweep, SweepError, load_sweep, parse_sweep
 from tests.conftest import synthetic_provenance
 
 REPO = Path(__file__).resolve().parents[2]  # for child processes that import this module
@@ -734,6 +734,49 @@ def test_sweep_grid_and_points_expand_to_the_same_points():
                        f"seed = {p['seed']}\nmax_time = {p['max_time']}" for p in grid.points)
     listed = parse_sweep('fidelity = "paper"\n' + points + "\n" + points)  # every point twice
     assert listed.points == grid.points
+
+
+_POINT = {"theta": 30.0, "phi": 30.0, "s_over_r": 4.0, "seed": 0}
+
+
+@pytest.mark.parametrize("change, expected", [
+    ({"fidelity": "fast"}, ["'fidelity' = 'fast'", "smoke, tiny, quick, standard, paper"]),
+    ({"fidelity": None}, ["missing key 'fidelity'", "smoke, tiny, quick, standard, paper"]),
+    ({"name": 3}, ["key 'name' must be a string"]),
+    ({"reference_s_over_r": -1}, ["'reference_s_over_r' = -1.0", "out of range", "0.0 <= reference_s_over_r"]),
+    ({"points": []}, ["[[points]] must be a non-empty list", "a non-empty sequence of dicts"]),
+    ({"points": _POINT}, ["[[points]] must be a non-empty list"]),
+    ({"points": [_POINT, dict(_POINT, thta=3.0)]}, ["[[points]] #2", "unknown key 'thta'", "allowed keys: theta"]),
+    ({"points": [dict(_POINT, theta=95.0)]}, ["'theta' = 95.0", "out of range", "0.0 <= theta < 90.0", "deg"]),
+    ({"points": [dict(_POINT, phi=0.0)]}, ["'phi' = 0.0", "out of range", "0.0 < phi < 90.0", "deg"]),
+    ({"points": [dict(_POINT, seed=1.5)]}, ["'seed' = 1.5", "integer"]),
+    ({"points": [dict(_POINT, phi="steep")]}, ["'phi' = 'steep'", "number"]),
+    ({"points": [dict(_POINT, k_n=True)]}, ["'k_n' = True", "number with 0.0 < k_n [N/m]"]),
+    ({"points": [_POINT, {k: v for k, v in _POINT.items() if k != "seed"}]},
+     ["[[points]] #2", "missing required key 'seed'", "required keys: theta, phi, s_over_r, seed"]),
+])
+def test_a_sweep_built_in_python_is_refused_naming_the_key_and_what_is_allowed(change, expected):
+    with pytest.raises(SweepError) as info:
+        Sweep(**{"name": "direct", "fidelity": "quick", "points": [_POINT], "source": "built.py", **change})
+    message = str(info.value)
+    assert message.startswith("built.py: ")
+    for fragment in expected:
+        assert fragment in message, (fragment, message)
+
+
+def test_a_sweep_built_in_python_equals_the_parsed_one():
+    parsed = parse_sweep('name = "direct"\nfidelity = "quick"\nreference_s_over_r = 4\n'
+                         '[grid]\ntheta = [20, 30]\nphi = 30\ns_over_r = [4, 6.5]\nseed = 1\n')
+    # ints for floats, a float and a numpy integer for the integer seed, every point twice
+    given = [{"theta": theta, "phi": 30, "s_over_r": s_over_r, "seed": seed}
+             for theta in (20, 30) for s_over_r, seed in ((4, 1.0), (6.5, np.int64(1)))] * 2
+    built = Sweep(name="direct", fidelity="quick", points=given, reference_s_over_r=4)
+    assert built == parsed and len(built.points) == 4
+    assert isinstance(built.points, tuple) and isinstance(built.reference_s_over_r, float)
+    for point in built.points:
+        assert all(type(point[k]) is float for k in ("theta", "phi", "s_over_r")) and type(point["seed"]) is int
+    assert type(given[0]["theta"]) is int and type(given[0]["seed"]) is float  # the caller's points as given
+    assert plan_runs(built, FakeParameters, PROV) == plan_runs(parsed, FakeParameters, PROV)
 
 
 def test_shipped_sweep_files_are_valid():
