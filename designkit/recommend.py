@@ -214,7 +214,7 @@ def _simulate(theta, phi, s_over_r_values, *, fidelity, seeds, root, workers, pr
     (its runs and the fresh ones could not form one release).
     """
     from database.campaign import run_campaign
-    from database.sweep import parse_sweep
+    from database.sweep import Sweep
     from dem import PHYSICS_VERSION
 
     store = database.Store(root)
@@ -225,11 +225,11 @@ def _simulate(theta, phi, s_over_r_values, *, fidelity, seeds, root, workers, pr
             f"release {base_release!r} holds runs of physics version {base['physics_version']}, the engine makes "
             f"version {PHYSICS_VERSION}: fresh runs could not join it; answer from a release of version "
             f"{PHYSICS_VERSION} (release=...) or regenerate {base_release!r}'s campaign with this engine")
-    values = ", ".join(f"{float(s):g}" for s in s_over_r_values)
-    seeds_text = ", ".join(str(int(s)) for s in seeds)
-    text = (f'name = "recommend-theta{theta:g}-phi{phi:g}"\nfidelity = "{fidelity}"\n'
-            f"[grid]\ntheta = {float(theta)!r}\nphi = {float(phi)!r}\ns_over_r = [{values}]\nseed = [{seeds_text}]\n")
-    sweep = parse_sweep(text, source="recommend_slit")
+    # every opening with every seed, in the order of a [grid] of these values
+    points = [{"theta": float(theta), "phi": float(phi), "s_over_r": float(s), "seed": int(seed)}
+              for s in s_over_r_values for seed in seeds]
+    sweep = Sweep(name=f"recommend-theta{theta:g}-phi{phi:g}", fidelity=fidelity, points=points,
+                  source="recommend_slit")
     if progress:
         _announce(theta, phi, s_over_r_values, seeds, fidelity, base_release, nearest, root)
     report = run_campaign(sweep, root=root, workers=workers, progress=progress)
