@@ -35,7 +35,7 @@ from collections import defaultdict, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .provenance import compute_run_id, current_provenance, host_name, utc_now
+from .provenance import compute_run_id, current_provenance, host_name, utc_now_datetime
 from .store import Store
 from .sweep import Sweep, SweepError, load_sweep
 
@@ -157,7 +157,7 @@ def plan_runs(sweep: Sweep, parameters_cls=None, provenance: dict | None = None)
 
 def failed_result(params, provenance: dict, error: str, start_utc=None, wall_seconds: float = 0.0) -> dict:
     """A result dict recording that a run failed, with the settings and provenance it was planned with."""
-    end = utc_now()
+    end = utc_now_datetime()
     return {
         "settings": dataclasses.asdict(params),
         **provenance,
@@ -184,7 +184,7 @@ def run_task(task: RunTask) -> dict:
 
     scene_fn = task.scene_fn or _default_scene_fn()
     store = Store(task.root)
-    start, clock = utc_now(), time.perf_counter()
+    start, clock = utc_now_datetime(), time.perf_counter()
     try:
         undisturbed = store.get_result(task.undisturbed_run_id) if task.undisturbed_run_id else None
         if task.work_dir:

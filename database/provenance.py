@@ -27,7 +27,7 @@ __all__ = [
     "current_provenance",
     "git_state",
     "host_name",
-    "utc_now",
+    "utc_now_datetime",
     "parse_utc",
 ]
 
@@ -119,8 +119,9 @@ def host_name() -> str:
     return dem_host_name()
 
 
-def utc_now() -> _dt.datetime:
-    """Current time, aware, in UTC."""
+def utc_now_datetime() -> _dt.datetime:
+    """Current time, an aware datetime in UTC, to the microsecond (:func:`dem.provenance.utc_now` is the
+    engine's ISO 8601 string, to the second)."""
     return _dt.datetime.now(_dt.timezone.utc)
 
 

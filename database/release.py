@@ -34,7 +34,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .provenance import utc_now
+from .provenance import utc_now_datetime
 from .schema import SCHEMA_VERSION
 
 __all__ = [
@@ -171,7 +171,7 @@ def create_release(store, name: str, *, physics_version: int | None = None, note
     manifest = {
         "name": name,
         "sequence": (max(m.get("sequence", 0) for m in existing) + 1) if existing else 0,
-        "created_utc": utc_now().isoformat(),
+        "created_utc": utc_now_datetime().isoformat(),
         "schema_version": SCHEMA_VERSION,
         "physics_version": physics_version,
         "engine_versions": sorted(set(map(str, selection["engine_version"]))),

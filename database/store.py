@@ -38,7 +38,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import release as _release
-from .provenance import parse_utc, run_id_of_result, utc_now
+from .provenance import parse_utc, run_id_of_result, utc_now_datetime
 from .schema import (
     KINETIC_ENERGY_COLUMNS,
     OUTCOME_COLUMNS,
@@ -123,7 +123,7 @@ class Store:
         for folder in (self.parts_dir, self.tmp_dir, _release.releases_dir(self.root)):
             folder.mkdir(parents=True, exist_ok=True)
         if not self.meta_path.exists():
-            meta = {"schema_version": SCHEMA_VERSION, "created_utc": utc_now().isoformat()}
+            meta = {"schema_version": SCHEMA_VERSION, "created_utc": utc_now_datetime().isoformat()}
             tmp = self.tmp_dir / f"store.json.{uuid.uuid4().hex}"
             tmp.write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
             try:
@@ -206,7 +206,7 @@ class Store:
             checksums[path.name] = _release.sha256_file(path)
         manifest = {
             "schema_version": SCHEMA_VERSION,
-            "created_utc": utc_now().isoformat(),
+            "created_utc": utc_now_datetime().isoformat(),
             "host": socket.gethostname(),
             "pid": os.getpid(),
             "run_ids": [r.run_id for r in records],
@@ -226,7 +226,7 @@ class Store:
         ``min_age_seconds`` [s] and come from another host."""
         if not self.tmp_dir.is_dir():
             return []
-        stale, host, now = [], socket.gethostname(), utc_now().timestamp()
+        stale, host, now = [], socket.gethostname(), utc_now_datetime().timestamp()
         for entry in self.tmp_dir.iterdir():
             owner = _part_owner(entry.name)
             if owner is not None and owner[0] == _safe_host(host):
@@ -465,7 +465,7 @@ def _record_of_result(result: dict) -> _Record:
         if problems:
             raise ValueError(f"run {run_id} is marked ok but " + "; ".join(problems) + ": store it as failed "
                              "(status 'failed' with its error) or not at all")
-    row["recorded_utc"] = utc_now()
+    row["recorded_utc"] = utc_now_datetime()
     row["settings_json"] = json.dumps(_plain(settings), sort_keys=True)
 
     extra_types, extra_json = {}, {}
@@ -612,7 +612,7 @@ def _safe_host(host: str) -> str:
 
 def _new_part_name() -> str:
     """Unique part name: UTC stamp (so names sort by time), host, process id, random suffix."""
-    stamp = utc_now().strftime("%Y%m%dT%H%M%S%fZ")
+    stamp = utc_now_datetime().strftime("%Y%m%dT%H%M%S%fZ")
     return f"{stamp}-{_safe_host(socket.gethostname())}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
 
 
