@@ -31,11 +31,12 @@ from sklearn.preprocessing import PolynomialFeatures, StandardScaler
 from sklearn.utils.multiclass import unique_labels
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from dem.measurements import MECHANISMS  # R, P, B, I (Fig. 15): the labels the engine gives the runs
+
 __all__ = ["FEATURES", "MECHANISMS", "Z90", "CLASSIFIER_FAMILIES", "REGRESSOR_FAMILIES", "MechanismClassifier",
            "EfficiencyRegressor"]
 
 FEATURES = ("theta_over_phi", "s_over_r", "phi")
-MECHANISMS = ("R", "P", "B", "I")
 CLASSIFIER_FAMILIES = ("gaussian_process", "logistic", "random_forest")
 REGRESSOR_FAMILIES = ("gaussian_process", "bayesian_polynomial", "random_forest")
 Z90 = 1.6448536269514722  # a 90 % interval is mean ± Z90 σ (normal quantile 0.95)
