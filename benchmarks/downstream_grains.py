@@ -23,6 +23,8 @@ import argparse
 import json
 from pathlib import Path
 
+from dem.scenes.runner import CHECKPOINT, SCENE_STATE
+
 HERE = Path(__file__).resolve().parent
 BANDS = (("near", 0.0, 0.5), ("mid", 0.5, 2.0), ("far", 2.0, float("inf")))
 REST_SPEED = 0.01  # m/s
@@ -32,7 +34,7 @@ def snapshot(run_dir: Path) -> dict | None:
     """One row for the run's current checkpoint, or None if the run has no checkpoint or removes grains."""
     import numpy as np
 
-    state_file, checkpoint_file = run_dir / "scene_state.json", run_dir / "checkpoint.npz"
+    state_file, checkpoint_file = run_dir / SCENE_STATE, run_dir / CHECKPOINT
     if not (state_file.exists() and checkpoint_file.exists()):
         return None
     state = json.loads(state_file.read_text())

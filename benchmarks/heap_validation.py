@@ -52,6 +52,7 @@ def stiffness_for(D: float, number: float) -> float:
 
 def run_case(name: str, work: str, stiffness_number: float, n_grains: int | None) -> dict:
     from dem.scenes.heap import HeapParameters, run_heap
+    from dem.scenes.runner import CHECKPOINT
 
     D, overrides = CASES[name]
     kwargs = {"D": D, "k_n": stiffness_for(D, stiffness_number), **overrides}
@@ -63,7 +64,7 @@ def run_case(name: str, work: str, stiffness_number: float, n_grains: int | None
     if done.exists():
         return json.loads(done.read_text())
     out.mkdir(parents=True, exist_ok=True)
-    resume = (out / "checkpoint.npz").exists()
+    resume = (out / CHECKPOINT).exists()
     return run_heap(params, out, threads=1, progress=False, resume=resume)
 
 

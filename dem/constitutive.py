@@ -25,12 +25,6 @@ def repose_angle_eq6(mu_s: float, mu_r: float) -> float:
     return 150.0 * math.sqrt(mu_s * mu_r)
 
 
-def repose_angle_eq4(mu_s: float, mu_r: float) -> float:
-    """Angle of repose φ [deg] from Eqs. 4-5."""
-    a = 23000.0 * mu_r if mu_r <= MU_R_MAX else 2800.0
-    return math.sqrt(mu_s * a)
-
-
 def max_repose_angle() -> float:
     """Largest φ [deg] the rule reaches inside Eq. 6's domain."""
     mu_s = min(MU_S_MAX, MU_R_MAX / RATIO)

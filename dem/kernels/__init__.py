@@ -28,7 +28,7 @@ to rest, never reverse them, and a contact across which nothing rotates takes no
 driving torque is below the available μ_r F_n r̃ is therefore held exactly at rest (static rolling
 resistance), without chattering. Where several contacts share the hold and rotate slightly differently, each
 step leaves a little of the rotation: such grains creep slowly (two grains in a row on a 5° incline: about
-5e-6 m/s at dt = 1e-5 s, growing with dt; the xfail test in tests/test_engine.py). As in the article's
+5e-6 m/s at dt = 1e-5 s, growing with dt; the xfail test in tests/dem/test_engine.py). As in the article's
 Eq. 1 (and unlike LIGGGHTS' ``cdt``, which drops the component along the normal), the full ω_rel is
 resisted, spin about the contact normal included: otherwise a grain alone on the floor keeps spinning for
 ever.

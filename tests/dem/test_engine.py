@@ -762,3 +762,40 @@ def test_overlap_ratios_of_a_pair_and_a_wall_contact():
     worst, mean = sim.overlap_ratios()
     assert worst == pytest.approx(0.002 / 0.04)
     assert mean == pytest.approx((0.002 / 0.04 + 0.001 / 0.05) / 2)
+
+
+# ---------------------------------------------------------------------------------------------------- walls moved
+def test_a_plane_moved_between_runs_pushes_the_grains_and_bad_moves_are_refused():
+    sim = dem.Simulation(gravity=(0.0, 0.0, 0.0), energy_tolerance=math.inf)
+    sim.set_contact(k_n=K_N, restitution=0.5, mu_s=0.0, mu_r=0.0)
+    floor = sim.add_plane((0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+    box = sim.add_box((1.0, 1.0, 1.0), (2.0, 2.0, 2.0))
+    sim.add_spheres([[0.0, 0.0, R]], radii=R, density=RHO)
+    sim.run(0.01)
+    assert np.all(sim.wall_overlaps == 0.0)
+    sim.move_plane(floor, (0.0, 0.0, 0.2 * R))  # the floor rises into the grain by a fifth of its radius
+    assert sim.walls[floor]["point"] == [0.0, 0.0, 0.2 * R] and sim.walls[floor]["normal"] == [0.0, 0.0, 1.0]
+    sim.run(0.01)
+    assert sim.velocities[0, 2] > 0.0  # pushed up and off
+    sim.move_box(box, (3.0, 3.0, 3.0), (4.0, 4.0, 4.0))
+    assert sim.walls[box]["lower"] == [3.0, 3.0, 3.0]
+    with pytest.raises(ValueError, match="index must be a wall index in \\[0, 1\\]"):
+        sim.move_plane(2, (0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="move_plane: wall 1 is a box"):
+        sim.move_plane(box, (0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="point must be three finite numbers"):
+        sim.move_plane(floor, (0.0, np.nan, 0.0))
+    with pytest.raises(ValueError, match="upper must exceed lower"):
+        sim.move_box(box, (1.0, 1.0, 1.0), (0.0, 2.0, 2.0))
+
+
+def test_profiled_steps_reach_bitwise_the_state_of_a_run():
+    # Simulation.profile runs the stepping loop as Python over the compiled kernels, timing each
+    one, two = settling_box(), settling_box()
+    dt = one.default_time_step()
+    one.run(400 * dt, dt=dt, chunk_steps=400)
+    seconds = two.profile(400 * dt, dt=dt)
+    assert_same_state(one, two)
+    assert one.rebuilds == two.rebuilds > 0 and one.step_count == two.step_count == 400
+    assert {"drift", "pair_contacts", "gather_and_walls", "kick", "build_half_list"} <= set(seconds)
+    assert all(s > 0.0 for s in seconds.values())

@@ -1,0 +1,129 @@
+"""The one scene runner: every scene resumes bitwise, fails into a result, and names itself; the parameter
+declarations feed validation, sweeps, the store's units and the command line."""
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from dem import Simulation
+from dem.scenes import runner
+from dem.scenes.heap import HeapParameters, run_heap
+from dem.scenes.parameters import declared
+from dem.scenes.runner import Interrupted
+from dem.scenes.slit_dam import SlitDamParameters, run_slit_dam
+from dem.scenes.triaxial import TriaxialParameters, run_triaxial
+
+
+def interrupt_after(monkeypatch, n_observations):
+    """Make the runner's observation loop raise Ctrl-C after ``n_observations`` records."""
+    original = runner.observe
+    calls = {"n": 0}
+
+    def interrupting_observe(sim, **kw):
+        record = kw["record"]
+
+        def record_then_interrupt(s):
+            record(s)
+            calls["n"] += 1
+            if calls["n"] == n_observations:
+                raise KeyboardInterrupt
+        kw["record"] = record_then_interrupt
+        return original(sim, **kw)
+
+    monkeypatch.setattr(runner, "observe", interrupting_observe)
+    return lambda: monkeypatch.setattr(runner, "observe", original)
+
+
+def test_a_triaxial_test_interrupted_in_its_axial_phase_resumes_to_the_same_result(tmp_path, monkeypatch):
+    # 100 servo updates of phase 1 (max_steps 1000, 10 steps each), then phase 2: interrupted at its 60th update
+    params = TriaxialParameters(fidelity="smoke", lattice_spacing=1.05, max_axial_strain=0.01, record_strain=0.0002)
+    straight = run_triaxial(params, tmp_path / "straight", max_steps=1000)
+    assert straight["isotropic"]["ended_by"] == "max_steps" and len(straight["series"]["eps_z"]) > 4
+    restore = interrupt_after(monkeypatch, 160)
+    with pytest.raises(Interrupted):
+        run_triaxial(params, tmp_path / "resumed", max_steps=1000)
+    saved = json.loads((tmp_path / "resumed" / "scene_state.json").read_text())
+    assert saved["phase"] == 2 and 0 < len(saved["rows"]) < len(straight["series"]["eps_z"])
+    restore()
+    resumed = run_triaxial(params, tmp_path / "resumed", max_steps=1000, resume=True)
+    for key in ("eps_z", "eps_v", "p", "q"):
+        assert resumed["series"][key] == straight["series"][key], key  # bitwise
+    assert resumed["particle_steps"] == straight["particle_steps"]
+    assert resumed["t_end"] == straight["t_end"] and resumed["warnings"] == straight["warnings"]
+
+
+def test_a_heap_interrupted_resumes_to_the_same_result(tmp_path, monkeypatch):
+    params = HeapParameters(fidelity="smoke", k_n=1e4)
+    params = HeapParameters(fidelity="smoke", k_n=1e4, t_open=50 * params.dt)
+    straight = run_heap(params, tmp_path / "straight", max_steps=6000)
+    restore = interrupt_after(monkeypatch, 3)
+    with pytest.raises(Interrupted):
+        run_heap(params, tmp_path / "resumed", max_steps=6000)
+    restore()
+    # max_steps counts the steps of each call: the resumed call needs only those left
+    done = Simulation.load_checkpoint(tmp_path / "resumed" / "checkpoint.npz").step_count
+    assert 0 < done < 6000
+    resumed = run_heap(params, tmp_path / "resumed", max_steps=6000 - done, resume=True)
+    assert resumed["kinetic_energy"] == straight["kinetic_energy"]  # bitwise
+    assert (tmp_path / "resumed" / "heap_final.csv").read_text() == (tmp_path / "straight" / "heap_final.csv").read_text()
+
+
+def test_every_scene_result_names_its_scene(tmp_path):
+    slit = run_slit_dam(SlitDamParameters(fidelity="smoke", no_barrier=True), tmp_path / "slit", max_steps=20)
+    heap = run_heap(HeapParameters(fidelity="smoke", k_n=1e4), tmp_path / "heap", max_steps=20)
+    triaxial = run_triaxial(TriaxialParameters(fidelity="smoke"), tmp_path / "triaxial", max_steps=20)
+    assert [r["scene"] for r in (slit, heap, triaxial)] == ["slit-dam", "heap", "triaxial"]
+
+
+def test_every_slit_dam_parameter_is_declared_with_unit_bounds_and_description():
+    specs = declared(SlitDamParameters)
+    assert set(specs) == {f.name for f in dataclasses.fields(SlitDamParameters)}
+    for name, spec in specs.items():
+        assert spec.unit and spec.doc, name
+    base = SlitDamParameters()
+    for name, spec in specs.items():
+        if spec.kind is not float:
+            continue
+        for bound, is_open, outside in ((spec.low, spec.low_open, -1), (spec.high, spec.high_open, +1)):
+            if bound is None:
+                continue
+            step = 1e-9 * max(abs(bound), 1.0)
+            bad = bound + outside * step if not is_open else bound
+            with pytest.raises(ValueError, match=name):
+                dataclasses.replace(base, **{name: bad})
+
+
+def test_sweep_keys_and_store_units_come_from_the_scene_declaration():
+    from database.schema import SETTING_COLUMNS
+    from database.sweep import FIDELITIES, POINT_KEYS
+    specs = declared(SlitDamParameters)
+    assert set(POINT_KEYS) == {name for name, spec in specs.items() if spec.sweep}
+    for name, key in POINT_KEYS.items():
+        assert key.kind is specs[name].kind and (key.low, key.low_open) == (
+            -np.inf if specs[name].low is None else specs[name].low, specs[name].low_open)
+    for column in SETTING_COLUMNS:
+        assert column.unit == specs[column.name].unit and column.description == specs[column.name].doc
+    assert FIDELITIES == specs["fidelity"].choices
+
+
+def test_the_undisturbed_run_has_one_identity_whatever_barrier_it_serves():
+    # the CLI and the scene make the reference of a barrier run from that run's settings, the campaign from its
+    # sweep's reference opening: the reference has no barrier, so all must give the same settings and run id
+    from database.campaign import plan_runs
+    from database.provenance import compute_run_id
+    from database.sweep import Sweep
+    prov = {"engine_version": "0", "physics_version": 2, "git_commit": "c", "git_dirty": False}
+    via_scene = [dataclasses.asdict(dataclasses.replace(SlitDamParameters(fidelity="quick", s_over_r=s), no_barrier=True))
+                 for s in (4.0, 6.0, 10.0)]
+    via_cli = dataclasses.asdict(SlitDamParameters(fidelity="quick", s_over_r=6.0, no_barrier=True))
+    sweep = Sweep(name="s", fidelity="quick", points=[{"theta": 35.0, "phi": 30.0, "s_over_r": 5.0, "seed": 1}],
+                  reference_s_over_r=4.0)
+    reference = plan_runs(sweep, provenance=prov)[0]
+    assert reference.reference is None and reference.settings["s_over_r"] is None
+    ids = {compute_run_id(s, **prov) for s in via_scene + [via_cli, reference.settings]}
+    assert len(ids) == 1
+    with pytest.raises(ValueError, match="s_over_r must be given"):
+        SlitDamParameters(s_over_r=None)
