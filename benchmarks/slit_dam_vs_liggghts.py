@@ -7,6 +7,11 @@ threads, from the same initial lattice and radii, and prints particle-steps per 
 reaches the barrier) and 15,000 (grains jam at the slit).
 
     python benchmarks/slit_dam_vs_liggghts.py [--repeats 3] [--steps 15000] [--peer PATH] [--no-liggghts]
+                                              [--baseline-tree DIR]
+
+``--baseline-tree DIR`` also runs the engine of another source tree (a work tree of an earlier commit),
+interleaved with the others, and prints this tree's rates over the baseline's: the check that a change of
+the engine made nothing slower.
 
 LIGGGHTS: ``apt-get install liggghts``. Results are printed and written to ``benchmarks/results/``.
 """
@@ -14,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import subprocess
@@ -26,8 +32,9 @@ HERE = Path(__file__).resolve().parent
 DEFAULT_PEER = HERE.parent.parent / "shared" / "peers" / "liggghts_slit_dam.py"
 
 
-def engine_run(theta, s_over_r, steps, dt, threads, seed, skin):
-    """One run of this engine: loop seconds and kinetic energies at every 1000 steps."""
+def engine_run(theta, s_over_r, steps, dt, threads, seed, skin, tree=None):
+    """One run of this engine (or of the engine in source tree ``tree``): loop seconds and kinetic energies at
+    every 1000 steps."""
     code = f"""
 import json, resource, time
 from dem.scenes.slit_dam import SlitDamParameters, build
@@ -48,7 +55,9 @@ while sim.step_count - start < {steps} - 1:
 print(json.dumps({{"loop_seconds": loop, "steps": sim.step_count - start, "rows": rows, "rebuilds": sim.rebuilds,
                   "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}}))
 """
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    env = None if tree is None else dict(os.environ, PYTHONPATH=str(tree))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=None if tree is None else str(tree), env=env)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -87,10 +96,12 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--peer", type=Path, default=DEFAULT_PEER)
     ap.add_argument("--no-liggghts", action="store_true")
+    ap.add_argument("--baseline-tree", type=Path, help="source tree of the engine to compare with")
     a = ap.parse_args()
     n_grains = 7640
     report = {"machine": platform.processor() or platform.machine(), "python": platform.python_version(),
-              "date": time.strftime("%Y-%m-%d"), "settings": vars(a) | {"peer": str(a.peer)}}
+              "date": time.strftime("%Y-%m-%d"),
+              "settings": vars(a) | {"peer": str(a.peer), "baseline_tree": a.baseline_tree and str(a.baseline_tree)}}
     cpu = [line for line in Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("model name")]
     report["cpu"] = cpu[0].split(":", 1)[1].strip() if cpu else "unknown"
     runs = {}
@@ -102,6 +113,9 @@ def main():
         for threads in (1, 2):
             runs.setdefault(f"engine_{threads}t", []).append(
                 engine_run(a.theta, a.s_over_r, a.steps, a.dt, threads, a.seed, a.skin))
+            if a.baseline_tree is not None:
+                runs.setdefault(f"baseline_{threads}t", []).append(
+                    engine_run(a.theta, a.s_over_r, a.steps, a.dt, threads, a.seed, a.skin, a.baseline_tree))
     rate = {}
     for name, rs in runs.items():
         if name == "liggghts":
@@ -115,6 +129,12 @@ def main():
     if "liggghts" in rate:
         print(f"  ratio engine 1 thread / LIGGGHTS 1 core : {rate['engine_1t'] / rate['liggghts']:.2f}")
     print(f"  ratio engine 2 threads / 1 thread       : {rate['engine_2t'] / rate['engine_1t']:.2f}")
+    if a.baseline_tree is not None:
+        for threads in (1, 2):
+            print(f"  ratio engine / baseline ({a.baseline_tree}), {threads} thread(s): "
+                  f"{rate[f'engine_{threads}t'] / rate[f'baseline_{threads}t']:.3f}")
+        if "liggghts" in rate:
+            print(f"  ratio baseline 1 thread / LIGGGHTS 1 core: {rate['baseline_1t'] / rate['liggghts']:.2f}")
     report["particle_steps_per_second"] = rate
     if "liggghts" in runs:
         for step in (10000, 15000):
