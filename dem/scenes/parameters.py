@@ -30,6 +30,8 @@ class Setting:
     low, high (float | None): bounds (None: unbounded); low_open, high_open (bool): bound excluded.
     kind (type): float, int, bool or str; choices (tuple | None): the allowed values of a label.
     doc (str): what the value is, in a few words. sweep (bool): a sweep file may set it.
+    default_doc (str): how a default of None is filled, in a few words (e.g. "2/7 k_n"); empty: from the
+    fidelity preset.
     """
 
     unit: str
@@ -41,6 +43,7 @@ class Setting:
     choices: tuple | None = None
     doc: str = ""
     sweep: bool = False
+    default_doc: str = ""
 
     def describe(self, name: str) -> str:
         """The allowed values in words, e.g. "number with 0.0 <= theta < 90.0 [deg]"."""
@@ -78,14 +81,15 @@ class Setting:
 
 def setting(default, unit: str, low: float | None = None, high: float | None = None, *, low_open: bool = False,
             high_open: bool = False, kind: type = float, choices: tuple | None = None, doc: str = "",
-            sweep: bool = False):
+            sweep: bool = False, default_doc: str = ""):
     """A dataclass field declared with its unit, bounds and description (see :class:`Setting`).
 
-    A default of None means "filled in by the scene" (from a preset or other fields) and is checked once
-    filled.
+    A default of None means "filled in by the scene" (from a preset or other fields, as ``default_doc`` says)
+    and is checked once filled.
     """
     return dataclasses.field(default=default, metadata={"setting": Setting(unit, low, high, low_open, high_open,
-                                                                           kind, choices, doc, sweep)})
+                                                                           kind, choices, doc, sweep,
+                                                                           default_doc)})
 
 
 def declared(cls) -> dict[str, Setting]:
@@ -93,13 +97,23 @@ def declared(cls) -> dict[str, Setting]:
     return {f.name: f.metadata["setting"] for f in dataclasses.fields(cls) if "setting" in f.metadata}
 
 
-def validate(params, names=None) -> None:
-    """Check every declared field of ``params`` (or those in ``names``) that is not None."""
-    for name, spec in declared(params).items():
+def validate(params, names=None, *, allow_none: bool = True) -> None:
+    """Check every declared field of ``params`` (or those in ``names``), in field order.
+
+    A value of None passes (a field not filled yet, or one for which None means "none") unless ``allow_none``
+    is false, for fields that must hold a value by the time they are checked.
+    """
+    specs = declared(params)
+    if names is not None:
+        names = (names,) if isinstance(names, str) else tuple(names)
+        unknown = [name for name in names if name not in specs]
+        if unknown:  # a misspelt name would otherwise go unchecked
+            raise TypeError(f"not declared in {type(params).__name__}: {', '.join(unknown)}")
+    for name, spec in specs.items():
         if names is not None and name not in names:
             continue
         value = getattr(params, name)
-        if value is not None:
+        if value is not None or not allow_none:
             spec.check(name, value)
 
 
@@ -111,8 +125,9 @@ def jsonable_settings(params) -> dict:
 
 def check_range(name, value, lo, hi, lower_open=False, upper_open=False):
     """Raise ValueError naming ``name`` unless ``value`` is a finite number in the given interval."""
+    # integers are finite (and a huge one would overflow math.isfinite)
     ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool) \
-        and math.isfinite(value)
+        and (isinstance(value, (int, np.integer)) or math.isfinite(value))
     if ok:
         ok = (value > lo if lower_open else value >= lo) and (value < hi if upper_open else value <= hi)
     if not ok:
