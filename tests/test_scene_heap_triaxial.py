@@ -6,14 +6,17 @@ heap's angle extraction is checked on synthetic heaps of known slope (tolerance 
 synthetic surface grains' heights carry 0-0.1 D of noise, which moves a least-squares slope over a 10 D flank by far
 less than that).
 """
+import dataclasses
 import json
 import math
+import re
 
 import numpy as np
 import pytest
 
 from dem.__main__ import main
 from dem.scenes.heap import HeapParameters, build, heap_repose_angle, lattice, run_heap
+from dem.scenes.parameters import declared, validate
 from dem.scenes.triaxial import TriaxialParameters, run_triaxial
 
 COMMON_KEYS = ("settings", "engine_version", "physics_version", "git_commit", "git_dirty", "host", "wall_seconds",
@@ -170,3 +173,138 @@ def test_cli_rejects_bad_arguments_by_name(argv, name, tmp_path, capsys):
     assert main(argv + ["--out", str(tmp_path)]) == 2
     assert name in capsys.readouterr().err
     assert not (tmp_path / "result.json").exists()
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# declared parameters
+# ---------------------------------------------------------------------------------------------------------------
+
+SCENE_PARAMETERS = (HeapParameters, TriaxialParameters)
+
+
+@pytest.mark.parametrize("cls", SCENE_PARAMETERS, ids=lambda cls: cls.__name__)
+def test_every_parameter_is_declared_with_unit_and_description(cls):
+    specs = declared(cls)
+    assert list(specs) == [f.name for f in dataclasses.fields(cls)]
+    for name, spec in specs.items():
+        assert spec.unit and spec.doc, name
+        assert (spec.choices is None) == (name != "fidelity"), name
+
+
+def _bounds():
+    """(class, field, "low" or "high") for every declared numeric bound."""
+    for cls in SCENE_PARAMETERS:
+        for name, spec in declared(cls).items():
+            if spec.choices is None and spec.kind in (int, float):
+                for side in ("low", "high"):
+                    if getattr(spec, side) is not None:
+                        yield pytest.param(cls, name, side, id=f"{cls.__name__}.{name}.{side}")
+
+
+def _just_outside(spec, side):
+    """The value nearest the bound on its wrong side: the bound itself if it is open."""
+    bound = getattr(spec, side)
+    if getattr(spec, f"{side}_open"):
+        return bound
+    if spec.kind is int:
+        return bound - 1 if side == "low" else bound + 1
+    return math.nextafter(float(bound), -math.inf if side == "low" else math.inf)
+
+
+@pytest.mark.parametrize("cls, name, side", list(_bounds()))
+def test_a_value_just_outside_a_declared_bound_is_refused_by_name(cls, name, side):
+    spec = declared(cls)[name]
+    with pytest.raises(ValueError, match=rf"^{name} must"):
+        cls(**{name: _just_outside(spec, side)})
+
+
+@pytest.mark.parametrize("cls", SCENE_PARAMETERS, ids=lambda cls: cls.__name__)
+def test_every_default_is_accepted(cls):
+    filled = cls()
+    for f in dataclasses.fields(cls):
+        # the declared default, and the value a default of None is filled with, passed explicitly
+        assert getattr(cls(**{f.name: f.default}), f.name) == getattr(filled, f.name)
+        assert cls(**{f.name: getattr(filled, f.name)}) == filled
+
+
+@pytest.mark.parametrize("cls, field", [(cls, f) for cls in SCENE_PARAMETERS for f in dataclasses.fields(cls)],
+                         ids=lambda x: getattr(x, "__name__", getattr(x, "name", None)))
+def test_none_is_refused_where_no_default_fills_it(cls, field):
+    if field.default is None:
+        cls(**{field.name: None})  # filled from the preset or from other fields
+    else:
+        with pytest.raises(ValueError, match=rf"^{field.name} must"):
+            cls(**{field.name: None})
+
+
+def test_validation_edge_cases():
+    # an integer seed has no upper bound in the heap, however large (a float conversion would overflow)
+    assert HeapParameters(seed=10**30).seed == 10**30
+    with pytest.raises(ValueError, match="^seed must"):
+        TriaxialParameters(seed=2**63)
+    # a name that is not declared is a programming error, not a bad value
+    with pytest.raises(TypeError, match="thickness_in_d"):
+        validate(HeapParameters(), ("thickness_in_d",))
+
+
+def _help_entries(text):
+    """The options of an argparse help text, by flag, each with its whitespace collapsed."""
+    options = text.split("\noptions:\n", 1)[1]
+    return {entry.split()[0].rstrip(","): " ".join(entry.split()) for entry in re.split(r"\n(?=  -)", options)}
+
+
+HEAP_CLI_FLAGS = {"--D": "D", "--mu-s": "mu_s", "--mu-r": "mu_r", "--k-n": "k_n", "--n-grains": "n_grains",
+                  "--thickness-in-d": "thickness_in_D", "--t-open": "t_open", "--max-time": "max_time",
+                  "--dt": "dt", "--seed": "seed", "--fidelity": "fidelity"}
+TRIAXIAL_CLI_FLAGS = {"--mu-s": "mu_s", "--mu-r": "mu_r", "--n-grains": "n_grains",
+                      "--inertial-number": "inertial_number", "--max-axial-strain": "max_axial_strain",
+                      "--k-n": "k_n", "--dt": "dt", "--seed": "seed", "--fidelity": "fidelity"}
+OTHER_CLI_FLAGS = ("--max-steps", "--threads", "--no-progress", "--out", "--resume")
+
+
+@pytest.mark.parametrize("scene, cls, flags", [("heap", HeapParameters, HEAP_CLI_FLAGS),
+                                               ("triaxial", TriaxialParameters, TRIAXIAL_CLI_FLAGS)])
+def test_cli_help_shows_the_unit_range_and_default_of_each_setting(scene, cls, flags, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["run", scene, "--help"])
+    assert info.value.code == 0
+    entries = _help_entries(capsys.readouterr().out)
+    assert set(entries) == {"-h"} | set(flags) | set(OTHER_CLI_FLAGS)
+    defaults = {f.name: f.default for f in dataclasses.fields(cls)}
+    for flag, name in flags.items():
+        spec, entry = declared(cls)[name], entries[flag]
+        assert spec.doc in entry, flag
+        if spec.unit != "-":
+            assert f"[{spec.unit}]" in entry, flag
+        if spec.choices is None:
+            assert f"in {spec.interval()}" in entry, flag
+        if defaults[name] is None:
+            assert spec.default_doc and f"(default: {spec.default_doc})" in entry, flag
+        else:
+            assert f"(default {defaults[name]})" in entry, flag
+
+
+@pytest.mark.parametrize("scene, module, cls, flags", [
+    ("heap", "dem.scenes.heap.run_heap", HeapParameters,
+     ["--D", "0.01", "--mu-s", "0.5", "--mu-r", "0.03", "--k-n", "2e5", "--n-grains", "500", "--thickness-in-d", "8",
+      "--t-open", "0.1", "--max-time", "0.5", "--dt", "1e-6", "--seed", "4", "--fidelity", "smoke"]),
+    ("triaxial", "dem.scenes.triaxial.run_triaxial", TriaxialParameters,
+     ["--mu-s", "0.3", "--mu-r", "0.01", "--n-grains", "125", "--inertial-number", "1e-3", "--max-axial-strain",
+      "0.2", "--k-n", "2e5", "--dt", "1e-4", "--seed", "4", "--fidelity", "smoke"])])
+def test_cli_setting_flags_reach_the_parameters(scene, module, cls, flags, monkeypatch, tmp_path):
+    seen = []
+
+    def fake_run(params, out, **kwargs):
+        seen.append(params)
+        return {"status": "ok"}
+
+    monkeypatch.setattr(module, fake_run)
+    # without flags: the declared defaults
+    assert main(["run", scene, "--out", str(tmp_path)]) == 0
+    assert seen.pop() == cls()
+    assert main(["run", scene, "--out", str(tmp_path)] + flags) == 0
+    names = dict(HEAP_CLI_FLAGS if scene == "heap" else TRIAXIAL_CLI_FLAGS)
+    expected = {names[flag]: value for flag, value in zip(flags[::2], flags[1::2])}
+    specs = declared(cls)
+    assert seen.pop() == cls(**{name: value if specs[name].choices else specs[name].kind(value)
+                                for name, value in expected.items()})

@@ -143,22 +143,21 @@ def _triaxial(args) -> int:
     return 0 if result["status"] == "ok" else 1
 
 
+#: the heap's setting flags, by field name; ``--thickness-in-d`` keeps the spelling (and dest) it had before
+#: the flags were derived from the declaration
+HEAP_FLAGS = ("D", "mu_s", "mu_r", "k_n", "n_grains", "thickness_in_D", "t_open", "max_time", "dt", "seed",
+              "fidelity")
+HEAP_FLAG_NAMES = {"thickness_in_D": "--thickness-in-d"}
+#: the triaxial test's setting flags, by field name
+TRIAXIAL_FLAGS = ("mu_s", "mu_r", "n_grains", "inertial_number", "max_axial_strain", "k_n", "dt", "seed",
+                  "fidelity")
+
+
 def _add_heap_parser(scenes) -> None:
-    from .presets import HEAP_PRESETS
+    from .heap import HeapParameters
     hp = scenes.add_parser("heap", help="heap formation after Zhou et al. 2002 (SPEC 2a)")
-    hp.add_argument("--D", type=float, default=0.005,
-                    help="grain diameter [m] > 0; Table 1: 0.002, 0.005, 0.01 (others need --mu-r)")
-    hp.add_argument("--mu-s", type=float, help="particle-particle sliding friction [-] (default 0.4)")
-    hp.add_argument("--mu-r", type=float, help="particle-particle rolling coefficient [-] (default: Table 1 by D)")
-    hp.add_argument("--k-n", type=float, help="normal stiffness [N/m] (default 1e6; softer is faster)")
-    hp.add_argument("--n-grains", type=int, help="number of grains (default 10640)")
-    hp.add_argument("--thickness-in-d", type=float, help="container thickness in grain diameters (default 12)")
-    hp.add_argument("--t-open", type=float, help="gate opening time [s]")
-    hp.add_argument("--max-time", type=float, help="simulated time limit [s]")
-    hp.add_argument("--dt", type=float, help="time step [s] (default t_c/50)")
+    add_setting_flags(hp, HeapParameters, HEAP_FLAGS, flags=HEAP_FLAG_NAMES)
     hp.add_argument("--max-steps", type=int, help="stop after this many steps")
-    hp.add_argument("--seed", type=int)
-    hp.add_argument("--fidelity", choices=sorted(HEAP_PRESETS), default="paper")
     hp.add_argument("--threads", type=_positive_int, default=None, help="numba threads (default: all cores)")
     hp.add_argument("--no-progress", action="store_true")
     hp.add_argument("--out", help="output folder")
@@ -166,43 +165,44 @@ def _add_heap_parser(scenes) -> None:
 
 
 def _add_triaxial_parser(scenes) -> None:
-    from .presets import TRIAXIAL_PRESETS
+    from .triaxial import TriaxialParameters
     tp = scenes.add_parser("triaxial", help="triaxial test: internal friction angle (SPEC 2b)")
-    tp.add_argument("--mu-s", type=float, default=0.58, help="sliding friction of the shear phase [-] >= 0")
-    tp.add_argument("--mu-r", type=float, default=0.068, help="rolling coefficient of the shear phase [-] >= 0")
-    tp.add_argument("--n-grains", type=int, help="number of grains (default 8000)")
-    tp.add_argument("--inertial-number", type=float,
-                    help="I = strain rate * D * sqrt(rho/p), in (0, 0.1] (default 5e-4; quasi-static below ~1e-3)")
-    tp.add_argument("--max-axial-strain", type=float, help="end of the axial phase, in (0, 0.6] (default 0.3)")
-    tp.add_argument("--k-n", type=float, help="normal stiffness [N/m] (default 1e6)")
-    tp.add_argument("--dt", type=float, help="time step [s] (default t_c/25)")
+    add_setting_flags(tp, TriaxialParameters, TRIAXIAL_FLAGS)
     tp.add_argument("--max-steps", type=int, help="cap on the steps of each phase")
-    tp.add_argument("--seed", type=int)
-    tp.add_argument("--fidelity", choices=sorted(TRIAXIAL_PRESETS), default="paper")
     tp.add_argument("--threads", type=_positive_int, default=None, help="numba threads (default: all cores)")
     tp.add_argument("--no-progress", action="store_true")
     tp.add_argument("--out", help="output folder")
     tp.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR")
 
 
-def add_setting_flags(parser, params_cls, names) -> None:
+def add_setting_flags(parser, params_cls, names, flags=None) -> None:
     """One ``--flag`` per declared setting of ``params_cls`` (:mod:`dem.scenes.parameters`): its type, choices,
-    default, and a help text with its description, unit and range."""
+    default, and a help text with its description, unit and range.
+
+    A name's flag is ``--`` and the name with "-" for "_" (its dest the name), unless ``flags`` maps the name
+    to another flag (its dest then the one argparse derives from that flag). A default of None is shown as
+    the declaration's ``default_doc`` says it is filled (or "from the fidelity preset").
+    """
     import dataclasses
 
     from .parameters import declared
     specs = declared(params_cls)
     defaults = {f.name: f.default for f in dataclasses.fields(params_cls)}
+    flags = flags or {}
     for name in names:
         spec = specs[name]
-        unit = f" [{spec.unit}]" if spec.unit not in ("", "-") else ""
+        flag = flags.get(name, "--" + name.replace("_", "-"))
+        if defaults[name] is None:
+            filled = f" (default: {spec.default_doc or 'from the fidelity preset'})"
+        else:
+            filled = f" (default {defaults[name]})"
         if spec.choices is not None:
-            parser.add_argument("--" + name.replace("_", "-"), choices=list(spec.choices), default=defaults[name],
-                                help=f"{spec.doc} (default {defaults[name]})")
+            parser.add_argument(flag, choices=list(spec.choices), default=defaults[name],
+                                help=f"{spec.doc}{filled}".replace("%", "%%"))
             continue
-        filled = " (default: from the fidelity preset)" if defaults[name] is None else f" (default {defaults[name]})"
-        parser.add_argument("--" + name.replace("_", "-"), type=spec.kind, default=defaults[name],
-                            help=f"{spec.doc}{unit}, in {spec.interval()}{filled}")
+        unit = f" [{spec.unit}]" if spec.unit not in ("", "-") else ""
+        parser.add_argument(flag, type=spec.kind, default=defaults[name],
+                            help=f"{spec.doc}{unit}, in {spec.interval()}{filled}".replace("%", "%%"))
 
 
 def _warmup() -> int:

@@ -62,7 +62,7 @@ import numpy as np
 from .. import Simulation, measurements
 from ..contact import pair_contact_duration, pair_time_step_bound
 from ..provenance import provenance, utc_now
-from .parameters import check_range, jsonable_settings
+from .parameters import check_range, jsonable_settings, setting, validate
 from .presets import HEAP_PRESETS
 from .runner import Observer, at_rest, run_scene, track_rest
 
@@ -108,89 +108,94 @@ class HeapParameters:
     fidelity (str): "paper" or "smoke".
     """
 
-    D: float = 0.005
-    mu_s: float = 0.4
-    mu_s_w: float | None = None
-    mu_r: float | None = None
-    mu_r_w: float | None = None
-    k_n: float = 1.0e6
-    k_t: float | None = None
-    restitution: float = 0.2
-    alpha_t: float = 1.0
-    density: float = 2500.0
-    n_grains: int | None = None
-    width_in_D: float = 20.0
-    height_in_D: float = 40.0
-    thickness_in_D: float = 12.0
-    gate_in_D: float = 5.0
-    drop_in_D: float = 20.0
-    lattice_spacing: float = 1.2
-    seed: int = 1
-    t_open: float | None = None
-    time_step_fraction: float = 1.0 / 50.0
-    dt: float | None = None
-    max_time: float | None = None
-    observe_interval: float | None = None
-    rest_energy_ratio: float = 1e-5
-    rest_duration: float | None = None
-    fidelity: str = "paper"
+    D: float = setting(0.005, "m", 0.0, 10.0, low_open=True,
+                       doc="grain diameter (Table 1: 0.002, 0.005, 0.01; any other needs mu_r)")
+    mu_s: float = setting(0.4, "-", 0.0, 10.0, doc="particle-particle sliding friction μ_s")
+    mu_s_w: float | None = setting(None, "-", 0.0, 10.0, doc="particle-wall sliding friction",
+                                   default_doc="1.5 mu_s")
+    mu_r: float | None = setting(None, "-", 0.0, 10.0, doc="particle-particle rolling coefficient μ_r",
+                                 default_doc="Table 1 by D: 0.05, 0.04, 0.02 for D = 2, 5, 10 mm")
+    mu_r_w: float | None = setting(None, "-", 0.0, 10.0, doc="particle-wall rolling coefficient",
+                                   default_doc="2 mu_r")
+    k_n: float = setting(1.0e6, "N/m", 0.0, 1e12, low_open=True,
+                         doc="normal contact stiffness (may be softened: dt grows as 1/sqrt(k_n))")
+    k_t: float | None = setting(None, "N/m", 0.0, 1e12, low_open=True, doc="tangential contact stiffness",
+                                default_doc="2/7 k_n")
+    restitution: float = setting(0.2, "-", 0.0, 1.0, low_open=True, doc="restitution coefficient c")
+    alpha_t: float = setting(1.0, "-", 0.0, 100.0, doc="tangential dashpot as a fraction of the normal one")
+    density: float = setting(2500.0, "kg/m³", 0.0, 1e5, low_open=True, doc="grain density")
+    n_grains: int | None = setting(None, "-", 2, 10**6, kind=int,
+                                   doc="grains in the reservoir (Table 1: 10,640; fewer allowed)",
+                                   default_doc="from the fidelity preset: " + ", ".join(
+                                       f"{name} {preset['n_grains']}" for name, preset in HEAP_PRESETS.items()))
+    width_in_D: float = setting(20.0, "-", 3.0, 1e4, doc="plate and reservoir width L_x in grain diameters")
+    height_in_D: float = setting(40.0, "-", 1.0, 1e4, doc="reservoir height L_y in grain diameters")
+    thickness_in_D: float = setting(12.0, "-", 1.0, 1e4, doc="container thickness T in grain diameters")
+    gate_in_D: float = setting(5.0, "-", 1.0, doc="gate height L_g in grain diameters, at most height_in_D")
+    drop_in_D: float = setting(20.0, "-", None, 1e4,
+                               doc="depth of the collecting surface below the plate in grain diameters, at "
+                                   f"least {REMOVE_BELOW_IN_D + 1.0} (the removal level + 1)")
+    lattice_spacing: float = setting(1.2, "-", 1.0, 3.0, low_open=True, doc="initial lattice spacing over D")
+    seed: int = setting(1, "-", 0, None, kind=int, doc="seed of the lattice jitter")
+    t_open: float | None = setting(None, "s", 0.0, 1e5, doc="time at which the gates open",
+                                   default_doc="free fall over the lattice height + 5 τ, τ = sqrt(D/g)")
+    time_step_fraction: float = setting(1.0 / 50.0, "-", 0.0, 0.5, low_open=True,
+                                        doc="time step over the contact duration t_c")
+    dt: float | None = setting(None, "s", 0.0, None, low_open=True,
+                               doc="time step, under the stability bound",
+                               default_doc="time_step_fraction · t_c, t_c/50 by default")
+    max_time: float | None = setting(None, "s", 0.0, 1e5, low_open=True, doc="simulated time limit",
+                                     default_doc="t_open + " + ", ".join(
+                                         f"{preset['max_time_after_open_in_tau']:g} τ ({name})"
+                                         for name, preset in HEAP_PRESETS.items()))
+    observe_interval: float | None = setting(None, "s", None, 1e3, doc="time between observations, at least dt",
+                                             default_doc="0.25 τ")
+    rest_energy_ratio: float = setting(1e-5, "-", 0.0, 1.0, low_open=True,
+                                       doc="rest threshold: kinetic energy per grain on the plate over m g D")
+    rest_duration: float | None = setting(None, "s", 0.0, 1e5, doc="how long the heap must stay below it to rest",
+                                          default_doc="5 τ")
+    fidelity: str = setting("paper", "-", choices=tuple(HEAP_PRESETS),
+                            doc="resolution preset of the scene (dem.scenes.presets)")
 
     def __post_init__(self):
-        if self.fidelity not in HEAP_PRESETS:
-            raise ValueError(f"fidelity must be one of {sorted(HEAP_PRESETS)}, got {self.fidelity!r}")
+        validate(self, ("fidelity",), allow_none=False)
         preset = HEAP_PRESETS[self.fidelity]
-        check_range("D", self.D, 0.0, 10.0, lower_open=True)
-        check_range("mu_s", self.mu_s, 0.0, 10.0)
-        check_range("density", self.density, 0.0, 1e5, lower_open=True)
-        check_range("k_n", self.k_n, 0.0, 1e12, lower_open=True)
-        check_range("restitution", self.restitution, 0.0, 1.0, lower_open=True)
-        check_range("alpha_t", self.alpha_t, 0.0, 100.0)
+        validate(self, ("D", "mu_s", "density", "k_n", "restitution", "alpha_t"), allow_none=False)
         if self.mu_r is None:
             mu_r = table1_mu_r(self.D)
             if mu_r is None:
                 raise ValueError(f"mu_r must be given for D = {self.D!r} m: Table 1 gives it only for D in "
                                  f"{sorted(TABLE1_MU_R)} m")
             self._set("mu_r", mu_r)
-        check_range("mu_r", self.mu_r, 0.0, 10.0)
+        validate(self, ("mu_r",), allow_none=False)
         if self.mu_s_w is None:
             self._set("mu_s_w", 1.5 * self.mu_s)
         if self.mu_r_w is None:
             self._set("mu_r_w", 2.0 * self.mu_r)
         if self.k_t is None:
             self._set("k_t", 2.0 / 7.0 * self.k_n)
-        check_range("mu_s_w", self.mu_s_w, 0.0, 10.0)
-        check_range("mu_r_w", self.mu_r_w, 0.0, 10.0)
-        check_range("k_t", self.k_t, 0.0, 1e12, lower_open=True)
+        validate(self, ("mu_s_w", "mu_r_w", "k_t"), allow_none=False)
         if self.n_grains is None:
             self._set("n_grains", preset["n_grains"])
-        if isinstance(self.n_grains, bool) or not isinstance(self.n_grains, (int, np.integer)):
-            raise ValueError(f"n_grains must be an integer, got {self.n_grains!r}")
-        check_range("n_grains", self.n_grains, 2, 10**6)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
-        check_range("width_in_D", self.width_in_D, 3.0, 1e4)
-        check_range("height_in_D", self.height_in_D, 1.0, 1e4)
-        check_range("thickness_in_D", self.thickness_in_D, 1.0, 1e4)
+        validate(self, ("n_grains", "seed", "width_in_D", "height_in_D", "thickness_in_D"), allow_none=False)
         check_range("gate_in_D", self.gate_in_D, 1.0, self.height_in_D)
         check_range("drop_in_D", self.drop_in_D, REMOVE_BELOW_IN_D + 1.0, 1e4)
-        check_range("lattice_spacing", self.lattice_spacing, 1.0, 3.0, lower_open=True)
-        check_range("time_step_fraction", self.time_step_fraction, 0.0, 0.5, lower_open=True)
-        check_range("rest_energy_ratio", self.rest_energy_ratio, 0.0, 1.0, lower_open=True)
+        validate(self, ("lattice_spacing", "time_step_fraction", "rest_energy_ratio"), allow_none=False)
         if self.t_open is None:
             self._set("t_open", math.sqrt(2.0 * self.lattice_height / G) + 5.0 * self.time_scale)
-        check_range("t_open", self.t_open, 0.0, 1e5)
+        validate(self, ("t_open",), allow_none=False)
         if self.dt is None:
             self._set("dt", self.time_step_fraction * self.contact_duration)
         check_range("dt", self.dt, 0.0, pair_time_step_bound(max(self.k_n, self.k_t), self.mass), lower_open=True)
         if self.max_time is None:
             self._set("max_time", self.t_open + preset["max_time_after_open_in_tau"] * self.time_scale)
-        check_range("max_time", self.max_time, 0.0, 1e5, lower_open=True)
+        validate(self, ("max_time",), allow_none=False)
         if self.observe_interval is None:
             self._set("observe_interval", 0.25 * self.time_scale)
         check_range("observe_interval", self.observe_interval, self.dt, 1e3)
         if self.rest_duration is None:
             self._set("rest_duration", 5.0 * self.time_scale)
-        check_range("rest_duration", self.rest_duration, 0.0, 1e5)
+        validate(self, ("rest_duration",), allow_none=False)
 
     def _set(self, name, value):
         object.__setattr__(self, name, value)

@@ -58,7 +58,7 @@ import numpy as np
 from .. import Simulation, measurements
 from ..contact import pair_contact_duration, pair_time_step_bound
 from ..provenance import provenance, utc_now
-from .parameters import check_range, jsonable_settings
+from .parameters import check_range, jsonable_settings, setting, validate
 from .presets import TRIAXIAL_PRESETS
 from .runner import Observer, run_scene
 
@@ -89,70 +89,68 @@ class TriaxialParameters:
     fidelity (str): "paper" (8000 grains) or "smoke" (216 grains).
     """
 
-    mu_s: float = 0.58
-    mu_r: float = 0.068
-    D: float = 0.1
-    density: float = 2500.0
-    n_grains: int | None = None
-    k_n: float = 1.0e6
-    k_t: float | None = None
-    restitution: float = 0.8
-    alpha_t: float = 0.0
-    confining_pressure: float = 1.0e5
-    inertial_number: float = 5.0e-4
-    max_axial_strain: float = 0.3
-    lattice_spacing: float = 1.2
-    seed: int = 1
-    time_step_fraction: float = 1.0 / 25.0
-    dt: float | None = None
-    servo_interval_steps: int = 10
-    servo_gain: float = 0.5
-    servo_integral_gain: float = 0.02
-    isotropic_inertial_number: float = 1.0e-2
-    stress_tolerance: float = 0.01
-    settle_velocity_number: float = 1.0e-3
-    settle_updates: int = 50
-    isotropic_max_time: float = 20.0
-    record_strain: float = 0.002
-    fidelity: str = "paper"
+    mu_s: float = setting(0.58, "-", 0.0, 10.0, doc="sliding friction μ_s of phase 2 (slit-dam material)")
+    mu_r: float = setting(0.068, "-", 0.0, 10.0, doc="rolling coefficient μ_r of phase 2 (slit-dam material)")
+    D: float = setting(0.1, "m", 0.0, 100.0, low_open=True, doc="grain diameter")
+    density: float = setting(2500.0, "kg/m³", 0.0, 1e5, low_open=True, doc="grain density")
+    n_grains: int | None = setting(None, "-", 8, 10**6, kind=int, doc="number of grains",
+                                   default_doc="from the fidelity preset: " + ", ".join(
+                                       f"{name} {preset['n_grains']}" for name, preset in TRIAXIAL_PRESETS.items()))
+    k_n: float = setting(1.0e6, "N/m", 0.0, 1e12, low_open=True, doc="normal contact stiffness")
+    k_t: float | None = setting(None, "N/m", 0.0, 1e12, low_open=True, doc="tangential contact stiffness",
+                                default_doc="2/7 k_n")
+    restitution: float = setting(0.8, "-", 0.0, 1.0, low_open=True,
+                                 doc="restitution coefficient c (slit-dam material)")
+    alpha_t: float = setting(0.0, "-", 0.0, 100.0, doc="tangential dashpot as a fraction of the normal one")
+    confining_pressure: float = setting(1.0e5, "Pa", 0.0, 1e9, low_open=True,
+                                        doc="confining stress σ0, isotropic and lateral")
+    inertial_number: float = setting(5.0e-4, "-", 0.0, 0.1, low_open=True,
+                                     doc="inertial number I of phase 2, setting the strain rate I sqrt(σ0/ρ)/D "
+                                         "(quasi-static below about 1e-3)")
+    max_axial_strain: float = setting(0.3, "-", 0.0, 0.6, low_open=True, doc="axial strain at which phase 2 ends")
+    lattice_spacing: float = setting(1.2, "-", 1.0, 3.0, low_open=True, doc="initial lattice spacing over D")
+    seed: int = setting(1, "-", 0, 2**63 - 1, kind=int, doc="seed of the lattice jitter")
+    time_step_fraction: float = setting(1.0 / 25.0, "-", 0.0, 0.5, low_open=True,
+                                        doc="time step over the contact duration t_c")
+    dt: float | None = setting(None, "s", 0.0, None, low_open=True,
+                               doc="time step, under the stability bound",
+                               default_doc="time_step_fraction · t_c, t_c/25 by default")
+    servo_interval_steps: int = setting(10, "-", 1, 10**6, kind=int, doc="steps between servo updates")
+    servo_gain: float = setting(0.5, "-", 0.0, 1.0, low_open=True, doc="servo gain g")
+    servo_integral_gain: float = setting(0.02, "-", 0.0, None,
+                                         doc="integral gain g_i of the lateral walls in phase 2, at most servo_gain")
+    isotropic_inertial_number: float = setting(1.0e-2, "-", 0.0, 1.0, low_open=True,
+                                               doc="wall-speed cap of phase 1 as an inertial number")
+    stress_tolerance: float = setting(0.01, "-", 0.0, 1.0, low_open=True,
+                                      doc="largest |σ_i/σ0 - 1| for phase 1 to end")
+    settle_velocity_number: float = setting(1.0e-3, "-", 0.0, 1.0, low_open=True,
+                                            doc="largest rms grain speed over sqrt(σ0/ρ) for phase 1 to end")
+    settle_updates: int = setting(50, "-", 1, 10**7, kind=int,
+                                  doc="consecutive servo updates over which both must hold")
+    isotropic_max_time: float = setting(20.0, "s", 0.0, 1e5, low_open=True, doc="time limit of phase 1")
+    record_strain: float = setting(0.002, "-", 0.0, None, low_open=True,
+                                   doc="axial strain between records, at most max_axial_strain")
+    fidelity: str = setting("paper", "-", choices=tuple(TRIAXIAL_PRESETS),
+                            doc="resolution preset of the scene (dem.scenes.presets)")
 
     def __post_init__(self):
-        if self.fidelity not in TRIAXIAL_PRESETS:
-            raise ValueError(f"fidelity must be one of {sorted(TRIAXIAL_PRESETS)}, got {self.fidelity!r}")
-        check_range("mu_s", self.mu_s, 0.0, 10.0)
-        check_range("mu_r", self.mu_r, 0.0, 10.0)
-        check_range("D", self.D, 0.0, 100.0, lower_open=True)
-        check_range("density", self.density, 0.0, 1e5, lower_open=True)
-        check_range("k_n", self.k_n, 0.0, 1e12, lower_open=True)
+        validate(self, ("fidelity",), allow_none=False)
+        validate(self, ("mu_s", "mu_r", "D", "density", "k_n"), allow_none=False)
         if self.k_t is None:
             object.__setattr__(self, "k_t", 2.0 / 7.0 * self.k_n)
-        check_range("k_t", self.k_t, 0.0, 1e12, lower_open=True)
-        check_range("restitution", self.restitution, 0.0, 1.0, lower_open=True)
-        check_range("alpha_t", self.alpha_t, 0.0, 100.0)
+        validate(self, ("k_t", "restitution", "alpha_t"), allow_none=False)
         if self.n_grains is None:
             object.__setattr__(self, "n_grains", TRIAXIAL_PRESETS[self.fidelity]["n_grains"])
-        for name in ("n_grains", "seed", "servo_interval_steps", "settle_updates"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise ValueError(f"{name} must be an integer, got {value!r}")
-        check_range("n_grains", self.n_grains, 8, 10**6)
-        check_range("seed", self.seed, 0, 2**63 - 1)
-        check_range("confining_pressure", self.confining_pressure, 0.0, 1e9, lower_open=True)
-        check_range("inertial_number", self.inertial_number, 0.0, 0.1, lower_open=True)
-        check_range("max_axial_strain", self.max_axial_strain, 0.0, 0.6, lower_open=True)
-        check_range("lattice_spacing", self.lattice_spacing, 1.0, 3.0, lower_open=True)
-        check_range("time_step_fraction", self.time_step_fraction, 0.0, 0.5, lower_open=True)
+        validate(self, ("n_grains", "seed", "servo_interval_steps", "settle_updates", "confining_pressure",
+                        "inertial_number", "max_axial_strain", "lattice_spacing", "time_step_fraction"),
+                 allow_none=False)
         if self.dt is None:
             object.__setattr__(self, "dt", self.time_step_fraction * self.contact_duration)
         check_range("dt", self.dt, 0.0, pair_time_step_bound(max(self.k_n, self.k_t), self.mass), lower_open=True)
-        check_range("servo_interval_steps", self.servo_interval_steps, 1, 10**6)
-        check_range("servo_gain", self.servo_gain, 0.0, 1.0, lower_open=True)
+        validate(self, ("servo_gain",), allow_none=False)
         check_range("servo_integral_gain", self.servo_integral_gain, 0.0, self.servo_gain)
-        check_range("isotropic_inertial_number", self.isotropic_inertial_number, 0.0, 1.0, lower_open=True)
-        check_range("stress_tolerance", self.stress_tolerance, 0.0, 1.0, lower_open=True)
-        check_range("settle_velocity_number", self.settle_velocity_number, 0.0, 1.0, lower_open=True)
-        check_range("settle_updates", self.settle_updates, 1, 10**7)
-        check_range("isotropic_max_time", self.isotropic_max_time, 0.0, 1e5, lower_open=True)
+        validate(self, ("isotropic_inertial_number", "stress_tolerance", "settle_velocity_number",
+                        "isotropic_max_time"), allow_none=False)
         check_range("record_strain", self.record_strain, 0.0, self.max_axial_strain, lower_open=True)
 
     @property
