@@ -113,9 +113,19 @@ def contact_duration(k_n: float, m_eff: float, gamma_n: float) -> float:
     return math.pi / math.sqrt(arg) if arg > 0.0 else math.inf
 
 
-def stability_bound(k_n: float, m_eff: float) -> float:
-    """Largest stable explicit time step 2 sqrt(m_eff / k_n) [s] of the undamped linear spring."""
-    return 2.0 * math.sqrt(m_eff / k_n)
+def stability_bound(k_n: float, m_eff: float, zeta: float = 0.0) -> float:
+    """Largest stable time step [s] of the engine's scheme for a spring k_n [N/m] and mass m_eff [kg] with
+    damping ratio ζ [-]: 2 (sqrt(1 + 4ζ²) − 2ζ) / ω, ω = sqrt(k_n / m_eff).
+
+    Velocity Verlet with the dashpot evaluated on the end-of-step velocity predicted from the previous force
+    (:func:`dem.kernels.forces.pair_contacts`) is the linear map (x, v, F) → (x', v', F') whose spectral radius
+    reaches 1 at ω dt = 2 (sqrt(1 + 4ζ²) − 2ζ): the central-difference bound 2 (sqrt(1 + ζ²) − ζ) with ζ
+    doubled. Undamped (ζ = 0) it is the classical 2 sqrt(m_eff / k_n); at c = 0.8 (ζ = 0.071) 0.87 of it, at
+    c = 0.2 (ζ = 0.456) 0.44.
+    """
+    if zeta < 0.0:
+        raise ValueError(f"zeta must be >= 0, got {zeta!r}")
+    return 2.0 * (math.sqrt(1.0 + 4.0 * zeta * zeta) - 2.0 * zeta) * math.sqrt(m_eff / k_n)
 
 
 def pair_contact_duration(k_n: float, mass: float, restitution: float, clamp: bool = False) -> float:
@@ -125,10 +135,11 @@ def pair_contact_duration(k_n: float, mass: float, restitution: float, clamp: bo
     return contact_duration(k_n, m_eff, normal_damping(k_n, m_eff, restitution, clamp))
 
 
-def pair_time_step_bound(k: float, mass: float) -> float:
-    """Stability bound 2 sqrt(m_eff / k) [s] of two grains of mass ``mass`` [kg] (m_eff = m/2) on a spring of
-    stiffness k [N/m] (the stiffer of k_n and k_t)."""
-    return stability_bound(k, mass / 2.0)
+def pair_time_step_bound(k: float, mass: float, restitution: float = 1.0, clamp: bool = False) -> float:
+    """Stability bound [s] of two grains of mass ``mass`` [kg] (m_eff = m/2) on a spring of stiffness k [N/m]
+    (the stiffer of k_n and k_t) damped to the restitution c [-] (:func:`stability_bound`)."""
+    zeta = clamped_damping_ratio(restitution) if clamp else damping_ratio(restitution)
+    return stability_bound(k, mass / 2.0, zeta)
 
 
 @dataclass(frozen=True)
@@ -191,8 +202,13 @@ class ContactParameters:
         return min(t_pp, t_pw)
 
     def time_step_bound(self, lightest_mass: float) -> float:
-        """Stability bound 2 sqrt(m_eff,min / k) [s] of the explicit scheme (lightest pair, stiffest spring)."""
-        return pair_time_step_bound(max(self.k_n, self.k_t), float(lightest_mass))
+        """Stability bound [s] of the explicit scheme: the smaller of the lightest pair's (m_eff = m/2) and the
+        lightest grain's on a wall (m_eff = m), each on the stiffer spring with its own damping
+        (:func:`stability_bound`)."""
+        m = float(lightest_mass)
+        k = max(self.k_n, self.k_t)
+        return min(stability_bound(k, m / 2.0, self.zeta(self.restitution)),
+                   stability_bound(k, m, self.zeta(self.wall_restitution)))
 
     def as_array(self) -> np.ndarray:
         """The kernels' parameter array ``cp`` (slots of :mod:`dem.kernels.contact_law`)."""

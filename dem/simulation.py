@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
 from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
@@ -26,6 +27,22 @@ from .kernels import build_half_list, carry_history
 from .state import SimulationState
 
 CHECKPOINT_FORMAT = 2
+
+
+def _number(value) -> bool:
+    """A real number (not a bool), NaN excluded, infinities allowed."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool) \
+        and not math.isnan(value)
+
+
+def check_threads(threads) -> None:
+    """Refuse a thread count that numba cannot run: None (numba's setting) or an integer in [1, cores]."""
+    if threads is None:
+        return
+    limit = numba.config.NUMBA_NUM_THREADS
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or not 1 <= threads <= limit:
+        raise ValueError(f"threads must be an integer in [1, {limit}] (this machine's cores) or None, "
+                         f"got {threads!r}")
 #: the constructor's settings, saved with every checkpoint beside the state
 SETTINGS = ("skin", "time_step_fraction", "initial_overlap_tolerance", "energy_tolerance", "threads",
             "parallel_threshold", "energy_check_steps")
@@ -67,6 +84,16 @@ class Simulation:
             _positive("skin", skin)
         if not (_finite(time_step_fraction) and 0.0 < time_step_fraction <= 0.5):
             raise ValueError(f"time_step_fraction must lie in (0, 0.5], got {time_step_fraction!r}")
+        if not (_finite(initial_overlap_tolerance) and 0.0 <= initial_overlap_tolerance <= 1.0):
+            raise ValueError(f"initial_overlap_tolerance must lie in [0, 1] (a fraction of the radius), got "
+                             f"{initial_overlap_tolerance!r}")
+        if not (_number(energy_tolerance) and energy_tolerance > 0.0):
+            raise ValueError(f"energy_tolerance must be a number > 0 (math.inf switches the energy check off), "
+                             f"got {energy_tolerance!r}")
+        check_threads(threads)
+        if isinstance(parallel_threshold, bool) or not isinstance(parallel_threshold, (int, np.integer)) \
+                or parallel_threshold < 0:
+            raise ValueError(f"parallel_threshold must be an integer >= 0 (grains), got {parallel_threshold!r}")
         self.gravity = g
         self.skin = skin
         self.time_step_fraction = float(time_step_fraction)
@@ -94,13 +121,21 @@ class Simulation:
         positions : (n, 3) [m]; radii : scalar or (n,) [m] > 0; density : scalar or (n,) [kg/m³] > 0;
         velocities, angular_velocities : (n, 3) [m/s], [rad/s], default zero.
         """
-        x = np.array(positions, dtype=float, ndmin=2)
+        try:
+            x = np.array(positions, dtype=float, ndmin=2)
+        except (TypeError, ValueError):
+            raise ValueError(f"positions must be numbers of shape (n, 3) [m], got {positions!r:.80}") from None
+        if x.size == 0:
+            return np.zeros(0, dtype=np.int64)  # nothing to add: the state (and the skin) stay as they are
         if x.ndim != 2 or x.shape[1] != 3:
             raise ValueError(f"positions must have shape (n, 3), got {np.shape(positions)}")
         n = x.shape[0]
 
         def per_sphere(name, value, shape):
-            arr = np.asarray(value, dtype=float)
+            try:
+                arr = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(f"{name} must be numbers, a scalar or of shape {shape}, got {value!r:.80}") from None
             try:
                 return np.broadcast_to(arr, shape).copy()
             except ValueError:
@@ -256,7 +291,7 @@ class Simulation:
 
     @property
     def time_step_bound(self) -> float:
-        """Stability bound 2 sqrt(m_eff,min / k) [s] of the explicit scheme (lightest pair, stiffest spring)."""
+        """Stability bound [s] of the explicit scheme with damping (:meth:`ContactParameters.time_step_bound`)."""
         self._require_particles()
         return self.contact.time_step_bound(float(self.state.mass.min()))
 
@@ -276,8 +311,8 @@ class Simulation:
     def _check_dt(self, dt: float) -> float:
         bound = self.time_step_bound
         if not (_finite(dt) and 0.0 < dt <= bound):
-            raise ValueError(f"dt must lie in (0, {bound:.4g}] s (stability bound 2 sqrt(m_eff/k_n) of the "
-                             f"lightest pair), got {dt!r}")
+            raise ValueError(f"dt must lie in (0, {bound:.4g}] s (stability bound 2 (sqrt(1 + 4ζ²) − 2ζ)/ω of the "
+                             f"lightest pair's damped spring), got {dt!r}")
         return float(dt)
 
     # ------------------------------------------------------------------ running
@@ -316,6 +351,7 @@ class Simulation:
         st = self.state
         st.dt = dt
         if self.threads is not None:
+            check_threads(self.threads)
             numba.set_num_threads(int(self.threads))
         if not st.list_valid:
             self._rebuild_list()
@@ -602,11 +638,20 @@ class Simulation:
     @classmethod
     def load_checkpoint(cls, path) -> "Simulation":
         """Rebuild a simulation from :meth:`save_checkpoint`'s file."""
-        with np.load(Path(path), allow_pickle=False) as data:
-            meta = json.loads(str(data["meta"]))
-            if meta.get("format") != CHECKPOINT_FORMAT:
-                raise ValueError(f"checkpoint format {meta.get('format')} is not {CHECKPOINT_FORMAT}")
-            arrays = {k: np.array(data[k]) for k in data.files if k != "meta"}
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                arrays = {k: np.array(data[k]) for k in data.files if k != "meta"}
+        except FileNotFoundError:
+            raise
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+            raise ValueError(f"{path} is not a readable checkpoint of this engine (damaged, cut short or another "
+                             f"kind of file; {type(exc).__name__})") from None
+        if not isinstance(meta, dict) or meta.get("format") != CHECKPOINT_FORMAT:
+            found = meta.get("format") if isinstance(meta, dict) else None
+            raise ValueError(f"{path}: checkpoint format {found} is not {CHECKPOINT_FORMAT} (written by another "
+                             f"version of the engine)")
         sim = cls(gravity=meta["gravity"])
         for k, value in meta["settings"].items():
             setattr(sim, k, value)

@@ -25,6 +25,26 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _threads(text: str) -> int:
+    from ..simulation import check_threads
+    value = _positive_int(text)
+    try:
+        check_threads(value)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).replace("threads must be", "must be")) from None
+    return value
+
+
+def _positive_time(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite time > 0 [s], got {text!r}")
+    return value
+
+
 def _warn_without_checkpoint(folder) -> None:
     from pathlib import Path
 
@@ -34,113 +54,79 @@ def _warn_without_checkpoint(folder) -> None:
         print(f"note: no checkpoint in {folder}: the run starts from the beginning", file=sys.stderr)
 
 
-def _slit_dam(args) -> int:
-    from .runner import CheckpointMismatch, Interrupted
-    from .slit_dam import SlitDamParameters, run_slit_dam
+def _run(args, make_params, run, summary_keys) -> int:
+    """The part every scene's subcommand shares: output folder, parameters, the run, its summary and exit code
+    (0 ok, 1 the run failed, 2 bad input or a folder that cannot be used, 130 interrupted)."""
+    from .runner import CheckpointMismatch, Interrupted, RunSetupError
     out = args.resume or args.out
     if out is None:
         print("error: --out DIR (or --resume DIR) is required", file=sys.stderr)
         return 2
     if args.resume is not None:
         _warn_without_checkpoint(args.resume)
-    overrides = {k: v for k, v in {"dt": args.dt, "max_time": args.max_time, "n_grains": args.n_grains}.items()
-                 if v is not None}
     try:
-        params = SlitDamParameters(theta=args.theta, phi=args.phi, s_over_r=args.s_over_r, seed=args.seed,
-                                   fidelity=args.fidelity, no_barrier=args.no_barrier, **overrides)
+        params = make_params()
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
-        result = run_slit_dam(params, out, threads=args.threads, progress=not args.no_progress,
-                              resume=args.resume is not None, max_steps=args.max_steps, vtk_every=args.vtk_every)
+        result = run(params, out, threads=args.threads, progress=not args.no_progress, max_steps=args.max_steps,
+                     resume=args.resume is not None)
     except Interrupted as exc:
         print(str(exc), file=sys.stderr)
         return 130
     except CheckpointMismatch as exc:  # nothing was run or overwritten
         print(f"error: {exc} (repeat the original run's options with --resume)", file=sys.stderr)
         return 2
-    keys = ["status", "ended_by", "mechanism", "E_m", "E_K", "v_f", "h_f", "Fr", "t0", "m_tot", "m_stop", "m_base",
-            "wall_seconds", "particle_steps", "error"]
-    summary = {k: result.get(k) for k in keys}
-    if summary["wall_seconds"]:
-        summary["particle_steps_per_second"] = summary["particle_steps"] / summary["wall_seconds"]
-    print(json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in summary.items()},
-                     indent=1))
-    print(f"written: {out}/result.json")
-    return 0 if result["status"] == "ok" else 1
-
-
-def _print_summary(result: dict, keys: list[str], out) -> None:
-    summary = {k: result.get(k) for k in keys}
+    except RunSetupError as exc:  # the folder or its checkpoint cannot be used; nothing was run or overwritten
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    summary = {k: result.get(k) for k in summary_keys}
     if summary.get("wall_seconds"):
         summary["particle_steps_per_second"] = summary["particle_steps"] / summary["wall_seconds"]
     print(json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in summary.items()},
                      indent=1))
+    for warning in result.get("warnings") or []:
+        print(f"warning: {warning}", file=sys.stderr)
     print(f"written: {out}/result.json")
+    return 0 if result["status"] == "ok" else 1
+
+
+def _slit_dam(args) -> int:
+    from .slit_dam import SlitDamParameters, run_slit_dam
+    overrides = {k: v for k, v in {"dt": args.dt, "max_time": args.max_time, "n_grains": args.n_grains}.items()
+                 if v is not None}
+
+    def run(params, out, **kw):
+        return run_slit_dam(params, out, vtk_every=args.vtk_every, **kw)
+
+    return _run(args, lambda: SlitDamParameters(theta=args.theta, phi=args.phi, s_over_r=args.s_over_r,
+                                                seed=args.seed, fidelity=args.fidelity, no_barrier=args.no_barrier,
+                                                **overrides), run,
+                ["status", "ended_by", "mechanism", "E_m", "E_K", "v_f", "h_f", "Fr", "t0", "m_tot", "m_stop",
+                 "m_base", "wall_seconds", "particle_steps", "error"])
 
 
 def _heap(args) -> int:
-    from .runner import CheckpointMismatch, Interrupted
     from .heap import HeapParameters, run_heap
-    out = args.resume or args.out
-    if out is None:
-        print("error: --out DIR (or --resume DIR) is required", file=sys.stderr)
-        return 2
-    if args.resume is not None:
-        _warn_without_checkpoint(args.resume)
     overrides = {k: v for k, v in {"mu_s": args.mu_s, "mu_r": args.mu_r, "k_n": args.k_n, "n_grains": args.n_grains,
                                    "thickness_in_D": args.thickness_in_d, "max_time": args.max_time,
                                    "t_open": args.t_open, "dt": args.dt, "seed": args.seed}.items() if v is not None}
-    try:
-        params = HeapParameters(D=args.D, fidelity=args.fidelity, **overrides)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    try:
-        result = run_heap(params, out, threads=args.threads, progress=not args.no_progress, max_steps=args.max_steps,
-                          resume=args.resume is not None)
-    except Interrupted as exc:
-        print(str(exc), file=sys.stderr)
-        return 130
-    except CheckpointMismatch as exc:
-        print(f"error: {exc} (repeat the original run's options with --resume)", file=sys.stderr)
-        return 2
-    _print_summary(result, ["status", "ended_by", "phi_deg", "phi_left_deg", "phi_right_deg", "n_left", "n_grains",
-                            "t_end", "wall_seconds", "particle_steps", "warnings", "error"], out)
-    return 0 if result["status"] == "ok" else 1
+    return _run(args, lambda: HeapParameters(D=args.D, fidelity=args.fidelity, **overrides), run_heap,
+                ["status", "ended_by", "phi_deg", "phi_left_deg", "phi_right_deg", "n_left", "n_grains", "t_end",
+                 "wall_seconds", "particle_steps", "error"])
 
 
 def _triaxial(args) -> int:
-    from .runner import CheckpointMismatch, Interrupted
     from .triaxial import TriaxialParameters, run_triaxial
-    out = args.resume or args.out
-    if out is None:
-        print("error: --out DIR (or --resume DIR) is required", file=sys.stderr)
-        return 2
-    if args.resume is not None:
-        _warn_without_checkpoint(args.resume)
     overrides = {k: v for k, v in {"n_grains": args.n_grains, "inertial_number": args.inertial_number,
                                    "max_axial_strain": args.max_axial_strain, "k_n": args.k_n, "dt": args.dt,
                                    "seed": args.seed}.items() if v is not None}
-    try:
-        params = TriaxialParameters(mu_s=args.mu_s, mu_r=args.mu_r, fidelity=args.fidelity, **overrides)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    try:
-        result = run_triaxial(params, out, threads=args.threads, progress=not args.no_progress,
-                              max_steps=args.max_steps, resume=args.resume is not None)
-    except Interrupted as exc:
-        print(str(exc), file=sys.stderr)
-        return 130
-    except CheckpointMismatch as exc:
-        print(f"error: {exc} (repeat the original run's options with --resume)", file=sys.stderr)
-        return 2
-    _print_summary(result, ["status", "ended_by", "psi_peak", "psi_res", "eta_peak", "eta_res", "eps_peak",
-                            "strain_rate", "inertial_number", "inertial_number_measured", "n_grains", "wall_seconds",
-                            "particle_steps", "warnings", "error"], out)
-    return 0 if result["status"] == "ok" else 1
+    return _run(args, lambda: TriaxialParameters(mu_s=args.mu_s, mu_r=args.mu_r, fidelity=args.fidelity,
+                                                 **overrides), run_triaxial,
+                ["status", "ended_by", "psi_peak", "psi_res", "eta_peak", "eta_res", "eps_peak", "strain_rate",
+                 "inertial_number", "inertial_number_measured", "n_grains", "wall_seconds", "particle_steps",
+                 "error"])
 
 
 #: the heap's setting flags, by field name; ``--thickness-in-d`` keeps the spelling (and dest) it had before
@@ -157,8 +143,8 @@ def _add_heap_parser(scenes) -> None:
     from .heap import HeapParameters
     hp = scenes.add_parser("heap", help="heap formation after Zhou et al. 2002 (SPEC 2a)")
     add_setting_flags(hp, HeapParameters, HEAP_FLAGS, flags=HEAP_FLAG_NAMES)
-    hp.add_argument("--max-steps", type=int, help="stop after this many steps")
-    hp.add_argument("--threads", type=_positive_int, default=None, help="numba threads (default: all cores)")
+    hp.add_argument("--max-steps", type=_positive_int, help="stop after this many steps")
+    hp.add_argument("--threads", type=_threads, default=None, help="numba threads (default: all cores)")
     hp.add_argument("--no-progress", action="store_true")
     hp.add_argument("--out", help="output folder")
     hp.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR")
@@ -168,8 +154,8 @@ def _add_triaxial_parser(scenes) -> None:
     from .triaxial import TriaxialParameters
     tp = scenes.add_parser("triaxial", help="triaxial test: internal friction angle (SPEC 2b)")
     add_setting_flags(tp, TriaxialParameters, TRIAXIAL_FLAGS)
-    tp.add_argument("--max-steps", type=int, help="cap on the steps of each phase")
-    tp.add_argument("--threads", type=_positive_int, default=None, help="numba threads (default: all cores)")
+    tp.add_argument("--max-steps", type=_positive_int, help="cap on the steps of each phase")
+    tp.add_argument("--threads", type=_threads, default=None, help="numba threads (default: all cores)")
     tp.add_argument("--no-progress", action="store_true")
     tp.add_argument("--out", help="output folder")
     tp.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR")
@@ -237,9 +223,9 @@ def main(argv=None) -> int:
     add_setting_flags(sd, SlitDamParameters, ("theta", "phi", "s_over_r", "seed", "fidelity", "dt", "max_time",
                                               "n_grains"))
     sd.add_argument("--no-barrier", action="store_true", help="the undisturbed reference run")
-    sd.add_argument("--max-steps", type=int, help="stop after this many steps")
-    sd.add_argument("--threads", type=_positive_int, default=None, help="numba threads (default: all cores)")
-    sd.add_argument("--vtk-every", type=float, help="write ParaView files every this many simulated seconds")
+    sd.add_argument("--max-steps", type=_positive_int, help="stop after this many steps")
+    sd.add_argument("--threads", type=_threads, default=None, help="numba threads (default: all cores)")
+    sd.add_argument("--vtk-every", type=_positive_time, help="write ParaView files every this many simulated seconds")
     sd.add_argument("--no-progress", action="store_true")
     sd.add_argument("--out", help="output folder")
     sd.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR")

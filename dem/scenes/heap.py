@@ -186,7 +186,7 @@ class HeapParameters:
         validate(self, ("t_open",), allow_none=False)
         if self.dt is None:
             self._set("dt", self.time_step_fraction * self.contact_duration)
-        check_range("dt", self.dt, 0.0, pair_time_step_bound(max(self.k_n, self.k_t), self.mass), lower_open=True)
+        check_range("dt", self.dt, 0.0, pair_time_step_bound(max(self.k_n, self.k_t), self.mass, self.restitution), lower_open=True)
         if self.max_time is None:
             self._set("max_time", self.t_open + preset["max_time_after_open_in_tau"] * self.time_scale)
         validate(self, ("max_time",), allow_none=False)

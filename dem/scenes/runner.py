@@ -22,6 +22,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from .. import Simulation, SimulationError
+from ..simulation import check_threads
 from .parameters import jsonable_settings
 
 CHECKPOINT = "checkpoint.npz"
@@ -72,8 +73,53 @@ class Interrupted(Exception):
     """Raised after Ctrl-C once the checkpoint is written; ``--resume`` continues the run."""
 
 
-class CheckpointMismatch(ValueError):
+class RunSetupError(ValueError):
+    """A run could not start as asked (its output folder, its checkpoint); nothing was run or overwritten."""
+
+
+class CheckpointMismatch(RunSetupError):
     """``resume`` found a checkpoint written with other settings; nothing was run or overwritten."""
+
+
+class CheckpointExists(RunSetupError):
+    """The output folder holds the checkpoint of an interrupted run, and ``resume`` was not asked for."""
+
+
+class CheckpointDamaged(RunSetupError):
+    """``resume`` found a checkpoint or scene state that cannot be read."""
+
+
+class OutputFolderError(RunSetupError):
+    """The output folder cannot be made or written."""
+
+
+def check_out_dir(out_dir) -> Path:
+    """The output folder as a Path, made if needed; :class:`OutputFolderError` naming it if it cannot be."""
+    if out_dir is None or str(out_dir).strip() == "":
+        raise OutputFolderError(f"out_dir must name a folder, got {out_dir!r}")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise OutputFolderError(f"out_dir {out} is an existing file, not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputFolderError(f"out_dir {out} cannot be made: {exc.strerror or exc}") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise OutputFolderError(f"out_dir {out} is not writable")
+    return out
+
+
+def check_run_options(max_steps, vtk_every, checkpoint_every) -> None:
+    """Refuse options no run can use, naming them and their ranges."""
+    if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer))
+                                  or max_steps < 1):
+        raise RunSetupError(f"max_steps must be an integer >= 1 or None, got {max_steps!r}")
+    if vtk_every is not None and not (isinstance(vtk_every, (int, float)) and math.isfinite(vtk_every)
+                                      and vtk_every > 0):
+        raise RunSetupError(f"vtk_every must be a finite time > 0 [s] or None, got {vtk_every!r}")
+    if not (isinstance(checkpoint_every, (int, float)) and not math.isnan(checkpoint_every)
+            and checkpoint_every > 0):
+        raise RunSetupError(f"checkpoint_every must be a time > 0 [s], got {checkpoint_every!r}")
 
 
 def save_state(out_dir: Path, sim: Simulation, state: dict, wall_seconds: float = 0.0,
@@ -92,9 +138,19 @@ def load_state(out_dir: Path) -> tuple[Simulation, dict] | None:
     """The simulation and scene state saved in ``out_dir``, or None when there is no checkpoint."""
     if not (out_dir / CHECKPOINT).exists() or not (out_dir / SCENE_STATE).exists():
         return None
-    with open(out_dir / SCENE_STATE) as fh:
-        state = json.load(fh)
-    return Simulation.load_checkpoint(out_dir / CHECKPOINT), state
+    remedy = "remove it and run again without resume (the run starts over)"
+    try:
+        with open(out_dir / SCENE_STATE) as fh:
+            state = json.load(fh)
+    except (OSError, ValueError) as exc:
+        raise CheckpointDamaged(f"{out_dir / SCENE_STATE} cannot be read ({exc}): {remedy}") from None
+    if not isinstance(state, dict) or "settings" not in state:
+        raise CheckpointDamaged(f"{out_dir / SCENE_STATE} is not a scene state: {remedy}")
+    try:
+        sim = Simulation.load_checkpoint(out_dir / CHECKPOINT)
+    except ValueError as exc:
+        raise CheckpointDamaged(f"{exc}: {remedy}") from None
+    return sim, state
 
 
 def observe(sim: Simulation, *, interval: float, max_time: float, record: Callable[[Simulation], None],
@@ -228,8 +284,12 @@ def run_scene(scene: Scene, params, out_dir, *, threads: int | None = 1, progres
     failure (:class:`dem.SimulationError`) gives a result with ``status = "failed"``. ``vtk_every`` [s]
     writes ParaView files of the grains and walls into ``out_dir/vtk``.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    check_run_options(max_steps, vtk_every, checkpoint_every)
+    check_threads(threads)
+    out = check_out_dir(out_dir)
+    if not resume and (out / CHECKPOINT).exists():
+        raise CheckpointExists(f"{out} holds the checkpoint of an interrupted run: continue it with resume "
+                               f"(--resume {out}), or give another folder")
     loaded = load_state(out) if resume else None
     if loaded is not None:
         sim, state = loaded

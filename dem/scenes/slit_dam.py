@@ -48,7 +48,8 @@ from ..contact import pair_contact_duration, pair_time_step_bound
 from ..provenance import provenance, utc_now
 from .parameters import check_range, jsonable_settings, setting, validate
 from .presets import SLIT_DAM_PRESETS, fidelity_settings
-from .runner import RESULT, Observer, at_rest, run_scene, track_rest, write_outputs
+from .runner import (CHECKPOINT, RESULT, CheckpointExists, Observer, at_rest, check_out_dir, check_run_options,
+                     run_scene, track_rest, write_outputs)
 
 G = 9.81
 N_LAYERS = 10
@@ -151,7 +152,7 @@ class SlitDamParameters:
         if self.dt is None:
             object.__setattr__(self, "dt",
                                SLIT_DAM_PRESETS[self.fidelity]["time_step_fraction"] * self.contact_duration)
-        check_range("dt", self.dt, 0.0, pair_time_step_bound(self.k_n, self.lightest_mass), lower_open=True)
+        check_range("dt", self.dt, 0.0, pair_time_step_bound(self.k_n, self.lightest_mass, self.restitution), lower_open=True)
         validate(self, ("observe_interval",))
 
     @property
@@ -337,8 +338,11 @@ def run_slit_dam(params: SlitDamParameters, out_dir, *, threads: int | None = 1,
     (:class:`dem.SimulationError`) gives a result with ``status = "failed"`` and no measurements; the rest is
     :func:`dem.scenes.runner.run_scene`'s.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    check_run_options(max_steps, vtk_every, checkpoint_every)
+    out = check_out_dir(out_dir)
+    if not resume and (out / CHECKPOINT).exists():
+        raise CheckpointExists(f"{out} holds the checkpoint of an interrupted run: continue it with resume "
+                               f"(--resume {out}), or give another folder")
     if not params.no_barrier and undisturbed is None:
         undisturbed = _undisturbed_for(params, out / "undisturbed", threads=threads, progress=progress,
                                        max_steps=max_steps, resume=resume)
@@ -406,6 +410,11 @@ def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
     if params.no_barrier:
         outcome["m_base"] = m_stop
         outcome["t0"] = state["t_front"] if state["t_front"] is not None else nan
+    elif state["t0"] is None and ended_by in ("max_time", "max_steps"):
+        # cut off before the front reached the barrier: nothing of the barrier's effect was seen
+        outcome["m_base"] = float(undisturbed["m_stop"]) if undisturbed is not None else nan
+        warnings.append(f"stopped by {ended_by} at t = {sim.time:.3g} s before the flow front reached the barrier: "
+                        f"E_m, E_K and the mechanism are not measured")
     else:
         t0 = state["t0"]
         outcome["t0"] = t0 if t0 is not None else nan

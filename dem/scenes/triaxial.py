@@ -146,7 +146,7 @@ class TriaxialParameters:
                  allow_none=False)
         if self.dt is None:
             object.__setattr__(self, "dt", self.time_step_fraction * self.contact_duration)
-        check_range("dt", self.dt, 0.0, pair_time_step_bound(max(self.k_n, self.k_t), self.mass), lower_open=True)
+        check_range("dt", self.dt, 0.0, pair_time_step_bound(max(self.k_n, self.k_t), self.mass, self.restitution), lower_open=True)
         validate(self, ("servo_gain",), allow_none=False)
         check_range("servo_integral_gain", self.servo_integral_gain, 0.0, self.servo_gain)
         validate(self, ("isotropic_inertial_number", "stress_tolerance", "settle_velocity_number",

@@ -32,15 +32,16 @@ def test_reference_values_of_the_damping_ratio():
 
 def test_slit_dam_grain_time_scales():
     # contact_benchmarks.md: m = 1.309 kg, omega0 = 1236 rad/s, t_c pp = 2.54 ms, pw = 3.59 ms (the undamped
-    # pi/omega0, to 3 figures), stability bound 1.62 ms. The engine's t_c is the damped one (c = 0.8 here):
-    # pi / (omega0 sqrt(1 - zeta^2)).
+    # pi/omega0, to 3 figures), stability bound 1.62 ms (undamped, 2/omega0). The engine's t_c is the damped one
+    # (c = 0.8 here): pi / (omega0 sqrt(1 - zeta^2)); its bound the damped 2 (sqrt(1 + 4 zeta^2) - 2 zeta)/omega0.
     sim = dem.Simulation(gravity=(0, 0, 0))
     sim.set_contact(k_n=1e6, restitution=0.8)
     sim.add_spheres([[0, 0, 0]], radii=0.05, density=2500.0)
     assert sim.masses[0] == pytest.approx(1.309, abs=1e-3)
     damping_factor = math.sqrt(1 - damping_ratio(0.8) ** 2)
     assert sim.contact_duration * damping_factor == pytest.approx(2.54e-3, rel=3e-3)
-    assert sim.time_step_bound == pytest.approx(1.62e-3, rel=3e-3)
+    zeta = -math.log(0.8) / math.sqrt(math.pi**2 + math.log(0.8) ** 2)  # the textbook relation, by hand
+    assert sim.time_step_bound == pytest.approx(1.62e-3 * (math.sqrt(1 + 4 * zeta**2) - 2 * zeta), rel=3e-3)
 
 
 @pytest.mark.parametrize("clamp", [False, True])

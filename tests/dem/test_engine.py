@@ -400,7 +400,9 @@ def test_spheres_added_after_a_run_are_checked_for_overlap():
 def test_time_step_above_the_stability_bound_is_refused_and_just_below_is_accepted():
     sim = one_sphere_sim()
     sim.add_spheres([[0, 0, 1], [1, 0, 1]], radii=R, density=RHO)
-    bound = 2.0 * math.sqrt((MASS / 2.0) / K_N)  # 2 sqrt(m_eff / k_n), m_eff = m/2 of two equal grains
+    # the damped bound 2 (sqrt(1 + 4ζ²) − 2ζ) sqrt(m_eff / k_n), m_eff = m/2 of two equal grains, ζ of c = 0.5
+    zeta = -math.log(0.5) / math.sqrt(math.pi**2 + math.log(0.5) ** 2)
+    bound = 2.0 * (math.sqrt(1.0 + 4.0 * zeta**2) - 2.0 * zeta) * math.sqrt((MASS / 2.0) / K_N)
     with pytest.raises(ValueError, match="dt must lie in") as info:
         sim.run(10 * 1.01 * bound, dt=1.01 * bound)
     shown = re.search(r"\(0, ([0-9.eE+-]+)\]", str(info.value))

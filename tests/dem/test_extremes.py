@@ -43,7 +43,7 @@ import pytest
 
 import dem
 from dem import measurements
-from dem.contact import stability_bound
+
 from dem.scenes.slit_dam import SlitDamParameters, build, lattice, run_slit_dam
 from tests.dem.conftest import G, K_N, MASS, R, RHO, add_box_of_planes, head_on_pair
 
@@ -222,9 +222,16 @@ def test_stiff_contacts_in_the_slit_dam_scene(tmp_path):
 
 
 # ---------------------------------------------------------------------------------------------------- 4. dt bound
+def damped_bound(k_n, m_eff, restitution):
+    """2 (sqrt(1 + 4ζ²) − 2ζ) sqrt(m_eff/k_n) [s], ζ = −ln c / sqrt(π² + ln² c): by hand, not from dem.contact."""
+    ln_c = math.log(restitution)
+    zeta = -ln_c / math.sqrt(math.pi**2 + ln_c**2)
+    return 2.0 * (math.sqrt(1.0 + 4.0 * zeta**2) - 2.0 * zeta) * math.sqrt(m_eff / k_n)
+
+
 def test_dt_just_over_the_bound_is_refused_naming_dt_and_range():
     sim = head_on_pair(0.8)
-    bound = stability_bound(K_N, MASS / 2.0)
+    bound = damped_bound(K_N, MASS / 2.0, 0.8)
     with pytest.raises(ValueError, match=r"^dt must lie in \(0, ") as info:
         sim.run(0.01, dt=1.01 * bound)
     shown = re.search(r"\(0, ([0-9.eE+-]+)\]", str(info.value))
@@ -232,7 +239,7 @@ def test_dt_just_over_the_bound_is_refused_naming_dt_and_range():
     assert sim.step_count == 0 and sim.time == 0.0
 
     params = SlitDamParameters(fidelity="smoke")
-    scene_bound = stability_bound(params.k_n, params.lightest_mass / 2.0)
+    scene_bound = damped_bound(params.k_n, params.lightest_mass / 2.0, params.restitution)
     with pytest.raises(ValueError, match=r"^dt must lie in \(0") as info:
         SlitDamParameters(fidelity="smoke", dt=1.01 * scene_bound)
     shown = re.search(r", ([0-9.eE+-]+)\]", str(info.value))
@@ -248,7 +255,7 @@ def test_dt_just_under_the_bound_runs():
     v_free = np.array([[-1.0, 0.0, 0.5], [1.0, 0.0, 0.5]])
     sim.add_spheres(np.vstack([[[0.0, 0.0, z_rest]], x_free]), radii=R, density=RHO,
                     velocities=np.vstack([[[0.0, 0.0, 0.0]], v_free]))
-    dt = 0.999 * stability_bound(K_N, MASS / 2.0)
+    dt = 0.999 * damped_bound(K_N, MASS / 2.0, 0.5)
     n = 200
     assert sim.run(n * dt, dt=dt) == n
     assert np.all(np.isfinite(sim.positions)) and np.all(np.isfinite(sim.velocities))
@@ -259,37 +266,45 @@ def test_dt_just_under_the_bound_runs():
     assert np.abs(sim.positions[1:] - ballistic).max() < 1e-12  # [m] velocity Verlet is exact here
 
 
-def test_scene_at_dt_just_under_the_bound_runs_or_fails_clearly(tmp_path):
+def test_a_dense_block_at_a_single_pairs_bound_fails_clearly_and_runs_well_under_it(tmp_path):
+    # the bound is that of one pair; in the block each grain has several springs, which stiffen it: at 0.99 of
+    # the pair's bound the run must stop with a named overlap error, never write garbage; at 0.7 it is physical
     p = SlitDamParameters(fidelity="smoke")
-    params = SlitDamParameters(fidelity="smoke", dt=0.99 * stability_bound(p.k_n, p.lightest_mass / 2.0))
-    result = run_slit_dam(params, tmp_path)
-    if result["status"] == "ok":
-        assert np.all(np.isfinite(result["kinetic_energy"]["K"]))
-        assert max(result["kinetic_energy"]["K"]) <= potential_bound(params, result["geometry"], result["m_tot"])
-    else:
-        # a dense block at the bound of a single pair is unstable; that must be a named SimulationError
-        assert result["status"] == "failed"
-        # (for the barrier run, its undisturbed reference may be the run that failed: it then says why)
-        kind = result["error"].split(":")[0]
-        if kind == "reference":
-            kind = result["error"].split("(", 1)[1].split(":")[0]
-        assert kind in ("overlap", "energy", "nan"), result["error"]
-        assert math.isnan(result["E_m"])  # no measurement from a failed run
+    bound = damped_bound(p.k_n, p.lightest_mass / 2.0, p.restitution)
+    near = run_slit_dam(SlitDamParameters(fidelity="smoke", dt=0.99 * bound), tmp_path / "near")
+    assert near["status"] == "failed" and math.isnan(near["E_m"])  # no measurement from a failed run
+    # the barrier run's undisturbed reference is the run that failed: it says why
+    assert near["error"].startswith("reference:") and "overlap:" in near["error"], near["error"]
+    well = SlitDamParameters(fidelity="smoke", dt=0.7 * bound)
+    result = run_slit_dam(well, tmp_path / "well")
+    assert result["status"] == "ok", result["error"]
+    assert np.all(np.isfinite(result["kinetic_energy"]["K"]))
+    assert max(result["kinetic_energy"]["K"]) <= potential_bound(well, result["geometry"], result["m_tot"])
+    assert result["overlap_max"] < 0.05
 
 
-@pytest.mark.parametrize("restitution, fraction", [(1.0, 0.99), (0.05, 0.6)])
-def test_impact_at_dt_just_under_the_bound_is_physical_or_refused(restitution, fraction):
+@pytest.mark.parametrize("restitution", [0.8, 0.5, 0.2, 0.05])
+def test_a_damped_impact_at_dt_just_under_the_damped_bound_creates_no_energy(restitution):
     sim = head_on_pair(restitution)
-    try:
-        steps = sim.run(1.0, dt=fraction * sim.time_step_bound)  # > 600 steps: the energy check gets its chance
-    except dem.SimulationError:
-        return  # a clear error is acceptable
-    assert steps > 500
+    steps = sim.run(1.0, dt=0.99 * sim.time_step_bound)  # > 600 steps: the energy check gets its chance
+    assert steps > 600
     x, v = sim.positions, sim.velocities
     assert x[1, 0] - x[0, 0] > 2 * R and v[1, 0] - v[0, 0] > 0.0  # they met (2 mm gap at 1 m/s) and parted
     rebound = (v[1, 0] - v[0, 0]) / 1.0  # closing speed 2 v0 = 1 m/s
-    # no energy may be created: rebound <= 1 for any c <= 1 (5 % for the time discretisation)
-    assert rebound <= 1.05, f"rebound {rebound:.3f} x the impact speed"
+    # no energy may be created: rebound <= 1 for any c <= 1 (5 % for the time discretisation); with three
+    # steps per contact the restitution itself is not resolved, so only this bound is asserted
+    assert 0.0 < rebound <= 1.05, f"rebound {rebound:.3f} x the impact speed"
+
+
+def test_an_undamped_impact_near_the_bound_is_stopped_by_the_energy_check():
+    # c = 1: at 0.99 of the bound velocity Verlet's energy error (of order (ω dt)²) exceeds the check's 5 %, and
+    # nothing dissipates it: the run must stop with the named energy error rather than go on
+    sim = head_on_pair(1.0)
+    with pytest.raises(dem.SimulationError) as info:
+        sim.run(1.0, dt=0.99 * sim.time_step_bound)
+    assert info.value.kind == "energy"
+    fresh = head_on_pair(1.0)
+    assert fresh.run(1.0, dt=0.5 * fresh.time_step_bound) > 0  # well under the bound the same impact runs
 
 
 # ---------------------------------------------------------------------------------------------------- 5. restitution
@@ -385,8 +400,10 @@ def test_no_rolling_resistance_runs_and_dissipates():
 
 @pytest.mark.parametrize("mu_s, mu_r", [(0.0, 0.068), (0.58, 0.0), (0.0, 0.0)])
 def test_zero_friction_through_the_scene_pipeline(mu_s, mu_r, tmp_path):
-    result = run_slit_dam(SlitDamParameters(fidelity="smoke", mu_s=mu_s, mu_r=mu_r), tmp_path)
+    # tiny: the block starts 0.3 m from the barrier and reaches it, so E_m is measured
+    result = run_slit_dam(SlitDamParameters(fidelity="tiny", mu_s=mu_s, mu_r=mu_r), tmp_path)
     assert result["status"] == "ok", result["error"]
+    assert math.isfinite(result["t0"])
     K = np.asarray(result["kinetic_energy"]["K"])
     assert np.all(np.isfinite(K)) and K[-1] > 0.0
     assert math.isfinite(result["E_m"]) and math.isfinite(result["m_stop"])
@@ -533,3 +550,41 @@ def test_fast_impact_on_the_slit_edge_is_bounded_and_does_not_tunnel(k_n, dy, dz
     if dy <= 0.0:
         # a face (or edge-on) hit sends it back with the wall restitution 0.8 (5 % for dt = t_c/12)
         assert -sim.velocities[0, 0] / speed == pytest.approx(0.8, abs=0.05)
+
+
+def scheme_spectral_radius(omega_dt, zeta):
+    """Largest |eigenvalue| of one step of the engine's scheme for a damped linear spring, derived by hand.
+
+    m = 1, k = ω² (ω = 1 after scaling), c = 2ζ. State (x, v, F), F the force of the last evaluation:
+    drift v_h = v + dt F/2, x' = x + dt v_h; force on the predicted end velocity u = v_h + dt F/2,
+    F' = −k x' − c u; kick v' = v_h + dt F'/2.
+    """
+    h, k, c, a = omega_dt, 1.0, 2.0 * zeta, omega_dt / 2.0
+    step = np.array([[1.0, h, h * a],
+                     [-a * k, 1.0 - a * (k * h + c), a - a * (k * h * a + 2.0 * a * c)],
+                     [-k, -(k * h + c), -(k * h * a + 2.0 * a * c)]])
+    return float(np.max(np.abs(np.linalg.eigvals(step))))
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.071, 0.2, 0.456, 0.69, 1.0, 2.0])
+def test_the_damped_stability_bound_is_where_the_scheme_turns_unstable(zeta):
+    # ω dt_max = 2 (sqrt(1 + 4ζ²) − 2ζ): the step's amplification stays within 1 just under it and grows just over
+    from dem.contact import stability_bound
+    
+    bound = stability_bound(1.0, 1.0, zeta)  # k = m = 1: ω = 1
+    assert bound == pytest.approx(2.0 * (math.sqrt(1.0 + 4.0 * zeta**2) - 2.0 * zeta), rel=1e-12)
+    assert scheme_spectral_radius(0.99 * bound, zeta) <= 1.0 + 1e-9
+    assert scheme_spectral_radius(1.01 * bound, zeta) > 1.0 + 1e-4
+
+
+def test_the_engine_refuses_steps_over_the_damped_bound_of_its_lightest_pair():
+    # c = 0.2 (ζ = 0.456 by the textbook relation): the damped bound is 0.44 of the undamped one
+    sim = head_on_pair(0.2)
+    ln_c = math.log(0.2)
+    zeta = -ln_c / math.sqrt(math.pi**2 + ln_c**2)
+    omega = math.sqrt(K_N / (MASS / 2.0))  # the pair: m_eff = m/2
+    bound = 2.0 * (math.sqrt(1.0 + 4.0 * zeta**2) - 2.0 * zeta) / omega
+    assert sim.time_step_bound == pytest.approx(bound, rel=1e-9)
+    assert bound < 0.45 * 2.0 * math.sqrt(MASS / 2.0 / K_N)
+    with pytest.raises(ValueError, match="dt must lie in"):
+        sim.run(0.01, dt=1.01 * bound)

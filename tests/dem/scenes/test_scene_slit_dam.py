@@ -99,7 +99,9 @@ def test_smoke_run_writes_every_measurement(tmp_path):
     assert result["status"] == "ok"
     assert result["ended_by"] == "max_time"  # 0.2 s is far too short to come to rest
     assert len(result["t_stop"]) == 10
-    assert result["mechanism"] in ("R", "P", "B", "I")
+    # 0.2 s is also too short for the front to travel the 3.4 m to the barrier: nothing of it is measured
+    assert result["mechanism"] is None and math.isnan(result["E_m"]) and math.isnan(result["t0"])
+    assert any("before the flow front reached the barrier" in w for w in result["warnings"])
     assert result["m_tot"] == pytest.approx(np.sum(2500 * 4 / 3 * math.pi * lattice(
         SlitDamParameters(fidelity="smoke"))[1] ** 3))
     assert (tmp_path / "undisturbed" / "result.json").exists()
