@@ -12,7 +12,7 @@ study's first outcome:
 * ``paper``: as close to the article as its text allows: the full 7,640 grains and 20 m channel, dt = t_c/50,
   K(t) every 0.01 s.
 * ``standard``: dt = t_c/25 (≈ 1e-4 s, the LIGGGHTS peer's step), otherwise as ``paper``.
-* ``quick``: dt = t_c/12 (≈ 2.1e-4 s, under the stability bound 1.62 ms by a factor 7.6), grains removed 2 m
+* ``quick``: dt = t_c/12 (≈ 2.0e-4 s, under the damped stability bound of the lightest pair, 1.30 ms, by a factor 6.6), grains removed 2 m
   past the barrier (nothing downstream can push back through the slit), K(t) every 0.02 s, a rest of 1 s
   (2 s in the others) to stop.
 * ``smoke``: 300 grains, 0.2 s — only to check that the scene runs end to end.
