@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
 import numpy as np
 import pytest
@@ -127,3 +128,25 @@ def test_the_undisturbed_run_has_one_identity_whatever_barrier_it_serves():
     assert len(ids) == 1
     with pytest.raises(ValueError, match="s_over_r must be given"):
         SlitDamParameters(s_over_r=None)
+
+
+def test_a_barrier_run_interrupted_after_the_impact_resumes_to_the_same_outcome(tmp_path, monkeypatch):
+    # tiny: the front hits the barrier within the first second; the run is interrupted at 1.2 s, after t0,
+    # while the slit clogs, and resumed: every outcome must be that of the run never interrupted
+    params = SlitDamParameters(fidelity="tiny", theta=35.0, s_over_r=4.0)
+    reference = run_slit_dam(SlitDamParameters(fidelity="tiny", theta=35.0, no_barrier=True), tmp_path / "ref")
+    straight = run_slit_dam(params, tmp_path / "straight", undisturbed=reference)
+    assert math.isfinite(straight["t0"]) and straight["t0"] < 1.0 and straight["t_end"] > 1.5
+    restore = interrupt_after(monkeypatch, 60)  # 60 observations of 0.02 s, after the start's
+    with pytest.raises(Interrupted):
+        run_slit_dam(params, tmp_path / "resumed", undisturbed=reference)
+    saved = json.loads((tmp_path / "resumed" / "scene_state.json").read_text())
+    assert saved["t0"] is not None and saved["clog_t"]  # interrupted after the impact, with clogging recorded
+    restore()
+    resumed = run_slit_dam(params, tmp_path / "resumed", undisturbed=reference, resume=True)
+    for key in ("status", "ended_by", "t0", "E_m", "E_K", "mechanism", "mechanism_features", "t_stop", "m_stop",
+                "m_base", "v_f", "h_f", "Fr", "t_end", "kinetic_energy", "removed_mass", "overlap_max",
+                "overlap_mean_max", "particle_steps", "warnings"):
+        # JSON text: exact numbers, and NaN (a layer that never clogged) equal to NaN
+        assert json.dumps(straight[key]) == json.dumps(resumed[key]), key
+    assert (tmp_path / "resumed" / "clogging.csv").read_text() == (tmp_path / "straight" / "clogging.csv").read_text()

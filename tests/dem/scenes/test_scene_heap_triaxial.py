@@ -308,3 +308,39 @@ def test_cli_setting_flags_reach_the_parameters(scene, module, cls, flags, monke
     specs = declared(cls)
     assert seen.pop() == cls(**{name: value if specs[name].choices else specs[name].kind(value)
                                 for name, value in expected.items()})
+
+
+def test_triaxial_smoke_measurements_are_finite_and_consistent_with_the_stress_record(tmp_path):
+    # long enough (1000 steps per phase) for loaded axial records; the values are checked against the record by
+    # hand: ψ from η by sin ψ = 3η / (6 + η) (triaxial compression, article Eq. 2), I = ε̇ D sqrt(ρ / p̄)
+    import csv
+    p = TriaxialParameters(fidelity="smoke", lattice_spacing=1.05, max_axial_strain=0.01, record_strain=0.0002)
+    result = run_triaxial(p, tmp_path, max_steps=1000)
+    assert result["status"] == "ok"
+    for key in ("psi_peak", "psi_res", "eta_peak", "eta_res", "inertial_number_measured", "p_mean"):
+        assert math.isfinite(result[key]), key
+    assert 0.0 <= result["psi_res"] <= result["psi_peak"] <= 90.0
+    eta = result["eta_peak"]
+    assert result["psi_peak"] == pytest.approx(math.degrees(math.asin(3.0 * eta / (6.0 + eta))), abs=1e-9)
+    with open(tmp_path / "triaxial_stress_strain.csv") as fh:
+        rows = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+    loaded = [r for r in rows if r["p"] > 0.0]
+    assert len(loaded) >= 4 and all(math.isfinite(r[k]) for r in rows for k in r)
+    assert max(r["eps_z"] for r in rows) > 0.0  # the axial phase compressed the sample
+    p_mean = sum(r["p"] for r in loaded) / len(loaded)
+    assert result["p_mean"] == pytest.approx(p_mean, rel=1e-12)
+    expected_i = p.strain_rate * p.D * math.sqrt(p.density / p_mean)
+    assert result["inertial_number_measured"] == pytest.approx(expected_i, rel=1e-12)
+
+
+def test_heap_smoke_angle_is_finite_and_the_mean_of_its_flanks(tmp_path):
+    p = HeapParameters(fidelity="smoke", k_n=1e4)
+    p = HeapParameters(fidelity="smoke", k_n=1e4, t_open=50 * p.dt)
+    result = run_heap(p, tmp_path, max_steps=3000)
+    left, right = result["phi_left_deg"], result["phi_right_deg"]
+    assert math.isfinite(left) and math.isfinite(right) and 0.0 <= min(left, right) and max(left, right) < 90.0
+    assert result["phi_deg"] == pytest.approx(0.5 * (left + right), rel=1e-12)
+    for name in ("left", "right"):
+        flank = result["flanks"][name]
+        slope = np.polyfit(np.asarray(flank["points"])[:, 0], np.asarray(flank["points"])[:, 1], 1)[0]
+        assert flank["phi_deg"] == pytest.approx(math.degrees(math.atan(abs(slope))), abs=1e-6)
