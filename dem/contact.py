@@ -169,6 +169,15 @@ class ContactParameters:
 
     def resolved(self) -> "ContactParameters":
         """The same parameters with every default filled in and every value checked."""
+        for name in ("k_n", "k_t", "restitution", "mu_s", "mu_r", "alpha_t", "wall_restitution", "wall_mu_s",
+                     "wall_mu_r", "max_overlap_fraction"):
+            value = getattr(self, name)
+            if value is not None and not _finite(value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
+        if not isinstance(self.normal_clamp, (bool, np.bool_)):
+            raise ValueError(f"normal_clamp must be true or false, got {self.normal_clamp!r}")
+        if self.k_n is None or self.restitution is None or self.mu_s is None or self.mu_r is None:
+            raise ValueError("k_n, restitution, mu_s and mu_r must be given (they have no default from others)")
         k_t = 2.0 / 7.0 * self.k_n if self.k_t is None else self.k_t
         c_w = self.restitution if self.wall_restitution is None else self.wall_restitution
         mu_s_w = self.mu_s if self.wall_mu_s is None else self.wall_mu_s
@@ -229,7 +238,13 @@ class ContactParameters:
 
 
 def _finite(value) -> bool:
-    return isinstance(value, (int, float, np.floating, np.integer)) and math.isfinite(value)
+    """A finite real number (bools excluded)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.floating, np.integer)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an integer too large for a float
+        return False
 
 
 def _positive(name: str, value) -> None:

@@ -77,7 +77,10 @@ class Simulation:
     def __init__(self, gravity=(0.0, 0.0, -9.81), *, skin: float | None = None, time_step_fraction: float = 0.05,
                  initial_overlap_tolerance: float = 0.01, energy_tolerance: float = 0.05,
                  threads: int | None = None, parallel_threshold: int = 2000):
-        g = np.asarray(gravity, dtype=float)
+        try:
+            g = np.asarray(gravity, dtype=float)
+        except (TypeError, ValueError):
+            g = np.zeros(0)
         if g.shape != (3,) or not np.all(np.isfinite(g)):
             raise ValueError(f"gravity must be three finite numbers [m/s²], got {gravity!r}")
         if skin is not None:
