@@ -17,9 +17,17 @@ from pathlib import Path
 
 import pandas as pd
 
-from .release import WORKING, MixedPhysicsError, ReleaseError, create_release, list_releases
+from .release import (
+    WORKING,
+    DamagedReleaseWarning,
+    IntegrityError,
+    MixedPhysicsError,
+    ReleaseError,
+    create_release,
+    list_releases,
+)
 from .schema import SCHEMA_VERSION
-from .store import DEFAULT_ROOT, SchemaVersionError, Store
+from .store import DEFAULT_ROOT, DamagedPartWarning, SchemaVersionError, Store
 from .verify import verify
 
 __all__ = [
@@ -34,7 +42,10 @@ __all__ = [
     "verify",
     "ReleaseError",
     "MixedPhysicsError",
+    "IntegrityError",
     "SchemaVersionError",
+    "DamagedPartWarning",
+    "DamagedReleaseWarning",
 ]
 
 
@@ -51,8 +62,13 @@ def load(release: str | None = None, *, root: str | Path | None = None, physics_
     include_failed (bool): with "working", also return runs whose every attempt failed (their outcomes
         are null and ``error`` says why).
 
-    Raises ReleaseError if the release does not exist (or the store has none and ``release`` is None), and
-    MixedPhysicsError when the selection would mix physics versions.
+    Every file read is checked first: against the sha256 the release manifest recorded, and the parts the
+    release names must hold exactly the runs it lists; with "working", each part against its own part.json
+    (a damaged part that no release names is left out with a DamagedPartWarning naming it).
+
+    Raises ReleaseError if the release does not exist (or the store has none and ``release`` is None),
+    IntegrityError (a ReleaseError) naming the file when what it would read is damaged or contradicts its
+    manifest, and MixedPhysicsError when the selection would mix physics versions.
     """
     return Store(root).load(release, physics_version=physics_version, include_failed=include_failed)
 

@@ -12,8 +12,15 @@ A release is a JSON manifest ``<root>/releases/<name>.json``::
       "note": "development release",
       "n_runs": 120,
       "runs": [{"run_id": "...", "part": "..."}, ...],
+      "superseded": [{"run_id": "...", "by": ["..."]}, ...],
+      "left_out": [{"run_id": "...", "part": "..."}, ...],
       "files": {"parts/<part>/runs.parquet": "<sha256>", ...}
     }
+
+``files`` holds the sha256 of the three files of every part a listed run is in. ``superseded`` (see below) and
+``left_out`` (successful runs of the release's physics version that share a part with a released run but were
+not asked for, with ``run_ids``) say why a run stored in one of those parts is not released; releases made
+before ``left_out`` existed lack it (and may lack ``superseded``), which reads as empty.
 
 A release holds every successful run stored when it was made (of one physics version), except runs
 superseded by a rerun with a longer time limit (:func:`drop_superseded`), or exactly the runs it was given
@@ -23,6 +30,14 @@ older release readable. ``load()`` reads the release with the highest sequence u
 
 Runs of different physics versions answer different equations and must not be pooled: making a release
 from a store that holds more than one physics version requires naming the one to release.
+
+Integrity: a manifest that cannot be read (not JSON, or lacking a field) is *damaged*; one whose run list
+contradicts itself (``n_runs`` is not the number of runs listed, a run listed twice, a part with a listed run
+but no checksums or checksums of a part none of whose runs is listed) is *inconsistent*. Either way
+:func:`read_manifest` raises :class:`IntegrityError` naming the file, :func:`list_releases` leaves a damaged
+manifest out (with a :class:`DamagedReleaseWarning`), and ``python -m database verify`` reports it. The other
+releases stay readable. The checks of the part files themselves are in :meth:`database.store.Store.select`
+and :mod:`database.verify`.
 """
 
 from __future__ import annotations
@@ -30,6 +45,8 @@ from __future__ import annotations
 import json
 import os
 import re
+import warnings
+from collections import Counter
 from pathlib import Path
 
 import pandas as pd
@@ -41,17 +58,28 @@ __all__ = [
     "WORKING",
     "ReleaseError",
     "MixedPhysicsError",
+    "IntegrityError",
+    "DamagedReleaseWarning",
     "create_release",
     "list_releases",
+    "scan_releases",
     "read_manifest",
+    "read_manifest_file",
+    "manifest_problems",
     "newest_release",
     "sha256_file",
+    "file_digest",
+    "verify_command",
 ]
 
 # Name under which queries read every stored run rather than a release.
 WORKING = "working"
 
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+_SHA256 = re.compile(r"^[0-9a-f]{64}$")
+# The three files of a part (database.store.PART_FILES; repeated here, which store imports).
+_PART_FILES = ("runs.parquet", "kinetic_energy.parquet", "t_stop.parquet")
+_DEFAULT_ROOT = Path(__file__).resolve().parent / "store"  # database.store.DEFAULT_ROOT
 
 
 class ReleaseError(RuntimeError):
@@ -60,6 +88,23 @@ class ReleaseError(RuntimeError):
 
 class MixedPhysicsError(ReleaseError, ValueError):
     """Runs of more than one physics version would be pooled."""
+
+
+class IntegrityError(ReleaseError):
+    """What the store holds contradicts what was recorded when it was written: a part file changed, damaged or
+    missing, or a release manifest that is damaged or disagrees with the parts it names. The message names the
+    file and the command that re-verifies the store."""
+
+
+class DamagedReleaseWarning(UserWarning):
+    """A release manifest cannot be read and is left out of the list of releases."""
+
+
+def verify_command(root: str | Path | None) -> str:
+    """The command line that checks the store at ``root`` (``--root`` only when it is not the shipped store)."""
+    if root is None or Path(root).resolve() == _DEFAULT_ROOT:
+        return "python -m database verify"
+    return f"python -m database verify --root {Path(root)}"
 
 
 def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
@@ -73,41 +118,184 @@ def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
     return digest.hexdigest()
 
 
+_DIGESTS: dict[tuple, str] = {}
+
+
+def file_digest(path: str | Path) -> str:
+    """:func:`sha256_file` of ``path``, computed once per process while the file keeps its size, modification
+    and change times and inode (a rewritten or replaced file is hashed again)."""
+    path = os.path.abspath(path)
+
+    def key():
+        st = os.stat(path)
+        return path, st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino
+
+    before = key()
+    digest = _DIGESTS.get(before)
+    if digest is None:
+        digest = sha256_file(path)
+        if key() == before:  # not changed while it was read
+            _DIGESTS[before] = digest
+    return digest
+
+
 def releases_dir(root: str | Path) -> Path:
     """Folder of release manifests in a store root."""
     return Path(root) / "releases"
 
 
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def read_manifest_file(path: str | Path) -> dict:
+    """The manifest in file ``path``, unchecked but for its form; raises IntegrityError naming the file if it
+    cannot be read, is not JSON or lacks a field (see :func:`manifest_problems` for the rest)."""
+    path = Path(path)
+    root = path.parent.parent
+    repair = (f"restore it (from git, `git checkout -- {path}`, or a backup) and run `{verify_command(root)}`")
+    try:
+        manifest = json.loads(path.read_bytes().decode("utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise IntegrityError(f"release manifest {path} is damaged: it is not valid JSON ({exc}); {repair}") from None
+    except OSError as exc:
+        raise IntegrityError(f"release manifest {path} cannot be read ({exc}); {repair}") from None
+    if not isinstance(manifest, dict):
+        raise IntegrityError(f"release manifest {path} is damaged: it holds a {type(manifest).__name__}, not an "
+                             f"object; {repair}")
+    fields = {"name": str, "sequence": int, "created_utc": str, "schema_version": int, "physics_version": int,
+              "n_runs": int, "runs": list, "files": dict}
+    kinds = {str: "a string", int: "an integer", list: "a list", dict: "an object"}
+    for key, kind in fields.items():
+        value = manifest.get(key)
+        if not (_is_int(value) if kind is int else isinstance(value, kind)):
+            raise IntegrityError(f"release manifest {path} is damaged: its {key!r} is "
+                                 f"{'missing' if key not in manifest else repr(value)[:60]}, not {kinds[kind]}; "
+                                 f"{repair}")
+    for index, entry in enumerate(manifest["runs"]):
+        if not (isinstance(entry, dict) and isinstance(entry.get("run_id"), str)
+                and isinstance(entry.get("part"), str) and _NAME.match(entry["part"])):
+            raise IntegrityError(f"release manifest {path} is damaged: runs[{index}] = {entry!r:.80} is not "
+                                 f"{{'run_id': ..., 'part': ...}} naming a part; {repair}")
+    for rel_path, digest in manifest["files"].items():
+        if not (isinstance(digest, str) and _SHA256.match(digest)):
+            raise IntegrityError(f"release manifest {path} is damaged: the checksum of {rel_path} is "
+                                 f"{digest!r:.80}, not a sha256; {repair}")
+    for key in ("superseded", "left_out"):
+        entries = manifest.get(key, [])
+        if not (isinstance(entries, list) and all(isinstance(e, dict) and isinstance(e.get("run_id"), str)
+                                                  for e in entries)):
+            raise IntegrityError(f"release manifest {path} is damaged: its {key!r} is not a list of runs; {repair}")
+    return manifest
+
+
+def manifest_problems(manifest: dict, path: str | Path | None = None) -> list[str]:
+    """What contradicts itself in a readable manifest: the name against its file's, ``n_runs`` against the runs
+    listed, a run listed twice, and the parts of the listed runs against the parts ``files`` holds checksums of
+    (each of the three files of each part, and no part none of whose runs is listed: what a run dropped from the
+    list leaves behind). Empty when nothing does."""
+    problems = []
+    if path is not None and manifest["name"] != Path(path).stem:
+        problems.append(f"it names release {manifest['name']!r} but its file is {Path(path).name}")
+    runs = manifest["runs"]
+    if manifest["n_runs"] != len(runs):
+        problems.append(f"n_runs is {manifest['n_runs']} but {len(runs)} runs are listed")
+    counts = Counter(entry["run_id"] for entry in runs)
+    twice = sorted(r for r, n in counts.items() if n > 1)
+    if twice:
+        problems.append(f"runs listed more than once: {', '.join(twice[:5])}")
+    listed_parts = {entry["part"] for entry in runs}
+    checksummed: dict[str, set] = {}
+    for rel_path in manifest["files"]:
+        pieces = rel_path.split("/")
+        if len(pieces) != 3 or pieces[0] != "parts" or not _NAME.match(pieces[1]) or pieces[2] not in _PART_FILES:
+            problems.append(f"files names {rel_path!r}, which is not a part file (parts/<part>/<table>.parquet)")
+            continue
+        checksummed.setdefault(pieces[1], set()).add(pieces[2])
+    for part in sorted(listed_parts):
+        absent = [f for f in _PART_FILES if f not in checksummed.get(part, set())]
+        if absent:
+            run = next(e["run_id"] for e in runs if e["part"] == part)
+            problems.append(f"run {run} is listed in part {part}, but files holds no checksum of "
+                            f"{', '.join(f'parts/{part}/{f}' for f in absent)}")
+    for part in sorted(set(checksummed) - listed_parts):
+        problems.append(f"files holds the checksums of part {part} but no run of it is listed (a run dropped "
+                        f"from the list?)")
+    return problems
+
+
+def _check_manifest(manifest: dict, path: Path) -> dict:
+    problems = manifest_problems(manifest, path)
+    if problems:
+        raise IntegrityError(f"release manifest {path} contradicts itself: {'; '.join(problems)}; restore it (from "
+                             f"git or a backup) and run `{verify_command(path.parent.parent)}`")
+    return manifest
+
+
 def read_manifest(root: str | Path, name: str) -> dict:
-    """Manifest of release ``name``; raises ReleaseError naming the releases that exist if it is absent."""
+    """Manifest of release ``name``.
+
+    Raises ReleaseError naming the releases that exist if it is absent, or if it has another schema version,
+    and IntegrityError naming the file if it is damaged or contradicts itself (:func:`manifest_problems`).
+    """
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise ReleaseError(f"invalid release name {name!r}: release names are letters, digits, '.', '_' or '-'")
     path = releases_dir(root) / f"{name}.json"
     if not path.is_file():
-        known = [m["name"] for m in list_releases(root)]
+        manifests, damaged = scan_releases(root)
+        known = [m["name"] for m in manifests] + [f"{p.stem} (damaged)" for p in damaged]
         raise ReleaseError(f"no release {name!r} in store {Path(root)}; releases: {known or 'none'}")
-    with open(path, encoding="utf-8") as handle:
-        manifest = json.load(handle)
-    if manifest.get("schema_version") != SCHEMA_VERSION:
-        raise ReleaseError(f"release {name!r} has schema version {manifest.get('schema_version')}, this code "
+    manifest = _check_manifest(read_manifest_file(path), path)
+    if manifest["schema_version"] != SCHEMA_VERSION:
+        raise ReleaseError(f"release {name!r} has schema version {manifest['schema_version']}, this code "
                            f"reads version {SCHEMA_VERSION}")
     return manifest
 
 
-def list_releases(root: str | Path) -> list[dict]:
-    """Manifests of all releases in a store, oldest first (by sequence, then creation time)."""
+def scan_releases(root: str | Path) -> tuple[list[dict], dict[Path, str]]:
+    """(manifests that can be read, oldest first by sequence then creation time; {path: what is wrong} of the
+    manifests that cannot). A readable manifest may still contradict itself: see :func:`manifest_problems`."""
     folder = releases_dir(root)
     if not folder.is_dir():
-        return []
-    manifests = []
-    for path in folder.glob("*.json"):
-        with open(path, encoding="utf-8") as handle:
-            manifests.append(json.load(handle))
-    return sorted(manifests, key=lambda m: (m.get("sequence", 0), m.get("created_utc", ""), m.get("name", "")))
+        return [], {}
+    manifests, damaged = [], {}
+    for path in sorted(folder.glob("*.json")):
+        try:
+            manifests.append(read_manifest_file(path))
+        except IntegrityError as exc:
+            damaged[path] = str(exc)
+    manifests.sort(key=lambda m: (m["sequence"], m["created_utc"], m["name"]))
+    return manifests, damaged
+
+
+def list_releases(root: str | Path) -> list[dict]:
+    """Manifests of all releases in a store, oldest first (by sequence, then creation time). A manifest that
+    cannot be read is left out with a :class:`DamagedReleaseWarning` naming it."""
+    manifests, damaged = scan_releases(root)
+    for message in damaged.values():
+        warnings.warn(f"{message}; it is left out of the list of releases", DamagedReleaseWarning, stacklevel=2)
+    return manifests
 
 
 def newest_release(root: str | Path) -> dict | None:
-    """Manifest of the newest release, or None if the store has none."""
-    manifests = list_releases(root)
-    return manifests[-1] if manifests else None
+    """Manifest of the newest release, or None if the store has none.
+
+    When a manifest cannot be read its sequence is unknown. Sequences are numbered 0, 1, 2, ... as releases are
+    made, so if the damaged manifests exactly fill the gaps in the sequences of the readable ones they are
+    older and the newest readable release is the newest; otherwise IntegrityError, naming the damaged files.
+    """
+    manifests, damaged = scan_releases(root)
+    if not damaged:
+        return manifests[-1] if manifests else None
+    sequences = [m["sequence"] for m in manifests]
+    gaps = set(range(max(sequences) + 1)) - set(sequences) if sequences else set()
+    if manifests and len(gaps) == len(damaged):
+        return manifests[-1]
+    files = ", ".join(str(p) for p in damaged)
+    newest = f"newer than {manifests[-1]['name']!r}, the newest readable release" if manifests else "a release"
+    raise IntegrityError(f"release manifest(s) {files} cannot be read, and may be {newest}, so the newest release "
+                         f"is unknown: name the release to read, or restore the damaged file(s) and run "
+                         f"`{verify_command(root)}` ({'; '.join(damaged.values())})")
 
 
 def create_release(store, name: str, *, physics_version: int | None = None, note: str = "",
@@ -135,6 +323,11 @@ def create_release(store, name: str, *, physics_version: int | None = None, note
     folder = releases_dir(store.root)
     if (folder / f"{name}.json").exists():
         raise ReleaseError(f"release {name!r} already exists; releases are never rewritten, choose a new name")
+    existing, damaged = scan_releases(store.root)
+    if damaged:
+        raise IntegrityError(f"release manifest(s) {', '.join(str(p) for p in damaged)} cannot be read, so the new "
+                             f"release cannot be numbered after them: restore them and run "
+                             f"`{verify_command(store.root)}` first")
     selection = store.effective_runs(statuses=("ok",))
     if run_ids is not None:
         wanted = sorted(set(run_ids))
@@ -166,8 +359,13 @@ def create_release(store, name: str, *, physics_version: int | None = None, note
     files = {}
     for part in parts:
         for path in sorted((store.parts_dir / part).glob("*.parquet")):
-            files[path.relative_to(store.root).as_posix()] = sha256_file(path)
-    existing = list_releases(store.root)
+            files[path.relative_to(store.root).as_posix()] = file_digest(path)
+    # successful runs in the released parts that were not asked for (run_ids) and so are not released
+    released = set(selection["run_id"]) | {entry["run_id"] for entry in superseded}
+    others = store.attempts()
+    others = others[others["part"].isin(parts) & (others["status"] == "ok")
+                    & (others["physics_version"] == physics_version) & ~others["run_id"].isin(released)]
+    left_out = sorted({(r, p) for r, p in zip(others["run_id"], others["part"])})
     manifest = {
         "name": name,
         "sequence": (max(m.get("sequence", 0) for m in existing) + 1) if existing else 0,
@@ -179,6 +377,7 @@ def create_release(store, name: str, *, physics_version: int | None = None, note
         "n_runs": int(len(selection)),
         "runs": [{"run_id": r, "part": p} for r, p in sorted(zip(selection["run_id"], selection["part"]))],
         "superseded": superseded,
+        "left_out": [{"run_id": r, "part": p} for r, p in left_out],
         "files": files,
     }
     folder.mkdir(parents=True, exist_ok=True)

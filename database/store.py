@@ -20,6 +20,15 @@ limit. Queries read the committed parts with DuckDB's ``read_parquet``.
 A run may be stored more than once: a failed run retried later, or two workers that raced on the same
 point. The *effective* row of a run_id is its newest "ok" row, or its newest row if none succeeded;
 earlier attempts stay in the store and are returned by :meth:`Store.attempts`.
+
+Every read checks what it reads. A release is read only if each file it reads has the sha256 the release
+manifest recorded, and the parts it names hold exactly the runs it lists (:meth:`Store.select`); otherwise
+:class:`~database.release.IntegrityError` names the file and ``python -m database verify``. Reads of every stored
+run (``release="working"``, :meth:`Store.effective_runs`, :meth:`Store.run_status`, campaigns) check each part
+against the checksums of its own ``part.json``: a damaged part that no release names is left out with a
+:class:`DamagedPartWarning` naming it, so it blocks nothing else; a damaged part that a release names raises
+IntegrityError. Each file is hashed once per process while its size and times stay the same
+(:func:`database.release.file_digest`).
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ import re
 import shutil
 import socket
 import uuid
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,7 +62,7 @@ from .schema import (
     table_arrow_schema,
 )
 
-__all__ = ["DEFAULT_ROOT", "Store", "AppendOutcome", "SchemaVersionError", "SERIES_TABLES"]
+__all__ = ["DEFAULT_ROOT", "Store", "AppendOutcome", "SchemaVersionError", "DamagedPartWarning", "SERIES_TABLES"]
 
 # The repository's own store: shipped data lives here.
 DEFAULT_ROOT = Path(__file__).resolve().parent / "store"
@@ -76,6 +86,10 @@ _RESULT_NAMES = [c.name for c in OUTCOME_COLUMNS + PROVENANCE_COLUMNS]
 
 class SchemaVersionError(RuntimeError):
     """The store was written with another schema version than this code reads."""
+
+
+class DamagedPartWarning(UserWarning):
+    """A part that no release names does not match its own checksums and is left out of what is read."""
 
 
 @dataclass(frozen=True)
@@ -138,7 +152,14 @@ class Store:
         """Schema version recorded in ``store.json``, or None for a store not yet written."""
         if not self.meta_path.exists():
             return None
-        return json.loads(self.meta_path.read_text(encoding="utf-8")).get("schema_version")
+        try:
+            meta = json.loads(self.meta_path.read_bytes().decode("utf-8"))
+            return meta["schema_version"]
+        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+            raise _release.IntegrityError(
+                f"{self.meta_path} is damaged ({type(exc).__name__}: {exc}); restore it (from git or a backup; it "
+                f"holds {{\"schema_version\": {SCHEMA_VERSION}}} for this code) and run "
+                f"`{_release.verify_command(self.root)}`") from None
 
     def check_schema_version(self) -> None:
         """Raise SchemaVersionError if the store was written with another schema version."""
@@ -154,9 +175,63 @@ class Store:
         return sorted(p.name for p in self.parts_dir.iterdir() if p.is_dir() and not p.name.startswith("."))
 
     def part_files(self, table: str, parts: list[str] | None = None) -> list[str]:
-        """Paths of ``table``'s Parquet file in each committed part (or in ``parts``)."""
-        names = self.part_names() if parts is None else parts
+        """Paths of ``table``'s Parquet file in each sound committed part (:meth:`sound_parts`), or in ``parts``
+        (unchecked: the caller checked them)."""
+        names = self.sound_parts() if parts is None else parts
         return [str(self.parts_dir / name / f"{table}.parquet") for name in names]
+
+    def part_problem(self, name: str) -> str | None:
+        """What is wrong with committed part ``name``: its ``part.json`` unreadable, or one of its files missing
+        or without the sha256 ``part.json`` recorded; None when it is sound. Cached while the files keep their
+        size and times (:func:`database.release.file_digest`)."""
+        folder = self.parts_dir / name
+        paths = [folder / "part.json"] + [folder / f for f in PART_FILES]
+        try:
+            key = tuple((str(p), st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino)
+                        for p, st in ((p, os.stat(p)) for p in paths))
+        except OSError:
+            key = None
+        if key is not None and key in _PART_VERDICTS:
+            return _PART_VERDICTS[key]
+        verdict = _part_problem(folder)
+        if key is not None:
+            _PART_VERDICTS[key] = verdict
+        return verdict
+
+    def sound_parts(self) -> list[str]:
+        """Committed parts whose files have the checksums of their ``part.json``, oldest first.
+
+        A damaged part that no readable release names is left out, with a :class:`DamagedPartWarning` naming it.
+        Raises IntegrityError for a damaged part that a release names: released data is never silently dropped.
+        """
+        sound, damaged = [], {}
+        for name in self.part_names():
+            problem = self.part_problem(name)
+            if problem is None:
+                sound.append(name)
+            else:
+                damaged[name] = problem
+        if damaged:
+            manifests, unreadable = _release.scan_releases(self.root)
+            holders: dict[str, list[str]] = {}
+            for manifest in manifests:
+                for entry in manifest["runs"]:
+                    holders.setdefault(entry["part"], [])
+                    if manifest["name"] not in holders[entry["part"]]:
+                        holders[entry["part"]].append(manifest["name"])
+            verify = _release.verify_command(self.root)
+            for name, problem in damaged.items():
+                folder = self.parts_dir / name
+                if name in holders:
+                    raise _release.IntegrityError(
+                        f"part {folder}: {problem}; release(s) {', '.join(holders[name])} hold runs of it, so it "
+                        f"cannot be left out: restore the part (from git or a backup) and run `{verify}`")
+                unknown = (f" (release manifest(s) {', '.join(p.name for p in unreadable)} cannot be read, so "
+                           f"whether one names it is unknown)") if unreadable else ""
+                warnings.warn(f"part {folder} is left out of every read: {problem}; no release names it"
+                              f"{unknown}. Its runs count as not stored, so a campaign runs them again; "
+                              f"`{verify}` lists every damaged file", DamagedPartWarning, stacklevel=3)
+        return sound
 
     # -- writing ------------------------------------------------------------------------------------------
 
@@ -361,21 +436,65 @@ class Store:
         if physics_version is not None and int(physics_version) != manifest["physics_version"]:
             raise _release.MixedPhysicsError(
                 f"release {release!r} holds physics version {manifest['physics_version']}, not {physics_version}")
+        return self._release_runs(manifest)
+
+    def _release_runs(self, manifest: dict) -> pd.DataFrame:
+        """The runs a (readable, self-consistent) manifest lists, with ``part``, checked against it: each file of
+        each part it names has the recorded sha256, and those parts hold exactly its runs."""
+        name = manifest["name"]
+        where = _release.releases_dir(self.root) / f"{name}.json"
+        verify = _release.verify_command(self.root)
         keys = [(r["run_id"], r["part"]) for r in manifest["runs"]]
         parts = sorted({p for _, p in keys})
-        missing = [p for p in parts if not (self.parts_dir / p).is_dir()]
-        if missing:
-            raise _release.ReleaseError(f"release {release!r} needs parts missing from {self.parts_dir}: "
-                                        f"{missing[:5]}")
-        wanted = pa.table({"run_id": [k for k, _ in keys], "part": [p for _, p in keys]})
-        sql = ("SELECT r.* EXCLUDE (filename), w.part FROM read_parquet(?, union_by_name=true, filename=true) r "
-               f"JOIN wanted w ON r.run_id = w.run_id AND {_part_of('r.filename')} = w.part "
-               "ORDER BY r.run_id")
-        runs = _sql(sql, [self.part_files("runs", parts)], wanted=wanted).to_pandas()
-        if len(runs) != len(keys):
-            raise _release.ReleaseError(f"release {release!r} lists {len(keys)} runs but its parts hold "
-                                        f"{len(runs)} of them; run `python -m database verify`")
-        return runs
+        for part in parts:
+            for file_name in PART_FILES:
+                rel_path = f"parts/{part}/{file_name}"
+                path = self.root / rel_path
+                try:
+                    digest = _release.file_digest(path)
+                except FileNotFoundError:
+                    raise _release.IntegrityError(
+                        f"{path} is missing; release {name!r} needs it ({where} records its sha256): restore it "
+                        f"(from git or a backup) and run `{verify}`") from None
+                if digest != manifest["files"][rel_path]:
+                    raise _release.IntegrityError(
+                        f"{path} does not have the sha256 that release {name!r} recorded in {where}: the file was "
+                        f"changed or damaged. Restore it (from git or a backup) and run `{verify}`")
+        if not parts:
+            return _empty_runs_frame(with_part=True)
+        sql = (f"SELECT * EXCLUDE (filename), {_part_of()} AS part "
+               f"FROM read_parquet(?, union_by_name=true, filename=true)")
+        rows = _sql(sql, [self.part_files("runs", parts)])
+        listed = {run_id for run_id, _ in keys}
+        # Runs of these parts that the release need not list: failed ones, another physics version's, and those
+        # the manifest says it left out (superseded, or not asked for).
+        excused = {e["run_id"] for key in ("superseded", "left_out") for e in manifest.get(key, [])}
+        wanted, seen = set(keys), {}
+        keep = []
+        for run_id, part, status, physics in zip(rows["run_id"].to_pylist(), rows["part"].to_pylist(),
+                                                 rows["status"].to_pylist(), rows["physics_version"].to_pylist()):
+            take = (run_id, part) in wanted and status == "ok"
+            keep.append(take)
+            if take:
+                seen[(run_id, part)] = seen.get((run_id, part), 0) + 1
+            elif (status == "ok" and physics == manifest["physics_version"] and run_id not in listed
+                  and run_id not in excused):
+                raise _release.IntegrityError(
+                    f"part {part} holds the successful run {run_id} of physics version {physics}, which release "
+                    f"{name!r} does not list although it lists other runs of that part: {where} lost a run, or "
+                    f"was edited; restore it (from git or a backup) and run `{verify}`")
+        absent = [k for k in keys if k not in seen]
+        if absent:
+            run_id, part = absent[0]
+            raise _release.IntegrityError(
+                f"release {name!r} ({where}) lists {len(keys)} runs, but {len(absent)} of them are not successful "
+                f"runs of the parts it names, e.g. run {run_id} in part {part}; run `{verify}`")
+        twice = [k for k, n in seen.items() if n > 1]
+        if twice:
+            raise _release.IntegrityError(
+                f"part {twice[0][1]} holds run {twice[0][0]} of release {name!r} more than once; run `{verify}`")
+        runs = rows.filter(pa.array(keep, pa.bool_())).sort_by("run_id")
+        return runs.to_pandas()
 
     def load(self, release: str | None = None, *, physics_version: int | None = None,
              include_failed: bool = False) -> pd.DataFrame:
@@ -624,6 +743,32 @@ def _part_owner(name: str) -> tuple[str, int] | None:
         return host, int(pid)
     except ValueError:
         return None
+
+
+_PART_VERDICTS: dict[tuple, str | None] = {}
+
+
+def _part_problem(folder: Path) -> str | None:
+    """What is wrong with the part in ``folder`` against its own part.json (see Store.part_problem)."""
+    try:
+        meta = json.loads((folder / "part.json").read_bytes().decode("utf-8"))
+    except FileNotFoundError:
+        return "its part.json is missing"
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        return f"its part.json cannot be read ({exc})"
+    recorded = meta.get("files") if isinstance(meta, dict) else None
+    if not isinstance(recorded, dict):
+        return "its part.json records no checksums"
+    for file_name in PART_FILES:
+        try:
+            digest = _release.file_digest(folder / file_name)
+        except FileNotFoundError:
+            return f"{file_name} is missing"
+        except OSError as exc:
+            return f"{file_name} cannot be read ({exc})"
+        if digest != recorded.get(file_name):
+            return f"{file_name} does not have the sha256 its part.json records (changed or damaged)"
+    return None
 
 
 def _process_alive(pid: int) -> bool:
