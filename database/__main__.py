@@ -7,14 +7,16 @@
     python -m database schema
 
 Every command but ``schema`` takes ``--root DIR`` (default: the repository's store, database/store; ``list``
-and ``verify`` refuse a folder that does not exist). Exit status: 0 on
-success, 1 when ``verify`` finds a problem or a campaign stored failed runs, 2 on invalid input.
+and ``verify`` refuse a folder that does not exist). Exit status: 0 on success, 1 when ``verify``
+finds a problem, a campaign stored failed runs, or what a command reads is damaged (IntegrityError), 2 on
+invalid input.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 
 import pandas as pd
@@ -56,6 +58,7 @@ def _parser() -> argparse.ArgumentParser:
 
     commands.add_parser("verify", parents=[common], help="check checksums, schema and releases")
 
+
     rel = commands.add_parser("release", parents=[common], help="freeze the stored successful runs as a release")
     rel.add_argument("name", help="new release name, e.g. v0")
     rel.add_argument("--physics-version", type=int, default=None,
@@ -72,13 +75,19 @@ def _list(args) -> int:
     print(f"store {store.root}: {len(runs)} runs ({int((runs['status'] == 'ok').sum())} ok, "
           f"{int((runs['status'] == 'failed').sum())} failed) in {len(store.part_names())} parts; "
           f"physics versions {sorted({int(v) for v in runs['physics_version'].dropna()})}")
-    manifests = _release.list_releases(store.root)
+    manifests, damaged = _release.scan_releases(store.root)
     released = set()
     for manifest in manifests:
         released |= {r["run_id"] for r in manifest["runs"]}
+        path = _release.releases_dir(store.root) / f"{manifest['name']}.json"
+        problems = _release.manifest_problems(manifest, path)
+        flag = f"  INCONSISTENT: {'; '.join(problems)}" if problems else ""
         print(f"  release {manifest['name']:<8} {manifest['created_utc'][:19]}  physics {manifest['physics_version']}"
-              f"  {manifest['n_runs']:>6} runs  {manifest.get('note', '')}")
-    if not manifests:
+              f"  {manifest['n_runs']:>6} runs  {manifest.get('note', '')}{flag}")
+    for path in damaged:
+        print(f"  release {path.stem:<8} DAMAGED: {path} cannot be read; `{_release.verify_command(store.root)}` "
+              f"says why")
+    if not manifests and not damaged:
         print("  no release yet")
     ok_ids = set(runs.loc[runs["status"] == "ok", "run_id"])
     print(f"  {len(ok_ids - released)} successful runs not in any release")
@@ -100,11 +109,21 @@ def _non_negative_int(text: str) -> int:
     return value
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command in ("list", "verify") and args.root is not None and not Path(args.root).is_dir():
         print(f"error: --root {args.root}: no such store folder", file=sys.stderr)
         return 2
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        return _run(args)
+
+
+def _run(args) -> int:
     try:
         if args.command == "campaign":
             report = run_campaign(args.sweep, root=args.root, workers=args.workers, scheduler=args.scheduler,
@@ -132,6 +151,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "schema":
             print(schema_markdown(), end="")
             return 0
+    except _release.IntegrityError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     except (SweepError, _release.ReleaseError, SchemaVersionError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -7,7 +7,11 @@
 - every table has the documented columns and types (database.schema);
 - every run_id is the hash of the row's own settings and provenance, every series row belongs to a run
   of its part, and every status is "ok" or "failed";
-- every run a release lists is in the part it names, succeeded, and has the release's physics version.
+- every release manifest can be read, and its run list agrees with itself (``n_runs``, each run once, the
+  checksums of exactly the parts of its runs: database.release.manifest_problems);
+- every run a release lists is in the part it names, succeeded, and has the release's physics version, and
+  every successful run of that physics version in a part it names is listed (or recorded as superseded or
+  left out), so a run dropped from the list is found.
 
 Leftovers of writers that were killed (in ``tmp/``) are harmless and reported as warnings.
 """
@@ -21,7 +25,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from .provenance import compute_run_id
-from .release import list_releases, sha256_file
+from .release import IntegrityError, manifest_problems, read_manifest_file, releases_dir, sha256_file
 from .schema import SCHEMA_VERSION, check_arrow_schema
 from .store import PART_FILES, STATUSES, Store, problems_of_successful_run
 
@@ -57,7 +61,11 @@ def verify(root: str | Path | None = None) -> VerifyReport:
     """Check the store at ``root`` (default: the repository's store) and return a :class:`VerifyReport`."""
     store = Store(root)
     report = VerifyReport()
-    version = store.schema_version()
+    try:
+        version = store.schema_version()
+    except IntegrityError as exc:
+        report.problems.append(str(exc))
+        version = SCHEMA_VERSION
     if version is None and store.part_names():
         report.problems.append(f"{store.meta_path} is missing")
     elif version is not None and version != SCHEMA_VERSION:
@@ -67,9 +75,15 @@ def verify(root: str | Path | None = None) -> VerifyReport:
     for part in store.part_names():
         report.n_parts += 1
         rows_of_part[part] = _verify_part(store.parts_dir / part, report)
-    for manifest in list_releases(store.root):
+    folder = releases_dir(store.root)
+    for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
         report.n_releases += 1
-        _verify_release(store, manifest, rows_of_part, report)
+        try:
+            manifest = read_manifest_file(path)
+        except IntegrityError as exc:
+            report.problems.append(str(exc))
+            continue
+        _verify_release(store, manifest, path, rows_of_part, report)
     for entry in store.stale_temporaries(min_age_seconds=0.0):
         report.warnings.append(f"temporary {entry.relative_to(store.root)} left by a writer that stopped; "
                                f"it is never read and may be deleted")
@@ -142,8 +156,12 @@ def _verify_part(folder: Path, report: VerifyReport) -> dict[str, tuple[str, int
     return found
 
 
-def _verify_release(store: Store, manifest: dict, rows_of_part: dict, report: VerifyReport) -> None:
-    name = manifest.get("name", "?")
+def _verify_release(store: Store, manifest: dict, manifest_path: Path, rows_of_part: dict,
+                    report: VerifyReport) -> None:
+    name = manifest["name"]
+    manifest_file = manifest_path.name
+    for problem in manifest_problems(manifest, manifest_path):
+        report.problems.append(f"release {name}: {manifest_file}: {problem}")
     if manifest.get("schema_version") != SCHEMA_VERSION:
         report.problems.append(f"release {name}: schema version {manifest.get('schema_version')}, "
                                f"expected {SCHEMA_VERSION}")
@@ -165,5 +183,14 @@ def _verify_release(store: Store, manifest: dict, rows_of_part: dict, report: Ve
         if physics != manifest.get("physics_version"):
             report.problems.append(f"release {name}: run {run_id} has physics version {physics}, the release "
                                    f"{manifest.get('physics_version')}")
-    if len(manifest.get("runs", [])) != manifest.get("n_runs"):
-        report.problems.append(f"release {name}: n_runs {manifest.get('n_runs')} but {len(manifest['runs'])} listed")
+    # the other direction: what the parts it names hold that it does not list
+    listed = {entry["run_id"] for entry in manifest["runs"]}
+    excused = {e["run_id"] for key in ("superseded", "left_out") for e in manifest.get(key, [])}
+    named = {entry["part"] for entry in manifest["runs"]} | {
+        rel_path.split("/")[1] for rel_path in manifest["files"] if rel_path.count("/") == 2}
+    for part in sorted(named):
+        for run_id, (status, physics) in sorted(rows_of_part.get(part, {}).items()):
+            if (status == "ok" and physics == manifest["physics_version"] and run_id not in listed
+                    and run_id not in excused):
+                report.problems.append(f"release {name}: part {part} holds the successful run {run_id}, which "
+                                       f"{manifest_file} does not list (dropped from the list?)")

@@ -18,8 +18,9 @@ import pytest
 
 import database
 from database import DamagedPartWarning, IntegrityError, Store, create_release, verify
+from database.__main__ import main as cli_main
 from database.provenance import run_id_of_result
-from tests.database.test_database import make_result
+from tests.database.test_database import _campaign, make_result
 
 VERIFY = "python -m database verify --root"
 
@@ -110,6 +111,43 @@ def test_an_intact_release_loads_and_its_hashes_are_cached(tmp_path, monkeypatch
     assert len(calls) == 1
 
 
+# ---------------------------------------------------------------------------------------------------
+# a run dropped from a manifest
+# ---------------------------------------------------------------------------------------------------
+
+
+def _drop_run(root: Path, release: str, index: int) -> str:
+    """Remove one run from a manifest and adjust n_runs, as an edit would; return the run id."""
+    path = root / "releases" / f"{release}.json"
+    manifest = json.loads(path.read_text())
+    dropped = manifest["runs"].pop(index)["run_id"]
+    manifest["n_runs"] = len(manifest["runs"])
+    path.write_text(json.dumps(manifest, indent=1))
+    return dropped
+
+
+def test_a_run_dropped_from_a_manifest_is_found(tmp_path):
+    _released_store(tmp_path)
+    dropped = _drop_run(tmp_path, "v0", 1)
+    report = verify(tmp_path)
+    assert not report.ok
+    assert any(dropped in p and "v0.json does not list" in p for p in report.problems), report.summary()
+    with pytest.raises(IntegrityError, match=r"v0\.json contradicts itself.*no run of it is listed"):
+        database.load(root=tmp_path)
+    assert cli_main(["verify", "--root", str(tmp_path)]) == 1
+
+
+def test_a_run_dropped_from_a_part_of_several_runs_is_found(tmp_path):
+    store = Store(tmp_path)
+    store.append_many([make_result(i) for i in range(3)])  # one part, three runs
+    create_release(store, "v0")
+    assert verify(tmp_path).ok
+    dropped = _drop_run(tmp_path, "v0", 0)  # the manifest still agrees with itself
+    assert any(dropped in p and "does not list" in p for p in verify(tmp_path).problems)
+    with pytest.raises(IntegrityError, match=f"successful run {dropped}.*does not list"):
+        database.load(root=tmp_path)
+
+
 def test_a_release_of_chosen_runs_records_the_runs_it_leaves_out(tmp_path):
     store = Store(tmp_path)
     ids = [o.run_id for o in store.append_many([make_result(i) for i in range(3)])]
@@ -119,6 +157,97 @@ def test_a_release_of_chosen_runs_records_the_runs_it_leaves_out(tmp_path):
     assert set(database.load(root=tmp_path)["run_id"]) == set(ids[:2])
 
 
+# ---------------------------------------------------------------------------------------------------
+# damaged manifests
+# ---------------------------------------------------------------------------------------------------
+
+
+def _two_releases(root: Path) -> Store:
+    store = Store(root)
+    store.append(make_result(0))
+    create_release(store, "v0")
+    store.append(make_result(1))
+    create_release(store, "v1")
+    return store
+
+
+def test_a_truncated_older_manifest_blocks_only_its_own_release(tmp_path, capsys):
+    store = _two_releases(tmp_path)
+    damaged = tmp_path / "releases" / "v0.json"
+    _truncate(damaged)
+
+    report = verify(tmp_path)
+    assert not report.ok and report.n_releases == 2
+    assert [p for p in report.problems if str(damaged) in p and "not valid JSON" in p]
+    assert cli_main(["verify", "--root", str(tmp_path)]) == 1
+
+    assert cli_main(["list", "--root", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"release v1 .* 2 runs", out) and "v0" in out and "DAMAGED" in out and str(damaged) in out
+
+    assert len(database.load(root=tmp_path)) == 2  # the newest release, v1
+    assert len(database.load("v1", root=tmp_path)) == 2
+    with pytest.raises(IntegrityError, match=re.escape(str(damaged)) + ".*" + re.escape(f"{VERIFY} {tmp_path}")):
+        database.load("v0", root=tmp_path)
+    with pytest.raises(IntegrityError, match=re.escape(str(damaged))):
+        create_release(store, "v2")  # it could not be numbered after v0
+    with pytest.warns(database.DamagedReleaseWarning, match=re.escape(str(damaged))):
+        assert [m["name"] for m in database.list_releases(tmp_path)] == ["v1"]
+
+
+def test_a_damaged_newest_manifest_is_not_mistaken_for_an_older_one(tmp_path):
+    _two_releases(tmp_path)
+    damaged = tmp_path / "releases" / "v1.json"
+    _truncate(damaged)
+    with pytest.raises(IntegrityError, match=re.escape(str(damaged)) + ".*may be newer than 'v0'"):
+        database.load(root=tmp_path)
+    assert len(database.load("v0", root=tmp_path)) == 1
+
+
+@pytest.mark.parametrize("damage", [
+    lambda m: m.pop("runs"),
+    lambda m: m.update(n_runs="2"),
+    lambda m: m["runs"][0].update(part="../../elsewhere"),
+])
+def test_a_manifest_missing_a_field_is_reported_not_a_crash(tmp_path, damage):
+    _two_releases(tmp_path)
+    path = tmp_path / "releases" / "v0.json"
+    manifest = json.loads(path.read_text())
+    damage(manifest)
+    path.write_text(json.dumps(manifest))
+    assert any(str(path) in p and "damaged" in p for p in verify(tmp_path).problems)
+    with pytest.raises(IntegrityError, match=re.escape(str(path))):
+        database.load("v0", root=tmp_path)
+    assert len(database.load(root=tmp_path)) == 2
+
+
+# ---------------------------------------------------------------------------------------------------
+# a damaged part outside every release
+# ---------------------------------------------------------------------------------------------------
+
+
+def test_a_truncated_part_outside_every_release_blocks_nothing(tmp_path, capsys):
+    root, log = tmp_path / "store", tmp_path / "log"
+    log.mkdir()
+    store, _ = _released_store(root, n=2)
+    loose = store.append(make_result(7)).part
+    damaged = root / "parts" / loose / "runs.parquet"
+    _truncate(damaged)
+
+    with pytest.warns(DamagedPartWarning, match=re.escape(str(damaged.parent)) + ".*no release names it"):
+        assert len(database.load(database.WORKING, root=root)) == 2
+    assert len(database.load(root=root)) == 2
+    assert cli_main(["list", "--root", str(root)]) == 0  # the warning goes to stderr, plainly
+    captured = capsys.readouterr()
+    assert "2 runs (2 ok, 0 failed)" in captured.out and "release v0" in captured.out
+    assert re.search(f"^warning: part .*{loose} is left out", captured.err, re.M)
+    with pytest.warns(DamagedPartWarning):
+        report = _campaign(root, log, workers=0)
+    assert len(report.succeeded) == 6 and not report.failed
+    report = verify(root)
+    assert [p for p in report.problems if loose in p] and not [p for p in report.problems if loose not in p]
+
+
 def test_a_part_with_an_unreadable_part_json_is_left_out(tmp_path):
     store = Store(tmp_path)
     kept = store.append(make_result(0)).run_id
@@ -126,3 +255,13 @@ def test_a_part_with_an_unreadable_part_json_is_left_out(tmp_path):
     (tmp_path / "parts" / broken / "part.json").write_text('{"schema_version": 1, "fi')
     with pytest.warns(DamagedPartWarning, match="part.json cannot be read"):
         assert store.run_status() == {kept: "ok"}
+
+
+def test_a_damaged_store_json_is_reported_naming_it(tmp_path):
+    _released_store(tmp_path, n=1)
+    _truncate(tmp_path / "store.json")
+    assert any(str(tmp_path / "store.json") in p for p in verify(tmp_path).problems)
+    with pytest.raises(IntegrityError, match=re.escape(str(tmp_path / "store.json")) + " is damaged"):
+        database.load(root=tmp_path)
+
+
