@@ -3,11 +3,12 @@
     python -m database campaign SWEEP.toml [--workers N | --scheduler ADDRESS] [--retry-failed]
     python -m database list [--runs] [--release NAME]
     python -m database verify
+    python -m database clean [--min-age SECONDS] [--dry-run]
     python -m database release NAME [--physics-version N] [--note TEXT]
     python -m database schema
 
-Every command but ``schema`` takes ``--root DIR`` (default: the repository's store, database/store; ``list``
-and ``verify`` refuse a folder that does not exist). Exit status: 0 on success, 1 when ``verify``
+Every command but ``schema`` takes ``--root DIR`` (default: the repository's store, database/store; ``list``,
+``verify`` and ``clean`` refuse a folder that does not exist). Exit status: 0 on success, 1 when ``verify``
 finds a problem, a campaign stored failed runs, or what a command reads is damaged (IntegrityError), 2 on
 invalid input.
 """
@@ -58,6 +59,14 @@ def _parser() -> argparse.ArgumentParser:
 
     commands.add_parser("verify", parents=[common], help="check checksums, schema and releases")
 
+    clean = commands.add_parser("clean", parents=[common],
+                                help="remove the temporaries in tmp/ that killed writers left behind")
+    clean.add_argument("--min-age", type=_non_negative_float, default=3600.0, metavar="SECONDS",
+                       help="remove a temporary whose writer cannot be checked (another host, or not named after "
+                            "a writer) once it is this old, by its modification time [s] (default: %(default)g); "
+                            "one whose writer is a process of this host goes when that process has ended, "
+                            "whatever its age, and never while it runs")
+    clean.add_argument("--dry-run", action="store_true", help="only print what would be removed")
 
     rel = commands.add_parser("release", parents=[common], help="freeze the stored successful runs as a release")
     rel.add_argument("name", help="new release name, e.g. v0")
@@ -99,6 +108,34 @@ def _list(args) -> int:
     return 0
 
 
+def _clean(args) -> int:
+    store = Store(args.root)
+    abandoned = store.abandoned_temporaries(args.min_age)
+    if args.dry_run:
+        for entry, reason in abandoned:
+            print(f"would remove {entry.relative_to(store.root)}: {reason}")
+        print(f"{len(abandoned)} abandoned temporaries in {store.tmp_dir} (dry run: nothing removed)")
+        return 0
+    reasons = dict(abandoned)
+    removed = store.remove_stale_temporaries(args.min_age)
+    for entry in removed:
+        print(f"removed {entry.relative_to(store.root)}: {reasons.get(entry, 'abandoned')}")
+    kept = len(list(store.tmp_dir.iterdir())) if store.tmp_dir.is_dir() else 0
+    print(f"removed {len(removed)} abandoned temporaries from {store.tmp_dir}; {kept} left (writers at work, or "
+          f"younger than {args.min_age:g} s)")
+    return 0
+
+
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not value >= 0.0:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds >= 0, got {text!r}")
+    return value
+
+
 def _non_negative_int(text: str) -> int:
     try:
         value = int(text)
@@ -115,7 +152,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    if args.command in ("list", "verify") and args.root is not None and not Path(args.root).is_dir():
+    if args.command in ("list", "verify", "clean") and args.root is not None and not Path(args.root).is_dir():
         print(f"error: --root {args.root}: no such store folder", file=sys.stderr)
         return 2
     with warnings.catch_warnings():
@@ -142,6 +179,8 @@ def _run(args) -> int:
             report = verify(args.root)
             print(report.summary())
             return 0 if report.ok else 1
+        if args.command == "clean":
+            return _clean(args)
         if args.command == "release":
             manifest = _release.create_release(Store(args.root), args.name, physics_version=args.physics_version,
                                                note=args.note)

@@ -33,11 +33,13 @@ IntegrityError. Each file is hashed once per process while its size and times st
 
 from __future__ import annotations
 
+import datetime as _dt
 import json
 import os
 import re
 import shutil
 import socket
+import sys
 import uuid
 import warnings
 from dataclasses import dataclass
@@ -296,27 +298,67 @@ class Store:
 
     # -- temporaries left by killed writers ----------------------------------------------------------------
 
-    def stale_temporaries(self, min_age_seconds: float = 3600.0) -> list[Path]:
-        """Entries of ``tmp/`` left by writers that died: their process is gone, or they are older than
-        ``min_age_seconds`` [s] and come from another host."""
+    def abandoned_temporaries(self, min_age_seconds: float = 3600.0) -> list[tuple[Path, str]]:
+        """Entries of ``tmp/`` whose writer has stopped, each with the reason it is known to have stopped.
+
+        An entry named after a process of this host (every part is: stamp, host, process id, suffix) is
+        abandoned when that process has ended, or when the process now holding its id started after the entry
+        was made; while its writer runs it is never abandoned, however old. Any other entry (from another host,
+        or not named after a writer) is abandoned once older than ``min_age_seconds`` [s], by its modification
+        time. An entry that vanishes meanwhile (its writer published it) is left out.
+        """
         if not self.tmp_dir.is_dir():
             return []
-        stale, host, now = [], socket.gethostname(), utc_now_datetime().timestamp()
-        for entry in self.tmp_dir.iterdir():
+        found, host, now = [], _safe_host(socket.gethostname()), utc_now_datetime().timestamp()
+        for entry in sorted(self.tmp_dir.iterdir()):
+            try:
+                modified = entry.lstat().st_mtime
+            except FileNotFoundError:
+                continue
+            if entry.name.startswith(_REMOVING):
+                found.append((entry, "a removal by `python -m database clean` that was interrupted"))
+                continue
             owner = _part_owner(entry.name)
-            if owner is not None and owner[0] == _safe_host(host):
-                if not _process_alive(owner[1]):
-                    stale.append(entry)
-            elif now - entry.stat().st_mtime > min_age_seconds:
-                stale.append(entry)
-        return sorted(stale)
+            if owner is not None and owner[0] == host:
+                pid = owner[1]
+                if not _process_alive(pid):
+                    found.append((entry, f"its writer, process {pid} on this host, has ended"))
+                else:
+                    started, created = _process_start_time(pid), _stamp_time(entry.name)
+                    if started is not None and created is not None and started > created + 2.0:
+                        found.append((entry, f"its writer has ended: process {pid} on this host started after "
+                                             f"the entry was made"))
+            elif now - modified > min_age_seconds:
+                origin = f"from host {owner[0]}" if owner is not None else "not named after a writer"
+                found.append((entry, f"{now - modified:.0f} s old (more than {min_age_seconds:g} s), {origin}"))
+        return found
+
+    def stale_temporaries(self, min_age_seconds: float = 3600.0) -> list[Path]:
+        """The entries of :meth:`abandoned_temporaries`, without their reasons."""
+        return [entry for entry, _ in self.abandoned_temporaries(min_age_seconds)]
 
     def remove_stale_temporaries(self, min_age_seconds: float = 3600.0) -> list[Path]:
-        """Delete what :meth:`stale_temporaries` finds and return it."""
-        stale = self.stale_temporaries(min_age_seconds)
-        for entry in stale:
-            shutil.rmtree(entry) if entry.is_dir() else entry.unlink()
-        return stale
+        """Delete what :meth:`stale_temporaries` finds and return it.
+
+        Each entry is first renamed within ``tmp/`` in one atomic step, so a writer that were still at work on
+        it could no longer publish it half-deleted: its own rename would fail instead. Symbolic links are
+        removed, never followed.
+        """
+        removed = []
+        for entry in self.stale_temporaries(min_age_seconds):
+            doomed = entry if entry.name.startswith(_REMOVING) else entry.with_name(
+                f"{_REMOVING}{uuid.uuid4().hex[:8]}-{entry.name}")
+            try:
+                if doomed != entry:
+                    os.rename(entry, doomed)
+                if doomed.is_dir() and not doomed.is_symlink():
+                    shutil.rmtree(doomed)
+                else:
+                    doomed.unlink()
+            except FileNotFoundError:
+                continue  # published or removed meanwhile
+            removed.append(entry)
+        return removed
 
     # -- reading ------------------------------------------------------------------------------------------
 
@@ -745,6 +787,7 @@ def _part_owner(name: str) -> tuple[str, int] | None:
         return None
 
 
+_REMOVING = ".removing-"  # prefix of a tmp/ entry being removed by remove_stale_temporaries
 _PART_VERDICTS: dict[tuple, str | None] = {}
 
 
@@ -771,14 +814,41 @@ def _part_problem(folder: Path) -> str | None:
     return None
 
 
+def _stamp_time(name: str) -> float | None:
+    """POSIX time [s] of the UTC stamp a part or temporary name starts with, or None."""
+    try:
+        stamp = _dt.datetime.strptime(name.split("-", 1)[0], "%Y%m%dT%H%M%S%fZ")
+    except ValueError:
+        return None
+    return stamp.replace(tzinfo=_dt.timezone.utc).timestamp()
+
+
+def _process_start_time(pid: int) -> float | None:
+    """POSIX time [s] at which process ``pid`` started (Linux, to about a second), or None if unknown."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        ticks = int(stat.rsplit(")", 1)[1].split()[19])  # field 22, counted after the command name
+        boot = next(int(line.split()[1]) for line in Path("/proc/stat").read_text().splitlines()
+                    if line.startswith("btime "))
+        return boot + ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, StopIteration):
+        return None
+
+
 def _process_alive(pid: int) -> bool:
+    """Whether process ``pid`` of this host runs (a zombie, ended but not yet reaped, does not)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
-        return True
-    return True
+        pass
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True  # no /proc here: the signal test alone
 
 
 def _publish(tmp: Path, final: Path) -> None:

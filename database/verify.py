@@ -13,7 +13,8 @@
   every successful run of that physics version in a part it names is listed (or recorded as superseded or
   left out), so a run dropped from the list is found.
 
-Leftovers of writers that were killed (in ``tmp/``) are harmless and reported as warnings.
+Leftovers of writers that were killed (in ``tmp/``) are harmless and reported as warnings; ``python -m database
+clean`` removes them.
 """
 
 from __future__ import annotations
@@ -84,9 +85,9 @@ def verify(root: str | Path | None = None) -> VerifyReport:
             report.problems.append(str(exc))
             continue
         _verify_release(store, manifest, path, rows_of_part, report)
-    for entry in store.stale_temporaries(min_age_seconds=0.0):
-        report.warnings.append(f"temporary {entry.relative_to(store.root)} left by a writer that stopped; "
-                               f"it is never read and may be deleted")
+    for entry, reason in store.abandoned_temporaries(min_age_seconds=0.0):
+        report.warnings.append(f"temporary {entry.relative_to(store.root)} left by a writer that stopped ({reason}); "
+                               f"it is never read, and `python -m database clean` removes it")
     return report
 
 

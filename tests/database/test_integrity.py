@@ -1,4 +1,4 @@
-"""Tests of the store's defences against damaged or tampered data.
+"""Tests of the store's defences against damaged or tampered data and abandoned temporaries.
 
 Every test builds its own store in a temporary folder (never the shipped one) from the synthetic results and
 the fake scene of ``tests.database.test_database``, damages it the way a disk, an editor or a kill would, and
@@ -9,7 +9,11 @@ damaged part that no release needs, while everything else stays readable.
 from __future__ import annotations
 
 import json
+import os
 import re
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pyarrow as pa
@@ -265,3 +269,54 @@ def test_a_damaged_store_json_is_reported_naming_it(tmp_path):
         database.load(root=tmp_path)
 
 
+# ---------------------------------------------------------------------------------------------------
+# python -m database clean
+# ---------------------------------------------------------------------------------------------------
+
+
+def _temporary(store: Store, name: str, age: float = 0.0) -> Path:
+    entry = store.tmp_dir / name
+    entry.mkdir(parents=True)
+    (entry / "runs.parquet").write_bytes(b"PAR1 half written")
+    if age:
+        then = time.time() - age
+        for path in (entry / "runs.parquet", entry):
+            os.utime(path, (then, then))
+    return entry
+
+
+def test_clean_removes_only_abandoned_temporaries(tmp_path, capsys):
+    from database.store import _new_part_name, _safe_host
+
+    store = Store(tmp_path)
+    store.append(make_result(0))
+    ended = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead_pid, here = int(ended.stdout), _safe_host(__import__("socket").gethostname())
+    stamp = _new_part_name().split("-", 1)[0]
+    own = _new_part_name()  # named after this process, which runs: kept, however old
+    entries = {
+        "dead writer": _temporary(store, f"{stamp}-{here}-{dead_pid}-0000dead"),
+        "reused pid": _temporary(store, f"20200101T000000000000Z-{here}-{os.getpid()}-00reused"),
+        "old, other host": _temporary(store, f"{stamp}-elsewhere-12-0000old0", age=7200),
+        "old, unnamed": _temporary(store, "store.json.0123abcd", age=7200),
+        "live writer": _temporary(store, own, age=7200),
+        "young, other host": _temporary(store, f"{stamp}-elsewhere-13-000young"),
+    }
+    removed = ["dead writer", "reused pid", "old, other host", "old, unnamed"]
+
+    assert cli_main(["clean", "--root", str(tmp_path), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert all(entry.exists() for entry in entries.values())
+    assert all(f"would remove tmp/{entries[k].name}" in out for k in removed)
+
+    assert cli_main(["clean", "--root", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    for key, entry in entries.items():
+        assert entry.exists() == (key not in removed), key
+        assert (f"removed tmp/{entry.name}" in out) == (key in removed), key
+    assert f"process {dead_pid} on this host, has ended" in out and "started after the entry was made" in out
+    assert "s old (more than 3600 s), from host elsewhere" in out and "not named after a writer" in out
+    assert len(database.load(database.WORKING, root=tmp_path)) == 1  # nothing committed is touched
+    assert cli_main(["clean", "--root", str(tmp_path), "--min-age", "0"]) == 0
+    assert sorted(p.name for p in store.tmp_dir.iterdir()) == [own]
+    assert cli_main(["clean", "--root", str(tmp_path / "absent")]) == 2
