@@ -12,7 +12,9 @@ Executors
 ---------
 - default: a local pool of ``workers`` processes (default: one per CPU), each running one engine thread.
   Processes are spawned rather than forked, because forking a parent that already runs DuckDB or numba
-  threads can deadlock the child.
+  threads can deadlock the child. A worker ends the moment the campaign's process ends, even if it is killed
+  with SIGKILL (on Linux the kernel kills it, elsewhere a watchdog thread notices within half a second), and a
+  worker whose campaign has ended never stores its run: the next campaign runs it again.
 - ``workers=0``: every run in this process, one after the other (debugging).
 - Dask: pass ``client=`` (a ``distributed.Client``) or ``scheduler="tcp://host:8786"``. Each Dask worker
   thread runs one run with one engine thread; workers write to the store themselves, so the store root must
@@ -26,7 +28,10 @@ import concurrent.futures as cf
 import dataclasses
 import multiprocessing
 import os
+import signal
+import sys
 import tempfile
+import threading
 import time
 import traceback
 import uuid
@@ -207,10 +212,48 @@ def run_task(task: RunTask) -> dict:
     except Exception:
         result = failed_result(task.params, task.provenance, traceback.format_exc(), start,
                                time.perf_counter() - clock)
-    outcome = store.append(result)
+    outcome = store.append(result, before_commit=_exit_if_orphaned)
     status = result.get("status", "ok")
     return {"run_id": outcome.run_id, "expected_run_id": task.expected_run_id, "status": status,
             "error": result.get("error")}
+
+
+# -- pool workers that end with their campaign ---------------------------------------------------------------------
+
+_PARENT_PID: int | None = None  # in a pool worker: the campaign process that started it
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Initializer of a pool worker: end this process as soon as the campaign process ``parent_pid`` ends.
+
+    On Linux ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` has the kernel kill the worker when its parent dies; on every
+    system a daemon thread polls ``os.getppid()`` and ends the worker when it changes.
+    """
+    global _PARENT_PID
+    _PARENT_PID = parent_pid
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            PR_SET_PDEATHSIG = 1
+            libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # no prctl here: the watchdog alone ends the worker
+    _exit_if_orphaned()  # the parent may have died before prctl took effect
+    threading.Thread(target=_watch_parent, name="slitdam-watch-parent", daemon=True).start()
+
+
+def _watch_parent(interval: float = 0.5) -> None:
+    while True:
+        time.sleep(interval)
+        _exit_if_orphaned()
+
+
+def _exit_if_orphaned() -> None:
+    """In a pool worker whose campaign process has ended, end this process at once, storing nothing."""
+    if _PARENT_PID is not None and os.getppid() != _PARENT_PID:
+        os._exit(1)
 
 
 # -- executors ---------------------------------------------------------------------------------------------------
@@ -241,7 +284,11 @@ class _PoolExecutor:
 
     def __init__(self, workers: int):
         self.capacity = workers
-        self._pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+        self._pool = self._new_pool()
+
+    def _new_pool(self):
+        return cf.ProcessPoolExecutor(max_workers=self.capacity, mp_context=multiprocessing.get_context("spawn"),
+                                      initializer=_die_with_parent, initargs=(os.getpid(),))
 
     def submit(self, task):
         return self._pool.submit(run_task, task)
@@ -254,8 +301,7 @@ class _PoolExecutor:
         # A worker that died (killed, out of memory, segfault) breaks the whole pool; start a fresh one.
         if isinstance(exc, cf.process.BrokenProcessPool):
             self._pool.shutdown(wait=False, cancel_futures=True)
-            self._pool = cf.ProcessPoolExecutor(max_workers=self.capacity,
-                                                mp_context=multiprocessing.get_context("spawn"))
+            self._pool = self._new_pool()
             return True
         return False
 

@@ -237,16 +237,20 @@ class Store:
 
     # -- writing ------------------------------------------------------------------------------------------
 
-    def append(self, result: dict, *, skip_stored: bool = True) -> AppendOutcome:
+    def append(self, result: dict, *, skip_stored: bool = True, before_commit=None) -> AppendOutcome:
         """Store one scene result dict (see the scene's ``run_slit_dam``) as a new part.
 
         With ``skip_stored`` nothing is written for a run_id already stored with status "ok". Failed
         results of runs without a success are always written, so every attempt is kept.
+        ``before_commit``: called without arguments once the part is written, just before it becomes visible;
+        if it raises, nothing becomes visible (the written temporary stays in ``tmp/`` for
+        ``python -m database clean``).
         """
-        return self.append_many([result], skip_stored=skip_stored)[0]
+        return self.append_many([result], skip_stored=skip_stored, before_commit=before_commit)[0]
 
-    def append_many(self, results: list[dict], *, skip_stored: bool = True) -> list[AppendOutcome]:
-        """Store several results in one part (all or none of them become visible)."""
+    def append_many(self, results: list[dict], *, skip_stored: bool = True,
+                    before_commit=None) -> list[AppendOutcome]:
+        """Store several results in one part (all or none of them become visible); see :meth:`append`."""
         self.initialise()
         stored_ok = {r for r, s in self.run_status().items() if s == "ok"} if skip_stored else set()
         records, outcomes = [], []
@@ -261,10 +265,10 @@ class Store:
             outcomes.append(AppendOutcome(record.run_id, True, None))
         if not records:
             return outcomes
-        part = self._write_part(records)
+        part = self._write_part(records, before_commit)
         return [AppendOutcome(o.run_id, True, part) if o.written else o for o in outcomes]
 
-    def _write_part(self, records: list[_Record]) -> str:
+    def _write_part(self, records: list[_Record], before_commit=None) -> str:
         name = _new_part_name()
         tmp = self.tmp_dir / name
         tmp.mkdir(parents=True)
@@ -292,6 +296,8 @@ class Store:
         (tmp / "part.json").write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
         _fsync_file(tmp / "part.json")
         _fsync_dir(tmp)
+        if before_commit is not None:
+            before_commit()
         _publish(tmp, self.parts_dir / name)
         _fsync_dir(self.parts_dir)
         return name

@@ -1,4 +1,4 @@
-"""Tests of the store's defences against damaged or tampered data and abandoned temporaries.
+"""Tests of the store's defences against damaged or tampered data, abandoned temporaries and orphaned workers.
 
 Every test builds its own store in a temporary folder (never the shipped one) from the synthetic results and
 the fake scene of ``tests.database.test_database``, damages it the way a disk, an editor or a kill would, and
@@ -11,8 +11,10 @@ from __future__ import annotations
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -24,7 +26,7 @@ import database
 from database import DamagedPartWarning, IntegrityError, Store, create_release, verify
 from database.__main__ import main as cli_main
 from database.provenance import run_id_of_result
-from tests.database.test_database import _campaign, make_result
+from tests.database.test_database import REPO, _campaign, make_result
 
 VERIFY = "python -m database verify --root"
 
@@ -320,3 +322,129 @@ def test_clean_removes_only_abandoned_temporaries(tmp_path, capsys):
     assert cli_main(["clean", "--root", str(tmp_path), "--min-age", "0"]) == 0
     assert sorted(p.name for p in store.tmp_dir.iterdir()) == [own]
     assert cli_main(["clean", "--root", str(tmp_path / "absent")]) == 2
+
+
+# ---------------------------------------------------------------------------------------------------
+# campaign workers die with their parent
+# ---------------------------------------------------------------------------------------------------
+
+_ORPHANED_CAMPAIGN = textwrap.dedent("""
+    import sys
+    sys.path.insert(0, sys.argv[1])
+    from tests.database import test_database as t
+    from database.campaign import run_campaign
+    from database.sweep import parse_sweep
+    run_campaign(parse_sweep(t.SWEEP), root=sys.argv[2], workers=1, progress=False, provenance=t.PROV,
+                 scene_fn=t.FakeScene(t.PROV, log_dir=sys.argv[3], delay=float(sys.argv[4])),
+                 parameters_cls=t.FakeParameters)
+    """)
+
+
+def test_a_part_refused_at_the_last_moment_never_becomes_visible(tmp_path):
+    store = Store(tmp_path)
+    kept = store.append(make_result(0)).run_id
+
+    def parent_gone():
+        raise SystemExit(1)
+
+    with pytest.raises(SystemExit):
+        store.append(make_result(1), before_commit=parent_gone)
+    assert store.run_status() == {kept: "ok"} and len(store.part_names()) == 1
+    assert len(list(store.tmp_dir.iterdir())) == 1  # the written part waits in tmp/ for `clean`
+
+
+_WATCHED_WORKER = textwrap.dedent("""
+    import os, subprocess, sys, time
+    if sys.argv[2] == "parent":
+        worker = subprocess.Popen([sys.executable, "-c", sys.argv[1], sys.argv[1], "worker", sys.argv[3]])
+        time.sleep(120)
+    else:
+        import types
+        import database.campaign as campaign
+        campaign.sys = types.SimpleNamespace(platform="elsewhere")  # no prctl: the watchdog thread alone
+        campaign._die_with_parent(os.getppid())
+        open(sys.argv[3], "w").write(str(os.getpid()))
+        time.sleep(120)
+    """)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the process tree from /proc")
+def test_without_prctl_the_watchdog_ends_a_worker_whose_parent_died(tmp_path):
+    marker = tmp_path / "worker.pid"
+    parent = subprocess.Popen([sys.executable, "-c", _WATCHED_WORKER, _WATCHED_WORKER, "parent", str(marker)],
+                              cwd=REPO)
+    try:
+        deadline = time.monotonic() + 60
+        while not (marker.exists() and marker.read_text()):
+            assert parent.poll() is None and time.monotonic() < deadline, "the worker never started"
+            time.sleep(0.05)
+        worker = int(marker.read_text())
+        assert _running(worker)
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait(30)
+        deadline = time.monotonic() + 3.0
+        while _running(worker) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _running(worker), "the worker outlived its parent"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        if marker.exists() and marker.read_text() and _running(int(marker.read_text())):
+            os.kill(int(marker.read_text()), signal.SIGKILL)
+
+
+def _children(pid: int) -> list[int]:
+    """Process ids whose parent is ``pid`` (Linux /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def _running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the process tree from /proc")
+def test_campaign_workers_die_with_their_parent_and_store_nothing(tmp_path):
+    root, log, delay = tmp_path / "store", tmp_path / "log", 6.0
+    log.mkdir()
+    runner = subprocess.Popen([sys.executable, "-c", _ORPHANED_CAMPAIGN, str(REPO), str(root), str(log),
+                               str(delay)])
+    try:
+        deadline = time.monotonic() + 120
+        while not list(log.glob("*.call")):  # the worker is inside the (slow) scene
+            assert runner.poll() is None, "campaign ended before its worker started a run"
+            assert time.monotonic() < deadline, "the worker never started a run"
+            time.sleep(0.05)
+        started = time.monotonic()
+        family = _children(runner.pid)
+        family += [grandchild for child in family for grandchild in _children(child)]
+        assert family, "the campaign started no worker process"
+        parts_before = Store(root).part_names()
+        os.kill(runner.pid, signal.SIGKILL)
+        runner.wait(30)
+    finally:
+        if runner.poll() is None:
+            runner.kill()
+    try:
+        deadline = time.monotonic() + 5.0
+        while any(_running(pid) for pid in family) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        survivors = [pid for pid in family if _running(pid)]
+        assert not survivors, f"processes of the killed campaign still run: {survivors}"
+        time.sleep(max(0.0, started + delay + 2.0 - time.monotonic()))  # past the end of the run in flight
+        assert Store(root).part_names() == parts_before  # the orphaned run was never stored
+        assert len(list(log.glob("*.call"))) == 1
+    finally:
+        for pid in family:
+            if _running(pid):
+                os.kill(pid, signal.SIGKILL)
