@@ -20,16 +20,28 @@ limit. Queries read the committed parts with DuckDB's ``read_parquet``.
 A run may be stored more than once: a failed run retried later, or two workers that raced on the same
 point. The *effective* row of a run_id is its newest "ok" row, or its newest row if none succeeded;
 earlier attempts stay in the store and are returned by :meth:`Store.attempts`.
+
+Every read checks what it reads. A release is read only if each file it reads has the sha256 the release
+manifest recorded, and the parts it names hold exactly the runs it lists (:meth:`Store.select`); otherwise
+:class:`~database.release.IntegrityError` names the file and ``python -m database verify``. Reads of every stored
+run (``release="working"``, :meth:`Store.effective_runs`, :meth:`Store.run_status`, campaigns) check each part
+against the checksums of its own ``part.json``: a damaged part that no release names is left out with a
+:class:`DamagedPartWarning` naming it, so it blocks nothing else; a damaged part that a release names raises
+IntegrityError. Each file is hashed once per process while its size and times stay the same
+(:func:`database.release.file_digest`).
 """
 
 from __future__ import annotations
 
+import datetime as _dt
 import json
 import os
 import re
 import shutil
 import socket
+import sys
 import uuid
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,7 +64,7 @@ from .schema import (
     table_arrow_schema,
 )
 
-__all__ = ["DEFAULT_ROOT", "Store", "AppendOutcome", "SchemaVersionError", "SERIES_TABLES"]
+__all__ = ["DEFAULT_ROOT", "Store", "AppendOutcome", "SchemaVersionError", "DamagedPartWarning", "SERIES_TABLES"]
 
 # The repository's own store: shipped data lives here.
 DEFAULT_ROOT = Path(__file__).resolve().parent / "store"
@@ -76,6 +88,10 @@ _RESULT_NAMES = [c.name for c in OUTCOME_COLUMNS + PROVENANCE_COLUMNS]
 
 class SchemaVersionError(RuntimeError):
     """The store was written with another schema version than this code reads."""
+
+
+class DamagedPartWarning(UserWarning):
+    """A part that no release names does not match its own checksums and is left out of what is read."""
 
 
 @dataclass(frozen=True)
@@ -138,7 +154,14 @@ class Store:
         """Schema version recorded in ``store.json``, or None for a store not yet written."""
         if not self.meta_path.exists():
             return None
-        return json.loads(self.meta_path.read_text(encoding="utf-8")).get("schema_version")
+        try:
+            meta = json.loads(self.meta_path.read_bytes().decode("utf-8"))
+            return meta["schema_version"]
+        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+            raise _release.IntegrityError(
+                f"{self.meta_path} is damaged ({type(exc).__name__}: {exc}); restore it (from git or a backup; it "
+                f"holds {{\"schema_version\": {SCHEMA_VERSION}}} for this code) and run "
+                f"`{_release.verify_command(self.root)}`") from None
 
     def check_schema_version(self) -> None:
         """Raise SchemaVersionError if the store was written with another schema version."""
@@ -154,22 +177,80 @@ class Store:
         return sorted(p.name for p in self.parts_dir.iterdir() if p.is_dir() and not p.name.startswith("."))
 
     def part_files(self, table: str, parts: list[str] | None = None) -> list[str]:
-        """Paths of ``table``'s Parquet file in each committed part (or in ``parts``)."""
-        names = self.part_names() if parts is None else parts
+        """Paths of ``table``'s Parquet file in each sound committed part (:meth:`sound_parts`), or in ``parts``
+        (unchecked: the caller checked them)."""
+        names = self.sound_parts() if parts is None else parts
         return [str(self.parts_dir / name / f"{table}.parquet") for name in names]
+
+    def part_problem(self, name: str) -> str | None:
+        """What is wrong with committed part ``name``: its ``part.json`` unreadable, or one of its files missing
+        or without the sha256 ``part.json`` recorded; None when it is sound. Cached while the files keep their
+        size and times (:func:`database.release.file_digest`)."""
+        folder = self.parts_dir / name
+        paths = [folder / "part.json"] + [folder / f for f in PART_FILES]
+        try:
+            key = tuple((str(p), st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino)
+                        for p, st in ((p, os.stat(p)) for p in paths))
+        except OSError:
+            key = None
+        if key is not None and key in _PART_VERDICTS:
+            return _PART_VERDICTS[key]
+        verdict = _part_problem(folder)
+        if key is not None:
+            _PART_VERDICTS[key] = verdict
+        return verdict
+
+    def sound_parts(self) -> list[str]:
+        """Committed parts whose files have the checksums of their ``part.json``, oldest first.
+
+        A damaged part that no readable release names is left out, with a :class:`DamagedPartWarning` naming it.
+        Raises IntegrityError for a damaged part that a release names: released data is never silently dropped.
+        """
+        sound, damaged = [], {}
+        for name in self.part_names():
+            problem = self.part_problem(name)
+            if problem is None:
+                sound.append(name)
+            else:
+                damaged[name] = problem
+        if damaged:
+            manifests, unreadable = _release.scan_releases(self.root)
+            holders: dict[str, list[str]] = {}
+            for manifest in manifests:
+                for entry in manifest["runs"]:
+                    holders.setdefault(entry["part"], [])
+                    if manifest["name"] not in holders[entry["part"]]:
+                        holders[entry["part"]].append(manifest["name"])
+            verify = _release.verify_command(self.root)
+            for name, problem in damaged.items():
+                folder = self.parts_dir / name
+                if name in holders:
+                    raise _release.IntegrityError(
+                        f"part {folder}: {problem}; release(s) {', '.join(holders[name])} hold runs of it, so it "
+                        f"cannot be left out: restore the part (from git or a backup) and run `{verify}`")
+                unknown = (f" (release manifest(s) {', '.join(p.name for p in unreadable)} cannot be read, so "
+                           f"whether one names it is unknown)") if unreadable else ""
+                warnings.warn(f"part {folder} is left out of every read: {problem}; no release names it"
+                              f"{unknown}. Its runs count as not stored, so a campaign runs them again; "
+                              f"`{verify}` lists every damaged file", DamagedPartWarning, stacklevel=3)
+        return sound
 
     # -- writing ------------------------------------------------------------------------------------------
 
-    def append(self, result: dict, *, skip_stored: bool = True) -> AppendOutcome:
+    def append(self, result: dict, *, skip_stored: bool = True, before_commit=None) -> AppendOutcome:
         """Store one scene result dict (see the scene's ``run_slit_dam``) as a new part.
 
         With ``skip_stored`` nothing is written for a run_id already stored with status "ok". Failed
         results of runs without a success are always written, so every attempt is kept.
+        ``before_commit``: called without arguments once the part is written, just before it becomes visible;
+        if it raises, nothing becomes visible (the written temporary stays in ``tmp/`` for
+        ``python -m database clean``).
         """
-        return self.append_many([result], skip_stored=skip_stored)[0]
+        return self.append_many([result], skip_stored=skip_stored, before_commit=before_commit)[0]
 
-    def append_many(self, results: list[dict], *, skip_stored: bool = True) -> list[AppendOutcome]:
-        """Store several results in one part (all or none of them become visible)."""
+    def append_many(self, results: list[dict], *, skip_stored: bool = True,
+                    before_commit=None) -> list[AppendOutcome]:
+        """Store several results in one part (all or none of them become visible); see :meth:`append`."""
         self.initialise()
         stored_ok = {r for r, s in self.run_status().items() if s == "ok"} if skip_stored else set()
         records, outcomes = [], []
@@ -184,10 +265,10 @@ class Store:
             outcomes.append(AppendOutcome(record.run_id, True, None))
         if not records:
             return outcomes
-        part = self._write_part(records)
+        part = self._write_part(records, before_commit)
         return [AppendOutcome(o.run_id, True, part) if o.written else o for o in outcomes]
 
-    def _write_part(self, records: list[_Record]) -> str:
+    def _write_part(self, records: list[_Record], before_commit=None) -> str:
         name = _new_part_name()
         tmp = self.tmp_dir / name
         tmp.mkdir(parents=True)
@@ -215,33 +296,75 @@ class Store:
         (tmp / "part.json").write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
         _fsync_file(tmp / "part.json")
         _fsync_dir(tmp)
+        if before_commit is not None:
+            before_commit()
         _publish(tmp, self.parts_dir / name)
         _fsync_dir(self.parts_dir)
         return name
 
     # -- temporaries left by killed writers ----------------------------------------------------------------
 
-    def stale_temporaries(self, min_age_seconds: float = 3600.0) -> list[Path]:
-        """Entries of ``tmp/`` left by writers that died: their process is gone, or they are older than
-        ``min_age_seconds`` [s] and come from another host."""
+    def abandoned_temporaries(self, min_age_seconds: float = 3600.0) -> list[tuple[Path, str]]:
+        """Entries of ``tmp/`` whose writer has stopped, each with the reason it is known to have stopped.
+
+        An entry named after a process of this host (every part is: stamp, host, process id, suffix) is
+        abandoned when that process has ended, or when the process now holding its id started after the entry
+        was made; while its writer runs it is never abandoned, however old. Any other entry (from another host,
+        or not named after a writer) is abandoned once older than ``min_age_seconds`` [s], by its modification
+        time. An entry that vanishes meanwhile (its writer published it) is left out.
+        """
         if not self.tmp_dir.is_dir():
             return []
-        stale, host, now = [], socket.gethostname(), utc_now_datetime().timestamp()
-        for entry in self.tmp_dir.iterdir():
+        found, host, now = [], _safe_host(socket.gethostname()), utc_now_datetime().timestamp()
+        for entry in sorted(self.tmp_dir.iterdir()):
+            try:
+                modified = entry.lstat().st_mtime
+            except FileNotFoundError:
+                continue
+            if entry.name.startswith(_REMOVING):
+                found.append((entry, "a removal by `python -m database clean` that was interrupted"))
+                continue
             owner = _part_owner(entry.name)
-            if owner is not None and owner[0] == _safe_host(host):
-                if not _process_alive(owner[1]):
-                    stale.append(entry)
-            elif now - entry.stat().st_mtime > min_age_seconds:
-                stale.append(entry)
-        return sorted(stale)
+            if owner is not None and owner[0] == host:
+                pid = owner[1]
+                if not _process_alive(pid):
+                    found.append((entry, f"its writer, process {pid} on this host, has ended"))
+                else:
+                    started, created = _process_start_time(pid), _stamp_time(entry.name)
+                    if started is not None and created is not None and started > created + 2.0:
+                        found.append((entry, f"its writer has ended: process {pid} on this host started after "
+                                             f"the entry was made"))
+            elif now - modified > min_age_seconds:
+                origin = f"from host {owner[0]}" if owner is not None else "not named after a writer"
+                found.append((entry, f"{now - modified:.0f} s old (more than {min_age_seconds:g} s), {origin}"))
+        return found
+
+    def stale_temporaries(self, min_age_seconds: float = 3600.0) -> list[Path]:
+        """The entries of :meth:`abandoned_temporaries`, without their reasons."""
+        return [entry for entry, _ in self.abandoned_temporaries(min_age_seconds)]
 
     def remove_stale_temporaries(self, min_age_seconds: float = 3600.0) -> list[Path]:
-        """Delete what :meth:`stale_temporaries` finds and return it."""
-        stale = self.stale_temporaries(min_age_seconds)
-        for entry in stale:
-            shutil.rmtree(entry) if entry.is_dir() else entry.unlink()
-        return stale
+        """Delete what :meth:`stale_temporaries` finds and return it.
+
+        Each entry is first renamed within ``tmp/`` in one atomic step, so a writer that were still at work on
+        it could no longer publish it half-deleted: its own rename would fail instead. Symbolic links are
+        removed, never followed.
+        """
+        removed = []
+        for entry in self.stale_temporaries(min_age_seconds):
+            doomed = entry if entry.name.startswith(_REMOVING) else entry.with_name(
+                f"{_REMOVING}{uuid.uuid4().hex[:8]}-{entry.name}")
+            try:
+                if doomed != entry:
+                    os.rename(entry, doomed)
+                if doomed.is_dir() and not doomed.is_symlink():
+                    shutil.rmtree(doomed)
+                else:
+                    doomed.unlink()
+            except FileNotFoundError:
+                continue  # published or removed meanwhile
+            removed.append(entry)
+        return removed
 
     # -- reading ------------------------------------------------------------------------------------------
 
@@ -361,21 +484,65 @@ class Store:
         if physics_version is not None and int(physics_version) != manifest["physics_version"]:
             raise _release.MixedPhysicsError(
                 f"release {release!r} holds physics version {manifest['physics_version']}, not {physics_version}")
+        return self._release_runs(manifest)
+
+    def _release_runs(self, manifest: dict) -> pd.DataFrame:
+        """The runs a (readable, self-consistent) manifest lists, with ``part``, checked against it: each file of
+        each part it names has the recorded sha256, and those parts hold exactly its runs."""
+        name = manifest["name"]
+        where = _release.releases_dir(self.root) / f"{name}.json"
+        verify = _release.verify_command(self.root)
         keys = [(r["run_id"], r["part"]) for r in manifest["runs"]]
         parts = sorted({p for _, p in keys})
-        missing = [p for p in parts if not (self.parts_dir / p).is_dir()]
-        if missing:
-            raise _release.ReleaseError(f"release {release!r} needs parts missing from {self.parts_dir}: "
-                                        f"{missing[:5]}")
-        wanted = pa.table({"run_id": [k for k, _ in keys], "part": [p for _, p in keys]})
-        sql = ("SELECT r.* EXCLUDE (filename), w.part FROM read_parquet(?, union_by_name=true, filename=true) r "
-               f"JOIN wanted w ON r.run_id = w.run_id AND {_part_of('r.filename')} = w.part "
-               "ORDER BY r.run_id")
-        runs = _sql(sql, [self.part_files("runs", parts)], wanted=wanted).to_pandas()
-        if len(runs) != len(keys):
-            raise _release.ReleaseError(f"release {release!r} lists {len(keys)} runs but its parts hold "
-                                        f"{len(runs)} of them; run `python -m database verify`")
-        return runs
+        for part in parts:
+            for file_name in PART_FILES:
+                rel_path = f"parts/{part}/{file_name}"
+                path = self.root / rel_path
+                try:
+                    digest = _release.file_digest(path)
+                except FileNotFoundError:
+                    raise _release.IntegrityError(
+                        f"{path} is missing; release {name!r} needs it ({where} records its sha256): restore it "
+                        f"(from git or a backup) and run `{verify}`") from None
+                if digest != manifest["files"][rel_path]:
+                    raise _release.IntegrityError(
+                        f"{path} does not have the sha256 that release {name!r} recorded in {where}: the file was "
+                        f"changed or damaged. Restore it (from git or a backup) and run `{verify}`")
+        if not parts:
+            return _empty_runs_frame(with_part=True)
+        sql = (f"SELECT * EXCLUDE (filename), {_part_of()} AS part "
+               f"FROM read_parquet(?, union_by_name=true, filename=true)")
+        rows = _sql(sql, [self.part_files("runs", parts)])
+        listed = {run_id for run_id, _ in keys}
+        # Runs of these parts that the release need not list: failed ones, another physics version's, and those
+        # the manifest says it left out (superseded, or not asked for).
+        excused = {e["run_id"] for key in ("superseded", "left_out") for e in manifest.get(key, [])}
+        wanted, seen = set(keys), {}
+        keep = []
+        for run_id, part, status, physics in zip(rows["run_id"].to_pylist(), rows["part"].to_pylist(),
+                                                 rows["status"].to_pylist(), rows["physics_version"].to_pylist()):
+            take = (run_id, part) in wanted and status == "ok"
+            keep.append(take)
+            if take:
+                seen[(run_id, part)] = seen.get((run_id, part), 0) + 1
+            elif (status == "ok" and physics == manifest["physics_version"] and run_id not in listed
+                  and run_id not in excused):
+                raise _release.IntegrityError(
+                    f"part {part} holds the successful run {run_id} of physics version {physics}, which release "
+                    f"{name!r} does not list although it lists other runs of that part: {where} lost a run, or "
+                    f"was edited; restore it (from git or a backup) and run `{verify}`")
+        absent = [k for k in keys if k not in seen]
+        if absent:
+            run_id, part = absent[0]
+            raise _release.IntegrityError(
+                f"release {name!r} ({where}) lists {len(keys)} runs, but {len(absent)} of them are not successful "
+                f"runs of the parts it names, e.g. run {run_id} in part {part}; run `{verify}`")
+        twice = [k for k, n in seen.items() if n > 1]
+        if twice:
+            raise _release.IntegrityError(
+                f"part {twice[0][1]} holds run {twice[0][0]} of release {name!r} more than once; run `{verify}`")
+        runs = rows.filter(pa.array(keep, pa.bool_())).sort_by("run_id")
+        return runs.to_pandas()
 
     def load(self, release: str | None = None, *, physics_version: int | None = None,
              include_failed: bool = False) -> pd.DataFrame:
@@ -626,14 +793,68 @@ def _part_owner(name: str) -> tuple[str, int] | None:
         return None
 
 
+_REMOVING = ".removing-"  # prefix of a tmp/ entry being removed by remove_stale_temporaries
+_PART_VERDICTS: dict[tuple, str | None] = {}
+
+
+def _part_problem(folder: Path) -> str | None:
+    """What is wrong with the part in ``folder`` against its own part.json (see Store.part_problem)."""
+    try:
+        meta = json.loads((folder / "part.json").read_bytes().decode("utf-8"))
+    except FileNotFoundError:
+        return "its part.json is missing"
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        return f"its part.json cannot be read ({exc})"
+    recorded = meta.get("files") if isinstance(meta, dict) else None
+    if not isinstance(recorded, dict):
+        return "its part.json records no checksums"
+    for file_name in PART_FILES:
+        try:
+            digest = _release.file_digest(folder / file_name)
+        except FileNotFoundError:
+            return f"{file_name} is missing"
+        except OSError as exc:
+            return f"{file_name} cannot be read ({exc})"
+        if digest != recorded.get(file_name):
+            return f"{file_name} does not have the sha256 its part.json records (changed or damaged)"
+    return None
+
+
+def _stamp_time(name: str) -> float | None:
+    """POSIX time [s] of the UTC stamp a part or temporary name starts with, or None."""
+    try:
+        stamp = _dt.datetime.strptime(name.split("-", 1)[0], "%Y%m%dT%H%M%S%fZ")
+    except ValueError:
+        return None
+    return stamp.replace(tzinfo=_dt.timezone.utc).timestamp()
+
+
+def _process_start_time(pid: int) -> float | None:
+    """POSIX time [s] at which process ``pid`` started (Linux, to about a second), or None if unknown."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        ticks = int(stat.rsplit(")", 1)[1].split()[19])  # field 22, counted after the command name
+        boot = next(int(line.split()[1]) for line in Path("/proc/stat").read_text().splitlines()
+                    if line.startswith("btime "))
+        return boot + ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, StopIteration):
+        return None
+
+
 def _process_alive(pid: int) -> bool:
+    """Whether process ``pid`` of this host runs (a zombie, ended but not yet reaped, does not)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
-        return True
-    return True
+        pass
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True  # no /proc here: the signal test alone
 
 
 def _publish(tmp: Path, final: Path) -> None:
