@@ -35,6 +35,15 @@ def _number(value) -> bool:
         and not math.isnan(value)
 
 
+def _vector3(value) -> np.ndarray | None:
+    """``value`` as three finite floats, or None if it is not that."""
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return v if v.shape == (3,) and np.all(np.isfinite(v)) else None
+
+
 def check_threads(threads) -> None:
     """Refuse a thread count that numba cannot run: None (numba's setting) or an integer in [1, cores]."""
     if threads is None:
@@ -160,7 +169,12 @@ class Simulation:
         if not np.all(np.isfinite(rho)) or np.any(rho <= 0.0):
             bad = int(np.argmax(~np.isfinite(rho) | (rho <= 0.0)))
             raise ValueError(f"density must be finite and > 0 [kg/m³], got {rho[bad]!r} at sphere {bad}")
-        mass = rho * 4.0 / 3.0 * math.pi * r**3
+        with np.errstate(over="ignore", under="ignore"):
+            mass = rho * 4.0 / 3.0 * math.pi * r**3
+        if not np.all(np.isfinite(mass) & (mass > 0.0)):
+            bad = int(np.argmax(~(np.isfinite(mass) & (mass > 0.0))))
+            raise ValueError(f"radii and density must give a finite mass > 0 [kg]: radius {r[bad]!r} m and density "
+                             f"{rho[bad]!r} kg/m³ give {mass[bad]!r} at sphere {bad}")
         ids = np.arange(self.state.next_id, self.state.next_id + n, dtype=np.int64)
         self.state.next_id += n
         self.state.x = np.vstack([self.state.x, x])
@@ -188,10 +202,10 @@ class Simulation:
         remove_at : time [s] after which the wall no longer acts (a gate); None keeps it.
         Returns the wall index.
         """
-        p = np.asarray(point, dtype=float)
-        nrm = np.asarray(normal, dtype=float)
-        if p.shape != (3,) or nrm.shape != (3,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(nrm))):
-            raise ValueError("point and normal must be three finite numbers each")
+        p, nrm = _vector3(point), _vector3(normal)
+        if p is None or nrm is None:
+            raise ValueError(f"point and normal must be three finite numbers each [m], got {point!r:.60}, "
+                             f"{normal!r:.60}")
         length = float(np.linalg.norm(nrm))
         if length == 0.0:
             raise ValueError("normal must not be the zero vector")
@@ -202,10 +216,10 @@ class Simulation:
 
         Grains are repelled from its faces, edges and corners along the line from the closest point.
         """
-        lo = np.asarray(lower, dtype=float)
-        hi = np.asarray(upper, dtype=float)
-        if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-            raise ValueError("lower and upper must be three finite numbers each")
+        lo, hi = _vector3(lower), _vector3(upper)
+        if lo is None or hi is None:
+            raise ValueError(f"lower and upper must be three finite numbers each [m], got {lower!r:.60}, "
+                             f"{upper!r:.60}")
         if np.any(hi <= lo):
             raise ValueError(f"upper must exceed lower on every axis, got lower={lo}, upper={hi}")
         return self._add_wall(kernels.BOX, np.concatenate([lo, hi]), remove_at)
@@ -231,19 +245,18 @@ class Simulation:
         dashpot sees it as fixed, and the energy check (which assumes fixed walls) must be off
         (``energy_tolerance=math.inf``) when moving walls load the grains.
         """
-        p = np.asarray(point, dtype=float)
         self._check_wall(index, kernels.PLANE, "move_plane")
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
+        p = _vector3(point)
+        if p is None:
             raise ValueError(f"point must be three finite numbers [m], got {point!r}")
         self.state.wall_geom[index, :3] = p
 
     def move_box(self, index: int, lower, upper) -> None:
         """Move box ``index`` to span corner ``lower`` to corner ``upper`` [m], between runs (see
         :meth:`move_plane`)."""
-        lo = np.asarray(lower, dtype=float)
-        hi = np.asarray(upper, dtype=float)
         self._check_wall(index, kernels.BOX, "move_box")
-        if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        lo, hi = _vector3(lower), _vector3(upper)
+        if lo is None or hi is None:
             raise ValueError("lower and upper must be three finite numbers each [m]")
         if np.any(hi <= lo):
             raise ValueError(f"upper must exceed lower on every axis, got lower={lo}, upper={hi}")
