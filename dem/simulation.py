@@ -27,6 +27,7 @@ from .kernels import build_half_list, carry_history
 from .state import SimulationState
 
 CHECKPOINT_FORMAT = 2
+MIN_MASS = 1e-100  # [kg]: the lightest grain whose contact frequencies stay inside double precision
 
 
 def _number(value) -> bool:
@@ -171,10 +172,12 @@ class Simulation:
             raise ValueError(f"density must be finite and > 0 [kg/m³], got {rho[bad]!r} at sphere {bad}")
         with np.errstate(over="ignore", under="ignore"):
             mass = rho * 4.0 / 3.0 * math.pi * r**3
-        if not np.all(np.isfinite(mass) & (mass > 0.0)):
-            bad = int(np.argmax(~(np.isfinite(mass) & (mass > 0.0))))
-            raise ValueError(f"radii and density must give a finite mass > 0 [kg]: radius {r[bad]!r} m and density "
-                             f"{rho[bad]!r} kg/m³ give {mass[bad]!r} at sphere {bad}")
+        # below 1e-100 kg the contact's frequencies overflow double precision: no grain is that light
+        ok = np.isfinite(mass) & (mass >= MIN_MASS)
+        if not np.all(ok):
+            bad = int(np.argmax(~ok))
+            raise ValueError(f"radii and density must give a finite mass >= {MIN_MASS:g} kg: radius {r[bad]!r} m "
+                             f"and density {rho[bad]!r} kg/m³ give {mass[bad]!r} at sphere {bad}")
         ids = np.arange(self.state.next_id, self.state.next_id + n, dtype=np.int64)
         self.state.next_id += n
         self.state.x = np.vstack([self.state.x, x])
