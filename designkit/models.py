@@ -9,6 +9,10 @@ The inputs are the columns of :data:`FEATURES`: θ/φ [-], S/r [-], φ [deg]. Th
 the estimators; a column with a single sampled value (φ in a release at one material) is left centred,
 so it does not move a prediction.
 
+The estimators fit and predict with one BLAS thread (:func:`one_blas_thread`): their matrices have a few hundred
+rows at most, too few for threads to help, and on a loaded machine (more runnable threads than cores) the
+threads' waiting for each other made a Gaussian-process fit several times slower.
+
 Families
 --------
 classifier: ``"gaussian_process"`` (one-vs-rest Laplace GP, anisotropic RBF), ``"logistic"`` (multinomial
@@ -30,16 +34,22 @@ from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import PolynomialFeatures, StandardScaler
 from sklearn.utils.multiclass import unique_labels
 from sklearn.utils.validation import check_is_fitted, validate_data
+from threadpoolctl import threadpool_limits
 
 from dem.measurements import MECHANISMS  # R, P, B, I (Fig. 15): the labels the engine gives the runs
 
 __all__ = ["FEATURES", "MECHANISMS", "Z90", "CLASSIFIER_FAMILIES", "REGRESSOR_FAMILIES", "MechanismClassifier",
-           "EfficiencyRegressor"]
+           "EfficiencyRegressor", "one_blas_thread"]
 
 FEATURES = ("theta_over_phi", "s_over_r", "phi")
 CLASSIFIER_FAMILIES = ("gaussian_process", "logistic", "random_forest")
 REGRESSOR_FAMILIES = ("gaussian_process", "bayesian_polynomial", "random_forest")
 Z90 = 1.6448536269514722  # a 90 % interval is mean ± Z90 σ (normal quantile 0.95)
+
+
+def one_blas_thread():
+    """Context in which BLAS (numpy's and scipy's OpenBLAS or MKL) runs on one thread."""
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def _rbf(n_features: int):
@@ -48,27 +58,27 @@ def _rbf(n_features: int):
     return RBF(length_scale=np.ones(n_features), length_scale_bounds=(0.5, 1e3))
 
 
-def _classifier_of(family: str, n_features: int, random_state):
+def _classifier_of(family: str, n_features: int, random_state, n_estimators: int = 200):
     if family == "gaussian_process":
         kernel = ConstantKernel(1.0, (1e-2, 1e2)) * _rbf(n_features)
         return GaussianProcessClassifier(kernel=kernel, random_state=random_state)
     if family == "logistic":
         return make_pipeline(PolynomialFeatures(2), StandardScaler(), LogisticRegression(C=1.0, max_iter=2000))
     if family == "random_forest":
-        return RandomForestClassifier(n_estimators=200, min_samples_leaf=2, random_state=random_state)
+        return RandomForestClassifier(n_estimators=n_estimators, min_samples_leaf=2, random_state=random_state)
     raise ValueError(f"family must be one of {CLASSIFIER_FAMILIES}, got {family!r}")
 
 
-def _regressor_of(family: str, n_features: int, random_state):
+def _regressor_of(family: str, n_features: int, random_state, n_estimators: int = 200, n_restarts: int = 2):
     if family == "gaussian_process":
         kernel = (ConstantKernel(0.1, (1e-3, 1e1)) * _rbf(n_features)
                   + WhiteKernel(1e-3, (1e-6, 1e0)))
-        return GaussianProcessRegressor(kernel=kernel, normalize_y=True, n_restarts_optimizer=2,
+        return GaussianProcessRegressor(kernel=kernel, normalize_y=True, n_restarts_optimizer=n_restarts,
                                         random_state=random_state)
     if family == "bayesian_polynomial":
         return make_pipeline(PolynomialFeatures(2), StandardScaler(), BayesianRidge())
     if family == "random_forest":
-        return RandomForestRegressor(n_estimators=200, min_samples_leaf=2, random_state=random_state)
+        return RandomForestRegressor(n_estimators=n_estimators, min_samples_leaf=2, random_state=random_state)
     raise ValueError(f"family must be one of {REGRESSOR_FAMILIES}, got {family!r}")
 
 
@@ -77,15 +87,17 @@ class MechanismClassifier(ClassifierMixin, BaseEstimator):
 
     family (str): one of :data:`CLASSIFIER_FAMILIES`.
     random_state (int | None): seed of the family's randomness (forest bootstraps, GP optimiser restarts).
+    n_estimators (int): trees of the ``random_forest`` family (unused by the others).
 
     Learned: ``classes_`` (labels seen in fit, sorted), ``scaler_`` (the input standardisation),
     ``model_`` (the fitted family; None when fit saw a single class, which is then predicted with
     probability one), ``n_features_in_``.
     """
 
-    def __init__(self, family: str = "gaussian_process", random_state: int | None = 0):
+    def __init__(self, family: str = "gaussian_process", random_state: int | None = 0, n_estimators: int = 200):
         self.family = family
         self.random_state = random_state
+        self.n_estimators = n_estimators
 
     def fit(self, X, y):
         X, y = validate_data(self, X, y, dtype=np.float64)
@@ -93,10 +105,11 @@ class MechanismClassifier(ClassifierMixin, BaseEstimator):
         self.scaler_ = StandardScaler().fit(X)
         Z = self.scaler_.transform(X)
         if len(self.classes_) == 1:
-            _classifier_of(self.family, X.shape[1], self.random_state)  # still reject an unknown family
+            _classifier_of(self.family, X.shape[1], self.random_state, self.n_estimators)  # reject an unknown family
             self.model_ = None
         else:
-            self.model_ = _classifier_of(self.family, X.shape[1], self.random_state).fit(Z, y)
+            with one_blas_thread():
+                self.model_ = _classifier_of(self.family, X.shape[1], self.random_state, self.n_estimators).fit(Z, y)
         return self
 
     def predict_proba(self, X) -> np.ndarray:
@@ -105,7 +118,8 @@ class MechanismClassifier(ClassifierMixin, BaseEstimator):
         X = validate_data(self, X, dtype=np.float64, reset=False)
         if self.model_ is None:
             return np.ones((X.shape[0], 1))
-        return self.model_.predict_proba(self.scaler_.transform(X))
+        with one_blas_thread():
+            return self.model_.predict_proba(self.scaler_.transform(X))
 
     def predict(self, X) -> np.ndarray:
         """The most probable mechanism of each row."""
@@ -123,25 +137,35 @@ class EfficiencyRegressor(RegressorMixin, BaseEstimator):
 
     family (str): one of :data:`REGRESSOR_FAMILIES`.
     random_state (int | None): seed of the family's randomness.
+    n_estimators (int): trees of the ``random_forest`` family; n_restarts (int): restarts of the optimiser of
+        the ``gaussian_process`` family's kernel hyper-parameters, from random starts (each unused by the others).
 
     Learned: ``scaler_``, ``model_``, ``n_features_in_``. ``predict(X, return_std=True)`` returns
     ``(mean, std)``; std is the predictive standard deviation (observation noise included) [same unit as y].
     """
 
-    def __init__(self, family: str = "gaussian_process", random_state: int | None = 0):
+    def __init__(self, family: str = "gaussian_process", random_state: int | None = 0, n_estimators: int = 200,
+                 n_restarts: int = 2):
         self.family = family
         self.random_state = random_state
+        self.n_estimators = n_estimators
+        self.n_restarts = n_restarts
 
     def fit(self, X, y):
         X, y = validate_data(self, X, y, dtype=np.float64, y_numeric=True)
         self.scaler_ = StandardScaler().fit(X)
-        self.model_ = _regressor_of(self.family, X.shape[1], self.random_state).fit(self.scaler_.transform(X), y)
+        with one_blas_thread():
+            model = _regressor_of(self.family, X.shape[1], self.random_state, self.n_estimators, self.n_restarts)
+            self.model_ = model.fit(self.scaler_.transform(X), y)
         return self
 
     def predict(self, X, return_std: bool = False):
         check_is_fitted(self)
         X = validate_data(self, X, dtype=np.float64, reset=False)
-        Z = self.scaler_.transform(X)
+        with one_blas_thread():
+            return self._predict(self.scaler_.transform(X), return_std)
+
+    def _predict(self, Z, return_std: bool):
         if not return_std:
             return self.model_.predict(Z)
         if self.family == "random_forest":
