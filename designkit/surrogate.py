@@ -3,6 +3,13 @@
 Models are fitted from the release's runs each time a :class:`Surrogate` is built (a second or two for a
 few hundred runs); nothing is read back from a pickle. :func:`load_surrogate` keeps one per (store, release,
 families) in memory, since releases are never rewritten.
+
+The interval calibration (:func:`calibration_factor`, some seconds of cross-validation fits) is cached on disk
+in :func:`calibration_cache_dir` (``~/.cache/slitdam/designkit``), one JSON file per :func:`calibration_key`, the
+sha256 of what the factors are computed from (the training table's content, the regressor family, the library
+versions and designkit's code). Each file holds its key and a checksum of its content; an entry that cannot be
+read or parsed, or fails the check (another key, a checksum that does not match, a factor that is not a finite
+number >= 1), is recomputed and rewritten with a :class:`CalibrationCacheWarning`, never used.
 """
 
 from __future__ import annotations
@@ -11,6 +18,7 @@ import hashlib
 import json
 import math
 import os
+import uuid
 import warnings
 from pathlib import Path
 
@@ -22,10 +30,12 @@ import database
 from database.release import newest_release, read_manifest
 
 from .data import design_matrix, training_table
-from .models import MECHANISMS, EfficiencyRegressor, MechanismClassifier
+from .models import FEATURES, MECHANISMS, EfficiencyRegressor, MechanismClassifier
 from .region import SampledRegion
 
-__all__ = ["Surrogate", "load_surrogate", "calibration_factor", "DEFAULT_CLASSIFIER", "DEFAULT_REGRESSOR"]
+__all__ = ["Surrogate", "load_surrogate", "calibration_factor", "factor_holding_ninety_percent", "calibration_key",
+           "read_calibration", "write_calibration", "calibration_cache_dir", "CalibrationCacheWarning",
+           "DEFAULT_CLASSIFIER", "DEFAULT_REGRESSOR"]
 
 # chosen by leave-one-theta/phi-out cross-validation on release v0 (designkit.selection, book chapter
 # "Design: choosing the slit"): the classifier's log loss ties with the logistic one's (1.064 against
@@ -50,8 +60,7 @@ class Surrogate:
     (:func:`calibration_factor`); :meth:`predict` returns the calibrated σ. Leaving a slope out is the
     situation of a query between sampled slopes, and at the gentlest and steepest slopes a harder one, so the
     factor errs on the wide side. A release of fewer than three slopes keeps the factor at 1. ``interval_scale``
-    may be given (:meth:`from_release` reads it from its cache, ``CALIBRATION_CACHE``, when the release, the
-    families and designkit's model code are those it was computed for).
+    may be given (:meth:`from_release` reads it from its cache, module docstring).
     """
 
     def __init__(self, table: pd.DataFrame, release: str, *, note: str = "", root=None,
@@ -83,26 +92,21 @@ class Surrogate:
 
     @classmethod
     def from_release(cls, release: str | None = None, *, root=None, **families) -> "Surrogate":
-        """Fit to ``release`` (the newest when None) of the store at ``root`` (default: the shipped store)."""
+        """Fit to ``release`` (the newest when None) of the store at ``root`` (default: the shipped store).
+
+        The interval calibration is read from its cache (:func:`read_calibration`) when an entry for this
+        training table, regressor family and code passes its check, else computed and written there.
+        """
         root = Path(root) if root is not None else database.DEFAULT_ROOT
         manifest = read_manifest(root, _release_name(root, release))
         table = training_table(manifest["name"], root=root)
         regressor = families.get("regressor_family", DEFAULT_REGRESSOR)
-        cached = CALIBRATION_CACHE / f"{_calibration_key(manifest, regressor)}.json"
-        try:
-            scale = json.loads(cached.read_text())
-        except (OSError, ValueError):
-            scale = None
+        key = calibration_key(table, regressor)
+        scale = read_calibration(key)
         surrogate = cls(table, manifest["name"], note=manifest.get("note", ""), root=root, interval_scale=scale,
                         **families)
         if scale is None:
-            try:  # a cache only: a folder that cannot be written costs the next load the fits, nothing else
-                cached.parent.mkdir(parents=True, exist_ok=True)
-                partial = cached.with_suffix(f".{os.getpid()}.tmp")
-                partial.write_text(json.dumps(surrogate.interval_scale))
-                os.replace(partial, cached)
-            except OSError:
-                pass
+            write_calibration(key, surrogate.interval_scale)
         return surrogate
 
     def predict(self, theta_over_phi: float, phi: float, s_over_r) -> dict:
@@ -124,21 +128,105 @@ class Surrogate:
                 "E_K": E_K, "E_K_std": E_K_std * self.interval_scale["E_K"]}
 
 
-# interval calibration factors of released surrogates, computed once per release, regressor family and model code
-CALIBRATION_CACHE = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "slitdam" / "designkit"
+# -- the calibration cache ---------------------------------------------------------------------------------------
+
+CALIBRATION_FORMAT = 1
+_TARGETS = ("E_m", "E_K")
 
 
-def _calibration_key(manifest: dict, regressor_family: str) -> str:
-    """What a calibration factor depends on: the release (its manifest lists its runs and their files'
-    digests), the regressor family, scikit-learn's version and designkit's model and table code."""
+class CalibrationCacheWarning(UserWarning):
+    """A calibration cache entry failed its check and is recomputed."""
+
+
+def calibration_cache_dir() -> Path:
+    """Folder of the interval calibration cache, ``$XDG_CACHE_HOME/slitdam/designkit`` (``~/.cache`` without
+    XDG_CACHE_HOME), read from the environment at each call."""
+    cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(cache) / "slitdam" / "designkit"
+
+
+def calibration_key(table: pd.DataFrame, regressor_family: str) -> str:
+    """sha256 (hex) of everything a calibration factor is computed from: the training table's design
+    coordinates, outcomes and slopes (its content, whichever release or store it came from), the regressor
+    family, the versions of scikit-learn, numpy and scipy, and designkit's model, table and calibration code."""
+    import scipy
     import sklearn
 
     here = Path(__file__).resolve().parent
-    digest = hashlib.sha256(json.dumps(manifest, sort_keys=True).encode())
-    digest.update(f"{regressor_family} {sklearn.__version__}".encode())
+    digest = hashlib.sha256(f"designkit calibration {CALIBRATION_FORMAT}\n".encode())
+    columns = list(dict.fromkeys(list(FEATURES) + list(_TARGETS)))
+    digest.update(table[columns].to_csv(index=False).encode())
+    digest.update(f"{regressor_family} sklearn {sklearn.__version__} numpy {np.__version__} "
+                  f"scipy {scipy.__version__}".encode())
     for name in ("data.py", "models.py", "selection.py", "surrogate.py"):
         digest.update((here / name).read_bytes())
-    return digest.hexdigest()[:24]
+    return digest.hexdigest()
+
+
+def _entry_checksum(key: str, interval_scale: dict) -> str:
+    body = json.dumps({"format": CALIBRATION_FORMAT, "key": key, "interval_scale": interval_scale}, sort_keys=True)
+    return hashlib.sha256(body.encode()).hexdigest()
+
+
+def _problem_of_entry(entry, key: str) -> str | None:
+    """Why a parsed cache entry cannot be used for ``key``, or None when it can."""
+    if not isinstance(entry, dict):
+        return "it is not a JSON object"
+    if entry.get("format") != CALIBRATION_FORMAT:
+        return f"its format is {entry.get('format')!r}, not {CALIBRATION_FORMAT}"
+    if entry.get("key") != key:
+        return "it was written for other inputs"
+    scale = entry.get("interval_scale")
+    if not isinstance(scale, dict) or set(scale) != set(_TARGETS):
+        return f"it does not hold one factor for each of {', '.join(_TARGETS)}"
+    for target in _TARGETS:
+        value = scale[target]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 1.0:
+            return f"its factor for {target} is {value!r}, not a finite number >= 1"
+    if entry.get("sha256") != _entry_checksum(key, scale):
+        return "its checksum does not match its content"
+    return None
+
+
+def read_calibration(key: str) -> dict | None:
+    """The cached factors for ``key``, or None when there is no entry or the entry fails its check (then
+    with a :class:`CalibrationCacheWarning` naming the file; the caller recomputes and rewrites it)."""
+    path = calibration_cache_dir() / f"{key}.json"
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        warnings.warn(f"calibration cache {path} cannot be read ({exc}); recomputing the calibration",
+                      CalibrationCacheWarning, stacklevel=3)
+        return None
+    try:
+        entry = json.loads(data.decode("utf-8"))
+    except ValueError as exc:  # not UTF-8, or not JSON
+        problem = f"it is not valid JSON text ({exc})"
+    else:
+        problem = _problem_of_entry(entry, key)
+    if problem is not None:
+        warnings.warn(f"calibration cache {path} failed its check: {problem}; recomputing the calibration and "
+                      f"rewriting the file", CalibrationCacheWarning, stacklevel=3)
+        return None
+    return {target: float(entry["interval_scale"][target]) for target in _TARGETS}
+
+
+def write_calibration(key: str, interval_scale: dict) -> None:
+    """Write the factors for ``key`` with their checksum, atomically. A cache only: a folder that cannot be
+    written costs the next load the fits, nothing else."""
+    scale = {target: float(interval_scale[target]) for target in _TARGETS}
+    entry = {"format": CALIBRATION_FORMAT, "key": key, "interval_scale": scale,
+             "sha256": _entry_checksum(key, scale)}
+    path = calibration_cache_dir() / f"{key}.json"
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        partial = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+        partial.write_text(json.dumps(entry, indent=1) + "\n", encoding="utf-8")
+        os.replace(partial, path)
+    except OSError:
+        pass
 
 
 def calibration_factor(table: pd.DataFrame, target: str, family: str = DEFAULT_REGRESSOR) -> float:

@@ -1,7 +1,8 @@
 """designkit: estimators, sampled region, model selection, recommend_slit (in region, outside, bad input), CLI.
 
-The in-region tests use a store of synthetic runs whose mechanism follows a known rule in S/r, so the
-expected bands are known; the outside-region test makes real DEM runs at the "tiny" fidelity.
+The in-region tests use a store of synthetic runs whose mechanism follows a known rule in S/r
+(tests/designkit/conftest.py), so the expected bands are known; the outside-region test makes real DEM runs at
+the "tiny" fidelity. The interval calibration and its cache are tested in test_calibration.py.
 """
 
 from __future__ import annotations
@@ -21,45 +22,7 @@ from designkit.data import training_table
 from designkit.models import EfficiencyRegressor, MechanismClassifier
 from designkit.region import SampledRegion
 from designkit.selection import calibration_table, compare_families
-from tests.conftest import synthetic_provenance
-
-PROV = synthetic_provenance(dem.PHYSICS_VERSION)
-THETAS = (10.0, 20.0, 30.0, 35.0, 40.0)
-S_OVER_R = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0, 12.0)
-
-
-def rule_mechanism(s_over_r: float) -> str:
-    """The synthetic truth: R below 4, P from 4 to 6, B from 6 to 9, I from 9."""
-    return "R" if s_over_r < 3.9 else "P" if s_over_r < 5.9 else "B" if s_over_r < 8.9 else "I"
-
-
-def synthetic_result(theta: float, s_over_r: float, seed: int = 1, phi: float = 30.0) -> dict:
-    no_barrier = s_over_r is None
-    settings = {"theta": theta, "phi": phi, "s_over_r": 4.0 if no_barrier else s_over_r, "seed": seed,
-                "fidelity": "quick", "no_barrier": no_barrier, "r": 0.05, "W": 1.9, "H": 1.35,
-                "barrier_thickness": 0.2, "dt": 2e-4, "max_time": 60.0, "n_grains": 7640}
-    rng = np.random.default_rng(int(theta * 100 + (s_over_r or 0) * 10 + seed))
-    E_m = float(np.clip(1.0 - 0.08 * s_over_r + 0.02 * rng.standard_normal(), 0, 1)) if not no_barrier else None
-    E_K = float(0.6 - 0.03 * s_over_r + 0.02 * rng.standard_normal()) if not no_barrier else None
-    return {"settings": settings, **PROV, "host": "test-host", "start_utc": "2026-01-01T00:00:00Z",
-            "end_utc": "2026-01-01T00:01:00Z", "wall_seconds": 60.0, "particle_steps": 1000, "ended_by": "rest",
-            "E_m": E_m, "E_K": E_K, "mechanism": None if no_barrier else rule_mechanism(s_over_r),
-            "v_f": 4.0, "h_f": 0.4, "t0": 0.7, "m_tot": 1e4, "m_stop": 5e3, "m_base": 0.0,
-            "t_stop": [float("nan")] * 10, "t_stop_z": [0.0675 * (2 * k + 1) for k in range(10)],
-            "kinetic_energy": {"t": [0.0, 0.1], "K": [1.0, 0.5]}, "status": "ok", "error": None}
-
-
-@pytest.fixture(scope="module")
-def synthetic_store(tmp_path_factory):
-    root = tmp_path_factory.mktemp("store")
-    store = database.Store(root)
-    results = [synthetic_result(t, None) for t in THETAS]
-    results += [synthetic_result(t, s) for t in THETAS for s in S_OVER_R]
-    results += [synthetic_result(35.0, s, seed=2) for s in S_OVER_R]   # replicates at one slope
-    store.append_many(results)
-    database.create_release(store, "v0", note="development release: synthetic runs for the tests")
-    return root
-
+from tests.designkit.conftest import S_OVER_R, THETAS, synthetic_result
 
 # ---------------------------------------------------------------------------------------------------
 # estimators
@@ -125,50 +88,6 @@ def test_training_table_leaves_out_runs_whose_friction_was_set_by_hand(synthetic
     frictionless = runs.copy()
     frictionless.loc[frictionless.index[~frictionless["no_barrier"]][0], "mu_s"] = 0.0
     assert len(training_table(runs=frictionless)) == n - 1      # its phi = 30 labels no material
-
-
-def test_intervals_are_calibrated_to_hold_ninety_percent_of_left_out_slopes(synthetic_store):
-    from designkit.models import Z90
-    from designkit.selection import out_of_fold_regression
-    from designkit.surrogate import Surrogate, calibration_factor, factor_holding_ninety_percent
-
-    table = training_table(root=synthetic_store)
-    surrogate = Surrogate(table, "v0")
-    for target in ("E_m", "E_K"):
-        mean, std = out_of_fold_regression(table, target, "gaussian_process")
-        y = table[target].to_numpy()
-        factor = factor_holding_ninety_percent(y, mean, std)
-        assert surrogate.interval_scale[target] == pytest.approx(factor)  # the surrogate's, from the same folds
-        assert factor >= 1.0 and np.mean(np.abs(y - mean) <= Z90 * factor * std) >= 0.9
-        if factor > 1.0:  # the least factor that does it: a little less holds fewer than 90 %
-            assert np.mean(np.abs(y - mean) <= Z90 * 0.99 * factor * std) < 0.9
-    X = np.array([[35.0 / 30.0, 5.0, 30.0]])
-    raw = surrogate.E_K_model.predict(X, return_std=True)[1]
-    assert surrogate.predict(35.0 / 30.0, 30.0, [5.0])["E_K_std"] == pytest.approx(raw * surrogate.interval_scale["E_K"])
-    two_slopes = table[table["theta"].isin([20.0, 35.0])]
-    assert calibration_factor(two_slopes, "E_m") == 1.0      # too few folds to say
-    # ten values, nine within 1.645 σ at z <= 1, one at z = 3: the ninth smallest decides, at 1/1.645 -> 1
-    z = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9 * Z90 * 1.2, 3.0 * Z90])
-    assert factor_holding_ninety_percent(z, np.zeros(10), np.ones(10)) == pytest.approx(1.08, rel=1e-6)
-
-
-def test_calibration_factors_are_computed_once_per_release(synthetic_store, tmp_path, monkeypatch):
-    import designkit.surrogate as surrogate_module
-    from designkit.surrogate import Surrogate
-
-    monkeypatch.setattr(surrogate_module, "CALIBRATION_CACHE", tmp_path / "cache")
-    first = Surrogate.from_release(root=synthetic_store)
-    assert len(list((tmp_path / "cache").glob("*.json"))) == 1
-
-    def no_refit(*args, **kwargs):
-        raise AssertionError("the factors of this release are cached")
-
-    monkeypatch.setattr(surrogate_module, "calibration_factor", no_refit)
-    again = Surrogate.from_release(root=synthetic_store)
-    assert again.interval_scale == first.interval_scale
-    # another regressor family is another calibration: not taken from the cache
-    with pytest.raises(AssertionError, match="cached"):
-        Surrogate.from_release(root=synthetic_store, regressor_family="bayesian_polynomial")
 
 
 def test_training_table_leaves_out_a_hand_set_friction_beyond_eq6(synthetic_store):
