@@ -1,4 +1,8 @@
-"""Command line: ``python -m designkit recommend ...`` and ``python -m designkit select``."""
+"""Command line: ``python -m designkit recommend ...`` and ``python -m designkit select``.
+
+Exit status: 0 on success, 2 on invalid input (an argument out of range, a release or store that cannot be
+read), 3 when ``--on-outside raise`` refuses a query outside the sampled region, 130 on Ctrl-C.
+"""
 
 from __future__ import annotations
 
@@ -8,23 +12,11 @@ import sys
 
 
 def _recommend(args) -> int:
-    import database
+    from . import recommend_slit
 
-    from . import OutsideSampledRegion, recommend_slit
-
-    try:
-        rec = recommend_slit(args.r_star, args.theta, args.phi, objective=args.objective,
-                             on_outside=args.on_outside, release=args.release, root=args.root,
-                             fidelity=args.fidelity, workers=args.workers, progress=not args.json)
-    except OutsideSampledRegion as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 3
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except database.ReleaseError as exc:  # no such release, or one fresh runs cannot join
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    rec = recommend_slit(args.r_star, args.theta, args.phi, objective=args.objective, on_outside=args.on_outside,
+                         threshold=args.threshold, release=args.release, root=args.root, fidelity=args.fidelity,
+                         workers=args.workers, progress=not args.json)
     if args.json:
         print(json.dumps(rec.to_dict(), indent=1))
         return 0
@@ -55,22 +47,31 @@ def _select(args) -> int:
               "leave-one-theta/phi-out cross-validation")
         print(scores.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     if args.out:
-        scores.to_csv(args.out, index=False)
+        try:
+            scores.to_csv(args.out, index=False)
+        except OSError as exc:
+            print(f"error: --out {args.out}: cannot write the table ({exc.strerror or exc})", file=sys.stderr)
+            return 2
     return 0
 
 
-def main(argv=None) -> int:
+def _parser():
     from dem.scenes.presets import SLIT_DAM_PRESETS
 
     from .recommend import OBJECTIVES, ON_OUTSIDE
 
-    parser = argparse.ArgumentParser(prog="python -m designkit", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m designkit", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     rec = sub.add_parser("recommend", help="recommended slit band for a boulder radius, slope and material")
-    rec.add_argument("--r-star", type=float, required=True, help="radius of the smallest boulder to stop [m]")
-    rec.add_argument("--theta", type=float, required=True, help="channel slope [deg]")
-    rec.add_argument("--phi", type=float, required=True, help="angle of repose of the material [deg]")
+    rec.add_argument("--r-star", type=float, required=True,
+                     help="radius of the smallest boulder to stop [m], 0.01 to 10")
+    rec.add_argument("--theta", type=float, required=True, help="channel slope [deg], 0 <= theta < 90")
+    rec.add_argument("--phi", type=float, required=True,
+                     help="angle of repose of the material [deg], 0 < phi <= 35.95 (article Eq. 6)")
     rec.add_argument("--objective", default="progressive", choices=OBJECTIVES)
+    rec.add_argument("--threshold", type=float, default=0.5,
+                     help="probability the mechanism needs over the band, 0 < threshold < 1 (default 0.5)")
     rec.add_argument("--on-outside", default="simulate", choices=ON_OUTSIDE,
                      help="simulate (fresh DEM runs, then answer) or raise (refuse) outside the sampled region")
     rec.add_argument("--fidelity", default="quick", choices=tuple(SLIT_DAM_PRESETS),
@@ -80,11 +81,31 @@ def main(argv=None) -> int:
     rec.add_argument("--root", default=None, help="store folder (default: the shipped store)")
     rec.add_argument("--json", action="store_true", help="print the result as JSON")
     sel = sub.add_parser("select", help="cross-validated scores of the model families")
-    sel.add_argument("--release", default=None)
-    sel.add_argument("--root", default=None)
+    sel.add_argument("--release", default=None, help="database release (default: the newest)")
+    sel.add_argument("--root", default=None, help="store folder (default: the shipped store)")
     sel.add_argument("--out", default=None, help="also write the table to this CSV file")
-    args = parser.parse_args(argv)
-    return _recommend(args) if args.command == "recommend" else _select(args)
+    return parser
+
+
+def main(argv=None) -> int:
+    import database
+
+    from .recommend import OutsideSampledRegion
+
+    args = _parser().parse_args(argv)
+    try:
+        return _recommend(args) if args.command == "recommend" else _select(args)
+    except OutsideSampledRegion as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 3
+    except (ValueError, database.ReleaseError, database.SchemaVersionError) as exc:
+        # invalid input, named in the message; a release that cannot be found, read or joined; a store of
+        # another schema version
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\ninterrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

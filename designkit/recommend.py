@@ -3,20 +3,28 @@
 The article's scale is the grain radius: its state diagram is in S/r. A designer sets r to r*, the radius of
 the smallest boulder the barrier must control, so that S = (S/r) · r*. The surrogates are scanned along S/r
 (step ``S_OVER_R_STEP``) over the openings the release sampled at that slope, and the band is the
-contiguous range of S/r that meets the objective:
+contiguous range of S/r that meets the objective (:func:`select_band`, a function of the scanned S/r, the
+mechanism probabilities and E_m alone; its ``rule`` names the rule that set the band, one of
+:data:`BAND_RULES`):
 
 ``"full_retention"`` (article: "a small S/r* should be chosen, guaranteeing clogging with rapid
-    characteristics"): the openings from the narrowest sampled one up to the widest whose probability of
-    rapid clogging R is at least ``threshold``.
+    characteristics"): rule ``"as_asked"``, the openings from the narrowest sampled one to the end of the
+    contiguous range, starting there, where the probability of rapid clogging R is at least ``threshold``;
+    failing that at the narrowest opening, rule ``"narrowest_opening"``: that opening alone, with a warning.
 ``"progressive"`` (energy breaking and filtering with a limited retained volume; the article's 6–7, or 6–8
-    in its conclusions): the contiguous range where progressive clogging P is at least ``threshold``; failing
-    that, where P is the most probable mechanism (with a warning giving its probability); failing that, where
-    delayed clogging (P or B) is at least ``threshold`` and the predicted E_m is at least ``HOLDING_E_M``,
-    with a warning that it is bidimensional rather than progressive; failing that, the opening of highest
-    P(P), with a warning. Where several ranges qualify, the one of largest summed probability is chosen.
-    The E_m condition keeps out the late, low arches that form at wide slits on steep slopes: the mechanism
-    rule files them as B although they hold back a few per cent of the mass (the book's validation chapter),
-    and such an opening does not break the flow.
+    in its conclusions): rule ``"as_asked"``, the contiguous range where progressive clogging P is at least
+    ``threshold``; failing that, rule ``"p_most_probable"``, where P is the most probable mechanism (no other
+    more probable; a tie counts), with a warning giving its largest probability in the band; failing that,
+    rule ``"delayed_clogging"``, where delayed clogging (P or B) is at least ``threshold`` and the predicted
+    E_m is at least ``HOLDING_E_M``, with a warning that it is bidimensional rather than progressive; failing
+    that, rule ``"highest_p"``, the opening of highest P(P) (the narrowest on a tie), with a warning. Where
+    several ranges qualify, the one of largest summed probability is chosen (the narrower on a tie). The E_m
+    condition keeps out the late, low arches that form at wide slits on steep slopes: the mechanism rule
+    files them as B although they hold back a few per cent of the mass (the book's validation chapter), and
+    such an opening does not break the flow.
+
+Probabilities exactly at ``threshold`` meet it. A band that reaches the narrowest (progressive objective) or
+the widest scanned opening says so in a warning: the mechanism beyond it was not sampled.
 
 E_m and E_K are given at the centre of the band with a 90 % interval, mean ± 1.645 σ with the regressors' σ
 calibrated so that such intervals hold 90 % of the release's runs in leave-one-slope-out cross-validation
@@ -32,6 +40,7 @@ refits and answers with ``source="dem"``; ``on_outside="raise"`` raises :class:`
 from __future__ import annotations
 
 import math
+import numbers
 import sys
 from dataclasses import asdict, dataclass
 
@@ -44,13 +53,18 @@ from dem.constitutive import max_repose_angle
 from .models import MECHANISMS, Z90
 from .surrogate import load_surrogate
 
-__all__ = ["Recommendation", "OutsideSampledRegion", "recommend_slit", "OBJECTIVES", "S_OVER_R_STEP"]
+__all__ = ["Recommendation", "OutsideSampledRegion", "recommend_slit", "select_band", "Band", "caveats", "OBJECTIVES",
+           "BAND_RULES", "S_OVER_R_STEP", "R_STAR_RANGE"]
 
 OBJECTIVES = ("full_retention", "progressive")
 ON_OUTSIDE = ("simulate", "raise")
+BAND_RULES = ("as_asked", "narrowest_opening", "p_most_probable", "delayed_clogging", "highest_p")
 S_OVER_R_STEP = 0.1
 HOLDING_E_M = 0.5  # least predicted E_m of a bidimensional-clogging band (progressive objective, fallback)
 GENTLE_SLOPE = 0.5  # theta/phi below which the mass halts on the slope by itself (article, gentle slopes)
+# r* [m]: from gravel (below a centimetre interstitial fluid and cohesion, which the dry DEM leaves out,
+# matter) to a boulder 20 m across, larger than any a debris flow is known to carry
+R_STAR_RANGE = (0.01, 10.0)
 
 
 class OutsideSampledRegion(ValueError):
@@ -75,6 +89,7 @@ class Recommendation:
         runs were made for this query first).
     release (str): the database release the answer comes from.
     warnings (tuple[str, ...]): caveats the designer must read.
+    band_rule (str): the rule of :func:`select_band` that set the band, one of :data:`BAND_RULES`.
     """
 
     r_star: float
@@ -94,30 +109,89 @@ class Recommendation:
     source: str
     release: str
     warnings: tuple[str, ...]
+    band_rule: str = "as_asked"
 
     def to_dict(self) -> dict:
         """Plain dict (tuples as lists), for JSON."""
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
 
 
-def _check_inputs(r_star, theta, phi, objective, on_outside):
-    for name, value in (("r_star", r_star), ("theta", theta), ("phi", phi)):
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise ValueError(f"{name} must be a number, got {value!r}")
-        if math.isnan(value):
-            raise ValueError(f"{name} must be a number, got NaN")
-    if not (r_star > 0.0 and math.isfinite(r_star)):
-        raise ValueError(f"r_star must be a finite radius > 0 m, got {r_star}")
-    if not 0.0 < theta < 90.0:
-        raise ValueError(f"theta must lie in (0, 90) degrees, got {theta}")
+# -- input checks -------------------------------------------------------------------------------------------------
+
+
+def _interval_text(low, high, low_open, high_open) -> str:
+    return f"{'(' if low_open else '['}{low:.4g}, {high:.4g}{')' if high_open else ']'}"
+
+
+def _check_number(name: str, value, low: float, high: float, *, low_open: bool = False, high_open: bool = False,
+                  unit: str = "", why: str = "") -> float:
+    """``value`` as a float, or ValueError naming ``name`` and its range (finite, within [low, high] with the
+    given open ends)."""
+    span = f"{_interval_text(low, high, low_open, high_open)}{' ' + unit if unit else ''}{why}"
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a number in {span}, got {value!r}")
+    v = float(value)
+    if math.isnan(v):
+        raise ValueError(f"{name} must be a number in {span}, got NaN")
+    if (not math.isfinite(v) or v < low or v > high or (low_open and v == low) or (high_open and v == high)):
+        raise ValueError(f"{name} must lie in {span}, got {value!r}")
+    return v
+
+
+def _check_inputs(r_star, theta, phi, objective, on_outside, threshold, fidelity, s_over_r_values, seeds, workers,
+                  progress, release):
+    _check_number("r_star", r_star, *R_STAR_RANGE, unit="m",
+                  why=" (the radius of the smallest boulder to control: gravel to a boulder 20 m across)")
+    _check_number("theta", theta, 0.0, 90.0, high_open=True, unit="degrees")
     phi_max = max_repose_angle()
-    if not 0.0 < phi <= phi_max:
-        raise ValueError(f"phi must lie in (0, {phi_max:.2f}] degrees (the angles of repose the contact law's "
-                         f"friction reaches, article Eq. 6), got {phi}")
-    if objective not in OBJECTIVES:
+    _check_number("phi", phi, 0.0, phi_max, low_open=True, unit="degrees",
+                  why=" (the angles of repose the contact law's friction reaches, article Eq. 6)")
+    if not isinstance(objective, str) or objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
-    if on_outside not in ON_OUTSIDE:
+    if not isinstance(on_outside, str) or on_outside not in ON_OUTSIDE:
         raise ValueError(f"on_outside must be one of {ON_OUTSIDE}, got {on_outside!r}")
+    _check_number("threshold", threshold, 0.0, 1.0, low_open=True, high_open=True,
+                  why=" (the probability a mechanism needs over the band)")
+    if s_over_r_values is not None:
+        if isinstance(s_over_r_values, (str, bytes)) or not hasattr(s_over_r_values, "__iter__"):
+            raise ValueError(f"s_over_r_values must be a sequence of openings S/r > 0 or None, got "
+                             f"{s_over_r_values!r}")
+        values = list(s_over_r_values)
+        if not values:
+            raise ValueError("s_over_r_values must hold at least one opening S/r > 0 (or be None)")
+        for v in values:
+            _check_number("s_over_r_values", v, 0.0, math.inf, low_open=True, high_open=True,
+                          why=" (each a slit opening over the grain radius)")
+    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
+        raise ValueError(f"seeds must be a sequence of integers >= 0, got {seeds!r}")
+    seed_list = list(seeds)
+    if not seed_list or any(isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 0 for s in seed_list):
+        raise ValueError(f"seeds must be a non-empty sequence of integers >= 0, got {seeds!r}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, numbers.Integral)
+                                or workers < 0):
+        raise ValueError(f"workers must be an integer >= 0 (0 runs in this process) or None (one per CPU), got "
+                         f"{workers!r}")
+    if not isinstance(progress, bool):
+        raise ValueError(f"progress must be True or False, got {progress!r}")
+    if release is not None and not isinstance(release, str):
+        raise ValueError(f"release must be a release name or None for the newest, got {release!r}")
+
+
+# -- the band -----------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Band:
+    """Outcome of :func:`select_band`: indices ``i``..``j`` (inclusive) into the scanned openings, the band
+    ``s_over_r_min``..``s_over_r_max`` [-], the ``rule`` that set it (:data:`BAND_RULES`) and the ``notes``
+    that qualify it (fallbacks, band edges)."""
+
+    i: int
+    j: int
+    s_over_r_min: float
+    s_over_r_max: float
+    rule: str
+    notes: tuple[str, ...]
 
 
 def _runs_of(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -134,45 +208,109 @@ def _runs_of(mask: np.ndarray) -> list[tuple[int, int]]:
     return runs
 
 
-def _band(objective: str, proba: np.ndarray, threshold: float,
-          E_m: np.ndarray | None = None) -> tuple[int, int, list[str]]:
-    """Indices [i, j] of the band along the scanned openings, and the notes that qualify it.
+def _best_run(feasible: np.ndarray, target: np.ndarray) -> tuple[int, int]:
+    """The contiguous run of ``feasible`` of largest summed ``target`` (the first, i.e. narrower, on a tie)."""
+    runs = _runs_of(feasible)
+    sums = [float(target[i:j + 1].sum()) for i, j in runs]
+    return runs[int(np.argmax(sums))]
 
-    proba: (n, 4) mechanism probabilities (order MECHANISMS) along the scan; E_m: (n,) predicted retention
-    efficiency along the scan (the progressive objective's fallback to B needs it; None: no E_m condition).
+
+def _check_scan(s_over_r, proba, E_m):
+    s = np.asarray(s_over_r, dtype=float)
+    if s.ndim != 1 or len(s) == 0 or not np.all(np.isfinite(s)) or np.any(np.diff(s) <= 0):
+        raise ValueError(f"s_over_r must be a non-empty 1-d array of finite, increasing openings, got {s_over_r!r}")
+    p = np.asarray(proba, dtype=float)
+    if (p.shape != (len(s), len(MECHANISMS)) or not np.all(np.isfinite(p)) or p.min() < -1e-9
+            or p.max() > 1 + 1e-9):
+        raise ValueError(f"proba must be an array of shape ({len(s)}, {len(MECHANISMS)}) of probabilities in [0, 1] "
+                         f"(columns {', '.join(MECHANISMS)}), got shape {p.shape}")
+    if E_m is not None:
+        E_m = np.asarray(E_m, dtype=float)
+        if E_m.shape != (len(s),) or not np.all(np.isfinite(E_m)):
+            raise ValueError(f"E_m must be None or a finite array of shape ({len(s)},), got shape {E_m.shape}")
+    return s, p, E_m
+
+
+def select_band(objective: str, s_over_r, proba, threshold: float = 0.5, E_m=None) -> Band:
+    """The band of the scanned openings ``s_over_r`` (increasing) that meets ``objective`` (module docstring).
+
+    proba: (n, 4) mechanism probabilities along the scan, columns in the order of MECHANISMS (R, P, B, I);
+    threshold: the probability a mechanism needs, in (0, 1); E_m: (n,) predicted retention efficiency along
+    the scan (the progressive objective's fallback to delayed clogging needs it; None: no E_m condition).
+    A function of its arguments alone.
     """
+    if not isinstance(objective, str) or objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
+    threshold = _check_number("threshold", threshold, 0.0, 1.0, low_open=True, high_open=True)
+    s, proba, E_m = _check_scan(s_over_r, proba, E_m)
     notes = []
     p = {m: proba[:, k] for k, m in enumerate(MECHANISMS)}
     if objective == "full_retention":
         feasible = p["R"] >= threshold
-        if not feasible[0]:
-            notes.append(f"no sampled opening clogs rapidly with probability >= {threshold:g}; the band is the "
-                         f"narrowest sampled opening, where P(R) = {p['R'][0]:.2f}")
-            return 0, 0, notes
-        return 0, _runs_of(feasible)[0][1], notes
-    target = p["P"]
-    feasible = target >= threshold
-    if not feasible.any():
-        # progressive clogging may still be the most likely outcome, only less certain than asked
-        feasible = np.argmax(proba, axis=1) == MECHANISMS.index("P")
-        if feasible.any():
-            notes.append(f"progressive clogging (P) is the most probable mechanism in this band, but with "
-                         f"probability {target[feasible].max():.2f} at most, under the threshold {threshold:g}")
-    if not feasible.any():
-        target = p["P"] + p["B"]
-        holds = np.ones(len(target), dtype=bool) if E_m is None else np.asarray(E_m) >= HOLDING_E_M
-        feasible = (target >= threshold) & holds
+        if feasible[0]:
+            i, j = 0, _runs_of(feasible)[0][1]
+            rule = "as_asked"
+        else:
+            i = j = 0
+            rule = "narrowest_opening"
+            if feasible.any():
+                k = int(np.argmax(feasible))
+                notes.append(f"rapid clogging (R) has probability {p['R'][0]:.2f} < {threshold:g} at the narrowest "
+                             f"sampled opening, the band; it reaches {threshold:g} only at wider openings (from S/r = "
+                             f"{s[k]:g}), which the band leaves out: the surrogate is not monotone there")
+            else:
+                notes.append(f"no sampled opening clogs rapidly with probability >= {threshold:g}; the band is the "
+                             f"narrowest sampled opening, where P(R) = {p['R'][0]:.2f}")
+    else:
+        rule = "as_asked"
+        target = p["P"]
+        feasible = target >= threshold
         if not feasible.any():
-            k = int(np.argmax(p["P"]))
+            # progressive clogging may still be the most likely outcome, only less certain than asked
+            others = np.delete(proba, MECHANISMS.index("P"), axis=1).max(axis=1)
+            feasible = p["P"] >= others
+            rule = "p_most_probable"
+        if not feasible.any():
+            target = p["P"] + p["B"]
+            holds = np.ones(len(target), dtype=bool) if E_m is None else E_m >= HOLDING_E_M
+            feasible = (target >= threshold) & holds
+            rule = "delayed_clogging"
+        if feasible.any():
+            i, j = _best_run(feasible, target)
+            if rule == "p_most_probable":
+                notes.append(f"progressive clogging (P) is the most probable mechanism in this band, but with "
+                             f"probability {p['P'][i:j + 1].max():.2f} at most, under the threshold {threshold:g}")
+            elif rule == "delayed_clogging":
+                notes.append("the surrogate predicts bidimensional (B) rather than progressive (P) clogging in this "
+                             "band: delayed clogging by a single-layer arch, with a lower retention than "
+                             "progressive clogging")
+        else:
+            i = j = int(np.argmax(p["P"]))
+            rule = "highest_p"
             held = "" if E_m is None else f" and holds back E_m >= {HOLDING_E_M:g}"
             notes.append(f"no sampled opening clogs with delay (P or B) with probability >= {threshold:g}{held}; "
-                         f"the band is the opening of highest P(P) = {p['P'][k]:.2f}")
-            return k, k, notes
-        notes.append("the surrogate predicts bidimensional (B) rather than progressive (P) clogging in this band: "
-                     "delayed clogging by a single-layer arch, with a lower retention than progressive clogging")
-    runs = _runs_of(feasible)
-    i, j = max(runs, key=lambda ij: target[ij[0]:ij[1] + 1].sum())
-    return i, j, notes
+                         f"the band is the opening of highest P(P) = {p['P'][i]:.2f}")
+    if i == 0 and objective != "full_retention":
+        notes.append(f"the band reaches the narrowest sampled opening S/r = {s[0]:g}; narrower ones were not sampled")
+    if j == len(s) - 1:
+        notes.append(f"the band reaches the widest sampled opening S/r = {s[-1]:g}; wider ones were not sampled")
+    return Band(int(i), int(j), float(s[i]), float(s[j]), rule, tuple(notes))
+
+
+def caveats(theta_over_phi: float, *, release: str, note: str, fidelities) -> list[str]:
+    """The warnings an answer carries beside its band's notes, from the query's slope, the release (its name and
+    note) and the fidelities of the runs behind it."""
+    warn = []
+    if theta_over_phi < GENTLE_SLOPE:
+        warn.append(f"theta is well below phi (theta/phi = {theta_over_phi:.2f} < {GENTLE_SLOPE}): the mass comes "
+                    f"to rest on the slope by itself, so the opening changes little (article, gentle slopes)")
+    if "development" in note.lower():
+        warn.append(f"release {release!r} is a development release; its note: {note}")
+    fidelities = sorted(set(map(str, fidelities)))
+    if fidelities != ["paper"]:
+        warn.append(f"the runs behind this answer are at fidelity {', '.join(fidelities)}, not the article's; "
+                    f"see the book's fidelity chapter for what that changes")
+    return warn
 
 
 def _interval(mean: float, std: float, lo: float | None, hi: float | None) -> tuple[float, float]:
@@ -182,6 +320,9 @@ def _interval(mean: float, std: float, lo: float | None, hi: float | None) -> tu
     if hi is not None:
         a, b = min(a, hi), min(b, hi)
     return float(a), float(b)
+
+
+# -- fresh runs ---------------------------------------------------------------------------------------------------
 
 
 def _announce(theta, phi, s_over_r_values, seeds, fidelity, base_release, nearest, root) -> None:
@@ -246,14 +387,17 @@ def _simulate(theta, phi, s_over_r_values, *, fidelity, seeds, root, workers, pr
     return name
 
 
+# -- the answer ---------------------------------------------------------------------------------------------------
+
+
 def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = "progressive",
                    on_outside: str = "simulate", threshold: float = 0.5, release: str | None = None,
                    root=None, fidelity: str = "quick", s_over_r_values=None, seeds=(1,),
                    workers: int | None = None, progress: bool = True) -> Recommendation:
     """Recommended band of slit widths S [m] for boulders of radius ``r_star`` and larger.
 
-    r_star (float): radius of the smallest boulder to control [m], > 0.
-    theta (float): channel slope [deg], in (0, 90); phi (float): angle of repose of the material [deg], in
+    r_star (float): radius of the smallest boulder to control [m], in [0.01, 10] (:data:`R_STAR_RANGE`).
+    theta (float): channel slope [deg], in [0, 90); phi (float): angle of repose of the material [deg], in
         (0, 35.95] (:func:`dem.constitutive.max_repose_angle`, the largest the contact law's friction reaches).
     objective (str): "full_retention" or "progressive" (module docstring).
     on_outside (str): "simulate" (fresh DEM runs, then answer) or "raise" (:class:`OutsideSampledRegion`).
@@ -263,12 +407,13 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     fidelity (str): DEM preset of fresh runs (dem.scenes.presets); s_over_r_values: their openings
         (default: those sampled at the nearest slope); seeds: their lattice seeds; workers: their process
         pool size (default one per CPU; 0 runs in this process); progress (bool): progress bar of fresh runs.
+        seeds are integers >= 0; s_over_r_values openings > 0.
 
     Raises ValueError naming the argument for invalid input, OutsideSampledRegion with ``on_outside="raise"``.
     """
-    _check_inputs(r_star, theta, phi, objective, on_outside)
-    if not 0.0 < threshold < 1.0:
-        raise ValueError(f"threshold must lie in (0, 1), got {threshold}")
+    _check_inputs(r_star, theta, phi, objective, on_outside, threshold, fidelity, s_over_r_values, seeds, workers,
+                  progress, release)
+    r_star, theta, phi, threshold = float(r_star), float(theta), float(phi), float(threshold)
     surrogate = load_surrogate(release, root=root)
     theta_over_phi = theta / phi
     check = surrogate.region.check(theta_over_phi, phi)
@@ -294,7 +439,8 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     lo, hi = float(sampled.min()), float(sampled.max())
     grid = np.round(np.arange(lo, hi + 0.5 * S_OVER_R_STEP, S_OVER_R_STEP), 10)
     pred = surrogate.predict(theta_over_phi, phi, grid)
-    i, j, notes = _band(objective, pred["proba"], threshold, pred["E_m"])
+    band = select_band(objective, grid, pred["proba"], threshold, pred["E_m"])
+    i, j = band.i, band.j
     mean_proba = pred["proba"][i:j + 1].mean(axis=0)
     k = int(np.argmax(mean_proba))
     centre = 0.5 * (grid[i] + grid[j])
@@ -302,25 +448,13 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     E_m, E_m_std = float(np.clip(at_centre["E_m"][0], 0.0, 1.0)), float(at_centre["E_m_std"][0])
     E_K, E_K_std = float(min(at_centre["E_K"][0], 1.0)), float(at_centre["E_K_std"][0])
 
-    warn = list(notes)
-    if theta_over_phi < GENTLE_SLOPE:
-        warn.append(f"theta is well below phi (theta/phi = {theta_over_phi:.2f} < {GENTLE_SLOPE}): the mass comes "
-                    f"to rest on the slope by itself, so the opening changes little (article, gentle slopes)")
-    if i == 0 and objective != "full_retention":
-        warn.append(f"the band reaches the narrowest sampled opening S/r = {lo:g}; narrower ones were not sampled")
-    if j == len(grid) - 1:
-        warn.append(f"the band reaches the widest sampled opening S/r = {hi:g}; wider ones were not sampled")
-    if "development" in surrogate.note.lower():
-        warn.append(f"release {surrogate.release!r} is a development release; its note: {surrogate.note}")
-    fidelities = sorted(set(surrogate.table["fidelity"]))
-    if fidelities != ["paper"]:
-        warn.append(f"the runs behind this answer are at fidelity {', '.join(fidelities)}, not the article's; "
-                    f"see the book's fidelity chapter for what that changes")
+    warn = list(band.notes) + caveats(theta_over_phi, release=surrogate.release, note=surrogate.note,
+                                      fidelities=surrogate.table["fidelity"])
     return Recommendation(
-        r_star=float(r_star), theta=float(theta), phi=float(phi), objective=objective,
+        r_star=r_star, theta=theta, phi=phi, objective=objective,
         s_min=float(grid[i] * r_star), s_max=float(grid[j] * r_star),
         s_over_r_min=float(grid[i]), s_over_r_max=float(grid[j]),
         mechanism=MECHANISMS[k], probability=float(mean_proba[k]),
         E_m=E_m, E_m_interval=_interval(E_m, E_m_std, 0.0, 1.0),
         E_K=E_K, E_K_interval=_interval(E_K, E_K_std, None, 1.0),
-        source=source, release=surrogate.release, warnings=tuple(warn))
+        source=source, release=surrogate.release, warnings=tuple(warn), band_rule=band.rule)

@@ -1,14 +1,14 @@
-"""designkit: estimators, sampled region, model selection, recommend_slit (in region, outside, bad input), CLI.
+"""designkit: estimators, sampled region, model selection, recommend_slit inside the sampled region.
 
-The in-region tests use a store of synthetic runs whose mechanism follows a known rule in S/r
-(tests/designkit/conftest.py), so the expected bands are known; the outside-region test makes real DEM runs at
-the "tiny" fidelity. The interval calibration and its cache are tested in test_calibration.py.
+The tests use stores of synthetic runs whose mechanism follows a known rule in S/r (tests/designkit/conftest.py),
+so the expected bands are known, and the shipped release, of which they assert only what its rules imply. The
+band rules on hand-made arrays are in test_band.py, the calibration in test_calibration.py, fresh runs outside
+the region at the "tiny" fidelity here, the checks of every input in test_inputs.py.
 """
 
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
@@ -17,7 +17,6 @@ from sklearn.utils.estimator_checks import parametrize_with_checks
 import database
 import dem
 import designkit
-from designkit.__main__ import main as designkit_main
 from designkit.data import training_table
 from designkit.models import EfficiencyRegressor, MechanismClassifier
 from designkit.region import SampledRegion
@@ -151,6 +150,7 @@ def test_calibration_table_counts_every_run():
 def test_full_retention_band_ends_where_rapid_clogging_ends(synthetic_store):
     rec = designkit.recommend_slit(0.5, 35.0, 30.0, objective="full_retention", root=synthetic_store)
     assert rec.source == "surrogate" and rec.release == "v0" and rec.mechanism == "R"
+    assert rec.band_rule == "as_asked"
     assert rec.s_over_r_min == pytest.approx(2.0)
     assert 3.0 <= rec.s_over_r_max <= 4.5                   # truth: R below 3.9
     assert rec.s_min == pytest.approx(0.5 * rec.s_over_r_min) and rec.s_max == pytest.approx(0.5 * rec.s_over_r_max)
@@ -167,43 +167,64 @@ def test_progressive_band_sits_on_the_progressive_range(synthetic_store):
     json.dumps(rec.to_dict())                                # serialisable as promised
 
 
-def test_progressive_fallback_to_b_needs_a_band_that_holds():
-    from designkit.recommend import HOLDING_E_M, _band
-    # columns R, P, B, I: P never likely; B likely at openings 1-2 (holding) and 4-6 (a late low arch)
-    proba = np.array([[0.8, 0.1, 0.1, 0.0], [0.1, 0.3, 0.5, 0.1], [0.0, 0.3, 0.4, 0.3], [0.0, 0.1, 0.1, 0.8],
-                      [0.0, 0.0, 0.9, 0.1], [0.0, 0.0, 0.9, 0.1], [0.0, 0.0, 0.9, 0.1]])
-    # without an E_m condition the widest range wins on summed probability
-    assert _band("progressive", proba, 0.5)[:2] == (4, 6)
-    E_m = np.array([0.95, 0.8, 0.6, 0.3, 0.05, 0.03, 0.02])
-    i, j, notes = _band("progressive", proba, 0.5, E_m)
-    assert (i, j) == (1, 2) and any("bidimensional" in n for n in notes)
-    assert E_m[i:j + 1].min() >= HOLDING_E_M
-    # when no B range holds either, the band is the opening most likely to clog progressively
-    i, j, notes = _band("progressive", proba, 0.5, np.full(7, 0.1))
-    assert i == j == 1 and any("highest P(P)" in n for n in notes)
+def test_a_lower_threshold_never_narrows_the_full_retention_band(synthetic_store):
+    # the band runs from the narrowest opening while P(R) >= threshold: lowering the threshold can only lengthen it
+    bands = [designkit.recommend_slit(0.5, 35.0, 30.0, objective="full_retention", threshold=t, root=synthetic_store)
+             for t in (0.95, 0.8, 0.5, 0.2)]
+    assert all(b.s_over_r_min == 2.0 for b in bands)
+    assert [b.s_over_r_max for b in bands] == sorted(b.s_over_r_max for b in bands)
+
+
+def _meets(rule, proba, E_m, threshold=0.5):
+    """Which scanned openings meet ``rule`` (designkit.recommend's docstring, written out again here)."""
+    R, P, B = proba[:, 0], proba[:, 1], proba[:, 2]
+    others = np.max(np.delete(proba, 1, axis=1), axis=1)
+    return {"as_asked_progressive": P >= threshold, "as_asked_full_retention": R >= threshold,
+            "p_most_probable": P >= others, "delayed_clogging": (P + B >= threshold) & (E_m >= 0.5)}[rule]
+
+
+@pytest.mark.parametrize("objective", ["progressive", "full_retention"])
+@pytest.mark.parametrize("theta", [10.0, 20.0, 25.0, 30.0, 35.0, 40.0])
+def test_shipped_answers_meet_the_definition_of_their_band_rule(theta, objective):
+    """The README's example (theta = 20 deg) and its neighbours on the shipped release: whichever rule set the
+    band, its openings meet that rule, the rules before it were met nowhere, and the band cannot grow."""
+    from database.release import newest_release
+
+    rec = designkit.recommend_slit(0.5, theta, 30.0, objective=objective, on_outside="raise")
+    assert rec.release == newest_release(database.DEFAULT_ROOT)["name"]
+    surrogate = designkit.load_surrogate()
+    sampled = surrogate.region.s_over_r_values(theta / 30.0, 30.0)
+    grid = np.round(np.arange(sampled.min(), sampled.max() + 0.05, 0.1), 10)
+    pred = surrogate.predict(theta / 30.0, 30.0, grid)
+    proba, E_m = pred["proba"], pred["E_m"]
+    i, j = int(np.argmin(abs(grid - rec.s_over_r_min))), int(np.argmin(abs(grid - rec.s_over_r_max)))
+    assert grid[i] == pytest.approx(rec.s_over_r_min) and grid[j] == pytest.approx(rec.s_over_r_max)
+    if objective == "full_retention":
+        meets = _meets("as_asked_full_retention", proba, E_m)
+        assert i == 0
+        if rec.band_rule == "as_asked":
+            assert meets[: j + 1].all() and (j == len(grid) - 1 or not meets[j + 1])
+        else:
+            assert rec.band_rule == "narrowest_opening" and not meets[0] and i == j
+        return
+    order = ["as_asked_progressive", "p_most_probable", "delayed_clogging"]
+    rule = "as_asked_progressive" if rec.band_rule == "as_asked" else rec.band_rule
+    for earlier in order[: order.index(rule)] if rule in order else order:
+        assert not _meets(earlier, proba, E_m).any(), earlier
+    if rule == "highest_p":
+        assert i == j and proba[i, 1] == pytest.approx(proba[:, 1].max())
+        return
+    meets = _meets(rule, proba, E_m)
+    assert meets[i: j + 1].all()
+    assert (i == 0 or not meets[i - 1]) and (j == len(grid) - 1 or not meets[j + 1])   # the band cannot grow
+    if rule == "p_most_probable":
+        note = next(w for w in rec.warnings if "most probable mechanism in this band" in w)
+        assert f"probability {proba[i: j + 1, 1].max():.2f} at most" in note
 
 
 def test_gentle_slope_warns(synthetic_store):
     rec = designkit.recommend_slit(0.5, 10.0, 30.0, root=synthetic_store)
     assert any("theta is well below phi" in w for w in rec.warnings)
-
-
-@pytest.mark.parametrize("args, name", [((0.0, 35.0, 30.0), "r_star"), ((-1.0, 35.0, 30.0), "r_star"),
-                                        ((math.nan, 35.0, 30.0), "r_star"), ((0.5, 0.0, 30.0), "theta"),
-                                        ((0.5, 90.0, 30.0), "theta"), ((0.5, math.nan, 30.0), "theta"),
-                                        ((0.5, 35.0, -3.0), "phi"), ((0.5, 35.0, "30"), "phi"),
-                                        ((0.5, 35.0, 40.0), r"phi must lie in \(0, 35\.95\]")])
-def test_invalid_input_names_the_argument(synthetic_store, args, name):
-    with pytest.raises(ValueError, match=name) as info:
-        designkit.recommend_slit(*args, root=synthetic_store)
-    assert not isinstance(info.value, designkit.OutsideSampledRegion)  # bad input, not an unsampled point
-
-
-def test_bad_objective_and_policy_are_named(synthetic_store):
-    with pytest.raises(ValueError, match="objective"):
-        designkit.recommend_slit(0.5, 35.0, 30.0, objective="cheapest", root=synthetic_store)
-    with pytest.raises(ValueError, match="on_outside"):
-        designkit.recommend_slit(0.5, 35.0, 30.0, on_outside="guess", root=synthetic_store)
 
 
 def test_outside_region_raises_with_the_coordinate(synthetic_store):
@@ -288,15 +309,3 @@ def test_release_of_named_runs(tmp_path):
         database.create_release(store, "mixed", run_ids=ids)
     with pytest.raises(database.ReleaseError, match="not successful runs"):
         database.create_release(store, "absent", run_ids=[current[0], "no-such-run"])
-
-
-def test_cli_prints_json(synthetic_store, capsys):
-    assert designkit_main(["recommend", "--r-star", "0.5", "--theta", "35", "--phi", "30", "--json",
-                           "--root", str(synthetic_store)]) == 0
-    out = json.loads(capsys.readouterr().out)
-    for key in ("s_min", "s_max", "s_over_r_min", "s_over_r_max", "mechanism", "probability", "E_m", "E_K",
-                "E_m_interval", "E_K_interval", "source", "release", "warnings"):
-        assert key in out
-    assert designkit_main(["recommend", "--r-star", "-1", "--theta", "35", "--phi", "30",
-                           "--root", str(synthetic_store)]) == 2
-    assert "r_star" in capsys.readouterr().err

@@ -1,0 +1,163 @@
+"""Every input of recommend_slit and of the command line: a clear error naming the argument and its allowed
+range, or a correct result; never a traceback from inside a library, never a silent result."""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+import pytest
+
+import designkit
+from designkit.__main__ import main as designkit_main
+from tests.designkit.conftest import tree_digest
+
+GOOD = dict(r_star=0.5, theta=35.0, phi=30.0)
+
+CASES = [
+    # (argument, value, what the message must say)
+    ("r_star", 1e300, r"r_star must lie in \[0.01, 10\] m"),
+    ("r_star", 0.0, r"r_star must lie in \[0.01, 10\] m"),
+    ("r_star", -1.0, "r_star must lie in"),
+    ("r_star", 0.005, "r_star must lie in"),
+    ("r_star", 10.5, "r_star must lie in"),
+    ("r_star", math.inf, "r_star must lie in"),
+    ("r_star", math.nan, "r_star must be a number in"),
+    ("r_star", "0.5", "r_star must be a number in"),
+    ("r_star", True, "r_star must be a number in"),
+    ("r_star", None, "r_star must be a number in"),
+    ("theta", -1.0, r"theta must lie in \[0, 90\) degrees"),
+    ("theta", 90.0, r"theta must lie in \[0, 90\) degrees"),
+    ("theta", 1e300, "theta must lie in"),
+    ("theta", -math.inf, "theta must lie in"),
+    ("theta", math.nan, "theta must be a number in"),
+    ("theta", "20", "theta must be a number in"),
+    ("phi", 0.0, r"phi must lie in \(0, 35\.95\] degrees"),
+    ("phi", -3.0, r"phi must lie in \(0, 35\.95\]"),
+    ("phi", 36.0, r"phi must lie in \(0, 35\.95\]"),
+    ("phi", 40.0, r"phi must lie in \(0, 35\.95\]"),
+    ("phi", math.nan, "phi must be a number in"),
+    ("phi", "30", "phi must be a number in"),
+    ("threshold", "0.5", r"threshold must be a number in \(0, 1\)"),
+    ("threshold", None, r"threshold must be a number in \(0, 1\)"),
+    ("threshold", 0.0, r"threshold must lie in \(0, 1\)"),
+    ("threshold", 1.0, r"threshold must lie in \(0, 1\)"),
+    ("threshold", 1.5, r"threshold must lie in \(0, 1\)"),
+    ("threshold", math.nan, "threshold must be a number"),
+    ("objective", "cheapest", "objective must be one of"),
+    ("objective", ["progressive"], "objective must be one of"),
+    ("on_outside", "guess", "on_outside must be one of"),
+    ("s_over_r_values", [], "s_over_r_values must hold at least one opening"),
+    ("s_over_r_values", [3.0, 0.0], r"s_over_r_values must lie in \(0, inf\)"),
+    ("s_over_r_values", [-2.0], "s_over_r_values must lie in"),
+    ("s_over_r_values", [math.nan], "s_over_r_values must be a number"),
+    ("s_over_r_values", "3", "s_over_r_values must be a sequence"),
+    ("s_over_r_values", 5.0, "s_over_r_values must be a sequence"),
+    ("seeds", [], "seeds must be a non-empty sequence of integers >= 0"),
+    ("seeds", [-1], "seeds must be a non-empty sequence of integers >= 0"),
+    ("seeds", [1.5], "seeds must be a non-empty sequence of integers >= 0"),
+    ("seeds", [True], "seeds must be a non-empty sequence of integers >= 0"),
+    ("seeds", 1, "seeds must be a sequence"),
+    ("workers", -1, "workers must be an integer >= 0"),
+    ("workers", 1.5, "workers must be an integer >= 0"),
+    ("workers", True, "workers must be an integer >= 0"),
+    ("progress", "yes", "progress must be True or False"),
+    ("release", 5, "release must be a release name"),
+]
+
+
+@pytest.mark.parametrize("name, value, message", CASES, ids=[f"{n}={v!r}" for n, v, _ in CASES])
+def test_invalid_input_names_the_argument_and_its_range(synthetic_store, name, value, message):
+    before = tree_digest(synthetic_store)
+    kwargs = {**GOOD, name: value}
+    with pytest.raises(ValueError, match=message) as info:
+        designkit.recommend_slit(kwargs.pop("r_star"), kwargs.pop("theta"), kwargs.pop("phi"), root=synthetic_store,
+                                 **kwargs)
+    assert not isinstance(info.value, designkit.OutsideSampledRegion)  # bad input, not an unsampled point
+    assert tree_digest(synthetic_store) == before
+
+
+def test_the_borders_of_the_ranges_are_answered(synthetic_store):
+    # r* at both ends of its range, phi exactly at the top of Eq. 6's domain: answers or an unsampled point,
+    # never an input error
+    for r_star in (0.01, 10.0):
+        rec = designkit.recommend_slit(r_star, 35.0, 30.0, root=synthetic_store)
+        assert rec.s_min == pytest.approx(r_star * rec.s_over_r_min)
+    from dem.constitutive import max_repose_angle
+
+    for theta, phi in ((0.0, 30.0), (35.0, max_repose_angle()), (89.9, 30.0)):
+        with pytest.raises(designkit.OutsideSampledRegion):
+            designkit.recommend_slit(0.5, theta, phi, root=synthetic_store, on_outside="raise")
+    assert designkit.recommend_slit(0.5, 35.0, 30.0, threshold=1e-9, root=synthetic_store).band_rule == "as_asked"
+
+
+def test_numpy_numbers_are_numbers(synthetic_store):
+    import numpy as np
+
+    rec = designkit.recommend_slit(np.float32(0.5), np.int64(35), np.float64(30.0), threshold=np.float64(0.5),
+                                   root=synthetic_store)
+    assert rec.theta == 35.0 and isinstance(rec.theta, float)
+
+
+# -- the command line -----------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--threshold", "1.5"], "threshold must lie in (0, 1)"),
+    (["--r-star", "1e300"], "r_star must lie in [0.01, 10] m"),
+    (["--theta", "inf"], "theta must lie in [0, 90) degrees"),
+    (["--theta", "nan"], "theta must be a number"),
+    (["--workers", "-2"], "workers must be an integer >= 0"),
+    (["--release", "nope"], "no release 'nope' in store"),
+])
+def test_command_line_errors_name_the_argument(synthetic_store, capsys, argv, message):
+    base = {"--r-star": "0.5", "--theta": "35", "--phi": "30"}
+    for flag, value in zip(argv[::2], argv[1::2]):
+        base[flag] = value
+    args = ["recommend", "--root", str(synthetic_store)] + [x for kv in base.items() for x in kv]
+    assert designkit_main(args) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("flag, value", [("--threshold", "abc"), ("--r-star", "half"), ("--workers", "two")])
+def test_command_line_refuses_what_is_not_a_number(capsys, flag, value):
+    args = {"--r-star": "0.5", "--theta": "35", "--phi": "30", flag: value}
+    with pytest.raises(SystemExit) as info:
+        designkit_main(["recommend"] + [x for kv in args.items() for x in kv])
+    assert info.value.code == 2 and flag in capsys.readouterr().err
+
+
+def test_select_names_a_release_that_does_not_exist(synthetic_store, capsys):
+    assert designkit_main(["select", "--release", "nope", "--root", str(synthetic_store)]) == 2
+    err = capsys.readouterr().err
+    assert "no release 'nope'" in err and "v0" in err and "Traceback" not in err
+    assert designkit_main(["select", "--release", "nope"]) == 2        # the shipped store
+    assert "no release 'nope' in store" in capsys.readouterr().err
+
+
+def test_select_names_a_store_without_releases(tmp_path, capsys):
+    assert designkit_main(["select", "--root", str(tmp_path / "nowhere")]) == 2
+    assert "has no release" in capsys.readouterr().err
+
+
+def test_select_names_an_output_it_cannot_write(synthetic_store, tmp_path, capsys, monkeypatch):
+    import designkit.selection
+
+    monkeypatch.setattr(designkit.selection, "compare_families",
+                        lambda table: pd.DataFrame({"target": ["E_m"], "family": ["x"], "rmse": [0.1]}))
+    out = tmp_path / "missing-folder" / "scores.csv"
+    assert designkit_main(["select", "--root", str(synthetic_store), "--out", str(out)]) == 2
+    assert f"--out {out}" in capsys.readouterr().err
+
+
+def test_cli_prints_json(synthetic_store, capsys):
+    import json
+
+    assert designkit_main(["recommend", "--r-star", "0.5", "--theta", "35", "--phi", "30", "--json",
+                           "--root", str(synthetic_store)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("s_min", "s_max", "s_over_r_min", "s_over_r_max", "mechanism", "probability", "E_m", "E_K",
+                "E_m_interval", "E_K_interval", "source", "release", "warnings", "band_rule"):
+        assert key in out
+    assert out["release"] == "v0"
