@@ -6,15 +6,17 @@
 
 Modules: :mod:`designkit.models` (scikit-learn estimators of the mechanism, E_m and E_K over θ/φ, S/r, φ),
 :mod:`designkit.selection` (cross-validation by slope, calibration), :mod:`designkit.region` (the sampled
-region), :mod:`designkit.surrogate` (the models fitted to a release), :mod:`designkit.recommend` (``recommend_slit``,
-``select_band``), :mod:`designkit.plots` (design charts). Command line: ``python -m designkit --help``.
+region), :mod:`designkit.surrogate` (the models fitted to a release), :mod:`designkit.stores` (the shipped store, which
+designkit only reads, and the user stores its fresh runs go to), :mod:`designkit.recommend` (``recommend_slit``),
+:mod:`designkit.plots` (design charts). Command line: ``python -m designkit --help``.
 """
 
 from .models import FEATURES, MECHANISMS, EfficiencyRegressor, MechanismClassifier
-from .recommend import OBJECTIVES, Band, OutsideSampledRegion, Recommendation, recommend_slit, select_band
+from .recommend import (OBJECTIVES, Band, FreshRunsInterrupted, OutsideSampledRegion, Recommendation, recommend_slit,
+                        select_band)
 from .region import SampledRegion
 from .surrogate import Surrogate, load_surrogate
 
-__all__ = ["recommend_slit", "Recommendation", "OutsideSampledRegion", "select_band", "Band",
+__all__ = ["recommend_slit", "Recommendation", "OutsideSampledRegion", "FreshRunsInterrupted", "select_band", "Band",
            "OBJECTIVES", "Surrogate", "load_surrogate", "SampledRegion", "MechanismClassifier", "EfficiencyRegressor",
            "FEATURES", "MECHANISMS"]

@@ -1,7 +1,8 @@
 """Command line: ``python -m designkit recommend ...`` and ``python -m designkit select``.
 
 Exit status: 0 on success, 2 on invalid input (an argument out of range, a release or store that cannot be
-read), 3 when ``--on-outside raise`` refuses a query outside the sampled region, 130 on Ctrl-C.
+read), 3 when ``--on-outside raise`` refuses a query outside the sampled region, 130 on Ctrl-C (fresh runs
+that finished are kept; the same command resumes).
 """
 
 from __future__ import annotations
@@ -28,7 +29,9 @@ def _recommend(args) -> int:
     print(f"  mechanism {rec.mechanism} with probability {rec.probability:.2f}")
     print(f"  E_m = {rec.E_m:.2f} (90 % interval {lo:.2f} to {hi:.2f}), "
           f"E_K = {rec.E_K:.2f} (90 % interval {klo:.2f} to {khi:.2f})")
-    print(f"  source: {rec.source}, database release {rec.release}")
+    data = "the shipped database" if rec.origin == "shipped" else "your own runs"
+    how = "fresh DEM runs made now and " if rec.source == "dem" else ""
+    print(f"  source: {how}{data}, release {rec.release} of store {rec.store}")
     for line in rec.warnings:
         print(f"  warning: {line}")
     return 0
@@ -39,12 +42,14 @@ def _select(args) -> int:
 
     from .data import training_table
     from .selection import compare_families
+    from .stores import locate
 
-    table = training_table(args.release, root=args.root)
+    located = locate(args.release, args.root)
+    table = training_table(located.release, root=located.root)
     scores = compare_families(table)
     with pd.option_context("display.width", 160, "display.max_columns", 20):
-        print(f"{len(table)} barrier runs, {table['theta_over_phi'].round(6).nunique()} slopes; "
-              "leave-one-theta/phi-out cross-validation")
+        print(f"release {located.release} of store {located.root} ({located.origin}): {len(table)} barrier runs, "
+              f"{table['theta_over_phi'].round(6).nunique()} slopes; leave-one-theta/phi-out cross-validation")
         print(scores.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
     if args.out:
         try:
@@ -56,9 +61,7 @@ def _select(args) -> int:
 
 
 def _parser():
-    from dem.scenes.presets import SLIT_DAM_PRESETS
-
-    from .recommend import OBJECTIVES, ON_OUTSIDE
+    from .recommend import FRESH_RUN_FIDELITIES, OBJECTIVES, ON_OUTSIDE
 
     parser = argparse.ArgumentParser(prog="python -m designkit", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -73,15 +76,20 @@ def _parser():
     rec.add_argument("--threshold", type=float, default=0.5,
                      help="probability the mechanism needs over the band, 0 < threshold < 1 (default 0.5)")
     rec.add_argument("--on-outside", default="simulate", choices=ON_OUTSIDE,
-                     help="simulate (fresh DEM runs, then answer) or raise (refuse) outside the sampled region")
-    rec.add_argument("--fidelity", default="quick", choices=tuple(SLIT_DAM_PRESETS),
-                     help="DEM preset of fresh runs (default quick)")
+                     help="simulate (fresh DEM runs in a user store, then answer) or raise (refuse) outside the "
+                          "sampled region")
+    rec.add_argument("--fidelity", default="quick", choices=FRESH_RUN_FIDELITIES,
+                     help="DEM preset of fresh runs, one the fidelity study accepted (default quick)")
     rec.add_argument("--workers", type=int, default=None, help="processes for fresh runs (default: CPU count)")
-    rec.add_argument("--release", default=None, help="database release (default: the newest)")
-    rec.add_argument("--root", default=None, help="store folder (default: the shipped store)")
+    rec.add_argument("--release", default=None,
+                     help="database release (default: the newest shipped one, or the newest of --root that fresh "
+                          "runs did not make; a release of the user store is read when named)")
+    rec.add_argument("--root", default=None,
+                     help="store folder to answer from and to store fresh runs in (default: answer from the "
+                          "shipped store, store fresh runs in ~/.cache/slitdam/user_store)")
     rec.add_argument("--json", action="store_true", help="print the result as JSON")
     sel = sub.add_parser("select", help="cross-validated scores of the model families")
-    sel.add_argument("--release", default=None, help="database release (default: the newest)")
+    sel.add_argument("--release", default=None, help="database release (default as for recommend)")
     sel.add_argument("--root", default=None, help="store folder (default: the shipped store)")
     sel.add_argument("--out", default=None, help="also write the table to this CSV file")
     return parser
@@ -90,7 +98,7 @@ def _parser():
 def main(argv=None) -> int:
     import database
 
-    from .recommend import OutsideSampledRegion
+    from .recommend import FreshRunsInterrupted, OutsideSampledRegion
 
     args = _parser().parse_args(argv)
     try:
@@ -103,9 +111,19 @@ def main(argv=None) -> int:
         # another schema version
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except FreshRunsInterrupted as exc:
+        print(f"\n{exc}\nto resume, run the same command again: {' '.join(['python -m designkit'] + _argv(argv))}",
+              file=sys.stderr)
+        return 130
     except KeyboardInterrupt:
         print("\ninterrupted", file=sys.stderr)
         return 130
+
+
+def _argv(argv) -> list[str]:
+    import shlex
+
+    return [shlex.quote(a) for a in (sys.argv[1:] if argv is None else list(argv))]
 
 
 if __name__ == "__main__":

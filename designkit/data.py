@@ -23,9 +23,13 @@ OUTCOMES = ("mechanism", "E_m", "E_K")
 
 
 def training_table(release: str | None = None, *, root=None, runs: pd.DataFrame | None = None) -> pd.DataFrame:
-    """Barrier runs of ``release`` (newest when None) in store ``root``, or of the given ``runs`` frame."""
+    """Barrier runs of ``release`` in store ``root`` (None: as :func:`designkit.stores.locate` resolves them), or
+    of the given ``runs`` frame."""
     if runs is None:
-        runs = database.load(release, root=root)
+        from .stores import locate
+
+        located = locate(release, root)
+        runs = database.load(located.release, root=located.root)
     runs = runs[~runs["no_barrier"].astype(bool)]
     runs = runs.dropna(subset=list(OUTCOMES))
     runs = runs[[_friction_is_the_materials(r) for r in runs.to_dict("records")]]

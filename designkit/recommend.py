@@ -31,18 +31,29 @@ calibrated so that such intervals hold 90 % of the release's runs in leave-one-s
 (:class:`designkit.surrogate.Surrogate`), E_m clipped to [0, 1], E_K to at most 1. ``mechanism`` is the
 most probable mechanism averaged over the band and ``probability`` that average.
 
-A query outside the sampled region (:mod:`designkit.region`) is not extrapolated: ``on_outside="simulate"``
-runs the DEM sweep it needs (every S/r of ``s_over_r_values``, default those of the nearest sampled slope, at
-the caller's ``fidelity``) with the campaign runner, stores the runs, makes a new release of the store,
-refits and answers with ``source="dem"``; ``on_outside="raise"`` raises :class:`OutsideSampledRegion`.
+Where the answer comes from (:mod:`designkit.stores`): by default from the newest release of the shipped
+store (``origin="shipped"``); from another store when ``root`` names one, or from a release of the user store
+when ``release`` names it (``origin="user"``, with a warning saying so). A query outside the sampled region
+is not extrapolated: ``on_outside="simulate"`` runs the DEM sweep it needs (every S/r of
+``s_over_r_values``, default those of the nearest sampled slope, at the caller's ``fidelity``, one of
+:data:`FRESH_RUN_FIDELITIES`) with the campaign runner in a user store (``root``, or the default user store
+when the answer came from the shipped store, never the shipped store itself), makes a fresh-run release there
+of the answering release's runs and the fresh ones, refits and answers with ``source="dem"`` and
+``origin="user"``; that release is never the default of another query. ``on_outside="raise"`` raises
+:class:`OutsideSampledRegion`. Fresh runs are stored as each ends, and each keeps its checkpoints in the user
+store's ``designkit-work`` folder until it is stored, so Ctrl-C (:class:`FreshRunsInterrupted`) loses no
+finished run, and asking again skips the stored runs and continues the interrupted ones from their last
+checkpoint.
 """
 
 from __future__ import annotations
 
 import math
 import numbers
+import shutil
 import sys
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -51,10 +62,12 @@ from database.release import list_releases
 from dem.constitutive import max_repose_angle
 
 from .models import MECHANISMS, Z90
+from .stores import (FRESH_RUN_NOTE, WORK_DIR, Located, check_release_name, copy_release_parts,
+                     is_fresh_run_release, locate, shipped_root, user_store_root)
 from .surrogate import load_surrogate
 
-__all__ = ["Recommendation", "OutsideSampledRegion", "recommend_slit", "select_band", "Band", "caveats", "OBJECTIVES",
-           "BAND_RULES", "S_OVER_R_STEP", "R_STAR_RANGE"]
+__all__ = ["Recommendation", "OutsideSampledRegion", "FreshRunsInterrupted", "recommend_slit", "select_band",
+           "Band", "caveats", "OBJECTIVES", "BAND_RULES", "S_OVER_R_STEP", "FRESH_RUN_FIDELITIES", "R_STAR_RANGE"]
 
 OBJECTIVES = ("full_retention", "progressive")
 ON_OUTSIDE = ("simulate", "raise")
@@ -62,6 +75,9 @@ BAND_RULES = ("as_asked", "narrowest_opening", "p_most_probable", "delayed_clogg
 S_OVER_R_STEP = 0.1
 HOLDING_E_M = 0.5  # least predicted E_m of a bidimensional-clogging band (progressive objective, fallback)
 GENTLE_SLOPE = 0.5  # theta/phi below which the mass halts on the slope by itself (article, gentle slopes)
+# the slit-dam presets the speed-versus-accuracy study accepted for design data (dem/scenes/presets.py,
+# benchmarks/fidelity_study.py); "tiny" and "smoke" only check the pipeline and are meaningless as physics
+FRESH_RUN_FIDELITIES = ("quick", "standard", "paper")
 # r* [m]: from gravel (below a centimetre interstitial fluid and cohesion, which the dry DEM leaves out,
 # matter) to a boulder 20 m across, larger than any a debris flow is known to carry
 R_STAR_RANGE = (0.01, 10.0)
@@ -75,6 +91,16 @@ class OutsideSampledRegion(ValueError):
         self.reasons = reasons
 
 
+class FreshRunsInterrupted(KeyboardInterrupt):
+    """Ctrl-C while fresh DEM runs were being made. ``store``: the user store holding the runs that finished;
+    ``work_dir``: where the interrupted runs keep their checkpoints; ``finished`` of ``planned`` runs are
+    stored. Asking the same question again resumes."""
+
+    def __init__(self, message: str, *, store: Path, work_dir: Path, finished: int, planned: int):
+        super().__init__(message)
+        self.store, self.work_dir, self.finished, self.planned = store, work_dir, finished, planned
+
+
 @dataclass(frozen=True)
 class Recommendation:
     """A recommended band of slit widths.
@@ -85,10 +111,13 @@ class Recommendation:
         probability averaged over the band.
     E_m, E_K [-]: retention and energy-breaking efficiency at the band centre; E_m_interval, E_K_interval:
         calibrated 90 % intervals (module docstring).
-    source (str): "surrogate" (answered by the models of a shipped or earlier release) or "dem" (fresh DEM
-        runs were made for this query first).
+    source (str): "surrogate" (answered by the models of an existing release) or "dem" (fresh DEM runs were
+        made for this query first).
     release (str): the database release the answer comes from.
-    warnings (tuple[str, ...]): caveats the designer must read.
+    warnings (tuple[str, ...]): caveats the designer must read; an answer from a user store says so here.
+    origin (str): "shipped" (the release is the repository's shipped data) or "user" (a release of a user
+        store: the user's own runs, or the fresh runs of this or an earlier query).
+    store (str): the store folder the release was read from.
     band_rule (str): the rule of :func:`select_band` that set the band, one of :data:`BAND_RULES`.
     """
 
@@ -109,6 +138,8 @@ class Recommendation:
     source: str
     release: str
     warnings: tuple[str, ...]
+    origin: str = "shipped"
+    store: str = ""
     band_rule: str = "as_asked"
 
     def to_dict(self) -> dict:
@@ -152,6 +183,10 @@ def _check_inputs(r_star, theta, phi, objective, on_outside, threshold, fidelity
         raise ValueError(f"on_outside must be one of {ON_OUTSIDE}, got {on_outside!r}")
     _check_number("threshold", threshold, 0.0, 1.0, low_open=True, high_open=True,
                   why=" (the probability a mechanism needs over the band)")
+    if not isinstance(fidelity, str) or fidelity not in FRESH_RUN_FIDELITIES:
+        raise ValueError(f"fidelity must be one of {FRESH_RUN_FIDELITIES} (the presets the fidelity study accepted; "
+                         f"'tiny' and 'smoke' only check the pipeline and are meaningless as physics), got "
+                         f"{fidelity!r}")
     if s_over_r_values is not None:
         if isinstance(s_over_r_values, (str, bytes)) or not hasattr(s_over_r_values, "__iter__"):
             raise ValueError(f"s_over_r_values must be a sequence of openings S/r > 0 or None, got "
@@ -173,8 +208,7 @@ def _check_inputs(r_star, theta, phi, objective, on_outside, threshold, fidelity
                          f"{workers!r}")
     if not isinstance(progress, bool):
         raise ValueError(f"progress must be True or False, got {progress!r}")
-    if release is not None and not isinstance(release, str):
-        raise ValueError(f"release must be a release name or None for the newest, got {release!r}")
+    check_release_name(release)
 
 
 # -- the band -----------------------------------------------------------------------------------------------------
@@ -297,13 +331,19 @@ def select_band(objective: str, s_over_r, proba, threshold: float = 0.5, E_m=Non
     return Band(int(i), int(j), float(s[i]), float(s[j]), rule, tuple(notes))
 
 
-def caveats(theta_over_phi: float, *, release: str, note: str, fidelities) -> list[str]:
-    """The warnings an answer carries beside its band's notes, from the query's slope, the release (its name and
-    note) and the fidelities of the runs behind it."""
+def caveats(theta_over_phi: float, *, release: str, note: str, fidelities, origin: str | None,
+            store=None) -> list[str]:
+    """The warnings an answer carries beside its band's notes, from the query's slope, the release (its name,
+    note and origin, :mod:`designkit.stores`) and the fidelities of the runs behind it."""
     warn = []
     if theta_over_phi < GENTLE_SLOPE:
         warn.append(f"theta is well below phi (theta/phi = {theta_over_phi:.2f} < {GENTLE_SLOPE}): the mass comes "
                     f"to rest on the slope by itself, so the opening changes little (article, gentle slopes)")
+    if origin == "user":
+        made = (" made by recommend_slit from an earlier release and fresh DEM runs"
+                if is_fresh_run_release({"note": note}) else "")
+        warn.append(f"this answer comes from your own runs, not from the shipped database: release {release!r}"
+                    f"{made} of store {store}")
     if "development" in note.lower():
         warn.append(f"release {release!r} is a development release; its note: {note}")
     fidelities = sorted(set(map(str, fidelities)))
@@ -325,8 +365,9 @@ def _interval(mean: float, std: float, lo: float | None, hi: float | None) -> tu
 # -- fresh runs ---------------------------------------------------------------------------------------------------
 
 
-def _announce(theta, phi, s_over_r_values, seeds, fidelity, base_release, nearest, root) -> None:
-    """Say on stderr what the fresh DEM runs are and what the same runs cost at the nearest sampled slope."""
+def _announce(theta, phi, s_over_r_values, seeds, fidelity, base_release, nearest, root, target=None) -> None:
+    """Say on stderr what the fresh DEM runs are, where they are stored and what the same runs cost at the
+    nearest sampled slope of ``base_release`` (of the store at ``root``)."""
     runs = database.load(base_release, root=root)
     at = np.isclose(runs["theta"] / runs["phi"], nearest[0]) & np.isclose(runs["phi"], nearest[1])
     same = at & (runs["no_barrier"].astype(bool) | runs["s_over_r"].isin([float(v) for v in s_over_r_values]))
@@ -335,56 +376,95 @@ def _announce(theta, phi, s_over_r_values, seeds, fidelity, base_release, neares
     cost = float(kind.groupby("key")["wall_seconds"].median().sum()) * len(seeds)
     priced = int(kind.loc[kind["key"] >= 0, "key"].nunique())
     fidelities = ", ".join(sorted(set(runs.loc[same, "fidelity"].astype(str)))) or "-"
+    where = f" in the user store {target}" if target is not None else ""
     print(f"recommend_slit: theta = {theta:g} deg, phi = {phi:g} deg is outside the region release "
           f"{base_release!r} sampled; running {len(s_over_r_values) * len(seeds)} barrier runs (S/r "
           f"{', '.join(f'{float(v):g}' for v in s_over_r_values)}; seeds {', '.join(map(str, seeds))}) and their "
-          f"undisturbed runs at fidelity {fidelity!r}. The same runs at the nearest sampled slope (theta/phi = "
-          f"{nearest[0]:.3g}, phi = {nearest[1]:g} deg; fidelity {fidelities}; {priced} of the "
+          f"undisturbed runs at fidelity {fidelity!r}{where}. The same runs at the nearest sampled slope "
+          f"(theta/phi = {nearest[0]:.3g}, phi = {nearest[1]:g} deg; fidelity {fidelities}; {priced} of the "
           f"{len(s_over_r_values)} openings sampled there) took {cost / 3600:.2g} core-hours. "
-          f"Each run is stored as it finishes, and asking again after an interruption skips the stored ones; "
-          f"on_outside='raise' refuses instead.",
+          f"Each run is stored as it finishes; after Ctrl-C, asking again skips the stored runs and continues the "
+          f"interrupted ones from their last checkpoint. on_outside='raise' refuses instead.",
           file=sys.stderr, flush=True)
 
 
-def _simulate(theta, phi, s_over_r_values, *, fidelity, seeds, root, workers, progress, base_release,
-              nearest) -> str:
-    """Run the sweep at (theta, phi), store it, and release ``base_release``'s runs with the fresh ones; return
-    the new release's name. ``nearest``: the nearest sampled (θ/φ, φ), for the announcement when ``progress``.
+def _fresh_release(target: Path, base: Located, run_ids: list[str], note: str) -> dict:
+    """The fresh-run release of ``target`` holding exactly ``run_ids``: an existing one, or a new one named
+    ``<base>-dem<k>`` (a name neither ``target`` nor the shipped store uses)."""
+    wanted = set(run_ids)
+    existing = list_releases(target)
+    for manifest in existing:
+        if is_fresh_run_release(manifest) and {r["run_id"] for r in manifest["runs"]} == wanted:
+            return manifest
+    taken = {m["name"] for m in existing} | {m["name"] for m in list_releases(shipped_root())}
+    k = 1
+    while f"{base.release}-dem{k}" in taken:
+        k += 1
+    return database.create_release(database.Store(target), f"{base.release}-dem{k}", run_ids=sorted(wanted),
+                                   note=note)
 
-    Raises ReleaseError, before any run, if ``base_release`` is of another physics version than the engine
-    (its runs and the fresh ones could not form one release).
+
+def _simulate(theta, phi, s_over_r_values, *, fidelity, seeds, base: Located, workers, progress,
+              nearest) -> tuple[Located, list[str]]:
+    """Run the sweep at (theta, phi) in a user store and release ``base``'s runs with the fresh ones there;
+    return the release (located) and the warnings of the fresh runs.
+
+    The user store is ``base``'s own store unless that is the shipped store; then it is the default user
+    store (:func:`designkit.stores.user_store_root`), which first receives a checked copy of the parts
+    ``base`` uses. ``nearest``: the nearest sampled (θ/φ, φ), for the announcement when ``progress``.
+
+    Raises ReleaseError, before any run, if ``base`` is of another physics version than the engine (its runs
+    and the fresh ones could not form one release), SweepError (a ValueError naming the key) if the scene
+    refuses a point, and :class:`FreshRunsInterrupted` on Ctrl-C.
     """
-    from database.campaign import run_campaign
+    from database.campaign import plan_runs, run_campaign
     from database.sweep import Sweep
     from dem import PHYSICS_VERSION
+    from dem.scenes.runner import Interrupted
 
-    store = database.Store(root)
-    manifests = {m["name"]: m for m in list_releases(store.root)}
-    base = manifests[base_release]
-    if int(base["physics_version"]) != PHYSICS_VERSION:
+    if int(base.manifest["physics_version"]) != PHYSICS_VERSION:
         raise database.ReleaseError(
-            f"release {base_release!r} holds runs of physics version {base['physics_version']}, the engine makes "
-            f"version {PHYSICS_VERSION}: fresh runs could not join it; answer from a release of version "
-            f"{PHYSICS_VERSION} (release=...) or regenerate {base_release!r}'s campaign with this engine")
+            f"release {base.release!r} holds runs of physics version {base.manifest['physics_version']}, the "
+            f"engine makes version {PHYSICS_VERSION}: fresh runs could not join it; answer from a release of "
+            f"version {PHYSICS_VERSION} (release=...) or regenerate {base.release!r}'s campaign with this engine")
+    target = user_store_root().resolve() if base.origin == "shipped" else base.root
+    if target == shipped_root():  # cannot happen: the shipped store's origin is "shipped"
+        raise RuntimeError("fresh runs must never be written into the shipped store")
     # every opening with every seed, in the order of a [grid] of these values
     points = [{"theta": float(theta), "phi": float(phi), "s_over_r": float(s), "seed": int(seed)}
               for s in s_over_r_values for seed in seeds]
     sweep = Sweep(name=f"recommend-theta{theta:g}-phi{phi:g}", fidelity=fidelity, points=points,
                   source="recommend_slit")
+    planned = plan_runs(sweep)  # the scene's own checks of every point, before anything is written
     if progress:
-        _announce(theta, phi, s_over_r_values, seeds, fidelity, base_release, nearest, root)
-    report = run_campaign(sweep, root=root, workers=workers, progress=progress)
-    k = 1
-    while f"{base_release}-dem{k}" in manifests:
-        k += 1
-    name = f"{base_release}-dem{k}"
-    # the base release as it was, and the fresh runs: not every run the store holds (runs of other campaigns,
-    # longer reruns of the base release's points) that would change the answers at the points already sampled
-    run_ids = [r["run_id"] for r in base["runs"]] + list(report.ok_run_ids)
-    database.create_release(store, name, run_ids=run_ids,
-                            note=f"{base_release} and DEM runs made by recommend_slit at theta = {theta:g} deg, "
-                                 f"phi = {phi:g} deg, fidelity {fidelity} ({report.summary()})")
-    return name
+        _announce(theta, phi, s_over_r_values, seeds, fidelity, base.release, nearest, base.root, target)
+    work_dir = target / WORK_DIR
+    try:
+        if target != base.root:
+            copy_release_parts(base.manifest, base.root, target)
+        report = run_campaign(sweep, root=target, workers=workers, progress=progress, work_dir=work_dir)
+    except (KeyboardInterrupt, Interrupted) as exc:
+        status = database.Store(target).run_status()
+        finished = sum(status.get(p.run_id) == "ok" for p in planned)
+        raise FreshRunsInterrupted(
+            f"interrupted: {finished} of the {len(planned)} fresh runs are stored in {target}; ask the same "
+            f"question again to go on: the stored runs are skipped and an interrupted run continues from its last "
+            f"checkpoint in {work_dir}", store=target, work_dir=work_dir, finished=finished,
+            planned=len(planned)) from exc
+    for run_id in report.ok_run_ids:  # stored: their checkpoints and outputs are no longer needed
+        shutil.rmtree(work_dir / run_id, ignore_errors=True)
+    base_note = base.manifest.get("note", "")
+    note = (f"{FRESH_RUN_NOTE}: release {base.release!r} of store {base.root} and the runs at theta = {theta:g} "
+            f"deg, phi = {phi:g} deg, fidelity {fidelity} ({report.summary()}). Note of {base.release!r}: "
+            f"{base_note}")
+    run_ids = [r["run_id"] for r in base.manifest["runs"]] + list(report.ok_run_ids)
+    manifest = _fresh_release(target, base, run_ids, note)
+    warn = []
+    if report.failed:
+        warn.append(f"{len(report.failed)} of the {report.planned} fresh runs failed and are left out; they are "
+                    f"stored with their errors in {target} (`python -m database list --runs --root {target}`) and "
+                    f"are not run again")
+    return Located(target, manifest, "user"), warn
 
 
 # -- the answer ---------------------------------------------------------------------------------------------------
@@ -402,22 +482,28 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     objective (str): "full_retention" or "progressive" (module docstring).
     on_outside (str): "simulate" (fresh DEM runs, then answer) or "raise" (:class:`OutsideSampledRegion`).
     threshold (float): probability a mechanism needs over the band, in (0, 1).
-    release (str | None): database release to answer from (newest when None).
-    root: store folder (default: the shipped store).
-    fidelity (str): DEM preset of fresh runs (dem.scenes.presets); s_over_r_values: their openings
-        (default: those sampled at the nearest slope); seeds: their lattice seeds; workers: their process
-        pool size (default one per CPU; 0 runs in this process); progress (bool): progress bar of fresh runs.
-        seeds are integers >= 0; s_over_r_values openings > 0.
+    release (str | None): database release to answer from (None: the newest of the store that fresh runs did
+        not make; a name absent from the shipped store is looked for in the default user store).
+    root: store folder (default: the shipped store); fresh runs go to it, or to the default user store when
+        it is the shipped store (:mod:`designkit.stores`).
+    fidelity (str): DEM preset of fresh runs, one of :data:`FRESH_RUN_FIDELITIES`; s_over_r_values: their
+        openings (default: those sampled at the nearest slope); seeds: their lattice seeds (integers >= 0);
+        workers: their process pool size (default one per CPU; 0 runs in this process); progress (bool): say
+        what they are and show a progress bar.
 
-    Raises ValueError naming the argument for invalid input, OutsideSampledRegion with ``on_outside="raise"``.
+    Raises ValueError naming the argument for invalid input, OutsideSampledRegion with ``on_outside="raise"``,
+    ReleaseError for a release that cannot be found or joined, FreshRunsInterrupted on Ctrl-C during fresh
+    runs.
     """
     _check_inputs(r_star, theta, phi, objective, on_outside, threshold, fidelity, s_over_r_values, seeds, workers,
                   progress, release)
     r_star, theta, phi, threshold = float(r_star), float(theta), float(phi), float(threshold)
-    surrogate = load_surrogate(release, root=root)
+    located = locate(release, root)
+    surrogate = load_surrogate(located.release, root=located.root)
     theta_over_phi = theta / phi
     check = surrogate.region.check(theta_over_phi, phi)
     source = "surrogate"
+    fresh_warnings: list[str] = []
     if not check.inside:
         message = (f"(theta/phi = {theta_over_phi:.3g}, phi = {phi:g} deg) lies outside the region sampled by "
                    f"release {surrogate.release!r}: " + "; ".join(check.reasons))
@@ -425,10 +511,10 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
             raise OutsideSampledRegion(message, check.reasons)
         if s_over_r_values is None:
             s_over_r_values = surrogate.region.s_over_r_values(*check.nearest)
-        new_release = _simulate(theta, phi, s_over_r_values, fidelity=fidelity, seeds=seeds, root=root,
-                                workers=workers, progress=progress, base_release=surrogate.release,
-                                nearest=check.nearest)
-        surrogate = load_surrogate(new_release, root=root)
+        located, fresh_warnings = _simulate(theta, phi, s_over_r_values, fidelity=fidelity, seeds=tuple(seeds),
+                                            base=located, workers=workers, progress=progress,
+                                            nearest=check.nearest)
+        surrogate = load_surrogate(located.release, root=located.root)
         check = surrogate.region.check(theta_over_phi, phi)
         if not check.inside:
             raise OutsideSampledRegion(f"the fresh DEM runs left no usable run at theta = {theta:g} deg, "
@@ -447,9 +533,9 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     at_centre = surrogate.predict(theta_over_phi, phi, [centre])
     E_m, E_m_std = float(np.clip(at_centre["E_m"][0], 0.0, 1.0)), float(at_centre["E_m_std"][0])
     E_K, E_K_std = float(min(at_centre["E_K"][0], 1.0)), float(at_centre["E_K_std"][0])
-
-    warn = list(band.notes) + caveats(theta_over_phi, release=surrogate.release, note=surrogate.note,
-                                      fidelities=surrogate.table["fidelity"])
+    warn = list(band.notes) + fresh_warnings
+    warn += caveats(theta_over_phi, release=surrogate.release, note=surrogate.note,
+                    fidelities=surrogate.table["fidelity"], origin=located.origin, store=located.root)
     return Recommendation(
         r_star=r_star, theta=theta, phi=phi, objective=objective,
         s_min=float(grid[i] * r_star), s_max=float(grid[j] * r_star),
@@ -457,4 +543,5 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
         mechanism=MECHANISMS[k], probability=float(mean_proba[k]),
         E_m=E_m, E_m_interval=_interval(E_m, E_m_std, 0.0, 1.0),
         E_K=E_K, E_K_interval=_interval(E_K, E_K_std, None, 1.0),
-        source=source, release=surrogate.release, warnings=tuple(warn), band_rule=band.rule)
+        source=source, release=surrogate.release, warnings=tuple(warn), origin=located.origin,
+        store=str(located.root), band_rule=band.rule)

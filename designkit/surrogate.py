@@ -2,7 +2,7 @@
 
 Models are fitted from the release's runs each time a :class:`Surrogate` is built (a second or two for a
 few hundred runs); nothing is read back from a pickle. :func:`load_surrogate` keeps one per (store, release,
-families) in memory, since releases are never rewritten.
+manifest content, families) in memory.
 
 The interval calibration (:func:`calibration_factor`, some seconds of cross-validation fits) is cached on disk
 in :func:`calibration_cache_dir` (``~/.cache/slitdam/designkit``), one JSON file per :func:`calibration_key`, the
@@ -25,9 +25,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from sklearn.exceptions import ConvergenceWarning
-
-import database
-from database.release import newest_release, read_manifest
 
 from .data import design_matrix, training_table
 from .models import FEATURES, MECHANISMS, EfficiencyRegressor, MechanismClassifier
@@ -52,7 +49,9 @@ class Surrogate:
     """Mechanism classifier and E_m, E_K regressors fitted to one release.
 
     table (pandas.DataFrame): the training table (:func:`designkit.data.training_table`).
-    release (str): the release's name; note (str): its manifest note; root: the store it came from.
+    release (str): the release's name; note (str): its manifest note; root: the store it came from; origin
+        (str | None): "shipped" (the repository's store) or "user" (another store), None when not read from a
+        store.
     classifier_family, regressor_family (str): model families (:mod:`designkit.models`).
 
     The regressors' σ is calibrated: ``interval_scale[target]`` is the factor (never below 1) by which σ must
@@ -65,7 +64,7 @@ class Surrogate:
 
     def __init__(self, table: pd.DataFrame, release: str, *, note: str = "", root=None,
                  classifier_family: str = DEFAULT_CLASSIFIER, regressor_family: str = DEFAULT_REGRESSOR,
-                 interval_scale: dict | None = None):
+                 interval_scale: dict | None = None, origin: str | None = None):
         if len(table) < 3:
             raise ValueError(f"release {release!r} holds {len(table)} usable barrier runs; the surrogates need "
                              f"at least 3")
@@ -73,6 +72,7 @@ class Surrogate:
         self.release = release
         self.note = note
         self.root = root
+        self.origin = origin
         X = design_matrix(table)
         with warnings.catch_warnings():
             # GP hyper-parameters at a bound (phi constant in a one-material release) are expected
@@ -92,19 +92,22 @@ class Surrogate:
 
     @classmethod
     def from_release(cls, release: str | None = None, *, root=None, **families) -> "Surrogate":
-        """Fit to ``release`` (the newest when None) of the store at ``root`` (default: the shipped store).
+        """Fit to ``release`` of the store at ``root`` (default: the shipped store; :func:`designkit.stores.locate`
+        says which release None means and where an explicit release is looked for).
 
         The interval calibration is read from its cache (:func:`read_calibration`) when an entry for this
         training table, regressor family and code passes its check, else computed and written there.
         """
-        root = Path(root) if root is not None else database.DEFAULT_ROOT
-        manifest = read_manifest(root, _release_name(root, release))
-        table = training_table(manifest["name"], root=root)
+        from .stores import locate
+
+        located = locate(release, root)
+        manifest = located.manifest
+        table = training_table(manifest["name"], root=located.root)
         regressor = families.get("regressor_family", DEFAULT_REGRESSOR)
         key = calibration_key(table, regressor)
         scale = read_calibration(key)
-        surrogate = cls(table, manifest["name"], note=manifest.get("note", ""), root=root, interval_scale=scale,
-                        **families)
+        surrogate = cls(table, manifest["name"], note=manifest.get("note", ""), root=located.root,
+                        interval_scale=scale, origin=located.origin, **families)
         if scale is None:
             write_calibration(key, surrogate.interval_scale)
         return surrogate
@@ -252,20 +255,15 @@ def factor_holding_ninety_percent(y, mean, std) -> float:
     return float(max(1.0, needed / Z90))
 
 
-def _release_name(root, release: str | None) -> str:
-    """``release``, or the name of the newest release of the store at ``root`` when None."""
-    if release is not None:
-        return release
-    manifest = newest_release(root)
-    if manifest is None:
-        raise database.ReleaseError(f"store {root} has no release; make one with `python -m database release`")
-    return manifest["name"]
-
-
 def load_surrogate(release: str | None = None, *, root=None, **families) -> Surrogate:
-    """The surrogate of ``release``, fitted once per process and kept (releases never change)."""
-    root = Path(root).resolve() if root is not None else Path(database.DEFAULT_ROOT).resolve()
-    key = (str(root), _release_name(root, release), tuple(sorted(families.items())))
+    """The surrogate of ``release`` (see :meth:`Surrogate.from_release`), fitted once per process and kept,
+    keyed by the store, the release and the content of its manifest (which lists its runs and the sha256 of
+    their files)."""
+    from .stores import locate
+
+    located = locate(release, root)
+    manifest_digest = hashlib.sha256(json.dumps(located.manifest, sort_keys=True).encode()).hexdigest()
+    key = (str(located.root), located.release, manifest_digest, tuple(sorted(families.items())))
     if key not in _CACHE:
-        _CACHE[key] = Surrogate.from_release(key[1], root=root, **families)
+        _CACHE[key] = Surrogate.from_release(located.release, root=located.root, **families)
     return _CACHE[key]

@@ -243,14 +243,14 @@ def test_select_band_names_a_bad_argument(kwargs, name):
 
 
 def test_gentle_slope_warning_starts_just_below_its_border():
-    common = dict(release="v9", note="", fidelities=["paper"])
+    common = dict(release="v9", note="", fidelities=["paper"], origin="shipped")
     assert GENTLE_SLOPE == 0.5
     assert caveats(0.5, **common) == []
     assert len(caveats(0.5 - EPS, **common)) == 1 and "theta is well below phi" in caveats(0.5 - EPS, **common)[0]
 
 
 def test_fidelity_warning_unless_every_run_is_at_the_articles_fidelity():
-    common = dict(release="v9", note="")
+    common = dict(release="v9", note="", origin="shipped")
     assert caveats(1.0, fidelities=["paper", "paper"], **common) == []
     warned = caveats(1.0, fidelities=["paper", "quick"], **common)
     assert warned == ["the runs behind this answer are at fidelity paper, quick, not the article's; see the book's "
@@ -258,10 +258,21 @@ def test_fidelity_warning_unless_every_run_is_at_the_articles_fidelity():
 
 
 def test_development_release_warning_comes_from_the_note():
-    common = dict(fidelities=["paper"])
+    common = dict(fidelities=["paper"], origin="shipped")
     assert caveats(1.0, release="v1", note="reviewed campaign", **common) == []
     assert caveats(1.0, release="v0", note="Development release: partial", **common) == [
         "release 'v0' is a development release; its note: Development release: partial"]
+
+
+def test_user_data_says_so_and_shipped_data_does_not():
+    common = dict(note="", fidelities=["paper"])
+    assert caveats(1.0, release="v0", origin="shipped", store="/shipped", **common) == []
+    mine = caveats(1.0, release="mine", origin="user", store="/home/me/store", **common)
+    assert mine == ["this answer comes from your own runs, not from the shipped database: release 'mine' of store "
+                    "/home/me/store"]
+    fresh = caveats(1.0, release="v0-dem1", origin="user", store="/u", fidelities=["paper"],
+                    note="fresh DEM runs of designkit.recommend_slit: release 'v0' ...")
+    assert "made by recommend_slit from an earlier release and fresh DEM runs" in fresh[0]
 
 
 def test_intervals_are_mean_plus_minus_1645_sigma_clipped():

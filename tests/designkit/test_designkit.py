@@ -3,7 +3,7 @@
 The tests use stores of synthetic runs whose mechanism follows a known rule in S/r (tests/designkit/conftest.py),
 so the expected bands are known, and the shipped release, of which they assert only what its rules imply. The
 band rules on hand-made arrays are in test_band.py, the calibration in test_calibration.py, fresh runs outside
-the region at the "tiny" fidelity here, the checks of every input in test_inputs.py.
+the region in test_fresh_runs.py, the checks of every input in test_inputs.py.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from designkit.data import training_table
 from designkit.models import EfficiencyRegressor, MechanismClassifier
 from designkit.region import SampledRegion
 from designkit.selection import calibration_table, compare_families
-from tests.designkit.conftest import S_OVER_R, THETAS, synthetic_result
+from tests.designkit.conftest import THETAS, synthetic_result
 
 # ---------------------------------------------------------------------------------------------------
 # estimators
@@ -150,7 +150,7 @@ def test_calibration_table_counts_every_run():
 def test_full_retention_band_ends_where_rapid_clogging_ends(synthetic_store):
     rec = designkit.recommend_slit(0.5, 35.0, 30.0, objective="full_retention", root=synthetic_store)
     assert rec.source == "surrogate" and rec.release == "v0" and rec.mechanism == "R"
-    assert rec.band_rule == "as_asked"
+    assert rec.origin == "user" and rec.band_rule == "as_asked"
     assert rec.s_over_r_min == pytest.approx(2.0)
     assert 3.0 <= rec.s_over_r_max <= 4.5                   # truth: R below 3.9
     assert rec.s_min == pytest.approx(0.5 * rec.s_over_r_min) and rec.s_max == pytest.approx(0.5 * rec.s_over_r_max)
@@ -191,7 +191,7 @@ def test_shipped_answers_meet_the_definition_of_their_band_rule(theta, objective
     from database.release import newest_release
 
     rec = designkit.recommend_slit(0.5, theta, 30.0, objective=objective, on_outside="raise")
-    assert rec.release == newest_release(database.DEFAULT_ROOT)["name"]
+    assert rec.origin == "shipped" and rec.release == newest_release(database.DEFAULT_ROOT)["name"]
     surrogate = designkit.load_surrogate()
     sampled = surrogate.region.s_over_r_values(theta / 30.0, 30.0)
     grid = np.round(np.arange(sampled.min(), sampled.max() + 0.05, 0.1), 10)
@@ -235,32 +235,6 @@ def test_outside_region_raises_with_the_coordinate(synthetic_store):
         designkit.recommend_slit(0.5, 60.0, 30.0, on_outside="raise", root=synthetic_store)
 
 
-def test_outside_region_simulates_stores_and_answers(tmp_path):
-    root = tmp_path / "store"
-    store = database.Store(root)
-    store.append_many([synthetic_result(t, None) for t in THETAS]
-                      + [synthetic_result(t, s) for t in THETAS for s in S_OVER_R])
-    database.create_release(store, "v0", note="synthetic")
-    v0_ids = set(database.load("v0", root=root)["run_id"])
-    # after the release the store gains runs the new release must leave out: a replicate of another campaign
-    # and a run of an older physics version (with it the store holds two versions)
-    store.append(synthetic_result(35.0, 4.0, seed=2))
-    older = synthetic_result(35.0, 5.0, seed=3)
-    store.append({**older, "physics_version": dem.PHYSICS_VERSION - 1})
-    rec = designkit.recommend_slit(0.5, 20.0, 25.0, root=root, fidelity="tiny", s_over_r_values=[3.0, 8.0],
-                                   workers=0, progress=False)
-    assert rec.source == "dem" and rec.release == "v0-dem1"
-    runs = database.load(root=root)                          # the newest release is the new one
-    fresh = runs[np.isclose(runs["phi"], 25.0)]
-    assert len(fresh) == 3                                   # two openings and their undisturbed run
-    assert set(runs["run_id"]) == v0_ids | set(fresh["run_id"])   # v0 as it was and the fresh runs, no other
-    assert set(fresh["fidelity"]) == {"tiny"} and fresh["no_barrier"].sum() == 1
-    assert set(database.load("v0", root=root)["run_id"]) == v0_ids     # the old release is untouched
-    assert 3.0 <= rec.s_over_r_min <= rec.s_over_r_max <= 8.0
-    again = designkit.recommend_slit(0.5, 20.0, 25.0, root=root, on_outside="raise")
-    assert again.release == "v0-dem1" and again.source == "surrogate"
-
-
 def test_outside_region_announces_the_runs_and_their_cost_at_the_nearest_slope(synthetic_store, capsys):
     from designkit.recommend import _announce
 
@@ -282,18 +256,6 @@ def test_announced_cost_counts_one_undisturbed_run_per_slope(tmp_path, capsys):
     message = capsys.readouterr().err
     # one reference (60 s) and the one opening sampled there (60 s): 120 s, not 180 s
     assert f"took {120 / 3600:.2g} core-hours" in message and "1 of the 2 openings" in message
-
-
-def test_outside_region_refuses_before_running_when_the_release_is_of_another_physics_version(tmp_path):
-    root = tmp_path / "store"
-    store = database.Store(root)
-    old = [synthetic_result(t, None) for t in THETAS] + [synthetic_result(t, s) for t in THETAS for s in S_OVER_R]
-    store.append_many([{**r, "physics_version": dem.PHYSICS_VERSION - 1} for r in old])
-    database.create_release(store, "v0", note="synthetic, older physics")
-    with pytest.raises(database.ReleaseError, match="physics version"):
-        designkit.recommend_slit(0.5, 20.0, 25.0, root=root, fidelity="tiny", s_over_r_values=[3.0],
-                                 workers=0, progress=False)
-    assert len(database.Store(root).effective_runs()) == len(old)    # no run was made
 
 
 def test_release_of_named_runs(tmp_path):

@@ -47,6 +47,7 @@ CASES = [
     ("objective", "cheapest", "objective must be one of"),
     ("objective", ["progressive"], "objective must be one of"),
     ("on_outside", "guess", "on_outside must be one of"),
+    ("fidelity", "tiny", r"fidelity must be one of \('quick', 'standard', 'paper'\)"),
     ("s_over_r_values", [], "s_over_r_values must hold at least one opening"),
     ("s_over_r_values", [3.0, 0.0], r"s_over_r_values must lie in \(0, inf\)"),
     ("s_over_r_values", [-2.0], "s_over_r_values must lie in"),
@@ -62,6 +63,7 @@ CASES = [
     ("workers", 1.5, "workers must be an integer >= 0"),
     ("workers", True, "workers must be an integer >= 0"),
     ("progress", "yes", "progress must be True or False"),
+    ("release", "../v0", "release must be a release name"),
     ("release", 5, "release must be a release name"),
 ]
 
@@ -132,8 +134,8 @@ def test_select_names_a_release_that_does_not_exist(synthetic_store, capsys):
     assert designkit_main(["select", "--release", "nope", "--root", str(synthetic_store)]) == 2
     err = capsys.readouterr().err
     assert "no release 'nope'" in err and "v0" in err and "Traceback" not in err
-    assert designkit_main(["select", "--release", "nope"]) == 2        # the shipped store
-    assert "no release 'nope' in store" in capsys.readouterr().err
+    assert designkit_main(["select", "--release", "nope"]) == 2        # the shipped store and the user store
+    assert "no release 'nope' in the shipped store" in capsys.readouterr().err
 
 
 def test_select_names_a_store_without_releases(tmp_path, capsys):
@@ -158,6 +160,12 @@ def test_cli_prints_json(synthetic_store, capsys):
                            "--root", str(synthetic_store)]) == 0
     out = json.loads(capsys.readouterr().out)
     for key in ("s_min", "s_max", "s_over_r_min", "s_over_r_max", "mechanism", "probability", "E_m", "E_K",
-                "E_m_interval", "E_K_interval", "source", "release", "warnings", "band_rule"):
+                "E_m_interval", "E_K_interval", "source", "release", "warnings", "origin", "store", "band_rule"):
         assert key in out
-    assert out["release"] == "v0"
+    assert out["origin"] == "user" and out["release"] == "v0"
+
+
+def test_cli_says_where_the_answer_comes_from(synthetic_store, capsys):
+    assert designkit_main(["recommend", "--r-star", "0.5", "--theta", "35", "--phi", "30",
+                           "--root", str(synthetic_store)]) == 0
+    assert "source: your own runs, release v0 of store" in capsys.readouterr().out
