@@ -12,7 +12,7 @@ import json
 
 import numpy as np
 import pytest
-from sklearn.utils.estimator_checks import parametrize_with_checks
+from sklearn.utils.estimator_checks import estimator_checks_generator
 
 import database
 import dem
@@ -27,15 +27,44 @@ from tests.designkit.conftest import THETAS, synthetic_result
 # estimators
 # ---------------------------------------------------------------------------------------------------
 
-@parametrize_with_checks([MechanismClassifier("logistic"), EfficiencyRegressor("bayesian_polynomial")])
+def _check_id(estimator, check) -> str:
+    keywords = getattr(check, "keywords", {})
+    args = f"({','.join(f'{k}={v}' for k, v in keywords.items())})" if keywords else ""
+    return f"{estimator!r}-{getattr(check, 'func', check).__name__}{args}"
+
+
+def sklearn_checks(estimators, *, costly=(), marks=()):
+    """scikit-learn's estimator checks of ``estimators`` as pytest parameters (estimator, check); a check whose
+    (estimator repr, check name) is in ``costly``, and every check when ``marks`` are given, carries the marks
+    ``sklearn`` and ``slow`` (``python -m pytest -m sklearn`` runs them)."""
+    params = []
+    for est in estimators:
+        for estimator, check in estimator_checks_generator(est, mark="xfail"):
+            name = getattr(check, "func", check).__name__
+            heavy = marks or (repr(est), name) in costly
+            params.append(pytest.param(estimator, check, id=_check_id(est, check),
+                                       marks=[pytest.mark.sklearn, pytest.mark.slow] if heavy else []))
+    return params
+
+
+# Every model family, the default ones (Gaussian processes) included, in the default suite: the forests with 10
+# trees and the Gaussian-process regressor without optimiser restarts, settings that set only their cost, since
+# scikit-learn's checks test the estimators' interface. Left to the `sklearn` marker (python -m pytest -n 2 -m
+# sklearn): the Gaussian-process classifier's check_classifiers_train (three fits on 300 points, a minute on two
+# busy cores) and the checks at the shipped settings (200 trees, two restarts).
+@pytest.mark.parametrize("estimator, check", sklearn_checks(
+    [MechanismClassifier(), MechanismClassifier("logistic"), MechanismClassifier("random_forest", n_estimators=10),
+     EfficiencyRegressor(n_restarts=0), EfficiencyRegressor("bayesian_polynomial"),
+     EfficiencyRegressor("random_forest", n_estimators=10)],
+    costly={("MechanismClassifier()", "check_classifiers_train")}))
 def test_estimators_follow_scikit_learn(estimator, check):
     check(estimator)
 
 
-@pytest.mark.slow
-@parametrize_with_checks([MechanismClassifier(), MechanismClassifier("random_forest"), EfficiencyRegressor(),
-                          EfficiencyRegressor("random_forest")])
-def test_slow_estimator_families_follow_scikit_learn(estimator, check):
+@pytest.mark.parametrize("estimator, check", sklearn_checks(
+    [MechanismClassifier("random_forest"), EfficiencyRegressor(), EfficiencyRegressor("random_forest")],
+    marks=True))
+def test_estimators_at_their_shipped_settings_follow_scikit_learn(estimator, check):
     check(estimator)
 
 
