@@ -39,6 +39,13 @@ def test_factor_of_ten_residuals_is_the_ninth_smallest_over_1645():
     assert factor_holding_ninety_percent(z, np.zeros(10), np.ones(10)) == pytest.approx(1.08, rel=1e-6)
 
 
+def test_factor_divides_each_residual_by_its_own_sigma():
+    # the residuals of the first test, each with its own σ = 1, 2, ..., 10 and scaled by it: |z| is unchanged
+    sigma = np.arange(1.0, 11.0)
+    y = np.arange(1, 11) * 0.2 * Z90 * sigma
+    assert factor_holding_ninety_percent(y, np.zeros(10), sigma) == pytest.approx(1.8, rel=1e-8)
+
+
 def test_factor_of_seven_residuals_needs_all_seven():
     # ceil(0.9 × 7) = 7: 90 % of seven runs is all of them, so the largest |z| = 3.5 × 1.645 decides
     y = np.array([1, 2, 3, 4, 5, 6, 7]) * 0.5 * Z90
