@@ -409,8 +409,8 @@ def _simulate(theta, phi, s_over_r_values, *, fidelity, seeds, base: Located, wo
     """Run the sweep at (theta, phi) in a user store and release ``base``'s runs with the fresh ones there;
     return the release (located) and the warnings of the fresh runs.
 
-    The user store is ``base``'s own store unless that is the shipped store; then it is the default user
-    store (:func:`designkit.stores.user_store_root`), which first receives a checked copy of the parts
+    The user store is ``base``'s own store unless that is the shipped store (whatever the release); then it is
+    the default user store (:func:`designkit.stores.user_store_root`), which first receives a checked copy of the parts
     ``base`` uses. ``nearest``: the nearest sampled (θ/φ, φ), for the announcement when ``progress``.
 
     Raises ReleaseError, before any run, if ``base`` is of another physics version than the engine (its runs
@@ -427,9 +427,7 @@ def _simulate(theta, phi, s_over_r_values, *, fidelity, seeds, base: Located, wo
             f"release {base.release!r} holds runs of physics version {base.manifest['physics_version']}, the "
             f"engine makes version {PHYSICS_VERSION}: fresh runs could not join it; answer from a release of "
             f"version {PHYSICS_VERSION} (release=...) or regenerate {base.release!r}'s campaign with this engine")
-    target = user_store_root().resolve() if base.origin == "shipped" else base.root
-    if target == shipped_root():  # cannot happen: the shipped store's origin is "shipped"
-        raise RuntimeError("fresh runs must never be written into the shipped store")
+    target = user_store_root().resolve() if base.root == shipped_root() else base.root
     # every opening with every seed, in the order of a [grid] of these values
     points = [{"theta": float(theta), "phi": float(phi), "s_over_r": float(s), "seed": int(seed)}
               for s in s_over_r_values for seed in seeds]

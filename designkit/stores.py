@@ -16,7 +16,8 @@ release, whatever fresh runs were made before. A fresh-run release is read when 
 (``release="v0-dem1"``: the shipped store is searched first, then the default user store).
 
 :func:`locate` resolves (release, root) into the store, manifest and origin of an answer: ``"shipped"`` for
-the shipped store, ``"user"`` for any other.
+the shipped store, ``"user"`` for any other, and for a fresh-run release wherever it lies (older versions of
+designkit wrote them into the shipped store).
 """
 
 from __future__ import annotations
@@ -117,21 +118,26 @@ def locate(release: str | None = None, root=None) -> Located:
     if root is None:
         shipped = shipped_root()
         if release is None:
-            return Located(shipped, default_release(shipped), "shipped")
+            return _located(shipped, default_release(shipped))
         if (shipped / "releases" / f"{release}.json").is_file():
-            return Located(shipped, read_manifest(shipped, release), "shipped")
+            return _located(shipped, read_manifest(shipped, release))
         user = user_store_root().resolve()
         if (user / "releases" / f"{release}.json").is_file():
-            return Located(user, read_manifest(user, release), "user")
+            return _located(user, read_manifest(user, release))
         known = [m["name"] for m in list_releases(shipped)]
         mine = [m["name"] for m in list_releases(user)]
         raise database.ReleaseError(f"no release {release!r} in the shipped store {shipped} (releases: "
                                     f"{', '.join(known) or 'none'}) nor in the user store {user} (releases: "
                                     f"{', '.join(mine) or 'none'})")
     root = Path(root).resolve()
-    origin = "shipped" if root == shipped_root() else "user"
-    manifest = default_release(root) if release is None else read_manifest(root, release)
-    return Located(root, manifest, origin)
+    return _located(root, default_release(root) if release is None else read_manifest(root, release))
+
+
+def _located(root: Path, manifest: dict) -> Located:
+    # a fresh-run release is the user's own runs wherever it lies: the shipped store of a checkout where an older
+    # designkit wrote its fresh runs holds some
+    shipped = root == shipped_root() and not is_fresh_run_release(manifest)
+    return Located(root, manifest, "shipped" if shipped else "user")
 
 
 def copy_release_parts(manifest: dict, source_root, target_root) -> int:

@@ -149,6 +149,24 @@ def test_a_store_of_fresh_run_releases_only_asks_for_a_name(tmp_path, fake_scene
         designkit.recommend_slit(0.5, 20.0, 30.0, root=user)
 
 
+def test_fresh_runs_an_older_version_left_in_the_shipped_store_are_the_users(tmp_path, monkeypatch, fake_scene):
+    # a checkout whose shipped store an older designkit wrote to: v0 and a fresh-run release with the old note
+    shipped = make_store(tmp_path / "shipped")
+    v0_ids = list(database.load("v0", root=shipped)["run_id"])
+    database.create_release(database.Store(shipped), "v0-dem1", run_ids=v0_ids,
+                            note="v0 and DEM runs made by recommend_slit at theta = 89.9 deg, phi = 30 deg, fidelity "
+                                 "tiny (20 runs planned, 0 already stored, 20 run now, 0 failed)")
+    monkeypatch.setattr(database, "DEFAULT_ROOT", shipped)
+    before = tree_digest(shipped)
+    rec = designkit.recommend_slit(0.5, 35.0, 30.0)
+    assert (rec.origin, rec.release) == ("shipped", "v0")                 # not the newer fresh-run release
+    named = designkit.recommend_slit(0.5, 35.0, 30.0, release="v0-dem1")
+    assert named.origin == "user" and any("your own runs" in w for w in named.warnings)
+    made = fresh(None, release="v0-dem1", s_over_r_values=[3.0, 8.0])    # fresh runs joining it: not written there
+    assert made.origin == "user" and Path(made.store) == (tmp_path / "cache" / "slitdam" / "user_store").resolve()
+    assert tree_digest(shipped) == before
+
+
 def test_unknown_release_names_both_stores(tmp_path, monkeypatch):
     with pytest.raises(database.ReleaseError, match="no release 'nope' in the shipped store .* nor in the user store"):
         designkit.recommend_slit(0.5, 20.0, 30.0, release="nope")
