@@ -2,7 +2,14 @@
 
 Models are fitted from the release's runs each time a :class:`Surrogate` is built (a second or two for a
 few hundred runs); nothing is read back from a pickle. :func:`load_surrogate` keeps one per (store, release,
-families) in memory, since releases are never rewritten.
+manifest content, families) in memory.
+
+The interval calibration (:func:`calibration_factor`, some seconds of cross-validation fits) is cached on disk
+in :func:`calibration_cache_dir` (``~/.cache/slitdam/designkit``), one JSON file per :func:`calibration_key`, the
+sha256 of what the factors are computed from (the training table's content, the regressor family, the library
+versions and designkit's code). Each file holds its key and a checksum of its content; an entry that cannot be
+read or parsed, or fails the check (another key, a checksum that does not match, a factor that is not a finite
+number >= 1), is recomputed and rewritten with a :class:`CalibrationCacheWarning`, never used.
 """
 
 from __future__ import annotations
@@ -11,6 +18,7 @@ import hashlib
 import json
 import math
 import os
+import uuid
 import warnings
 from pathlib import Path
 
@@ -18,14 +26,13 @@ import numpy as np
 import pandas as pd
 from sklearn.exceptions import ConvergenceWarning
 
-import database
-from database.release import newest_release, read_manifest
-
 from .data import design_matrix, training_table
-from .models import MECHANISMS, EfficiencyRegressor, MechanismClassifier
+from .models import FEATURES, MECHANISMS, EfficiencyRegressor, MechanismClassifier
 from .region import SampledRegion
 
-__all__ = ["Surrogate", "load_surrogate", "calibration_factor", "DEFAULT_CLASSIFIER", "DEFAULT_REGRESSOR"]
+__all__ = ["Surrogate", "load_surrogate", "calibration_factor", "factor_holding_ninety_percent", "calibration_key",
+           "read_calibration", "write_calibration", "calibration_cache_dir", "CalibrationCacheWarning",
+           "DEFAULT_CLASSIFIER", "DEFAULT_REGRESSOR"]
 
 # chosen by leave-one-theta/phi-out cross-validation on release v0 (designkit.selection, book chapter
 # "Design: choosing the slit"): the classifier's log loss ties with the logistic one's (1.064 against
@@ -42,7 +49,9 @@ class Surrogate:
     """Mechanism classifier and E_m, E_K regressors fitted to one release.
 
     table (pandas.DataFrame): the training table (:func:`designkit.data.training_table`).
-    release (str): the release's name; note (str): its manifest note; root: the store it came from.
+    release (str): the release's name; note (str): its manifest note; root: the store it came from; origin
+        (str | None): "shipped" (the repository's store) or "user" (another store), None when not read from a
+        store.
     classifier_family, regressor_family (str): model families (:mod:`designkit.models`).
 
     The regressors' σ is calibrated: ``interval_scale[target]`` is the factor (never below 1) by which σ must
@@ -50,13 +59,12 @@ class Surrogate:
     (:func:`calibration_factor`); :meth:`predict` returns the calibrated σ. Leaving a slope out is the
     situation of a query between sampled slopes, and at the gentlest and steepest slopes a harder one, so the
     factor errs on the wide side. A release of fewer than three slopes keeps the factor at 1. ``interval_scale``
-    may be given (:meth:`from_release` reads it from its cache, ``CALIBRATION_CACHE``, when the release, the
-    families and designkit's model code are those it was computed for).
+    may be given (:meth:`from_release` reads it from its cache, module docstring).
     """
 
     def __init__(self, table: pd.DataFrame, release: str, *, note: str = "", root=None,
                  classifier_family: str = DEFAULT_CLASSIFIER, regressor_family: str = DEFAULT_REGRESSOR,
-                 interval_scale: dict | None = None):
+                 interval_scale: dict | None = None, origin: str | None = None):
         if len(table) < 3:
             raise ValueError(f"release {release!r} holds {len(table)} usable barrier runs; the surrogates need "
                              f"at least 3")
@@ -64,6 +72,7 @@ class Surrogate:
         self.release = release
         self.note = note
         self.root = root
+        self.origin = origin
         X = design_matrix(table)
         with warnings.catch_warnings():
             # GP hyper-parameters at a bound (phi constant in a one-material release) are expected
@@ -83,26 +92,24 @@ class Surrogate:
 
     @classmethod
     def from_release(cls, release: str | None = None, *, root=None, **families) -> "Surrogate":
-        """Fit to ``release`` (the newest when None) of the store at ``root`` (default: the shipped store)."""
-        root = Path(root) if root is not None else database.DEFAULT_ROOT
-        manifest = read_manifest(root, _release_name(root, release))
-        table = training_table(manifest["name"], root=root)
+        """Fit to ``release`` of the store at ``root`` (default: the shipped store; :func:`designkit.stores.locate`
+        says which release None means and where an explicit release is looked for).
+
+        The interval calibration is read from its cache (:func:`read_calibration`) when an entry for this
+        training table, regressor family and code passes its check, else computed and written there.
+        """
+        from .stores import locate
+
+        located = locate(release, root)
+        manifest = located.manifest
+        table = training_table(manifest["name"], root=located.root)
         regressor = families.get("regressor_family", DEFAULT_REGRESSOR)
-        cached = CALIBRATION_CACHE / f"{_calibration_key(manifest, regressor)}.json"
-        try:
-            scale = json.loads(cached.read_text())
-        except (OSError, ValueError):
-            scale = None
-        surrogate = cls(table, manifest["name"], note=manifest.get("note", ""), root=root, interval_scale=scale,
-                        **families)
+        key = calibration_key(table, regressor)
+        scale = read_calibration(key)
+        surrogate = cls(table, manifest["name"], note=manifest.get("note", ""), root=located.root,
+                        interval_scale=scale, origin=located.origin, **families)
         if scale is None:
-            try:  # a cache only: a folder that cannot be written costs the next load the fits, nothing else
-                cached.parent.mkdir(parents=True, exist_ok=True)
-                partial = cached.with_suffix(f".{os.getpid()}.tmp")
-                partial.write_text(json.dumps(surrogate.interval_scale))
-                os.replace(partial, cached)
-            except OSError:
-                pass
+            write_calibration(key, surrogate.interval_scale)
         return surrogate
 
     def predict(self, theta_over_phi: float, phi: float, s_over_r) -> dict:
@@ -124,21 +131,105 @@ class Surrogate:
                 "E_K": E_K, "E_K_std": E_K_std * self.interval_scale["E_K"]}
 
 
-# interval calibration factors of released surrogates, computed once per release, regressor family and model code
-CALIBRATION_CACHE = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "slitdam" / "designkit"
+# -- the calibration cache ---------------------------------------------------------------------------------------
+
+CALIBRATION_FORMAT = 1
+_TARGETS = ("E_m", "E_K")
 
 
-def _calibration_key(manifest: dict, regressor_family: str) -> str:
-    """What a calibration factor depends on: the release (its manifest lists its runs and their files'
-    digests), the regressor family, scikit-learn's version and designkit's model and table code."""
+class CalibrationCacheWarning(UserWarning):
+    """A calibration cache entry failed its check and is recomputed."""
+
+
+def calibration_cache_dir() -> Path:
+    """Folder of the interval calibration cache, ``$XDG_CACHE_HOME/slitdam/designkit`` (``~/.cache`` without
+    XDG_CACHE_HOME), read from the environment at each call."""
+    cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(cache) / "slitdam" / "designkit"
+
+
+def calibration_key(table: pd.DataFrame, regressor_family: str) -> str:
+    """sha256 (hex) of everything a calibration factor is computed from: the training table's design
+    coordinates, outcomes and slopes (its content, whichever release or store it came from), the regressor
+    family, the versions of scikit-learn, numpy and scipy, and designkit's model, table and calibration code."""
+    import scipy
     import sklearn
 
     here = Path(__file__).resolve().parent
-    digest = hashlib.sha256(json.dumps(manifest, sort_keys=True).encode())
-    digest.update(f"{regressor_family} {sklearn.__version__}".encode())
+    digest = hashlib.sha256(f"designkit calibration {CALIBRATION_FORMAT}\n".encode())
+    columns = list(dict.fromkeys(list(FEATURES) + list(_TARGETS)))
+    digest.update(table[columns].to_csv(index=False).encode())
+    digest.update(f"{regressor_family} sklearn {sklearn.__version__} numpy {np.__version__} "
+                  f"scipy {scipy.__version__}".encode())
     for name in ("data.py", "models.py", "selection.py", "surrogate.py"):
         digest.update((here / name).read_bytes())
-    return digest.hexdigest()[:24]
+    return digest.hexdigest()
+
+
+def _entry_checksum(key: str, interval_scale: dict) -> str:
+    body = json.dumps({"format": CALIBRATION_FORMAT, "key": key, "interval_scale": interval_scale}, sort_keys=True)
+    return hashlib.sha256(body.encode()).hexdigest()
+
+
+def _problem_of_entry(entry, key: str) -> str | None:
+    """Why a parsed cache entry cannot be used for ``key``, or None when it can."""
+    if not isinstance(entry, dict):
+        return "it is not a JSON object"
+    if entry.get("format") != CALIBRATION_FORMAT:
+        return f"its format is {entry.get('format')!r}, not {CALIBRATION_FORMAT}"
+    if entry.get("key") != key:
+        return "it was written for other inputs"
+    scale = entry.get("interval_scale")
+    if not isinstance(scale, dict) or set(scale) != set(_TARGETS):
+        return f"it does not hold one factor for each of {', '.join(_TARGETS)}"
+    for target in _TARGETS:
+        value = scale[target]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 1.0:
+            return f"its factor for {target} is {value!r}, not a finite number >= 1"
+    if entry.get("sha256") != _entry_checksum(key, scale):
+        return "its checksum does not match its content"
+    return None
+
+
+def read_calibration(key: str) -> dict | None:
+    """The cached factors for ``key``, or None when there is no entry or the entry fails its check (then
+    with a :class:`CalibrationCacheWarning` naming the file; the caller recomputes and rewrites it)."""
+    path = calibration_cache_dir() / f"{key}.json"
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        warnings.warn(f"calibration cache {path} cannot be read ({exc}); recomputing the calibration",
+                      CalibrationCacheWarning, stacklevel=3)
+        return None
+    try:
+        entry = json.loads(data.decode("utf-8"))
+    except ValueError as exc:  # not UTF-8, or not JSON
+        problem = f"it is not valid JSON text ({exc})"
+    else:
+        problem = _problem_of_entry(entry, key)
+    if problem is not None:
+        warnings.warn(f"calibration cache {path} failed its check: {problem}; recomputing the calibration and "
+                      f"rewriting the file", CalibrationCacheWarning, stacklevel=3)
+        return None
+    return {target: float(entry["interval_scale"][target]) for target in _TARGETS}
+
+
+def write_calibration(key: str, interval_scale: dict) -> None:
+    """Write the factors for ``key`` with their checksum, atomically. A cache only: a folder that cannot be
+    written costs the next load the fits, nothing else."""
+    scale = {target: float(interval_scale[target]) for target in _TARGETS}
+    entry = {"format": CALIBRATION_FORMAT, "key": key, "interval_scale": scale,
+             "sha256": _entry_checksum(key, scale)}
+    path = calibration_cache_dir() / f"{key}.json"
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        partial = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+        partial.write_text(json.dumps(entry, indent=1) + "\n", encoding="utf-8")
+        os.replace(partial, path)
+    except OSError:
+        pass
 
 
 def calibration_factor(table: pd.DataFrame, target: str, family: str = DEFAULT_REGRESSOR) -> float:
@@ -164,20 +255,15 @@ def factor_holding_ninety_percent(y, mean, std) -> float:
     return float(max(1.0, needed / Z90))
 
 
-def _release_name(root, release: str | None) -> str:
-    """``release``, or the name of the newest release of the store at ``root`` when None."""
-    if release is not None:
-        return release
-    manifest = newest_release(root)
-    if manifest is None:
-        raise database.ReleaseError(f"store {root} has no release; make one with `python -m database release`")
-    return manifest["name"]
-
-
 def load_surrogate(release: str | None = None, *, root=None, **families) -> Surrogate:
-    """The surrogate of ``release``, fitted once per process and kept (releases never change)."""
-    root = Path(root).resolve() if root is not None else Path(database.DEFAULT_ROOT).resolve()
-    key = (str(root), _release_name(root, release), tuple(sorted(families.items())))
+    """The surrogate of ``release`` (see :meth:`Surrogate.from_release`), fitted once per process and kept,
+    keyed by the store, the release and the content of its manifest (which lists its runs and the sha256 of
+    their files)."""
+    from .stores import locate
+
+    located = locate(release, root)
+    manifest_digest = hashlib.sha256(json.dumps(located.manifest, sort_keys=True).encode()).hexdigest()
+    key = (str(located.root), located.release, manifest_digest, tuple(sorted(families.items())))
     if key not in _CACHE:
-        _CACHE[key] = Surrogate.from_release(key[1], root=root, **families)
+        _CACHE[key] = Surrogate.from_release(located.release, root=located.root, **families)
     return _CACHE[key]

@@ -1,79 +1,70 @@
-"""designkit: estimators, sampled region, model selection, recommend_slit (in region, outside, bad input), CLI.
+"""designkit: estimators, sampled region, model selection, recommend_slit inside the sampled region.
 
-The in-region tests use a store of synthetic runs whose mechanism follows a known rule in S/r, so the
-expected bands are known; the outside-region test makes real DEM runs at the "tiny" fidelity.
+The tests use stores of synthetic runs whose mechanism follows a known rule in S/r (tests/designkit/conftest.py),
+so the expected bands are known, and the shipped release, of which they assert only what its rules imply. The
+band rules on hand-made arrays are in test_band.py, the calibration in test_calibration.py, fresh runs outside
+the region in test_fresh_runs.py, the checks of every input in test_inputs.py.
 """
 
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
-from sklearn.utils.estimator_checks import parametrize_with_checks
+from sklearn.utils.estimator_checks import estimator_checks_generator
 
 import database
 import dem
 import designkit
-from designkit.__main__ import main as designkit_main
 from designkit.data import training_table
 from designkit.models import EfficiencyRegressor, MechanismClassifier
 from designkit.region import SampledRegion
 from designkit.selection import calibration_table, compare_families
-from tests.conftest import synthetic_provenance
-
-PROV = synthetic_provenance(dem.PHYSICS_VERSION)
-THETAS = (10.0, 20.0, 30.0, 35.0, 40.0)
-S_OVER_R = (2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 10.0, 12.0)
-
-
-def rule_mechanism(s_over_r: float) -> str:
-    """The synthetic truth: R below 4, P from 4 to 6, B from 6 to 9, I from 9."""
-    return "R" if s_over_r < 3.9 else "P" if s_over_r < 5.9 else "B" if s_over_r < 8.9 else "I"
-
-
-def synthetic_result(theta: float, s_over_r: float, seed: int = 1, phi: float = 30.0) -> dict:
-    no_barrier = s_over_r is None
-    settings = {"theta": theta, "phi": phi, "s_over_r": 4.0 if no_barrier else s_over_r, "seed": seed,
-                "fidelity": "quick", "no_barrier": no_barrier, "r": 0.05, "W": 1.9, "H": 1.35,
-                "barrier_thickness": 0.2, "dt": 2e-4, "max_time": 60.0, "n_grains": 7640}
-    rng = np.random.default_rng(int(theta * 100 + (s_over_r or 0) * 10 + seed))
-    E_m = float(np.clip(1.0 - 0.08 * s_over_r + 0.02 * rng.standard_normal(), 0, 1)) if not no_barrier else None
-    E_K = float(0.6 - 0.03 * s_over_r + 0.02 * rng.standard_normal()) if not no_barrier else None
-    return {"settings": settings, **PROV, "host": "test-host", "start_utc": "2026-01-01T00:00:00Z",
-            "end_utc": "2026-01-01T00:01:00Z", "wall_seconds": 60.0, "particle_steps": 1000, "ended_by": "rest",
-            "E_m": E_m, "E_K": E_K, "mechanism": None if no_barrier else rule_mechanism(s_over_r),
-            "v_f": 4.0, "h_f": 0.4, "t0": 0.7, "m_tot": 1e4, "m_stop": 5e3, "m_base": 0.0,
-            "t_stop": [float("nan")] * 10, "t_stop_z": [0.0675 * (2 * k + 1) for k in range(10)],
-            "kinetic_energy": {"t": [0.0, 0.1], "K": [1.0, 0.5]}, "status": "ok", "error": None}
-
-
-@pytest.fixture(scope="module")
-def synthetic_store(tmp_path_factory):
-    root = tmp_path_factory.mktemp("store")
-    store = database.Store(root)
-    results = [synthetic_result(t, None) for t in THETAS]
-    results += [synthetic_result(t, s) for t in THETAS for s in S_OVER_R]
-    results += [synthetic_result(35.0, s, seed=2) for s in S_OVER_R]   # replicates at one slope
-    store.append_many(results)
-    database.create_release(store, "v0", note="development release: synthetic runs for the tests")
-    return root
-
+from tests.designkit.conftest import THETAS, synthetic_result
 
 # ---------------------------------------------------------------------------------------------------
 # estimators
 # ---------------------------------------------------------------------------------------------------
 
-@parametrize_with_checks([MechanismClassifier("logistic"), EfficiencyRegressor("bayesian_polynomial")])
+def _check_id(estimator, check) -> str:
+    keywords = getattr(check, "keywords", {})
+    args = f"({','.join(f'{k}={v}' for k, v in keywords.items())})" if keywords else ""
+    return f"{estimator!r}-{getattr(check, 'func', check).__name__}{args}"
+
+
+def sklearn_checks(estimators, *, costly=(), marks=()):
+    """scikit-learn's estimator checks of ``estimators`` as pytest parameters (estimator, check); a check whose
+    (estimator repr, check name) is in ``costly``, and every check when ``marks`` are given, carries the marks
+    ``sklearn`` and ``slow`` (``python -m pytest -m sklearn`` runs them)."""
+    params = []
+    for est in estimators:
+        for estimator, check in estimator_checks_generator(est, mark="xfail"):
+            name = getattr(check, "func", check).__name__
+            heavy = marks or (repr(est), name) in costly
+            params.append(pytest.param(estimator, check, id=_check_id(est, check),
+                                       marks=[pytest.mark.sklearn, pytest.mark.slow] if heavy else []))
+    return params
+
+
+# Every model family, the default ones (Gaussian processes) included, in the default suite: the forests with 10
+# trees and the Gaussian-process regressor without optimiser restarts, settings that set only their cost, since
+# scikit-learn's checks test the estimators' interface. Left to the `sklearn` marker (python -m pytest -n 2 -m
+# sklearn): the Gaussian-process classifier's check_classifiers_train (three fits on 300 points, a minute on two
+# busy cores) and the checks at the shipped settings (200 trees, two restarts).
+@pytest.mark.parametrize("estimator, check", sklearn_checks(
+    [MechanismClassifier(), MechanismClassifier("logistic"), MechanismClassifier("random_forest", n_estimators=10),
+     EfficiencyRegressor(n_restarts=0), EfficiencyRegressor("bayesian_polynomial"),
+     EfficiencyRegressor("random_forest", n_estimators=10)],
+    costly={("MechanismClassifier()", "check_classifiers_train")}))
 def test_estimators_follow_scikit_learn(estimator, check):
     check(estimator)
 
 
-@pytest.mark.slow
-@parametrize_with_checks([MechanismClassifier(), MechanismClassifier("random_forest"), EfficiencyRegressor(),
-                          EfficiencyRegressor("random_forest")])
-def test_slow_estimator_families_follow_scikit_learn(estimator, check):
+@pytest.mark.parametrize("estimator, check", sklearn_checks(
+    [MechanismClassifier("random_forest"), EfficiencyRegressor(), EfficiencyRegressor("random_forest")],
+    marks=True))
+def test_estimators_at_their_shipped_settings_follow_scikit_learn(estimator, check):
     check(estimator)
 
 
@@ -125,50 +116,6 @@ def test_training_table_leaves_out_runs_whose_friction_was_set_by_hand(synthetic
     frictionless = runs.copy()
     frictionless.loc[frictionless.index[~frictionless["no_barrier"]][0], "mu_s"] = 0.0
     assert len(training_table(runs=frictionless)) == n - 1      # its phi = 30 labels no material
-
-
-def test_intervals_are_calibrated_to_hold_ninety_percent_of_left_out_slopes(synthetic_store):
-    from designkit.models import Z90
-    from designkit.selection import out_of_fold_regression
-    from designkit.surrogate import Surrogate, calibration_factor, factor_holding_ninety_percent
-
-    table = training_table(root=synthetic_store)
-    surrogate = Surrogate(table, "v0")
-    for target in ("E_m", "E_K"):
-        mean, std = out_of_fold_regression(table, target, "gaussian_process")
-        y = table[target].to_numpy()
-        factor = factor_holding_ninety_percent(y, mean, std)
-        assert surrogate.interval_scale[target] == pytest.approx(factor)  # the surrogate's, from the same folds
-        assert factor >= 1.0 and np.mean(np.abs(y - mean) <= Z90 * factor * std) >= 0.9
-        if factor > 1.0:  # the least factor that does it: a little less holds fewer than 90 %
-            assert np.mean(np.abs(y - mean) <= Z90 * 0.99 * factor * std) < 0.9
-    X = np.array([[35.0 / 30.0, 5.0, 30.0]])
-    raw = surrogate.E_K_model.predict(X, return_std=True)[1]
-    assert surrogate.predict(35.0 / 30.0, 30.0, [5.0])["E_K_std"] == pytest.approx(raw * surrogate.interval_scale["E_K"])
-    two_slopes = table[table["theta"].isin([20.0, 35.0])]
-    assert calibration_factor(two_slopes, "E_m") == 1.0      # too few folds to say
-    # ten values, nine within 1.645 σ at z <= 1, one at z = 3: the ninth smallest decides, at 1/1.645 -> 1
-    z = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9 * Z90 * 1.2, 3.0 * Z90])
-    assert factor_holding_ninety_percent(z, np.zeros(10), np.ones(10)) == pytest.approx(1.08, rel=1e-6)
-
-
-def test_calibration_factors_are_computed_once_per_release(synthetic_store, tmp_path, monkeypatch):
-    import designkit.surrogate as surrogate_module
-    from designkit.surrogate import Surrogate
-
-    monkeypatch.setattr(surrogate_module, "CALIBRATION_CACHE", tmp_path / "cache")
-    first = Surrogate.from_release(root=synthetic_store)
-    assert len(list((tmp_path / "cache").glob("*.json"))) == 1
-
-    def no_refit(*args, **kwargs):
-        raise AssertionError("the factors of this release are cached")
-
-    monkeypatch.setattr(surrogate_module, "calibration_factor", no_refit)
-    again = Surrogate.from_release(root=synthetic_store)
-    assert again.interval_scale == first.interval_scale
-    # another regressor family is another calibration: not taken from the cache
-    with pytest.raises(AssertionError, match="cached"):
-        Surrogate.from_release(root=synthetic_store, regressor_family="bayesian_polynomial")
 
 
 def test_training_table_leaves_out_a_hand_set_friction_beyond_eq6(synthetic_store):
@@ -232,6 +179,7 @@ def test_calibration_table_counts_every_run():
 def test_full_retention_band_ends_where_rapid_clogging_ends(synthetic_store):
     rec = designkit.recommend_slit(0.5, 35.0, 30.0, objective="full_retention", root=synthetic_store)
     assert rec.source == "surrogate" and rec.release == "v0" and rec.mechanism == "R"
+    assert rec.origin == "user" and rec.band_rule == "as_asked"
     assert rec.s_over_r_min == pytest.approx(2.0)
     assert 3.0 <= rec.s_over_r_max <= 4.5                   # truth: R below 3.9
     assert rec.s_min == pytest.approx(0.5 * rec.s_over_r_min) and rec.s_max == pytest.approx(0.5 * rec.s_over_r_max)
@@ -248,43 +196,64 @@ def test_progressive_band_sits_on_the_progressive_range(synthetic_store):
     json.dumps(rec.to_dict())                                # serialisable as promised
 
 
-def test_progressive_fallback_to_b_needs_a_band_that_holds():
-    from designkit.recommend import HOLDING_E_M, _band
-    # columns R, P, B, I: P never likely; B likely at openings 1-2 (holding) and 4-6 (a late low arch)
-    proba = np.array([[0.8, 0.1, 0.1, 0.0], [0.1, 0.3, 0.5, 0.1], [0.0, 0.3, 0.4, 0.3], [0.0, 0.1, 0.1, 0.8],
-                      [0.0, 0.0, 0.9, 0.1], [0.0, 0.0, 0.9, 0.1], [0.0, 0.0, 0.9, 0.1]])
-    # without an E_m condition the widest range wins on summed probability
-    assert _band("progressive", proba, 0.5)[:2] == (4, 6)
-    E_m = np.array([0.95, 0.8, 0.6, 0.3, 0.05, 0.03, 0.02])
-    i, j, notes = _band("progressive", proba, 0.5, E_m)
-    assert (i, j) == (1, 2) and any("bidimensional" in n for n in notes)
-    assert E_m[i:j + 1].min() >= HOLDING_E_M
-    # when no B range holds either, the band is the opening most likely to clog progressively
-    i, j, notes = _band("progressive", proba, 0.5, np.full(7, 0.1))
-    assert i == j == 1 and any("highest P(P)" in n for n in notes)
+def test_a_lower_threshold_never_narrows_the_full_retention_band(synthetic_store):
+    # the band runs from the narrowest opening while P(R) >= threshold: lowering the threshold can only lengthen it
+    bands = [designkit.recommend_slit(0.5, 35.0, 30.0, objective="full_retention", threshold=t, root=synthetic_store)
+             for t in (0.95, 0.8, 0.5, 0.2)]
+    assert all(b.s_over_r_min == 2.0 for b in bands)
+    assert [b.s_over_r_max for b in bands] == sorted(b.s_over_r_max for b in bands)
+
+
+def _meets(rule, proba, E_m, threshold=0.5):
+    """Which scanned openings meet ``rule`` (designkit.recommend's docstring, written out again here)."""
+    R, P, B = proba[:, 0], proba[:, 1], proba[:, 2]
+    others = np.max(np.delete(proba, 1, axis=1), axis=1)
+    return {"as_asked_progressive": P >= threshold, "as_asked_full_retention": R >= threshold,
+            "p_most_probable": P >= others, "delayed_clogging": (P + B >= threshold) & (E_m >= 0.5)}[rule]
+
+
+@pytest.mark.parametrize("objective", ["progressive", "full_retention"])
+@pytest.mark.parametrize("theta", [10.0, 20.0, 25.0, 30.0, 35.0, 40.0])
+def test_shipped_answers_meet_the_definition_of_their_band_rule(theta, objective):
+    """The README's example (theta = 20 deg) and its neighbours on the shipped release: whichever rule set the
+    band, its openings meet that rule, the rules before it were met nowhere, and the band cannot grow."""
+    from database.release import newest_release
+
+    rec = designkit.recommend_slit(0.5, theta, 30.0, objective=objective, on_outside="raise")
+    assert rec.origin == "shipped" and rec.release == newest_release(database.DEFAULT_ROOT)["name"]
+    surrogate = designkit.load_surrogate()
+    sampled = surrogate.region.s_over_r_values(theta / 30.0, 30.0)
+    grid = np.round(np.arange(sampled.min(), sampled.max() + 0.05, 0.1), 10)
+    pred = surrogate.predict(theta / 30.0, 30.0, grid)
+    proba, E_m = pred["proba"], pred["E_m"]
+    i, j = int(np.argmin(abs(grid - rec.s_over_r_min))), int(np.argmin(abs(grid - rec.s_over_r_max)))
+    assert grid[i] == pytest.approx(rec.s_over_r_min) and grid[j] == pytest.approx(rec.s_over_r_max)
+    if objective == "full_retention":
+        meets = _meets("as_asked_full_retention", proba, E_m)
+        assert i == 0
+        if rec.band_rule == "as_asked":
+            assert meets[: j + 1].all() and (j == len(grid) - 1 or not meets[j + 1])
+        else:
+            assert rec.band_rule == "narrowest_opening" and not meets[0] and i == j
+        return
+    order = ["as_asked_progressive", "p_most_probable", "delayed_clogging"]
+    rule = "as_asked_progressive" if rec.band_rule == "as_asked" else rec.band_rule
+    for earlier in order[: order.index(rule)] if rule in order else order:
+        assert not _meets(earlier, proba, E_m).any(), earlier
+    if rule == "highest_p":
+        assert i == j and proba[i, 1] == pytest.approx(proba[:, 1].max())
+        return
+    meets = _meets(rule, proba, E_m)
+    assert meets[i: j + 1].all()
+    assert (i == 0 or not meets[i - 1]) and (j == len(grid) - 1 or not meets[j + 1])   # the band cannot grow
+    if rule == "p_most_probable":
+        note = next(w for w in rec.warnings if "most probable mechanism in this band" in w)
+        assert f"probability {proba[i: j + 1, 1].max():.2f} at most" in note
 
 
 def test_gentle_slope_warns(synthetic_store):
     rec = designkit.recommend_slit(0.5, 10.0, 30.0, root=synthetic_store)
     assert any("theta is well below phi" in w for w in rec.warnings)
-
-
-@pytest.mark.parametrize("args, name", [((0.0, 35.0, 30.0), "r_star"), ((-1.0, 35.0, 30.0), "r_star"),
-                                        ((math.nan, 35.0, 30.0), "r_star"), ((0.5, 0.0, 30.0), "theta"),
-                                        ((0.5, 90.0, 30.0), "theta"), ((0.5, math.nan, 30.0), "theta"),
-                                        ((0.5, 35.0, -3.0), "phi"), ((0.5, 35.0, "30"), "phi"),
-                                        ((0.5, 35.0, 40.0), r"phi must lie in \(0, 35\.95\]")])
-def test_invalid_input_names_the_argument(synthetic_store, args, name):
-    with pytest.raises(ValueError, match=name) as info:
-        designkit.recommend_slit(*args, root=synthetic_store)
-    assert not isinstance(info.value, designkit.OutsideSampledRegion)  # bad input, not an unsampled point
-
-
-def test_bad_objective_and_policy_are_named(synthetic_store):
-    with pytest.raises(ValueError, match="objective"):
-        designkit.recommend_slit(0.5, 35.0, 30.0, objective="cheapest", root=synthetic_store)
-    with pytest.raises(ValueError, match="on_outside"):
-        designkit.recommend_slit(0.5, 35.0, 30.0, on_outside="guess", root=synthetic_store)
 
 
 def test_outside_region_raises_with_the_coordinate(synthetic_store):
@@ -293,32 +262,6 @@ def test_outside_region_raises_with_the_coordinate(synthetic_store):
     assert info.value.reasons
     with pytest.raises(designkit.OutsideSampledRegion, match="theta/phi"):
         designkit.recommend_slit(0.5, 60.0, 30.0, on_outside="raise", root=synthetic_store)
-
-
-def test_outside_region_simulates_stores_and_answers(tmp_path):
-    root = tmp_path / "store"
-    store = database.Store(root)
-    store.append_many([synthetic_result(t, None) for t in THETAS]
-                      + [synthetic_result(t, s) for t in THETAS for s in S_OVER_R])
-    database.create_release(store, "v0", note="synthetic")
-    v0_ids = set(database.load("v0", root=root)["run_id"])
-    # after the release the store gains runs the new release must leave out: a replicate of another campaign
-    # and a run of an older physics version (with it the store holds two versions)
-    store.append(synthetic_result(35.0, 4.0, seed=2))
-    older = synthetic_result(35.0, 5.0, seed=3)
-    store.append({**older, "physics_version": dem.PHYSICS_VERSION - 1})
-    rec = designkit.recommend_slit(0.5, 20.0, 25.0, root=root, fidelity="tiny", s_over_r_values=[3.0, 8.0],
-                                   workers=0, progress=False)
-    assert rec.source == "dem" and rec.release == "v0-dem1"
-    runs = database.load(root=root)                          # the newest release is the new one
-    fresh = runs[np.isclose(runs["phi"], 25.0)]
-    assert len(fresh) == 3                                   # two openings and their undisturbed run
-    assert set(runs["run_id"]) == v0_ids | set(fresh["run_id"])   # v0 as it was and the fresh runs, no other
-    assert set(fresh["fidelity"]) == {"tiny"} and fresh["no_barrier"].sum() == 1
-    assert set(database.load("v0", root=root)["run_id"]) == v0_ids     # the old release is untouched
-    assert 3.0 <= rec.s_over_r_min <= rec.s_over_r_max <= 8.0
-    again = designkit.recommend_slit(0.5, 20.0, 25.0, root=root, on_outside="raise")
-    assert again.release == "v0-dem1" and again.source == "surrogate"
 
 
 def test_outside_region_announces_the_runs_and_their_cost_at_the_nearest_slope(synthetic_store, capsys):
@@ -344,18 +287,6 @@ def test_announced_cost_counts_one_undisturbed_run_per_slope(tmp_path, capsys):
     assert f"took {120 / 3600:.2g} core-hours" in message and "1 of the 2 openings" in message
 
 
-def test_outside_region_refuses_before_running_when_the_release_is_of_another_physics_version(tmp_path):
-    root = tmp_path / "store"
-    store = database.Store(root)
-    old = [synthetic_result(t, None) for t in THETAS] + [synthetic_result(t, s) for t in THETAS for s in S_OVER_R]
-    store.append_many([{**r, "physics_version": dem.PHYSICS_VERSION - 1} for r in old])
-    database.create_release(store, "v0", note="synthetic, older physics")
-    with pytest.raises(database.ReleaseError, match="physics version"):
-        designkit.recommend_slit(0.5, 20.0, 25.0, root=root, fidelity="tiny", s_over_r_values=[3.0],
-                                 workers=0, progress=False)
-    assert len(database.Store(root).effective_runs()) == len(old)    # no run was made
-
-
 def test_release_of_named_runs(tmp_path):
     store = database.Store(tmp_path / "store")
     results = [synthetic_result(35.0, s) for s in (3.0, 4.0, 5.0)]
@@ -369,15 +300,3 @@ def test_release_of_named_runs(tmp_path):
         database.create_release(store, "mixed", run_ids=ids)
     with pytest.raises(database.ReleaseError, match="not successful runs"):
         database.create_release(store, "absent", run_ids=[current[0], "no-such-run"])
-
-
-def test_cli_prints_json(synthetic_store, capsys):
-    assert designkit_main(["recommend", "--r-star", "0.5", "--theta", "35", "--phi", "30", "--json",
-                           "--root", str(synthetic_store)]) == 0
-    out = json.loads(capsys.readouterr().out)
-    for key in ("s_min", "s_max", "s_over_r_min", "s_over_r_max", "mechanism", "probability", "E_m", "E_K",
-                "E_m_interval", "E_K_interval", "source", "release", "warnings"):
-        assert key in out
-    assert designkit_main(["recommend", "--r-star", "-1", "--theta", "35", "--phi", "30",
-                           "--root", str(synthetic_store)]) == 2
-    assert "r_star" in capsys.readouterr().err
