@@ -515,6 +515,282 @@ def test_classify_mechanism_rejects_bad_inputs(t_stop, E_m, kwargs, match):
 
 
 # ---------------------------------------------------------------------------------------------------
+# clogging mechanism: the rule just either side of each threshold, and its order
+# ---------------------------------------------------------------------------------------------------
+#
+# The rule as classify_mechanism's docstring states it, with its default thresholds (f = clogged layers /
+# layers at the end, tau_last = the latest t_stop / sqrt(H/g) among the clogged layers):
+#
+#   1. f < 0.1                          -> I
+#   2. f >= 0.9 and tau_last <= 135     -> R
+#   3. E_m < 0.2                        -> B
+#   4. f >= 0.5                         -> P
+#   5. otherwise                        -> B
+#
+# Each expected letter below is read off this list by hand, first rule that holds. Two devices put a
+# history exactly where it should be:
+# - H = g makes the time unit sqrt(H/g) exactly 1 s, so a t_stop of 135.0 s is tau = 135 to the last bit
+#   and np.nextafter steps one representable number past it;
+# - a history of 10^7 layers lets f take the values threshold * (1 +- 1e-6) exactly (k / 10^7, e.g.
+#   0.9 * (1 - 1e-6) = 8,999,991 / 10^7); ten layers (the article's) reach the thresholds themselves
+#   (1/10, 5/10 and 9/10 are the same doubles as 0.1, 0.5 and 0.9) and the fractions next to them.
+
+UNIT_H = 9.81             # H = g [m]: sqrt(H/g) = 1 s exactly
+FINE = 10_000_000         # layers of a fine history: f steps by 1e-7
+REL = 1e-6                # how far either side of a threshold
+
+
+def _history(n_layers, n_clogged, tau_last, tau_first=1.0):
+    """t_stop [s, = tau at H = g] of n_layers layers: the lowest n_clogged clogged, the lowest at tau_first and
+    every other at tau_last; the rest NaN (not clogged at the end)."""
+    t = np.full(n_layers, NAN)
+    t[:n_clogged] = tau_last
+    if n_clogged > 1:
+        t[0] = tau_first
+    return t
+
+
+def _fine(fraction_times_1e7, tau_last):
+    return _history(FINE, fraction_times_1e7, tau_last)
+
+
+def _rule(t_stop, E_m, **kwargs):
+    return classify_mechanism(t_stop, E_m, H=UNIT_H, **kwargs)
+
+
+@pytest.mark.parametrize("n_clogged, expected", [
+    # f = 0.1 (1 - 1e-6) < 0.1: rule 1                                      -> I
+    (999_999, "I"),
+    # f = 0.1 exactly: not < 0.1; f < 0.9; E_m 0.5 >= 0.2; f < 0.5: rule 5  -> B
+    (1_000_000, "B"),
+    # f = 0.1 (1 + 1e-6): as at 0.1                                         -> B
+    (1_000_001, "B"),
+])
+def test_min_clogged_fraction_border(n_clogged, expected):
+    assert _rule(_fine(n_clogged, 10.0), 0.5) == expected
+
+
+def test_min_clogged_fraction_border_with_ten_layers():
+    # 0 of 10 clogged: f = 0 < 0.1 -> I; 1 of 10: f = 0.1, not below it, then as above -> B.
+    assert _rule(_history(10, 0, 10.0), 0.5) == "I"
+    assert _rule(_history(10, 1, 10.0), 0.5) == "B"
+
+
+@pytest.mark.parametrize("n_clogged, expected", [
+    # f = 0.9 (1 - 1e-6) < 0.9: not rule 2; E_m 0.95 >= 0.2; f >= 0.5: rule 4 -> P
+    (8_999_991, "P"),
+    # f = 0.9 exactly, tau_last = 10 <= 135: rule 2                           -> R
+    (9_000_000, "R"),
+    # f = 0.9 (1 + 1e-6): rule 2                                              -> R
+    (9_000_009, "R"),
+])
+def test_full_height_fraction_border(n_clogged, expected):
+    assert _rule(_fine(n_clogged, 10.0), 0.95) == expected
+
+
+def test_full_height_fraction_border_with_ten_layers():
+    # 9 of 10 (f = 0.9, the top layer left empty, as the docstring allows) -> R; 8 of 10 -> rule 4, P.
+    assert _rule(_history(10, 9, 10.0), 0.95) == "R"
+    assert _rule(_history(10, 8, 10.0), 0.95) == "P"
+
+
+@pytest.mark.parametrize("tau_last, expected", [
+    # f = 1 and tau_last = 135 (1 - 1e-6) <= 135: rule 2                   -> R
+    (135.0 * (1 - REL), "R"),
+    # tau_last = 135 exactly: "<=" holds                                   -> R
+    (135.0, "R"),
+    # one representable number above 135: not rule 2; E_m 0.95; f >= 0.5  -> P
+    (np.nextafter(135.0, np.inf), "P"),
+    # 135 (1 + 1e-6): as above                                             -> P
+    (135.0 * (1 + REL), "P"),
+])
+def test_rapid_time_border(tau_last, expected):
+    assert _rule(_history(10, 10, tau_last), 0.95) == expected
+
+
+@pytest.mark.parametrize("scaled, expected", [(135.0 * (1 - REL), "R"), (135.0 * (1 + REL), "P")])
+def test_rapid_time_border_in_the_articles_units(scaled, expected):
+    # H = 1.35 m, g = 9.81 m/s²: t_stop = tau sqrt(H/g) in seconds; 1e-6 is far beyond one rounding.
+    assert classify_mechanism(_t([1.0] + [scaled] * 9), 0.95, H=H_DAM) == expected
+
+
+def test_rapid_time_is_the_articles_fifty_seconds():
+    # "rapid ... usually within the first 50 s": 50 s / sqrt(1.35 / 9.81) s = 50 / 0.370965 = 134.78 <= 135
+    # -> R; 51 s is 137.48 > 135 -> P (full height, E_m 0.95, rule 4).
+    assert classify_mechanism(np.array([1.0] * 9 + [50.0]), 0.95, H=H_DAM) == "R"
+    assert classify_mechanism(np.array([1.0] * 9 + [51.0]), 0.95, H=H_DAM) == "P"
+
+
+def test_rapid_time_is_judged_on_the_latest_layer():
+    # tau_first = 1 is rapid, tau_last = 135 (1 + 1e-6) is not: rule 2 reads tau_last -> P.
+    t_stop = _history(10, 10, 135.0 * (1 + REL), tau_first=1.0)
+    assert mechanism_features(t_stop, 0.95, H=UNIT_H)["tau_first"] == 1.0
+    assert _rule(t_stop, 0.95) == "P"
+    # the layer left unclogged (NaN) does not count as late: 9 of 10 at 1 s and 135 s -> R.
+    assert _rule(_history(10, 9, 135.0), 0.95) == "R"
+
+
+@pytest.mark.parametrize("E_m, expected", [
+    # f = 1 but tau_last = 400 > 135: not rule 2; E_m = 0.2 (1 - 1e-6) < 0.2: rule 3 -> B
+    (0.2 * (1 - REL), "B"),
+    # the largest double below 0.2: rule 3                                           -> B
+    (np.nextafter(0.2, 0.0), "B"),
+    # E_m = 0.2 exactly: not "<"; f >= 0.5: rule 4                                    -> P
+    (0.2, "P"),
+    # 0.2 (1 + 1e-6): rule 4                                                          -> P
+    (0.2 * (1 + REL), "P"),
+])
+def test_low_retention_border(E_m, expected):
+    assert _rule(_history(10, 10, 400.0), E_m) == expected
+
+
+@pytest.mark.parametrize("n_clogged, expected", [
+    # f = 0.5 (1 - 1e-6), tau_last 400, E_m 0.5: rules 1-4 fail: rule 5 -> B
+    (4_999_995, "B"),
+    # f = 0.5 exactly: rule 4                                            -> P
+    (5_000_000, "P"),
+    # f = 0.5 (1 + 1e-6): rule 4                                         -> P
+    (5_000_005, "P"),
+])
+def test_significant_fraction_border(n_clogged, expected):
+    assert _rule(_fine(n_clogged, 400.0), 0.5) == expected
+
+
+def test_significant_fraction_border_with_ten_layers():
+    assert _rule(_history(10, 5, 400.0), 0.5) == "P"   # f = 0.5: rule 4
+    assert _rule(_history(10, 4, 400.0), 0.5) == "B"   # f = 0.4: rule 5
+
+
+def test_both_lower_borders_at_once():
+    # f = 0.5 and E_m = 0.2, both exactly at their thresholds: rule 3 fails ("<"), rule 4 holds -> P;
+    # E_m one double below 0.2 -> rule 3, B; f = 0.4 with E_m = 0.2 -> rule 5, B.
+    assert _rule(_history(10, 5, 400.0), 0.2) == "P"
+    assert _rule(_history(10, 5, 400.0), np.nextafter(0.2, 0.0)) == "B"
+    assert _rule(_history(10, 4, 400.0), 0.2) == "B"
+
+
+@pytest.mark.parametrize("keyword, threshold, history, E_m, below, at_or_above", [
+    # each threshold given as a keyword and moved one double either side of the history's own value
+    ("min_clogged_fraction", 0.1, _history(10, 1, 10.0), 0.5, "B", "I"),     # f = 0.1: f < thr -> I
+    ("full_height_fraction", 0.9, _history(10, 9, 10.0), 0.95, "R", "P"),    # f = 0.9: f >= thr -> R
+    ("significant_fraction", 0.5, _history(10, 5, 400.0), 0.5, "P", "B"),    # f = 0.5: f >= thr -> P
+    ("rapid_time", 135.0, _history(10, 10, 135.0), 0.95, "P", "R"),          # tau = 135: tau <= thr -> R
+    ("low_retention", 0.2, _history(10, 10, 400.0), 0.2, "P", "B"),          # E_m = 0.2: E_m < thr -> B
+])
+def test_threshold_keywords_one_double_either_side(keyword, threshold, history, E_m, below, at_or_above):
+    # thr one double below the history's value vs one double above it; the letter follows the comparison:
+    # min_clogged_fraction: f = 0.1 < thr only when thr is above -> I above, B below (rule 5);
+    # full_height_fraction: f >= thr only when thr is below -> R below, P above (rule 4);
+    # significant_fraction: f >= thr only when thr is below -> P below, B above (rule 5);
+    # rapid_time: tau <= thr only when thr is above -> R above, P below (rule 4);
+    # low_retention: E_m < thr only when thr is above -> B above, P below (rule 4).
+    low = np.nextafter(threshold, -np.inf)
+    high = np.nextafter(threshold, np.inf)
+    assert _rule(history, E_m, **{keyword: low}) == below
+    assert _rule(history, E_m, **{keyword: high}) == at_or_above
+
+
+# rule-order cases: a history that satisfies two rules; the first in the docstring's list wins
+
+def test_order_ineffective_before_bidimensional():
+    # f = 0.1 (1 - 1e-6) < 0.1 (rule 1) and E_m = 0.05 < 0.2 (rule 3) -> I
+    assert _rule(_fine(999_999, 10.0), 0.05) == "I"
+
+
+def test_order_ineffective_before_rapid():
+    # min_clogged_fraction 1.0: f = 0.9 < 1 (rule 1) and f >= 0.9 with tau 10 <= 135 (rule 2) -> I
+    assert _rule(_history(10, 9, 10.0), 0.95, min_clogged_fraction=1.0) == "I"
+
+
+def test_order_ineffective_before_progressive():
+    # min_clogged_fraction 0.6: f = 0.5 < 0.6 (rule 1), f >= 0.5 and E_m 0.5 (rule 4) -> I
+    assert _rule(_history(10, 5, 400.0), 0.5, min_clogged_fraction=0.6) == "I"
+
+
+def test_order_rapid_before_bidimensional():
+    # f = 1, tau 10 (rule 2) and E_m 0.05 < 0.2 (rule 3) -> R
+    assert _rule(_history(10, 10, 10.0), 0.05) == "R"
+
+
+def test_order_rapid_before_progressive():
+    # f = 1, tau 10 (rule 2) and f >= 0.5, E_m 0.95 (rule 4) -> R
+    assert _rule(_history(10, 10, 10.0), 0.95) == "R"
+
+
+def test_order_bidimensional_before_progressive():
+    # f = 1 but tau 400 > 135 (not rule 2); E_m 0.1 < 0.2 (rule 3) and f >= 0.5 (rule 4) -> B
+    assert _rule(_history(10, 10, 400.0), 0.1) == "B"
+
+
+def test_order_progressive_before_the_fallback():
+    # f = 0.6, tau 400, E_m 0.5: rule 4 and rule 5 (which holds for everything) -> P
+    assert _rule(_history(10, 6, 400.0), 0.5) == "P"
+
+
+def test_no_layer_clogged_is_ineffective_even_at_a_zero_fraction_threshold():
+    # min_clogged_fraction = 0: rule 1 as listed (f < 0) fails for f = 0, and rules 2-5 would then give B
+    # (E_m 0.05 < 0.2). The docstring's reading of I, "clogging does not occur at all", and of B, "a stable
+    # structure forms", say I: a run with no clogged layer has no structure. The code adds the condition
+    # n_clogged == 0 to rule 1, which the list does not state.
+    assert _rule(np.full(10, NAN), 0.05, min_clogged_fraction=0.0) == "I"
+    assert _rule(np.full(10, NAN), 0.95, min_clogged_fraction=0.0, full_height_fraction=0.0) == "I"
+
+
+def test_relocking_history_is_judged_on_its_final_clogged_period():
+    # t0 = 0 and samples every 1 s at H = g, so t_stop is exact: the lower nine layers clog at 5 s for good;
+    # the top layer locks at 20 s, unlocks at 60 s and locks again at 135 s (or 136 s) to the end.
+    # clogging_times takes the final period: t_stop = 135 s -> tau_last = 135 <= 135 -> R; 136 -> P.
+    times = np.arange(0.0, 201.0)
+    for relock, expected in ((135, "R"), (136, "P")):
+        h = np.zeros((times.size, 10), dtype=bool)
+        h[5:, :9] = True
+        h[20:60, 9] = True
+        h[relock:, 9] = True
+        t_stop = clogging_times(times, h, 0.0)
+        assert t_stop[9] == float(relock)
+        assert _rule(t_stop, 0.95) == expected
+    # unlocked at the end instead: the top layer is not clogged (NaN), f = 0.9, tau_last = 5 -> R
+    h = np.zeros((times.size, 10), dtype=bool)
+    h[5:, :9] = True
+    h[20:60, 9] = True
+    assert _rule(clogging_times(times, h, 0.0), 0.95) == "R"
+
+
+def test_mechanism_features_at_the_borders():
+    # f is k / n exactly, and tau is t_stop itself at H = g
+    f = mechanism_features(_history(10, 9, 135.0), 0.2, H=UNIT_H)
+    assert f["clogged_fraction"] == 0.9 and f["n_clogged"] == 9 and f["n_layers"] == 10
+    assert f["tau_first"] == 1.0 and f["tau_last"] == 135.0 and f["E_m"] == 0.2
+    fine = mechanism_features(_fine(8_999_991, 10.0), 0.5, H=UNIT_H)
+    assert fine["clogged_fraction"] == 8_999_991 / FINE
+    assert fine["clogged_fraction"] == pytest.approx(0.9 * (1 - REL), rel=EXACT)
+
+
+@pytest.mark.parametrize("kwargs, E_m, t_stop, accepted", [
+    # fractions are accepted on [0, 1], both ends included
+    ({"min_clogged_fraction": 0.0}, 0.5, [1.0, 2.0], True),
+    ({"full_height_fraction": 1.0}, 0.5, [1.0, 2.0], True),
+    ({"significant_fraction": np.nextafter(0.0, -1.0)}, 0.5, [1.0, 2.0], False),
+    ({"significant_fraction": np.nextafter(1.0, 2.0)}, 0.5, [1.0, 2.0], False),
+    # rapid_time > 0: the smallest positive double is accepted, 0 is not
+    ({"rapid_time": np.nextafter(0.0, 1.0)}, 0.5, [1.0, 2.0], True),
+    ({"rapid_time": 0.0}, 0.5, [1.0, 2.0], False),
+    # E_m <= 1 + 1e-9 (rounding above 1 allowed), one double beyond refused
+    ({}, 1.0 + 1e-9, [1.0, 2.0], True),
+    ({}, np.nextafter(1.0 + 1e-9, 2.0), [1.0, 2.0], False),
+    # t_stop >= 0 where finite: 0 accepted (clipped at t0), the negative neighbour of 0 refused
+    ({}, 0.5, [0.0, 2.0], True),
+    ({}, 0.5, [np.nextafter(0.0, -1.0), 2.0], False),
+])
+def test_classify_mechanism_input_borders(kwargs, E_m, t_stop, accepted):
+    call = lambda: classify_mechanism(np.array(t_stop), E_m, H=H_DAM, **kwargs)  # noqa: E731
+    if accepted:
+        assert call() in ("R", "P", "B", "I")
+    else:
+        with pytest.raises(ValueError):
+            call()
+
+# ---------------------------------------------------------------------------------------------------
 # angle of repose
 # ---------------------------------------------------------------------------------------------------
 
