@@ -1,0 +1,386 @@
+"""The validation tier: reduced-cost versions of the published checks, and a check of the shipped release.
+
+Each check compares the current engine (or the shipped data) with a number from outside the code: the article's
+Table 4, Eq. 3 and Fig. 15, or the README's own statement. ``tests/validation/`` asserts the same checks
+(``python -m pytest -m validation -n 2 --dist loadgroup``, run by ``.ci/run``); this script runs them outside
+pytest and commits their numbers to ``benchmarks/results/validation_tier.json``, which the book's verification
+chapter prints. Both take every number they compare against from here, and this module from
+``benchmarks/reference`` and the README.
+
+Checks (name: what, expected value and its source, tolerance):
+
+* ``release_verify``: ``python -m database verify`` on ``database/store`` and on
+  ``benchmarks/results/fidelity_store``; 0 problems.
+* ``readme_calibration``: the interval calibration factors the README states ("by 1.33 for E_m and 2.98 for
+  E_K on v0") recomputed with ``designkit.surrogate.calibration_factor`` on the shipped release; within 0.01.
+* ``flow_front_theta20``, ``flow_front_theta35``: v_f and h_f of the undisturbed run (``quick`` preset, the
+  design database's, seed 1) against Table 4 at θ = 20° and 35° (θ/φ = 0.67 and 1.17); within
+  :data:`TABLE4_TOLERANCE` relative. The θ = 20° run is cut at 3 s, once its front has passed the barrier plane:
+  a run is deterministic up to its end, so the cut run's v_f is the full run's. The θ = 35° run is the full
+  undisturbed run the Fig. 15 cases are measured against.
+* ``heap_D10mm``: angle of repose of the D = 10 mm heap (Table 1 friction) against Eq. 3 (19.3°, the Zhou et
+  al. 2002 correlation; ``reference/heap_zhou2002.csv``); within :data:`HEAP_TOLERANCE_DEG`. Reduced cost:
+  :data:`HEAP_GRAINS` grains instead of Table 1's 10,640, at the stiffness of ``heap_validation.py``
+  (k_n D/(m g) = 7.8e3); no softer k_n, since that φ does not move with k_n has not been measured here.
+* ``fig15_R``, ``fig15_I``: the clogging mechanism at θ/φ = 1.17 (θ = 35°, φ = 30°) for S/r = 4 (article: R)
+  and S/r = 10 (article: I), ``quick`` preset, seed 1; the letter must be the article's.
+
+The scene runs go to ``--work/<check>/`` (default ``runs/validation_tier``); a check whose ``check.json`` is
+there is not run again unless ``--rerun``, and a scene run cut short resumes from its checkpoint, so the script
+picks up where it stopped. Cost on 2 cores: about 10 minutes (``wall_seconds`` of each check in the JSON).
+
+    python benchmarks/validation_tier.py [--checks all] [--workers 2] [--rerun]
+"""
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import csv
+import json
+import math
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+OUT = HERE / "results" / "validation_tier.json"
+REFERENCE = HERE / "reference"
+README = ROOT / "README.md"
+STORES = {"database/store": ROOT / "database" / "store",
+          "benchmarks/results/fidelity_store": HERE / "results" / "fidelity_store"}
+
+#: Relative tolerance of v_f and h_f against Table 4. The project stated none before; 20 % is the spread that
+#: measuring the same front differently gives here (a barrier run's v_f moves by up to 18 % with the observation
+#: at which the first contact is seen, book chapter "Speed versus accuracy"; seeds at one slope differ by up to
+#: 10 %), and the article itself warns that "different methods for measuring v_f and h_f can give substantially
+#: different results". A front outside it differs from the article's, not from its own measurement.
+TABLE4_TOLERANCE = 0.20
+#: Tolerance of the angle of repose against Eq. 3 [deg]: the 3° the project asks (book, validation chapter).
+HEAP_TOLERANCE_DEG = 3.0
+#: Grains of the reduced heap (Table 1: 10,640). The heap left on the 20 D plate holds about 540 of them.
+HEAP_GRAINS = 2000
+HEAP_D = 0.010
+HEAP_STIFFNESS_NUMBER = 7.8e3
+#: the Fig. 15 slope and the material of release v0
+FIG15_THETA = 35.0
+PHI = 30.0
+FIG15_CASES = {"fig15_R": 4.0, "fig15_I": 10.0}
+FLOW_FRONT_THETAS = {"flow_front_theta20": 20.0, "flow_front_theta35": 35.0}
+#: the θ = 20° front passes the barrier plane after about 1.3 s; the run stops at this simulated time [s]
+FLOW_FRONT_CUT = 3.0
+FIDELITY = "quick"
+SEED = 1
+#: the README's calibration factors must hold to this (absolute)
+README_FACTOR_TOLERANCE = 0.01
+
+CHECKS = ("release_verify", "readme_calibration", *FLOW_FRONT_THETAS, "heap_D10mm", *FIG15_CASES)
+#: checks that share the θ = 35° undisturbed run: run in one worker, after it
+THETA35_CHAIN = ("flow_front_theta35", "fig15_R", "fig15_I")
+
+
+# ---------------------------------------------------------------------------------------------------
+# reference numbers
+# ---------------------------------------------------------------------------------------------------
+
+def reference_rows(name: str) -> list[dict]:
+    """Rows of a table of benchmarks/reference (lines starting with '#' skipped)."""
+    with open(REFERENCE / name, encoding="utf-8") as handle:
+        return list(csv.DictReader(line for line in handle if not line.startswith("#")))
+
+
+def table4(theta: float) -> dict:
+    """The article's Table 4 row at slope θ [deg]: v_f [m/s], h_f [m], Fr [-]."""
+    for row in reference_rows("flow_front_table4.csv"):
+        if math.isclose(float(row["theta_deg"]), theta):
+            return {"v_f": float(row["v_f_m_s"]), "h_f": float(row["h_f_m"]), "Fr": float(row["Fr"])}
+    raise KeyError(f"Table 4 has no row at theta = {theta}")
+
+
+def eq3_heap(D: float) -> dict:
+    """The Eq. 3 row of reference/heap_zhou2002.csv at grain diameter D [m]."""
+    for row in reference_rows("heap_zhou2002.csv"):
+        if math.isclose(float(row["D_m"]), D):
+            return {k: float(v) for k, v in row.items()}
+    raise KeyError(f"heap_zhou2002.csv has no row at D = {D}")
+
+
+def fig15_mechanism(s_over_r: float) -> str:
+    """The article's mechanism at θ/φ = 1.17 and this S/r (reference/slit_dam_article_findings.csv)."""
+    for row in reference_rows("slit_dam_article_findings.csv"):
+        if math.isclose(float(row["theta_over_phi"]), 1.17) and math.isclose(float(row["s_over_r"]), s_over_r):
+            return row["mechanism"]
+    raise KeyError(f"Fig. 15 has no case at S/r = {s_over_r}")
+
+
+def readme_factors(text: str | None = None) -> dict:
+    """The calibration factors and release the README states: ``{"E_m": 1.33, "E_K": 2.98, "release": "v0"}``."""
+    text = README.read_text(encoding="utf-8") if text is None else text
+    flat = " ".join(text.split())
+    found = re.search(r"by ([0-9.]+) for E_m and ([0-9.]+) for E_K on ([\w.-]+)\)", flat)
+    if found is None:
+        raise ValueError("README.md no longer states the calibration factors as 'by X for E_m and Y for E_K on R)'")
+    return {"E_m": float(found.group(1)), "E_K": float(found.group(2)), "release": found.group(3)}
+
+
+# ---------------------------------------------------------------------------------------------------
+# the checks
+# ---------------------------------------------------------------------------------------------------
+
+def verify_store(root: Path) -> dict:
+    """``python -m database verify --root root``: its exit status, summary line and problem count."""
+    proc = subprocess.run([sys.executable, "-m", "database", "verify", "--root", str(root)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
+    head = proc.stdout.strip().splitlines()[0] if proc.stdout.strip() else proc.stderr.strip()
+    found = re.search(r"(\d+) problems", head)
+    return {"returncode": proc.returncode, "summary": head, "problems": int(found.group(1)) if found else None,
+            "output": proc.stdout + proc.stderr}
+
+
+def check_release_verify() -> dict:
+    stores = {name: verify_store(root) for name, root in STORES.items()}
+    passed = all(s["returncode"] == 0 and s["problems"] == 0 for s in stores.values())
+    return {"expected": "0 problems in each store", "source": "the store's own integrity rule",
+            "measured": {name: s["summary"] for name, s in stores.items()}, "passed": passed}
+
+
+def recompute_calibration(release: str) -> dict:
+    """The interval calibration factors of E_m and E_K on ``release`` of the shipped store, computed afresh by
+    designkit's public functions (no cache)."""
+    import database
+    from designkit.data import training_table
+    from designkit.surrogate import calibration_factor
+
+    table = training_table(release, root=database.DEFAULT_ROOT)
+    return {target: calibration_factor(table, target) for target in ("E_m", "E_K")}
+
+
+def check_readme_calibration() -> dict:
+    stated = readme_factors()
+    measured = recompute_calibration(stated["release"])
+    passed = all(abs(measured[t] - stated[t]) <= README_FACTOR_TOLERANCE for t in ("E_m", "E_K"))
+    return {"expected": stated, "source": "README.md, first section", "measured": measured,
+            "tolerance": README_FACTOR_TOLERANCE, "passed": passed}
+
+
+def _reuse(out: Path, settings: dict) -> dict | None:
+    """A finished scene result in ``out`` made with these settings, or None."""
+    from dem.scenes.runner import RESULT
+
+    path = out / RESULT
+    if not path.exists():
+        return None
+    previous = json.loads(path.read_text())
+    if previous.get("settings") != settings or previous.get("status") != "ok" or previous.get("ended_by") not in (
+            "rest", "drained", "max_time"):
+        return None
+    return previous
+
+
+def undisturbed_run(theta: float, work: Path, max_time: float | None = None) -> dict:
+    """The undisturbed slit-dam run at slope θ [deg] (``quick``, seed 1), cut at ``max_time`` [s] if given."""
+    from dem.scenes.parameters import jsonable_settings
+    from dem.scenes.runner import CHECKPOINT
+    from dem.scenes.slit_dam import SlitDamParameters, run_slit_dam
+
+    params = SlitDamParameters(theta=theta, phi=PHI, seed=SEED, fidelity=FIDELITY, no_barrier=True,
+                               max_time=max_time)
+    out = Path(work)
+    found = _reuse(out, jsonable_settings(params))
+    if found is not None:
+        return found
+    out.mkdir(parents=True, exist_ok=True)
+    return run_slit_dam(params, out, threads=1, resume=(out / CHECKPOINT).exists())
+
+
+def flow_front_numbers(result: dict, theta: float) -> dict:
+    """The measured front of an undisturbed result against Table 4's row at θ."""
+    ref = table4(theta)
+    measured = {k: result[k] for k in ("v_f", "h_f", "Fr")}
+    rel = {k: (measured[k] - ref[k]) / ref[k] for k in ("v_f", "h_f")}
+    return {"expected": ref, "source": "Marchelli et al. 2020, Table 4", "measured": measured,
+            "relative_error": rel, "tolerance": TABLE4_TOLERANCE, "t_front": result["t0"],
+            "ended_by": result["ended_by"],
+            "passed": all(abs(rel[k]) <= TABLE4_TOLERANCE for k in rel)}
+
+
+def check_flow_front(name: str, work: Path, undisturbed: dict | None = None) -> dict:
+    theta = FLOW_FRONT_THETAS[name]
+    if undisturbed is None:
+        cut = None if theta == FIG15_THETA else FLOW_FRONT_CUT
+        undisturbed = undisturbed_run(theta, Path(work) / f"undisturbed_theta{theta:g}", max_time=cut)
+    out = flow_front_numbers(undisturbed, theta)
+    out["wall_seconds_run"] = undisturbed.get("wall_seconds")
+    return out
+
+
+def fig15_run(s_over_r: float, work: Path, undisturbed: dict) -> dict:
+    """The barrier run at θ = 35°, S/r (``quick``, seed 1) against its undisturbed result."""
+    from dem.scenes.parameters import jsonable_settings
+    from dem.scenes.runner import CHECKPOINT
+    from dem.scenes.slit_dam import SlitDamParameters, run_slit_dam
+
+    params = SlitDamParameters(theta=FIG15_THETA, phi=PHI, s_over_r=s_over_r, seed=SEED, fidelity=FIDELITY)
+    out = Path(work)
+    found = _reuse(out, jsonable_settings(params))
+    if found is not None:
+        return found
+    out.mkdir(parents=True, exist_ok=True)
+    return run_slit_dam(params, out, threads=1, undisturbed=undisturbed, resume=(out / CHECKPOINT).exists())
+
+
+def fig15_numbers(result: dict, s_over_r: float) -> dict:
+    expected = fig15_mechanism(s_over_r)
+    features = result.get("mechanism_features") or {}
+    return {"expected": expected, "source": "Marchelli et al. 2020, Fig. 15 (theta/phi = 1.17)",
+            "measured": {"mechanism": result.get("mechanism"), "E_m": result.get("E_m"), "E_K": result.get("E_K"),
+                         "clogged_fraction": features.get("clogged_fraction"),
+                         "tau_last": features.get("tau_last"), "ended_by": result.get("ended_by"),
+                         "t_end": result.get("t_end")},
+            "wall_seconds_run": result.get("wall_seconds"), "passed": result.get("mechanism") == expected}
+
+
+def heap_run(work: Path, n_grains: int = HEAP_GRAINS) -> dict:
+    """The reduced D = 10 mm heap (Table 1 friction, the benchmark's stiffness number)."""
+    try:
+        from benchmarks.heap_validation import stiffness_for
+    except ModuleNotFoundError:  # run as a script: benchmarks/ itself is on the path, not the repository
+        from heap_validation import stiffness_for
+    from dem.scenes.heap import HeapParameters, run_heap
+    from dem.scenes.parameters import jsonable_settings
+    from dem.scenes.runner import CHECKPOINT
+
+    params = HeapParameters(D=HEAP_D, k_n=stiffness_for(HEAP_D, HEAP_STIFFNESS_NUMBER), n_grains=n_grains)
+    out = Path(work)
+    found = _reuse(out, jsonable_settings(params))
+    if found is not None:
+        return found
+    out.mkdir(parents=True, exist_ok=True)
+    return run_heap(params, out, threads=1, resume=(out / CHECKPOINT).exists())
+
+
+def heap_numbers(result: dict) -> dict:
+    ref = eq3_heap(HEAP_D)
+    phi = result.get("phi_deg")
+    return {"expected": {"phi_deg": ref["phi_eq3_deg"]}, "source": "Marchelli et al. 2020, Eq. 3 (Zhou et al. 2002)",
+            "measured": {"phi_deg": phi, "phi_left_deg": result.get("phi_left_deg"),
+                         "phi_right_deg": result.get("phi_right_deg"), "ended_by": result.get("ended_by"),
+                         "n_grains": result.get("n_grains"), "k_n": result["settings"]["k_n"]},
+            "tolerance": HEAP_TOLERANCE_DEG, "wall_seconds_run": result.get("wall_seconds"),
+            "passed": phi is not None and abs(phi - ref["phi_eq3_deg"]) <= HEAP_TOLERANCE_DEG
+            and result.get("ended_by") == "rest"}
+
+
+def run_check(name: str, work: Path) -> dict:
+    """Run one check, or for ``theta35`` the undisturbed run and the three checks on it; returns the rows by
+    check name, each with ``wall_seconds``, the wall time of its own part (the undisturbed run is the θ = 35°
+    front's)."""
+    work = Path(work)
+    rows = {}
+
+    def timed(check, function, *args):
+        tic = time.perf_counter()
+        rows[check] = function(*args)
+        rows[check]["wall_seconds"] = time.perf_counter() - tic
+        # what the check costs: its scene run's stepping time (kept when the run is reused), else this call's
+        rows[check]["cost_seconds"] = rows[check].get("wall_seconds_run") or rows[check]["wall_seconds"]
+        return rows[check]
+
+    if name == "release_verify":
+        timed(name, check_release_verify)
+    elif name == "readme_calibration":
+        timed(name, check_readme_calibration)
+    elif name == "flow_front_theta20":
+        timed(name, check_flow_front, name, work)
+    elif name == "heap_D10mm":
+        timed(name, lambda: heap_numbers(heap_run(work / "heap_D10mm")))
+    elif name == "theta35":
+        tic = time.perf_counter()
+        undisturbed = undisturbed_run(FIG15_THETA, work / "undisturbed_theta35")
+        timed("flow_front_theta35", check_flow_front, "flow_front_theta35", work, undisturbed)
+        rows["flow_front_theta35"]["wall_seconds"] = time.perf_counter() - tic
+        for case, s_over_r in FIG15_CASES.items():
+            timed(case, lambda s=s_over_r, c=case: fig15_numbers(fig15_run(s, work / c, undisturbed), s))
+    else:
+        raise ValueError(f"unknown check {name!r}")
+    return rows
+
+
+def _jobs(names) -> list[str]:
+    """The units of work: the θ = 35° chain is one (its checks share the undisturbed run)."""
+    jobs = [n for n in names if n not in THETA35_CHAIN]
+    if any(n in THETA35_CHAIN for n in names):
+        jobs.insert(0, "theta35")
+    return jobs
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--checks", default="all", help=f"comma-separated, from {', '.join(CHECKS)}")
+    parser.add_argument("--work", default=str(ROOT / "runs" / "validation_tier"))
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--rerun", action="store_true", help="run every check again, ignoring earlier results")
+    args = parser.parse_args(argv)
+    names = list(CHECKS) if args.checks == "all" else args.checks.split(",")
+    for name in names:
+        if name not in CHECKS:
+            parser.error(f"--checks: unknown check {name!r}; allowed: {', '.join(CHECKS)}")
+    from dem import PHYSICS_VERSION, __version__
+    from dem.provenance import git_state, host_name, utc_now
+
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    summary = json.loads(OUT.read_text()) if OUT.exists() else {"checks": {}}
+    commit, dirty = git_state(ROOT)
+    done_rows = {}
+    todo = []
+    for job in _jobs(names):
+        saved = work / f"{job}.check.json"
+        if saved.exists() and not args.rerun:
+            done_rows.update(json.loads(saved.read_text()))
+        else:
+            todo.append(job)
+
+    def store(rows):
+        for row in rows.values():
+            row.update(physics_version=PHYSICS_VERSION, engine_version=__version__, git_commit=commit,
+                       git_dirty=dirty, host=host_name(), end_utc=utc_now())
+        summary["checks"].update(rows)
+        summary.update(physics_version=PHYSICS_VERSION, updated_utc=utc_now(),
+                       tolerances={"table4_relative": TABLE4_TOLERANCE, "heap_deg": HEAP_TOLERANCE_DEG,
+                                   "readme_factor": README_FACTOR_TOLERANCE},
+                       settings={"fidelity": FIDELITY, "seed": SEED, "phi": PHI, "heap_grains": HEAP_GRAINS,
+                                 "heap_D": HEAP_D, "heap_stiffness_number": HEAP_STIFFNESS_NUMBER,
+                                 "flow_front_cut_s": FLOW_FRONT_CUT})
+        OUT.write_text(json.dumps(summary, indent=1, allow_nan=True) + "\n")
+
+    if done_rows:
+        summary["checks"].update(done_rows)
+    tic = time.perf_counter()
+    failed = []
+    with cf.ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
+        futures = {pool.submit(run_check, job, work): job for job in todo}
+        for future in cf.as_completed(futures):
+            job = futures[future]
+            try:
+                rows = future.result()
+            except Exception as exc:  # one broken check must not lose the others' results
+                failed.append(job)
+                print(f"{job}: error {exc!r}", flush=True)
+                continue
+            store(rows)
+            (work / f"{job}.check.json").write_text(json.dumps(rows, indent=1, allow_nan=True))
+            for name, row in rows.items():
+                print(f"{name}: {'pass' if row['passed'] else 'FAIL'}; expected {row['expected']}, measured "
+                      f"{row['measured']} ({row['cost_seconds']:.0f} s)", flush=True)
+    if not todo and done_rows:
+        store({})
+    print(f"done in {time.perf_counter() - tic:.0f} s; summary in {OUT}"
+          + (f"; not run: {', '.join(failed)}" if failed else ""))
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
