@@ -18,18 +18,25 @@ Checks (name: what, expected value and its source, tolerance):
   :data:`TABLE4_TOLERANCE` relative. The θ = 20° run is cut at 3 s, once its front has passed the barrier plane:
   a run is deterministic up to its end, so the cut run's v_f is the full run's. The θ = 35° run is the full
   undisturbed run the Fig. 15 cases are measured against.
-* ``heap_D10mm``: angle of repose of the D = 10 mm heap (Table 1 friction) against Eq. 3 (19.3°, the Zhou et
-  al. 2002 correlation; ``reference/heap_zhou2002.csv``); within :data:`HEAP_TOLERANCE_DEG`. Reduced cost:
-  :data:`HEAP_GRAINS` grains instead of Table 1's 10,640, at the stiffness of ``heap_validation.py``
-  (k_n D/(m g) = 7.8e3); no softer k_n, since that φ does not move with k_n has not been measured here.
+* ``heap_D10mm``: angle of repose of the D = 10 mm heap (Table 1: 10,640 grains, μ_s = 0.4, μ_r = 0.02) against
+  Eq. 3 (19.3°, the Zhou et al. 2002 correlation; ``reference/heap_zhou2002.csv``); within
+  :data:`HEAP_TOLERANCE_DEG`. Read from the committed record of ``python benchmarks/heap_validation.py --cases
+  D10mm`` (``results/heap_validation.json``, about 15 minutes on one core), not run here: a cheaper heap does not
+  stand in for it (the finding below).
 * ``fig15_R``, ``fig15_I``: the clogging mechanism at θ/φ = 1.17 (θ = 35°, φ = 30°) for S/r = 4 (article: R)
   and S/r = 10 (article: I), ``quick`` preset, seed 1; the letter must be the article's.
 
-The scene runs go to ``--work/<check>/`` (default ``runs/validation_tier``); a check whose ``check.json`` is
-there is not run again unless ``--rerun``, and a scene run cut short resumes from its checkpoint, so the script
-picks up where it stopped. Cost on 2 cores: about 10 minutes (``wall_seconds`` of each check in the JSON).
+Finding (run here, not a pass/fail check): ``heap_reduced``, the same heap with 2,000 grains (seeds 1-3) and
+5,000 grains (seed 1) at the same stiffness (:data:`HEAP_REDUCED`). Their φ moves with the reservoir's size by
+more than the scatter between seeds, so a smaller reservoir cannot be the cheap version of the check.
 
-    python benchmarks/validation_tier.py [--checks all] [--workers 2] [--rerun]
+The scene runs go to ``--work/<run>/`` (default ``runs/validation_tier``); a finished run found there with the
+same settings is read, not run again, and a run cut short resumes from its checkpoint, so the script picks up
+where it stopped (a new ``--work`` folder runs everything again). Cost: about 25 minutes on 2 cores shared with
+other work
+(``cost_seconds`` of each check and finding in the JSON: the stepping time of its scene runs).
+
+    python benchmarks/validation_tier.py [--checks all] [--workers 2] [--work runs/validation_tier]
 """
 from __future__ import annotations
 
@@ -60,9 +67,13 @@ STORES = {"database/store": ROOT / "database" / "store",
 TABLE4_TOLERANCE = 0.20
 #: Tolerance of the angle of repose against Eq. 3 [deg]: the 3° the project asks (book, validation chapter).
 HEAP_TOLERANCE_DEG = 3.0
-#: Grains of the reduced heap (Table 1: 10,640). The heap left on the 20 D plate holds about 540 of them.
-HEAP_GRAINS = 2000
+#: the committed record of the heap benchmark (benchmarks/heap_validation.py) and the case the tier checks
+HEAP_RECORD = HERE / "results" / "heap_validation.json"
+HEAP_CASE = "D10mm"
 HEAP_D = 0.010
+#: the reduced heaps of the finding: grains (Table 1: 10,640; the heap left on the 20 D plate holds about 520) and
+#: their seeds
+HEAP_REDUCED = {2000: (1, 2, 3), 5000: (1,)}
 HEAP_STIFFNESS_NUMBER = 7.8e3
 #: the Fig. 15 slope and the material of release v0
 FIG15_THETA = 35.0
@@ -77,6 +88,8 @@ SEED = 1
 README_FACTOR_TOLERANCE = 0.01
 
 CHECKS = ("release_verify", "readme_calibration", *FLOW_FRONT_THETAS, "heap_D10mm", *FIG15_CASES)
+#: measurements recorded beside the checks, without a verdict
+FINDINGS = ("heap_reduced",)
 #: checks that share the θ = 35° undisturbed run: run in one worker, after it
 THETA35_CHAIN = ("flow_front_theta35", "fig15_R", "fig15_I")
 
@@ -242,8 +255,28 @@ def fig15_numbers(result: dict, s_over_r: float) -> dict:
             "wall_seconds_run": result.get("wall_seconds"), "passed": result.get("mechanism") == expected}
 
 
-def heap_run(work: Path, n_grains: int = HEAP_GRAINS) -> dict:
-    """The reduced D = 10 mm heap (Table 1 friction, the benchmark's stiffness number)."""
+def heap_record(case: str = HEAP_CASE) -> dict:
+    """One case of the committed heap benchmark record (``results/heap_validation.json``)."""
+    return json.loads(HEAP_RECORD.read_text())["cases"][case]
+
+
+def check_heap_record(case: str = HEAP_CASE) -> dict:
+    """The committed full-size heap against Eq. 3."""
+    rec = heap_record(case)
+    expected = eq3_heap(rec["D"])["phi_eq3_deg"]
+    phi = rec["phi_deg"]
+    return {"expected": {"phi_deg": expected}, "source": "Marchelli et al. 2020, Eq. 3 (Zhou et al. 2002)",
+            "measured": {"phi_deg": phi, "phi_left_deg": rec["phi_left_deg"], "phi_right_deg": rec["phi_right_deg"],
+                         "ended_by": rec["ended_by"], "n_grains": rec["n_grains"], "k_n": rec["k_n"],
+                         "physics_version": rec["physics_version"], "git_commit": rec["git_commit"]},
+            "record": f"benchmarks/results/heap_validation.json, case {case} "
+                      f"(python benchmarks/heap_validation.py --cases {case})",
+            "tolerance": HEAP_TOLERANCE_DEG, "wall_seconds_run": rec["wall_seconds"],
+            "passed": rec["ended_by"] == "rest" and abs(phi - expected) <= HEAP_TOLERANCE_DEG}
+
+
+def reduced_heap_run(n_grains: int, seed: int, work: Path) -> dict:
+    """The D = 10 mm heap with ``n_grains`` grains (Table 1 friction, the benchmark's stiffness)."""
     try:
         from benchmarks.heap_validation import stiffness_for
     except ModuleNotFoundError:  # run as a script: benchmarks/ itself is on the path, not the repository
@@ -252,7 +285,7 @@ def heap_run(work: Path, n_grains: int = HEAP_GRAINS) -> dict:
     from dem.scenes.parameters import jsonable_settings
     from dem.scenes.runner import CHECKPOINT
 
-    params = HeapParameters(D=HEAP_D, k_n=stiffness_for(HEAP_D, HEAP_STIFFNESS_NUMBER), n_grains=n_grains)
+    params = HeapParameters(D=HEAP_D, k_n=stiffness_for(HEAP_D, HEAP_STIFFNESS_NUMBER), n_grains=n_grains, seed=seed)
     out = Path(work)
     found = _reuse(out, jsonable_settings(params))
     if found is not None:
@@ -261,16 +294,21 @@ def heap_run(work: Path, n_grains: int = HEAP_GRAINS) -> dict:
     return run_heap(params, out, threads=1, resume=(out / CHECKPOINT).exists())
 
 
-def heap_numbers(result: dict) -> dict:
-    ref = eq3_heap(HEAP_D)
-    phi = result.get("phi_deg")
-    return {"expected": {"phi_deg": ref["phi_eq3_deg"]}, "source": "Marchelli et al. 2020, Eq. 3 (Zhou et al. 2002)",
-            "measured": {"phi_deg": phi, "phi_left_deg": result.get("phi_left_deg"),
-                         "phi_right_deg": result.get("phi_right_deg"), "ended_by": result.get("ended_by"),
-                         "n_grains": result.get("n_grains"), "k_n": result["settings"]["k_n"]},
-            "tolerance": HEAP_TOLERANCE_DEG, "wall_seconds_run": result.get("wall_seconds"),
-            "passed": phi is not None and abs(phi - ref["phi_eq3_deg"]) <= HEAP_TOLERANCE_DEG
-            and result.get("ended_by") == "rest"}
+def heap_reduced_finding(work: Path) -> dict:
+    """φ of the reduced heaps of :data:`HEAP_REDUCED`, beside the full heap's and Eq. 3's."""
+    import numpy as np
+
+    sizes, cost = {}, 0.0
+    for n_grains, seeds in HEAP_REDUCED.items():
+        runs = [reduced_heap_run(n_grains, seed, Path(work) / f"heap_reduced_{n_grains}_s{seed}") for seed in seeds]
+        phi = [r["phi_deg"] for r in runs]
+        sizes[str(n_grains)] = {"seeds": list(seeds), "phi_deg": phi, "phi_mean_deg": float(np.mean(phi)),
+                                "phi_sd_deg": float(np.std(phi, ddof=1)) if len(phi) > 1 else None,
+                                "ended_by": [r["ended_by"] for r in runs], "n_on_plate": [r["n_left"] for r in runs]}
+        cost += sum(r["wall_seconds"] for r in runs)
+    return {"expected": {"phi_deg": eq3_heap(HEAP_D)["phi_eq3_deg"], "full_heap_phi_deg": heap_record()["phi_deg"]},
+            "source": "a finding: reduced heaps against the full one (heap_validation.json) and Eq. 3",
+            "measured": sizes, "wall_seconds_run": cost, "passed": None}
 
 
 def run_check(name: str, work: Path) -> dict:
@@ -295,7 +333,9 @@ def run_check(name: str, work: Path) -> dict:
     elif name == "flow_front_theta20":
         timed(name, check_flow_front, name, work)
     elif name == "heap_D10mm":
-        timed(name, lambda: heap_numbers(heap_run(work / "heap_D10mm")))
+        timed(name, check_heap_record)
+    elif name == "heap_reduced":
+        timed(name, heap_reduced_finding, work)
     elif name == "theta35":
         tic = time.perf_counter()
         undisturbed = undisturbed_run(FIG15_THETA, work / "undisturbed_theta35")
@@ -318,50 +358,42 @@ def _jobs(names) -> list[str]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--checks", default="all", help=f"comma-separated, from {', '.join(CHECKS)}")
-    parser.add_argument("--work", default=str(ROOT / "runs" / "validation_tier"))
+    parser.add_argument("--checks", default="all", help=f"comma-separated, from {', '.join(CHECKS + FINDINGS)}")
+    parser.add_argument("--work", default=str(ROOT / "runs" / "validation_tier"),
+                        help="folder of the scene runs, reused when there (a new folder runs them all again)")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--rerun", action="store_true", help="run every check again, ignoring earlier results")
     args = parser.parse_args(argv)
-    names = list(CHECKS) if args.checks == "all" else args.checks.split(",")
+    names = list(CHECKS + FINDINGS) if args.checks == "all" else args.checks.split(",")
     for name in names:
-        if name not in CHECKS:
-            parser.error(f"--checks: unknown check {name!r}; allowed: {', '.join(CHECKS)}")
+        if name not in CHECKS + FINDINGS:
+            parser.error(f"--checks: unknown check {name!r}; allowed: {', '.join(CHECKS + FINDINGS)}")
     from dem import PHYSICS_VERSION, __version__
     from dem.provenance import git_state, host_name, utc_now
 
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
-    summary = json.loads(OUT.read_text()) if OUT.exists() else {"checks": {}}
+    summary = json.loads(OUT.read_text()) if OUT.exists() else {}
+    summary.setdefault("checks", {})
+    summary.setdefault("findings", {})
     commit, dirty = git_state(ROOT)
-    done_rows = {}
-    todo = []
-    for job in _jobs(names):
-        saved = work / f"{job}.check.json"
-        if saved.exists() and not args.rerun:
-            done_rows.update(json.loads(saved.read_text()))
-        else:
-            todo.append(job)
 
     def store(rows):
-        for row in rows.values():
+        for name, row in rows.items():
             row.update(physics_version=PHYSICS_VERSION, engine_version=__version__, git_commit=commit,
                        git_dirty=dirty, host=host_name(), end_utc=utc_now())
-        summary["checks"].update(rows)
+            summary["findings" if name in FINDINGS else "checks"][name] = row
         summary.update(physics_version=PHYSICS_VERSION, updated_utc=utc_now(),
                        tolerances={"table4_relative": TABLE4_TOLERANCE, "heap_deg": HEAP_TOLERANCE_DEG,
                                    "readme_factor": README_FACTOR_TOLERANCE},
-                       settings={"fidelity": FIDELITY, "seed": SEED, "phi": PHI, "heap_grains": HEAP_GRAINS,
-                                 "heap_D": HEAP_D, "heap_stiffness_number": HEAP_STIFFNESS_NUMBER,
-                                 "flow_front_cut_s": FLOW_FRONT_CUT})
+                       settings={"fidelity": FIDELITY, "seed": SEED, "phi": PHI, "heap_case": HEAP_CASE,
+                                 "heap_reduced": {str(n): list(seeds) for n, seeds in HEAP_REDUCED.items()},
+                                 "heap_stiffness_number": HEAP_STIFFNESS_NUMBER, "flow_front_cut_s": FLOW_FRONT_CUT})
         OUT.write_text(json.dumps(summary, indent=1, allow_nan=True) + "\n")
 
-    if done_rows:
-        summary["checks"].update(done_rows)
     tic = time.perf_counter()
     failed = []
     with cf.ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
-        futures = {pool.submit(run_check, job, work): job for job in todo}
+        futures = {pool.submit(run_check, job, work): job for job in _jobs(names)}
         for future in cf.as_completed(futures):
             job = futures[future]
             try:
@@ -371,12 +403,10 @@ def main(argv=None) -> int:
                 print(f"{job}: error {exc!r}", flush=True)
                 continue
             store(rows)
-            (work / f"{job}.check.json").write_text(json.dumps(rows, indent=1, allow_nan=True))
             for name, row in rows.items():
-                print(f"{name}: {'pass' if row['passed'] else 'FAIL'}; expected {row['expected']}, measured "
-                      f"{row['measured']} ({row['cost_seconds']:.0f} s)", flush=True)
-    if not todo and done_rows:
-        store({})
+                verdict = "recorded" if row["passed"] is None else ("pass" if row["passed"] else "FAIL")
+                print(f"{name}: {verdict}; expected {row['expected']}, measured {row['measured']} "
+                      f"({row['cost_seconds']:.0f} s)", flush=True)
     print(f"done in {time.perf_counter() - tic:.0f} s; summary in {OUT}"
           + (f"; not run: {', '.join(failed)}" if failed else ""))
     return 1 if failed else 0
