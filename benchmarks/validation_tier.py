@@ -382,6 +382,9 @@ def main(argv=None) -> int:
             row.update(physics_version=PHYSICS_VERSION, engine_version=__version__, git_commit=commit,
                        git_dirty=dirty, host=host_name(), end_utc=utc_now())
             summary["findings" if name in FINDINGS else "checks"][name] = row
+        # in the order of CHECKS and FINDINGS, whatever order the runs finished in
+        for key, order in (("checks", CHECKS), ("findings", FINDINGS)):
+            summary[key] = {k: summary[key][k] for k in order if k in summary[key]}
         summary.update(physics_version=PHYSICS_VERSION, updated_utc=utc_now(),
                        tolerances={"table4_relative": TABLE4_TOLERANCE, "heap_deg": HEAP_TOLERANCE_DEG,
                                    "readme_factor": README_FACTOR_TOLERANCE},
