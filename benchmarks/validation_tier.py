@@ -24,7 +24,12 @@ Checks (name: what, expected value and its source, tolerance):
   D10mm`` (``results/heap_validation.json``, about 15 minutes on one core), not run here: a cheaper heap does not
   stand in for it (the finding below).
 * ``fig15_R``, ``fig15_I``: the clogging mechanism at θ/φ = 1.17 (θ = 35°, φ = 30°) for S/r = 4 (article: R)
-  and S/r = 10 (article: I), ``quick`` preset, seed 1; the letter must be the article's.
+  and S/r = 10 (article: I), ``quick`` preset, seed 1. The letter of one seed is a realization of a chaotic
+  flow (R and P alternate between seeds at S/r = 4, B and I at S/r = 10: book, fidelity chapter), so the check is
+  the article's description of each case as measured by the rule's own thresholds, :data:`FIG15_PROPERTIES`:
+  R, "rapid" clogging of the outlet that keeps the material, is at least half the layers clogged within the rule's
+  rapid time (135 scaled units) with E_m >= 0.5; I, "little material behind the wings", is E_m below the rule's
+  low retention (0.2). The letter itself and whether it is the article's are recorded beside the verdict.
 
 Finding (run here, not a pass/fail check): ``heap_reduced``, the same heap with 2,000 grains (seeds 1-3) and
 5,000 grains (seed 1) at the same stiffness (:data:`HEAP_REDUCED`). Their φ moves with the reservoir's size by
@@ -79,6 +84,12 @@ HEAP_STIFFNESS_NUMBER = 7.8e3
 FIG15_THETA = 35.0
 PHI = 30.0
 FIG15_CASES = {"fig15_R": 4.0, "fig15_I": 10.0}
+#: what each article letter is checked by (classify_mechanism's defaults: significant_fraction, rapid_time,
+#: low_retention)
+FIG15_PROPERTIES = {
+    "R": {"min_clogged_fraction": 0.5, "max_tau_last": 135.0, "min_E_m": 0.5},
+    "I": {"max_E_m": 0.2},
+}
 FLOW_FRONT_THETAS = {"flow_front_theta20": 20.0, "flow_front_theta35": 35.0}
 #: the θ = 20° front passes the barrier plane after about 1.3 s; the run stops at this simulated time [s]
 FLOW_FRONT_CUT = 3.0
@@ -252,7 +263,26 @@ def fig15_numbers(result: dict, s_over_r: float) -> dict:
                          "clogged_fraction": features.get("clogged_fraction"),
                          "tau_last": features.get("tau_last"), "ended_by": result.get("ended_by"),
                          "t_end": result.get("t_end")},
-            "wall_seconds_run": result.get("wall_seconds"), "passed": result.get("mechanism") == expected}
+            "wall_seconds_run": result.get("wall_seconds"), "criteria": FIG15_PROPERTIES[expected],
+            "letter_agrees": result.get("mechanism") == expected,
+            "passed": fig15_properties_hold(expected, result.get("E_m"), features.get("clogged_fraction"),
+                                            features.get("tau_last"))}
+
+
+def fig15_properties_hold(letter: str, E_m, clogged_fraction, tau_last) -> bool:
+    """Whether a run shows the article's description of mechanism ``letter`` (:data:`FIG15_PROPERTIES`).
+
+    NaN or missing measurements fail every bound they enter.
+    """
+    crit = FIG15_PROPERTIES[letter]
+
+    def finite(x):
+        return x is not None and math.isfinite(x)
+
+    if letter == "R":
+        return (finite(clogged_fraction) and clogged_fraction >= crit["min_clogged_fraction"]
+                and finite(tau_last) and tau_last <= crit["max_tau_last"] and finite(E_m) and E_m >= crit["min_E_m"])
+    return finite(E_m) and E_m < crit["max_E_m"]
 
 
 def heap_record(case: str = HEAP_CASE) -> dict:
