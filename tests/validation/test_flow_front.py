@@ -48,9 +48,11 @@ CASES = [
     pytest.param(20.0, "h_f", marks=pytest.mark.xdist_group("theta20"), id="theta20-h_f"),
     pytest.param(35.0, "v_f", marks=[pytest.mark.xdist_group("theta35"), pytest.mark.xfail(
         strict=True, reason=SLOW_FRONT + "v_f = 4.94 m/s against 7.83 m/s at θ = 35° (-37 %)")], id="theta35-v_f"),
+    # not strict: h_f lies 4 % outside the tolerance, and the same settings at another commit of the same physics
+    # version read h_f +50 % at θ = 20° where this one reads +16 %, so the verdict may change with the realization
     pytest.param(35.0, "h_f", marks=[pytest.mark.xdist_group("theta35"), pytest.mark.xfail(
-        strict=True, reason="the engine's front is deeper than Table 4's at θ = 20-40°; measured here: h_f = 0.445 m "
-                            "against 0.36 m at θ = 35° (+24 %)")], id="theta35-h_f"),
+        strict=False, reason="the engine's front is deeper than Table 4's at θ = 20-40°; measured here: h_f = 0.445 m "
+                             "against 0.36 m at θ = 35° (+24 %)")], id="theta35-h_f"),
 ]
 
 
