@@ -234,6 +234,7 @@ class Simulation:
         self.state.wall_geom = np.vstack([self.state.wall_geom, geom[None, :]])
         removal = math.inf if remove_at is None else float(remove_at)
         self.state.wall_remove_at = np.append(self.state.wall_remove_at, removal)
+        self.state.wall_first_contact = np.append(self.state.wall_first_contact, math.inf)
         n = self.n_particles
         self.state.wxi = np.concatenate([self.state.wxi, np.zeros((n, 1, 3))], axis=1)
         self.state.wdelta = np.concatenate([self.state.wdelta, np.zeros((n, 1))], axis=1)
@@ -397,7 +398,8 @@ class Simulation:
             k = min(chunk_steps, total - done_total)
             done, st.row_start, st.nbr, st.xi, rebuilds = advance(
                 st.x, st.v, st.w, st.f, st.tq, st.radius, st.mass, 1.0 / st.mass, 1.0 / self.inertia, self.gravity, cp,
-                st.wall_type, st.wall_geom, st.wall_remove_at, st.wxi, st.wdelta, st.row_start, st.nbr, st.xi,
+                st.wall_type, st.wall_geom, st.wall_remove_at, st.wxi, st.wdelta, st.wall_first_contact, st.row_start,
+                st.nbr, st.xi,
                 st.x_ref, float(self.skin), st.time, dt, k, st.step_count, n_chunks, err, errval)
             st.rebuilds += rebuilds
             st.wall_overlaps_stale = False
@@ -565,6 +567,13 @@ class Simulation:
         wall past its ``remove_at`` time touches nothing. Moving a wall does not update it before the next
         step."""
         return np.array(self._current_wall_overlaps())
+
+    @property
+    def wall_first_contacts(self) -> np.ndarray:
+        """(n_walls,) time [s] of the first force evaluation at which a grain overlapped each wall (inf: never; a
+        copy). Every step evaluates the forces, so a contact shorter than any observation interval is found, at
+        the step it began; overlaps present when the wall or the grain was added count at the first step."""
+        return self.state.wall_first_contact.copy()
 
     @property
     def positions(self) -> np.ndarray:

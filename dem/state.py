@@ -28,7 +28,8 @@ class SimulationState:
     Walls: wall_type (n_w,) int64 (:data:`dem.kernels.PLANE`, :data:`dem.kernels.BOX`); wall_geom (n_w, 6)
     point and unit normal, or lower and upper corner [m]; wall_remove_at (n_w,) [s] (inf: kept);
     wxi (n, n_w, 3) tangential springs of the wall contacts [m]; wdelta (n, n_w) their overlaps at the last
-    force evaluation [m] (0: no contact).
+    force evaluation [m] (0: no contact); wall_first_contact (n_w,) the time of the first force evaluation at
+    which a grain overlapped the wall [s] (inf: never; kept when the grain is removed).
     Neighbour list: row_start (n+1,) int64 and nbr (m,) int64 (Verlet half list in CSR form); xi (m, 3)
     tangential springs of the pairs [m]; x_ref (n, 3) centres at the last list build [m]; list_valid, False
     once grains were added or removed.
@@ -56,6 +57,7 @@ class SimulationState:
     wall_remove_at: np.ndarray = _empty(0)
     wxi: np.ndarray = _empty(0, 0, 3)
     wdelta: np.ndarray = _empty(0, 0)
+    wall_first_contact: np.ndarray = _empty(0)
     row_start: np.ndarray = _empty(1, dtype=np.int64)
     nbr: np.ndarray = _empty(0, dtype=np.int64)
     xi: np.ndarray = _empty(0, 3)

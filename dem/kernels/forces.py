@@ -132,8 +132,8 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start
 
 @variants
 def gather_and_walls(x, v, w, tq, radius, mass, inv_I, trow_start, tpair, owner, pf, pnxf, pdelta, f_own, tq_own,
-                     n_own, wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta, cp, dt, step,
-                     f, tq_other, wstar, cstart, cpair, cother, n_pair_contacts, err, errval):
+                     n_own, wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta, wall_first_contact,
+                     t_now, cp, dt, step, f, tq_other, wstar, cstart, cpair, cother, n_pair_contacts, err, errval):
     """Total force and non-rolling torque of every grain, and its rotation predicted for the next step.
 
     Completes the sums begun by :func:`pair_contacts` (gravity and the grain's own row) with the pairs in which
@@ -142,7 +142,9 @@ def gather_and_walls(x, v, w, tq, radius, mass, inv_I, trow_start, tpair, owner,
     the next one). Writes ``tq_other`` (torque without rolling resistance) [N m], ``wstar`` = ω + dt T_other/I
     [rad/s], from which the rolling torques are regularised, and the grain's pair contacts of this step as a
     compact list for the rolling passes: ``cpair[cstart[i] + c]`` is the pair index k (own row) or −(k + 1)
-    (k in the transposed row), ``cother`` the other grain, for c < ``n_pair_contacts[i]``.
+    (k in the transposed row), ``cother`` the other grain, for c < ``n_pair_contacts[i]``. A wall overlapped
+    for the first time gets ``wall_first_contact[wall] = t_now``, the time of this force evaluation [s] (every
+    thread writes the same value, so the order of the threads does not matter).
     """
     n = x.shape[0]
     k_n = cp[K_N]
@@ -220,6 +222,8 @@ def gather_and_walls(x, v, w, tq, radius, mass, inv_I, trow_start, tpair, owner,
             T1 -= a * t1
             T2 -= a * t2
             wdelta[i, wi] = delta
+            if wall_first_contact[wi] > t_now:
+                wall_first_contact[wi] = t_now
         f[i, 0] = F0
         f[i, 1] = F1
         f[i, 2] = F2

@@ -91,7 +91,7 @@ def kick(v, w, f, tq, tq_other, tq_wall_roll, wstar, qsum, radius, inv_m, inv_I,
 
 @variants(loops=False)
 def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
-            wall_type, wall_geom, wall_remove_at, wxi, wdelta,
+            wall_type, wall_geom, wall_remove_at, wxi, wdelta, wall_first_contact,
             row_start, nbr, xi, x_ref, skin, time, dt, n_steps, first_step, n_chunks, err, errval):
     """Advance the system by up to ``n_steps`` steps of ``dt`` [s] from ``time`` [s].
 
@@ -153,8 +153,8 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
         pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start, nbr, xi, cp, dt, step, pf,
                       pnxf, pdelta, f_own, tq_own, cstart, cpair, cother, n_own, err, errval)
         gather_and_walls(x, v, w, tq, radius, mass, inv_I, trow_start, tpair, owner, pf, pnxf, pdelta, f_own, tq_own,
-                         n_own, wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta, cp, dt, step, f,
-                         tq_other, wstar, cstart, cpair, cother, n_pair_contacts, err, errval)
+                         n_own, wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta, wall_first_contact,
+                         t_new, cp, dt, step, f, tq_other, wstar, cstart, cpair, cother, n_pair_contacts, err, errval)
         if rolling:
             rolling_shares(wstar, radius, inv_I, cstart, cother, n_pair_contacts, near_walls, n_near, wdelta, cp, dt,
                            qsum, tq_wall_roll)
