@@ -283,7 +283,7 @@ def test_tangential_history_is_dropped_when_a_contact_opens():
     "pair_rolling: cap = |w*_rel|^2/(dt (Q_i/I_i + Q_j/I_j))): each contact takes only its share of what would "
     "stop the predicted rotation, so when the two grains rotate slightly differently a step leaves part of it "
     "and the pair rolls down together at v ~ 0.5 dt m/s^2 (4.7e-6, 9.5e-6, 2.1e-5 m/s at dt = 1e-5, 2e-5, 4e-5 s, "
-    "growing), the same for mu_r,w = 0.5 and 1.0 although statics needs 0.175"))
+    "growing), the same for mu_r,w = 0.5 and 1.0 although statics needs 0.175; bounded by the two tests below"))
 def test_two_spheres_in_a_row_on_an_incline_stay_at_rest():
     # the upper grain leans on the lower one, whose wall contact carries 2 m g sin(theta) tangentially and
     # needs mu_r,w >= 2 tan(theta) = 0.175 (taken 0.5) and mu_s >= 2 tan(theta); the pair force passes through
@@ -304,6 +304,39 @@ def test_two_spheres_in_a_row_on_an_incline_stay_at_rest():
     assert all(n == 1 for n, _ in drift)  # the pair stays in contact
     crept = max(d for _, d in drift)
     assert crept < 1e-8, f"the pair crept {crept:.3g} m in 0.5 s"  # [m]
+
+
+def creep_speed_of_a_pair_on_an_incline(dt, theta=5.0):
+    """Mean speed [m/s] down the incline of the pair of the test above over 0.3 s, after 0.1 s to settle."""
+    gravity = incline_gravity(theta)
+    sim = dem.Simulation(gravity=gravity)
+    sim.set_contact(k_n=K_N, restitution=0.5, mu_s=0.5, mu_r=0.1, wall_mu_r=0.5, alpha_t=0.5)
+    sim.add_plane((0, 0, 0), (0, 0, 1))
+    z = R - MASS * -gravity[2] / K_N
+    pair_overlap = MASS * gravity[0] / K_N
+    sim.add_spheres([[0.0, 0.0, z], [-2 * R + pair_overlap, 0.0, z]], radii=R, density=RHO)
+    sim.run(0.1, dt=dt)
+    x0 = sim.positions[:, 0].mean()
+    sim.run(0.3, dt=dt)
+    assert sim.n_contacts == 1  # still a pair
+    return (sim.positions[:, 0].mean() - x0) / 0.3
+
+
+@pytest.mark.parametrize("dt", [1e-5, 2e-5, 4e-5])
+def test_rolling_creep_of_a_pair_is_below_one_step_of_gravity(dt):
+    # The known defect above, bounded: the pair's creep is an error of the explicit rolling pass (each contact
+    # stops only its share of the predicted rotation), so it may not exceed the speed the incline's gravity
+    # g sin(theta) adds in one step, and it may not run up the incline. Measured at 5 deg: 0.51-0.54 of the bound (4.4e-6, 8.9e-6, 1.8e-5 m/s).
+    bound = G * math.sin(math.radians(5.0)) * dt  # [m/s]
+    v = creep_speed_of_a_pair_on_an_incline(dt)
+    assert 0.0 <= v <= bound, f"creep {v:.3g} m/s against one step of gravity {bound:.3g} m/s at dt = {dt:g} s"
+
+
+def test_rolling_creep_of_a_pair_vanishes_with_the_time_step():
+    # first order in dt: halving the step halves the creep (ratio 2 within ±20 %), so it is not a physical slope
+    fine, coarse = creep_speed_of_a_pair_on_an_incline(1e-5), creep_speed_of_a_pair_on_an_incline(2e-5)
+    assert fine > 0.0
+    assert coarse / fine == pytest.approx(2.0, rel=0.2), (fine, coarse)
 
 
 # ---------------------------------------------------------------------------------------------------- 4. input
