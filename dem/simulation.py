@@ -128,11 +128,17 @@ class Simulation:
         self.contact = ContactParameters(**params).resolved()
         return self.contact
 
-    def add_spheres(self, positions, radii, density, velocities=None, angular_velocities=None) -> np.ndarray:
+    def add_spheres(self, positions, radii, density, velocities=None, angular_velocities=None, *,
+                    fixed=False) -> np.ndarray:
         """Add spheres; returns their ids.
 
         positions : (n, 3) [m]; radii : scalar or (n,) [m] > 0; density : scalar or (n,) [kg/m³] > 0;
         velocities, angular_velocities : (n, 3) [m/s], [rad/s], default zero.
+        fixed : bool, scalar or (n,): fixed spheres never move (a barrier built of spheres). Their contacts with
+        grains act as wall contacts do (m_eff = the grain's mass, the wall values of restitution, μ_s,w and
+        μ_r,w); two fixed spheres never interact, and a fixed sphere touches no wall, so it costs nothing per
+        step beyond its contacts with grains. Their force (``forces``) is their weight plus what the grains exert
+        on them. They must be given at rest (no velocities).
         """
         try:
             x = np.array(positions, dtype=float, ndmin=2)
@@ -155,6 +161,13 @@ class Simulation:
                 raise ValueError(f"{name} must be a scalar or have shape {shape} for {n} spheres, "
                                  f"got shape {arr.shape}") from None
 
+        if isinstance(fixed, (bool, np.bool_)):
+            fix = np.full(n, bool(fixed))
+        else:
+            fix = np.asarray(fixed)
+            if fix.dtype != bool or fix.shape != (n,):
+                raise ValueError(f"fixed must be True, False or a bool array of shape ({n},), got {fixed!r:.80}")
+            fix = fix.copy()
         r = per_sphere("radii", radii, (n,))
         rho = per_sphere("density", density, (n,))
         v = np.zeros((n, 3)) if velocities is None else per_sphere("velocities", velocities, (n, 3))
@@ -164,6 +177,10 @@ class Simulation:
             if not np.all(np.isfinite(arr)):
                 bad = int(np.argwhere(~np.isfinite(arr))[0, 0])
                 raise ValueError(f"{name} must be finite; NaN or inf at sphere {bad}")
+        for name, arr in (("velocities", v), ("angular_velocities", w)):
+            if np.any(arr[fix] != 0.0):
+                bad = int(np.flatnonzero(fix & np.any(arr != 0.0, axis=1))[0])
+                raise ValueError(f"{name} of a fixed sphere must be zero, got {arr[bad]} at sphere {bad}")
         if not np.all(np.isfinite(r)) or np.any(r <= 0.0):
             bad = int(np.argmax(~np.isfinite(r) | (r <= 0.0)))
             raise ValueError(f"radii must be finite and > 0 [m], got {r[bad]!r} at sphere {bad}")
@@ -188,6 +205,7 @@ class Simulation:
         self.state.radius = np.concatenate([self.state.radius, r])
         self.state.mass = np.concatenate([self.state.mass, mass])
         self.state.ids = np.concatenate([self.state.ids, ids])
+        self.state.fixed = np.concatenate([self.state.fixed, fix])
         nw = self.state.wall_type.shape[0]
         self.state.wxi = np.concatenate([self.state.wxi, np.zeros((n, nw, 3))])
         self.state.wdelta = np.concatenate([self.state.wdelta, np.zeros((n, nw))])
@@ -293,10 +311,10 @@ class Simulation:
         keep = np.flatnonzero(~mask)
         self.state.n_checked = int(np.sum(keep < self.state.n_checked))
         old_row_start, old_nbr, old_xi = self.state.row_start, self.state.nbr, self.state.xi
-        for name in ("x", "v", "w", "f", "tq", "radius", "mass", "ids", "wxi", "wdelta", "x_ref"):
+        for name in ("x", "v", "w", "f", "tq", "radius", "mass", "ids", "fixed", "wxi", "wdelta", "x_ref"):
             setattr(self.state, name, np.ascontiguousarray(getattr(self.state, name)[keep]))
         if self.state.list_valid:
-            row_start, nbr = build_half_list(self.state.x, self.state.radius, self.skin)
+            row_start, nbr = build_half_list(self.state.x, self.state.radius, self.state.fixed, self.skin)
             self.state.xi = carry_history(row_start, nbr, old_row_start, old_nbr, old_xi, keep.astype(np.int64))
             self.state.row_start, self.state.nbr = row_start, nbr
             self.state.x_ref[:] = self.state.x
@@ -396,8 +414,9 @@ class Simulation:
         advance = kernels.advance[threaded] if make_driver is None else make_driver(threaded)
         while done_total < total:
             k = min(chunk_steps, total - done_total)
+            inv_m, inv_I = self._inverse_masses()  # per chunk: a callback may have removed grains
             done, st.row_start, st.nbr, st.xi, rebuilds = advance(
-                st.x, st.v, st.w, st.f, st.tq, st.radius, st.mass, 1.0 / st.mass, 1.0 / self.inertia, self.gravity, cp,
+                st.x, st.v, st.w, st.f, st.tq, st.radius, st.mass, inv_m, inv_I, self.gravity, cp,
                 st.wall_type, st.wall_geom, st.wall_remove_at, st.wxi, st.wdelta, st.wall_first_contact, st.row_start,
                 st.nbr, st.xi,
                 st.x_ref, float(self.skin), st.time, dt, k, st.step_count, n_chunks, err, errval)
@@ -413,6 +432,15 @@ class Simulation:
                 break
         return done_total
 
+    def _inverse_masses(self) -> tuple[np.ndarray, np.ndarray]:
+        """1/m [1/kg] and 1/I [1/(kg m²)] of every grain, 0 for a fixed sphere (the kernels' mark of one)."""
+        inv_m = 1.0 / self.state.mass
+        inv_I = 1.0 / self.inertia
+        if self.state.fixed.any():
+            inv_m[self.state.fixed] = 0.0
+            inv_I[self.state.fixed] = 0.0
+        return inv_m, inv_I
+
     def _use_threads(self) -> bool:
         """Threaded kernels only pay off for enough grains; both paths give bitwise the same result."""
         return numba.get_num_threads() > 1 and self.n_particles >= self.parallel_threshold
@@ -422,7 +450,7 @@ class Simulation:
         n_old = self.state.row_start.shape[0] - 1
         new_to_old = np.arange(self.n_particles, dtype=np.int64)
         new_to_old[n_old:] = -1
-        row_start, nbr = build_half_list(self.state.x, self.state.radius, float(self.skin))
+        row_start, nbr = build_half_list(self.state.x, self.state.radius, self.state.fixed, float(self.skin))
         self.state.xi = carry_history(row_start, nbr, self.state.row_start, self.state.nbr, self.state.xi, new_to_old)
         self.state.row_start, self.state.nbr = row_start, nbr
         self.state.x_ref = self.state.x.copy()
@@ -446,6 +474,7 @@ class Simulation:
         if st.wall_type.shape[0] and first < self.n_particles:
             ov = kernels.wall_overlaps(st.x, st.radius, st.wall_type, st.wall_geom) / st.radius[:, None]
             ov[:first] = -np.inf
+            ov[st.fixed] = -np.inf  # a fixed sphere touches no wall
             if ov.max() > self.initial_overlap_tolerance:
                 i, wi = np.unravel_index(int(np.argmax(ov)), ov.shape)
                 raise ValueError(f"positions: sphere {int(st.ids[i])} overlaps wall {int(wi)} by {ov[i, wi]:.3g} "
@@ -484,6 +513,7 @@ class Simulation:
             st = self.state
             wdelta = np.maximum(kernels.wall_overlaps(st.x, st.radius, st.wall_type, st.wall_geom), 0.0)
             wdelta[:, self.state.wall_remove_at <= self.state.time] = 0.0
+            wdelta[st.fixed] = 0.0  # a fixed sphere touches no wall
         return wdelta
 
     def total_energy(self) -> float:
@@ -602,6 +632,11 @@ class Simulation:
     @property
     def masses(self) -> np.ndarray:
         return self.state.mass.copy()
+
+    @property
+    def fixed(self) -> np.ndarray:
+        """(n,) bool, True for the fixed spheres (a copy)."""
+        return self.state.fixed.copy()
 
     @property
     def inertia(self) -> np.ndarray:

@@ -35,6 +35,9 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start
     costs a distance and, once when its contact opens, the reset of its history; ``pdelta`` < 0 marks a pair
     whose state is unknown (fresh list), so that its history is reset too.
 
+    A fixed sphere (``inv_m = 0``: infinite mass, never moved) meets a grain as a wall does: m_eff is the
+    grain's mass and the wall values ζ_pw and μ_s,w apply (two fixed spheres are never listed together).
+
     Per grain i it also starts the sums that :func:`gather_and_walls` completes: ``f_own[i]`` = m_i g plus the
     forces of the contacts in its own row, ``tq_own[i]`` their torques, and the first ``n_own[i]`` entries of
     its compact contact list (``cpair``, ``cother`` from ``cstart[i]``).
@@ -42,8 +45,10 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start
     n = x.shape[0]
     k_n = cp[K_N]
     k_t = cp[K_T]
-    zeta = cp[ZETA_PP]
-    mu = cp[MU_S]
+    zeta_pp = cp[ZETA_PP]
+    zeta_pw = cp[ZETA_PW]
+    mu_pp = cp[MU_S]
+    mu_w = cp[MU_S_W]
     alpha_t = cp[ALPHA_T]
     clamp = cp[CLAMP] > 0.5
     max_ov = cp[MAX_OVERLAP]
@@ -97,7 +102,14 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start
             vr1 = v[i, 1] + hi * f[i, 1] - v[j, 1] - hj * f[j, 1] - c1
             vr2 = v[i, 2] + hi * f[i, 2] - v[j, 2] - hj * f[j, 2] - c2
             vn = vr0 * n0 + vr1 * n1 + vr2 * n2
-            m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
+            if inv_m[i] == 0.0 or inv_m[j] == 0.0:  # a grain against a fixed sphere
+                m_eff = mass[j] if inv_m[i] == 0.0 else mass[i]
+                zeta = zeta_pw
+                mu = mu_w
+            else:
+                m_eff = mass[i] * mass[j] / (mass[i] + mass[j])
+                zeta = zeta_pp
+                mu = mu_pp
             fn, gamma_n, part = normal_force(k_n, zeta, m_eff, delta, vn, dt, clamp)
             f0, f1, f2 = tangential_force(xi, k, vr0 - vn * n0, vr1 - vn * n1, vr2 - vn * n2, n0, n1, n2,
                                           fn, k_t, alpha_t * gamma_n, mu, dt * part)
@@ -241,21 +253,29 @@ def rolling_shares(wstar, radius, inv_I, cstart, cother, n_pair_contacts, near_w
     """Per grain: the sum Q_i of |ω*_rel| over its contacts, and the rolling torques of its wall contacts.
 
     ω* = ω + dt T_other/I (``wstar``, from :func:`gather_and_walls`) is the rotation predicted for the next
-    step without rolling resistance.
+    step without rolling resistance. A contact with a fixed sphere (``inv_I = 0``) counts if μ_r,w > 0, others if
+    μ_r > 0; a fixed sphere itself needs no sums (nothing turns it).
     """
     n = wstar.shape[0]
     mu_r = cp[MU_R]
     mur_w = cp[MU_R_W]
     k_n = cp[K_N]
     for i in prange(n):
+        if inv_I[i] == 0.0:
+            qsum[i] = 0.0
+            tq_wall_roll[i, 0] = 0.0
+            tq_wall_roll[i, 1] = 0.0
+            tq_wall_roll[i, 2] = 0.0
+            continue
         p0 = wstar[i, 0]
         p1 = wstar[i, 1]
         p2 = wstar[i, 2]
         total = 0.0
-        if mu_r > 0.0:
+        if mu_r > 0.0 or mur_w > 0.0:
             for c in range(cstart[i], cstart[i] + n_pair_contacts[i]):
                 j = cother[c]
-                total += math.sqrt((p0 - wstar[j, 0]) ** 2 + (p1 - wstar[j, 1]) ** 2 + (p2 - wstar[j, 2]) ** 2)
+                if (mu_r if inv_I[j] > 0.0 else mur_w) > 0.0:
+                    total += math.sqrt((p0 - wstar[j, 0]) ** 2 + (p1 - wstar[j, 1]) ** 2 + (p2 - wstar[j, 2]) ** 2)
         pmag = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
         n_wall = 0
         if mur_w > 0.0:

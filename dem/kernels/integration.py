@@ -50,18 +50,26 @@ def kick(v, w, f, tq, tq_other, tq_wall_roll, wstar, qsum, radius, inv_m, inv_I,
     """Assemble the torque of every grain (with its pair rolling torques) and apply the second half kick.
 
     Each pair's rolling torque is evaluated by both of its grains, with the same operands in the same order,
-    so the two are exactly opposite and no per-pair array is needed. Flags non-finite velocities.
+    so the two are exactly opposite and no per-pair array is needed. A contact with a fixed sphere takes μ_r,w.
+    A fixed sphere (``inv_m = 0``) is skipped: it keeps v = ω = 0 and its last torque. Flags non-finite
+    velocities.
     """
     n = v.shape[0]
     k_n = cp[K_N]
-    mu_r = cp[MU_R]
+    mu_pp = cp[MU_R]
+    mu_w = cp[MU_R_W]
     for i in prange(n):
+        if inv_m[i] == 0.0:
+            continue
         T0 = tq_other[i, 0] + tq_wall_roll[i, 0]
         T1 = tq_other[i, 1] + tq_wall_roll[i, 1]
         T2 = tq_other[i, 2] + tq_wall_roll[i, 2]
-        if mu_r > 0.0:
+        if mu_pp > 0.0 or mu_w > 0.0:
             for c in range(cstart[i], cstart[i] + n_pair_contacts[i]):
                 k = cpair[c]
+                mu_r = mu_pp if inv_I[cother[c]] > 0.0 else mu_w
+                if mu_r == 0.0:
+                    continue
                 if k >= 0:
                     m0, m1, m2 = pair_rolling_torque(wstar, radius, inv_I, qsum, pdelta, i, cother[c], k, k_n,
                                                      mu_r, dt)
@@ -120,6 +128,7 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
     wall_active = np.ones(nw, dtype=np.bool_)
     rolling = cp[MU_R] > 0.0 or cp[MU_R_W] > 0.0
     identity = np.arange(n)
+    fixed = inv_m == 0.0  # fixed spheres: infinite mass
     rebuilds = 0
     done = 0
     fresh = True  # the per-list arrays below are made at the first step
@@ -130,7 +139,7 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
             wall_active[wi] = t_new <= wall_remove_at[wi]
         moved = drift(x, v, w, f, tq, inv_m, inv_I, dt, x_ref, 0.5 * skin)
         if moved > 0:
-            new_row_start, new_nbr = build_half_list(x, radius, skin, n_chunks)
+            new_row_start, new_nbr = build_half_list(x, radius, fixed, skin, n_chunks)
             xi = carry_history(new_row_start, new_nbr, row_start, nbr, xi, identity)
             row_start = new_row_start
             nbr = new_nbr
@@ -148,7 +157,7 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
             cstart = row_start + trow_start
             cpair = np.empty(2 * m, dtype=np.int64)
             cother = np.empty(2 * m, dtype=np.int64)
-            near_wall_list(x_ref, radius, wall_type, wall_geom, skin, near_walls, n_near)
+            near_wall_list(x_ref, radius, fixed, wall_type, wall_geom, skin, near_walls, n_near)
             fresh = False
         pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start, nbr, xi, cp, dt, step, pf,
                       pnxf, pdelta, f_own, tq_own, cstart, cpair, cother, n_own, err, errval)

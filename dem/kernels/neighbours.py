@@ -78,8 +78,8 @@ def _chunk_offsets(counts):
 
 
 @variants
-def _scan_cells(xs, skin, dims, cell_start, cell_list, coord, buf, counts):
-    """Candidates j > i of every grain i within r_i + r_j + skin.
+def _scan_cells(xs, fixed, skin, dims, cell_start, cell_list, coord, buf, counts):
+    """Candidates j > i of every grain i within r_i + r_j + skin, except pairs of two fixed spheres.
 
     The grains are visited in cell order; ``xs`` holds their (x, y, z, r) in that order, so that the grains
     of each neighbour block are read contiguously (the three cells of a z-column form one block of
@@ -100,6 +100,7 @@ def _scan_cells(xs, skin, dims, cell_start, cell_list, coord, buf, counts):
         x1 = xs[p, 1]
         x2 = xs[p, 2]
         ri = xs[p, 3] + skin
+        mobile_i = not fixed[i]
         cnt = 0
         for cx in range(max(cx0 - 1, 0), min(cx0 + 2, dims[0])):
             for cy in range(max(cy0 - 1, 0), min(cy0 + 2, dims[1])):
@@ -113,7 +114,7 @@ def _scan_cells(xs, skin, dims, cell_start, cell_list, coord, buf, counts):
                     cut = ri + xs[q, 3]
                     # branch-free: every candidate is written to the next free slot, which only a hit keeps
                     # (a row that outgrows the buffer overwrites its last slot and is rescanned anyway)
-                    hit = (dx * dx + dy * dy + dz * dz < cut * cut) & (j > i)
+                    hit = (dx * dx + dy * dy + dz * dz < cut * cut) & (j > i) & (mobile_i | (not fixed[j]))
                     buf[i, min(cnt, cap - 1)] = j
                     cnt += hit
         counts[i] = cnt
@@ -219,8 +220,9 @@ ROW_CAPACITY = 32  # neighbours stored per grain in the first scan; a denser row
 
 
 @variants(loops=False)
-def build_half_list(x, radius, skin, n_chunks=1):
-    """Verlet half list of all pairs i < j with |x_i − x_j| < r_i + r_j + skin [m].
+def build_half_list(x, radius, fixed, skin, n_chunks=1):
+    """Verlet half list of all pairs i < j with |x_i − x_j| < r_i + r_j + skin [m], but for pairs of two
+    fixed spheres (``fixed``, (n,) bool), which never interact.
 
     ``n_chunks`` is the number of pieces the cell sort is split into (the thread count; the list is the same
     for any). Returns ``row_start`` (n+1,) and ``nbr`` (m,), both int64.
@@ -236,7 +238,7 @@ def build_half_list(x, radius, skin, n_chunks=1):
     cap = ROW_CAPACITY
     while True:
         buf = np.empty((n, cap), dtype=np.int64)
-        _scan_cells(xs, skin, dims, cell_start, cell_list, coord, buf, counts)
+        _scan_cells(xs, fixed, skin, dims, cell_start, cell_list, coord, buf, counts)
         longest = counts.max() if n > 0 else 0
         if longest <= cap:
             break

@@ -82,12 +82,16 @@ def wall_overlaps(x, radius, wall_type, wall_geom):
 
 
 @variants
-def near_wall_list(x, radius, wall_type, wall_geom, skin, near_walls, n_near):
-    """Per grain, the walls (ascending) within ``skin`` [m] of its surface: ``near_walls[i, :n_near[i]]``."""
+def near_wall_list(x, radius, fixed, wall_type, wall_geom, skin, near_walls, n_near):
+    """Per grain, the walls (ascending) within ``skin`` [m] of its surface: ``near_walls[i, :n_near[i]]``;
+    none for a fixed sphere (``fixed[i]``), which never interacts with a wall."""
     n = x.shape[0]
     nw = wall_type.shape[0]
     for i in prange(n):
         c = 0
+        if fixed[i]:
+            n_near[i] = 0
+            continue
         for wi in range(nw):
             delta, n0, n1, n2, dist = wall_geometry(wall_type, wall_geom, wi, x[i, 0], x[i, 1], x[i, 2],
                                                     radius[i])

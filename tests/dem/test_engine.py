@@ -681,7 +681,7 @@ def test_neighbour_list_matches_brute_force(parallel, stray):
     assert margin > 1e-9  # no pair sits on the cut-off, where rounding could decide
     d = np.linalg.norm(x[:, None] - x[None], axis=-1) + 10.0 * np.eye(len(x))
     assert np.all(d >= radii[:, None] + radii[None, :] - 1e-12)  # non-overlapping
-    row_start, nbr = build_half_list(x, radii, skin, 3 if parallel else 1, parallel=parallel)
+    row_start, nbr = build_half_list(x, radii, np.zeros(len(radii), dtype=bool), skin, 3 if parallel else 1, parallel=parallel)
     n = len(x)
     assert row_start[0] == 0 and row_start[n] == len(nbr) and np.all(np.diff(row_start) >= 0)
     found = set()
@@ -708,7 +708,7 @@ def test_cell_sort_and_transposed_list_do_not_depend_on_the_chunk_count(n_chunks
     cell_start, cell_list, cell_of = serial[3], serial[4], serial[5]
     assert np.array_equal(cell_list, np.argsort(cell_of, kind="stable"))
     assert np.array_equal(np.diff(cell_start), np.bincount(cell_of, minlength=len(cell_start) - 1))
-    row_start, nbr = build_half_list(x, radii, 0.025)
+    row_start, nbr = build_half_list(x, radii, np.zeros(len(radii), dtype=bool), 0.025)
     n = len(x)
     trow_start, tpair = transpose_list(n, row_start, nbr, n_chunks, parallel=True)
     assert np.array_equal(tpair, np.argsort(nbr, kind="stable"))
@@ -735,7 +735,7 @@ def test_neighbour_rows_longer_than_the_first_buffer_are_rescanned(parallel):
     skin = 0.03
     expected, margin = brute_force_pairs(x, radii, skin)
     assert margin > 1e-9
-    row_start, nbr = build_half_list(x, radii, skin, parallel=parallel)
+    row_start, nbr = build_half_list(x, radii, np.zeros(len(radii), dtype=bool), skin, parallel=parallel)
     assert row_start[1] - row_start[0] > 2 * ROW_CAPACITY  # the big grain's row outgrew the first buffer
     found = {(i, int(j)) for i in range(len(x)) for j in nbr[row_start[i]:row_start[i + 1]]}
     assert found == expected
