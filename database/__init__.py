@@ -66,9 +66,11 @@ def load(release: str | None = None, *, root: str | Path | None = None, physics_
     release names must hold exactly the runs it lists; with "working", each part against its own part.json
     (a damaged part that no release names is left out with a DamagedPartWarning naming it).
 
-    Raises ReleaseError if the release does not exist (or the store has none and ``release`` is None),
-    IntegrityError (a ReleaseError) naming the file when what it would read is damaged or contradicts its
-    manifest, and MixedPhysicsError when the selection would mix physics versions.
+    Raises ReleaseError if the release does not exist or its name is invalid (or the store has none and
+    ``release`` is None), IntegrityError (a ReleaseError) naming the file when what it would read is damaged
+    or contradicts its manifest, MixedPhysicsError when the selection would mix physics versions, and
+    TypeError or ValueError naming the argument for a ``root`` that is not a path or is empty, a
+    ``physics_version`` that is not an integer and an ``include_failed`` that is not a bool.
     """
     return Store(root).load(release, physics_version=physics_version, include_failed=include_failed)
 

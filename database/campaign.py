@@ -360,6 +360,10 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
     progress (bool): show a progress bar with the estimated time left.
     provenance (dict | None): the provenance runs are planned with (default: this installation's).
     threads (int): engine threads per run.
+
+    Raises ValueError naming the argument, before any run, for ``workers``, ``threads``, a ``work_dir`` that
+    is empty or an existing file, a ``scheduler`` that is empty, holds white space or cannot be reached;
+    SweepError for a malformed sweep.
     """
     from dem.scenes.runner import Interrupted
 
@@ -367,6 +371,16 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
         raise ValueError(f"workers must be an integer >= 0 (0 runs in this process) or None, got {workers!r}")
     if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
         raise ValueError(f"threads must be an integer >= 1, got {threads!r}")
+    if work_dir is not None:
+        if not isinstance(work_dir, (str, os.PathLike)) or not os.fspath(work_dir) or "\0" in str(work_dir):
+            raise ValueError(f"work_dir must be a folder path (non-empty, without NUL characters) or None, got "
+                             f"{work_dir!r:.80}")
+        if Path(work_dir).exists() and not Path(work_dir).is_dir():
+            raise ValueError(f"work_dir {work_dir} is not a folder: each run's output goes to work_dir/<run_id>")
+    if scheduler is not None and (not isinstance(scheduler, str) or not scheduler
+                                  or any(c.isspace() or c == "\0" for c in scheduler)):
+        raise ValueError(f"scheduler must be the address of a Dask scheduler, e.g. 'tcp://host:8786', got "
+                         f"{scheduler!r:.80}")
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
     provenance = provenance or current_provenance()
@@ -388,7 +402,11 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
     elif scheduler is not None:
         from distributed import Client
 
-        executor = _DaskExecutor(Client(scheduler), owns_client=True)
+        try:
+            connected = Client(scheduler)
+        except (OSError, ValueError) as exc:  # no scheduler there (a timeout is an OSError), or not an address
+            raise ValueError(f"scheduler {scheduler!r}: cannot connect to a Dask scheduler there ({exc})") from None
+        executor = _DaskExecutor(connected, owns_client=True)
     elif workers == 0:
         executor = _InlineExecutor()
     else:

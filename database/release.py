@@ -70,6 +70,8 @@ __all__ = [
     "sha256_file",
     "file_digest",
     "verify_command",
+    "store_root",
+    "check_physics_version",
 ]
 
 # Name under which queries read every stored run rather than a release.
@@ -98,6 +100,37 @@ class IntegrityError(ReleaseError):
 
 class DamagedReleaseWarning(UserWarning):
     """A release manifest cannot be read and is left out of the list of releases."""
+
+
+def store_root(root: str | Path | None) -> Path:
+    """``root`` as a Path, None meaning the repository's store (``database.DEFAULT_ROOT``).
+
+    Raises TypeError naming ``root`` unless it is None, a str or an os.PathLike of a str, and ValueError unless
+    it is a non-empty path without NUL characters (an empty path would silently be the current folder).
+    """
+    if root is None:
+        return _DEFAULT_ROOT
+    text = os.fspath(root) if isinstance(root, (str, os.PathLike)) else None
+    if not isinstance(text, str):
+        raise TypeError(f"root must be a store folder, a str or os.PathLike path (or None for the repository's "
+                        f"store {_DEFAULT_ROOT}), got {type(root).__name__} {root!r:.80}")
+    if not text or "\0" in text:
+        raise ValueError(f"root must name a store folder (a non-empty path without NUL characters), got "
+                         f"{root!r:.80}")
+    return Path(text)
+
+
+def check_physics_version(physics_version) -> int | None:
+    """``physics_version`` as an int (None stays None); TypeError naming it unless it is None or an integer
+    (a bool, a float such as 1.5 or a string such as "1" is refused, never rounded or parsed)."""
+    import numbers
+
+    if physics_version is None:
+        return None
+    if isinstance(physics_version, bool) or not isinstance(physics_version, numbers.Integral):
+        raise TypeError(f"physics_version must be an integer (the physics version of the runs, see "
+                        f"dem.PHYSICS_VERSION) or None, got {physics_version!r:.80}")
+    return int(physics_version)
 
 
 def verify_command(root: str | Path | None) -> str:
@@ -139,9 +172,9 @@ def file_digest(path: str | Path) -> str:
     return digest
 
 
-def releases_dir(root: str | Path) -> Path:
-    """Folder of release manifests in a store root."""
-    return Path(root) / "releases"
+def releases_dir(root: str | Path | None) -> Path:
+    """Folder of release manifests in a store root (None: the repository's store; :func:`store_root`)."""
+    return store_root(root) / "releases"
 
 
 def _is_int(value) -> bool:
@@ -314,12 +347,33 @@ def create_release(store, name: str, *, physics_version: int | None = None, note
         instead of every successful run; each must be stored and successful, and all of one physics version.
 
     Raises ReleaseError if the name is taken or invalid, there is nothing to release or a run of ``run_ids``
-    is not a stored successful run, and MixedPhysicsError if the runs to release are of several physics
-    versions and none was named (with ``run_ids``: if they are of several versions at all).
+    is not a stored successful run, MixedPhysicsError if the runs to release are of several physics
+    versions and none was named (with ``run_ids``: if they are of several versions at all), and TypeError
+    naming the argument for a ``store`` that is not a Store, a ``note`` that is not a str, ``run_ids`` that
+    are not strings and a ``physics_version`` that is not an integer.
     """
-    if not _NAME.match(name) or name == WORKING:
-        raise ReleaseError(f"invalid release name {name!r}: use letters, digits, '.', '_' or '-' "
+    from .store import Store
+
+    if not isinstance(store, Store):
+        raise TypeError(f"store must be a database.Store (database.Store(root)), got {type(store).__name__} "
+                        f"{store!r:.80}")
+    if not isinstance(name, str) or not _NAME.match(name) or name == WORKING:
+        raise ReleaseError(f"invalid release name {name!r:.80}: use letters, digits, '.', '_' or '-' "
                            f"(not {WORKING!r}), e.g. 'v0'")
+    if not isinstance(note, str):
+        raise TypeError(f"note must be a str (free text kept in the manifest), got {type(note).__name__} "
+                        f"{note!r:.80}")
+    physics_version = check_physics_version(physics_version)
+    if run_ids is not None:
+        if isinstance(run_ids, (str, bytes)) or not hasattr(run_ids, "__iter__"):
+            raise TypeError(f"run_ids must be an iterable of run ids (str) or None, got {run_ids!r:.80}")
+        run_ids = list(run_ids)
+        odd = [r for r in run_ids if not isinstance(r, str)]
+        if odd:
+            raise TypeError(f"run_ids must hold run ids (str), got {odd[0]!r:.80} among them")
+        if not run_ids:
+            raise ReleaseError(f"run_ids is empty: a release of chosen runs needs at least one (None releases every "
+                               f"successful run of store {store.root})")
     folder = releases_dir(store.root)
     if (folder / f"{name}.json").exists():
         raise ReleaseError(f"release {name!r} already exists; releases are never rewritten, choose a new name")
@@ -348,7 +402,6 @@ def create_release(store, name: str, *, physics_version: int | None = None, note
                 f"store {store.root} holds runs of physics versions {versions}; a release holds one: "
                 f"name it (physics_version=..., or --physics-version on the command line)")
         physics_version = versions[0]
-    physics_version = int(physics_version)
     selection = selection[selection["physics_version"] == physics_version]
     if selection.empty:
         raise ReleaseError(f"no successful run of physics version {physics_version}; stored versions: {versions}")

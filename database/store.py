@@ -111,11 +111,12 @@ class AppendOutcome:
 class Store:
     """A store of runs rooted at a folder (created on first write).
 
-    root (str | Path): store folder; default :data:`DEFAULT_ROOT`, the repository's ``database/store``.
+    root (str | Path): store folder; default :data:`DEFAULT_ROOT`, the repository's ``database/store``. A root
+    that is not a path (TypeError) or is an empty path (ValueError) is refused, naming ``root``.
     """
 
     def __init__(self, root: str | Path | None = None):
-        self.root = Path(DEFAULT_ROOT if root is None else root)
+        self.root = _release.store_root(root)
 
     def __repr__(self) -> str:
         return f"Store({str(self.root)!r})"
@@ -135,7 +136,10 @@ class Store:
         return self.root / "store.json"
 
     def initialise(self) -> None:
-        """Create the folders and ``store.json`` if missing; check the schema version if present."""
+        """Create the folders and ``store.json`` if missing; check the schema version if present. Raises
+        ValueError naming the root when it exists but is not a folder."""
+        if self.root.exists() and not self.root.is_dir():
+            raise ValueError(f"root {self.root} is not a folder: a store root must be a folder (or not exist yet)")
         for folder in (self.parts_dir, self.tmp_dir, _release.releases_dir(self.root)):
             folder.mkdir(parents=True, exist_ok=True)
         if not self.meta_path.exists():
@@ -461,6 +465,9 @@ class Store:
                include_failed: bool = False) -> pd.DataFrame:
         """Runs of a release (default the newest) or of the working store (``release="working"``), with their
         ``part``. See :func:`database.load` for the arguments."""
+        physics_version = _release.check_physics_version(physics_version)
+        if not isinstance(include_failed, bool):
+            raise TypeError(f"include_failed must be True or False, got {include_failed!r:.80}")
         self.check_schema_version()
         if release is None:
             manifest = _release.newest_release(self.root)
@@ -478,10 +485,10 @@ class Store:
                     f"store {self.root} holds runs of physics versions {versions}, which must not be pooled: "
                     f"pass physics_version=<one of {versions}>")
             if physics_version is not None:
-                runs = runs[runs["physics_version"] == int(physics_version)]
+                runs = runs[runs["physics_version"] == physics_version]
             return runs.reset_index(drop=True)
         manifest = _release.read_manifest(self.root, release)
-        if physics_version is not None and int(physics_version) != manifest["physics_version"]:
+        if physics_version is not None and physics_version != manifest["physics_version"]:
             raise _release.MixedPhysicsError(
                 f"release {release!r} holds physics version {manifest['physics_version']}, not {physics_version}")
         return self._release_runs(manifest)
@@ -690,14 +697,16 @@ def _coerce(name: str, value):
         if pa.types.is_integer(kind):
             if isinstance(value, float) and not value.is_integer():
                 raise TypeError
+            if not -2**63 <= int(value) < 2**63:  # the integer columns are int64
+                raise OverflowError
             return int(value)
         if pa.types.is_floating(kind):
             return float(value)
         if pa.types.is_timestamp(kind):
             return parse_utc(value)
         return str(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}={value!r} cannot be stored as {kind}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name}={value!r:.80} cannot be stored as {kind}") from None
 
 
 def _plain(value):

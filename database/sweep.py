@@ -72,6 +72,8 @@ class _Key:
 
 
 _INF = math.inf
+#: the largest integer setting the store keeps (its integer columns are int64)
+INT64_MAX = 2**63 - 1
 
 
 def _point_keys() -> dict[str, _Key]:
@@ -80,9 +82,12 @@ def _point_keys() -> dict[str, _Key]:
     keys = {}
     for name, spec in _declared(_SlitDamParameters).items():
         if spec.sweep:
-            keys[name] = _Key(spec.kind, -_INF if spec.low is None else spec.low,
-                              _INF if spec.high is None else spec.high, spec.low_open,
-                              "" if spec.unit == "-" else spec.unit, spec.high_open or spec.high is None)
+            if spec.kind is int and spec.high is None:  # the store keeps integer settings as int64
+                high, high_open = INT64_MAX, False
+            else:
+                high, high_open = _INF if spec.high is None else spec.high, spec.high_open or spec.high is None
+            keys[name] = _Key(spec.kind, -_INF if spec.low is None else spec.low, high, spec.low_open,
+                              "" if spec.unit == "-" else spec.unit, high_open)
     return keys
 
 
@@ -222,10 +227,15 @@ def _number(where: str, name: str, value, spec: _Key, fail):
         if not isinstance(value, numbers.Integral) and not float(value).is_integer():
             fail(f"{where} = {value!r} must be an {spec.describe(name)}")
         value = int(value)
+        finite = True
     else:
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond the float range
+            fail(f"{where} = {value!r:.40} is out of range; allowed: {spec.describe(name)}")
+        finite = math.isfinite(value)
     below = value <= spec.low if spec.low_open else value < spec.low
     above = value >= spec.high if spec.high_open else value > spec.high
-    if not math.isfinite(value) or below or above:
-        fail(f"{where} = {value!r} is out of range; allowed: {spec.describe(name)}")
+    if not finite or below or above:
+        fail(f"{where} = {value!r:.40} is out of range; allowed: {spec.describe(name)}")
     return value

@@ -59,9 +59,14 @@ class VerifyReport:
 
 
 def verify(root: str | Path | None = None) -> VerifyReport:
-    """Check the store at ``root`` (default: the repository's store) and return a :class:`VerifyReport`."""
+    """Check the store at ``root`` (default: the repository's store) and return a :class:`VerifyReport`; a root
+    that is not a folder is a problem (nothing there can be checked)."""
     store = Store(root)
     report = VerifyReport()
+    if not store.root.is_dir():
+        what = "is not a folder" if store.root.exists() else "does not exist"
+        report.problems.append(f"store folder {store.root} {what}: there is no store to verify")
+        return report
     try:
         version = store.schema_version()
     except IntegrityError as exc:
