@@ -35,26 +35,27 @@ _LIST_COLUMNS = ["run_id", "theta", "phi", "s_over_r", "seed", "fidelity", "no_b
 
 def _parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--root", default=str(DEFAULT_ROOT), help="store folder (default: %(default)s)")
+    common.add_argument("--root", type=_path, default=str(DEFAULT_ROOT), help="store folder (default: %(default)s)")
     parser = argparse.ArgumentParser(prog="python -m database", description="Store of slit-check dam DEM runs.")
     commands = parser.add_subparsers(dest="command", required=True)
 
     campaign = commands.add_parser("campaign", parents=[common], help="run the missing runs of a sweep file")
-    campaign.add_argument("sweep", help="sweep TOML file (see database.sweep)")
+    campaign.add_argument("sweep", type=_path, help="sweep TOML file (see database.sweep)")
     where = campaign.add_mutually_exclusive_group()
     where.add_argument("--workers", type=_non_negative_int, default=None,
                        help="local worker processes, one engine thread each (default: CPU count; 0: in this "
                             "process)")
-    where.add_argument("--scheduler", default=None, help="address of a Dask scheduler, e.g. tcp://host:8786")
+    where.add_argument("--scheduler", type=_address, default=None,
+                       help="address of a Dask scheduler, e.g. tcp://host:8786")
     campaign.add_argument("--retry-failed", action="store_true", help="run again the runs that failed before")
-    campaign.add_argument("--work-dir", default=None,
+    campaign.add_argument("--work-dir", type=_path, default=None,
                           help="keep each run's output folder here as <run_id>/; a run stopped part-way "
                                "continues from its checkpoint there")
     campaign.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     listing = commands.add_parser("list", parents=[common], help="releases and stored runs")
     listing.add_argument("--runs", action="store_true", help="also print one line per run")
-    listing.add_argument("--release", default=_release.WORKING,
+    listing.add_argument("--release", default=None,
                          help="with --runs: release to list (default: every stored run, failed included)")
 
     commands.add_parser("verify", parents=[common], help="check checksums, schema and releases")
@@ -101,7 +102,7 @@ def _list(args) -> int:
     ok_ids = set(runs.loc[runs["status"] == "ok", "run_id"])
     print(f"  {len(ok_ids - released)} successful runs not in any release")
     if args.runs:
-        frame = runs if args.release == _release.WORKING else store.load(args.release)
+        frame = runs if args.release in (None, _release.WORKING) else store.load(args.release)
         columns = [c for c in _LIST_COLUMNS if c in frame.columns]
         with pd.option_context("display.max_rows", None, "display.width", 200):
             print(frame[columns].to_string(index=False))
@@ -124,6 +125,21 @@ def _clean(args) -> int:
     print(f"removed {len(removed)} abandoned temporaries from {store.tmp_dir}; {kept} left (writers at work, or "
           f"younger than {args.min_age:g} s)")
     return 0
+
+
+def _path(text: str) -> str:
+    """A path argument: refused when empty (it would be the current folder) or holding a NUL character."""
+    if not text or "\0" in text:
+        raise argparse.ArgumentTypeError(f"must be a path (non-empty, without NUL characters), got {text!r}")
+    return text
+
+
+def _address(text: str) -> str:
+    """A Dask scheduler address: refused when empty or holding white space or a NUL character."""
+    if not text or any(c.isspace() or c == "\0" for c in text):
+        raise argparse.ArgumentTypeError(f"must be the address of a Dask scheduler, e.g. tcp://host:8786, got "
+                                         f"{text!r}")
+    return text
 
 
 def _non_negative_float(text: str) -> float:
@@ -151,9 +167,16 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command == "list" and args.release is not None and not args.runs:
+        parser.error("argument --release: lists the runs of a release, so it needs --runs")
     if args.command in ("list", "verify", "clean") and args.root is not None and not Path(args.root).is_dir():
         print(f"error: --root {args.root}: no such store folder", file=sys.stderr)
+        return 2
+    if args.command in ("campaign", "release") and Path(args.root).exists() and not Path(args.root).is_dir():
+        print(f"error: --root {args.root}: not a folder (a store root is a folder, or does not exist yet)",
+              file=sys.stderr)
         return 2
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
@@ -193,14 +216,21 @@ def _run(args) -> int:
     except _release.IntegrityError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    except (SweepError, _release.ReleaseError, SchemaVersionError) as exc:
+    except (SweepError, _release.ReleaseError, SchemaVersionError, ValueError) as exc:
+        # a malformed sweep, a release that cannot be made or found, a store of another schema version; invalid
+        # input the argument checks cannot see (a work folder that is a file, a scheduler that cannot be
+        # reached), named in the message
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except ImportError as exc:
         if args.command != "campaign":
             raise
-        print(f"error: the slit-dam scene cannot be imported ({exc}); campaigns need dem.scenes.slit_dam",
-              file=sys.stderr)
+        if exc.name == "distributed":
+            print(f"error: --scheduler needs the distributed package ({exc}); install it, or run on local "
+                  f"processes with --workers", file=sys.stderr)
+        else:
+            print(f"error: the slit-dam scene cannot be imported ({exc}); campaigns need dem.scenes.slit_dam",
+                  file=sys.stderr)
         return 2
     raise AssertionError(f"unhandled command {args.command}")
 
