@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 
 def _recommend(args) -> int:
@@ -44,6 +45,12 @@ def _select(args) -> int:
     from .selection import compare_families
     from .stores import locate
 
+    if args.out is not None:  # refused before the cross-validation, which takes a while
+        out = Path(args.out)
+        if out.is_dir() or not out.parent.is_dir():
+            what = "is a folder" if out.is_dir() else f"is in {out.parent}, which is not a folder"
+            print(f"error: --out {args.out}: {what}; name a CSV file in an existing folder", file=sys.stderr)
+            return 2
     located = locate(args.release, args.root)
     table = training_table(located.release, root=located.root)
     scores = compare_families(table)
@@ -58,6 +65,13 @@ def _select(args) -> int:
             print(f"error: --out {args.out}: cannot write the table ({exc.strerror or exc})", file=sys.stderr)
             return 2
     return 0
+
+
+def _path(text: str) -> str:
+    """A path argument: refused when empty (it would be the current folder) or holding a NUL character."""
+    if not text or "\0" in text:
+        raise argparse.ArgumentTypeError(f"must be a path (non-empty, without NUL characters), got {text!r}")
+    return text
 
 
 def _parser():
@@ -84,14 +98,14 @@ def _parser():
     rec.add_argument("--release", default=None,
                      help="database release (default: the newest shipped one, or the newest of --root that fresh "
                           "runs did not make; a release of the user store is read when named)")
-    rec.add_argument("--root", default=None,
+    rec.add_argument("--root", type=_path, default=None,
                      help="store folder to answer from and to store fresh runs in (default: answer from the "
                           "shipped store, store fresh runs in ~/.cache/slitdam/user_store)")
     rec.add_argument("--json", action="store_true", help="print the result as JSON")
     sel = sub.add_parser("select", help="cross-validated scores of the model families")
     sel.add_argument("--release", default=None, help="database release (default as for recommend)")
-    sel.add_argument("--root", default=None, help="store folder (default: the shipped store)")
-    sel.add_argument("--out", default=None, help="also write the table to this CSV file")
+    sel.add_argument("--root", type=_path, default=None, help="store folder (default: the shipped store)")
+    sel.add_argument("--out", type=_path, default=None, help="also write the table to this CSV file")
     return parser
 
 

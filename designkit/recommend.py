@@ -59,10 +59,11 @@ import numpy as np
 
 import database
 from database.release import list_releases
-from dem.constitutive import max_repose_angle
+from database.sweep import INT64_MAX
+from dem.constitutive import friction_from_repose_angle, max_repose_angle
 
 from .models import MECHANISMS, Z90
-from .stores import (FRESH_RUN_NOTE, WORK_DIR, Located, check_release_name, copy_release_parts,
+from .stores import (FRESH_RUN_NOTE, WORK_DIR, Located, check_release_name, check_root, copy_release_parts,
                      is_fresh_run_release, locate, shipped_root, user_store_root)
 from .surrogate import load_surrogate
 
@@ -160,8 +161,12 @@ def _check_number(name: str, value, low: float, high: float, *, low_open: bool =
     given open ends)."""
     span = f"{_interval_text(low, high, low_open, high_open)}{' ' + unit if unit else ''}{why}"
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a number in {span}, got {value!r}")
-    v = float(value)
+        raise ValueError(f"{name} must be a number in {span}, got {value!r:.80}")
+    try:
+        v = float(value)
+    except OverflowError:  # an integer beyond the float range, 10**400 say
+        raise ValueError(f"{name} must lie in {span}, got an integer of {len(str(abs(int(value))))} "
+                         f"digits") from None
     if math.isnan(v):
         raise ValueError(f"{name} must be a number in {span}, got NaN")
     if (not math.isfinite(v) or v < low or v > high or (low_open and v == low) or (high_open and v == high)):
@@ -170,13 +175,21 @@ def _check_number(name: str, value, low: float, high: float, *, low_open: bool =
 
 
 def _check_inputs(r_star, theta, phi, objective, on_outside, threshold, fidelity, s_over_r_values, seeds, workers,
-                  progress, release):
+                  progress, release, root) -> tuple[tuple | None, tuple]:
+    """Raise ValueError naming the first invalid argument; return ``s_over_r_values`` (None or a tuple) and
+    ``seeds`` (a tuple), each read once (an iterator is consumed here)."""
     _check_number("r_star", r_star, *R_STAR_RANGE, unit="m",
                   why=" (the radius of the smallest boulder to control: gravel to a boulder 20 m across)")
-    _check_number("theta", theta, 0.0, 90.0, high_open=True, unit="degrees")
+    theta_value = _check_number("theta", theta, 0.0, 90.0, high_open=True, unit="degrees")
     phi_max = max_repose_angle()
-    _check_number("phi", phi, 0.0, phi_max, low_open=True, unit="degrees",
-                  why=" (the angles of repose the contact law's friction reaches, article Eq. 6)")
+    phi_value = _check_number("phi", phi, 0.0, phi_max, low_open=True, unit="degrees",
+                              why=" (the angles of repose the contact law's friction reaches, article Eq. 6)")
+    if not math.isfinite(theta_value / phi_value):
+        raise ValueError(f"phi = {phi_value!r} degrees is too small for theta = {theta_value:g} degrees: theta/phi, "
+                         f"the coordinate the surrogates answer in, overflows to infinity")
+    if min(friction_from_repose_angle(phi_value)) == 0.0:
+        raise ValueError(f"phi = {phi_value!r} degrees is too small: the friction Eq. 6 derives from it underflows to "
+                         f"0, a frictionless material rather than one of this angle of repose")
     if not isinstance(objective, str) or objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     if not isinstance(on_outside, str) or on_outside not in ON_OUTSIDE:
@@ -191,24 +204,28 @@ def _check_inputs(r_star, theta, phi, objective, on_outside, threshold, fidelity
         if isinstance(s_over_r_values, (str, bytes)) or not hasattr(s_over_r_values, "__iter__"):
             raise ValueError(f"s_over_r_values must be a sequence of openings S/r > 0 or None, got "
                              f"{s_over_r_values!r}")
-        values = list(s_over_r_values)
-        if not values:
+        s_over_r_values = tuple(s_over_r_values)
+        if not s_over_r_values:
             raise ValueError("s_over_r_values must hold at least one opening S/r > 0 (or be None)")
-        for v in values:
+        for v in s_over_r_values:
             _check_number("s_over_r_values", v, 0.0, math.inf, low_open=True, high_open=True,
                           why=" (each a slit opening over the grain radius)")
     if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
-        raise ValueError(f"seeds must be a sequence of integers >= 0, got {seeds!r}")
-    seed_list = list(seeds)
-    if not seed_list or any(isinstance(s, bool) or not isinstance(s, numbers.Integral) or s < 0 for s in seed_list):
-        raise ValueError(f"seeds must be a non-empty sequence of integers >= 0, got {seeds!r}")
+        raise ValueError(f"seeds must be a sequence of integers >= 0, got {seeds!r:.80}")
+    seeds = tuple(seeds)
+    if not seeds or any(isinstance(s, bool) or not isinstance(s, numbers.Integral) or not 0 <= s <= INT64_MAX
+                        for s in seeds):
+        raise ValueError(f"seeds must be a non-empty sequence of integers >= 0 (at most {INT64_MAX}, the largest "
+                         f"the store keeps), got {seeds!r:.80}")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, numbers.Integral)
                                 or workers < 0):
         raise ValueError(f"workers must be an integer >= 0 (0 runs in this process) or None (one per CPU), got "
                          f"{workers!r}")
     if not isinstance(progress, bool):
-        raise ValueError(f"progress must be True or False, got {progress!r}")
+        raise ValueError(f"progress must be True or False, got {progress!r:.80}")
     check_release_name(release)
+    check_root(root)
+    return s_over_r_values, seeds
 
 
 # -- the band -----------------------------------------------------------------------------------------------------
@@ -482,10 +499,11 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     threshold (float): probability a mechanism needs over the band, in (0, 1).
     release (str | None): database release to answer from (None: the newest of the store that fresh runs did
         not make; a name absent from the shipped store is looked for in the default user store).
-    root: store folder (default: the shipped store); fresh runs go to it, or to the default user store when
-        it is the shipped store (:mod:`designkit.stores`).
+    root (str | os.PathLike | None): store folder (default: the shipped store); fresh runs go to it, or to the
+        default user store when it is the shipped store (:mod:`designkit.stores`).
     fidelity (str): DEM preset of fresh runs, one of :data:`FRESH_RUN_FIDELITIES`; s_over_r_values: their
-        openings (default: those sampled at the nearest slope); seeds: their lattice seeds (integers >= 0);
+        openings (default: those sampled at the nearest slope); seeds: their lattice seeds (integers in
+        [0, 2**63 - 1], the store's int64);
         workers: their process pool size (default one per CPU; 0 runs in this process); progress (bool): say
         what they are and show a progress bar.
 
@@ -493,8 +511,8 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     ReleaseError for a release that cannot be found or joined, FreshRunsInterrupted on Ctrl-C during fresh
     runs.
     """
-    _check_inputs(r_star, theta, phi, objective, on_outside, threshold, fidelity, s_over_r_values, seeds, workers,
-                  progress, release)
+    s_over_r_values, seeds = _check_inputs(r_star, theta, phi, objective, on_outside, threshold, fidelity,
+                                           s_over_r_values, seeds, workers, progress, release, root)
     r_star, theta, phi, threshold = float(r_star), float(theta), float(phi), float(threshold)
     located = locate(release, root)
     surrogate = load_surrogate(located.release, root=located.root)
@@ -509,7 +527,7 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
             raise OutsideSampledRegion(message, check.reasons)
         if s_over_r_values is None:
             s_over_r_values = surrogate.region.s_over_r_values(*check.nearest)
-        located, fresh_warnings = _simulate(theta, phi, s_over_r_values, fidelity=fidelity, seeds=tuple(seeds),
+        located, fresh_warnings = _simulate(theta, phi, s_over_r_values, fidelity=fidelity, seeds=seeds,
                                             base=located, workers=workers, progress=progress,
                                             nearest=check.nearest)
         surrogate = load_surrogate(located.release, root=located.root)

@@ -34,7 +34,8 @@ import database
 from database.release import list_releases, read_manifest, sha256_file
 
 __all__ = ["Located", "user_store_root", "shipped_root", "is_shipped", "is_fresh_run_release", "FRESH_RUN_NOTE",
-           "default_release", "locate", "check_release_name", "copy_release_parts", "WORK_DIR"]
+           "default_release", "locate", "check_release_name", "check_root", "copy_release_parts",
+           "WORK_DIR"]
 
 #: how the note of a release made by recommend_slit's fresh runs begins
 FRESH_RUN_NOTE = "fresh DEM runs of designkit.recommend_slit"
@@ -91,6 +92,17 @@ def check_release_name(release) -> None:
                          f"for the newest, got {release!r}")
 
 
+def check_root(root) -> None:
+    """Raise ValueError naming ``root`` unless it is None or a store folder path: a str or os.PathLike, non-empty
+    (an empty path would be the current folder) and without NUL characters."""
+    if root is None:
+        return
+    text = os.fspath(root) if isinstance(root, (str, os.PathLike)) else None
+    if not isinstance(text, str) or not text or "\0" in text:
+        raise ValueError(f"root must be a store folder (a non-empty str or os.PathLike path without NUL "
+                         f"characters) or None for the shipped store, got {root!r:.80}")
+
+
 def default_release(root) -> dict:
     """Manifest of the newest release of the store at ``root`` that fresh runs did not make.
 
@@ -113,8 +125,9 @@ def default_release(root) -> dict:
 def locate(release: str | None = None, root=None) -> Located:
     """The store, manifest and origin of ``release`` (None: the default release, :func:`default_release`)
     in ``root`` (None: the shipped store; an explicit release name absent from it is looked for in the
-    default user store too)."""
+    default user store too). Raises ValueError naming an invalid ``release`` or ``root``."""
     check_release_name(release)
+    check_root(root)
     if root is None:
         shipped = shipped_root()
         if release is None:
