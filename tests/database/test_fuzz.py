@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import database
@@ -104,6 +104,9 @@ def test_load_release(store_root, value):
 
 @FUZZ
 @given(value=st.one_of(ODD, st.sampled_from(["store", "/nonexistent/store", "store.json"])))
+@example(value="")
+@example(value="a\0b")
+@example(value=5)
 def test_load_root(store_root, value):
     if value == "store":
         value = store_root
@@ -121,6 +124,9 @@ def test_load_root(store_root, value):
 @pytest.mark.parametrize("release", ["v0", database.WORKING])
 @FUZZ
 @given(value=ODD)
+@example(value=1.5)
+@example(value="1")
+@example(value=float("inf"))
 def test_load_physics_version(store_root, release, value):
     try:
         runs = database.load(release, root=store_root, physics_version=value)
@@ -161,6 +167,9 @@ def test_load_series(store_root, name, release):
 @pytest.mark.parametrize("call", ["Store", "verify", "list_releases"])
 @FUZZ
 @given(value=ODD)
+@example(value="")
+@example(value="/nonexistent/store")
+@example(value=5)
 def test_functions_taking_a_root(call, value):
     try:
         outcome = getattr(database, call)(value)
@@ -197,8 +206,9 @@ def test_create_release(runs_to_release, name, value):
         assert_named(exc, name, "release name", "physics version", "run")
         assert releases_of(store.root) == before
         return
-    assert {"name": isinstance(value, str), "physics_version": value is None or value == 1,
-            "note": isinstance(value, str), "run_ids": value is None, "store": False}[name], f"{name}={value!r} was taken"
+    valid = {"name": isinstance(value, str), "physics_version": value is None or value == 1,
+             "note": isinstance(value, str), "run_ids": value is None, "store": False}
+    assert valid[name], f"{name}={value!r} was taken"
     again = database.load(manifest["name"], root=store.root)
     assert sorted(again["run_id"]) == sorted(ids) and manifest["note"] == (value if name == "note" else "")
 
@@ -228,6 +238,8 @@ def test_appending_numbers_beyond_the_columns(tmp_path_factory, key, where, valu
 @pytest.mark.parametrize("key", sorted(POINT_KEYS))
 @FUZZ
 @given(value=ODD)
+@example(value=10**400)
+@example(value=2**63)
 def test_sweep_points(key, value):
     point = {"theta": 30.0, "phi": 30.0, "s_over_r": 4.0, "seed": 1, key: value}
     try:
@@ -304,6 +316,7 @@ def is_path(text: str) -> bool:
 @pytest.mark.parametrize("command", [["list"], ["verify"], ["clean", "--dry-run"]])
 @CLI_FUZZ
 @given(text=TEXT)
+@example(text="")
 def test_a_root_to_read(capsys, command, text):
     code, out, err = run_cli(command + ["--root", text], capsys)
     assert_cli_outcome(code, err, "--root")
@@ -353,6 +366,8 @@ def test_release_command(runs_to_release, capsys, flag, text):
 @pytest.mark.parametrize("flag", ["sweep", "--root", "--workers", "--work-dir", "--scheduler"])
 @CLI_FUZZ
 @given(text=TEXT)
+@example(text="")
+@example(text="a\0b")
 def test_campaign_command(campaign_root, capsys, flag, text):
     sweep, root = campaign_root
     values = {"sweep": str(sweep), "--root": str(root), "--no-progress": None, flag: text}
