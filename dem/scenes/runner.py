@@ -131,14 +131,25 @@ def save_state(out_dir: Path, sim: Simulation, state: dict, wall_seconds: float 
     saved = dict(state)
     saved["wall_seconds"] = state["wall_seconds"] + wall_seconds
     saved["particle_steps"] = state["particle_steps"] + particle_steps
+    # the two files are written one after the other: the step stamps the pair, so that a state left from an
+    # earlier checkpoint (a kill between the two writes) is not resumed with a newer simulation
+    saved["checkpoint_step"] = sim.step_count
     write_json_atomic(out_dir / SCENE_STATE, saved)
 
 
 def load_state(out_dir: Path) -> tuple[Simulation, dict] | None:
-    """The simulation and scene state saved in ``out_dir``, or None when there is no checkpoint."""
-    if not (out_dir / CHECKPOINT).exists() or not (out_dir / SCENE_STATE).exists():
+    """The simulation and scene state saved in ``out_dir``, or None when there is no checkpoint.
+
+    Raises :class:`CheckpointDamaged` when one of the pair is missing or unreadable, or when the two are from
+    different moments of the run."""
+    have = {name: (out_dir / name).exists() for name in (CHECKPOINT, SCENE_STATE)}
+    if not any(have.values()):
         return None
     remedy = "remove it and run again without resume (the run starts over)"
+    if not all(have.values()):
+        present, missing = (CHECKPOINT, SCENE_STATE) if have[CHECKPOINT] else (SCENE_STATE, CHECKPOINT)
+        raise CheckpointDamaged(f"{out_dir / present} has no {missing} beside it (the run was stopped while "
+                                f"writing its checkpoint): {remedy}")
     try:
         with open(out_dir / SCENE_STATE) as fh:
             state = json.load(fh)
@@ -150,6 +161,10 @@ def load_state(out_dir: Path) -> tuple[Simulation, dict] | None:
         sim = Simulation.load_checkpoint(out_dir / CHECKPOINT)
     except ValueError as exc:
         raise CheckpointDamaged(f"{exc}: {remedy}") from None
+    if state.get("checkpoint_step") != sim.step_count:
+        raise CheckpointDamaged(f"{out_dir / SCENE_STATE} is of step {state.get('checkpoint_step')} but "
+                                f"{out_dir / CHECKPOINT} of step {sim.step_count} (the run was stopped between "
+                                f"writing the two): {remedy}")
     return sim, state
 
 

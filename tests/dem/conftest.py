@@ -42,3 +42,26 @@ def incline_gravity(theta_deg):
     """Gravity [m/s²] in the frame of a floor inclined by theta_deg [deg] down along +x."""
     th = math.radians(theta_deg)
     return (G * math.sin(th), 0.0, -G * math.cos(th))
+
+
+def interrupt_after(monkeypatch, n_observations):
+    """Make the scene runner's observation loop raise Ctrl-C after ``n_observations`` records; returns a function
+    that undoes it."""
+    from dem.scenes import runner
+
+    original = runner.observe
+    calls = {"n": 0}
+
+    def interrupting_observe(sim, **kw):
+        record = kw["record"]
+
+        def record_then_interrupt(s):
+            record(s)
+            calls["n"] += 1
+            if calls["n"] == n_observations:
+                raise KeyboardInterrupt
+        kw["record"] = record_then_interrupt
+        return original(sim, **kw)
+
+    monkeypatch.setattr(runner, "observe", interrupting_observe)
+    return lambda: monkeypatch.setattr(runner, "observe", original)

@@ -2,6 +2,7 @@
 allowed, nothing already computed lost, never a traceback from inside a library and never a silent result."""
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -9,9 +10,9 @@ import pytest
 
 import dem
 from dem.scenes.cli import main
-from dem.scenes.runner import CHECKPOINT, CheckpointExists, RunSetupError
+from dem.scenes.runner import CHECKPOINT, CheckpointExists, Interrupted, RunSetupError
 from dem.scenes.slit_dam import SlitDamParameters, run_slit_dam
-from tests.dem.conftest import RHO, R
+from tests.dem.conftest import RHO, R, interrupt_after
 
 
 def run_cli(argv, capsys):
@@ -142,6 +143,33 @@ def test_cli_resume_of_a_damaged_checkpoint_or_state_exits_2_naming_the_file(tmp
     code, _, err = run_cli(TINY + ["--resume", str(run)], capsys)
     assert code == 2 and "scene_state.json cannot be read" in err
     assert (run / "checkpoint.npz").exists()  # nothing removed: the user decides
+
+
+def test_half_a_checkpoint_is_refused_and_kept(tmp_path, capsys):
+    # a run stopped between writing its checkpoint and its scene state leaves one of the two: resuming must
+    # not start over silently (nor delete what is there)
+    for present in ("checkpoint.npz", "scene_state.json"):
+        run = tmp_path / present.split(".")[0]
+        run.mkdir()
+        (run / present).write_bytes(b"x")
+        code, _, err = run_cli(TINY + ["--resume", str(run)], capsys)
+        assert code == 2 and f"{present} has no" in err and "Traceback" not in err, err
+        assert (run / present).read_bytes() == b"x" and not (run / "result.json").exists()
+
+
+def test_a_scene_state_of_another_moment_than_its_checkpoint_is_refused(tmp_path, capsys, monkeypatch):
+    # a kill between the two writes of a periodic checkpoint: the new simulation with the old scene state
+    run = tmp_path / "run"
+    stop = interrupt_after(monkeypatch, 3)
+    with pytest.raises(Interrupted):
+        run_slit_dam(SlitDamParameters(fidelity="tiny", no_barrier=True), run)
+    stop()
+    state = json.loads((run / "scene_state.json").read_text())
+    state["checkpoint_step"] -= 1
+    (run / "scene_state.json").write_text(json.dumps(state))
+    code, _, err = run_cli(["run", "slit-dam", "--fidelity", "tiny", "--no-barrier", "--no-progress",
+                            "--resume", str(run)], capsys)
+    assert code == 2 and "stopped between writing the two" in err, err
 
 
 def test_cli_prints_the_warnings_of_a_run_to_stderr(tmp_path, capsys):

@@ -16,26 +16,7 @@ from dem.scenes.parameters import declared
 from dem.scenes.runner import Interrupted
 from dem.scenes.slit_dam import SlitDamParameters, run_slit_dam
 from dem.scenes.triaxial import TriaxialParameters, run_triaxial
-
-
-def interrupt_after(monkeypatch, n_observations):
-    """Make the runner's observation loop raise Ctrl-C after ``n_observations`` records."""
-    original = runner.observe
-    calls = {"n": 0}
-
-    def interrupting_observe(sim, **kw):
-        record = kw["record"]
-
-        def record_then_interrupt(s):
-            record(s)
-            calls["n"] += 1
-            if calls["n"] == n_observations:
-                raise KeyboardInterrupt
-        kw["record"] = record_then_interrupt
-        return original(sim, **kw)
-
-    monkeypatch.setattr(runner, "observe", interrupting_observe)
-    return lambda: monkeypatch.setattr(runner, "observe", original)
+from tests.dem.conftest import interrupt_after
 
 
 def test_a_triaxial_test_interrupted_in_its_axial_phase_resumes_to_the_same_result(tmp_path, monkeypatch):
