@@ -20,6 +20,16 @@ logistic regression on degree-2 polynomial features), ``"random_forest"``.
 regressor: ``"gaussian_process"`` (anisotropic RBF + white noise, so replicate runs set the noise level),
 ``"bayesian_polynomial"`` (Bayesian ridge on degree-2 polynomial features), ``"random_forest"`` (spread of
 the trees as the uncertainty).
+
+Links
+-----
+E_m and E_K are fractions. An :class:`EfficiencyRegressor` with ``link="logit"`` fits the family to
+z = logit(clip(y, ε, 1 − ε)), ε = :data:`FRACTION_CLIP`, and maps back with the logistic function: its
+prediction (the back-transformed latent mean, i.e. the median of the predictive distribution) and every
+interval ``expit(μ ± c σ)`` lie inside (0, 1) whatever the data or the slope. σ is then a standard deviation
+of z, and an interval's coverage is that of the latent interval (the map is monotone), so a calibration
+factor on σ keeps its meaning. ``link="identity"`` (the default of the class; the surrogates of a release use
+"logit") fits y itself.
 """
 
 from __future__ import annotations
@@ -38,13 +48,38 @@ from threadpoolctl import threadpool_limits
 
 from dem.measurements import MECHANISMS  # R, P, B, I (Fig. 15): the labels the engine gives the runs
 
-__all__ = ["FEATURES", "MECHANISMS", "Z90", "CLASSIFIER_FAMILIES", "REGRESSOR_FAMILIES", "MechanismClassifier",
-           "EfficiencyRegressor", "one_blas_thread"]
+__all__ = ["FEATURES", "MECHANISMS", "Z90", "CLASSIFIER_FAMILIES", "REGRESSOR_FAMILIES", "LINKS", "FRACTION_CLIP",
+           "MechanismClassifier", "EfficiencyRegressor", "one_blas_thread", "link_forward", "link_inverse"]
 
 FEATURES = ("theta_over_phi", "s_over_r", "phi")
 CLASSIFIER_FAMILIES = ("gaussian_process", "logistic", "random_forest")
 REGRESSOR_FAMILIES = ("gaussian_process", "bayesian_polynomial", "random_forest")
 Z90 = 1.6448536269514722  # a 90 % interval is mean ± Z90 σ (normal quantile 0.95)
+LINKS = ("identity", "logit")
+# a fraction is clipped to [ε, 1 − ε] before its logit: logit(0.995) = 5.3, so a run that kept everything does not
+# pull the latent curve to infinity; predictions stay within (0, 1), and in [0.005, 0.995] at the data
+FRACTION_CLIP = 0.005
+
+
+def link_forward(y, link: str) -> np.ndarray:
+    """y in the space the regressor fits: y itself ("identity") or logit(clip(y, ε, 1 − ε)) ("logit")."""
+    y = np.asarray(y, dtype=float)
+    if link == "identity":
+        return y
+    if link == "logit":
+        c = np.clip(y, FRACTION_CLIP, 1.0 - FRACTION_CLIP)
+        return np.log(c) - np.log1p(-c)
+    raise ValueError(f"link must be one of {LINKS}, got {link!r}")
+
+
+def link_inverse(z, link: str) -> np.ndarray:
+    """The inverse of :func:`link_forward` (the logistic function for "logit"), without the clipping."""
+    z = np.asarray(z, dtype=float)
+    if link == "identity":
+        return z
+    if link == "logit":
+        return 0.5 * (1.0 + np.tanh(0.5 * z))  # expit, without overflow warnings
+    raise ValueError(f"link must be one of {LINKS}, got {link!r}")
 
 
 def one_blas_thread():
@@ -133,37 +168,63 @@ class MechanismClassifier(ClassifierMixin, BaseEstimator):
 
 
 class EfficiencyRegressor(RegressorMixin, BaseEstimator):
-    """Mean and standard deviation of an efficiency (E_m or E_K) over the design coordinates.
+    """Central value and uncertainty of an efficiency (E_m or E_K) over the design coordinates.
 
     family (str): one of :data:`REGRESSOR_FAMILIES`.
     random_state (int | None): seed of the family's randomness.
     n_estimators (int): trees of the ``random_forest`` family; n_restarts (int): restarts of the optimiser of
         the ``gaussian_process`` family's kernel hyper-parameters, from random starts (each unused by the others).
+    link (str): "identity" or "logit" (module docstring, Links): the space the family is fitted in.
+    kernel (sklearn kernel | None): ``gaussian_process`` only: a fitted kernel to use as is (no optimiser), as
+        the bootstrap refits of :mod:`designkit.surrogate` do; None fits the hyper-parameters.
 
-    Learned: ``scaler_``, ``model_``, ``n_features_in_``. ``predict(X, return_std=True)`` returns
-    ``(mean, std)``; std is the predictive standard deviation (observation noise included) [same unit as y].
+    Learned: ``scaler_``, ``model_``, ``n_features_in_``. ``predict(X)`` is the central value (the inverse link
+    of the latent mean); ``predict(X, return_std=True)`` returns ``(centre, std)`` with std the predictive
+    standard deviation of the latent value (observation noise included; the unit of y for the identity link);
+    :meth:`predict_latent` gives the latent mean and σ, :meth:`predict_interval` an interval on y's scale.
     """
 
     def __init__(self, family: str = "gaussian_process", random_state: int | None = 0, n_estimators: int = 200,
-                 n_restarts: int = 2):
+                 n_restarts: int = 2, link: str = "identity", kernel=None):
         self.family = family
         self.random_state = random_state
         self.n_estimators = n_estimators
         self.n_restarts = n_restarts
+        self.link = link
+        self.kernel = kernel
 
     def fit(self, X, y):
         X, y = validate_data(self, X, y, dtype=np.float64, y_numeric=True)
+        z = link_forward(y, self.link)
         self.scaler_ = StandardScaler().fit(X)
         with one_blas_thread():
             model = _regressor_of(self.family, X.shape[1], self.random_state, self.n_estimators, self.n_restarts)
-            self.model_ = model.fit(self.scaler_.transform(X), y)
+            if self.kernel is not None and self.family == "gaussian_process":
+                model.set_params(kernel=self.kernel, optimizer=None, n_restarts_optimizer=0)
+            self.model_ = model.fit(self.scaler_.transform(X), z)
         return self
 
     def predict(self, X, return_std: bool = False):
+        mean, std = self.predict_latent(X, return_std=return_std)
+        centre = link_inverse(mean, self.link)
+        return (centre, std) if return_std else centre
+
+    def predict_latent(self, X, return_std: bool = True):
+        """Latent (link-space) mean and standard deviation (std None unless ``return_std``)."""
         check_is_fitted(self)
         X = validate_data(self, X, dtype=np.float64, reset=False)
         with one_blas_thread():
-            return self._predict(self.scaler_.transform(X), return_std)
+            if return_std:
+                return self._predict(self.scaler_.transform(X), True)
+            return self._predict(self.scaler_.transform(X), False), None
+
+    def predict_interval(self, X, factor: float = 1.0, z: float = Z90):
+        """(centre, low, high) on y's scale: the inverse link of μ and of μ ∓ z · factor · σ (90 % for the
+        default z)."""
+        mean, std = self.predict_latent(X)
+        half = z * factor * std
+        return (link_inverse(mean, self.link), link_inverse(mean - half, self.link),
+                link_inverse(mean + half, self.link))
 
     def _predict(self, Z, return_std: bool):
         if not return_std:
@@ -181,4 +242,3 @@ class EfficiencyRegressor(RegressorMixin, BaseEstimator):
         tags = super().__sklearn_tags__()
         tags.regressor_tags.poor_score = True
         return tags
-

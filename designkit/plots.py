@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .models import MECHANISMS, Z90
+from .models import MECHANISMS
 
 __all__ = ["MECHANISM_COLOURS", "state_diagram", "efficiency_curves", "recommended_band"]
 
@@ -53,9 +53,8 @@ def efficiency_curves(ax, surrogate, theta_over_phi: float, *, phi: float | None
     pred = surrogate.predict(theta_over_phi, phi, s)
     runs = table[np.isclose(table["theta_over_phi"], theta_over_phi, atol=1e-3) & np.isclose(table["phi"], phi)]
     for name, colour in (("E_m", "tab:blue"), ("E_K", "tab:orange")):
-        mean, std = pred[name], pred[f"{name}_std"]
-        ax.plot(s, mean, color=colour, label=f"{name} (surrogate)")
-        ax.fill_between(s, mean - Z90 * std, mean + Z90 * std, color=colour, alpha=0.2)
+        ax.plot(s, pred[name], color=colour, label=f"{name} (surrogate)")
+        ax.fill_between(s, pred[f"{name}_low"], pred[f"{name}_high"], color=colour, alpha=0.2)
         ax.scatter(runs["s_over_r"], runs[name], color=colour, edgecolors="k", zorder=3, label=f"{name} (DEM runs)")
     ax.set_xlabel("S/r [-]")
     ax.set_ylabel("efficiency [-]")

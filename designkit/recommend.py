@@ -547,8 +547,7 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     k = int(np.argmax(mean_proba))
     centre = 0.5 * (grid[i] + grid[j])
     at_centre = surrogate.predict(theta_over_phi, phi, [centre])
-    E_m, E_m_std = float(np.clip(at_centre["E_m"][0], 0.0, 1.0)), float(at_centre["E_m_std"][0])
-    E_K, E_K_std = float(min(at_centre["E_K"][0], 1.0)), float(at_centre["E_K_std"][0])
+    E_m, E_K = float(at_centre["E_m"][0]), float(at_centre["E_K"][0])
     warn = list(band.notes) + fresh_warnings
     warn += caveats(theta_over_phi, release=surrogate.release, note=surrogate.note,
                     fidelities=surrogate.table["fidelity"], origin=located.origin, store=located.root)
@@ -557,7 +556,7 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
         s_min=float(grid[i] * r_star), s_max=float(grid[j] * r_star),
         s_over_r_min=float(grid[i]), s_over_r_max=float(grid[j]),
         mechanism=MECHANISMS[k], probability=float(mean_proba[k]),
-        E_m=E_m, E_m_interval=_interval(E_m, E_m_std, 0.0, 1.0),
-        E_K=E_K, E_K_interval=_interval(E_K, E_K_std, None, 1.0),
+        E_m=E_m, E_m_interval=(float(at_centre["E_m_low"][0]), float(at_centre["E_m_high"][0])),
+        E_K=E_K, E_K_interval=(float(at_centre["E_K_low"][0]), float(at_centre["E_K_high"][0])),
         source=source, release=surrogate.release, warnings=tuple(warn), origin=located.origin,
         store=str(located.root), band_rule=band.rule)

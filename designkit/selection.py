@@ -7,8 +7,9 @@ seeds at one point) stay in the same fold as their slope.
 
 Scores: classifiers — log loss, Brier score (multi-class, summed over classes) and accuracy of the
 out-of-fold probabilities, and the expected calibration error (ECE) of the top-class probability over
-``bins`` equal-width bins; regressors — RMSE, and the coverage of the nominal 90 % interval (mean ± 1.645 σ),
-which a calibrated regressor keeps near 0.90.
+``bins`` equal-width bins; regressors — RMSE of the central value, and the coverage of the nominal 90 % interval
+(latent mean ± 1.645 σ, mapped back through the link), which a calibrated regressor keeps near 0.90. The
+regressors are scored in the link the surrogates use (``link``, default "logit": :mod:`designkit.models`).
 
 ``python -m designkit select [--release NAME]`` prints the table.
 """
@@ -24,7 +25,7 @@ from sklearn.model_selection import LeaveOneGroupOut
 
 from .data import design_matrix
 from .models import (CLASSIFIER_FAMILIES, MECHANISMS, REGRESSOR_FAMILIES, Z90, EfficiencyRegressor,
-                     MechanismClassifier)
+                     MechanismClassifier, link_forward, link_inverse)
 
 __all__ = ["out_of_fold_probabilities", "out_of_fold_regression", "calibration_table", "compare_families"]
 
@@ -45,9 +46,12 @@ def out_of_fold_probabilities(table: pd.DataFrame, family: str) -> np.ndarray:
     return proba
 
 
-def out_of_fold_regression(table: pd.DataFrame, target: str, family: str) -> tuple[np.ndarray, np.ndarray]:
-    """Out-of-fold mean and standard deviation of ``target`` ("E_m" or "E_K") for each run."""
-    X, y = design_matrix(table), table[target].to_numpy(float)
+def out_of_fold_regression(table: pd.DataFrame, target: str, family: str,
+                           link: str = "identity") -> tuple[np.ndarray, np.ndarray]:
+    """Out-of-fold latent mean and standard deviation of ``target`` ("E_m" or "E_K") for each run: of the
+    target itself for the identity link, of ``link_forward(target, link)`` otherwise (the regressor is fitted
+    to the transformed target, as an :class:`EfficiencyRegressor` of that link is)."""
+    X, y = design_matrix(table), link_forward(table[target].to_numpy(float), link)
     mean, std = np.zeros(len(y)), np.zeros(len(y))
     for train, test in LeaveOneGroupOut().split(X, y, _groups(table)):
         model = EfficiencyRegressor(family).fit(X[train], y[train])
@@ -83,8 +87,8 @@ def _classifier_scores(labels, proba: np.ndarray, bins: int) -> dict:
             "ece": ece}
 
 
-def compare_families(table: pd.DataFrame, *, bins: int = 5) -> pd.DataFrame:
-    """Leave-one-θ/φ-out scores of every family: one row per (target, family)."""
+def compare_families(table: pd.DataFrame, *, bins: int = 5, link: str = "logit") -> pd.DataFrame:
+    """Leave-one-θ/φ-out scores of every family: one row per (target, family); regressors in ``link``."""
     if len(np.unique(_groups(table))) < 2:
         raise ValueError("cross-validation by slope needs runs at two theta/phi values at least")
     rows = []
@@ -96,9 +100,12 @@ def compare_families(table: pd.DataFrame, *, bins: int = 5) -> pd.DataFrame:
                          **_classifier_scores(table["mechanism"].to_numpy(), proba, bins)})
         for target in ("E_m", "E_K"):
             y = table[target].to_numpy(float)
+            z = link_forward(y, link)
             for family in REGRESSOR_FAMILIES:
-                mean, std = out_of_fold_regression(table, target, family)
-                covered = np.abs(y - mean) <= Z90 * std
-                rows.append({"target": target, "family": family, "rmse": float(np.sqrt(np.mean((y - mean) ** 2))),
+                mean, std = out_of_fold_regression(table, target, family, link)
+                covered = np.abs(z - mean) <= Z90 * std
+                centre = link_inverse(mean, link)
+                rows.append({"target": target, "family": family,
+                             "rmse": float(np.sqrt(np.mean((y - centre) ** 2))),
                              "coverage_90": float(covered.mean())})
     return pd.DataFrame(rows)

@@ -27,7 +27,8 @@ import pandas as pd
 from sklearn.exceptions import ConvergenceWarning
 
 from .data import design_matrix, training_table
-from .models import FEATURES, MECHANISMS, EfficiencyRegressor, MechanismClassifier
+from .models import (FEATURES, MECHANISMS, Z90, EfficiencyRegressor, MechanismClassifier, link_forward,
+                     link_inverse)
 from .region import SampledRegion
 
 __all__ = ["Surrogate", "load_surrogate", "calibration_factor", "factor_holding_ninety_percent", "calibration_key",
@@ -41,6 +42,9 @@ __all__ = ["Surrogate", "load_surrogate", "calibration_factor", "factor_holding_
 # when a release changes
 DEFAULT_CLASSIFIER = "gaussian_process"
 DEFAULT_REGRESSOR = "gaussian_process"
+# E_m and E_K are fractions: their regressors are fitted to the logit of the (clipped) value, so predictions and
+# intervals stay inside (0, 1) (designkit.models, Links)
+EFFICIENCY_LINK = "logit"
 
 _CACHE: dict[tuple, "Surrogate"] = {}
 
@@ -54,9 +58,11 @@ class Surrogate:
         store.
     classifier_family, regressor_family (str): model families (:mod:`designkit.models`).
 
-    The regressors' σ is calibrated: ``interval_scale[target]`` is the factor (never below 1) by which σ must
-    grow for mean ± 1.645 σ to hold 90 % of the release's runs when each slope is left out of the fit in turn
-    (:func:`calibration_factor`); :meth:`predict` returns the calibrated σ. Leaving a slope out is the
+    The regressors are fitted in the logit of the fraction (:data:`EFFICIENCY_LINK`), and their latent σ is
+    calibrated: ``interval_scale[target]`` is the factor (never below 1) by which σ must grow for the latent
+    mean ± 1.645 σ to hold 90 % of the release's (transformed) runs when each slope is left out of the fit in
+    turn (:func:`calibration_factor`); the link being monotone, the back-transformed interval holds the same
+    runs. :meth:`predict` returns the calibrated σ and interval. Leaving a slope out is the
     situation of a query between sampled slopes, and at the gentlest and steepest slopes a harder one, so the
     factor errs on the wide side. A release of fewer than three slopes keeps the factor at 1. ``interval_scale``
     may be given (:meth:`from_release` reads it from its cache, module docstring).
@@ -78,10 +84,10 @@ class Surrogate:
             # GP hyper-parameters at a bound (phi constant in a one-material release) are expected
             warnings.simplefilter("ignore", ConvergenceWarning)
             self.classifier = MechanismClassifier(classifier_family).fit(X, table["mechanism"].to_numpy())
-            self.E_m_model = EfficiencyRegressor(regressor_family).fit(X, table["E_m"].to_numpy())
-            self.E_K_model = EfficiencyRegressor(regressor_family).fit(X, table["E_K"].to_numpy())
+            self.E_m_model = EfficiencyRegressor(regressor_family, link=EFFICIENCY_LINK).fit(X, table["E_m"].to_numpy())
+            self.E_K_model = EfficiencyRegressor(regressor_family, link=EFFICIENCY_LINK).fit(X, table["E_K"].to_numpy())
             if interval_scale is None:
-                interval_scale = {target: calibration_factor(table, target, regressor_family)
+                interval_scale = {target: calibration_factor(table, target, regressor_family, EFFICIENCY_LINK)
                                   for target in ("E_m", "E_K")}
             self.interval_scale = {target: float(interval_scale[target]) for target in ("E_m", "E_K")}
         pairs = table[["theta_over_phi", "phi"]].to_numpy(float)
@@ -117,7 +123,9 @@ class Surrogate:
 
         Returns a dict of arrays over ``s_over_r``: ``proba`` (n, 4), columns in the order of
         :data:`designkit.models.MECHANISMS` (R, P, B, I; a class absent from the release has probability 0);
-        ``E_m``, ``E_m_std``, ``E_K``, ``E_K_std`` [-] (σ calibrated, see the class docstring).
+        ``E_m``, ``E_K`` [-] (central values, inside (0, 1)); ``E_m_low``, ``E_m_high``, ``E_K_low``,
+        ``E_K_high`` [-] (calibrated 90 % intervals, inside (0, 1)); ``E_m_std``, ``E_K_std`` (calibrated σ of
+        the logit, see the class docstring).
         """
         s = np.atleast_1d(np.asarray(s_over_r, dtype=float))
         X = np.column_stack([np.full_like(s, theta_over_phi), s, np.full_like(s, phi)])
@@ -125,15 +133,20 @@ class Surrogate:
         proba = np.zeros((len(s), len(MECHANISMS)))
         for k, label in enumerate(self.classifier.classes_):
             proba[:, MECHANISMS.index(label)] = raw[:, k]
-        E_m, E_m_std = self.E_m_model.predict(X, return_std=True)
-        E_K, E_K_std = self.E_K_model.predict(X, return_std=True)
-        return {"s_over_r": s, "proba": proba, "E_m": E_m, "E_m_std": E_m_std * self.interval_scale["E_m"],
-                "E_K": E_K, "E_K_std": E_K_std * self.interval_scale["E_K"]}
+        out = {"s_over_r": s, "proba": proba}
+        for target, model in (("E_m", self.E_m_model), ("E_K", self.E_K_model)):
+            mean, std = model.predict_latent(X)
+            std = std * self.interval_scale[target]
+            out[target] = link_inverse(mean, model.link)
+            out[f"{target}_low"] = link_inverse(mean - Z90 * std, model.link)
+            out[f"{target}_high"] = link_inverse(mean + Z90 * std, model.link)
+            out[f"{target}_std"] = std
+        return out
 
 
 # -- the calibration cache ---------------------------------------------------------------------------------------
 
-CALIBRATION_FORMAT = 1
+CALIBRATION_FORMAT = 2  # 2: factors on the σ of the logit (EFFICIENCY_LINK)
 _TARGETS = ("E_m", "E_K")
 
 
@@ -159,7 +172,7 @@ def calibration_key(table: pd.DataFrame, regressor_family: str) -> str:
     digest = hashlib.sha256(f"designkit calibration {CALIBRATION_FORMAT}\n".encode())
     columns = list(dict.fromkeys(list(FEATURES) + list(_TARGETS)))
     digest.update(table[columns].to_csv(index=False).encode())
-    digest.update(f"{regressor_family} sklearn {sklearn.__version__} numpy {np.__version__} "
+    digest.update(f"{regressor_family} link {EFFICIENCY_LINK} sklearn {sklearn.__version__} numpy {np.__version__} "
                   f"scipy {scipy.__version__}".encode())
     for name in ("data.py", "models.py", "selection.py", "surrogate.py"):
         digest.update((here / name).read_bytes())
@@ -232,17 +245,19 @@ def write_calibration(key: str, interval_scale: dict) -> None:
         pass
 
 
-def calibration_factor(table: pd.DataFrame, target: str, family: str = DEFAULT_REGRESSOR) -> float:
+def calibration_factor(table: pd.DataFrame, target: str, family: str = DEFAULT_REGRESSOR,
+                       link: str = "identity") -> float:
     """Factor (>= 1) on the regressor's σ that makes mean ± 1.645 σ hold 90 % of the runs of ``table`` in
-    leave-one-slope-out cross-validation: the 90 % quantile of |y − mean| / σ over the out-of-fold
+    leave-one-slope-out cross-validation, in the space of ``link`` (y there is ``link_forward(target, link)``,
+    the mean and σ latent): the 90 % quantile of |y − mean| / σ over the out-of-fold
     predictions, over 1.645: the ⌈0.9 n⌉-th smallest |z| (nudged up by 1e-9 against rounding), the least factor
     that holds at least 90 % of the n runs. 1 with fewer than three slopes (too few folds to say)."""
     from .selection import _groups, out_of_fold_regression
 
     if len(np.unique(_groups(table))) < 3:
         return 1.0
-    mean, std = out_of_fold_regression(table, target, family)
-    return factor_holding_ninety_percent(table[target].to_numpy(float), mean, std)
+    mean, std = out_of_fold_regression(table, target, family, link)
+    return factor_holding_ninety_percent(link_forward(table[target].to_numpy(float), link), mean, std)
 
 
 def factor_holding_ninety_percent(y, mean, std) -> float:

@@ -133,14 +133,19 @@ def test_surrogate_widens_the_regressors_sigma_by_its_factors(synthetic_store):
     surrogate = Surrogate(table, "v0", interval_scale={"E_m": 2.5, "E_K": 4.0})
     X = np.array([[35.0 / 30.0, 5.0, 30.0]])
     pred = surrogate.predict(35.0 / 30.0, 30.0, [5.0])
-    assert pred["E_m_std"] == pytest.approx(2.5 * surrogate.E_m_model.predict(X, return_std=True)[1])
-    assert pred["E_K_std"] == pytest.approx(4.0 * surrogate.E_K_model.predict(X, return_std=True)[1])
-    assert pred["E_m"] == pytest.approx(surrogate.E_m_model.predict(X))      # the mean is not moved
+    for target, factor, model in (("E_m", 2.5, surrogate.E_m_model), ("E_K", 4.0, surrogate.E_K_model)):
+        mean, std = model.predict_latent(X)
+        assert pred[f"{target}_std"] == pytest.approx(factor * std)          # the σ of the logit
+        assert pred[target] == pytest.approx(model.predict(X))               # the centre is not moved
+        # the interval is the logistic function of the widened latent interval
+        expit = lambda z: 1.0 / (1.0 + np.exp(-z))                          # noqa: E731
+        assert pred[f"{target}_low"] == pytest.approx(expit(mean - 1.645 * factor * std), rel=1e-3)
+        assert pred[f"{target}_high"] == pytest.approx(expit(mean + 1.645 * factor * std), rel=1e-3)
 
 
 def test_surrogate_takes_its_factors_from_calibration_factor(synthetic_store, monkeypatch):
     factors = {"E_m": 1.25, "E_K": 4.5}
-    monkeypatch.setattr(surrogate_module, "calibration_factor", lambda table, target, family: factors[target])
+    monkeypatch.setattr(surrogate_module, "calibration_factor", lambda table, target, family, link: factors[target])
     assert Surrogate(training_table(root=synthetic_store), "v0").interval_scale == factors
 
 
@@ -156,7 +161,7 @@ def cache(tmp_path, monkeypatch):
 def test_calibration_is_computed_once_per_content(tmp_path, cache, monkeypatch):
     calls = []
 
-    def counted(table, target, family="gaussian_process"):
+    def counted(table, target, family="gaussian_process", link="identity"):
         calls.append((len(table), target, family))
         return {"E_m": 1.5, "E_K": 2.5}[target]
 
@@ -241,7 +246,7 @@ def test_a_damaged_entry_is_recomputed_and_rewritten_on_load(tmp_path, cache, mo
     root = make_store(tmp_path / "store", replicates=False)
     calls = []
 
-    def counted(table, target, family="gaussian_process"):
+    def counted(table, target, family="gaussian_process", link="identity"):
         calls.append(target)
         return {"E_m": 1.5, "E_K": 2.5}[target]
 
