@@ -44,7 +44,6 @@ from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import PolynomialFeatures, StandardScaler
 from sklearn.utils.multiclass import unique_labels
 from sklearn.utils.validation import check_is_fitted, validate_data
-from threadpoolctl import threadpool_limits
 
 from dem.measurements import MECHANISMS  # R, P, B, I (Fig. 15): the labels the engine gives the runs
 
@@ -82,9 +81,18 @@ def link_inverse(z, link: str) -> np.ndarray:
     raise ValueError(f"link must be one of {LINKS}, got {link!r}")
 
 
+_CONTROLLER = None
+
+
 def one_blas_thread():
-    """Context in which BLAS (numpy's and scipy's OpenBLAS or MKL) runs on one thread."""
-    return threadpool_limits(limits=1, user_api="blas")
+    """Context in which BLAS (numpy's and scipy's OpenBLAS or MKL) runs on one thread. The thread pools are found
+    once per process (finding them costs milliseconds, more than a prediction)."""
+    global _CONTROLLER
+    if _CONTROLLER is None:
+        from threadpoolctl import ThreadpoolController
+
+        _CONTROLLER = ThreadpoolController()
+    return _CONTROLLER.limit(limits=1, user_api="blas")
 
 
 def _rbf(n_features: int):

@@ -3,33 +3,41 @@
 The article's scale is the grain radius: its state diagram is in S/r. A designer sets r to r*, the radius of
 the smallest boulder the barrier must control, so that S = (S/r) · r*. The surrogates are scanned along S/r
 (step ``S_OVER_R_STEP``) over the openings the release sampled at that slope, and the band is the
-contiguous range of S/r that meets the objective (:func:`select_band`, a function of the scanned S/r, the
-mechanism probabilities and E_m alone; its ``rule`` names the rule that set the band, one of
-:data:`BAND_RULES`):
+contiguous range of S/r that meets the objective (:func:`select_band`, a pure function of the scanned S/r,
+the mechanism probabilities, E_m and E_K). Each objective is a rule with parameters
+(:data:`OBJECTIVE_DEFAULTS`), in the engineer's terms:
 
-``"full_retention"`` (article: "a small S/r* should be chosen, guaranteeing clogging with rapid
-    characteristics"): rule ``"as_asked"``, the openings from the narrowest sampled one to the end of the
-    contiguous range, starting there, where the probability of rapid clogging R is at least ``threshold``;
-    failing that at the narrowest opening, rule ``"narrowest_opening"``: that opening alone, with a warning.
-``"progressive"`` (energy breaking and filtering with a limited retained volume; the article's 6–7, or 6–8
-    in its conclusions): rule ``"as_asked"``, the contiguous range where progressive clogging P is at least
-    ``threshold``; failing that, rule ``"p_most_probable"``, where P is the most probable mechanism (no other
-    more probable; a tie counts), with a warning giving its largest probability in the band; failing that,
-    rule ``"delayed_clogging"``, where delayed clogging (P or B) is at least ``threshold`` and the predicted
-    E_m is at least ``HOLDING_E_M``, with a warning that it is bidimensional rather than progressive; failing
-    that, rule ``"highest_p"``, the opening of highest P(P) (the narrowest on a tie), with a warning. Where
-    several ranges qualify, the one of largest summed probability is chosen (the narrower on a tie). The E_m
-    condition keeps out the late, low arches that form at wide slits on steep slopes: the mechanism rule
-    files them as B although they hold back a few per cent of the mass (the book's validation chapter), and
-    such an opening does not break the flow.
+``"full_retention"`` — stop the boulders of r* and larger. Parameters ``probability`` (default 0.9) and
+    ``holding`` (0.9). The probability that an opening stops them is P(stop) = P(R) + [E_m >= holding] ·
+    (P(P) + P(B)) (:func:`stop_probability`): rapid clogging, or a delayed clog that holds at least that
+    fraction of the mass. A narrower opening stops whatever a wider one stops, so the band runs from the
+    narrowest sampled opening to the widest where P(stop) >= ``probability``; its upper edge is the answer.
+``"progressive"`` — the barrier keeps filtering: it clogs progressively and lets part of the flow through.
+    Parameter ``retained`` (default (0.3, 0.9)): the openings where P is the most probable mechanism (a tie
+    counts) and the predicted E_m lies in [low, high]; of several such ranges, the one of largest summed
+    P(P) (the narrower on a tie).
+``"energy_breaking"`` — break the flow's energy. Parameter ``E_K_level`` (default 0.5): the openings where the
+    predicted E_K >= ``E_K_level``; of several ranges, the longest (the narrower on a tie).
 
-Probabilities exactly at ``threshold`` meet it. A band that reaches the narrowest (progressive objective) or
-the widest scanned opening says so in a warning: the mechanism beyond it was not sampled.
+Values exactly at a level meet it. "No opening meets this objective here" is a valid answer: the band is then
+the nearest alternative (``met`` False, ``band_rule`` naming its rule, one of :data:`BAND_RULES`, and ``why``
+saying why the objective fails and what the alternative is): for full retention the openings up to the one
+of highest P(stop) (``"highest_stop_probability"``); for progressive clogging the range where P is the most
+probable mechanism, whatever its E_m (``"p_most_probable_outside_range"``), else the opening of highest P(P)
+(``"highest_p"``); for energy breaking the opening of highest E_K (``"highest_E_K"``). When met, ``band_rule``
+is ``"as_asked"``.
 
-E_m and E_K are given at the centre of the band with a 90 % interval, mean ± 1.645 σ with the regressors' σ
-calibrated so that such intervals hold 90 % of the release's runs in leave-one-slope-out cross-validation
-(:class:`designkit.surrogate.Surrogate`), E_m clipped to [0, 1], E_K to at most 1. ``mechanism`` is the
-most probable mechanism averaged over the band and ``probability`` that average.
+Warnings are only those that may change the choice, each saying what to do: a full-retention or
+energy-breaking band that reaches the widest sampled opening (a wider one may meet it too), a gentle slope,
+an answer from the user's own runs, a development release or runs at another fidelity than the article's.
+
+E_m and E_K are given at the centre of the band with a 90 % interval: the regressors are fitted in the logit
+of the fraction, so the central value and the interval stay in (0, 1), and the latent σ is calibrated so that
+such intervals hold 90 % of the release's runs in leave-one-slope-out cross-validation
+(:class:`designkit.surrogate.Surrogate`). ``mechanism`` is the most probable mechanism averaged over the band
+and ``probability`` that average. The band's own uncertainty, how far its edges move when the models are
+refitted to resampled runs, is in ``s_over_r_min_interval`` and ``s_over_r_max_interval``
+(:meth:`designkit.surrogate.Surrogate.bootstrap`).
 
 Where the answer comes from (:mod:`designkit.stores`): by default from the newest release of the shipped
 store (``origin="shipped"``); from another store when ``root`` names one, or from a release of the user store
@@ -67,14 +75,20 @@ from .stores import (FRESH_RUN_NOTE, WORK_DIR, Located, check_release_name, chec
                      is_fresh_run_release, locate, shipped_root, user_store_root)
 from .surrogate import load_surrogate
 
-__all__ = ["Recommendation", "OutsideSampledRegion", "FreshRunsInterrupted", "recommend_slit", "select_band",
-           "Band", "caveats", "OBJECTIVES", "BAND_RULES", "S_OVER_R_STEP", "FRESH_RUN_FIDELITIES", "R_STAR_RANGE"]
+__all__ = ["Recommendation", "OutsideSampledRegion", "DryRun", "FreshRunPlan", "fresh_run_plan",
+           "FreshRunsInterrupted", "scan_openings", "band_edge_intervals", "recommend_slit", "select_band",
+           "Band", "caveats", "OBJECTIVES", "OBJECTIVE_DEFAULTS", "BAND_RULES", "objective_parameters",
+           "stop_probability", "S_OVER_R_STEP", "FRESH_RUN_FIDELITIES", "R_STAR_RANGE"]
 
-OBJECTIVES = ("full_retention", "progressive")
+OBJECTIVES = ("full_retention", "progressive", "energy_breaking")
+#: the parameters of each objective's rule and their defaults (module docstring)
+OBJECTIVE_DEFAULTS = {"full_retention": {"probability": 0.9, "holding": 0.9},
+                      "progressive": {"retained": (0.3, 0.9)},
+                      "energy_breaking": {"E_K_level": 0.5}}
 ON_OUTSIDE = ("simulate", "raise")
-BAND_RULES = ("as_asked", "narrowest_opening", "p_most_probable", "delayed_clogging", "highest_p")
+BAND_RULES = ("as_asked", "highest_stop_probability", "p_most_probable_outside_range",
+              "highest_p", "highest_E_K")
 S_OVER_R_STEP = 0.1
-HOLDING_E_M = 0.5  # least predicted E_m of a bidimensional-clogging band (progressive objective, fallback)
 GENTLE_SLOPE = 0.5  # theta/phi below which the mass halts on the slope by itself (article, gentle slopes)
 # the slit-dam presets the speed-versus-accuracy study accepted for design data (dem/scenes/presets.py,
 # benchmarks/fidelity_study.py); "tiny" and "smoke" only check the pipeline and are meaningless as physics
@@ -90,6 +104,14 @@ class OutsideSampledRegion(ValueError):
     def __init__(self, message: str, reasons: tuple[str, ...] = ()):
         super().__init__(message)
         self.reasons = reasons
+
+
+class DryRun(OutsideSampledRegion):
+    """A dry run stopped before fresh DEM runs; ``plan`` is the :class:`FreshRunPlan` it printed."""
+
+    def __init__(self, message: str, reasons: tuple[str, ...] = (), plan=None):
+        super().__init__(message, reasons)
+        self.plan = plan
 
 
 class FreshRunsInterrupted(KeyboardInterrupt):
@@ -120,6 +142,12 @@ class Recommendation:
         store: the user's own runs, or the fresh runs of this or an earlier query).
     store (str): the store folder the release was read from.
     band_rule (str): the rule of :func:`select_band` that set the band, one of :data:`BAND_RULES`.
+    meets_objective (bool): whether any sampled opening meets the objective; when not, the band is the
+        nearest alternative and ``why`` says why and what it is.
+    parameters (dict): the objective's rule parameters used (:data:`OBJECTIVE_DEFAULTS`).
+    s_over_r_min_interval, s_over_r_max_interval: 90 % intervals of the band's edges [-] over bootstrap refits
+        of the models (None when the release is too small to resample); ``band_met_fraction``: the fraction of
+        refits in which the objective is met.
     """
 
     r_star: float
@@ -142,10 +170,23 @@ class Recommendation:
     origin: str = "shipped"
     store: str = ""
     band_rule: str = "as_asked"
+    meets_objective: bool = True
+    why: str = ""
+    parameters: dict | None = None
+    s_over_r_min_interval: tuple[float, float] | None = None
+    s_over_r_max_interval: tuple[float, float] | None = None
+    band_met_fraction: float | None = None
 
     def to_dict(self) -> dict:
         """Plain dict (tuples as lists), for JSON."""
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+        def plain(v):
+            if isinstance(v, tuple):
+                return [plain(x) for x in v]
+            if isinstance(v, dict):
+                return {k: plain(x) for k, x in v.items()}
+            return v
+
+        return {k: plain(v) for k, v in asdict(self).items()}
 
 
 # -- input checks -------------------------------------------------------------------------------------------------
@@ -174,10 +215,10 @@ def _check_number(name: str, value, low: float, high: float, *, low_open: bool =
     return v
 
 
-def _check_inputs(r_star, theta, phi, objective, on_outside, threshold, fidelity, s_over_r_values, seeds, workers,
-                  progress, release, root) -> tuple[tuple | None, tuple]:
-    """Raise ValueError naming the first invalid argument; return ``s_over_r_values`` (None or a tuple) and
-    ``seeds`` (a tuple), each read once (an iterator is consumed here)."""
+def _check_inputs(r_star, theta, phi, objective, on_outside, parameters, fidelity, s_over_r_values, seeds, workers,
+                  progress, release, root) -> tuple[tuple | None, tuple, dict]:
+    """Raise ValueError naming the first invalid argument; return ``s_over_r_values`` (None or a tuple),
+    ``seeds`` (a tuple), each read once (an iterator is consumed here), and the objective's parameters."""
     _check_number("r_star", r_star, *R_STAR_RANGE, unit="m",
                   why=" (the radius of the smallest boulder to control: gravel to a boulder 20 m across)")
     theta_value = _check_number("theta", theta, 0.0, 90.0, high_open=True, unit="degrees")
@@ -194,8 +235,12 @@ def _check_inputs(r_star, theta, phi, objective, on_outside, threshold, fidelity
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
     if not isinstance(on_outside, str) or on_outside not in ON_OUTSIDE:
         raise ValueError(f"on_outside must be one of {ON_OUTSIDE}, got {on_outside!r}")
-    _check_number("threshold", threshold, 0.0, 1.0, low_open=True, high_open=True,
-                  why=" (the probability a mechanism needs over the band)")
+    given = {k: v for k, v in parameters.items() if v is not None}
+    foreign = set(given) - set(OBJECTIVE_DEFAULTS[objective])
+    if foreign:
+        raise ValueError(f"objective {objective!r} takes the parameters {', '.join(OBJECTIVE_DEFAULTS[objective])}; "
+                         f"{', '.join(sorted(foreign))} belongs to another objective")
+    params = objective_parameters(objective, **given)
     if not isinstance(fidelity, str) or fidelity not in FRESH_RUN_FIDELITIES:
         raise ValueError(f"fidelity must be one of {FRESH_RUN_FIDELITIES} (the presets the fidelity study accepted; "
                          f"'tiny' and 'smoke' only check the pipeline and are meaningless as physics), got "
@@ -225,7 +270,7 @@ def _check_inputs(r_star, theta, phi, objective, on_outside, threshold, fidelity
         raise ValueError(f"progress must be True or False, got {progress!r:.80}")
     check_release_name(release)
     check_root(root)
-    return s_over_r_values, seeds
+    return s_over_r_values, seeds, params
 
 
 # -- the band -----------------------------------------------------------------------------------------------------
@@ -234,8 +279,10 @@ def _check_inputs(r_star, theta, phi, objective, on_outside, threshold, fidelity
 @dataclass(frozen=True)
 class Band:
     """Outcome of :func:`select_band`: indices ``i``..``j`` (inclusive) into the scanned openings, the band
-    ``s_over_r_min``..``s_over_r_max`` [-], the ``rule`` that set it (:data:`BAND_RULES`) and the ``notes``
-    that qualify it (fallbacks, band edges)."""
+    ``s_over_r_min``..``s_over_r_max`` [-], the ``rule`` that set it (:data:`BAND_RULES`: ``"as_asked"`` when
+    the objective is met, else the rule of the nearest alternative), ``met`` (whether any opening meets the
+    objective), ``why`` (when not met: why not, and what the alternative is; "" when met) and the ``notes``
+    that qualify it (each saying what to do)."""
 
     i: int
     j: int
@@ -243,6 +290,8 @@ class Band:
     s_over_r_max: float
     rule: str
     notes: tuple[str, ...]
+    met: bool = True
+    why: str = ""
 
 
 def _runs_of(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -266,7 +315,16 @@ def _best_run(feasible: np.ndarray, target: np.ndarray) -> tuple[int, int]:
     return runs[int(np.argmax(sums))]
 
 
-def _check_scan(s_over_r, proba, E_m):
+def _check_fractions(name, values, n):
+    if values is None:
+        raise ValueError(f"{name} must be an array of shape ({n},) of fractions in [0, 1], got None")
+    v = np.asarray(values, dtype=float)
+    if v.shape != (n,) or not np.all(np.isfinite(v)) or v.min() < -1e-9 or v.max() > 1 + 1e-9:
+        raise ValueError(f"{name} must be an array of shape ({n},) of fractions in [0, 1], got shape {v.shape}")
+    return v
+
+
+def _check_scan(s_over_r, proba, E_m, E_K):
     s = np.asarray(s_over_r, dtype=float)
     if s.ndim != 1 or len(s) == 0 or not np.all(np.isfinite(s)) or np.any(np.diff(s) <= 0):
         raise ValueError(f"s_over_r must be a non-empty 1-d array of finite, increasing openings, got {s_over_r!r}")
@@ -275,133 +333,257 @@ def _check_scan(s_over_r, proba, E_m):
             or p.max() > 1 + 1e-9):
         raise ValueError(f"proba must be an array of shape ({len(s)}, {len(MECHANISMS)}) of probabilities in [0, 1] "
                          f"(columns {', '.join(MECHANISMS)}), got shape {p.shape}")
-    if E_m is not None:
-        E_m = np.asarray(E_m, dtype=float)
-        if E_m.shape != (len(s),) or not np.all(np.isfinite(E_m)):
-            raise ValueError(f"E_m must be None or a finite array of shape ({len(s)},), got shape {E_m.shape}")
-    return s, p, E_m
+    return s, p, _check_fractions("E_m", E_m, len(s)), _check_fractions("E_K", E_K, len(s))
 
 
-def select_band(objective: str, s_over_r, proba, threshold: float = 0.5, E_m=None) -> Band:
-    """The band of the scanned openings ``s_over_r`` (increasing) that meets ``objective`` (module docstring).
+def stop_probability(proba, E_m, holding: float) -> np.ndarray:
+    """Probability that an opening stops the boulders (full retention): P(R), plus P(P) + P(B) where the
+    predicted E_m is at least ``holding`` (a delayed clog that holds that fraction of the mass counts)."""
+    p = np.asarray(proba, dtype=float)
+    delayed = p[:, MECHANISMS.index("P")] + p[:, MECHANISMS.index("B")]
+    return p[:, MECHANISMS.index("R")] + delayed * (np.asarray(E_m, dtype=float) >= holding)
 
-    proba: (n, 4) mechanism probabilities along the scan, columns in the order of MECHANISMS (R, P, B, I);
-    threshold: the probability a mechanism needs, in (0, 1); E_m: (n,) predicted retention efficiency along
-    the scan (the progressive objective's fallback to delayed clogging needs it; None: no E_m condition).
-    A function of its arguments alone.
-    """
+
+def _full_retention(s, proba, E_m, E_K, *, probability, holding):
+    stop = stop_probability(proba, E_m, holding)
+    feasible = stop >= probability
+    if feasible.any():
+        # a narrower opening stops whatever a wider one stops: the band runs to the widest that meets the rule
+        return 0, int(np.flatnonzero(feasible)[-1]), "as_asked", ""
+    k = int(np.argmax(stop))
+    kept = "" if E_m[k] >= holding else f"; a delayed clog there holds E_m = {E_m[k]:.2f} < {holding:g}"
+    return 0, k, "highest_stop_probability", (
+        f"no sampled opening stops the boulders with probability >= {probability:g} (rapid clogging R, or P or B "
+        f"holding E_m >= {holding:g}): the highest is P(stop) = {stop[k]:.2f} at S/r = {s[k]:g} (P(R) = "
+        f"{proba[k, 0]:.2f}{kept}); the nearest alternative is the openings up to that one. Lower the probability "
+        f"level or the held fraction if the site allows, or choose by the progressive objective")
+
+
+def _progressive(s, proba, E_m, E_K, *, retained):
+    lo, hi = retained
+    P = proba[:, MECHANISMS.index("P")]
+    others = np.delete(proba, MECHANISMS.index("P"), axis=1).max(axis=1)
+    most = P >= others   # a tie counts
+    in_range = (E_m >= lo) & (E_m <= hi)
+    feasible = most & in_range
+    if feasible.any():
+        i, j = _best_run(feasible, P)
+        return i, j, "as_asked", ""
+    asked = f"P the most probable mechanism with E_m in [{lo:g}, {hi:g}]"
+    if most.any():
+        i, j = _best_run(most, P)
+        band = E_m[i:j + 1]
+        if band.min() > hi:
+            what = (f"E_m there is {band.min():.2f} to {band.max():.2f}, above {hi:g}: the barrier retains almost "
+                    f"everything rather than filtering; the full_retention objective describes these openings")
+        elif band.max() < lo:
+            what = (f"E_m there is {band.min():.2f} to {band.max():.2f}, below {lo:g}: most of the mass passes; a "
+                    f"narrower opening retains more")
+        else:
+            what = f"E_m there is {band.min():.2f} to {band.max():.2f}, never in the range at one opening"
+        return i, j, "p_most_probable_outside_range", (
+            f"no sampled opening has {asked}. P is the most probable mechanism at S/r = {s[i]:g} to {s[j]:g} (P(P) "
+            f"up to {P[i:j + 1].max():.2f}), the nearest alternative, but {what}. Widen the retained range if "
+            f"that suits the site")
+    k = int(np.argmax(P))
+    rival = MECHANISMS[int(np.argmax(proba[k]))]
+    return k, k, "highest_p", (
+        f"no sampled opening has {asked}: progressive clogging is nowhere the most probable mechanism. The nearest "
+        f"alternative is S/r = {s[k]:g}, of highest P(P) = {P[k]:.2f}, where {rival} is more probable "
+        f"({proba[k].max():.2f}, E_m = {E_m[k]:.2f}). Choose another objective for this slope")
+
+
+def _energy_breaking(s, proba, E_m, E_K, *, E_K_level):
+    feasible = E_K >= E_K_level
+    if feasible.any():
+        runs = _runs_of(feasible)
+        lengths = [j - i for i, j in runs]
+        i, j = runs[int(np.argmax(lengths))]
+        return i, j, "as_asked", ""
+    k = int(np.argmax(E_K))
+    return k, k, "highest_E_K", (
+        f"no sampled opening breaks the flow's energy to E_K >= {E_K_level:g}: the highest is E_K = {E_K[k]:.2f} at "
+        f"S/r = {s[k]:g}, the nearest alternative. Lower the level or accept that opening's E_K")
+
+
+_RULES = {"full_retention": _full_retention, "progressive": _progressive, "energy_breaking": _energy_breaking}
+
+
+def objective_parameters(objective: str, **given) -> dict:
+    """The parameters of ``objective``'s rule: :data:`OBJECTIVE_DEFAULTS` with those ``given`` (None: the
+    default) and checked (ValueError naming the parameter and its range)."""
     if not isinstance(objective, str) or objective not in OBJECTIVES:
         raise ValueError(f"objective must be one of {OBJECTIVES}, got {objective!r}")
-    threshold = _check_number("threshold", threshold, 0.0, 1.0, low_open=True, high_open=True)
-    s, proba, E_m = _check_scan(s_over_r, proba, E_m)
+    out = {}
+    for name, default in OBJECTIVE_DEFAULTS[objective].items():
+        value = given.get(name)
+        value = default if value is None else value
+        if name == "retained":
+            if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2:
+                raise ValueError(f"retained must be a pair (low, high) of fractions 0 <= low < high <= 1, got "
+                                 f"{value!r:.80}")
+            lo = _check_number("retained low", value[0], 0.0, 1.0, why=" (least E_m of progressive clogging)")
+            hi = _check_number("retained high", value[1], 0.0, 1.0, why=" (largest E_m of progressive clogging)")
+            if not lo < hi:
+                raise ValueError(f"retained must be a pair (low, high) with low < high, got {value!r:.80}")
+            value = (lo, hi)
+        elif name == "probability":
+            value = _check_number("probability", value, 0.0, 1.0, low_open=True,
+                                  why=" (the probability of stopping the boulders)")
+        else:
+            value = _check_number(name, value, 0.0, 1.0, why=" (a fraction)")
+        out[name] = value
+    return out
+
+
+def select_band(objective: str, s_over_r, proba, E_m, E_K, **parameters) -> Band:
+    """The band of the scanned openings ``s_over_r`` (increasing) that meets ``objective`` (module docstring),
+    or, when none does, the nearest alternative with ``met=False`` and the reason in ``why``.
+
+    proba: (n, 4) mechanism probabilities along the scan, columns in the order of MECHANISMS (R, P, B, I);
+    E_m, E_K: (n,) predicted efficiencies along the scan [-]; parameters: those of the objective's rule
+    (:data:`OBJECTIVE_DEFAULTS`; a missing one takes its default). A function of its arguments alone.
+    """
+    params = objective_parameters(objective, **parameters)
+    unknown = set(parameters) - set(params)
+    if unknown:
+        raise ValueError(f"objective {objective!r} takes the parameters {', '.join(params)}, not "
+                         f"{', '.join(sorted(unknown))}")
+    s, proba, E_m, E_K = _check_scan(s_over_r, proba, E_m, E_K)
+    i, j, rule, why = _RULES[objective](s, proba, E_m, E_K, **params)
     notes = []
-    p = {m: proba[:, k] for k, m in enumerate(MECHANISMS)}
-    if objective == "full_retention":
-        feasible = p["R"] >= threshold
-        if feasible[0]:
-            i, j = 0, _runs_of(feasible)[0][1]
-            rule = "as_asked"
-        else:
-            i = j = 0
-            rule = "narrowest_opening"
-            if feasible.any():
-                k = int(np.argmax(feasible))
-                notes.append(f"rapid clogging (R) has probability {p['R'][0]:.2f} < {threshold:g} at the narrowest "
-                             f"sampled opening, the band; it reaches {threshold:g} only at wider openings (from S/r = "
-                             f"{s[k]:g}), which the band leaves out: the surrogate is not monotone there")
-            else:
-                notes.append(f"no sampled opening clogs rapidly with probability >= {threshold:g}; the band is the "
-                             f"narrowest sampled opening, where P(R) = {p['R'][0]:.2f}")
-    else:
-        rule = "as_asked"
-        target = p["P"]
-        feasible = target >= threshold
-        if not feasible.any():
-            # progressive clogging may still be the most likely outcome, only less certain than asked
-            others = np.delete(proba, MECHANISMS.index("P"), axis=1).max(axis=1)
-            feasible = p["P"] >= others
-            rule = "p_most_probable"
-        if not feasible.any():
-            target = p["P"] + p["B"]
-            holds = np.ones(len(target), dtype=bool) if E_m is None else E_m >= HOLDING_E_M
-            feasible = (target >= threshold) & holds
-            rule = "delayed_clogging"
-        if feasible.any():
-            i, j = _best_run(feasible, target)
-            if rule == "p_most_probable":
-                notes.append(f"progressive clogging (P) is the most probable mechanism in this band, but with "
-                             f"probability {p['P'][i:j + 1].max():.2f} at most, under the threshold {threshold:g}")
-            elif rule == "delayed_clogging":
-                notes.append("the surrogate predicts bidimensional (B) rather than progressive (P) clogging in this "
-                             "band: delayed clogging by a single-layer arch, with a lower retention than "
-                             "progressive clogging")
-        else:
-            i = j = int(np.argmax(p["P"]))
-            rule = "highest_p"
-            held = "" if E_m is None else f" and holds back E_m >= {HOLDING_E_M:g}"
-            notes.append(f"no sampled opening clogs with delay (P or B) with probability >= {threshold:g}{held}; "
-                         f"the band is the opening of highest P(P) = {p['P'][i]:.2f}")
-    if i == 0 and objective != "full_retention":
-        notes.append(f"the band reaches the narrowest sampled opening S/r = {s[0]:g}; narrower ones were not sampled")
-    if j == len(s) - 1:
-        notes.append(f"the band reaches the widest sampled opening S/r = {s[-1]:g}; wider ones were not sampled")
-    return Band(int(i), int(j), float(s[i]), float(s[j]), rule, tuple(notes))
+    if j == len(s) - 1 and objective in ("full_retention", "energy_breaking") and rule == "as_asked":
+        notes.append(f"the band reaches the widest sampled opening S/r = {s[-1]:g}: a wider opening may meet the "
+                     f"objective too; to know, run wider openings (python -m designkit recommend with a release "
+                     f"that samples them) before choosing one wider than S/r = {s[-1]:g}")
+    return Band(int(i), int(j), float(s[i]), float(s[j]), rule, tuple(notes), rule == "as_asked", why)
 
 
 def caveats(theta_over_phi: float, *, release: str, note: str, fidelities, origin: str | None,
             store=None) -> list[str]:
-    """The warnings an answer carries beside its band's notes, from the query's slope, the release (its name,
-    note and origin, :mod:`designkit.stores`) and the fidelities of the runs behind it."""
+    """The warnings an answer carries beside its band's notes, each one that may change the choice and saying
+    what to do: a gentle slope, an answer from the user's own runs, runs of a development release or at another
+    fidelity than the article's."""
     warn = []
     if theta_over_phi < GENTLE_SLOPE:
         warn.append(f"theta is well below phi (theta/phi = {theta_over_phi:.2f} < {GENTLE_SLOPE}): the mass comes "
-                    f"to rest on the slope by itself, so the opening changes little (article, gentle slopes)")
+                    f"to rest on the slope by itself, so the opening changes little (article, gentle slopes); "
+                    f"choose it by other needs (sediment continuity, cost)")
     if origin == "user":
         made = (" made by recommend_slit from an earlier release and fresh DEM runs"
                 if is_fresh_run_release({"note": note}) else "")
         warn.append(f"this answer comes from your own runs, not from the shipped database: release {release!r}"
-                    f"{made} of store {store}")
-    if "development" in note.lower():
-        warn.append(f"release {release!r} is a development release; its note: {note}")
+                    f"{made} of store {store}; drop --root/--release (root=, release=) for the shipped answer")
     fidelities = sorted(set(map(str, fidelities)))
-    if fidelities != ["paper"]:
-        warn.append(f"the runs behind this answer are at fidelity {', '.join(fidelities)}, not the article's; "
-                    f"see the book's fidelity chapter for what that changes")
+    development = "development" in note.lower()
+    if development or fidelities != ["paper"]:
+        what = []
+        if development:
+            what.append(f"release {release!r} is a development release")
+        if fidelities != ["paper"]:
+            what.append(f"its runs are at fidelity {', '.join(fidelities)}, not the article's")
+        warn.append(f"{' and '.join(what)}: treat the band as indicative, and confirm the chosen opening with a "
+                    f"reviewed release or runs at fidelity 'paper' (the book's fidelity chapter says what changes)")
     return warn
-
-
-def _interval(mean: float, std: float, lo: float | None, hi: float | None) -> tuple[float, float]:
-    a, b = mean - Z90 * std, mean + Z90 * std
-    if lo is not None:
-        a, b = max(a, lo), max(b, lo)
-    if hi is not None:
-        a, b = min(a, hi), min(b, hi)
-    return float(a), float(b)
 
 
 # -- fresh runs ---------------------------------------------------------------------------------------------------
 
 
-def _announce(theta, phi, s_over_r_values, seeds, fidelity, base_release, nearest, root, target=None) -> None:
-    """Say on stderr what the fresh DEM runs are, where they are stored and what the same runs cost at the
-    nearest sampled slope of ``base_release`` (of the store at ``root``)."""
-    runs = database.load(base_release, root=root)
+@dataclass(frozen=True)
+class FreshRunPlan:
+    """The fresh DEM runs a query outside the sampled region needs, before any is made.
+
+    theta, phi [deg], fidelity: where and how; openings (S/r) and seeds: the barrier runs are every opening
+    with every seed, each with an undisturbed run per seed (``runs`` in all); target: the user store they go
+    to. The cost comes from the stored runs' ``wall_seconds`` at the ``nearest`` sampled (θ/φ, φ), at the
+    fidelities ``priced_fidelities`` there: ``priced`` of the openings were sampled there, the others are
+    priced at the median of those; ``core_seconds`` is the estimate for all the runs, ``wall_seconds`` that
+    over ``processes`` parallel processes (None when nothing there could price them).
+    """
+
+    theta: float
+    phi: float
+    fidelity: str
+    openings: tuple[float, ...]
+    seeds: tuple[int, ...]
+    runs: int
+    target: str
+    nearest: tuple[float, float]
+    priced: int
+    priced_fidelities: tuple[str, ...]
+    core_seconds: float | None
+    processes: int
+    wall_seconds: float | None
+    measured_core_seconds: float = 0.0
+
+    def text(self) -> str:
+        cost = ("cannot be estimated: no stored run there has a wall time" if self.wall_seconds is None else
+                f"about {self.wall_seconds / 3600:.2g} h of wall time on {self.processes} process"
+                f"{'es' if self.processes > 1 else ''} ({self.core_seconds / 3600:.2g} core-hours)")
+        same = "" if list(self.priced_fidelities) in ([], [self.fidelity]) else (
+            f"; the runs there are at fidelity {', '.join(self.priced_fidelities)}, so the estimate is for those")
+        lines = [f"plan: {len(self.openings) * len(self.seeds)} barrier runs at theta = {self.theta:g} deg, phi = "
+                 f"{self.phi:g} deg, fidelity {self.fidelity!r}, and {len(self.seeds)} undisturbed run"
+                 f"{'s' if len(self.seeds) > 1 else ''} ({self.runs} in all), into {self.target}",
+                 f"  openings S/r: {', '.join(f'{float(v):g}' for v in self.openings)}",
+                 f"  seeds: {', '.join(map(str, self.seeds))}",
+                 f"  estimated cost: {cost}, from the stored wall times at the nearest sampled slope (theta/phi = "
+                 f"{self.nearest[0]:.3g}, phi = {self.nearest[1]:g} deg; {self.priced} of the {len(self.openings)} "
+                 f"openings sampled there){same}"]
+        return "\n".join(lines)
+
+
+def fresh_run_plan(theta, phi, s_over_r_values, seeds, fidelity, base: Located, nearest, workers=None,
+                   target=None) -> FreshRunPlan:
+    """The :class:`FreshRunPlan` of a query outside the region of ``base`` (see there for the estimate)."""
+    import os
+
+    runs = database.load(base.release, root=base.root)
     at = np.isclose(runs["theta"] / runs["phi"], nearest[0]) & np.isclose(runs["phi"], nearest[1])
-    same = at & (runs["no_barrier"].astype(bool) | runs["s_over_r"].isin([float(v) for v in s_over_r_values]))
+    openings = tuple(float(v) for v in s_over_r_values)
+    same = at & (runs["no_barrier"].astype(bool) | runs["s_over_r"].isin(openings))
     # one run per opening and one undisturbed run (a release may hold several, from several engine commits)
     kind = runs.loc[same].assign(key=lambda r: np.where(r["no_barrier"].astype(bool), -1.0, r["s_over_r"]))
-    cost = float(kind.groupby("key")["wall_seconds"].median().sum()) * len(seeds)
-    priced = int(kind.loc[kind["key"] >= 0, "key"].nunique())
-    fidelities = ", ".join(sorted(set(runs.loc[same, "fidelity"].astype(str)))) or "-"
+    per = kind.groupby("key")["wall_seconds"].median()
+    barrier = per[per.index >= 0]
+    measured = float(per.sum()) * len(seeds)
+    core = None
+    if len(barrier):
+        reference = float(per.get(-1.0, barrier.median()))
+        core = (float(barrier.median()) * (len(openings) - len(barrier)) + float(barrier.sum()) + reference)
+        core *= len(seeds)
+    n_runs = (len(openings) + 1) * len(seeds)
+    pool = (os.cpu_count() or 1) if workers is None else max(workers, 1)
+    processes = max(1, min(n_runs, pool))
+    if target is None:
+        target = user_store_root().resolve() if base.root == shipped_root() else base.root
+    return FreshRunPlan(
+        theta=float(theta), phi=float(phi), fidelity=fidelity, openings=openings, seeds=tuple(seeds), runs=n_runs,
+        target=str(target), nearest=(float(nearest[0]), float(nearest[1])), priced=int(len(barrier)),
+        priced_fidelities=tuple(sorted(set(runs.loc[same, "fidelity"].astype(str)))), core_seconds=core,
+        processes=processes, wall_seconds=None if core is None else core / processes,
+        measured_core_seconds=measured)
+
+
+def _announce(theta, phi, s_over_r_values, seeds, fidelity, base_release, nearest, root, target=None,
+              workers=None) -> None:
+    """Say on stderr what the fresh DEM runs are (the plan, with its estimated cost: :func:`fresh_run_plan`), where
+    they are stored and what the same runs cost at the nearest sampled slope of ``base_release``."""
+    base = locate(base_release, root)
+    plan = fresh_run_plan(theta, phi, s_over_r_values, seeds, fidelity, base, nearest, workers, target)
     where = f" in the user store {target}" if target is not None else ""
+    fidelities = ", ".join(plan.priced_fidelities) or "-"
+    print(plan.text(), file=sys.stderr, flush=True)
     print(f"recommend_slit: theta = {theta:g} deg, phi = {phi:g} deg is outside the region release "
           f"{base_release!r} sampled; running {len(s_over_r_values) * len(seeds)} barrier runs (S/r "
           f"{', '.join(f'{float(v):g}' for v in s_over_r_values)}; seeds {', '.join(map(str, seeds))}) and their "
           f"undisturbed runs at fidelity {fidelity!r}{where}. The same runs at the nearest sampled slope "
-          f"(theta/phi = {nearest[0]:.3g}, phi = {nearest[1]:g} deg; fidelity {fidelities}; {priced} of the "
-          f"{len(s_over_r_values)} openings sampled there) took {cost / 3600:.2g} core-hours. "
+          f"(theta/phi = {nearest[0]:.3g}, phi = {nearest[1]:g} deg; fidelity {fidelities}; {plan.priced} of the "
+          f"{len(s_over_r_values)} openings sampled there) took {plan.measured_core_seconds / 3600:.2g} core-hours. "
           f"Each run is stored as it finishes; after Ctrl-C, asking again skips the stored runs and continues the "
-          f"interrupted ones from their last checkpoint. on_outside='raise' refuses instead.",
+          f"interrupted ones from their last checkpoint. on_outside='raise' refuses instead, --dry-run "
+          f"(dry_run=True) stops after this plan.",
           file=sys.stderr, flush=True)
 
 
@@ -452,7 +634,7 @@ def _simulate(theta, phi, s_over_r_values, *, fidelity, seeds, base: Located, wo
                   source="recommend_slit")
     planned = plan_runs(sweep)  # the scene's own checks of every point, before anything is written
     if progress:
-        _announce(theta, phi, s_over_r_values, seeds, fidelity, base.release, nearest, base.root, target)
+        _announce(theta, phi, s_over_r_values, seeds, fidelity, base.release, nearest, base.root, target, workers)
     work_dir = target / WORK_DIR
     try:
         if target != base.root:
@@ -486,17 +668,23 @@ def _simulate(theta, phi, s_over_r_values, *, fidelity, seeds, base: Located, wo
 
 
 def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = "progressive",
-                   on_outside: str = "simulate", threshold: float = 0.5, release: str | None = None,
+                   probability: float | None = None, holding: float | None = None, retained=None,
+                   E_K_level: float | None = None, on_outside: str = "simulate", release: str | None = None,
                    root=None, fidelity: str = "quick", s_over_r_values=None, seeds=(1,),
-                   workers: int | None = None, progress: bool = True) -> Recommendation:
+                   workers: int | None = None, progress: bool = True, dry_run: bool = False,
+                   band_uncertainty: bool = True) -> Recommendation:
     """Recommended band of slit widths S [m] for boulders of radius ``r_star`` and larger.
 
     r_star (float): radius of the smallest boulder to control [m], in [0.01, 10] (:data:`R_STAR_RANGE`).
     theta (float): channel slope [deg], in [0, 90); phi (float): angle of repose of the material [deg], in
         (0, 35.95] (:func:`dem.constitutive.max_repose_angle`, the largest the contact law's friction reaches).
-    objective (str): "full_retention" or "progressive" (module docstring).
+    objective (str): one of :data:`OBJECTIVES` (module docstring), with its rule's parameters (None: the
+        default of :data:`OBJECTIVE_DEFAULTS`; a parameter of another objective is refused):
+        probability (float, (0, 1], full_retention: the least probability of stopping the boulders, 0.9),
+        holding (float, [0, 1], full_retention: the least E_m of a delayed clog that counts as stopping, 0.9),
+        retained ((low, high), 0 <= low < high <= 1, progressive: the range of E_m, (0.3, 0.9)),
+        E_K_level (float, [0, 1], energy_breaking: the least E_K, 0.5).
     on_outside (str): "simulate" (fresh DEM runs, then answer) or "raise" (:class:`OutsideSampledRegion`).
-    threshold (float): probability a mechanism needs over the band, in (0, 1).
     release (str | None): database release to answer from (None: the newest of the store that fresh runs did
         not make; a name absent from the shipped store is looked for in the default user store).
     root (str | os.PathLike | None): store folder (default: the shipped store); fresh runs go to it, or to the
@@ -505,15 +693,21 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
         openings (default: those sampled at the nearest slope); seeds: their lattice seeds (integers in
         [0, 2**63 - 1], the store's int64);
         workers: their process pool size (default one per CPU; 0 runs in this process); progress (bool): say
-        what they are and show a progress bar.
+        what they are (the plan, with its estimated wall time) and show a progress bar.
+    dry_run (bool): outside the sampled region, print the plan and raise :class:`DryRun` instead of running.
+    band_uncertainty (bool): also give the 90 % intervals of the band's edges over the bootstrap refits.
 
     Raises ValueError naming the argument for invalid input, OutsideSampledRegion with ``on_outside="raise"``,
-    ReleaseError for a release that cannot be found or joined, FreshRunsInterrupted on Ctrl-C during fresh
-    runs.
+    DryRun (an OutsideSampledRegion) with ``dry_run``, ReleaseError for a release that cannot be found or
+    joined, FreshRunsInterrupted on Ctrl-C during fresh runs.
     """
-    s_over_r_values, seeds = _check_inputs(r_star, theta, phi, objective, on_outside, threshold, fidelity,
-                                           s_over_r_values, seeds, workers, progress, release, root)
-    r_star, theta, phi, threshold = float(r_star), float(theta), float(phi), float(threshold)
+    parameters = {"probability": probability, "holding": holding, "retained": retained, "E_K_level": E_K_level}
+    s_over_r_values, seeds, params = _check_inputs(r_star, theta, phi, objective, on_outside, parameters, fidelity,
+                                                   s_over_r_values, seeds, workers, progress, release, root)
+    if not isinstance(dry_run, bool) or not isinstance(band_uncertainty, bool):
+        raise ValueError(f"dry_run and band_uncertainty must be True or False, got {dry_run!r:.40}, "
+                         f"{band_uncertainty!r:.40}")
+    r_star, theta, phi = float(r_star), float(theta), float(phi)
     located = locate(release, root)
     surrogate = load_surrogate(located.release, root=located.root)
     theta_over_phi = theta / phi
@@ -527,6 +721,11 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
             raise OutsideSampledRegion(message, check.reasons)
         if s_over_r_values is None:
             s_over_r_values = surrogate.region.s_over_r_values(*check.nearest)
+        if dry_run:
+            plan = fresh_run_plan(theta, phi, s_over_r_values, seeds, fidelity, located, check.nearest, workers)
+            if progress:
+                print(plan.text(), file=sys.stderr, flush=True)
+            raise DryRun(message + "; dry run: nothing was run", check.reasons, plan)
         located, fresh_warnings = _simulate(theta, phi, s_over_r_values, fidelity=fidelity, seeds=seeds,
                                             base=located, workers=workers, progress=progress,
                                             nearest=check.nearest)
@@ -537,17 +736,17 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
                                        f"phi = {phi:g} deg: " + "; ".join(check.reasons), check.reasons)
         source = "dem"
 
-    sampled = surrogate.region.s_over_r_values(theta_over_phi, phi)
-    lo, hi = float(sampled.min()), float(sampled.max())
-    grid = np.round(np.arange(lo, hi + 0.5 * S_OVER_R_STEP, S_OVER_R_STEP), 10)
-    pred = surrogate.predict(theta_over_phi, phi, grid)
-    band = select_band(objective, grid, pred["proba"], threshold, pred["E_m"])
+    scan = scan_openings(surrogate, theta_over_phi, phi)
+    band = select_band(objective, scan["s_over_r"], scan["proba"], scan["E_m"], scan["E_K"], **params)
+    grid = scan["s_over_r"]
     i, j = band.i, band.j
-    mean_proba = pred["proba"][i:j + 1].mean(axis=0)
+    mean_proba = scan["proba"][i:j + 1].mean(axis=0)
     k = int(np.argmax(mean_proba))
     centre = 0.5 * (grid[i] + grid[j])
     at_centre = surrogate.predict(theta_over_phi, phi, [centre])
-    E_m, E_K = float(at_centre["E_m"][0]), float(at_centre["E_K"][0])
+    edges = {}
+    if band_uncertainty:
+        edges = band_edge_intervals(surrogate, theta_over_phi, phi, objective, params)
     warn = list(band.notes) + fresh_warnings
     warn += caveats(theta_over_phi, release=surrogate.release, note=surrogate.note,
                     fidelities=surrogate.table["fidelity"], origin=located.origin, store=located.root)
@@ -556,7 +755,43 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
         s_min=float(grid[i] * r_star), s_max=float(grid[j] * r_star),
         s_over_r_min=float(grid[i]), s_over_r_max=float(grid[j]),
         mechanism=MECHANISMS[k], probability=float(mean_proba[k]),
-        E_m=E_m, E_m_interval=(float(at_centre["E_m_low"][0]), float(at_centre["E_m_high"][0])),
-        E_K=E_K, E_K_interval=(float(at_centre["E_K_low"][0]), float(at_centre["E_K_high"][0])),
+        E_m=float(at_centre["E_m"][0]), E_m_interval=(float(at_centre["E_m_low"][0]), float(at_centre["E_m_high"][0])),
+        E_K=float(at_centre["E_K"][0]), E_K_interval=(float(at_centre["E_K_low"][0]), float(at_centre["E_K_high"][0])),
         source=source, release=surrogate.release, warnings=tuple(warn), origin=located.origin,
-        store=str(located.root), band_rule=band.rule)
+        store=str(located.root), band_rule=band.rule, meets_objective=band.met, why=band.why, parameters=params,
+        s_over_r_min_interval=edges.get("min"), s_over_r_max_interval=edges.get("max"),
+        band_met_fraction=edges.get("met_fraction"))
+
+
+def scan_grid(surrogate, theta_over_phi: float, phi: float) -> np.ndarray:
+    """The openings S/r scanned at a query: every ``S_OVER_R_STEP`` over those the release sampled there."""
+    sampled = surrogate.region.s_over_r_values(theta_over_phi, phi)
+    lo, hi = float(sampled.min()), float(sampled.max())
+    return np.round(np.arange(lo, hi + 0.5 * S_OVER_R_STEP, S_OVER_R_STEP), 10)
+
+
+def scan_openings(surrogate, theta_over_phi: float, phi: float) -> dict:
+    """:meth:`Surrogate.predict` along :func:`scan_grid` (kept per surrogate for repeated queries)."""
+    return surrogate.predict(theta_over_phi, phi, scan_grid(surrogate, theta_over_phi, phi))
+
+
+def band_edge_intervals(surrogate, theta_over_phi: float, phi: float, objective: str, params: dict,
+                        level: float = 0.9) -> dict:
+    """The ``level`` intervals (central, by quantiles) of the band's lower and upper edges S/r over the
+    bootstrap refits of ``surrogate`` (:meth:`designkit.surrogate.Surrogate.bootstrap`), each refit's band
+    chosen by the same rule; ``met_fraction``, the fraction of refits in which the objective is met. Empty
+    when the surrogate has no refits."""
+    refits = surrogate.bootstrap()
+    if not refits:
+        return {}
+    grid = scan_grid(surrogate, theta_over_phi, phi)
+    lows, highs, met = [], [], []
+    for pred in surrogate.bootstrap_predict(theta_over_phi, phi, grid):
+        band = select_band(objective, grid, pred["proba"], pred["E_m"], pred["E_K"], **params)
+        lows.append(band.s_over_r_min)
+        highs.append(band.s_over_r_max)
+        met.append(band.met)
+    q = [(1.0 - level) / 2.0, (1.0 + level) / 2.0]
+    lo, hi = np.quantile(lows, q, method="nearest"), np.quantile(highs, q, method="nearest")
+    return {"min": (float(lo[0]), float(lo[1])), "max": (float(hi[0]), float(hi[1])),
+            "met_fraction": float(np.mean(met))}

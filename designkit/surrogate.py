@@ -28,7 +28,7 @@ from sklearn.exceptions import ConvergenceWarning
 
 from .data import design_matrix, training_table
 from .models import (FEATURES, MECHANISMS, Z90, EfficiencyRegressor, MechanismClassifier, link_forward,
-                     link_inverse)
+                     link_inverse, one_blas_thread)
 from .region import SampledRegion
 
 __all__ = ["Surrogate", "load_surrogate", "calibration_factor", "factor_holding_ninety_percent", "calibration_key",
@@ -47,6 +47,8 @@ DEFAULT_REGRESSOR = "gaussian_process"
 EFFICIENCY_LINK = "logit"
 
 _CACHE: dict[tuple, "Surrogate"] = {}
+N_BOOTSTRAP = 20  # refits behind the band's edge intervals
+N_BOOTSTRAP_MIN_RUNS = 10  # fewer runs than this: no refits (a resample would hold too few distinct runs)
 
 
 class Surrogate:
@@ -95,6 +97,8 @@ class Surrogate:
         for (top, phi), s in zip(np.round(pairs, 9), table["s_over_r"].to_numpy(float)):
             by_point.setdefault((top, phi), set()).add(float(s))
         self.region = SampledRegion(pairs, {k: sorted(v) for k, v in by_point.items()})
+        self._bootstrap: dict = {}
+        self._design = X
 
     @classmethod
     def from_release(cls, release: str | None = None, *, root=None, **families) -> "Surrogate":
@@ -142,6 +146,143 @@ class Surrogate:
             out[f"{target}_high"] = link_inverse(mean + Z90 * std, model.link)
             out[f"{target}_std"] = std
         return out
+
+
+    # -- bootstrap refits: the band's own uncertainty ----------------------------------------------------------
+
+    def bootstrap(self, n: int = N_BOOTSTRAP, seed: int = 0) -> list[dict]:
+        """``n`` refits of the classifier and the two regressors, each to a resample (with replacement, by run) of
+        the training table, fitted once per surrogate and kept. A Gaussian-process refit keeps the kernel
+        hyper-parameters of the full fit (the classifier's one per mechanism, one-vs-rest as the full fit) and
+        refits the rest (latent function, weights) to the resample, so a refit costs milliseconds; the other
+        families are refitted whole. The spread of the refits' answers is the models' uncertainty from the
+        finite set of runs (the intervals of E_m and E_K already carry the run-to-run scatter). Empty below
+        N_BOOTSTRAP_MIN_RUNS runs. Each refit: ``{"classes", "classifiers", "E_m", "E_K"}``."""
+        key = (int(n), int(seed))
+        if self._bootstrap.get(key) is None:
+            self._bootstrap[key] = self._fit_bootstrap(int(n), int(seed))
+        return self._bootstrap[key]
+
+    def _fit_bootstrap(self, n: int, seed: int) -> list[dict]:
+        if len(self.table) < N_BOOTSTRAP_MIN_RUNS:
+            return []
+        from sklearn.gaussian_process import GaussianProcessClassifier
+
+        X = design_matrix(self.table)
+        labels = self.table["mechanism"].to_numpy()
+        rng = np.random.default_rng(seed)
+        classes = list(self.classifier.classes_)
+        gp = self.classifier.family == "gaussian_process" and self.classifier.model_ is not None
+        if gp:
+            base = self.classifier.model_.base_estimator_
+            kernels = ([e.kernel_ for e in base.estimators_] if len(classes) > 2 else [base.kernel_])
+        refits = []
+        with warnings.catch_warnings(), one_blas_thread():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            for _ in range(n):
+                rows = rng.integers(0, len(X), len(X))
+                Xb, yb = X[rows], labels[rows]
+                refit = {"classes": classes, "rows": rows}
+                if gp:
+                    Zb = self.classifier.scaler_.transform(Xb)
+                    binaries = []
+                    for k, label in enumerate(classes if len(classes) > 2 else classes[1:]):
+                        target = (yb == label).astype(int)
+                        if target.min() == target.max():
+                            binaries.append(float(target[0]))       # a constant: the class always or never
+                        else:
+                            binaries.append(GaussianProcessClassifier(kernel=kernels[k], optimizer=None)
+                                            .fit(Zb, target))
+                    refit["classifiers"] = binaries
+                else:
+                    refit["classifiers"] = MechanismClassifier(self.classifier.family).fit(Xb, yb)
+                for target, model in (("E_m", self.E_m_model), ("E_K", self.E_K_model)):
+                    kernel = model.model_.kernel_ if model.family == "gaussian_process" else None
+                    refit[target] = EfficiencyRegressor(model.family, link=model.link, kernel=kernel).fit(
+                        Xb, self.table[target].to_numpy(float)[rows])
+                refits.append(refit)
+        return refits
+
+    def bootstrap_predict(self, theta_over_phi: float, phi: float, s_over_r, n: int = N_BOOTSTRAP) -> list[dict]:
+        """For each refit of :meth:`bootstrap`: ``proba`` (m, 4) over MECHANISMS and the central ``E_m``,
+        ``E_K`` along ``s_over_r`` at one slope and material.
+
+        Gaussian-process refits are evaluated together: a resample holds runs of the table, so each kernel is
+        evaluated once between the query points and every run, and a refit takes its columns."""
+        s = np.atleast_1d(np.asarray(s_over_r, dtype=float))
+        X = np.column_stack([np.full_like(s, theta_over_phi), s, np.full_like(s, phi)])
+        refits = self.bootstrap(n)
+        X_all = self._design
+        Z = _scaled(self.classifier.scaler_, X)
+        Z_all = _scaled(self.classifier.scaler_, X_all)
+        gram: dict = {}
+
+        def columns(kernel, which, rows):
+            if which not in gram:
+                gram[which] = kernel(Z, Z_all)
+            return gram[which][:, rows]
+
+        out = []
+        with one_blas_thread():
+            for refit in refits:
+                rows = refit["rows"]
+                proba = np.zeros((len(s), len(MECHANISMS)))
+                classes = refit["classes"]
+                models = refit["classifiers"]
+                if isinstance(models, list):
+                    cols = [np.full(len(s), m) if isinstance(m, float) else
+                            _binary_gpc_proba(m.base_estimator_, columns(m.base_estimator_.kernel_, k, rows), Z)
+                            for k, m in enumerate(models)]
+                    if len(classes) == 2:
+                        raw = np.column_stack([1.0 - cols[0], cols[0]])
+                    else:
+                        raw = np.column_stack(cols)
+                        total = raw.sum(axis=1, keepdims=True)
+                        raw = np.where(total > 0, raw / np.where(total > 0, total, 1.0), 1.0 / len(classes))
+                    for k, label in enumerate(classes):
+                        proba[:, MECHANISMS.index(label)] = raw[:, k]
+                else:
+                    raw = models.predict_proba(X)
+                    for k, label in enumerate(models.classes_):
+                        proba[:, MECHANISMS.index(label)] = raw[:, k]
+                pred = {"proba": proba}
+                for target in ("E_m", "E_K"):
+                    model = refit[target]
+                    if model.family == "gaussian_process":
+                        gpr = model.model_
+                        key = (target, id(gpr.kernel_))
+                        if key not in gram:
+                            gram[key] = gpr.kernel_(_scaled(model.scaler_, X), _scaled(model.scaler_, X_all))
+                        latent = gram[key][:, rows] @ gpr.alpha_
+                        latent = latent * gpr._y_train_std + gpr._y_train_mean
+                        pred[target] = link_inverse(latent, model.link)
+                    else:
+                        pred[target] = model.predict(X)
+                out.append(pred)
+        return out
+
+
+def _scaled(scaler, X: np.ndarray) -> np.ndarray:
+    """``scaler.transform(X)`` of a fitted StandardScaler, without its input checks (X is ours)."""
+    return (X - scaler.mean_) / scaler.scale_
+
+
+def _binary_gpc_proba(binary, K_star: np.ndarray, Z: np.ndarray) -> np.ndarray:
+    """P(class) of a fitted binary Laplace GP classifier (scikit-learn's _BinaryGaussianProcessClassifierLaplace)
+    from the kernel between the query points and its training points, ``K_star`` (m, n): GPML Algorithm 3.2,
+    lines 4-7, as its predict_proba computes them."""
+    from scipy.linalg import solve_triangular
+    from scipy.special import erf
+    from sklearn.gaussian_process._gpc import COEFS, LAMBDAS
+
+    f_star = K_star @ (binary.y_train_ - binary.pi_)
+    v = solve_triangular(binary.L_, binary.W_sr_[:, None] * K_star.T, lower=True)
+    var = np.maximum(binary.kernel_.diag(Z) - np.einsum("ij,ij->j", v, v), 1e-12)
+    alpha = 1 / (2 * var)
+    gamma = LAMBDAS * f_star
+    integrals = (np.sqrt(np.pi / alpha) * erf(gamma * np.sqrt(alpha / (alpha + LAMBDAS ** 2)))
+                 / (2 * np.sqrt(var * 2 * np.pi)))
+    return (COEFS * integrals).sum(axis=0) + 0.5 * COEFS.sum()
 
 
 # -- the calibration cache ---------------------------------------------------------------------------------------
