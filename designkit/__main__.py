@@ -1,8 +1,9 @@
-"""Command line: ``python -m designkit recommend ...`` and ``python -m designkit select``.
+"""Command line: ``python -m designkit recommend ...``, ``python -m designkit report ... --out FILE`` and
+``python -m designkit select``.
 
-Exit status: 0 on success, 2 on invalid input (an argument out of range, a release or store that cannot be
-read), 3 when ``--on-outside raise`` refuses a query outside the sampled region, 130 on Ctrl-C (fresh runs
-that finished are kept; the same command resumes).
+Exit status: 0 on success (and after a ``--dry-run`` plan), 2 on invalid input (an argument out of range, a
+release or store that cannot be read), 3 when ``--on-outside raise`` refuses a query outside the sampled region,
+130 on Ctrl-C (fresh runs that finished are kept; the same command resumes).
 """
 
 from __future__ import annotations
@@ -13,28 +14,45 @@ import sys
 from pathlib import Path
 
 
-def _recommend(args) -> int:
+def _ask(args):
     from . import recommend_slit
 
-    rec = recommend_slit(args.r_star, args.theta, args.phi, objective=args.objective, on_outside=args.on_outside,
-                         threshold=args.threshold, release=args.release, root=args.root, fidelity=args.fidelity,
-                         workers=args.workers, progress=not args.json)
+    retained = None if args.retained is None else tuple(args.retained)
+    return recommend_slit(args.r_star, args.theta, args.phi, objective=args.objective, probability=args.probability,
+                          holding=args.holding, retained=retained, E_K_level=args.ek_level,
+                          on_outside=args.on_outside, release=args.release, root=args.root, fidelity=args.fidelity,
+                          workers=args.workers, progress=not getattr(args, "json", False) or args.dry_run,
+                          dry_run=args.dry_run)
+
+
+def _recommend(args) -> int:
+    from .report import answer_text
+
+    rec = _ask(args)
     if args.json:
         print(json.dumps(rec.to_dict(), indent=1))
         return 0
-    lo, hi = rec.E_m_interval
-    klo, khi = rec.E_K_interval
-    print(f"Slit for boulders of r* = {rec.r_star:g} m and larger, theta = {rec.theta:g} deg, phi = {rec.phi:g} deg, "
-          f"objective {rec.objective}:")
-    print(f"  S = {rec.s_min:.3g} to {rec.s_max:.3g} m   (S/r* = {rec.s_over_r_min:.3g} to {rec.s_over_r_max:.3g})")
-    print(f"  mechanism {rec.mechanism} with probability {rec.probability:.2f}")
-    print(f"  E_m = {rec.E_m:.2f} (90 % interval {lo:.2f} to {hi:.2f}), "
-          f"E_K = {rec.E_K:.2f} (90 % interval {klo:.2f} to {khi:.2f})")
-    data = "the shipped database" if rec.origin == "shipped" else "your own runs"
-    how = "fresh DEM runs made now and " if rec.source == "dem" else ""
-    print(f"  source: {how}{data}, release {rec.release} of store {rec.store}")
-    for line in rec.warnings:
-        print(f"  warning: {line}")
+    print("\n".join(answer_text(rec)))
+    return 0
+
+
+def _report(args) -> int:
+    from .report import REPORT_SUFFIXES, answer_text, write_report
+    from .surrogate import load_surrogate
+
+    out = Path(args.out)
+    if out.suffix.lower() not in REPORT_SUFFIXES or out.is_dir() or not out.parent.is_dir():
+        print(f"error: --out {args.out}: name a .png or .html file in an existing folder", file=sys.stderr)
+        return 2
+    rec = _ask(args)
+    surrogate = load_surrogate(rec.release, root=rec.store)
+    try:
+        write_report(rec, surrogate, out)
+    except OSError as exc:
+        print(f"error: --out {args.out}: cannot write the report ({exc.strerror or exc})", file=sys.stderr)
+        return 2
+    print("\n".join(answer_text(rec)))
+    print(f"report written to {out}")
     return 0
 
 
@@ -74,49 +92,74 @@ def _path(text: str) -> str:
     return text
 
 
-def _parser():
-    from .recommend import FRESH_RUN_FIDELITIES, OBJECTIVES, ON_OUTSIDE
+def _query_arguments(p) -> None:
+    from .recommend import FRESH_RUN_FIDELITIES, OBJECTIVE_DEFAULTS, OBJECTIVES, ON_OUTSIDE
 
+    d = OBJECTIVE_DEFAULTS
+    p.add_argument("--r-star", type=float, required=True,
+                   help="radius of the smallest boulder to stop [m], 0.01 to 10 (required)")
+    p.add_argument("--theta", type=float, required=True, help="channel slope [deg], 0 <= theta < 90 (required)")
+    p.add_argument("--phi", type=float, required=True,
+                   help="angle of repose of the material [deg], 0 < phi <= 35.95, article Eq. 6 (required)")
+    p.add_argument("--objective", default="progressive", choices=OBJECTIVES,
+                   help="design objective, each a rule with the parameters below (default progressive)")
+    p.add_argument("--probability", type=float, default=None,
+                   help=f"full_retention: least probability [-] that an opening stops the boulders, 0 < p <= 1 "
+                        f"(default {d['full_retention']['probability']})")
+    p.add_argument("--holding", type=float, default=None,
+                   help=f"full_retention: least E_m [-] of a delayed clog (P or B) that counts as stopping them, "
+                        f"0 to 1 (default {d['full_retention']['holding']})")
+    p.add_argument("--retained", type=float, nargs=2, metavar=("LOW", "HIGH"), default=None,
+                   help=f"progressive: range of E_m [-] of an opening that keeps filtering, 0 <= LOW < HIGH <= 1 "
+                        f"(default {d['progressive']['retained'][0]} {d['progressive']['retained'][1]})")
+    p.add_argument("--ek-level", type=float, default=None,
+                   help=f"energy_breaking: least E_K [-], 0 to 1 (default {d['energy_breaking']['E_K_level']})")
+    p.add_argument("--on-outside", default="simulate", choices=ON_OUTSIDE,
+                   help="outside the sampled region: simulate (print the plan, run the DEM in a user store, then "
+                        "answer) or raise (refuse) (default simulate)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="outside the sampled region, print the plan of fresh runs (openings, seeds, estimated "
+                        "wall time) and stop (default off)")
+    p.add_argument("--fidelity", default="quick", choices=FRESH_RUN_FIDELITIES,
+                   help="DEM preset of fresh runs, one the fidelity study accepted (default quick)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes for fresh runs, >= 0, 0 runs in this process (default: one per CPU)")
+    p.add_argument("--release", default=None,
+                   help="database release (default: the newest shipped one, or the newest of --root that fresh "
+                        "runs did not make; a release of the user store is read when named)")
+    p.add_argument("--root", type=_path, default=None,
+                   help="store folder to answer from and to store fresh runs in (default: answer from the "
+                        "shipped store, store fresh runs in ~/.cache/slitdam/user_store)")
+
+
+def _parser():
     parser = argparse.ArgumentParser(prog="python -m designkit", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     rec = sub.add_parser("recommend", help="recommended slit band for a boulder radius, slope and material")
-    rec.add_argument("--r-star", type=float, required=True,
-                     help="radius of the smallest boulder to stop [m], 0.01 to 10")
-    rec.add_argument("--theta", type=float, required=True, help="channel slope [deg], 0 <= theta < 90")
-    rec.add_argument("--phi", type=float, required=True,
-                     help="angle of repose of the material [deg], 0 < phi <= 35.95 (article Eq. 6)")
-    rec.add_argument("--objective", default="progressive", choices=OBJECTIVES)
-    rec.add_argument("--threshold", type=float, default=0.5,
-                     help="probability the mechanism needs over the band, 0 < threshold < 1 (default 0.5)")
-    rec.add_argument("--on-outside", default="simulate", choices=ON_OUTSIDE,
-                     help="simulate (fresh DEM runs in a user store, then answer) or raise (refuse) outside the "
-                          "sampled region")
-    rec.add_argument("--fidelity", default="quick", choices=FRESH_RUN_FIDELITIES,
-                     help="DEM preset of fresh runs, one the fidelity study accepted (default quick)")
-    rec.add_argument("--workers", type=int, default=None, help="processes for fresh runs (default: CPU count)")
-    rec.add_argument("--release", default=None,
-                     help="database release (default: the newest shipped one, or the newest of --root that fresh "
-                          "runs did not make; a release of the user store is read when named)")
-    rec.add_argument("--root", type=_path, default=None,
-                     help="store folder to answer from and to store fresh runs in (default: answer from the "
-                          "shipped store, store fresh runs in ~/.cache/slitdam/user_store)")
-    rec.add_argument("--json", action="store_true", help="print the result as JSON")
+    _query_arguments(rec)
+    rec.add_argument("--json", action="store_true", help="print the result as JSON (default: text)")
+    rep = sub.add_parser("report", help="the recommendation as one figure (.png) or page (.html)")
+    _query_arguments(rep)
+    rep.add_argument("--out", type=_path, required=True, help="the report file, .png or .html (required)")
     sel = sub.add_parser("select", help="cross-validated scores of the model families")
     sel.add_argument("--release", default=None, help="database release (default as for recommend)")
     sel.add_argument("--root", type=_path, default=None, help="store folder (default: the shipped store)")
-    sel.add_argument("--out", type=_path, default=None, help="also write the table to this CSV file")
+    sel.add_argument("--out", type=_path, default=None, help="also write the table to this CSV file (default: none)")
     return parser
 
 
 def main(argv=None) -> int:
     import database
 
-    from .recommend import FreshRunsInterrupted, OutsideSampledRegion
+    from .recommend import DryRun, FreshRunsInterrupted, OutsideSampledRegion
 
     args = _parser().parse_args(argv)
     try:
-        return _recommend(args) if args.command == "recommend" else _select(args)
+        return {"recommend": _recommend, "report": _report, "select": _select}[args.command](args)
+    except DryRun as exc:
+        print(f"{exc}", file=sys.stderr)
+        return 0
     except OutsideSampledRegion as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 3

@@ -55,9 +55,11 @@ CLASSIFIER_FAMILIES = ("gaussian_process", "logistic", "random_forest")
 REGRESSOR_FAMILIES = ("gaussian_process", "bayesian_polynomial", "random_forest")
 Z90 = 1.6448536269514722  # a 90 % interval is mean ± Z90 σ (normal quantile 0.95)
 LINKS = ("identity", "logit")
-# a fraction is clipped to [ε, 1 − ε] before its logit: logit(0.995) = 5.3, so a run that kept everything does not
-# pull the latent curve to infinity; predictions stay within (0, 1), and in [0.005, 0.995] at the data
-FRACTION_CLIP = 0.005
+# a fraction is clipped to [ε, 1 − ε] before its logit: logit(0.98) = 3.9, so a run that kept everything does not
+# pull the latent curve far out, and the noise of a value near 0 or 1 does not dominate the fit (on the synthetic
+# linear truth of the tests ε = 0.005 doubled the leave-one-slope-out RMSE); predictions stay within (0, 1), and
+# near [0.02, 0.98] at the data: a retention of 0.98 or more reads as 0.98
+FRACTION_CLIP = 0.02
 
 
 def link_forward(y, link: str) -> np.ndarray:

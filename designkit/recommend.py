@@ -359,6 +359,11 @@ def _full_retention(s, proba, E_m, E_K, *, probability, holding):
         f"level or the held fraction if the site allows, or choose by the progressive objective")
 
 
+def _span(values) -> str:
+    lo, hi = f"{np.min(values):.2f}", f"{np.max(values):.2f}"
+    return lo if lo == hi else f"{lo} to {hi}"
+
+
 def _progressive(s, proba, E_m, E_K, *, retained):
     lo, hi = retained
     P = proba[:, MECHANISMS.index("P")]
@@ -374,10 +379,10 @@ def _progressive(s, proba, E_m, E_K, *, retained):
         i, j = _best_run(most, P)
         band = E_m[i:j + 1]
         if band.min() > hi:
-            what = (f"E_m there is {band.min():.2f} to {band.max():.2f}, above {hi:g}: the barrier retains almost "
+            what = (f"E_m there is {_span(band)}, above {hi:g}: the barrier retains almost "
                     f"everything rather than filtering; the full_retention objective describes these openings")
         elif band.max() < lo:
-            what = (f"E_m there is {band.min():.2f} to {band.max():.2f}, below {lo:g}: most of the mass passes; a "
+            what = (f"E_m there is {_span(band)}, below {lo:g}: most of the mass passes; a "
                     f"narrower opening retains more")
         else:
             what = f"E_m there is {band.min():.2f} to {band.max():.2f}, never in the range at one opening"

@@ -177,78 +177,89 @@ def test_calibration_table_counts_every_run():
 # ---------------------------------------------------------------------------------------------------
 
 def test_full_retention_band_ends_where_rapid_clogging_ends(synthetic_store):
-    rec = designkit.recommend_slit(0.5, 35.0, 30.0, objective="full_retention", root=synthetic_store)
+    # the synthetic truth: R below S/r 3.9, then P with E_m = 1 - 0.08 S/r (0.69 at 3.9, under the held 0.9)
+    rec = designkit.recommend_slit(0.5, 35.0, 30.0, objective="full_retention", probability=0.5,
+                                   root=synthetic_store)
     assert rec.source == "surrogate" and rec.release == "v0" and rec.mechanism == "R"
-    assert rec.origin == "user" and rec.band_rule == "as_asked"
+    assert rec.origin == "user" and rec.band_rule == "as_asked" and rec.meets_objective
     assert rec.s_over_r_min == pytest.approx(2.0)
-    assert 3.0 <= rec.s_over_r_max <= 4.5                   # truth: R below 3.9
+    assert 3.0 <= rec.s_over_r_max <= 4.5
     assert rec.s_min == pytest.approx(0.5 * rec.s_over_r_min) and rec.s_max == pytest.approx(0.5 * rec.s_over_r_max)
-    assert rec.probability >= 0.5
     assert rec.E_m_interval[0] <= rec.E_m <= rec.E_m_interval[1]
     assert any("development release" in w for w in rec.warnings)
+    lo, hi = rec.s_over_r_max_interval
+    assert lo <= hi and 2.0 <= lo and hi <= 5.0 and 0.0 <= rec.band_met_fraction <= 1.0
 
 
 def test_progressive_band_sits_on_the_progressive_range(synthetic_store):
+    # the truth: P from S/r 3.9 to 5.9, where E_m = 1 - 0.08 S/r is 0.69 to 0.53, inside the default range
     rec = designkit.recommend_slit(0.3, 35.0, 30.0, root=synthetic_store)
-    assert rec.mechanism == "P"
+    assert rec.mechanism == "P" and rec.meets_objective and rec.band_rule == "as_asked"
     assert 3.5 <= rec.s_over_r_min <= 4.5 and 5.0 <= rec.s_over_r_max <= 6.5
     assert 0.0 <= rec.E_m_interval[0] <= rec.E_m <= rec.E_m_interval[1] <= 1.0
     json.dumps(rec.to_dict())                                # serialisable as promised
+    # a retained range the truth never reaches there: no opening meets it, the P range is the alternative
+    none = designkit.recommend_slit(0.3, 35.0, 30.0, retained=(0.8, 0.95), root=synthetic_store)
+    assert not none.meets_objective and none.band_rule == "p_most_probable_outside_range"
+    assert "below 0.8" in none.why
 
 
-def test_a_lower_threshold_never_narrows_the_full_retention_band(synthetic_store):
-    # the band runs from the narrowest opening while P(R) >= threshold: lowering the threshold can only lengthen it
-    bands = [designkit.recommend_slit(0.5, 35.0, 30.0, objective="full_retention", threshold=t, root=synthetic_store)
+def test_energy_breaking_band_ends_where_e_k_falls_under_its_level(synthetic_store):
+    # the truth: E_K = 0.6 - 0.03 S/r, 0.45 at S/r = 5
+    rec = designkit.recommend_slit(0.5, 35.0, 30.0, objective="energy_breaking", E_K_level=0.45,
+                                   root=synthetic_store)
+    assert rec.meets_objective and rec.s_over_r_min == 2.0 and 4.0 <= rec.s_over_r_max <= 6.0
+
+
+def test_a_lower_level_never_narrows_the_full_retention_band(synthetic_store):
+    bands = [designkit.recommend_slit(0.5, 35.0, 30.0, objective="full_retention", probability=t, holding=0.5,
+                                      root=synthetic_store, band_uncertainty=False)
              for t in (0.95, 0.8, 0.5, 0.2)]
     assert all(b.s_over_r_min == 2.0 for b in bands)
     assert [b.s_over_r_max for b in bands] == sorted(b.s_over_r_max for b in bands)
 
 
-def _meets(rule, proba, E_m, threshold=0.5):
-    """Which scanned openings meet ``rule`` (designkit.recommend's docstring, written out again here)."""
-    R, P, B = proba[:, 0], proba[:, 1], proba[:, 2]
-    others = np.max(np.delete(proba, 1, axis=1), axis=1)
-    return {"as_asked_progressive": P >= threshold, "as_asked_full_retention": R >= threshold,
-            "p_most_probable": P >= others, "delayed_clogging": (P + B >= threshold) & (E_m >= 0.5)}[rule]
+def test_bands_move_smoothly_with_the_slope_when_the_truth_does_not_depend_on_it(synthetic_store):
+    # the synthetic truth ignores the slope: between sampled slopes the band edges stay within a step or two
+    edges = [designkit.recommend_slit(0.3, 30.0 * top, 30.0, root=synthetic_store, band_uncertainty=False)
+             for top in np.linspace(0.5, 1.3, 17)]
+    highs = np.array([r.s_over_r_max for r in edges])
+    assert np.all(np.abs(np.diff(highs)) <= 0.5 + 1e-9)
 
 
-@pytest.mark.parametrize("objective", ["progressive", "full_retention"])
+@pytest.mark.parametrize("objective", ["progressive", "full_retention", "energy_breaking"])
 @pytest.mark.parametrize("theta", [10.0, 20.0, 25.0, 30.0, 35.0, 40.0])
-def test_shipped_answers_meet_the_definition_of_their_band_rule(theta, objective):
-    """The README's example (theta = 20 deg) and its neighbours on the shipped release: whichever rule set the
-    band, its openings meet that rule, the rules before it were met nowhere, and the band cannot grow."""
+def test_shipped_answers_meet_the_definition_of_their_rule(theta, objective):
+    """The README's example (theta = 20 deg) and its neighbours on the shipped release: a band that meets the
+    objective holds only openings that meet its rule (written out again here) and cannot grow; one that does
+    not is refused for a reason, and then no opening meets the rule."""
     from database.release import newest_release
 
-    rec = designkit.recommend_slit(0.5, theta, 30.0, objective=objective, on_outside="raise")
+    from designkit.recommend import OBJECTIVE_DEFAULTS
+
+    rec = designkit.recommend_slit(0.5, theta, 30.0, objective=objective, on_outside="raise",
+                                   band_uncertainty=False)
     assert rec.origin == "shipped" and rec.release == newest_release(database.DEFAULT_ROOT)["name"]
+    assert rec.parameters == OBJECTIVE_DEFAULTS[objective]
     surrogate = designkit.load_surrogate()
     sampled = surrogate.region.s_over_r_values(theta / 30.0, 30.0)
     grid = np.round(np.arange(sampled.min(), sampled.max() + 0.05, 0.1), 10)
     pred = surrogate.predict(theta / 30.0, 30.0, grid)
-    proba, E_m = pred["proba"], pred["E_m"]
+    proba, E_m, E_K = pred["proba"], pred["E_m"], pred["E_K"]
+    assert np.all((0 <= E_m) & (E_m <= 1) & (0 <= E_K) & (E_K <= 1))
     i, j = int(np.argmin(abs(grid - rec.s_over_r_min))), int(np.argmin(abs(grid - rec.s_over_r_max)))
-    assert grid[i] == pytest.approx(rec.s_over_r_min) and grid[j] == pytest.approx(rec.s_over_r_max)
+    R, P, B = proba[:, 0], proba[:, 1], proba[:, 2]
+    meets = {"full_retention": R + (P + B) * (E_m >= 0.9) >= 0.9,
+             "progressive": (P >= np.max(np.delete(proba, 1, axis=1), axis=1)) & (E_m >= 0.3) & (E_m <= 0.9),
+             "energy_breaking": E_K >= 0.5}[objective]
+    assert rec.meets_objective == bool(meets.any()) and (rec.why == "") == rec.meets_objective
+    if not rec.meets_objective:
+        assert rec.band_rule != "as_asked"
+        return
     if objective == "full_retention":
-        meets = _meets("as_asked_full_retention", proba, E_m)
-        assert i == 0
-        if rec.band_rule == "as_asked":
-            assert meets[: j + 1].all() and (j == len(grid) - 1 or not meets[j + 1])
-        else:
-            assert rec.band_rule == "narrowest_opening" and not meets[0] and i == j
-        return
-    order = ["as_asked_progressive", "p_most_probable", "delayed_clogging"]
-    rule = "as_asked_progressive" if rec.band_rule == "as_asked" else rec.band_rule
-    for earlier in order[: order.index(rule)] if rule in order else order:
-        assert not _meets(earlier, proba, E_m).any(), earlier
-    if rule == "highest_p":
-        assert i == j and proba[i, 1] == pytest.approx(proba[:, 1].max())
-        return
-    meets = _meets(rule, proba, E_m)
-    assert meets[i: j + 1].all()
-    assert (i == 0 or not meets[i - 1]) and (j == len(grid) - 1 or not meets[j + 1])   # the band cannot grow
-    if rule == "p_most_probable":
-        note = next(w for w in rec.warnings if "most probable mechanism in this band" in w)
-        assert f"probability {proba[i: j + 1, 1].max():.2f} at most" in note
+        assert i == 0 and meets[j] and not meets[j + 1:].any()
+    else:
+        assert meets[i: j + 1].all() and (i == 0 or not meets[i - 1]) and (j == len(grid) - 1 or not meets[j + 1])
 
 
 def test_gentle_slope_warns(synthetic_store):

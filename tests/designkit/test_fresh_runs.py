@@ -31,7 +31,7 @@ def quick_calibration(monkeypatch, tmp_path, private_cache):
     test has its own cache folder (so its own default user store) and its own fitted surrogates."""
     import designkit.surrogate
 
-    monkeypatch.setattr(designkit.surrogate, "calibration_factor", lambda table, target, family=None: 1.0)
+    monkeypatch.setattr(designkit.surrogate, "calibration_factor", lambda table, target, family=None, link=None: 1.0)
     monkeypatch.setattr(designkit.surrogate, "_CACHE", {})
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
 
@@ -175,8 +175,8 @@ def test_unknown_release_names_both_stores(tmp_path, monkeypatch):
 def test_answers_from_a_users_own_store_say_so(synthetic_store):
     rec = designkit.recommend_slit(0.5, 35.0, 30.0, root=synthetic_store)
     assert rec.origin == "user" and Path(rec.store) == Path(synthetic_store).resolve()
-    assert any(w == "this answer comes from your own runs, not from the shipped database: release 'v0' of store "
-               f"{Path(synthetic_store).resolve()}" for w in rec.warnings)
+    assert any(w.startswith("this answer comes from your own runs, not from the shipped database: release 'v0' of "
+                            f"store {Path(synthetic_store).resolve()}; drop --root") for w in rec.warnings)
 
 
 def test_fresh_runs_refuse_before_running_when_the_release_is_of_another_physics_version(tmp_path, fake_scene):

@@ -89,7 +89,7 @@ VALID = {
     "r_star": lambda v: number_in(v, *R_STAR_RANGE),
     "theta": lambda v: number_in(v, 0.0, 90.0, high_open=True),
     "phi": lambda v: number_in(v, 1e-150, max_repose_angle()),  # below 1e-150 deg its friction underflows
-    "threshold": lambda v: number_in(v, 0.0, 1.0, low_open=True, high_open=True),
+    "probability": lambda v: v is None or number_in(v, 0.0, 1.0, low_open=True),
     "objective": lambda v: isinstance(v, str) and v in OBJECTIVES,
     "on_outside": lambda v: isinstance(v, str) and v in ON_OUTSIDE,
     "fidelity": lambda v: isinstance(v, str) and v in FRESH_RUN_FIDELITIES,
@@ -136,7 +136,7 @@ def assert_named(exc: Exception, *names: str) -> None:
     assert any(name in str(exc) for name in names), f"the error names none of {names}: {exc}"
 
 
-@pytest.mark.parametrize("name", ["r_star", "theta", "phi", "threshold", "objective", "release"])
+@pytest.mark.parametrize("name", ["r_star", "theta", "phi", "probability", "objective", "release"])
 @FUZZ
 @given(value=ODD)
 @example(value=10**400)
@@ -144,7 +144,8 @@ def assert_named(exc: Exception, *names: str) -> None:
 @example(value=float("nan"))
 @example(value="")
 def test_the_query(store, name, value):
-    outcome, what = ask(store, name, value, INSIDE, on_outside="raise")
+    fixed = {"objective": "full_retention"} if name == "probability" else {}   # a parameter of that objective's rule
+    outcome, what = ask(store, name, value, INSIDE, on_outside="raise", **fixed)
     if outcome == "error":
         assert_named(what, name)
         return
@@ -222,7 +223,7 @@ def test_every_valid_slope_is_answered_or_refused_as_unsampled(store, theta, phi
 TEXT = st.one_of(st.sampled_from(["", "nan", "inf", "-inf", "-1", "0", "1", "0.5", "1e400", "1e-320", "9" * 30, "abc",
                                   "v0", "a\0b", " ", "progressive", "raise", "simulate", "quick", "tiny"]),
                  st.text(max_size=5))
-RECOMMEND_FLAGS = ["--r-star", "--theta", "--phi", "--objective", "--threshold", "--on-outside", "--fidelity",
+RECOMMEND_FLAGS = ["--r-star", "--theta", "--phi", "--objective", "--probability", "--on-outside", "--fidelity",
                    "--workers", "--release", "--root"]
 
 
@@ -245,6 +246,8 @@ def test_recommend_command(store, capsys, monkeypatch, tmp_path, flag, text):
     monkeypatch.chdir(tmp_path)  # a relative --root the fuzzer makes up lands in an empty folder
     values = {"--r-star": "0.5", "--theta": "35", "--phi": "30", "--root": str(store), "--on-outside": "raise",
               flag: text}
+    if flag == "--probability":
+        values["--objective"] = "full_retention"   # a parameter of that objective's rule
     argv = ["recommend", "--json"] + [x for kv in values.items() for x in kv]
     try:
         code, out, err = run_cli(argv, capsys)

@@ -38,12 +38,12 @@ CASES = [
     ("phi", 40.0, r"phi must lie in \(0, 35\.95\]"),
     ("phi", math.nan, "phi must be a number in"),
     ("phi", "30", "phi must be a number in"),
-    ("threshold", "0.5", r"threshold must be a number in \(0, 1\)"),
-    ("threshold", None, r"threshold must be a number in \(0, 1\)"),
-    ("threshold", 0.0, r"threshold must lie in \(0, 1\)"),
-    ("threshold", 1.0, r"threshold must lie in \(0, 1\)"),
-    ("threshold", 1.5, r"threshold must lie in \(0, 1\)"),
-    ("threshold", math.nan, "threshold must be a number"),
+    ("retained", "0.5", r"retained must be a pair \(low, high\)"),
+    ("retained", (0.9, 0.3), "retained must be a pair \\(low, high\\) with low < high"),
+    ("retained", (0.3, 1.5), r"retained high must lie in \[0, 1\]"),
+    ("retained", (math.nan, 0.5), "retained low must be a number"),
+    ("E_K_level", 0.5, "E_K_level belongs to another objective"),
+    ("probability", 0.9, "probability belongs to another objective"),
     ("objective", "cheapest", "objective must be one of"),
     ("objective", ["progressive"], "objective must be one of"),
     ("on_outside", "guess", "on_outside must be one of"),
@@ -90,13 +90,16 @@ def test_the_borders_of_the_ranges_are_answered(synthetic_store):
     for theta, phi in ((0.0, 30.0), (35.0, max_repose_angle()), (89.9, 30.0)):
         with pytest.raises(designkit.OutsideSampledRegion):
             designkit.recommend_slit(0.5, theta, phi, root=synthetic_store, on_outside="raise")
-    assert designkit.recommend_slit(0.5, 35.0, 30.0, threshold=1e-9, root=synthetic_store).band_rule == "as_asked"
+    assert designkit.recommend_slit(0.5, 35.0, 30.0, objective="full_retention", probability=1e-9,
+                                    root=synthetic_store).band_rule == "as_asked"
+    for level in (0.0, 1.0):
+        designkit.recommend_slit(0.5, 35.0, 30.0, objective="energy_breaking", E_K_level=level, root=synthetic_store)
 
 
 def test_numpy_numbers_are_numbers(synthetic_store):
     import numpy as np
 
-    rec = designkit.recommend_slit(np.float32(0.5), np.int64(35), np.float64(30.0), threshold=np.float64(0.5),
+    rec = designkit.recommend_slit(np.float32(0.5), np.int64(35), np.float64(30.0), retained=(np.float64(0.3), np.float32(0.9)),
                                    root=synthetic_store)
     assert rec.theta == 35.0 and isinstance(rec.theta, float)
 
@@ -105,7 +108,8 @@ def test_numpy_numbers_are_numbers(synthetic_store):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--threshold", "1.5"], "threshold must lie in (0, 1)"),
+    (["--objective", "full_retention", "--probability", "1.5"], "probability must lie in (0, 1]"),
+    (["--holding", "0.5"], "holding belongs to another objective"),
     (["--r-star", "1e300"], "r_star must lie in [0.01, 10] m"),
     (["--theta", "inf"], "theta must lie in [0, 90) degrees"),
     (["--theta", "nan"], "theta must be a number"),
@@ -122,7 +126,7 @@ def test_command_line_errors_name_the_argument(synthetic_store, capsys, argv, me
     assert message in err and "Traceback" not in err
 
 
-@pytest.mark.parametrize("flag, value", [("--threshold", "abc"), ("--r-star", "half"), ("--workers", "two")])
+@pytest.mark.parametrize("flag, value", [("--ek-level", "abc"), ("--r-star", "half"), ("--workers", "two")])
 def test_command_line_refuses_what_is_not_a_number(capsys, flag, value):
     args = {"--r-star": "0.5", "--theta": "35", "--phi": "30", flag: value}
     with pytest.raises(SystemExit) as info:
@@ -160,7 +164,8 @@ def test_cli_prints_json(synthetic_store, capsys):
                            "--root", str(synthetic_store)]) == 0
     out = json.loads(capsys.readouterr().out)
     for key in ("s_min", "s_max", "s_over_r_min", "s_over_r_max", "mechanism", "probability", "E_m", "E_K",
-                "E_m_interval", "E_K_interval", "source", "release", "warnings", "origin", "store", "band_rule"):
+                "E_m_interval", "E_K_interval", "source", "release", "warnings", "origin", "store", "band_rule",
+                "meets_objective", "why", "parameters", "s_over_r_min_interval", "s_over_r_max_interval"):
         assert key in out
     assert out["origin"] == "user" and out["release"] == "v0"
 
