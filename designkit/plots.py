@@ -74,7 +74,7 @@ def recommended_band(ax, surrogate, *, objective: str = "progressive", phi: floa
     slopes = np.linspace(rows["theta_over_phi"].min(), rows["theta_over_phi"].max(), n)
     lo, hi = [], []
     for top in slopes:
-        rec = recommend_slit(r_star, top * phi, phi, objective=objective, on_outside="raise",
+        rec = recommend_slit(r_star, top * phi, phi, objective=objective, on_outside="raise", band_uncertainty=False,
                              release=surrogate.release, root=surrogate.root)
         lo.append(rec.s_over_r_min)
         hi.append(rec.s_over_r_max)

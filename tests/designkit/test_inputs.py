@@ -174,3 +174,44 @@ def test_cli_says_where_the_answer_comes_from(synthetic_store, capsys):
     assert designkit_main(["recommend", "--r-star", "0.5", "--theta", "35", "--phi", "30",
                            "--root", str(synthetic_store)]) == 0
     assert "source: your own runs, release v0 of store" in capsys.readouterr().out
+
+
+# -- the report and the dry run ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("suffix", [".png", ".html"])
+def test_report_writes_its_figure(synthetic_store, tmp_path, capsys, suffix):
+    out = tmp_path / f"report{suffix}"
+    assert designkit_main(["report", "--r-star", "0.5", "--theta", "35", "--phi", "30", "--root",
+                           str(synthetic_store), "--out", str(out)]) == 0
+    data = out.read_bytes()
+    assert data.startswith(b"\x89PNG") if suffix == ".png" else b"data:image/png;base64," in data
+    assert f"report written to {out}" in capsys.readouterr().out
+
+
+def test_report_refuses_another_format_before_answering(synthetic_store, tmp_path, capsys):
+    assert designkit_main(["report", "--r-star", "0.5", "--theta", "35", "--phi", "30", "--root",
+                           str(synthetic_store), "--out", str(tmp_path / "report.pdf")]) == 2
+    assert ".png or .html" in capsys.readouterr().err
+
+
+def test_dry_run_prints_the_plan_and_runs_nothing(synthetic_store, capsys):
+    before = tree_digest(synthetic_store)
+    assert designkit_main(["recommend", "--r-star", "0.5", "--theta", "20", "--phi", "25", "--root",
+                           str(synthetic_store), "--dry-run", "--workers", "3"]) == 0
+    err = capsys.readouterr().err
+    # 9 openings and one undisturbed run at 60 s each, on 3 processes: 600 s / 3 = 200 s
+    assert "plan: 9 barrier runs" in err and "10 in all" in err and "seeds: 1" in err
+    assert f"about {200 / 3600:.2g} h of wall time on 3 processes" in err and "nothing was run" in err
+    assert tree_digest(synthetic_store) == before
+
+
+def test_every_flag_says_its_default():
+    from designkit.__main__ import _parser
+
+    parser = _parser()
+    for name in ("recommend", "report"):
+        sub = parser._subparsers._group_actions[0].choices[name]
+        for action in sub._actions:
+            if action.dest != "help":
+                assert "default" in action.help or "required" in action.help, action.dest
