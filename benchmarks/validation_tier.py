@@ -11,8 +11,8 @@ Checks (name: what, expected value and its source, tolerance):
 
 * ``release_verify``: ``python -m database verify`` on ``database/store`` and on
   ``benchmarks/results/fidelity_store``; 0 problems.
-* ``readme_calibration``: the interval calibration factors the README states ("by 1.33 for E_m and 2.98 for
-  E_K on v0") recomputed with ``designkit.surrogate.calibration_factor`` on the shipped release; within 0.01.
+* ``readme_calibration``: the interval calibration factors the README states ("by 1.21 for E_m and 3.55 for
+  E_K on v0", on the logit of each fraction) recomputed with ``designkit.surrogate.calibration_factor`` on the shipped release; within 0.01.
 * ``flow_front_theta20``, ``flow_front_theta35``: v_f and h_f of the undisturbed run (``quick`` preset, the
   design database's, seed 1) against Table 4 at θ = 20° and 35° (θ/φ = 0.67 and 1.17); within
   :data:`TABLE4_TOLERANCE` relative. The θ = 20° run is cut at 3 s, once its front has passed the barrier plane:
@@ -140,7 +140,7 @@ def fig15_mechanism(s_over_r: float) -> str:
 
 
 def readme_factors(text: str | None = None) -> dict:
-    """The calibration factors and release the README states: ``{"E_m": 1.33, "E_K": 2.98, "release": "v0"}``."""
+    """The calibration factors and release the README states: ``{"E_m": 1.21, "E_K": 3.55, "release": "v0"}``."""
     text = README.read_text(encoding="utf-8") if text is None else text
     flat = " ".join(text.split())
     found = re.search(r"by ([0-9.]+) for E_m and ([0-9.]+) for E_K on ([\w.-]+)\)", flat)
@@ -175,10 +175,11 @@ def recompute_calibration(release: str) -> dict:
     designkit's public functions (no cache)."""
     import database
     from designkit.data import training_table
-    from designkit.surrogate import calibration_factor
+    from designkit.surrogate import EFFICIENCY_LINK, calibration_factor
 
     table = training_table(release, root=database.DEFAULT_ROOT)
-    return {target: calibration_factor(table, target) for target in ("E_m", "E_K")}
+    # in the space the answers' intervals are built in (the logit of the fraction)
+    return {target: calibration_factor(table, target, link=EFFICIENCY_LINK) for target in ("E_m", "E_K")}
 
 
 def check_readme_calibration() -> dict:

@@ -1,8 +1,8 @@
 """The shipped release: its stores pass ``python -m database verify``, and the README's calibration factors still
 hold on it.
 
-Expected values: 0 problems (the store's integrity rule), and the factors the README states ("by 1.33 for E_m and
-2.98 for E_K on v0"), parsed from README.md so that the test follows the text a user reads. The factors are
+Expected values: 0 problems (the store's integrity rule), and the factors the README states ("by 1.21 for E_m and
+3.55 for E_K on v0", on the logit of each fraction), parsed from README.md so that the test follows the text a user reads. The factors are
 recomputed by designkit's public functions (``designkit.data.training_table``,
 ``designkit.surrogate.calibration_factor``), never read from the calibration cache. Cost: about a minute.
 """
