@@ -44,7 +44,18 @@ plate ends, so its outer segments hold the heap's toe (one or two grain layers l
 2,000-grain heap, dropping the outer 2 D of each flank raised φ by about 1°. The article's method keeps them,
 and so does this one.
 
-Time step: the contact law returns c = 0.2 within 1 % for dt ≤ t_c/50, so ``time_step_fraction`` = 1/50.
+Production grains (:func:`production_heap_parameters`): the same test made of the slit-dam scene's grains, for
+the map φ(μ_s, μ_r) (``benchmarks/material_map.py``). The article's Table 2 runs its heap-formation tests with
+those grains (7,640 of D = 0.1 m) and "the heap-formation procedure described in the previous section", so
+the geometry is the one above scaled with D, every length in grain diameters: at D = 0.1 m the plate is
+L_x = 2 m wide, the reservoir L_y = 4 m high and T = 1.2 m thick, the gates L_g = 0.5 m high and the collecting
+surface 2 m below. Radii are uniform in D/2 (1 ± 0.05) (``radius_dispersion``, drawn after the jitter, which
+shrinks to ±(s − D_max)/2 with D_max = 1.05 D); 7,640 grains fill a lattice of 16 × 10 sites by 48 layers
+(spacing 1.2 D, 5.8 m high), which settles to a column about 28 D high before the gates open. The stiffness
+number k_n D / (m g) is then 7.8e3, that of the Table 1 runs of ``benchmarks/heap_validation.py`` at 10 mm.
+
+Time step: the contact law returns c = 0.2 within 1 % for dt ≤ t_c/50, so ``time_step_fraction`` = 1/50; t_c
+is the damped contact time of the two lightest grains the dispersion allows.
 Stiffness: Zhou et al. (2001) found φ insensitive to stiffness and damping, so ``k_n`` may be softened to
 speed a run up (dt grows as 1/sqrt(k_n)); the value used is part of ``settings``, and whether φ stays put
 is a measurement to make, not an assumption.
@@ -63,7 +74,7 @@ from .. import Simulation, measurements
 from ..contact import pair_contact_duration, pair_time_step_bound
 from ..provenance import provenance, utc_now
 from .parameters import check_range, jsonable_settings, setting, validate
-from .presets import HEAP_PRESETS
+from .presets import HEAP_PRESETS, HEAP_PRODUCTION_GRAINS
 from .runner import Observer, at_rest, run_scene, track_rest
 
 G = 9.81
@@ -124,6 +135,7 @@ class HeapParameters:
     restitution: float = setting(0.2, "-", 0.0, 1.0, low_open=True, doc="restitution coefficient c")
     alpha_t: float = setting(1.0, "-", 0.0, 100.0, doc="tangential dashpot as a fraction of the normal one")
     density: float = setting(2500.0, "kg/m³", 0.0, 1e5, low_open=True, doc="grain density")
+    radius_dispersion: float = setting(0.0, "-", 0.0, 0.5, doc="radii uniform in D/2 (1 ± this)")
     n_grains: int | None = setting(None, "-", 2, 10**6, kind=int,
                                    doc="grains in the reservoir (Table 1: 10,640; fewer allowed)",
                                    default_doc="from the fidelity preset: " + ", ".join(
@@ -160,7 +172,8 @@ class HeapParameters:
     def __post_init__(self):
         validate(self, ("fidelity",), allow_none=False)
         preset = HEAP_PRESETS[self.fidelity]
-        validate(self, ("D", "mu_s", "density", "k_n", "restitution", "alpha_t"), allow_none=False)
+        validate(self, ("D", "mu_s", "density", "radius_dispersion", "k_n", "restitution", "alpha_t"),
+                 allow_none=False)
         if self.mu_r is None:
             mu_r = table1_mu_r(self.D)
             if mu_r is None:
@@ -181,12 +194,14 @@ class HeapParameters:
         check_range("gate_in_D", self.gate_in_D, 1.0, self.height_in_D)
         check_range("drop_in_D", self.drop_in_D, REMOVE_BELOW_IN_D + 1.0, 1e4)
         validate(self, ("lattice_spacing", "time_step_fraction", "rest_energy_ratio"), allow_none=False)
+        check_range("lattice_spacing", self.lattice_spacing, 1.0 + self.radius_dispersion, 3.0, lower_open=True)
         if self.t_open is None:
             self._set("t_open", math.sqrt(2.0 * self.lattice_height / G) + 5.0 * self.time_scale)
         validate(self, ("t_open",), allow_none=False)
         if self.dt is None:
             self._set("dt", self.time_step_fraction * self.contact_duration)
-        check_range("dt", self.dt, 0.0, pair_time_step_bound(max(self.k_n, self.k_t), self.mass, self.restitution), lower_open=True)
+        check_range("dt", self.dt, 0.0, pair_time_step_bound(max(self.k_n, self.k_t), self.lightest_mass,
+                                                             self.restitution), lower_open=True)
         if self.max_time is None:
             self._set("max_time", self.t_open + preset["max_time_after_open_in_tau"] * self.time_scale)
         validate(self, ("max_time",), allow_none=False)
@@ -207,8 +222,13 @@ class HeapParameters:
 
     @property
     def mass(self) -> float:
-        """Grain mass [kg]."""
+        """Mass of a grain of the mean diameter D [kg] (the rest threshold's m)."""
         return self.density * math.pi / 6.0 * self.D**3
+
+    @property
+    def lightest_mass(self) -> float:
+        """Mass of the smallest grain the radius dispersion allows [kg] (the time step's m)."""
+        return self.mass * (1.0 - self.radius_dispersion) ** 3
 
     @property
     def time_scale(self) -> float:
@@ -217,16 +237,17 @@ class HeapParameters:
 
     @property
     def contact_duration(self) -> float:
-        """Damped duration t_c [s] of a grain–grain contact (m_eff = m/2)."""
-        return pair_contact_duration(self.k_n, self.mass, self.restitution)
+        """Damped duration t_c [s] of a contact between the two lightest grains (m_eff = m_min/2)."""
+        return pair_contact_duration(self.k_n, self.lightest_mass, self.restitution)
 
     @property
     def lattice_shape(self) -> tuple[int, int, int]:
         """Sites of the initial lattice along x and y, and the number of layers."""
         s = self.lattice_spacing
-        jitter = 0.5 * (s - 1.0)
-        nx = int(math.floor((self.width_in_D - 1.0 - 2.0 * jitter) / s + 1e-9)) + 1
-        ny = int(math.floor((self.thickness_in_D - 1.0 - 2.0 * jitter) / s + 1e-9)) + 1
+        d_max = 1.0 + self.radius_dispersion  # the largest grain's diameter [D]
+        jitter = 0.5 * (s - d_max)
+        nx = int(math.floor((self.width_in_D - d_max - 2.0 * jitter) / s + 1e-9)) + 1
+        ny = int(math.floor((self.thickness_in_D - d_max - 2.0 * jitter) / s + 1e-9)) + 1
         if nx < 1 or ny < 1:
             raise ValueError("the reservoir is too narrow for one grain: raise width_in_D or thickness_in_D")
         return nx, ny, int(math.ceil(self.n_grains / (nx * ny)))
@@ -238,19 +259,48 @@ class HeapParameters:
         return self.lattice_shape[2] * self.lattice_spacing * self.D
 
 
-def lattice(params: HeapParameters) -> np.ndarray:
-    """Initial centres (n_grains, 3) [m]: a jittered simple cubic lattice filled layer by layer from the plate."""
+def grains(params: HeapParameters) -> tuple[np.ndarray, np.ndarray]:
+    """Initial centres (n_grains, 3) [m] and radii (n_grains,) [m] of the grains in the reservoir.
+
+    Centres: a jittered simple cubic lattice filled layer by layer from the plate, each centre moved by up to
+    ±(s − D_max)/2 per axis, D_max = D (1 + radius_dispersion) the largest diameter, so that no two grains
+    and no grain and wall overlap. Radii: D/2 (1 + u), u uniform in ±radius_dispersion, drawn from the same
+    generator after the jitter (so that without dispersion the centres are those of earlier versions).
+    """
     D = params.D
     s = params.lattice_spacing * D
-    jitter = 0.5 * (params.lattice_spacing - 1.0) * D
+    d_max = (1.0 + params.radius_dispersion) * D
+    jitter = 0.5 * (params.lattice_spacing - (1.0 + params.radius_dispersion)) * D
     nx, ny, nz = params.lattice_shape
     k, j, i = np.meshgrid(np.arange(nz), np.arange(ny), np.arange(nx), indexing="ij")
     pts = np.stack([(i.ravel() - 0.5 * (nx - 1)) * s,
                     (j.ravel() - 0.5 * (ny - 1)) * s,
-                    0.5 * D + jitter + k.ravel() * s], axis=1)[:params.n_grains]
+                    0.5 * d_max + jitter + k.ravel() * s], axis=1)[:params.n_grains]
     rng = np.random.default_rng(params.seed)
-    # the jitter stays strictly inside ±(s − D)/2 so that no two grains and no grain and wall overlap
-    return pts + rng.uniform(-0.999 * jitter, 0.999 * jitter, pts.shape)
+    # the jitter stays strictly inside ±(s − D_max)/2 so that no two grains and no grain and wall overlap
+    pts = pts + rng.uniform(-0.999 * jitter, 0.999 * jitter, pts.shape)
+    if params.radius_dispersion > 0.0:
+        radii = 0.5 * D * (1.0 + rng.uniform(-params.radius_dispersion, params.radius_dispersion, pts.shape[0]))
+    else:
+        radii = np.full(pts.shape[0], params.radius)
+    return pts, radii
+
+
+def production_heap_parameters(mu_s: float, mu_r: float, *, seed: int = 1, **overrides) -> HeapParameters:
+    """A heap of the slit-dam scene's grains (:data:`dem.scenes.presets.HEAP_PRODUCTION_GRAINS`) for (μ_s, μ_r).
+
+    D = 0.1 m with radii uniform in ±5 %, ρ = 2500 kg/m³, k_n = 1e6 N/m, k_t = 2/7 k_n, c = 0.8, α_t = 0,
+    7,640 grains (Table 2); the walls take μ_s,w = 1.5 μ_s and μ_r,w = 2 μ_r (Table 1's rule). The geometry
+    is the heap test's, in grain diameters (see the module docstring). ``overrides``: any other
+    :class:`HeapParameters` field (k_n for the stiffness check, thickness_in_D for the container check, ...).
+    """
+    fields = {**HEAP_PRODUCTION_GRAINS, "mu_s": mu_s, "mu_r": mu_r, "seed": seed, **overrides}
+    return HeapParameters(**fields)
+
+
+def lattice(params: HeapParameters) -> np.ndarray:
+    """Initial centres (n_grains, 3) [m] (:func:`grains`)."""
+    return grains(params)[0]
 
 
 def build(params: HeapParameters, threads: int | None = None) -> tuple[Simulation, dict]:
@@ -262,7 +312,7 @@ def build(params: HeapParameters, threads: int | None = None) -> tuple[Simulatio
     sim = Simulation(gravity=(0.0, 0.0, -G), threads=threads, time_step_fraction=params.time_step_fraction)
     sim.set_contact(k_n=params.k_n, k_t=params.k_t, restitution=params.restitution, mu_s=params.mu_s,
                     mu_r=params.mu_r, alpha_t=params.alpha_t, wall_mu_s=params.mu_s_w, wall_mu_r=params.mu_r_w)
-    points = lattice(params)
+    points, radii = grains(params)
     top = max(params.height_in_D * D, params.lattice_height) + 2.0 * D
     walls = {}
     walls["plate"] = sim.add_box((-half_w, -half_t - D, -PLATE_THICKNESS_IN_D * D), (half_w, half_t + D, 0.0))
@@ -274,7 +324,7 @@ def build(params: HeapParameters, threads: int | None = None) -> tuple[Simulatio
     walls["side_left"] = sim.add_box((-half_w - setback - D, -half_t - D, gate), (-half_w - setback, half_t + D, top))
     walls["side_right"] = sim.add_box((half_w + setback, -half_t - D, gate), (half_w + setback + D, half_t + D, top))
     walls["collector"] = sim.add_plane((0.0, 0.0, -params.drop_in_D * D), (0.0, 0.0, 1.0))
-    sim.add_spheres(points, params.radius, params.density)
+    sim.add_spheres(points, radii, params.density)
     geometry = {"half_width": half_w, "half_thickness": half_t, "gate_height": gate, "plate_top": 0.0,
                 "remove_below": -REMOVE_BELOW_IN_D * D, "collector_z": -params.drop_in_D * D,
                 "side_wall_top": top, "lattice_shape": list(params.lattice_shape), "walls": walls}

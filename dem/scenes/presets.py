@@ -39,6 +39,10 @@ upstream; ``rest_duration`` is how long the upstream mass must stay below it.
 
 Heap (:data:`HEAP_PRESETS`, :class:`dem.scenes.heap.HeapParameters`): ``paper`` is Table 1 (10,640 grains, up
 to 400 τ after the gates open, τ = sqrt(D/g)); ``smoke`` only checks that the scene runs.
+:data:`HEAP_PRODUCTION_GRAINS` is not a resolution but a material: the slit-dam scene's grains (Table 3 and
+SPEC §2c: D = 0.1 m, radii ±5 %, ρ = 2500 kg/m³, k_n = 1e6 N/m, k_t = 2/7 k_n, c = 0.8, no tangential
+dashpot) in the number of Table 2's heap-formation tests (7,640), for the map φ(μ_s, μ_r)
+(:func:`dem.scenes.heap.production_heap_parameters`, ``benchmarks/material_map.py``).
 
 Triaxial (:data:`TRIAXIAL_PRESETS`, :class:`dem.scenes.triaxial.TriaxialParameters`): ``paper`` is the
 article's sample size (8,000 grains); ``smoke`` (216 grains) only checks the plumbing.
@@ -65,6 +69,16 @@ SLIT_DAM_PRESETS: dict[str, dict] = {
 HEAP_PRESETS: dict[str, dict] = {
     "paper": {"n_grains": TABLE1_N_GRAINS, "max_time_after_open_in_tau": 400.0},
     "smoke": {"n_grains": 300, "max_time_after_open_in_tau": 2.0},
+}
+
+#: Table 2 of the article: grains of the heap-formation tests behind Eq. 4-6 (those of the slit-dam runs)
+TABLE2_N_GRAINS = 7640
+#: the slit-dam scene's grains (dem.scenes.slit_dam defaults: r = 0.05 m ± 5 %, k_n = 1e6 N/m, c = 0.8, the
+#: contact law's α_t = 0) as HeapParameters fields; μ_s and μ_r are the map's variables, the wall values follow
+#: the heap test's rule (1.5 μ_s, 2 μ_r)
+HEAP_PRODUCTION_GRAINS: dict[str, float | int] = {
+    "D": 0.1, "radius_dispersion": 0.05, "density": 2500.0, "k_n": 1.0e6, "restitution": 0.8, "alpha_t": 0.0,
+    "n_grains": TABLE2_N_GRAINS,
 }
 
 TRIAXIAL_PRESETS: dict[str, dict] = {"paper": {"n_grains": 8000}, "smoke": {"n_grains": 216}}
