@@ -18,6 +18,7 @@ Measurements
   Fig. 14.
 - :func:`mechanism_features`, :func:`classify_mechanism`: the four mechanisms of Fig. 15.
 - :func:`angle_of_repose`: the ten-segment heap slope of the validation section.
+- :func:`ridge_repose_angles`: both flanks of a ridge at once, its crest found by the fit.
 - :func:`stress_invariants`, :func:`friction_angle_from_stress_ratio`,
   :func:`peak_and_residual_friction`: Eq. 2 and the friction angles of Fig. 8.
 """
@@ -29,6 +30,7 @@ import numpy as np
 __all__ = [
     "MECHANISMS",
     "angle_of_repose",
+    "ridge_repose_angles",
     "classify_mechanism",
     "clogging_layer_state",
     "clogging_times",
@@ -745,6 +747,91 @@ def angle_of_repose(horizontal, height, radii, *, n_segments=10):
     slope, intercept = np.polyfit(points[:, 0], points[:, 1], 1)
     return {"phi_deg": float(np.degrees(np.arctan(abs(slope)))), "slope": float(slope),
             "intercept": float(intercept), "points": points}
+
+
+def ridge_repose_angles(horizontal, height, radii, *, lo=None, hi=None, n_segments=20, n_crest=1001):
+    """Angles of both flanks of a ridge-shaped heap, fitted together with the crest's position.
+
+    The article's rule for the points, the fit of a tent for the line: [lo, hi] (default: the span of the
+    grains) is split into ``n_segments`` equal segments (20 across the plate of the heap test: ten per flank);
+    in each non-empty segment the highest particle (largest top, height + r) gives one point, its centre
+    (horizontal, height). Through the points a continuous two-piece line is fitted by least squares,
+
+        height = h − t_l (c − horizontal)  for horizontal ≤ c,    height = h − t_r (horizontal − c)  beyond,
+
+    the crest c scanned over ``n_crest`` values between the second and the second-last point (at least two
+    points on each side), h, t_l and t_r solved linearly for each c. φ_l = atan t_l, φ_r = atan t_r (signed:
+    a negative angle is a flank that does not fall away from the crest), φ their mean.
+
+    Unlike :func:`angle_of_repose` applied to the two halves of a plate, the split between the flanks
+    follows the heap: a crest off the plate's centre does not put part of one flank into the other (on a
+    synthetic ridge of 25° and 35° flanks whose crest lies 2 D off the centre of a 20 D plate, the halves'
+    fit reads the 35° flank as 29°).
+
+    Parameters
+    ----------
+    horizontal, height, radii : array_like, shape (n,)
+        Horizontal coordinate across the ridge [m], height above the plate [m] and radius (> 0) [m] of the
+        particle centres.
+    lo, hi : float, optional
+        Span of the segments [m] (the plate's edges); default min and max of ``horizontal``.
+    n_segments : int
+        Segments over [lo, hi], >= 4. n_crest : int, crest positions tried, >= 3.
+
+    Returns
+    -------
+    dict
+        ``phi_deg``, ``phi_left_deg``, ``phi_right_deg`` [deg]; ``slope_left`` t_l, ``slope_right`` t_r [-];
+        ``crest_x`` c [m], ``crest_height`` h [m]; ``rms_residual`` [m] of the points about the tent;
+        ``points``, array (k, 2) of the (horizontal, height) points; ``n_left_points``, ``n_right_points``.
+    """
+    h = np.asarray(horizontal, dtype=float)
+    if h.ndim != 1:
+        raise ValueError(f"horizontal must be a 1-D array, got shape {h.shape}")
+    n = h.size
+    h = _per_particle("horizontal", h, n)
+    z = _per_particle("height", height, n)
+    r = _per_particle("radii", radii, n, positive=True)
+    if int(n_segments) != n_segments or n_segments < 4:
+        raise ValueError(f"n_segments must be an integer >= 4, got {n_segments!r}")
+    if int(n_crest) != n_crest or n_crest < 3:
+        raise ValueError(f"n_crest must be an integer >= 3, got {n_crest!r}")
+    if n < 4:
+        raise ValueError("at least four particles are needed to fit two flanks")
+    lo = float(h.min()) if lo is None else _scalar("lo", lo)
+    hi = float(h.max()) if hi is None else _scalar("hi", hi)
+    if not hi > lo:
+        raise ValueError(f"hi must exceed lo, got lo = {lo!r}, hi = {hi!r}")
+    inside = (h >= lo) & (h <= hi)
+    h, z, r = h[inside], z[inside], r[inside]
+    edges = np.linspace(lo, hi, int(n_segments) + 1)
+    segment = np.searchsorted(edges[1:-1], h, side="right")
+    top = z + r
+    points = []
+    for k in range(int(n_segments)):
+        members = np.flatnonzero(segment == k)
+        if members.size:
+            i = members[np.argmax(top[members])]
+            points.append((h[i], z[i]))
+    points = np.array(points).reshape(-1, 2)
+    if points.shape[0] < 4:
+        raise ValueError(f"only {points.shape[0]} segments hold particles; at least four are needed to fit "
+                         "two flanks")
+    x, y = points[:, 0], points[:, 1]
+    best = None
+    for c in np.linspace(x[1], x[-2], int(n_crest)):
+        # height = h + t_l min(x − c, 0) − t_r max(x − c, 0): linear in (h, t_l, t_r)
+        a = np.stack([np.ones_like(x), np.minimum(x - c, 0.0), -np.maximum(x - c, 0.0)], axis=1)
+        coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+        sse = float(np.sum((a @ coef - y) ** 2))
+        if best is None or sse < best[0]:
+            best = (sse, float(c), coef)
+    sse, c, (h0, t_l, t_r) = best
+    phi_l, phi_r = float(np.degrees(np.arctan(t_l))), float(np.degrees(np.arctan(t_r)))
+    return {"phi_deg": 0.5 * (phi_l + phi_r), "phi_left_deg": phi_l, "phi_right_deg": phi_r,
+            "slope_left": float(t_l), "slope_right": float(t_r), "crest_x": c, "crest_height": float(h0),
+            "rms_residual": math.sqrt(sse / x.size), "points": points,
+            "n_left_points": int(np.sum(x <= c)), "n_right_points": int(np.sum(x > c))}
 
 
 # ---------------------------------------------------------------------------------------------------

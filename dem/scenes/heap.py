@@ -43,6 +43,12 @@ the whole thickness) and fits a line. φ is the mean of the two flanks' angles. 
 plate ends, so its outer segments hold the heap's toe (one or two grain layers left at the plate's edge): on a
 2,000-grain heap, dropping the outer 2 D of each flank raised φ by about 1°. The article's method keeps them,
 and so does this one.
+The fixed split has a cost when the crest is off the centre: the steeper flank's half then holds part of the
+other flank (on a synthetic ridge of 25° and 35° flanks, crest 2 D off the centre of the 20 D plate, it reads
+29° for the 35° flank and the mean 3° low). So the result also carries the ridge fit
+(:func:`dem.measurements.ridge_repose_angles`): the same highest grains in 20 segments across the plate, one
+continuous two-flank line fitted with its crest, ``phi_ridge_deg`` (on synthetic packed ridges of 20-40° flanks,
+symmetric or not: no bias beyond 0.2°, 0.4-1° of scatter per flank, 3° at worst; ``tests/dem/test_measurements_flank.py``).
 
 Production grains (:func:`production_heap_parameters`): the same test made of the slit-dam scene's grains, for
 the map φ(μ_s, μ_r) (``benchmarks/material_map.py``). The article's Table 2 runs its heap-formation tests with
@@ -349,6 +355,10 @@ def heap_repose_angle(positions, radii, *, half_width: float, plate_top: float =
     Returns ``phi_deg`` [deg] (mean of the flanks; NaN if neither could be fitted), ``phi_left_deg``,
     ``phi_right_deg`` [deg] (NaN for a flank that could not be fitted), ``n_left`` (grains on the plate),
     ``crest_x`` and ``crest_height`` [m] (centre of the highest grain) and per flank the fitted line and points.
+    Also the ridge fit of the same heap (:func:`dem.measurements.ridge_repose_angles`, 2 n_segments segments
+    across the plate, the crest found by the fit rather than fixed at x = 0): ``phi_ridge_deg``,
+    ``phi_ridge_left_deg``, ``phi_ridge_right_deg`` [deg] (NaN if it could not be fitted) and ``ridge``, the
+    fit's crest, residual and points.
     """
     x = np.asarray(positions, dtype=float).reshape(-1, 3)
     r = np.broadcast_to(np.asarray(radii, dtype=float), (x.shape[0],))
@@ -371,6 +381,16 @@ def heap_repose_angle(positions, radii, *, half_width: float, plate_top: float =
         out[f"phi_{name}_deg"] = fit["phi_deg"]
         angles.append(fit["phi_deg"])
     out["phi_deg"] = float(np.mean(angles)) if angles else math.nan
+    out["phi_ridge_deg"] = out["phi_ridge_left_deg"] = out["phi_ridge_right_deg"] = math.nan
+    try:
+        ridge = measurements.ridge_repose_angles(xs, zs, rs, lo=-half_width, hi=half_width,
+                                                 n_segments=2 * n_segments)
+    except ValueError as exc:
+        out["ridge"] = {"error": str(exc)}
+        return out
+    out["phi_ridge_deg"], out["phi_ridge_left_deg"] = ridge["phi_deg"], ridge["phi_left_deg"]
+    out["phi_ridge_right_deg"] = ridge["phi_right_deg"]
+    out["ridge"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in ridge.items()}
     return out
 
 
@@ -453,7 +473,8 @@ def _result(params, sim, state, ended_by, error) -> dict:
             "kinetic_energy": {"t": state["t"], "K_plate": state["K_plate"], "n_plate": state["n_plate"]}}
     nan = float("nan")
     outcome = {"phi_deg": nan, "phi_left_deg": nan, "phi_right_deg": nan, "n_left": 0, "crest_x": nan,
-               "crest_height": nan, "flanks": {}}
+               "crest_height": nan, "flanks": {}, "phi_ridge_deg": nan, "phi_ridge_left_deg": nan,
+               "phi_ridge_right_deg": nan, "ridge": {}}
     if error is not None:
         return {**base, **outcome, "warnings": [], "status": "failed", "error": f"{error.kind}: {error}"}
     warnings = []
