@@ -818,15 +818,14 @@ def ridge_repose_angles(horizontal, height, radii, *, lo=None, hi=None, n_segmen
         raise ValueError(f"only {points.shape[0]} segments hold particles; at least four are needed to fit "
                          "two flanks")
     x, y = points[:, 0], points[:, 1]
-    best = None
-    for c in np.linspace(x[1], x[-2], int(n_crest)):
-        # height = h + t_l min(x − c, 0) − t_r max(x − c, 0): linear in (h, t_l, t_r)
-        a = np.stack([np.ones_like(x), np.minimum(x - c, 0.0), -np.maximum(x - c, 0.0)], axis=1)
-        coef, *_ = np.linalg.lstsq(a, y, rcond=None)
-        sse = float(np.sum((a @ coef - y) ** 2))
-        if best is None or sse < best[0]:
-            best = (sse, float(c), coef)
-    sse, c, (h0, t_l, t_r) = best
+    crests = np.linspace(x[1], x[-2], int(n_crest))
+    # height = h + t_l min(x − c, 0) − t_r max(x − c, 0): linear in (h, t_l, t_r), solved for every c at once
+    d = x[None, :] - crests[:, None]
+    a = np.stack([np.ones_like(d), np.minimum(d, 0.0), -np.maximum(d, 0.0)], axis=2)  # (n_crest, k, 3)
+    coef = np.linalg.solve(np.einsum("cki,ckj->cij", a, a), np.einsum("cki,k->ci", a, y)[..., None])[..., 0]
+    sse_all = np.sum((np.einsum("cki,ci->ck", a, coef) - y) ** 2, axis=1)
+    best = int(np.argmin(sse_all))
+    sse, c, (h0, t_l, t_r) = float(sse_all[best]), float(crests[best]), coef[best]
     phi_l, phi_r = float(np.degrees(np.arctan(t_l))), float(np.degrees(np.arctan(t_r)))
     return {"phi_deg": 0.5 * (phi_l + phi_r), "phi_left_deg": phi_l, "phi_right_deg": phi_r,
             "slope_left": float(t_l), "slope_right": float(t_r), "crest_x": c, "crest_height": float(h0),

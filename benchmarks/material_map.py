@@ -1,0 +1,484 @@
+"""The material axis: the angle of repose φ of heaps of the production grains, and the map φ = f(μ_s, μ_r).
+
+The article (Marchelli et al. 2020, "Heap-formation tests", Table 2, Fig. 8c, Eq. 4-6) runs the heap test of
+its validation section with the 100 mm grains of its slit-dam runs over a grid of (μ_s, μ_r) and fits
+φ = sqrt(μ_s a(μ_r)), a = 23000 μ_r for μ_r ≤ 0.12 and 2800 above (Eq. 4-5), simplified to φ = 150 sqrt(μ_s μ_r)
+(Eq. 6), which gives its slit-dam material (μ_s, μ_r) = (0.58, 0.068) for φ = 30°. This study measures the same
+map with this engine, so that a φ asked of the toolkit becomes the (μ_s, μ_r) that this engine's grains need.
+
+Heaps (``dem.scenes.heap.production_heap_parameters``): the heap test of SPEC §2a scaled with D, made of the
+slit-dam scene's grains: D = 0.1 m, radii ±5 %, ρ = 2500 kg/m³, k_n = 1e6 N/m, k_t = 2/7 k_n, c = 0.8, α_t = 0,
+7,640 grains (Table 2), walls μ_s,w = 1.5 μ_s and μ_r,w = 2 μ_r; plate 20 D, reservoir 40 D, container 12 D
+thick, gates 5 D, collector 20 D below; dt = t_c/50; the scene's stop rule (rest: kinetic energy on the plate
+below 1e-5 m g D per grain for 5 τ, τ = sqrt(D/g) = 0.101 s) and time limit (400 τ after the gates open).
+
+The grid (:data:`GRID`, fixed before any run; 17 pairs × seeds 1 and 2 = 34 heaps):
+
+* the article's ratio line μ_r = k μ_s, k = 0.068/0.58 (:data:`RATIO`), through its pair (0.58, 0.068):
+  μ_s = 0.2, 0.4, 0.58, 0.8, 1.0;
+* Table 1's (μ_s, μ_r) = (0.4; 0.02, 0.04, 0.05) (the validation's values, here with 100 mm grains);
+* no rolling resistance, μ_r = 0 at μ_s = 0.58 and 1.0 (the article: no heap stands);
+* the saturation of a(μ_r) above μ_r = 0.12: (0.2, 0.2), (0.58, 0.15), (0.58, 0.2), (1.0, 0.2);
+* fill: (0.2, 0.1), (1.0, 0.04), (0.8, 0.15).
+
+φ of a heap: the ridge fit of ``dem.measurements.ridge_repose_angles`` (the highest grain of each of 20
+segments across the plate, one continuous two-flank line fitted with its crest; on synthetic packed ridges of
+known slope no bias beyond 0.2° and 0.4-1° of scatter per flank, ``tests/dem/test_measurements_flank.py``),
+recomputed here from each run's ``heap_final.csv``; the article's ten segments per half-plate
+(``phi_ten_segment_deg``, :func:`dem.scenes.heap.heap_repose_angle`) are reported beside it. A heap enters the
+fit if its run ended at rest; one that drained (no grain left on the plate) enters with φ = 0; one stopped by
+the time limit or failed is listed and left out.
+
+The fit (:func:`fit_map`, form fixed before any run): Eq. 4-5 made continuous,
+
+    φ = sqrt(A μ_s min(μ_r, μ_r*))  [deg],    parameters A [deg²] and μ_r* [-]
+
+(the article: A = 23000, μ_r* = 0.12, A μ_r* = 2760 ≈ its 2800), fitted to every heap (each seed a point)
+by least squares on φ in degrees (``scipy.optimize.least_squares``, started from the best μ_r* of a profile
+scan, A solved in closed form at each); residuals are reported per heap, with their rms and maximum, next to
+those of the article's Eq. 4-5 and Eq. 6 against the same heaps. When the best μ_r* is at or above the largest
+μ_r fitted, the data show no saturation and μ_r* is reported as unresolved.
+
+Inverse (:func:`material_for_phi`): along the ratio line μ_r = k μ_s (default; unique, φ grows with μ_s) or
+at fixed μ_s, inside the span of the grid on that path (μ_s 0.2-1.0 on the ratio line: ValueError outside,
+stating the φ range). :func:`phi_of` and :func:`material_for_phi` live here until the map is adopted; they move
+to the toolkit then.
+
+Checks at the article's pair, seed 1 (SPEC §2a; planned with the grid, run with ``--checks``):
+
+* stiffness: k_n = 1e5 and 1e7 N/m against 1e6 (dt = t_c/50 of each). Zhou et al. (2001) found φ insensitive
+  to it; the check passes if |Δφ| ≤ max(1°, the spread of the pair's two seeds);
+* container thickness: T = 6 D and 24 D against 12 D, n_grains ∝ T (3,820 and 15,280) so that the settled
+  column keeps its height. Zhou et al. (2001): φ falls as T grows; reported, not judged.
+
+Resuming: each run has its folder ``--work/<key>``; a finished run (``result.json``) is read, not rerun (refused
+if its settings differ from the script's: move the folder); an interrupted one (``checkpoint.npz``, written
+every 5 minutes and on Ctrl-C) resumes from its checkpoint. ``benchmarks/results/material_map.json`` is
+rewritten after every finished run: every run's row (φ both ways, ended_by, grains left, wall seconds, engine
+and physics version, git commit and dirty flag, host), the fit and the checks.
+
+Cost: one production heap costs what the pilot measured (``pilot_wall_seconds`` in the results; wall time ∝
+grains × sqrt(k_n) assumed for the other runs), on one core; ``--plan`` prints the runs and their estimate.
+
+    python benchmarks/material_map.py --plan [--checks stiffness,thickness]
+    python benchmarks/material_map.py [--pairs 2,5 | all] [--seeds 1,2] [--checks ...] [--workers 1]
+    python benchmarks/material_map.py --fit-only      # refit from the finished runs, run nothing
+"""
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import csv
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+if not __package__ and str(ROOT) not in sys.path[:1]:
+    # run as python benchmarks/material_map.py: import this work tree's dem, not an installed one
+    sys.path.insert(0, str(ROOT))
+
+OUT = HERE / "results" / "material_map.json"
+DEFAULT_WORK = ROOT / "runs" / "material_map"
+
+#: the article's slit-dam material and the ratio line through it
+ARTICLE_PAIR = (0.58, 0.068)
+RATIO = 0.068 / 0.58
+#: the grid of (μ_s, μ_r), fixed before any run (see the module docstring)
+GRID: tuple[tuple[float, float], ...] = (
+    # the ratio line μ_r = RATIO μ_s (μ_r rounded to 4 decimals; the article's pair exact)
+    (0.2, 0.0234), (0.4, 0.0469), (0.58, 0.068), (0.8, 0.0938), (1.0, 0.1172),
+    # Table 1 at μ_s = 0.4
+    (0.4, 0.02), (0.4, 0.04), (0.4, 0.05),
+    # no rolling resistance
+    (0.58, 0.0), (1.0, 0.0),
+    # saturation of a(μ_r)
+    (0.2, 0.2), (0.58, 0.15), (0.58, 0.2), (1.0, 0.2),
+    # fill
+    (0.2, 0.1), (1.0, 0.04), (0.8, 0.15),
+)
+SEEDS = (1, 2)
+#: the checks at the article's pair, seed 1: name -> HeapParameters overrides
+CHECKS: dict[str, dict[str, dict]] = {
+    "stiffness": {"kn1e5": {"k_n": 1.0e5}, "kn1e7": {"k_n": 1.0e7}},
+    "thickness": {"T6": {"thickness_in_D": 6.0, "n_grains": 3820}, "T24": {"thickness_in_D": 24.0, "n_grains": 15280}},
+}
+CHECK_SEED = 1
+STIFFNESS_TOLERANCE_DEG = 1.0
+#: Eq. 4-5 with the article's constants (continuous form) and Eq. 6
+ARTICLE_FIT = {"A": 23000.0, "mu_r_star": 0.12}
+EQ6_FIT = {"A": 150.0**2, "mu_r_star": math.inf}
+#: wall seconds of one production heap (7,640 grains, k_n = 1e6) assumed by --plan until a run has finished
+DEFAULT_WALL_SECONDS = 3600.0
+FIT_ENDINGS = ("rest", "drained")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# runs
+# ---------------------------------------------------------------------------------------------------------------
+
+def run_key(mu_s: float, mu_r: float, seed: int, check: str | None = None) -> str:
+    """Folder name of a run, e.g. ``mu_s0.58_mu_r0.068_seed1`` or ``kn1e5_mu_s0.58_mu_r0.068_seed1``."""
+    return (f"{check}_" if check else "") + f"mu_s{mu_s:g}_mu_r{mu_r:g}_seed{seed}"
+
+
+def plan_runs(pairs=None, seeds=SEEDS, checks=()) -> list[dict]:
+    """The runs asked for: grid pairs (indices into GRID, default all) × seeds, then the named checks."""
+    pairs = range(len(GRID)) if pairs is None else pairs
+    runs = []
+    for i in pairs:
+        mu_s, mu_r = GRID[i]
+        for seed in seeds:
+            runs.append({"key": run_key(mu_s, mu_r, seed), "kind": "grid", "pair": i, "mu_s": mu_s, "mu_r": mu_r,
+                         "seed": int(seed), "overrides": {}})
+    for name in checks:
+        for variant, overrides in CHECKS[name].items():
+            mu_s, mu_r = ARTICLE_PAIR
+            runs.append({"key": run_key(mu_s, mu_r, CHECK_SEED, variant), "kind": name, "variant": variant,
+                         "mu_s": mu_s, "mu_r": mu_r, "seed": CHECK_SEED, "overrides": dict(overrides)})
+    return runs
+
+
+def params_for(run: dict):
+    """HeapParameters of a planned run."""
+    from dem.scenes.heap import production_heap_parameters
+    return production_heap_parameters(run["mu_s"], run["mu_r"], seed=run["seed"], **run["overrides"])
+
+
+def estimated_wall_seconds(run: dict, per_heap: float) -> float:
+    """Wall seconds of a run from those of one production heap: ∝ grains × sqrt(k_n) (steps ∝ 1/dt)."""
+    p = params_for(run)
+    return per_heap * p.n_grains / 7640.0 * math.sqrt(p.k_n / 1.0e6)
+
+
+def run_one(run: dict, work: str, threads: int = 1) -> dict:
+    """Run (or read, or resume) one heap in ``work/<key>``; returns its result dict."""
+    from dem.scenes.heap import run_heap
+    from dem.scenes.parameters import jsonable_settings
+    from dem.scenes.runner import CHECKPOINT, RESULT
+
+    params = params_for(run)
+    out = Path(work) / run["key"]
+    done = out / RESULT
+    if done.exists():
+        result = json.loads(done.read_text())
+        if result.get("settings") != jsonable_settings(params):
+            raise RuntimeError(f"{done} was made with other settings than this script's run {run['key']}: "
+                               "move the folder away to rerun it")
+        return result
+    out.mkdir(parents=True, exist_ok=True)
+    return run_heap(params, out, threads=threads, progress=False, resume=(out / CHECKPOINT).exists())
+
+
+def read_final(path: Path):
+    """Positions (n, 3) [m] and radii (n,) [m] of ``heap_final.csv``."""
+    import numpy as np
+    with open(path) as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return np.zeros((0, 3)), np.zeros(0)
+    x = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows])
+    return x, np.array([float(r["radius"]) for r in rows])
+
+
+def row_of(run: dict, result: dict, work: str) -> dict:
+    """The summary row of a finished run: its settings, φ both ways (recomputed from heap_final.csv), how it
+    ended, its cost and provenance."""
+    from dem.scenes.heap import heap_repose_angle
+
+    nan = float("nan")
+    angles = {"phi_deg": nan, "phi_left_deg": nan, "phi_right_deg": nan, "phi_ridge_deg": nan,
+              "phi_ridge_left_deg": nan, "phi_ridge_right_deg": nan, "n_left": 0, "ridge": {}}
+    final = Path(work) / run["key"] / "heap_final.csv"
+    if result.get("status") == "ok" and final.exists():
+        x, r = read_final(final)
+        if len(r):
+            angles.update(heap_repose_angle(x, r, half_width=result["geometry"]["half_width"]))
+    s = result["settings"]
+    row = {k: run[k] for k in ("key", "kind", "mu_s", "mu_r", "seed")}
+    row.update({"pair": run.get("pair"), "variant": run.get("variant"), "mu_s_w": s["mu_s_w"],
+                "mu_r_w": s["mu_r_w"], "k_n": s["k_n"], "thickness_in_D": s["thickness_in_D"],
+                "n_grains": result.get("n_grains"), "n_left": angles["n_left"], "status": result.get("status"),
+                "ended_by": result.get("ended_by"), "t_end": result.get("t_end"),
+                "phi_ridge_deg": angles["phi_ridge_deg"], "phi_ridge_left_deg": angles["phi_ridge_left_deg"],
+                "phi_ridge_right_deg": angles["phi_ridge_right_deg"],
+                "crest_x": angles["ridge"].get("crest_x", nan) if isinstance(angles["ridge"], dict) else nan,
+                "phi_ten_segment_deg": angles["phi_deg"], "phi_ten_segment_left_deg": angles["phi_left_deg"],
+                "phi_ten_segment_right_deg": angles["phi_right_deg"], "warnings": result.get("warnings", []),
+                "error": result.get("error"), "wall_seconds": result.get("wall_seconds"),
+                "particle_steps": result.get("particle_steps"), "dt": result.get("dt")})
+    for key in ("engine_version", "physics_version", "git_commit", "git_dirty", "host", "cpu", "start_utc",
+                "end_utc"):
+        if key in result:
+            row[key] = result[key]
+    if row["ended_by"] == "drained":
+        row["phi_ridge_deg"] = 0.0  # no heap stands: φ = 0
+    return row
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the map
+# ---------------------------------------------------------------------------------------------------------------
+
+def model(mu_s, mu_r, A: float, mu_r_star: float):
+    """Eq. 4-5, continuous: φ = sqrt(A μ_s min(μ_r, μ_r*)) [deg]; arrays broadcast."""
+    import numpy as np
+    return np.sqrt(A * np.asarray(mu_s, dtype=float) * np.minimum(np.asarray(mu_r, dtype=float), mu_r_star))
+
+
+def fit_map(mu_s, mu_r, phi) -> dict:
+    """Least-squares fit of :func:`model` to heaps (μ_s, μ_r, φ [deg]); returns the coefficients, the residuals
+    φ − f per heap [deg], their rms and maximum, and whether μ_r* is resolved by the data."""
+    import numpy as np
+    from scipy.optimize import least_squares
+
+    mu_s, mu_r, phi = (np.asarray(v, dtype=float) for v in (mu_s, mu_r, phi))
+    if not (mu_s.shape == mu_r.shape == phi.shape and mu_s.ndim == 1):
+        raise ValueError("mu_s, mu_r and phi must be 1-D arrays of one length")
+    if mu_s.size < 3:
+        raise ValueError(f"the fit needs at least 3 heaps, got {mu_s.size}")
+    if not np.all(np.isfinite(phi)):
+        raise ValueError("phi must be finite")
+    top = float(mu_r.max())
+    if not top > 0.0:
+        raise ValueError("the fit needs heaps with mu_r > 0")
+
+    def sqrt_a_for(b):  # φ = sqrt(A) g: closed-form least squares in sqrt(A) at fixed μ_r* = b
+        g = np.sqrt(mu_s * np.minimum(mu_r, b))
+        gg = float(g @ g)
+        return (float(g @ phi) / gg if gg > 0 else 0.0), g
+
+    scan = np.linspace(top / 200.0, top, 400)
+    sse = []
+    for b in scan:
+        s, g = sqrt_a_for(b)
+        sse.append(float(np.sum((s * g - phi) ** 2)))
+    b0 = float(scan[int(np.argmin(sse))])
+    s0, _ = sqrt_a_for(b0)
+
+    def residuals(p):
+        return model(mu_s, mu_r, p[0] ** 2, p[1]) - phi
+
+    sol = least_squares(residuals, x0=[max(s0, 1e-6), b0], bounds=([0.0, top / 1000.0], [np.inf, top]),
+                        x_scale=[max(s0, 1.0), top])
+    A, b = float(sol.x[0] ** 2), float(sol.x[1])
+    res = phi - model(mu_s, mu_r, A, b)
+    resolved = b < top * (1.0 - 1e-6) and bool(np.any(mu_r > b))
+    return {"form": "phi = sqrt(A mu_s min(mu_r, mu_r_star)) [deg]", "A": A,
+            "mu_r_star": b if resolved else math.inf, "mu_r_star_fitted": b, "mu_r_star_resolved": resolved,
+            "n_heaps": int(phi.size), "residuals_deg": res.tolist(), "rms_residual_deg": float(np.sqrt(np.mean(res**2))),
+            "max_abs_residual_deg": float(np.max(np.abs(res))), "mu_s_range": [float(mu_s.min()), float(mu_s.max())],
+            "mu_r_range": [float(mu_r.min()), top]}
+
+
+def load_fit(path: Path = OUT) -> dict:
+    """The fit stored in the results file (ValueError if there is none yet)."""
+    data = json.loads(Path(path).read_text()) if Path(path).exists() else {}
+    fit = data.get("fit")
+    if not fit or "A" not in fit:
+        raise ValueError(f"no fitted map in {path} yet: run benchmarks/material_map.py")
+    return fit
+
+
+def phi_of(mu_s, mu_r, fit: dict | None = None):
+    """φ [deg] of the map at (μ_s, μ_r); ``fit``: coefficients (``A``, ``mu_r_star``), default the stored fit."""
+    fit = load_fit() if fit is None else fit
+    return model(mu_s, mu_r, fit["A"], fit["mu_r_star"])
+
+
+def material_for_phi(phi: float, fit: dict | None = None, *, path: str = "ratio", k: float = RATIO,
+                     mu_s: float | None = None, mu_s_range=(0.2, 1.0), mu_r_range=(0.0, 0.2)) -> tuple[float, float]:
+    """(μ_s, μ_r) giving the angle of repose ``phi`` [deg] on the map, along a stated path.
+
+    path "ratio": μ_r = k μ_s (default k = 0.068/0.58, the article's material), μ_s inside ``mu_s_range``
+    (the grid's span on that line); φ grows with μ_s there, so the answer is unique. path "fixed_mu_s": μ_s
+    as given, μ_r inside ``mu_r_range`` and below the saturation μ_r*. ValueError, with the reachable φ
+    range, when ``phi`` lies outside.
+    """
+    fit = load_fit() if fit is None else fit
+    A, b = float(fit["A"]), float(fit["mu_r_star"])
+    phi = float(phi)
+    if not math.isfinite(phi) or phi < 0.0:
+        raise ValueError(f"phi must be a finite angle >= 0 [deg], got {phi!r}")
+    if path == "ratio":
+        lo, hi = mu_s_range
+        phi_lo, phi_hi = float(model(lo, k * lo, A, b)), float(model(hi, k * hi, A, b))
+        if not phi_lo <= phi <= phi_hi:
+            raise ValueError(f"phi = {phi:g} deg is outside the map's range on the ratio line mu_r = {k:.4g} mu_s "
+                             f"with mu_s in [{lo:g}, {hi:g}]: [{phi_lo:.2f}, {phi_hi:.2f}] deg")
+        m = phi / math.sqrt(A * k)           # below saturation: φ = μ_s sqrt(A k)
+        if k * m > b:
+            m = phi**2 / (A * b)             # saturated: φ = sqrt(A b μ_s)
+        return m, k * m
+    if path == "fixed_mu_s":
+        if mu_s is None or not mu_s > 0.0:
+            raise ValueError("path 'fixed_mu_s' needs mu_s > 0")
+        top = min(mu_r_range[1], b)
+        phi_lo, phi_hi = float(model(mu_s, mu_r_range[0], A, b)), float(model(mu_s, top, A, b))
+        if not phi_lo <= phi <= phi_hi or (phi == phi_hi and top == b and mu_r_range[1] > b):
+            raise ValueError(f"phi = {phi:g} deg is outside the map's range at mu_s = {mu_s:g} with mu_r in "
+                             f"[{mu_r_range[0]:g}, {top:g}]: [{phi_lo:.2f}, {phi_hi:.2f}] deg")
+        return float(mu_s), phi**2 / (A * mu_s)
+    raise ValueError(f"path must be 'ratio' or 'fixed_mu_s', got {path!r}")
+
+
+def analyse(rows: dict) -> dict:
+    """The fit of the grid heaps that came to rest (or drained), the article's forms against them, and the
+    checks, from the rows by key."""
+    import numpy as np
+
+    grid = [r for r in rows.values() if r["kind"] == "grid"]
+    used = [r for r in grid if r["status"] == "ok" and r["ended_by"] in FIT_ENDINGS
+            and math.isfinite(r["phi_ridge_deg"])]
+    left_out = {r["key"]: f"{r['status']}, ended by {r['ended_by']}" for r in grid if r not in used}
+    out = {"fit": None, "left_out": left_out, "article_forms": {}, "checks": {}, "inverse": {}}
+    if used:
+        ms, mr, ph = (np.array([r[k] for r in used]) for k in ("mu_s", "mu_r", "phi_ridge_deg"))
+        for name, coef in (("eq4_5", ARTICLE_FIT), ("eq6", EQ6_FIT)):
+            res = ph - model(ms, mr, coef["A"], coef["mu_r_star"])
+            out["article_forms"][name] = {**{k: (v if math.isfinite(v) else None) for k, v in coef.items()},
+                                          "rms_residual_deg": float(np.sqrt(np.mean(res**2))),
+                                          "residuals_deg": dict(zip([r["key"] for r in used], res.tolist()))}
+        try:
+            fit = fit_map(ms, mr, ph)
+        except ValueError as exc:
+            out["fit_error"] = str(exc)
+        else:
+            fit["residuals_deg"] = dict(zip([r["key"] for r in used], fit["residuals_deg"]))
+            out["fit"] = fit
+            for target in (20.0, 30.0, 45.0):
+                try:
+                    m_s, m_r = material_for_phi(target, fit)
+                    out["inverse"][f"{target:g}"] = {"mu_s": m_s, "mu_r": m_r, "path": f"mu_r = {RATIO:.5f} mu_s"}
+                except ValueError as exc:
+                    out["inverse"][f"{target:g}"] = {"error": str(exc)}
+    base = [r for r in grid if (r["mu_s"], r["mu_r"]) == ARTICLE_PAIR and r["ended_by"] == "rest"]
+    base_phi = {r["seed"]: r["phi_ridge_deg"] for r in base}
+    spread = max(base_phi.values()) - min(base_phi.values()) if len(base_phi) > 1 else None
+    for name, variants in CHECKS.items():
+        check = {"reference": base_phi.get(CHECK_SEED), "seed_spread_deg": spread, "variants": {}}
+        for variant in variants:
+            r = rows.get(run_key(*ARTICLE_PAIR, CHECK_SEED, variant))
+            if r is None:
+                continue
+            entry = {"phi_ridge_deg": r["phi_ridge_deg"], "ended_by": r["ended_by"]}
+            if check["reference"] is not None and math.isfinite(r["phi_ridge_deg"]):
+                entry["delta_deg"] = r["phi_ridge_deg"] - check["reference"]
+                if name == "stiffness":
+                    tol = max(STIFFNESS_TOLERANCE_DEG, spread or 0.0)
+                    entry["tolerance_deg"], entry["passes"] = tol, abs(entry["delta_deg"]) <= tol
+            check["variants"][variant] = entry
+        out["checks"][name] = check
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the study
+# ---------------------------------------------------------------------------------------------------------------
+
+def write_results(rows: dict, path: Path) -> dict:
+    """Rewrite the results file from the rows (plan, rows, fit, checks, provenance of the writing)."""
+    from dem.provenance import provenance
+    from dem.scenes.runner import write_json_atomic
+
+    pilot = rows.get(run_key(*ARTICLE_PAIR, 1))
+    data = {"study": "material_map", "grid": [list(p) for p in GRID], "seeds": list(SEEDS), "ratio": RATIO,
+            "fit_form": "phi = sqrt(A mu_s min(mu_r, mu_r_star)) [deg] (Eq. 4-5 made continuous)",
+            "phi_measure": "dem.measurements.ridge_repose_angles on heap_final.csv (20 segments across the plate)",
+            "pilot_wall_seconds": pilot["wall_seconds"] if pilot else None,
+            "written_by": provenance(), "runs": dict(sorted(rows.items())), **analyse(rows)}
+    write_json_atomic(path, data)
+    return data
+
+
+def per_heap_seconds(rows: dict) -> tuple[float, str]:
+    """Wall seconds of one production heap (7,640 grains, k_n = 1e6): the mean of the finished grid runs, or
+    the default guess."""
+    done = [r["wall_seconds"] for r in rows.values() if r["kind"] == "grid" and r.get("wall_seconds")
+            and r.get("n_grains") == 7640 and r.get("k_n") == 1e6]
+    if done:
+        return sum(done) / len(done), f"the mean of {len(done)} finished heap(s)"
+    return DEFAULT_WALL_SECONDS, "a guess (no heap finished yet)"
+
+
+def load_rows(path: Path) -> dict:
+    return json.loads(Path(path).read_text()).get("runs", {}) if Path(path).exists() else {}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--pairs", default="all", help=f"comma-separated indices into the grid (0-{len(GRID) - 1}), "
+                                                       "'all' or 'none'")
+    parser.add_argument("--seeds", default=",".join(map(str, SEEDS)))
+    parser.add_argument("--checks", default="", help=f"comma-separated, from {', '.join(CHECKS)}")
+    parser.add_argument("--work", default=str(DEFAULT_WORK))
+    parser.add_argument("--out", default=str(OUT))
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=1, help="numba threads per run")
+    parser.add_argument("--plan", action="store_true", help="print the runs and their estimated cost, run nothing")
+    parser.add_argument("--fit-only", action="store_true", help="refit from the stored rows, run nothing")
+    args = parser.parse_args(argv)
+    try:
+        pairs = (list(range(len(GRID))) if args.pairs == "all" else [] if args.pairs == "none"
+                 else [int(p) for p in args.pairs.split(",")])
+        seeds = [int(s) for s in args.seeds.split(",")]
+    except ValueError:
+        parser.error("--pairs and --seeds take comma-separated integers")
+    if any(not 0 <= p < len(GRID) for p in pairs):
+        parser.error(f"--pairs: indices run from 0 to {len(GRID) - 1}")
+    checks = [c for c in args.checks.split(",") if c]
+    for c in checks:
+        if c not in CHECKS:
+            parser.error(f"--checks: unknown check {c!r}; allowed: {', '.join(CHECKS)}")
+    if args.workers < 1:
+        parser.error("--workers must be >= 1")
+    out = Path(args.out)
+    rows = load_rows(out)
+    runs = plan_runs(pairs, seeds, checks)
+    if args.fit_only:
+        write_results(rows, out)
+        print(f"refitted {len(rows)} stored run(s) into {out}")
+        return 0
+    if args.plan:
+        per_heap, source = per_heap_seconds(rows)
+        total = 0.0
+        print(f"{'run':44s} {'grains':>7s} {'k_n':>8s} {'T/D':>5s} {'est. s':>8s}  state")
+        for run in runs:
+            p = params_for(run)
+            folder = Path(args.work) / run["key"]
+            state = ("finished" if (folder / "result.json").exists() else
+                     "interrupted" if (folder / "checkpoint.npz").exists() else "to run")
+            cost = 0.0 if state == "finished" else estimated_wall_seconds(run, per_heap)
+            total += cost
+            print(f"{run['key']:44s} {p.n_grains:7d} {p.k_n:8.0e} {p.thickness_in_D:5g} {cost:8.0f}  {state}")
+        print(f"{len(runs)} run(s); to run: about {total / 3600:.1f} core-hours ({total / 3600 / args.workers:.1f} h "
+              f"on {args.workers} worker(s)), one heap taken as {per_heap:.0f} s ({source})")
+        return 0
+    tic = time.perf_counter()
+    by_key = {run["key"]: run for run in runs}
+
+    def finished(run, result):
+        rows[run["key"]] = row_of(run, result, args.work)
+        write_results(rows, out)
+        r = rows[run["key"]]
+        print(f"{run['key']}: phi = {r['phi_ridge_deg']:.2f} deg (ten segments {r['phi_ten_segment_deg']:.2f}), "
+              f"{r['ended_by']}, {r['n_left']} grains left, {r['wall_seconds']:.0f} s", flush=True)
+
+    if args.workers == 1:
+        for run in runs:
+            finished(run, run_one(run, args.work, args.threads))
+    else:
+        with cf.ProcessPoolExecutor(max_workers=args.workers) as pool:
+            futures = {pool.submit(run_one, run, args.work, args.threads): run["key"] for run in runs}
+            for future in cf.as_completed(futures):
+                finished(by_key[futures[future]], future.result())
+    print(f"done in {time.perf_counter() - tic:.0f} s; results in {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

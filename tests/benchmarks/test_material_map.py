@@ -1,0 +1,186 @@
+"""benchmarks/material_map.py without a production heap: the fit, its inverse, the plan and the resuming.
+
+* the map fit recovers the coefficients of synthetic φ data made with its own form on the study's grid
+  (exactly without noise, A within 3 % and μ_r* within 10 % with 0.5° of noise), and says when the data show no
+  saturation;
+* the inverse along the ratio line and at fixed μ_s returns (μ_s, μ_r) whose φ is the one asked, on both sides
+  of the saturation, and refuses φ outside the map's range with that range;
+* the study, with ``run_heap`` replaced by a fake that writes a heap of known slope: the results file is written
+  after every run, a finished run is read and not rerun, an interrupted one is resumed from its checkpoint, a
+  run made with other settings is refused, and ``--plan`` runs nothing.
+"""
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from benchmarks import material_map as mm
+from dem.scenes.parameters import jsonable_settings
+
+TRUE = {"A": 20000.0, "mu_r_star": 0.11}
+
+
+def _grid_data(fit, noise=0.0, seed=0):
+    ms = np.array([p[0] for p in mm.GRID for _ in mm.SEEDS])
+    mr = np.array([p[1] for p in mm.GRID for _ in mm.SEEDS])
+    phi = mm.model(ms, mr, fit["A"], fit["mu_r_star"])
+    return ms, mr, phi + np.random.default_rng(seed).normal(0.0, noise, phi.size)
+
+
+def test_grid_covers_the_asked_region_and_holds_the_articles_pair_and_ratio_line():
+    ms, mr = np.array(mm.GRID).T
+    assert len(set(mm.GRID)) == len(mm.GRID) >= 15
+    assert ms.min() == 0.2 and ms.max() == 1.0 and mr.min() == 0.0 and mr.max() == 0.2
+    assert mm.ARTICLE_PAIR in mm.GRID
+    on_line = [p for p in mm.GRID if abs(p[1] - mm.RATIO * p[0]) < 1e-4]
+    assert sorted(p[0] for p in on_line) == [0.2, 0.4, 0.58, 0.8, 1.0]
+    assert {(0.4, 0.02), (0.4, 0.04), (0.4, 0.05)} <= set(mm.GRID)
+
+
+def test_fit_recovers_known_coefficients():
+    fit = mm.fit_map(*_grid_data(TRUE))
+    assert fit["A"] == pytest.approx(TRUE["A"], rel=1e-4)
+    assert fit["mu_r_star"] == pytest.approx(TRUE["mu_r_star"], rel=1e-3) and fit["mu_r_star_resolved"]
+    assert fit["rms_residual_deg"] < 1e-2 and len(fit["residuals_deg"]) == 2 * len(mm.GRID)
+    noisy = mm.fit_map(*_grid_data(TRUE, noise=0.5, seed=3))
+    assert noisy["A"] == pytest.approx(TRUE["A"], rel=0.03)
+    assert noisy["mu_r_star"] == pytest.approx(TRUE["mu_r_star"], rel=0.10)
+    assert 0.3 < noisy["rms_residual_deg"] < 0.7
+    # the article's own constants are recovered from data made with them
+    article = mm.fit_map(*_grid_data(mm.ARTICLE_FIT))
+    assert article["A"] == pytest.approx(23000.0, rel=1e-4) and article["mu_r_star"] == pytest.approx(0.12, rel=1e-3)
+
+
+def test_fit_without_saturation_in_the_data_leaves_mu_r_star_unresolved():
+    ms, mr, phi = _grid_data({"A": 22500.0, "mu_r_star": math.inf})  # Eq. 6: no saturation
+    fit = mm.fit_map(ms, mr, phi)
+    assert fit["A"] == pytest.approx(22500.0, rel=1e-4)
+    assert not fit["mu_r_star_resolved"] and fit["mu_r_star"] == math.inf
+    with pytest.raises(ValueError, match="at least 3"):
+        mm.fit_map([0.5, 0.6], [0.1, 0.1], [30.0, 31.0])
+
+
+@pytest.mark.parametrize("phi", [12.0, 20.0, 30.0, 38.0, 45.0])
+def test_inverse_on_the_ratio_line_round_trips(phi):
+    m_s, m_r = mm.material_for_phi(phi, TRUE)
+    assert m_r == pytest.approx(mm.RATIO * m_s, rel=1e-12)
+    assert float(mm.phi_of(m_s, m_r, TRUE)) == pytest.approx(phi, rel=1e-10)
+    assert 0.2 <= m_s <= 1.0
+
+
+def test_inverse_at_the_articles_constants_gives_the_articles_pair_for_30_degrees():
+    m_s, m_r = mm.material_for_phi(30.0, {"A": 150.0**2, "mu_r_star": math.inf})  # Eq. 6
+    assert m_s == pytest.approx(0.58, abs=0.005) and m_r == pytest.approx(0.068, abs=0.001)
+
+
+def test_inverse_at_fixed_mu_s_and_outside_the_range():
+    m_s, m_r = mm.material_for_phi(25.0, TRUE, path="fixed_mu_s", mu_s=0.58)
+    assert m_s == 0.58 and float(mm.phi_of(m_s, m_r, TRUE)) == pytest.approx(25.0, rel=1e-10)
+    hi = float(mm.phi_of(1.0, mm.RATIO, TRUE))
+    with pytest.raises(ValueError, match=r"outside the map's range .*\[.*, %.2f\]" % hi):
+        mm.material_for_phi(hi + 0.5, TRUE)
+    with pytest.raises(ValueError, match="outside"):
+        mm.material_for_phi(1.0, TRUE)
+    with pytest.raises(ValueError, match="outside"):  # past the saturation at this μ_s
+        mm.material_for_phi(40.0, TRUE, path="fixed_mu_s", mu_s=0.58)
+    with pytest.raises(ValueError, match="path"):
+        mm.material_for_phi(30.0, TRUE, path="eq6")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the study's runs, with a fake heap
+# ---------------------------------------------------------------------------------------------------------------
+
+def _write_fake_heap(params, out, phi):
+    """A ridge of grains with flanks of ``phi`` deg over the plate, as heap_final.csv, and its result.json."""
+    half = 0.5 * params.width_in_D * params.D
+    r = 0.5 * params.D
+    rows = []
+    x = np.linspace(-half + r, half - r, 60)
+    z = r + np.tan(np.radians(phi)) * (half - np.abs(x))
+    for i, (xi, zi) in enumerate(zip(x, z)):
+        rows.append([i, xi, 0.0, zi - r, r, 1])
+    with open(out / "heap_final.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", "x", "y", "z", "radius", "on_plate"])
+        w.writerows(rows)
+    result = {"settings": jsonable_settings(params), "geometry": {"half_width": half}, "status": "ok",
+              "ended_by": "rest", "n_grains": params.n_grains, "wall_seconds": 10.0, "particle_steps": 1,
+              "dt": params.dt, "t_end": 1.0, "warnings": [], "error": None, "engine_version": "x",
+              "physics_version": 0, "git_commit": "c", "git_dirty": False, "host": "h"}
+    (out / "result.json").write_text(json.dumps(result))
+    return result
+
+
+class FakeRunHeap:
+    """Stands for dem.scenes.heap.run_heap: a heap of φ = 10 + 30 μ_s deg; ``interrupt`` keys stop once."""
+
+    def __init__(self, interrupt=()):
+        self.calls = []
+        self.interrupt = set(interrupt)
+
+    def __call__(self, params, out, *, threads=1, progress=False, resume=False, **kw):
+        self.calls.append((out.name, resume))
+        if out.name in self.interrupt:
+            self.interrupt.discard(out.name)
+            (out / "checkpoint.npz").write_bytes(b"")
+            raise KeyboardInterrupt
+        if resume:
+            (out / "checkpoint.npz").unlink()
+        return _write_fake_heap(params, out, 10.0 + 30.0 * params.mu_s)
+
+
+def test_study_writes_after_every_run_reads_finished_runs_and_resumes_interrupted_ones(tmp_path, monkeypatch):
+    work, out = tmp_path / "work", tmp_path / "material_map.json"
+    args = ["--pairs", "2,5", "--seeds", "1,2", "--work", str(work), "--out", str(out)]
+    second = mm.run_key(0.4, 0.02, 1)
+    fake = FakeRunHeap(interrupt={second})
+    monkeypatch.setattr("dem.scenes.heap.run_heap", fake)
+    with pytest.raises(KeyboardInterrupt):
+        mm.main(args)
+    first_pair = [mm.run_key(0.58, 0.068, s) for s in (1, 2)]
+    stored = json.loads(out.read_text())
+    assert sorted(stored["runs"]) == sorted(first_pair)  # written after each finished run
+    row = stored["runs"][first_pair[0]]
+    assert row["phi_ridge_deg"] == pytest.approx(10 + 30 * 0.58, abs=0.3)
+    assert row["mu_s_w"] == pytest.approx(0.87) and row["mu_r_w"] == pytest.approx(0.136)
+    for key in ("engine_version", "physics_version", "git_commit", "git_dirty", "host", "wall_seconds"):
+        assert key in row
+    assert "written_by" in stored and stored["pilot_wall_seconds"] == 10.0
+
+    fake.calls.clear()
+    assert mm.main(args) == 0
+    # the finished runs were read, the interrupted one resumed, the last one run fresh
+    assert fake.calls == [(second, True), (mm.run_key(0.4, 0.02, 2), False)]
+    stored = json.loads(out.read_text())
+    assert len(stored["runs"]) == 4 and stored["fit"]["n_heaps"] == 4
+    fake.calls.clear()
+    assert mm.main(args) == 0 and fake.calls == []
+
+
+def test_study_refuses_a_finished_run_made_with_other_settings(tmp_path, monkeypatch):
+    work = tmp_path / "work"
+    run = mm.plan_runs([2], [1])[0]
+    (work / run["key"]).mkdir(parents=True)
+    other = mm.params_for({**run, "overrides": {"k_n": 2e6}})
+    _write_fake_heap(other, work / run["key"], 30.0)
+    monkeypatch.setattr("dem.scenes.heap.run_heap", FakeRunHeap())
+    with pytest.raises(RuntimeError, match="other settings"):
+        mm.run_one(run, str(work))
+
+
+def test_plan_runs_nothing_and_lists_the_checks(tmp_path, monkeypatch, capsys):
+    fake = FakeRunHeap()
+    monkeypatch.setattr("dem.scenes.heap.run_heap", fake)
+    assert mm.main(["--plan", "--checks", "stiffness,thickness", "--work", str(tmp_path),
+                    "--out", str(tmp_path / "x.json")]) == 0
+    text = capsys.readouterr().out
+    assert fake.calls == [] and not (tmp_path / "x.json").exists()
+    assert f"{2 * len(mm.GRID) + 4} run(s)" in text
+    for variant in ("kn1e5", "kn1e7", "T6", "T24"):
+        assert variant + "_mu_s0.58_mu_r0.068_seed1" in text
+    runs = {r["key"]: r for r in mm.plan_runs([], [], ["thickness"])}
+    p = mm.params_for(runs["T24_mu_s0.58_mu_r0.068_seed1"])
+    assert p.thickness_in_D == 24.0 and p.n_grains == 15280  # the column keeps its height
