@@ -61,7 +61,8 @@ Cost: one production heap costs what the pilot measured (``pilot_wall_seconds`` 
 grains × sqrt(k_n) assumed for the other runs), on one core; ``--plan`` prints the runs and their estimate.
 
     python benchmarks/material_map.py --plan [--checks stiffness,thickness]
-    python benchmarks/material_map.py [--pairs 2,5 | all] [--seeds 1,2] [--checks ...] [--workers 1]
+    python benchmarks/material_map.py [--pairs 2,5 | all | none] [--seeds 1,2] [--checks ...] [--only KEYS]
+                                      [--workers 1] [--work runs/material_map]
     python benchmarks/material_map.py --fit-only      # refit from the finished runs, run nothing
 """
 from __future__ import annotations
@@ -415,6 +416,8 @@ def main(argv=None) -> int:
                                                        "'all' or 'none'")
     parser.add_argument("--seeds", default=",".join(map(str, SEEDS)))
     parser.add_argument("--checks", default="", help=f"comma-separated, from {', '.join(CHECKS)}")
+    parser.add_argument("--only", default="", help="comma-separated run keys: of the runs selected, only these, "
+                                                   "in this order")
     parser.add_argument("--work", default=str(DEFAULT_WORK))
     parser.add_argument("--out", default=str(OUT))
     parser.add_argument("--workers", type=int, default=1)
@@ -439,6 +442,12 @@ def main(argv=None) -> int:
     out = Path(args.out)
     rows = load_rows(out)
     runs = plan_runs(pairs, seeds, checks)
+    if args.only:
+        known = {run["key"]: run for run in runs}
+        missing = [k for k in args.only.split(",") if k not in known]
+        if missing:
+            parser.error(f"--only: not among the selected runs: {', '.join(missing)}")
+        runs = [known[k] for k in args.only.split(",")]
     if args.fit_only:
         write_results(rows, out)
         print(f"refitted {len(rows)} stored run(s) into {out}")

@@ -184,3 +184,16 @@ def test_plan_runs_nothing_and_lists_the_checks(tmp_path, monkeypatch, capsys):
     runs = {r["key"]: r for r in mm.plan_runs([], [], ["thickness"])}
     p = mm.params_for(runs["T24_mu_s0.58_mu_r0.068_seed1"])
     assert p.thickness_in_D == 24.0 and p.n_grains == 15280  # the column keeps its height
+
+
+def test_only_restricts_and_orders_the_runs(tmp_path, monkeypatch):
+    fake = FakeRunHeap()
+    monkeypatch.setattr("dem.scenes.heap.run_heap", fake)
+    keys = ["T6_mu_s0.58_mu_r0.068_seed1", "kn1e5_mu_s0.58_mu_r0.068_seed1", mm.run_key(0.58, 0.068, 2)]
+    assert mm.main(["--pairs", "2", "--checks", "stiffness,thickness", "--only", ",".join(keys), "--work",
+                    str(tmp_path), "--out", str(tmp_path / "x.json")]) == 0
+    assert [name for name, _ in fake.calls] == keys
+    stored = json.loads((tmp_path / "x.json").read_text())
+    assert stored["checks"]["stiffness"]["variants"]["kn1e5"]["ended_by"] == "rest"
+    with pytest.raises(SystemExit):
+        mm.main(["--pairs", "2", "--only", "kn1e5_mu_s0.58_mu_r0.068_seed1", "--work", str(tmp_path)])
