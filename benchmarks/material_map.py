@@ -57,8 +57,12 @@ every 5 minutes and on Ctrl-C) resumes from its checkpoint. ``benchmarks/results
 rewritten after every finished run: every run's row (φ both ways, ended_by, grains left, wall seconds, engine
 and physics version, git commit and dirty flag, host), the fit and the checks.
 
-Cost: one production heap costs what the pilot measured (``pilot_wall_seconds`` in the results; wall time ∝
-grains × sqrt(k_n) assumed for the other runs), on one core; ``--plan`` prints the runs and their estimate.
+Cost: the pilot (the article's pair, seed 1) came to rest at t = 20.4 s (t_open = 1.6 s; 432,000 steps of
+dt = 4.7e-5 s, 1.6e9 particle-steps, 892 grains left) in 1,149 s on one core (``pilot_wall_seconds``); the plan
+takes the mean wall time of the finished heaps and scales it by grains × sqrt(k_n) for the checks: about 11 h
+for the 34 grid heaps and 2 h for the four checks on one core. Heaps that do not come to rest (μ_r = 0) run on
+to the time limit, 42 s, with few grains left: perhaps 1.5 times the cost of one that rests.
+``--plan`` prints the runs and their estimate.
 
     python benchmarks/material_map.py --plan [--checks stiffness,thickness]
     python benchmarks/material_map.py [--pairs 2,5 | all | none] [--seeds 1,2] [--checks ...] [--only KEYS]
