@@ -55,7 +55,9 @@ Resuming: each run has its folder ``--work/<key>``; a finished run (``result.jso
 if its settings differ from the script's: move the folder); an interrupted one (``checkpoint.npz``, written
 every 5 minutes and on Ctrl-C) resumes from its checkpoint. ``benchmarks/results/material_map.json`` is
 rewritten after every finished run: every run's row (φ both ways, ended_by, grains left, wall seconds, engine
-and physics version, git commit and dirty flag, host), the fit and the checks.
+and physics version, git commit and dirty flag, host), the fit and the checks. The results file is tracked, so
+once rewritten it sets the dirty flag of the runs that end before it is committed; ``written_by.dirty_paths``
+lists the modified tracked files at each writing, to tell that case from modified code.
 
 Cost: the pilot (the article's pair, seed 1) came to rest at t = 20.4 s (t_open = 1.6 s; 432,000 steps of
 dt = 4.7e-5 s, 1.6e9 particle-steps, 892 grains left) in 1,149 s on one core (``pilot_wall_seconds``); the plan
@@ -390,12 +392,21 @@ def write_results(rows: dict, path: Path) -> dict:
     from dem.provenance import provenance
     from dem.scenes.runner import write_json_atomic
 
+    import subprocess
+
     pilot = rows.get(run_key(*ARTICLE_PAIR, 1))
+    try:  # which tracked files were modified: a run's git_dirty may come from this results file alone
+        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                                capture_output=True, text=True, timeout=30).stdout
+        dirty_paths = [line[3:] for line in status.splitlines() if line.strip()]
+    except (OSError, subprocess.SubprocessError):
+        dirty_paths = None
     data = {"study": "material_map", "grid": [list(p) for p in GRID], "seeds": list(SEEDS), "ratio": RATIO,
             "fit_form": "phi = sqrt(A mu_s min(mu_r, mu_r_star)) [deg] (Eq. 4-5 made continuous)",
             "phi_measure": "dem.measurements.ridge_repose_angles on heap_final.csv (20 segments across the plate)",
             "pilot_wall_seconds": pilot["wall_seconds"] if pilot else None,
-            "written_by": provenance(), "runs": dict(sorted(rows.items())), **analyse(rows)}
+            "written_by": {**provenance(), "dirty_paths": dirty_paths}, "runs": dict(sorted(rows.items())),
+            **analyse(rows)}
     write_json_atomic(path, data)
     return data
 
