@@ -6,7 +6,8 @@ the full run's), and at θ = 35° (θ/φ = 1.17), the full undisturbed run the F
 read as the scene reads them (``dem/scenes/slit_dam.py``: ``dem.measurements.flow_front`` 1 m behind the foremost
 grain, at the last observation before the front passes the barrier plane). Expected: Table 4
 (``benchmarks/reference/flow_front_table4.csv``). Tolerance: ``TABLE4_TOLERANCE`` (20 %) relative, the spread of
-the measurement itself here (``benchmarks/validation_tier.py`` says why). Cost: about 1 and 2.5 minutes.
+the measurement itself here (``benchmarks/validation_tier.py`` says why); h_f is recorded, not judged
+(its seed scatter exceeds the tolerance, see CASES). Cost: about 1 and 2.5 minutes.
 """
 import math
 
@@ -42,17 +43,22 @@ def _assert_within(front, key):
 # shape, which the article does not give, the floor's rolling resistance, where the article's section sits).
 SLOW_FRONT = ("the engine's front is about 37 % slower than Table 4's at θ = 20-40° (book, validation "
               "chapter); measured here: ")
+# h_f of one seed cannot decide against a 20 % tolerance: over seeds 1-3 of the same settings (the flow-front study
+# of the physics-3 work, benchmarks/results/flow_front_study.json on that branch) the 95 % quantile reads +16, +59,
+# +20 % at θ = 20° and +24, +19, +23 % at θ = 35°, and on a CPU of another instruction set a run is another
+# realization. So h_f is measured and recorded (the tier's record, printed by the book) but is not a verdict:
+# a non-strict expected failure, which neither a pass nor a failure of one realization turns into a CI failure.
+H_F_SCATTER = ("h_f of one realization: its seed-to-seed scatter (+16 to +59 % at θ = 20°, +19 to +24 % at 35°) "
+               "exceeds the 20 % tolerance, so it is recorded, not judged")
 CASES = [
     pytest.param(20.0, "v_f", marks=[pytest.mark.xdist_group("theta20"), pytest.mark.xfail(
         strict=True, reason=SLOW_FRONT + "v_f = 3.41 m/s against 5.38 m/s at θ = 20° (-37 %)")], id="theta20-v_f"),
-    pytest.param(20.0, "h_f", marks=pytest.mark.xdist_group("theta20"), id="theta20-h_f"),
+    pytest.param(20.0, "h_f", marks=[pytest.mark.xdist_group("theta20"), pytest.mark.xfail(
+        strict=False, reason=H_F_SCATTER)], id="theta20-h_f"),
     pytest.param(35.0, "v_f", marks=[pytest.mark.xdist_group("theta35"), pytest.mark.xfail(
         strict=True, reason=SLOW_FRONT + "v_f = 4.94 m/s against 7.83 m/s at θ = 35° (-37 %)")], id="theta35-v_f"),
-    # not strict: h_f lies 4 % outside the tolerance, and the same settings at another commit of the same physics
-    # version read h_f +50 % at θ = 20° where this one reads +16 %, so the verdict may change with the realization
     pytest.param(35.0, "h_f", marks=[pytest.mark.xdist_group("theta35"), pytest.mark.xfail(
-        strict=False, reason="the engine's front is deeper than Table 4's at θ = 20-40°; measured here: h_f = 0.445 m "
-                             "against 0.36 m at θ = 35° (+24 %)")], id="theta35-h_f"),
+        strict=False, reason=H_F_SCATTER)], id="theta35-h_f"),
 ]
 
 
