@@ -10,6 +10,7 @@ that ``--resume DIR`` continues.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -108,11 +109,30 @@ def _slit_dam(args) -> int:
 
 
 def _heap(args) -> int:
-    from .heap import HeapParameters, run_heap
+    from .heap import HeapParameters, production_heap_parameters, run_heap
     overrides = {k: v for k, v in {"mu_s": args.mu_s, "mu_r": args.mu_r, "k_n": args.k_n, "n_grains": args.n_grains,
                                    "thickness_in_D": args.thickness_in_d, "max_time": args.max_time,
                                    "t_open": args.t_open, "dt": args.dt, "seed": args.seed}.items() if v is not None}
-    return _run(args, lambda: HeapParameters(D=args.D, fidelity=args.fidelity, **overrides), run_heap,
+    if args.production:
+        if args.mu_s is None or args.mu_r is None:
+            print("error: --production needs --mu-s and --mu-r (the material whose angle of repose is measured)",
+                  file=sys.stderr)
+            return 2
+        declared_default = {f.name: f.default for f in dataclasses.fields(HeapParameters)}
+        if args.D != declared_default["D"]:
+            print("error: --production sets D = 0.1 m (the slit-dam scene's grains); leave out --D", file=sys.stderr)
+            return 2
+        # only what was given on the command line overrides the production grains (argparse fills the rest with
+        # the declaration's defaults, which are those of the Table 1 heaps)
+        given = {k: v for k, v in overrides.items()
+                 if k not in ("mu_s", "mu_r", "seed") and v != declared_default[k]}
+
+        def make():
+            return production_heap_parameters(args.mu_s, args.mu_r, seed=args.seed, fidelity=args.fidelity, **given)
+    else:
+        def make():
+            return HeapParameters(D=args.D, fidelity=args.fidelity, **overrides)
+    return _run(args, make, run_heap,
                 ["status", "ended_by", "phi_deg", "phi_left_deg", "phi_right_deg", "n_left", "n_grains", "t_end",
                  "wall_seconds", "particle_steps", "error"])
 
@@ -143,6 +163,10 @@ def _add_heap_parser(scenes) -> None:
     from .heap import HeapParameters
     hp = scenes.add_parser("heap", help="heap formation after Zhou et al. 2002 (SPEC 2a)")
     add_setting_flags(hp, HeapParameters, HEAP_FLAGS, flags=HEAP_FLAG_NAMES)
+    hp.add_argument("--production", action="store_true",
+                    help="a heap of the slit-dam scene's grains (D = 0.1 m ± 5 %%, k_n = 1e6 N/m, c = 0.8, 7,640 "
+                         "grains, walls 1.5 mu_s and 2 mu_r; dem.scenes.heap.production_heap_parameters); needs "
+                         "--mu-s and --mu-r")
     hp.add_argument("--max-steps", type=_positive_int, help="stop after this many steps")
     hp.add_argument("--threads", type=_threads, default=None, help="numba threads (default: all cores)")
     hp.add_argument("--no-progress", action="store_true")

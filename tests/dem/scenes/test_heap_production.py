@@ -5,6 +5,7 @@ Checked here without running a production heap: the settings (D = 0.1 m ± 5 %, 
 or a wall whatever their radii, and that a heap without dispersion starts exactly where it did before the
 dispersion existed (the centres of the earlier lattice code, bit for bit).
 """
+import json
 import math
 
 import numpy as np
@@ -85,3 +86,29 @@ def test_lattice_spacing_must_leave_room_for_the_largest_grain():
     with pytest.raises(ValueError, match="^lattice_spacing must"):
         HeapParameters(radius_dispersion=0.25, lattice_spacing=1.2)
     assert HeapParameters(radius_dispersion=0.15, lattice_spacing=1.2).radius_dispersion == 0.15
+
+
+def test_command_line_production_heap_takes_the_production_grains(tmp_path, capsys):
+    from dem.scenes.cli import main
+
+    out = tmp_path / "heap"
+    code = main(["run", "heap", "--production", "--mu-s", "0.58", "--mu-r", "0.068", "--k-n", "1e5", "--max-steps",
+                 "1", "--no-progress", "--out", str(out)])
+    assert code == 0
+    settings = json.loads((out / "result.json").read_text())["settings"]
+    expected = production_heap_parameters(0.58, 0.068, k_n=1e5)
+    for name in ("D", "n_grains", "radius_dispersion", "restitution", "mu_s_w", "mu_r_w", "density"):
+        assert settings[name] == getattr(expected, name), name
+    assert settings["k_n"] == 1e5  # a flag given on the command line overrides the production value
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--production", "--mu-s", "0.58"], "--production needs --mu-s and --mu-r"),
+    (["--production", "--mu-s", "0.58", "--mu-r", "0.068", "--D", "0.01"], "--production sets D = 0.1 m"),
+])
+def test_command_line_production_heap_refuses_what_contradicts_it(tmp_path, capsys, argv, message):
+    from dem.scenes.cli import main
+
+    code = main(["run", "heap", *argv, "--no-progress", "--out", str(tmp_path / "heap")])
+    assert code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "heap").exists()
