@@ -33,8 +33,8 @@ ODD = st.one_of(
                      "1", "abc", "v0", "working", "../v0", "a\0b", None, True, False, [], [1.0], ("v0",), {"a": 1},
                      b"v0"]),
     st.text(max_size=5))
-FUZZ = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-CLI_FUZZ = settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+FUZZ = settings(derandomize=True, max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+CLI_FUZZ = settings(derandomize=True, max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 TEXT = st.one_of(st.sampled_from(["", "nan", "inf", "-inf", "-1", "0", "1", "1e400", "9" * 30, "abc", "v0", "working",
                                   "a\0b", " ", "..", "/nonexistent/x", "store.json"]), st.text(max_size=5))
 
@@ -215,7 +215,7 @@ def test_create_release(runs_to_release, name, value):
 
 @pytest.mark.parametrize("key, where", [("seed", "settings"), ("n_grains", "settings"), ("particle_steps", "result"),
                                         ("wall_seconds", "result")])
-@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(derandomize=True, max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(value=st.one_of(st.integers(-2**70, 2**70), st.sampled_from([2**63, -2**63 - 1, 10**400, 1e308, "x", [1]])))
 def test_appending_numbers_beyond_the_columns(tmp_path_factory, key, where, value):
     result = make_result(0)

@@ -18,8 +18,8 @@ ODD = st.one_of(
     st.sampled_from([0, -1, 1e300, -1e300, 1e-300, float("nan"), float("inf"), "", "1", "abc", None, True, [], [1.0],
                      (1.0, 2.0), {"a": 1}]),
     st.text(max_size=4), st.lists(st.floats(), max_size=4))
-FUZZ = settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-CLI_FUZZ = settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+FUZZ = settings(derandomize=True, max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+CLI_FUZZ = settings(derandomize=True, max_examples=4, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
 def assert_named(exc: Exception, *names: str) -> None:

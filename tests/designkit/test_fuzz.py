@@ -33,8 +33,8 @@ ODD = st.one_of(
                      float("-inf"), "", "0.5", "abc", "v0", "a\0b", None, True, False, [], [1.0], (1, 2), {"a": 1},
                      b"v0"]),
     st.text(max_size=5))
-FUZZ = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-CLI_FUZZ = settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+FUZZ = settings(derandomize=True, max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+CLI_FUZZ = settings(derandomize=True, max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 INSIDE = dict(r_star=0.5, theta=35.0, phi=30.0)  # sampled by the synthetic store
 OUTSIDE = dict(r_star=0.3, theta=20.0, phi=25.0)  # a material it did not sample
 W_OVER_R = 1.9 / 0.05  # the widest slit of the scene's channel, over the grain radius
@@ -62,7 +62,7 @@ def store(tmp_path_factory):
         raise AssertionError("the slit-dam scene was called")
 
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(designkit.surrogate, "calibration_factor", lambda table, target, family=None: 1.0)
+        patch.setattr(designkit.surrogate, "calibration_factor", lambda table, target, family=None, link=None: 1.0)
         patch.setattr(database.campaign, "run_campaign", campaign)
         patch.setattr(dem.scenes.slit_dam, "run_slit_dam", scene)
         root = make_store(tmp_path_factory.mktemp("store"))
@@ -180,6 +180,7 @@ def test_the_root(store, tmp_path, value):
                        st.builds(lambda: iter([3.0, 5.0])), st.builds(lambda: iter([1, 2]))))
 @example(value=[2**63])
 @example(value=[10**400])
+@example(value=None)  # each argument's default
 def test_the_fresh_runs(store, name, value):
     """Outside the sampled region the fresh-run arguments are used: garbage is refused before any run. An
     iterator is read once."""
@@ -198,15 +199,16 @@ def test_the_fresh_runs(store, name, value):
     assert outcome == "fresh", outcome
     points = what.sweep.points
     assert {(p["theta"], p["phi"]) for p in points} == {(OUTSIDE["theta"], OUTSIDE["phi"])}
-    if name == "s_over_r_values":
+    assert points  # None takes the defaults: some openings and seeds are planned either way
+    if name == "s_over_r_values" and value is not None:
         assert sorted({p["s_over_r"] for p in points}) == sorted(map(float, value))
-    if name == "seeds":
+    if name == "seeds" and value is not None:
         assert sorted({p["seed"] for p in points}) == sorted(set(value))
     assert what.sweep.fidelity == (value if name == "fidelity" else "quick")
     assert what.kwargs["workers"] == (value if name == "workers" else None)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(derandomize=True, max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(theta=st.floats(0.0, 90.0, exclude_max=True), phi=st.floats(1e-3, max_repose_angle()))
 def test_every_valid_slope_is_answered_or_refused_as_unsampled(store, theta, phi):
     outcome, what = ask(store, "theta", theta, {**INSIDE, "phi": phi}, on_outside="raise")
