@@ -68,7 +68,7 @@ to the time limit, 42 s, with few grains left: perhaps 1.5 times the cost of one
 
     python benchmarks/material_map.py --plan [--checks stiffness,thickness]
     python benchmarks/material_map.py [--pairs 2,5 | all | none] [--seeds 1,2] [--checks ...] [--only KEYS]
-                                      [--workers 1] [--work runs/material_map]
+                                      [--workers 1] [--work benchmarks/results/material_map_runs]
     python benchmarks/material_map.py --fit-only      # refit from the finished runs, run nothing
 """
 from __future__ import annotations
@@ -90,7 +90,9 @@ if not __package__ and str(ROOT) not in sys.path[:1]:
     sys.path.insert(0, str(ROOT))
 
 OUT = HERE / "results" / "material_map.json"
-DEFAULT_WORK = ROOT / "runs" / "material_map"
+#: finished heaps are committed here (result.json and the two CSVs of each), so the study resumes on any clone;
+#: checkpoints of a heap in progress are not (.gitignore)
+DEFAULT_WORK = ROOT / "benchmarks" / "results" / "material_map_runs"
 
 #: the article's slit-dam material and the ratio line through it
 ARTICLE_PAIR = (0.58, 0.068)
