@@ -269,7 +269,8 @@ def test_cli_help_shows_the_unit_range_and_default_of_each_setting(scene, cls, f
         main(["run", scene, "--help"])
     assert info.value.code == 0
     entries = _help_entries(capsys.readouterr().out)
-    assert set(entries) == {"-h"} | set(flags) | set(OTHER_CLI_FLAGS)
+    scene_only = {"--production"} if scene == "heap" else set()  # the heap of the slit-dam grains
+    assert set(entries) == {"-h"} | set(flags) | set(OTHER_CLI_FLAGS) | scene_only
     defaults = {f.name: f.default for f in dataclasses.fields(cls)}
     for flag, name in flags.items():
         spec, entry = declared(cls)[name], entries[flag]
