@@ -35,7 +35,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from benchmarks.step_profile import PHASE_OF_KERNEL, PHASES as KERNEL_PHASES  # noqa: E402
+from benchmarks import step_profile  # noqa: E402
+from benchmarks.step_profile import PHASES as KERNEL_PHASES  # noqa: E402
 from dem.provenance import provenance, utc_now  # noqa: E402
 from dem.scenes import runner  # noqa: E402
 from dem.scenes.slit_dam import SlitDamParameters, SlitDamScene  # noqa: E402
@@ -50,15 +51,11 @@ def contacts_per_grain(sim) -> float:
 
 
 def sample(sim, steps: int) -> dict:
-    """Kernel seconds per phase of ``steps`` steps of a copy of ``sim``, its grains, contacts and rebuilds."""
-    twin = copy.deepcopy(sim)
-    rebuilds = twin.rebuilds
-    by_kernel = twin.profile(steps * sim.dt, dt=sim.dt)
-    seconds = dict.fromkeys(KERNEL_PHASES, 0.0)
-    for name, s in by_kernel.items():
-        seconds[PHASE_OF_KERNEL.get(name, name)] = seconds.get(PHASE_OF_KERNEL.get(name, name), 0.0) + s
+    """Kernel seconds per phase of ``steps`` steps of a copy of ``sim`` (:func:`benchmarks.step_profile.profile`),
+    its grains, contacts per grain and rebuilds."""
+    profiled = step_profile.profile(copy.deepcopy(sim), steps)
     return {"t": sim.time, "n": sim.n_particles, "contacts_per_grain": contacts_per_grain(sim),
-            "rebuilds": twin.rebuilds - rebuilds, "steps": steps, "kernel_seconds": seconds}
+            "rebuilds": profiled["rebuilds"], "steps": steps, "kernel_seconds": profiled["seconds"]}
 
 
 def profile_run(params: SlitDamParameters, threads: int, sample_every: float, sample_steps: int) -> dict:

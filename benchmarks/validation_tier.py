@@ -204,20 +204,27 @@ def _reuse(out: Path, settings: dict) -> dict | None:
     return previous
 
 
-def undisturbed_run(theta: float, work: Path, max_time: float | None = None) -> dict:
-    """The undisturbed slit-dam run at slope θ [deg] (``quick``, seed 1), cut at ``max_time`` [s] if given."""
+def _reuse_or_run(run, params, work: Path, **kwargs) -> dict:
+    """The finished result in ``work`` made with ``params`` (:func:`_reuse`), else ``run(params, work, ...)``
+    on one thread, resuming from a checkpoint found there; ``kwargs`` go to ``run``."""
     from dem.scenes.parameters import jsonable_settings
     from dem.scenes.runner import CHECKPOINT
-    from dem.scenes.slit_dam import SlitDamParameters, run_slit_dam
 
-    params = SlitDamParameters(theta=theta, phi=PHI, seed=SEED, fidelity=FIDELITY, no_barrier=True,
-                               max_time=max_time)
     out = Path(work)
     found = _reuse(out, jsonable_settings(params))
     if found is not None:
         return found
     out.mkdir(parents=True, exist_ok=True)
-    return run_slit_dam(params, out, threads=1, resume=(out / CHECKPOINT).exists())
+    return run(params, out, threads=1, resume=(out / CHECKPOINT).exists(), **kwargs)
+
+
+def undisturbed_run(theta: float, work: Path, max_time: float | None = None) -> dict:
+    """The undisturbed slit-dam run at slope θ [deg] (``quick``, seed 1), cut at ``max_time`` [s] if given."""
+    from dem.scenes.slit_dam import SlitDamParameters, run_slit_dam
+
+    params = SlitDamParameters(theta=theta, phi=PHI, seed=SEED, fidelity=FIDELITY, no_barrier=True,
+                               max_time=max_time)
+    return _reuse_or_run(run_slit_dam, params, work)
 
 
 def flow_front_numbers(result: dict, theta: float) -> dict:
@@ -243,17 +250,10 @@ def check_flow_front(name: str, work: Path, undisturbed: dict | None = None) -> 
 
 def fig15_run(s_over_r: float, work: Path, undisturbed: dict) -> dict:
     """The barrier run at θ = 35°, S/r (``quick``, seed 1) against its undisturbed result."""
-    from dem.scenes.parameters import jsonable_settings
-    from dem.scenes.runner import CHECKPOINT
     from dem.scenes.slit_dam import SlitDamParameters, run_slit_dam
 
     params = SlitDamParameters(theta=FIG15_THETA, phi=PHI, s_over_r=s_over_r, seed=SEED, fidelity=FIDELITY)
-    out = Path(work)
-    found = _reuse(out, jsonable_settings(params))
-    if found is not None:
-        return found
-    out.mkdir(parents=True, exist_ok=True)
-    return run_slit_dam(params, out, threads=1, undisturbed=undisturbed, resume=(out / CHECKPOINT).exists())
+    return _reuse_or_run(run_slit_dam, params, work, undisturbed=undisturbed)
 
 
 def fig15_numbers(result: dict, s_over_r: float) -> dict:
@@ -313,16 +313,9 @@ def reduced_heap_run(n_grains: int, seed: int, work: Path) -> dict:
     except ModuleNotFoundError:  # run as a script: benchmarks/ itself is on the path, not the repository
         from heap_validation import stiffness_for
     from dem.scenes.heap import HeapParameters, run_heap
-    from dem.scenes.parameters import jsonable_settings
-    from dem.scenes.runner import CHECKPOINT
 
     params = HeapParameters(D=HEAP_D, k_n=stiffness_for(HEAP_D, HEAP_STIFFNESS_NUMBER), n_grains=n_grains, seed=seed)
-    out = Path(work)
-    found = _reuse(out, jsonable_settings(params))
-    if found is not None:
-        return found
-    out.mkdir(parents=True, exist_ok=True)
-    return run_heap(params, out, threads=1, resume=(out / CHECKPOINT).exists())
+    return _reuse_or_run(run_heap, params, work)
 
 
 def heap_reduced_finding(work: Path) -> dict:

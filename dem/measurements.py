@@ -687,6 +687,22 @@ def classify_mechanism(t_stop, E_m, *, H, g=9.81, min_clogged_fraction=0.1, full
 # ---------------------------------------------------------------------------------------------------
 
 
+def _segment_tops(h, z, r, edges):
+    """(horizontal, height) centres [m] of the highest particle (largest top z + r) of each non-empty segment
+    between consecutive ``edges`` [m], in segment order, as an array of shape (k, 2); the last segment is closed
+    on the right."""
+    # searchsorted on the inner edges puts the maximum into the last segment (closed on the right).
+    segment = np.searchsorted(edges[1:-1], h, side="right")
+    top = z + r
+    points = []
+    for k in range(len(edges) - 1):
+        members = np.flatnonzero(segment == k)
+        if members.size:
+            i = members[np.argmax(top[members])]
+            points.append((h[i], z[i]))
+    return np.array(points).reshape(-1, 2)
+
+
 def angle_of_repose(horizontal, height, radii, *, n_segments=10):
     """Angle of repose of one heap flank by the article's ten-segment method.
 
@@ -730,17 +746,7 @@ def angle_of_repose(horizontal, height, radii, *, n_segments=10):
         raise ValueError("horizontal must span a non-zero range (at least two distinct values) to "
                          "split the flank into segments")
 
-    edges = np.linspace(h.min(), h.max(), n_segments + 1)
-    # searchsorted on the inner edges puts the maximum into the last segment (closed on the right).
-    segment = np.searchsorted(edges[1:-1], h, side="right")
-    top = z + r
-    points = []
-    for k in range(n_segments):
-        members = np.flatnonzero(segment == k)
-        if members.size:
-            i = members[np.argmax(top[members])]
-            points.append((h[i], z[i]))
-    points = np.array(points)
+    points = _segment_tops(h, z, r, np.linspace(h.min(), h.max(), n_segments + 1))
     if points.shape[0] < 2 or not np.ptp(points[:, 0]) > 0.0:
         raise ValueError("fewer than two segments with distinct highest-particle positions; "
                          "the flank cannot be fitted with a line")
@@ -804,16 +810,7 @@ def ridge_repose_angles(horizontal, height, radii, *, lo=None, hi=None, n_segmen
         raise ValueError(f"hi must exceed lo, got lo = {lo!r}, hi = {hi!r}")
     inside = (h >= lo) & (h <= hi)
     h, z, r = h[inside], z[inside], r[inside]
-    edges = np.linspace(lo, hi, int(n_segments) + 1)
-    segment = np.searchsorted(edges[1:-1], h, side="right")
-    top = z + r
-    points = []
-    for k in range(int(n_segments)):
-        members = np.flatnonzero(segment == k)
-        if members.size:
-            i = members[np.argmax(top[members])]
-            points.append((h[i], z[i]))
-    points = np.array(points).reshape(-1, 2)
+    points = _segment_tops(h, z, r, np.linspace(lo, hi, int(n_segments) + 1))
     if points.shape[0] < 4:
         raise ValueError(f"only {points.shape[0]} segments hold particles; at least four are needed to fit "
                          "two flanks")

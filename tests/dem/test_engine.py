@@ -278,6 +278,19 @@ def test_tangential_history_is_dropped_when_a_contact_opens():
     assert all(np.array_equal(record[i][3], np.zeros(3)) for i in range(wall_opened, len(record)))
 
 
+def pair_on_an_incline(theta):
+    """Two grains in a row on a plane inclined by theta [deg], placed at their static overlaps: the lower one on
+    the plane (m g cos(theta) / k_n), the upper one leaning on it along the slope (m g sin(theta) / k_n)."""
+    gravity = incline_gravity(theta)
+    sim = dem.Simulation(gravity=gravity)
+    sim.set_contact(k_n=K_N, restitution=0.5, mu_s=0.5, mu_r=0.1, wall_mu_r=0.5, alpha_t=0.5)
+    sim.add_plane((0, 0, 0), (0, 0, 1))
+    z = R - MASS * -gravity[2] / K_N
+    pair_overlap = MASS * gravity[0] / K_N
+    sim.add_spheres([[0.0, 0.0, z], [-2 * R + pair_overlap, 0.0, z]], radii=R, density=RHO)
+    return sim
+
+
 @pytest.mark.xfail(strict=True, reason=(
     "rolling-torque cap in dem/kernels/forces.py (rolling_shares: cap = |w*|^2/(dt Q_i/I_i) for the wall contacts; "
     "pair_rolling: cap = |w*_rel|^2/(dt (Q_i/I_i + Q_j/I_j))): each contact takes only its share of what would "
@@ -288,13 +301,7 @@ def test_two_spheres_in_a_row_on_an_incline_stay_at_rest():
     # the upper grain leans on the lower one, whose wall contact carries 2 m g sin(theta) tangentially and
     # needs mu_r,w >= 2 tan(theta) = 0.175 (taken 0.5) and mu_s >= 2 tan(theta); the pair force passes through
     # both centres. The two are at rest, as one grain alone is (previous tests).
-    gravity = incline_gravity(5.0)
-    sim = dem.Simulation(gravity=gravity)
-    sim.set_contact(k_n=K_N, restitution=0.5, mu_s=0.5, mu_r=0.1, wall_mu_r=0.5, alpha_t=0.5)
-    sim.add_plane((0, 0, 0), (0, 0, 1))
-    z = R - MASS * -gravity[2] / K_N
-    pair_overlap = MASS * gravity[0] / K_N
-    sim.add_spheres([[0.0, 0.0, z], [-2 * R + pair_overlap, 0.0, z]], radii=R, density=RHO)
+    sim = pair_on_an_incline(5.0)
     dt = 1e-4
     sim.run(0.2, dt=dt)
     x0 = sim.positions
@@ -308,13 +315,7 @@ def test_two_spheres_in_a_row_on_an_incline_stay_at_rest():
 
 def creep_speed_of_a_pair_on_an_incline(dt, theta=5.0):
     """Mean speed [m/s] down the incline of the pair of the test above over 0.3 s, after 0.1 s to settle."""
-    gravity = incline_gravity(theta)
-    sim = dem.Simulation(gravity=gravity)
-    sim.set_contact(k_n=K_N, restitution=0.5, mu_s=0.5, mu_r=0.1, wall_mu_r=0.5, alpha_t=0.5)
-    sim.add_plane((0, 0, 0), (0, 0, 1))
-    z = R - MASS * -gravity[2] / K_N
-    pair_overlap = MASS * gravity[0] / K_N
-    sim.add_spheres([[0.0, 0.0, z], [-2 * R + pair_overlap, 0.0, z]], radii=R, density=RHO)
+    sim = pair_on_an_incline(theta)
     sim.run(0.1, dt=dt)
     x0 = sim.positions[:, 0].mean()
     sim.run(0.3, dt=dt)

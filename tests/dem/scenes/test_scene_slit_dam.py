@@ -10,6 +10,7 @@ from dem.constitutive import friction_from_repose_angle, max_repose_angle, repos
 from dem.scenes import runner, slit_dam
 from dem.scenes.runner import Interrupted
 from dem.scenes.slit_dam import SlitDamParameters, build, lattice, run_slit_dam
+from tests.dem.conftest import interrupt_after
 
 
 def test_constitutive_rule_returns_the_article_pair_for_30_degrees():
@@ -134,25 +135,11 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, monkeypatch):
     params = SlitDamParameters(fidelity="smoke", no_barrier=True)
     straight = run_slit_dam(params, tmp_path / "straight")
 
-    original = runner.observe
-    calls = {"n": 0}
-
-    def interrupting_observe(sim, **kw):
-        record = kw["record"]
-
-        def record_then_interrupt(s):
-            record(s)
-            calls["n"] += 1
-            if calls["n"] == 4:
-                raise KeyboardInterrupt
-        kw["record"] = record_then_interrupt
-        return original(sim, **kw)
-
-    monkeypatch.setattr(runner, "observe", interrupting_observe)
+    stop_interrupting = interrupt_after(monkeypatch, 4)
     with pytest.raises(Interrupted):
         run_slit_dam(params, tmp_path / "resumed")
     assert (tmp_path / "resumed" / "checkpoint.npz").exists()
-    monkeypatch.setattr(runner, "observe", original)
+    stop_interrupting()
     resumed = run_slit_dam(params, tmp_path / "resumed", resume=True)
     assert resumed["kinetic_energy"]["t"] == straight["kinetic_energy"]["t"]
     assert resumed["kinetic_energy"]["K"] == straight["kinetic_energy"]["K"]  # bitwise
