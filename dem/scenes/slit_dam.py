@@ -18,7 +18,8 @@ lattice (used by the side-by-side benchmark). The barrier face is
 ``release_gap`` downstream of the front of the block.
 
 Measurements (``dem.measurements``): K(t) upstream of the barrier face every observation interval; t0, the
-first observation with a grain touching the barrier; v_f, h_f, Fr at the last observation before t0 (for the
+first observation with a grain touching the barrier (``t0_from = "observation"``) or the engine's first
+barrier contact, exact to the step (``t0_from = "contact"``); v_f, h_f, Fr at the last observation before t0 (for the
 undisturbed run, before the front passes the barrier plane); E_K over t0 … t0 + 10 sqrt(H/g) against the
 undisturbed K(t); m_stop (mass at rest upstream at the end), m_base from the undisturbed run, E_m (Eq. 9);
 the ten-layer clogging times t_stop(z); the mechanism (``measurements.classify_mechanism``); ``ended_by``.
@@ -55,6 +56,7 @@ G = 9.81
 N_LAYERS = 10
 MIN_WING = 1e-6  # [m]: a wing narrower than this is left out (a slit as wide as the channel, within rounding)
 RIGID_MEAN_OVERLAP = 0.01  # [-]: the mean δ/r above which a run warns that it is not in the rigid limit
+T0_SOURCES = ("observation", "contact")  # how t0 is found (SlitDamParameters.t0_from)
 
 
 @dataclass(frozen=True)
@@ -72,6 +74,9 @@ class SlitDamParameters:
     dt [s], max_time [s], observe_interval [s], keep_downstream [m] (grains further than this past the
     barrier's back face are removed; None keeps the whole channel), rest_energy_per_grain [J],
     rest_duration [s]: numerics, from the fidelity preset unless given.
+    t0_from : "observation" (t0 is the first observation instant with a grain touching the barrier, the
+    measurement of physics version 2) or "contact" (t0 is the engine's first barrier contact,
+    :func:`first_barrier_contact`, exact to the time step).
     """
 
     theta: float = setting(35.0, "deg", 0.0, 90.0, high_open=True, doc="channel inclination θ", sweep=True)
@@ -109,10 +114,13 @@ class SlitDamParameters:
     rest_energy_per_grain: float | None = setting(None, "J", 0.0, None, low_open=True,
                                                   doc="rest threshold of the upstream kinetic energy per grain")
     rest_duration: float | None = setting(None, "s", 0.0, 1e5, doc="how long the upstream mass must stay at rest")
+    t0_from: str = setting("observation", "-", kind=str, choices=T0_SOURCES,
+                           doc="how t0 is found: 'observation' (the first observation with a grain touching the "
+                               "barrier; physics 2) or 'contact' (the engine's first barrier contact, to the step)")
 
     def __post_init__(self):
         validate(self, ("fidelity", "theta", "s_over_r", "r", "radius_dispersion", "H", "W", "barrier_thickness",
-                        "seed", "no_barrier", "density"))
+                        "seed", "no_barrier", "density", "t0_from"))
         if self.no_barrier:
             # the undisturbed run has no slit: its settings (and so its run id) must not depend on one
             object.__setattr__(self, "s_over_r", None)
@@ -233,6 +241,19 @@ def build(params: SlitDamParameters, threads: int | None = None) -> tuple[Simula
     return sim, geometry
 
 
+def first_barrier_contact(sim: Simulation, geometry: dict) -> float:
+    """Time [s] of the first force evaluation at which a grain touched the barrier (inf: not yet, or no barrier).
+
+    Read from the engine's per-wall first-contact times (:attr:`dem.Simulation.wall_first_contacts`), which
+    every step updates: a grain that touches a wing for a few milliseconds between two observations is found
+    at the step its contact began, where an observation would see it only if it still touched then.
+    """
+    walls = np.asarray(geometry["barrier_walls"], dtype=np.int64)
+    if walls.size == 0:
+        return math.inf
+    return float(sim.wall_first_contacts[walls].min())
+
+
 class SlitDamScene:
     """The slit-dam scene's hooks for :func:`dem.scenes.runner.run_scene` (use :func:`run_slit_dam`)."""
 
@@ -265,9 +286,11 @@ class SlitDamScene:
             state["t"].append(s.time)
             state["K"].append(K)
             state["n_upstream"].append(int(upstream.sum()))
-            touching = barrier_walls.size and bool(np.any(s.state.wdelta[:, barrier_walls] > 0.0))
             if state["t0"] is None and not params.no_barrier:
-                if touching:
+                t_contact = first_barrier_contact(s, geometry) if params.t0_from == "contact" else math.inf
+                if math.isfinite(t_contact):
+                    state["t0"] = t_contact
+                elif barrier_walls.size and bool(np.any(s.state.wdelta[:, barrier_walls] > 0.0)):
                     state["t0"] = s.time
                 elif x.shape[0]:
                     state["front"] = measurements.flow_front(x, v, s.state.radius, g=G)

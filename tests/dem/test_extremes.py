@@ -450,6 +450,26 @@ def test_t0_of_a_lone_grain_is_its_first_impact(tmp_path):
     assert first[0] <= result["t0"] <= first[0] + params.observe_interval + 1e-9, (first[0], result["t0"])
 
 
+def test_t0_from_the_engine_contact_is_the_lone_grain_first_impact(tmp_path):
+    # the same grain as above, t0 taken from the engine's first barrier contact: the step at which the
+    # grain's front first passes the wing's face (x + r > x_barrier; it meets the face, not the slit edge,
+    # from lattice site y = 0.06 m), to within one time step
+    params = SlitDamParameters(fidelity="tiny", n_grains=1, t0_from="contact")
+    sim, geometry = build(params)
+    first = []
+
+    def until_contact(s):
+        if s.positions[0, 0] + s.radii[0] > geometry["x_barrier"]:
+            first.append(s.time)
+        return bool(first)
+
+    sim.run(params.max_time, dt=params.dt, chunk_steps=1, callback=until_contact)
+    assert first, "the grain never reached the barrier"
+    result = run_slit_dam(params, tmp_path)
+    assert abs(result["t0"] - first[0]) <= params.dt * (1 + 1e-9), (first[0], result["t0"], params.dt)
+    assert math.isfinite(result["E_K"]) or any(w.startswith("E_K undefined") for w in result["warnings"])
+
+
 def test_grains_that_never_reach_the_barrier_report_E_m_undefined(tmp_path):
     result = run_slit_dam(SlitDamParameters(fidelity="tiny", n_grains=2, theta=0.0), tmp_path)
     assert result["status"] == "ok" and result["ended_by"] == "rest"

@@ -111,10 +111,11 @@ def test_the_undisturbed_run_has_one_identity_whatever_barrier_it_serves():
         SlitDamParameters(s_over_r=None)
 
 
-def test_a_barrier_run_interrupted_after_the_impact_resumes_to_the_same_outcome(tmp_path, monkeypatch):
+@pytest.mark.parametrize("t0_from", ["observation", "contact"])
+def test_a_barrier_run_interrupted_after_the_impact_resumes_to_the_same_outcome(tmp_path, monkeypatch, t0_from):
     # tiny: the front hits the barrier within the first second; the run is interrupted at 1.2 s, after t0,
     # while the slit clogs, and resumed: every outcome must be that of the run never interrupted
-    params = SlitDamParameters(fidelity="tiny", theta=35.0, s_over_r=4.0)
+    params = SlitDamParameters(fidelity="tiny", theta=35.0, s_over_r=4.0, t0_from=t0_from)
     reference = run_slit_dam(SlitDamParameters(fidelity="tiny", theta=35.0, no_barrier=True), tmp_path / "ref")
     straight = run_slit_dam(params, tmp_path / "straight", undisturbed=reference)
     assert math.isfinite(straight["t0"]) and straight["t0"] < 1.0 and straight["t_end"] > 1.5
