@@ -36,6 +36,7 @@ __all__ = [
     "clogging_times",
     "energy_breaking_efficiency",
     "flow_front",
+    "FRONT_VELOCITIES",
     "friction_angle_from_stress_ratio",
     "kinetic_energy",
     "mass_at_rest_upstream",
@@ -217,8 +218,11 @@ def upstream_kinetic_energy(positions, velocities, angular_velocities, masses, i
 # ---------------------------------------------------------------------------------------------------
 
 
+FRONT_VELOCITIES = ("mean", "upper", "max")  # readings of v_f in a slab (flow_front's ``velocity``)
+
+
 def flow_front(positions, velocities, radii, *, offset=1.0, section_thickness=0.2, g=9.81,
-               height_quantile=0.95):
+               height_quantile=0.95, velocity="mean"):
     """Front velocity, front height and Froude number at a section behind the foremost particle.
 
     The article (Table 4) measures "the section located 1 m behind the foremost particle". Here the
@@ -226,7 +230,10 @@ def flow_front(positions, velocities, radii, *, offset=1.0, section_thickness=0.
     the largest centre x; a particle belongs to it when x_front - offset - section_thickness/2 <= x <
     x_front - offset + section_thickness/2.
 
-    - v_f is the mean downslope velocity v_x of the slab's particles [m/s].
+    - v_f is read from the downslope velocities v_x of the slab's particles [m/s], as ``velocity`` says:
+      "mean" their mean; "upper" the mean over the upper half of the slab (centres at or above the slab's
+      median centre height), where a sheared flow is fastest; "max" the fastest grain of the slab. The
+      article does not say which reading Table 4 uses ("methods differ").
     - h_f is the `height_quantile` quantile (numpy's default linear interpolation) of z + r over the
       slab [m]: a quantile rather than the maximum, so that one saltating grain does not set the
       height of the flow.
@@ -249,6 +256,8 @@ def flow_front(positions, velocities, radii, *, offset=1.0, section_thickness=0.
         Gravitational acceleration [m/s^2], > 0.
     height_quantile : float, optional
         Quantile of the grain tops taken as the flow height, in [0, 1].
+    velocity : str, optional
+        One of :data:`FRONT_VELOCITIES`; default "mean".
 
     Returns
     -------
@@ -264,6 +273,8 @@ def flow_front(positions, velocities, radii, *, offset=1.0, section_thickness=0.
     thickness = _scalar("section_thickness", section_thickness, low=0.0, low_open=True)
     g = _scalar("g", g, low=0.0, low_open=True)
     quantile = _scalar("height_quantile", height_quantile, low=0.0, high=1.0)
+    if velocity not in FRONT_VELOCITIES:
+        raise ValueError(f"velocity must be one of {', '.join(FRONT_VELOCITIES)}, got {velocity!r:.40}")
 
     out = {"v_f": math.nan, "h_f": math.nan, "Fr": math.nan, "x_front": math.nan, "n_section": 0}
     if n == 0:
@@ -275,7 +286,14 @@ def flow_front(positions, velocities, radii, *, offset=1.0, section_thickness=0.
     out["n_section"] = int(in_slab.sum())
     if out["n_section"] == 0:
         return out
-    v_f = float(v[in_slab, 0].mean())
+    v_slab = v[in_slab, 0]
+    if velocity == "mean":
+        v_f = float(v_slab.mean())
+    elif velocity == "upper":
+        z_slab = x[in_slab, 2]
+        v_f = float(v_slab[z_slab >= np.median(z_slab)].mean())
+    else:
+        v_f = float(v_slab.max())
     h_f = float(np.quantile(x[in_slab, 2] + r[in_slab], quantile))
     out["v_f"] = v_f
     out["h_f"] = h_f

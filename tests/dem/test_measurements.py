@@ -155,6 +155,24 @@ def test_flow_front_offset_moves_the_section():
     assert out["h_f"] == pytest.approx(0.10, rel=EXACT)
 
 
+def test_flow_front_fastest_grain_of_the_slab():
+    pos, vel, radii = _front_scene()
+    # the slab's grains move at 3, 4 and 5 m/s; the 100 m/s grains outside it must not count
+    assert flow_front(pos, vel, radii, velocity="max")["v_f"] == 5.0
+
+
+def test_flow_front_upper_half_of_the_slab():
+    # four grains in the slab of the default section (foremost centre at 10 m): centres 0.05, 0.15, 0.25
+    # and 0.35 m high moving at 1, 2, 3 and 4 m/s; the median centre height is 0.20 m, so the upper half
+    # is the grains at 0.25 and 0.35 m: v_f = (3 + 4) / 2 = 3.5 m/s; the slab mean is 2.5 m/s
+    pos = np.array([[9.0, 0.5, z] for z in (0.05, 0.15, 0.25, 0.35)] + [[10.0, 0.5, 0.05]])
+    vel = np.zeros_like(pos)
+    vel[:, 0] = [1.0, 2.0, 3.0, 4.0, 100.0]
+    radii = np.full(5, 0.05)
+    assert flow_front(pos, vel, radii, velocity="upper")["v_f"] == pytest.approx(3.5, rel=EXACT)
+    assert flow_front(pos, vel, radii, velocity="mean")["v_f"] == pytest.approx(2.5, rel=EXACT)
+
+
 def test_flow_front_empty_slab_gives_nan():
     pos = np.array([[10.0, 0.5, 0.1], [5.0, 0.5, 0.1]])
     out = flow_front(pos, np.ones((2, 3)), np.full(2, 0.05))
@@ -168,6 +186,7 @@ def test_flow_front_empty_slab_gives_nan():
     ({"section_thickness": 0.0}, "section_thickness"),
     ({"offset": -1.0}, "offset"),
     ({"g": 0.0}, "g"),
+    ({"velocity": "median"}, "velocity must be one of mean, upper, max"),
 ])
 def test_flow_front_rejects_bad_parameters(kwargs, match):
     pos, vel, radii = _front_scene()
