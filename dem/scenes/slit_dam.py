@@ -77,6 +77,8 @@ class SlitDamParameters:
     t0_from : "observation" (t0 is the first observation instant with a grain touching the barrier, the
     measurement of physics version 2) or "contact" (t0 is the engine's first barrier contact,
     :func:`first_barrier_contact`, exact to the time step).
+    front_velocity, front_height_quantile : how v_f and h_f are read off the section 1 m behind the foremost
+    grain (:func:`dem.measurements.flow_front`'s ``velocity`` and ``height_quantile``; physics 2: "mean", 0.95).
     """
 
     theta: float = setting(35.0, "deg", 0.0, 90.0, high_open=True, doc="channel inclination θ", sweep=True)
@@ -117,10 +119,15 @@ class SlitDamParameters:
     t0_from: str = setting("observation", "-", kind=str, choices=T0_SOURCES,
                            doc="how t0 is found: 'observation' (the first observation with a grain touching the "
                                "barrier; physics 2) or 'contact' (the engine's first barrier contact, to the step)")
+    front_velocity: str = setting("mean", "-", kind=str, choices=measurements.FRONT_VELOCITIES,
+                                  doc="how v_f is read off the section 1 m behind the front: the slab's mean, "
+                                      "its upper half or its fastest grain (measurements.flow_front)")
+    front_height_quantile: float = setting(0.95, "-", 0.0, 1.0,
+                                           doc="quantile of the grain tops in the section read as h_f")
 
     def __post_init__(self):
         validate(self, ("fidelity", "theta", "s_over_r", "r", "radius_dispersion", "H", "W", "barrier_thickness",
-                        "seed", "no_barrier", "density", "t0_from"))
+                        "seed", "no_barrier", "density", "t0_from", "front_velocity", "front_height_quantile"))
         if self.no_barrier:
             # the undisturbed run has no slit: its settings (and so its run id) must not depend on one
             object.__setattr__(self, "s_over_r", None)
@@ -275,6 +282,7 @@ class SlitDamScene:
         geometry = state["geometry"]
         window = 10.0 * params.time_scale
         barrier_walls = np.asarray(geometry["barrier_walls"], dtype=np.int64)
+        front_reading = {"velocity": params.front_velocity, "height_quantile": params.front_height_quantile}
 
         def record(s: Simulation):
             if s.n_particles:
@@ -293,12 +301,12 @@ class SlitDamScene:
                 elif barrier_walls.size and bool(np.any(s.state.wdelta[:, barrier_walls] > 0.0)):
                     state["t0"] = s.time
                 elif x.shape[0]:
-                    state["front"] = measurements.flow_front(x, v, s.state.radius, g=G)
+                    state["front"] = measurements.flow_front(x, v, s.state.radius, g=G, **front_reading)
             if params.no_barrier and state["t_front"] is None and x.shape[0]:
                 if x[:, 0].max() >= geometry["x_barrier"]:
                     state["t_front"] = s.time
                 else:
-                    state["front"] = measurements.flow_front(x, v, s.state.radius, g=G)
+                    state["front"] = measurements.flow_front(x, v, s.state.radius, g=G, **front_reading)
             if state["t0"] is not None and x.shape[0] and geometry["slit_y_max"] > geometry["slit_y_min"]:
                 clogged, _, _ = measurements.clogging_layer_state(
                     x, v, w, m, inertia, params.r, x_barrier=geometry["x_barrier"],
