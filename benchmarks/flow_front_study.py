@@ -10,8 +10,10 @@ quantile of the grain tops) is 35-54 % slow in v_f and 24-50 % high in h_f on th
 Runs (each an undisturbed run of the slit-dam scene, ``no_barrier=True``, fidelity ``quick`` — the design
 database's — stepped until the foremost centre passes the barrier plane, as the scene reads v_f):
 
-* block variants (:data:`VARIANTS`): lattice spacing 1.05 and 1.1 D × jitter 1.0, 0.5 and 0 of the free room;
-  the default block (1.05 D, jitter 1.0) at seeds 1, 2, 3, the others at seed 1;
+* block variants (:data:`VARIANTS`): the lattice jitter 1.0, 0.5 and 0 of the free room at spacing 1.05 D; the
+  default block (jitter 1.0) at seeds 1, 2, 3, the others at seed 1. The spacing is not free: 18 columns across
+  W = 1.9 m allow at most 1.9 / 1.8 = 1.056 D, and grains of radius up to 1.05 r need at least 1.05 D (the
+  spacing 1.1 D first planned here put the outer columns into the side walls, which the engine refused);
 * at every observation before the front reaches the barrier plane, x_front; at the last one, every reading:
   v_f as the slab mean, the upper half of the slab, the slab's fastest grain (``dem.measurements.flow_front``'s
   ``velocity``) and the front's propagation speed dx_front/dt (least-squares slope of x_front over the last
@@ -58,9 +60,6 @@ VARIANTS = {  # block variants: SlitDamParameters overrides
     "s1.05_j1.0": {"lattice_spacing": 1.05, "lattice_jitter": 1.0},  # the scene's default block
     "s1.05_j0.5": {"lattice_spacing": 1.05, "lattice_jitter": 0.5},
     "s1.05_j0.0": {"lattice_spacing": 1.05, "lattice_jitter": 0.0},
-    "s1.1_j1.0": {"lattice_spacing": 1.1, "lattice_jitter": 1.0},
-    "s1.1_j0.5": {"lattice_spacing": 1.1, "lattice_jitter": 0.5},
-    "s1.1_j0.0": {"lattice_spacing": 1.1, "lattice_jitter": 0.0},
 }
 DEFAULT_VARIANT = "s1.05_j1.0"
 DEFAULT_SEEDS = (1, 2, 3)

@@ -148,7 +148,9 @@ class SlitDamParameters:
         if self.wall_mu_r is None:
             object.__setattr__(self, "wall_mu_r", 2.0 * self.mu_r)
         validate(self, ("mu_s", "mu_r", "wall_mu_s", "wall_mu_r", "n_grains"))
-        check_range("lattice_spacing", self.lattice_spacing, 1.0 + self.radius_dispersion, 3.0)
+        # the lattice's 18 columns must fit between the side walls: 18 spacings of 2 r within W
+        check_range("lattice_spacing", self.lattice_spacing, 1.0 + self.radius_dispersion,
+                    min(3.0, self.W / (18 * 2.0 * self.r)))
         validate(self, ("lattice_jitter",))
         # the barrier stands release_gap past the block's front (barrier_position), which lies at most `rows`
         # lattice spacings down the channel (the lattice fills 18 × 12 grains per row across the channel)

@@ -63,22 +63,22 @@ def test_score_is_the_worst_slope_of_the_worse_tolerance():
 
 def test_a_variant_that_beats_the_default_by_more_than_its_seed_spread_is_chosen():
     # default seeds: v 0.90, 0.88, 0.92 of Table 4, h 1.0: scores |e_v|/0.15 = 0.67, 0.80, 0.53 (spread 0.27,
-    # mean 0.90 -> 0.67); s1.1_j0.0 at 0.98: score 0.13 — better by 0.53 > 0.27: chosen
+    # mean 0.90 -> 0.67); s1.05_j0.0 at 0.98: score 0.13 — better by 0.53 > 0.27: chosen
     factors = {(study.DEFAULT_VARIANT, 1): (0.90, 1.0), (study.DEFAULT_VARIANT, 2): (0.88, 1.0),
-               (study.DEFAULT_VARIANT, 3): (0.92, 1.0), ("s1.1_j0.0", 1): (0.98, 1.0)}
+               (study.DEFAULT_VARIANT, 3): (0.92, 1.0), ("s1.05_j0.0", 1): (0.98, 1.0)}
     d = study.analyse(_rows(factors))["decision"]
     assert d["complete"] and d["v_reading"] != "mean" and d["h_reading"] != "q95"
-    assert d["best_variant"] == "s1.1_j0.0" and d["variant"] == "s1.1_j0.0"
+    assert d["best_variant"] == "s1.05_j0.0" and d["variant"] == "s1.05_j0.0"
     assert d["seed_resolution"] == pytest.approx(0.04 / 0.15, rel=1e-9)
     assert d["score"] == pytest.approx(0.02 / 0.15, rel=1e-9) and d["meets_target"]
 
 
 def test_a_variant_within_the_seed_spread_does_not_replace_the_default():
-    # the same default; s1.1_j0.0 at 0.91: score 0.60 against the default's 0.67 — within the spread 0.27
+    # the same default; s1.05_j0.0 at 0.91: score 0.60 against the default's 0.67 — within the spread 0.27
     factors = {(study.DEFAULT_VARIANT, 1): (0.90, 1.0), (study.DEFAULT_VARIANT, 2): (0.88, 1.0),
-               (study.DEFAULT_VARIANT, 3): (0.92, 1.0), ("s1.1_j0.0", 1): (0.91, 1.0)}
+               (study.DEFAULT_VARIANT, 3): (0.92, 1.0), ("s1.05_j0.0", 1): (0.91, 1.0)}
     d = study.analyse(_rows(factors))["decision"]
-    assert d["best_variant"] == "s1.1_j0.0" and d["variant"] == study.DEFAULT_VARIANT
+    assert d["best_variant"] == "s1.05_j0.0" and d["variant"] == study.DEFAULT_VARIANT
     assert d["score"] == pytest.approx(0.10 / 0.15 * 1.0, rel=1e-9)  # the default's mean 0.90
 
 
@@ -90,7 +90,7 @@ def test_nothing_within_the_target_is_reported_as_closest_not_met():
 
 def test_a_missing_slope_leaves_the_study_incomplete():
     rows = _rows({})
-    rows.pop(next(k for k, r in rows.items() if r["variant"] == "s1.1_j0.5"))
+    rows.pop(next(k for k, r in rows.items() if r["variant"] == "s1.05_j0.5"))
     assert not study.analyse(rows)["decision"]["complete"]
 
 

@@ -72,6 +72,10 @@ def test_barrier_geometry():
                                           ({"phi": 50}, "phi"), ({"dt": 1.0}, "dt"), ({"r": 0}, "r"),
                                           ({"seed": 1.5}, "seed"), ({"lattice_jitter": 2}, "lattice_jitter"),
                                           ({"lattice_spacing": 1.0}, "lattice_spacing"),
+                                          # 18 columns of 1.1 x 0.1 m are 1.98 m, wider than W = 1.9 m: the
+                                          # bound is 1.9 / 1.8 = 1.0556
+                                          ({"lattice_spacing": 1.1},
+                                           r"lattice_spacing must lie in \[1.05, 1.0555"),
                                           ({"seed": -1}, "seed"),
                                           # the grains would leave the channel before reaching the barrier
                                           ({"channel_length": 5.0}, "channel_length must exceed 7.430 m")])
