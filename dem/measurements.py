@@ -927,3 +927,291 @@ def peak_and_residual_friction(axial_strain, q_over_p, *, residual_from=0.8):
     return {"psi_peak": friction_angle_from_stress_ratio(eta_peak),
             "psi_res": friction_angle_from_stress_ratio(eta_res),
             "eta_peak": eta_peak, "eta_res": eta_res}
+
+
+# ---------------------------------------------------------------------------------------------------
+# clogging mechanism, rule v2 (Fig. 13-15): the clogged height over time
+# ---------------------------------------------------------------------------------------------------
+#
+# Rule v1 (classify_mechanism) counts clogged layers and calls any clog with E_m < 0.2 bidimensional. Rule
+# v2 follows the clogged height h(t) instead: how high the lasting clog reaches, how soon, and whether it
+# grew in steps. Both stay; the database stores v1's letter.
+
+#: Default step time of rule v2 [-]: the time a grain needs to fall from rest through the barrier height H,
+#: sqrt(2 H / g), in the article's time unit sqrt(H / g): sqrt(2) = 1.414.
+STEP_TIME = math.sqrt(2.0)
+
+
+def clogging_height(t_stop, *, H, g=9.81):
+    """The lasting clogged height h(tau) in front of the slit, as a staircase.
+
+    Layer k (from the floor up, of n) spans z/H from k/n to (k+1)/n. From the scaled clogging time
+    tau_k = t_stop_k / sqrt(H/g) on, layer k is clogged for good (t_stop marks the start of its final,
+    lasting clogged period, :func:`clogging_times`), so the height of the lasting clog at tau is
+
+        h(tau) = max{(k+1)/n : tau_k <= tau}   (0 before the first lasting clog),
+
+    the top of the highest layer clogged for good by then, as a fraction of H. h never falls. Layers
+    below h need not be clogged (an arch may stand over a layer that holds no grain at rest).
+
+    Parameters
+    ----------
+    t_stop : array_like, shape (n_layers,)
+        Clogging times [s] from :func:`clogging_times`, NaN where a layer is not clogged at the end.
+    H : float
+        Barrier height [m], > 0.
+    g : float, optional
+        Gravitational acceleration [m/s^2], > 0.
+
+    Returns
+    -------
+    tau : ndarray of float, shape (n_steps,)
+        Scaled times t / sqrt(H/g) [-] at which h rises, strictly increasing; empty when no layer is
+        clogged at the end.
+    h : ndarray of float, shape (n_steps,)
+        h [-] (fraction of H) from each of those times on, strictly increasing, in (0, 1].
+    """
+    t = _validate_t_stop(t_stop)
+    H = _scalar("H", H, low=0.0, low_open=True)
+    g = _scalar("g", g, low=0.0, low_open=True)
+    layers = np.flatnonzero(np.isfinite(t))
+    tau = t[layers] / math.sqrt(H / g)
+    top = (layers + 1) / t.size
+    steps_tau, steps_h = [], []
+    # by time, and at one time from the lowest layer up: the last layer of a time is its highest
+    for tau_k, top_k in sorted(zip(tau.tolist(), top.tolist())):
+        if steps_h and top_k <= steps_h[-1]:
+            continue
+        if steps_tau and tau_k == steps_tau[-1]:
+            steps_h[-1] = top_k
+        else:
+            steps_tau.append(tau_k)
+            steps_h.append(top_k)
+    return np.array(steps_tau, dtype=float), np.array(steps_h, dtype=float)
+
+
+def _clogged_history(times, clogged_history):
+    """Validated (times [s], clogged history of shape (n_times, n_layers)), as :func:`clogging_times` checks them."""
+    t = np.asarray(times, dtype=float)
+    if t.ndim != 1 or t.size < 1:
+        raise ValueError(f"times must be a 1-D array of at least one time, got shape {t.shape}")
+    if not np.all(np.isfinite(t)):
+        raise ValueError("times must be finite (no NaN or inf)")
+    if np.any(np.diff(t) <= 0.0):
+        raise ValueError("times must be strictly increasing")
+    c = np.asarray(clogged_history)
+    if c.ndim != 2 or c.shape[0] != t.size:
+        raise ValueError(f"clogged_history must have shape (n_times, n_layers) = ({t.size}, n_layers), "
+                         f"got {c.shape}")
+    if c.dtype != bool:
+        raise ValueError(f"clogged_history must be a boolean array, got dtype {c.dtype}")
+    return t, c
+
+
+def clogging_history_features(times, clogged_history, *, H, g=9.81, min_lock_time=STEP_TIME):
+    """Lockings of the layers that were later undone, seen in the whole clogged history.
+
+    The article's progressive clogging grows "through the alternation of locking and unlocking of the
+    outlet". A locking of layer k is a run of consecutive samples at which it is clogged; its duration is
+    the time from its first sample to the first sample after it at which the layer is not clogged, scaled
+    by sqrt(H/g). It is an unlocking when it ends before the last sample and lasted at least
+    `min_lock_time`: a shorter one is a grain at rest for an instant, not a structure. The final period of a
+    layer clogged at the last sample is its lasting clog (t_stop), never an unlocking.
+
+    Parameters
+    ----------
+    times : array_like, shape (n_times,)
+        Sample times [s], strictly increasing (the ``t`` column of a run's ``clogging.csv``).
+    clogged_history : array_like of bool, shape (n_times, n_layers)
+        Clogged state of each layer at each sample (its ``layer_0 ... layer_9`` columns).
+    H : float
+        Barrier height [m], > 0.
+    g : float, optional
+        Gravitational acceleration [m/s^2], > 0.
+    min_lock_time : float, optional
+        Shortest locking that counts [-, units of sqrt(H/g)], >= 0. Default sqrt(2) = 1.414, the fall of a
+        grain from rest through the height H, sqrt(2 H / g) (0.52 s for H = 1.35 m): a locking that lasted
+        that long carried the flow arriving above it.
+
+    Returns
+    -------
+    dict
+        ``n_unlockings``, the number of lockings that counted and were undone; ``unlocked_layers``, the
+        layers with at least one, from the floor up (tuple of int); ``t_unlockings``, the time of the first
+        unclogged sample after each [s], sorted.
+    """
+    t, c = _clogged_history(times, clogged_history)
+    H = _scalar("H", H, low=0.0, low_open=True)
+    g = _scalar("g", g, low=0.0, low_open=True)
+    min_lock = _scalar("min_lock_time", min_lock_time, low=0.0)
+    unit = math.sqrt(H / g)
+    t_unlock, layers = [], set()
+    for k in range(c.shape[1]):
+        column = c[:, k]
+        start = None
+        for i in range(t.size):
+            if column[i] and start is None:
+                start = i
+            elif not column[i] and start is not None:
+                if (t[i] - t[start]) / unit >= min_lock:
+                    t_unlock.append(float(t[i]))
+                    layers.add(k)
+                start = None
+    return {"n_unlockings": len(t_unlock), "unlocked_layers": tuple(sorted(layers)),
+            "t_unlockings": sorted(t_unlock)}
+
+
+def mechanism_features_v2(t_stop, E_m, *, H, g=9.81, times=None, clogged_history=None, full_height=0.9,
+                          min_lock_time=STEP_TIME):
+    """Numbers that :func:`classify_mechanism_v2` decides on, from h(tau) of :func:`clogging_height`.
+
+    Parameters
+    ----------
+    t_stop : array_like, shape (n_layers,)
+        Clogging times [s] from :func:`clogging_times`, NaN where a layer is not clogged at the end.
+    E_m : float
+        Retention efficiency (Eq. 9) [-], <= 1 (slightly negative values are accepted as scatter).
+    H : float
+        Barrier height [m], > 0.
+    g : float, optional
+        Gravitational acceleration [m/s^2], > 0.
+    times, clogged_history : array_like, optional
+        The run's whole clogged history (:func:`clogging_history_features`), both or neither. Its last
+        sample must be clogged exactly where t_stop is finite.
+    full_height : float, optional
+        Height h [-] that ``tau_full`` waits for, in (0, 1].
+    min_lock_time : float, optional
+        As in :func:`clogging_history_features` [-], >= 0.
+
+    Returns
+    -------
+    dict
+        ``n_layers``; ``n_clogged`` (layers clogged at the end); ``h_end``, the final clogged height h [-]
+        (0 when none); ``tau_first``, the scaled time of the first lasting clog [-]; ``tau_top``, when h
+        reached h_end [-]; ``tau_full``, when h first reached `full_height` [-] (NaN if never);
+        ``growth`` = tau_top - tau_first [-] (the times are NaN and growth 0 when nothing is clogged);
+        ``n_unlockings`` from the history (None without one); ``E_m``.
+    """
+    t = _validate_t_stop(t_stop)
+    E_m = _scalar("E_m", E_m, high=1.0 + 1e-9)
+    full_height = _scalar("full_height", full_height, low=0.0, high=1.0, low_open=True)
+    tau, h = clogging_height(t, H=H, g=g)
+    n_unlockings = None
+    if (times is None) != (clogged_history is None):
+        raise ValueError("times and clogged_history must be given together, or neither")
+    if times is not None:
+        _, c = _clogged_history(times, clogged_history)
+        if c.shape[1] != t.size:
+            raise ValueError(f"clogged_history must have one column per layer of t_stop ({t.size}), "
+                             f"got {c.shape[1]}")
+        if not np.array_equal(c[-1], np.isfinite(t)):
+            raise ValueError("clogged_history must end clogged exactly where t_stop is finite: "
+                             f"last sample {c[-1].astype(int).tolist()}, t_stop finite at "
+                             f"{np.isfinite(t).astype(int).tolist()}")
+        n_unlockings = clogging_history_features(times, clogged_history, H=H, g=g,
+                                                 min_lock_time=min_lock_time)["n_unlockings"]
+    full = np.flatnonzero(h >= full_height)
+    return {
+        "n_layers": int(t.size),
+        "n_clogged": int(np.isfinite(t).sum()),
+        "h_end": float(h[-1]) if h.size else 0.0,
+        "tau_first": float(tau[0]) if tau.size else math.nan,
+        "tau_top": float(tau[-1]) if tau.size else math.nan,
+        "tau_full": float(tau[full[0]]) if full.size else math.nan,
+        "growth": float(tau[-1] - tau[0]) if tau.size else 0.0,
+        "n_unlockings": n_unlockings,
+        "E_m": E_m,
+    }
+
+
+def classify_mechanism_v2(t_stop, E_m, *, H, g=9.81, times=None, clogged_history=None, full_height=0.9,
+                          rapid_time=135.0, significant_height=0.5, small_retention=0.1, step_time=STEP_TIME,
+                          min_lock_time=STEP_TIME):
+    """Clogging mechanism of a slit-dam run, rule v2: one of R, P, B, I (article Fig. 15), timed.
+
+    The rule reads the lasting clogged height h(tau) of :func:`clogging_height` (h = top of the highest
+    layer clogged for good by the scaled time tau = t / sqrt(H/g), as a fraction of H) through the
+    features of :func:`mechanism_features_v2`, and applies, first match wins:
+
+    1. no layer clogged at the end                                   -> "I" ineffective
+    2. tau_full <= rapid_time (h reached full_height by then)        -> "R" rapid
+    3. h_end < significant_height and E_m < small_retention          -> "I" ineffective
+    4. h_end >= significant_height and (growth > step_time
+       or tau_top > rapid_time or n_unlockings >= 1)                 -> "P" progressive
+    5. otherwise                                                     -> "B" bidimensional
+
+    (tau_full: when h first reached full_height; tau_top: when h reached its final value h_end; growth =
+    tau_top - tau_first, tau_first the first lasting clog; n_unlockings: lockings undone, only counted when
+    the history is given.) h never falls, so a clog that reached full_height stays there.
+
+    Thresholds (defaults) and their sources:
+
+    - full_height = 0.9: R "concerns the full outlet height"; the top of the highest clogged layer must
+      reach 0.9 H, so the top layer (a tenth of H, 1.35 grain diameters here) may stay unclogged where the
+      deposit's free surface is rough on the scale of a grain.
+    - rapid_time = 135: "clogging occurs rapidly (usually within the first 50 s)";
+      50 s / sqrt(1.35 m / 9.81 m/s^2) = 50 / 0.3710 = 134.8, rounded to 135. A clog that reaches full
+      height later is the "delay in time" of P.
+    - significant_height = 0.5: P is "clogging of a significant height of the outlet", read as at least
+      half of it; a lasting clog lower than that is the low arch of B (or of I, next item).
+    - small_retention = 0.1: I is "clogging does not occur at all", and yet "a small amount of material
+      always remains behind the barrier wings, therefore zero retention efficiency is never achieved in
+      practice". A clog lower than half the outlet that holds E_m < 0.1 is read as that small amount, not
+      as the "stable structure" of B; "small" as under a tenth of the mass the barrier could hold
+      (m_tot - m_base) is a reading of the words, not a number of the article.
+    - step_time = sqrt(2) = 1.414: P grows "through the alternation of locking and unlocking", "with some
+      delay in time (especially for the upper layers)". Layers that clog for good within the time a grain
+      falls from rest through H, sqrt(2 H / g) = sqrt(2) sqrt(H/g) (0.52 s for H = 1.35 m), clog in one
+      event; the height grew in steps when its top clogged later than that after the first lasting clog.
+    - min_lock_time = sqrt(2): see :func:`clogging_history_features`; only used with a history.
+
+    With the history, an unlocking is seen directly; without it (the database stores t_stop only) the
+    steps of h(tau) and the delay stand for it.
+
+    Parameters
+    ----------
+    t_stop : array_like, shape (n_layers,)
+        Clogging times [s] from :func:`clogging_times`, NaN where not clogged at the end.
+    E_m : float
+        Retention efficiency (Eq. 9) [-], <= 1.
+    H : float
+        Barrier height [m], > 0.
+    g : float, optional
+        Gravitational acceleration [m/s^2], > 0.
+    times, clogged_history : array_like, optional
+        Sample times [s], shape (n_times,), and clogged state, bool of shape (n_times, n_layers): the
+        run's ``clogging.csv``. Both or neither.
+    full_height, significant_height : float, optional
+        Clogged heights as fractions of H [-], in (0, 1].
+    rapid_time : float, optional
+        Latest scaled time at which a rapid clog reaches full_height [-], > 0.
+    small_retention : float, optional
+        Retention efficiency under which a low clog is ineffective [-], in [0, 1].
+    step_time, min_lock_time : float, optional
+        Scaled times [-], >= 0.
+
+    Returns
+    -------
+    str
+        One of "R", "P", "B", "I".
+    """
+    _scalar("rapid_time", rapid_time, low=0.0, low_open=True)
+    _scalar("significant_height", significant_height, low=0.0, high=1.0, low_open=True)
+    _scalar("small_retention", small_retention, low=0.0, high=1.0)
+    _scalar("step_time", step_time, low=0.0)
+    f = mechanism_features_v2(t_stop, E_m, H=H, g=g, times=times, clogged_history=clogged_history,
+                              full_height=full_height, min_lock_time=min_lock_time)
+    if f["n_clogged"] == 0:
+        return "I"
+    if f["tau_full"] <= rapid_time:
+        return "R"
+    if f["h_end"] < significant_height and f["E_m"] < small_retention:
+        return "I"
+    unlocked = f["n_unlockings"] is not None and f["n_unlockings"] >= 1
+    if f["h_end"] >= significant_height and (f["growth"] > step_time or f["tau_top"] > rapid_time or unlocked):
+        return "P"
+    return "B"
+
+
+__all__ += ["STEP_TIME", "classify_mechanism_v2", "clogging_height", "clogging_history_features",
+            "mechanism_features_v2"]
