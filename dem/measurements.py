@@ -1095,6 +1095,7 @@ def mechanism_features_v2(t_stop, E_m, *, H, g=9.81, times=None, clogged_history
     t = _validate_t_stop(t_stop)
     E_m = _scalar("E_m", E_m, high=1.0 + 1e-9)
     full_height = _scalar("full_height", full_height, low=0.0, high=1.0, low_open=True)
+    _scalar("min_lock_time", min_lock_time, low=0.0)
     tau, h = clogging_height(t, H=H, g=g)
     n_unlockings = None
     if (times is None) != (clogged_history is None):
