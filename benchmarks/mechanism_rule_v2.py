@@ -188,6 +188,8 @@ def summary(rows: list[dict], histories=None, folders=None, release: str = "v0")
         "runs": diagram,
         "sensitivity": sensitivity(rows, histories),
     }
+    if out["n_with_history"]:
+        out["counts"]["v2_with_histories"] = letter_counts([r["v2_history"] or r["v2"] for r in diagram])
     if folders is not None:
         out["folders"] = folders
     return out
@@ -217,7 +219,9 @@ def report(out: dict) -> str:
                          f"h_end = {r['h_end']:.1f}, τ_first = {r['tau_first']:.1f}, growth = {r['growth']:.2f})")
     if out["n_with_history"]:
         lines += [f"with the clogged history ({out['n_with_history']} runs), v1 > v2 from the history:",
-                  _grid([r for r in out["runs"] if r["v2_history"]], "v2_history")]
+                  _grid([r for r in out["runs"] if r["v2_history"]], "v2_history"),
+                  "letters with the histories  " + "  ".join(f"{m}: {n}" for m, n in
+                                                             out["counts"]["v2_with_histories"].items())]
     lines.append("sensitivity: runs whose v2 letter changes when one threshold moves")
     for s in out["sensitivity"]:
         moves = ", ".join(f"{c['theta']:g}/{c['s_over_r']:g} {c['from']}>{c['to']}" for c in s["changed"])
