@@ -51,6 +51,9 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
+if not __package__ and str(ROOT) not in sys.path[:1]:
+    # run as python benchmarks/<this file>: import this work tree's dem, not an installed one
+    sys.path.insert(0, str(ROOT))
 TABLE4 = HERE / "reference" / "flow_front_table4.csv"
 DEFAULT_WORK = HERE / "results" / "flow_front_runs"
 SUMMARY = HERE / "results" / "flow_front_study.json"

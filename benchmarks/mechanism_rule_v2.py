@@ -26,13 +26,18 @@ import argparse
 import csv
 import json
 import math
+import sys
 from collections import Counter
 from pathlib import Path
 
-import numpy as np
+if not __package__ and str(Path(__file__).resolve().parents[1]) not in sys.path[:1]:
+    # run as python benchmarks/mechanism_rule_v2.py: import this work tree's packages, not installed ones
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import database
-from dem.measurements import MECHANISMS, STEP_TIME, classify_mechanism_v2, mechanism_features_v2
+import numpy as np  # noqa: E402
+
+import database  # noqa: E402
+from dem.measurements import MECHANISMS, STEP_TIME, classify_mechanism_v2, mechanism_features_v2  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent
 OUT = ROOT / "results" / "mechanism_rule_v2.json"
