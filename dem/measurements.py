@@ -14,6 +14,7 @@ Measurements
 - :func:`flow_front`: v_f, h_f and Fr of Table 4.
 - :func:`energy_breaking_efficiency`: E_K, Eq. 8.
 - :func:`retention_efficiency`, :func:`mass_at_rest_upstream`: E_m, Eq. 9.
+- :func:`retention_settled`: whether the upstream mass has stopped draining through the slit (a stop rule).
 - :func:`clogging_layer_state`, :func:`clogging_times`: the control volume of Fig. 9b and t_stop(z) of
   Fig. 14.
 - :func:`mechanism_features`, :func:`classify_mechanism`: the four mechanisms of Fig. 15.
@@ -42,6 +43,7 @@ __all__ = [
     "mechanism_features",
     "peak_and_residual_friction",
     "retention_efficiency",
+    "retention_settled",
     "stress_invariants",
     "upstream_kinetic_energy",
 ]
@@ -427,6 +429,67 @@ def mass_at_rest_upstream(positions, velocities, masses, x_barrier, *, rest_spee
     rest_speed = _scalar("rest_speed", rest_speed, low=0.0, low_open=True)
     speed = np.sqrt(np.einsum("ij,ij->i", v, v))
     return float(m[(x[:, 0] < xb) & (speed < rest_speed)].sum())
+
+
+def retention_settled(t, m_upstream, m_tot, settle_fraction, settle_duration, *, t_start=None):
+    """Whether the mass upstream of the barrier has stopped draining through the slit (a stop rule).
+
+    Rule: with t the latest observation and D = ``settle_duration``, let t_j be the latest observation at or
+    before t - D that is not earlier than ``t_start``. The upstream mass has settled when such a t_j exists and
+
+        m_upstream(t_j) - m_upstream(t) < settle_fraction · m_tot · D,
+
+    i.e. the mass that left the region upstream of the barrier face over (at least) the last D seconds is
+    less than ``settle_fraction`` of the released mass per second: the mean outflow through the slit over that
+    time is below settle_fraction · m_tot [kg/s]. The comparison is strict (an outflow exactly at the rate
+    does not settle); a mass that grew (a grain bouncing back upstream) counts as no outflow. The grains left
+    upstream may still move: this rule ends a run whose slit passes almost nothing, where the kinetic-energy
+    rest rule would wait for the last grain to stop.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Observation times [s], strictly increasing, n >= 1.
+    m_upstream : array_like, shape (n,)
+        Mass upstream of the barrier face at each observation [kg], >= 0.
+    m_tot : float
+        Released mass [kg], > 0: the scale of the rate.
+    settle_fraction : float
+        Outflow rate below which the mass counts as settled, as a fraction of m_tot per second [1/s], in
+        (0, 1].
+    settle_duration : float
+        D, how long the outflow must stay below the rate [s], > 0.
+    t_start : float, optional
+        Earliest time [s] the window may begin (the end of the E_K window in the slit-dam scene); None: the
+        first observation.
+
+    Returns
+    -------
+    bool
+        True when the rule holds at the latest observation.
+    """
+    t = np.asarray(t, dtype=float)
+    m_up = np.asarray(m_upstream, dtype=float)
+    if t.ndim != 1 or t.size < 1:
+        raise ValueError(f"t must be a 1-D array of at least 1 time, got shape {t.shape}")
+    if m_up.shape != t.shape:
+        raise ValueError(f"m_upstream must have the shape of t {t.shape}, got {m_up.shape}")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(m_up))):
+        raise ValueError("t and m_upstream must be finite (no NaN or inf)")
+    if np.any(np.diff(t) <= 0.0):
+        raise ValueError("t must be strictly increasing")
+    if np.any(m_up < 0.0):
+        raise ValueError(f"m_upstream is a mass and must be >= 0 [kg], got minimum {float(m_up.min())!r}")
+    m_tot = _scalar("m_tot", m_tot, low=0.0, low_open=True)
+    fraction = _scalar("settle_fraction", settle_fraction, low=0.0, high=1.0, low_open=True)
+    duration = _scalar("settle_duration", settle_duration, low=0.0, low_open=True)
+    start = t[0] if t_start is None else _scalar("t_start", t_start)
+    # observation times are sums of time steps: a lag of D within rounding of t - D counts as D
+    tolerance = 1e-9 * max(1.0, abs(float(t[-1])))
+    j = int(np.searchsorted(t, t[-1] - duration + tolerance, side="right")) - 1
+    if j < 0 or t[j] < start - tolerance:
+        return False
+    return bool(m_up[j] - m_up[-1] < fraction * m_tot * duration)
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -29,8 +29,16 @@ over the open contacts, each the highest of the observations; a result warns whe
 
 Stop rule: the run ends ("rest") once the E_K window is past and the upstream kinetic energy has stayed below
 ``rest_energy_per_grain`` × (grains upstream) for ``rest_duration``; ("drained") once no grain is left
-upstream after the window; or at ``max_time`` ("max_time"), which the result says. The undisturbed run
-keeps going until the window of a barrier run at the same settings would be covered.
+upstream after the window; with ``settle_fraction`` and ``settle_duration`` set (off by default), ("settled")
+once, after the window, the mass upstream of the barrier face has fallen by less than ``settle_fraction`` ·
+m_tot per second over the last ``settle_duration`` seconds (:func:`dem.measurements.retention_settled`): the
+slit passes almost nothing any more although grains upstream still move; or at ``max_time`` ("max_time"),
+which the result says. The undisturbed run keeps going until the window of a barrier run at the same
+settings would be covered.
+
+A result is ``final`` when the run ended by one of :data:`FINAL_ENDINGS` ("rest", "drained", "settled"): its
+E_m and mechanism would not change with a longer run. A run cut by ``max_time`` or ``max_steps`` while still
+moving, or a failed run, is not final, and its result warns that E_m and the mechanism may change.
 """
 from __future__ import annotations
 
@@ -57,6 +65,9 @@ N_LAYERS = 10
 MIN_WING = 1e-6  # [m]: a wing narrower than this is left out (a slit as wide as the channel, within rounding)
 RIGID_MEAN_OVERLAP = 0.01  # [-]: the mean δ/r above which a run warns that it is not in the rigid limit
 T0_SOURCES = ("observation", "contact")  # how t0 is found (SlitDamParameters.t0_from)
+#: the endings of a run whose outcomes are final: at rest, nothing left upstream, or no more outflow through
+#: the slit (settled); "max_time" and "max_steps" cut a run still moving, "error" is a failed run
+FINAL_ENDINGS = ("rest", "drained", "settled")
 
 
 @dataclass(frozen=True)
@@ -74,6 +85,11 @@ class SlitDamParameters:
     dt [s], max_time [s], observe_interval [s], keep_downstream [m] (grains further than this past the
     barrier's back face are removed; None keeps the whole channel), rest_energy_per_grain [J],
     rest_duration [s]: numerics, from the fidelity preset unless given.
+    settle_fraction [1/s], settle_duration [s]: the settled stop rule, off unless both are given (module
+    docstring; :func:`dem.measurements.retention_settled`): after the E_K window the run ends "settled" once
+    the upstream mass has fallen by less than settle_fraction · m_tot per second over the last
+    settle_duration (at least observe_interval). E.g. 1e-3 /s over 10 s: less than 1 % of the released mass
+    (≈ 76 of 7,640 grains) left upstream in the last 10 s.
     t0_from : "observation" (t0 is the first observation instant with a grain touching the barrier, the
     measurement of physics version 2) or "contact" (t0 is the engine's first barrier contact,
     :func:`first_barrier_contact`, exact to the time step).
@@ -114,6 +130,13 @@ class SlitDamParameters:
     rest_energy_per_grain: float | None = setting(None, "J", 0.0, None, low_open=True,
                                                   doc="rest threshold of the upstream kinetic energy per grain")
     rest_duration: float | None = setting(None, "s", 0.0, 1e5, doc="how long the upstream mass must stay at rest")
+    settle_fraction: float | None = setting(None, "1/s", 0.0, 1.0, low_open=True,
+                                            doc="settled stop rule: outflow rate from upstream of the barrier, as a "
+                                                "fraction of the released mass per second, below which the run "
+                                                "ends 'settled' (None: rule off)", default_doc="off")
+    settle_duration: float | None = setting(None, "s", 0.0, 1e5, low_open=True,
+                                            doc="settled stop rule: how long the outflow must stay below "
+                                                "settle_fraction (None: rule off)", default_doc="off")
     t0_from: str = setting("observation", "-", kind=str, choices=T0_SOURCES,
                            doc="how t0 is found: 'observation' (the first observation with a grain touching the "
                                "barrier; physics 2) or 'contact' (the engine's first barrier contact, to the step)")
@@ -156,12 +179,19 @@ class SlitDamParameters:
             raise ValueError(f"s_over_r must be at most W/r = {self.W / self.r:g} (slit wider than the channel), "
                              f"got {self.s_over_r}")
         validate(self, ("max_time", "k_n", "restitution", "phi", "release_gap", "keep_downstream",
-                        "rest_energy_per_grain", "rest_duration"))
+                        "rest_energy_per_grain", "rest_duration", "settle_fraction", "settle_duration"))
+        if (self.settle_fraction is None) != (self.settle_duration is None):
+            raise ValueError(f"settle_fraction and settle_duration must be given together (both None: the settled "
+                             f"stop rule is off), got settle_fraction = {self.settle_fraction!r}, "
+                             f"settle_duration = {self.settle_duration!r}")
         if self.dt is None:
             object.__setattr__(self, "dt",
                                SLIT_DAM_PRESETS[self.fidelity]["time_step_fraction"] * self.contact_duration)
         check_range("dt", self.dt, 0.0, pair_time_step_bound(self.k_n, self.lightest_mass, self.restitution), lower_open=True)
         validate(self, ("observe_interval",))
+        if self.settle_duration is not None and self.settle_duration < self.observe_interval:
+            raise ValueError(f"settle_duration must be at least observe_interval = {self.observe_interval:g} s (the "
+                             f"outflow is measured between observations), got {self.settle_duration!r}")
 
     @property
     def lightest_mass(self) -> float:
@@ -267,7 +297,8 @@ class SlitDamScene:
 
     def fresh_state(self, params, sim, geometry) -> dict:
         return {"settings": jsonable_settings(params), "geometry": geometry, "m_tot": float(sim.masses.sum()),
-                "t": [], "K": [], "n_upstream": [], "clog_t": [], "clogged": [], "t0": None, "t_front": None,
+                "t": [], "K": [], "n_upstream": [], "m_upstream": [], "clog_t": [], "clogged": [], "t0": None,
+                "t_front": None,
                 "front": None, "below_since": None, "wall_seconds": 0.0, "particle_steps": 0,
                 "start_utc": utc_now()}
 
@@ -286,6 +317,7 @@ class SlitDamScene:
             state["t"].append(s.time)
             state["K"].append(K)
             state["n_upstream"].append(int(upstream.sum()))
+            state["m_upstream"].append(float(m[upstream].sum()) if x.shape[0] else 0.0)
             if state["t0"] is None and not params.no_barrier:
                 t_contact = first_barrier_contact(s, geometry) if params.t0_from == "contact" else math.inf
                 if math.isfinite(t_contact):
@@ -320,12 +352,17 @@ class SlitDamScene:
                 if at_rest(state, s.time, params.rest_duration):
                     return "rest"
                 return None
-            if s.time < reference + window + (1.0 if params.no_barrier else 0.0):
+            window_end = reference + window + (1.0 if params.no_barrier else 0.0)
+            if s.time < window_end:
                 return None
             if state["n_upstream"] and state["n_upstream"][-1] == 0:
                 return "drained"
             if at_rest(state, s.time, params.rest_duration):
                 return "rest"
+            if params.settle_fraction is not None and measurements.retention_settled(
+                    state["t"], state["m_upstream"], state["m_tot"], params.settle_fraction, params.settle_duration,
+                    t_start=window_end):
+                return "settled"
             return None
 
         def describe(s: Simulation):
@@ -341,8 +378,8 @@ class SlitDamScene:
     def write_outputs(self, out: Path, sim, result: dict, state: dict) -> None:
         with open(out / "kinetic_energy.csv", "w", newline="") as fh:
             writer = csv.writer(fh)
-            writer.writerow(["t", "K", "n_upstream"])
-            writer.writerows(zip(state["t"], state["K"], state["n_upstream"]))
+            writer.writerow(["t", "K", "n_upstream", "m_upstream"])
+            writer.writerows(zip(state["t"], state["K"], state["n_upstream"], state["m_upstream"]))
         if state["clog_t"]:
             with open(out / "clogging.csv", "w", newline="") as fh:
                 writer = csv.writer(fh)
@@ -391,7 +428,7 @@ def _undisturbed_for(params, out: Path, **kwargs) -> dict:
             previous = json.load(fh)
         # only a complete reference: one cut off by a step limit (a short look with max_steps) is run again
         if (previous.get("settings") == jsonable_settings(reference) and previous.get("status") == "ok"
-                and previous.get("ended_by") in ("rest", "drained", "max_time")):
+                and previous.get("ended_by") in FINAL_ENDINGS + ("max_time",)):
             return previous
     return run_slit_dam(reference, out, **kwargs)
 
@@ -410,11 +447,19 @@ def energy_breaking_against(t_barrier, K_barrier, undisturbed: dict, t0: float, 
                                                    window)
 
 
+def is_final(ended_by: str | None, status: str = "ok") -> bool:
+    """Whether a run's outcomes are final: it succeeded and ended by one of :data:`FINAL_ENDINGS` ("rest",
+    "drained", "settled"). False for a run cut by "max_time" or "max_steps" (still moving) and a failed run."""
+    return status == "ok" and ended_by in FINAL_ENDINGS
+
+
 def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
+    """The result dict; ``final`` is :func:`is_final` of the run's ending (False for a failed run)."""
     base = {"scene": "slit-dam", "settings": dataclasses.asdict(params), **provenance(),
             "start_utc": state["start_utc"],
             "end_utc": utc_now(), "wall_seconds": state["wall_seconds"], "particle_steps": state["particle_steps"],
-            "dt": dt, "ended_by": ended_by, "t_end": sim.time, "geometry": state["geometry"]}
+            "dt": dt, "ended_by": ended_by, "final": is_final(ended_by, "ok" if error is None else "failed"),
+            "t_end": sim.time, "geometry": state["geometry"]}
     nan = float("nan")
     outcome = {"E_m": nan, "E_K": nan, "mechanism": None, "v_f": nan, "h_f": nan, "Fr": nan, "t0": nan,
                "m_tot": state["m_tot"], "m_stop": nan, "m_base": nan, "t_stop": [nan] * N_LAYERS,
@@ -466,6 +511,12 @@ def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
             warnings.append("closed barrier (S/r = 0): no slit, so no clogging times and no mechanism")
     if ended_by == "max_time":
         warnings.append("stopped by the time limit: late clogging may be read as ineffective")
+    if not base["final"] and (params.no_barrier or state["t0"] is not None):
+        rule = ("" if params.settle_fraction is not None else
+                ", or end the run when the slit passes almost nothing (settle_fraction, settle_duration)")
+        warnings.append(f"not final: stopped by {ended_by} at t = {sim.time:.3g} s while the flow still moved, so "
+                        f"{'m_base' if params.no_barrier else 'E_m and the mechanism'} may change with a longer run; "
+                        f"run it again with a longer max_time{rule}")
     if outcome["overlap_mean_max"] > RIGID_MEAN_OVERLAP:
         warnings.append(f"mean contact overlap reached {100 * outcome['overlap_mean_max']:.2g} % of the radius "
                         f"(rigid limit: under {100 * RIGID_MEAN_OVERLAP:g} %): results may depend on k_n")
