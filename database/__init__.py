@@ -4,6 +4,7 @@
 >>> runs = database.load()                          # newest release, one row per run
 >>> ke = database.load_series("kinetic_energy")     # long table run_id, t [s], K [J]
 >>> old = database.load("v0")                       # an older release stays readable
+>>> done = database.final_runs(runs)                # the runs whose E_m and mechanism are final
 
 Modules: :mod:`database.schema` (columns, units, SCHEMA_VERSION), :mod:`database.store` (append-only
 Parquet parts queried with DuckDB), :mod:`database.release` (named, checksummed releases),
@@ -24,6 +25,7 @@ from .release import (
     MixedPhysicsError,
     ReleaseError,
     create_release,
+    final_runs,
     list_releases,
 )
 from .schema import SCHEMA_VERSION
@@ -39,6 +41,7 @@ __all__ = [
     "load_series",
     "create_release",
     "list_releases",
+    "final_runs",
     "verify",
     "ReleaseError",
     "MixedPhysicsError",

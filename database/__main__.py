@@ -30,7 +30,7 @@ from .sweep import SweepError
 from .verify import verify
 
 _LIST_COLUMNS = ["run_id", "theta", "phi", "s_over_r", "seed", "fidelity", "no_barrier", "status", "E_m", "E_K",
-                 "mechanism", "ended_by", "wall_seconds"]
+                 "mechanism", "ended_by", "final", "wall_seconds"]
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -93,7 +93,8 @@ def _list(args) -> int:
         problems = _release.manifest_problems(manifest, path)
         flag = f"  INCONSISTENT: {'; '.join(problems)}" if problems else ""
         print(f"  release {manifest['name']:<8} {manifest['created_utc'][:19]}  physics {manifest['physics_version']}"
-              f"  {manifest['n_runs']:>6} runs  {manifest.get('note', '')}{flag}")
+              f"  {manifest['n_runs']:>6} runs  {_not_final_text(store, manifest, problems)}  "
+              f"{manifest.get('note', '')}{flag}")
     for path in damaged:
         print(f"  release {path.stem:<8} DAMAGED: {path} cannot be read; `{_release.verify_command(store.root)}` "
               f"says why")
@@ -107,6 +108,18 @@ def _list(args) -> int:
         with pd.option_context("display.max_rows", None, "display.width", 200):
             print(frame[columns].to_string(index=False))
     return 0
+
+
+def _not_final_text(store: Store, manifest: dict, problems: list[str]) -> str:
+    """How many of a release's runs are not final (cut by the time limit while still moving): from its manifest,
+    or from its rows for a release made before manifests recorded them."""
+    not_final = _release.not_final_runs(manifest)
+    if not_final is None and not problems:
+        try:
+            not_final = _release.not_final_runs(manifest, store.load(manifest["name"]))
+        except _release.ReleaseError:
+            not_final = None
+    return f"{len(not_final):>3} not final" if not_final is not None else "  ? not final"
 
 
 def _clean(args) -> int:

@@ -14,13 +14,17 @@ A release is a JSON manifest ``<root>/releases/<name>.json``::
       "runs": [{"run_id": "...", "part": "..."}, ...],
       "superseded": [{"run_id": "...", "by": ["..."]}, ...],
       "left_out": [{"run_id": "...", "part": "..."}, ...],
+      "not_final": ["...", ...],        # listed runs whose outcomes are not final
       "files": {"parts/<part>/runs.parquet": "<sha256>", ...}
     }
 
 ``files`` holds the sha256 of the three files of every part a listed run is in. ``superseded`` (see below) and
 ``left_out`` (successful runs of the release's physics version that share a part with a released run but were
 not asked for, with ``run_ids``) say why a run stored in one of those parts is not released; releases made
-before ``left_out`` existed lack it (and may lack ``superseded``), which reads as empty.
+before ``left_out`` existed lack it (and may lack ``superseded``), which reads as empty. ``not_final`` lists,
+sorted, the released runs whose ``final`` flag is false (:mod:`database.schema`: cut by max_time while the slit
+still drained, so their E_m and mechanism may change with a longer run); releases made before it existed lack
+it, and their not-final runs are those of their rows (:func:`not_final_runs`, :func:`final_runs`).
 
 A release holds every successful run stored when it was made (of one physics version), except runs
 superseded by a rerun with a longer time limit (:func:`drop_superseded`), or exactly the runs it was given
@@ -72,6 +76,8 @@ __all__ = [
     "verify_command",
     "store_root",
     "check_physics_version",
+    "final_runs",
+    "not_final_runs",
 ]
 
 # Name under which queries read every stored run rather than a release.
@@ -219,6 +225,9 @@ def read_manifest_file(path: str | Path) -> dict:
         if not (isinstance(entries, list) and all(isinstance(e, dict) and isinstance(e.get("run_id"), str)
                                                   for e in entries)):
             raise IntegrityError(f"release manifest {path} is damaged: its {key!r} is not a list of runs; {repair}")
+    not_final = manifest.get("not_final", [])
+    if not (isinstance(not_final, list) and all(isinstance(e, str) for e in not_final)):
+        raise IntegrityError(f"release manifest {path} is damaged: its 'not_final' is not a list of run ids; {repair}")
     return manifest
 
 
@@ -254,7 +263,30 @@ def manifest_problems(manifest: dict, path: str | Path | None = None) -> list[st
     for part in sorted(set(checksummed) - listed_parts):
         problems.append(f"files holds the checksums of part {part} but no run of it is listed (a run dropped "
                         f"from the list?)")
+    unlisted = sorted(set(manifest.get("not_final", [])) - set(counts))
+    if unlisted:
+        problems.append(f"not_final names runs it does not list: {', '.join(unlisted[:5])}")
     return problems
+
+
+def final_runs(runs: pd.DataFrame) -> pd.DataFrame:
+    """The rows of ``runs`` (a frame of :func:`database.load`) whose outcomes are final: column ``final`` true,
+    i.e. the run ended at rest, drained or settled (:mod:`database.schema`). Raises ValueError if ``runs`` has no
+    ``final`` column (every frame the store returns has it)."""
+    if not isinstance(runs, pd.DataFrame) or "final" not in runs.columns:
+        raise ValueError("runs must be a frame of runs with a 'final' column, as database.load() returns")
+    return runs[runs["final"].astype(bool)]
+
+
+def not_final_runs(manifest: dict, runs: pd.DataFrame | None = None) -> list[str] | None:
+    """Sorted run ids of a release's not-final runs: the manifest's ``not_final`` when it records them, else
+    those of ``runs`` (the release's rows, :func:`database.load`) whose ``final`` is false; None when the
+    manifest predates ``not_final`` and no ``runs`` are given."""
+    if "not_final" in manifest:
+        return sorted(manifest["not_final"])
+    if runs is None:
+        return None
+    return sorted(runs.loc[~runs["final"].astype(bool), "run_id"].astype(str))
 
 
 def _check_manifest(manifest: dict, path: Path) -> dict:
@@ -337,6 +369,8 @@ def create_release(store, name: str, *, physics_version: int | None = None, note
 
     A run superseded by a run of the same experiment with a longer time limit is left out and listed in the
     manifest's ``superseded`` (:func:`drop_superseded`).
+    The released runs whose ``final`` flag is false (cut by the time limit while still moving) are listed in the
+    manifest's ``not_final``.
 
     store (Store): the store to release.
     name (str): new release name, e.g. "v0"; letters, digits, '.', '_' and '-'; never reused.
@@ -431,6 +465,7 @@ def create_release(store, name: str, *, physics_version: int | None = None, note
         "runs": [{"run_id": r, "part": p} for r, p in sorted(zip(selection["run_id"], selection["part"]))],
         "superseded": superseded,
         "left_out": [{"run_id": r, "part": p} for r, p in left_out],
+        "not_final": sorted(selection.loc[~selection["final"].astype(bool), "run_id"].astype(str)),
         "files": files,
     }
     folder.mkdir(parents=True, exist_ok=True)

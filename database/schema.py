@@ -11,7 +11,11 @@ fill them with nulls. Non-scalar extras are kept as JSON in ``extra_json`` so th
 reports is lost.
 
 ``SCHEMA_VERSION`` changes whenever a fixed column is added, removed, renamed or changes type or meaning.
-A store refuses part files of another schema version (see :mod:`database.verify`).
+A store refuses part files of another schema version (see :mod:`database.verify`). The one exception is a
+*derived* column (``Column.derived`` non-empty): a fixed column that is a function of columns every part file
+has, added without a new version. Part files written before it lack it and stay valid; readers fill it by its
+rule (:mod:`database.store`), so every row read has it. ``final`` is one: part files from before it was added
+(the shipped releases') get it from ``ended_by`` and ``status``.
 
 Run ``python -m database schema`` for this table as Markdown.
 """
@@ -35,6 +39,7 @@ __all__ = [
     "SETTING_COLUMNS",
     "OUTCOME_COLUMNS",
     "PROVENANCE_COLUMNS",
+    "DERIVED_COLUMNS",
     "arrow_type_of_value",
     "runs_arrow_schema",
     "check_arrow_schema",
@@ -53,6 +58,8 @@ class Column:
     unit (str): SI unit, "deg" for angles, "-" for dimensionless numbers and labels.
     description (str): what the value is.
     group (str): "identity", "setting", "outcome", "provenance" or "record".
+    derived (str): for a column added after part files of this schema version were written, the rule by which
+        readers fill it where a part file lacks it, in words; empty for a column every part file has.
     """
 
     name: str
@@ -60,6 +67,7 @@ class Column:
     unit: str
     description: str
     group: str
+    derived: str = ""
 
 
 _F64 = pa.float64()
@@ -91,6 +99,10 @@ OUTCOME_COLUMNS: tuple[Column, ...] = (
     Column("m_tot", _F64, "kg", "total released mass", "outcome"),
     Column("m_stop", _F64, "kg", "mass at rest upstream of the barrier at the end", "outcome"),
     Column("m_base", _F64, "kg", "mass that stops upstream without the barrier", "outcome"),
+    Column("final", _BOOL, "-", "true when the run ended at rest, drained or settled "
+           "(dem.scenes.slit_dam.FINAL_ENDINGS), so its E_m and mechanism would not change with a longer run; "
+           "false when it was cut by max_time or max_steps while still moving, or failed", "outcome",
+           derived="ended_by in ('rest', 'drained', 'settled') and status = 'ok'"),
 )
 
 PROVENANCE_COLUMNS: tuple[Column, ...] = (
@@ -105,7 +117,8 @@ PROVENANCE_COLUMNS: tuple[Column, ...] = (
     Column("end_utc", _UTC, "UTC", "wall-clock end", "provenance"),
     Column("wall_seconds", _F64, "s", "elapsed wall-clock time", "provenance"),
     Column("particle_steps", _I64, "-", "sum over steps of the number of grains integrated", "provenance"),
-    Column("ended_by", _STR, "-", "'rest' or 'max_time'; null if the run failed", "provenance"),
+    Column("ended_by", _STR, "-", "how the run ended: 'rest', 'drained', 'settled' or 'max_time' (a failed run: "
+           "'error', 'max_steps' or null)", "provenance"),
 )
 
 RUNS_COLUMNS: tuple[Column, ...] = (
@@ -136,6 +149,9 @@ T_STOP_COLUMNS: tuple[Column, ...] = (
     Column("z", _F64, "m", "mid-height of the layer above the channel floor", "outcome"),
     Column("t_stop", _F64, "s", "time from t0 until the layer clogged; NaN if it never did", "outcome"),
 )
+
+#: the runs columns that part files written before them lack, and that readers fill (see module docstring)
+DERIVED_COLUMNS: tuple[str, ...] = tuple(c.name for c in RUNS_COLUMNS if c.derived)
 
 TABLES: dict[str, tuple[Column, ...]] = {
     "runs": RUNS_COLUMNS,
@@ -178,7 +194,8 @@ def check_arrow_schema(table: str, schema: pa.Schema) -> list[str]:
     """Problems that keep ``schema`` (read from a part file) from being a valid ``table`` of this version.
 
     Returns a list of human-readable problems; empty when the schema is valid. Fixed columns must all be
-    present with their documented type; ``runs`` may carry extra scalar columns, the long tables may not.
+    present with their documented type (a derived column may be absent: readers fill it); ``runs`` may carry
+    extra scalar columns, the long tables may not.
     Column names must also be unique ignoring case, because DuckDB resolves names case-insensitively.
     """
     problems = []
@@ -198,8 +215,9 @@ def check_arrow_schema(table: str, schema: pa.Schema) -> list[str]:
         elif not any(_same_type(field.type, t) for t in _EXTRA_TYPES):
             problems.append(f"{table}: extra column {field.name!r} has non-scalar type {field.type}")
     names = set(schema.names)
+    derived = {c.name for c in TABLES[table] if c.derived}
     for name in expected:
-        if name not in names:
+        if name not in names and name not in derived:
             problems.append(f"{table}: missing column {name!r}")
     return problems
 
@@ -219,7 +237,8 @@ def schema_markdown() -> str:
     lines = [f"# Store schema, version {SCHEMA_VERSION}", ""]
     for table, columns in TABLES.items():
         lines += [f"## {table}", "", "| column | type | unit | group | description |", "| --- | --- | --- | --- | --- |"]
-        lines += [f"| `{c.name}` | {c.type} | {c.unit} | {c.group} | {c.description} |" for c in columns]
+        lines += [f"| `{c.name}` | {c.type} | {c.unit} | {c.group} | {c.description}"
+                  f"{f' (derived where a part file lacks it: {c.derived})' if c.derived else ''} |" for c in columns]
         lines.append("")
     lines.append("Extra scalar settings and outcomes reported by a scene are stored as further `runs` columns "
                  "(bool, int64, double or string); non-scalar extras go to `extra_json`.")

@@ -21,6 +21,10 @@ A run may be stored more than once: a failed run retried later, or two workers t
 point. The *effective* row of a run_id is its newest "ok" row, or its newest row if none succeeded;
 earlier attempts stay in the store and are returned by :meth:`Store.attempts`.
 
+Every frame of runs read has the derived columns of :mod:`database.schema` (``final``): a part file written
+before such a column existed lacks it, and the reader fills it by its rule (:func:`fill_derived_columns`), so
+old stores and the shipped releases read as new ones. A row written now always carries it.
+
 Every read checks what it reads. A release is read only if each file it reads has the sha256 the release
 manifest recorded, and the parts it names hold exactly the runs it lists (:meth:`Store.select`); otherwise
 :class:`~database.release.IntegrityError` names the file and ``python -m database verify``. Reads of every stored
@@ -64,7 +68,8 @@ from .schema import (
     table_arrow_schema,
 )
 
-__all__ = ["DEFAULT_ROOT", "Store", "AppendOutcome", "SchemaVersionError", "DamagedPartWarning", "SERIES_TABLES"]
+__all__ = ["DEFAULT_ROOT", "Store", "AppendOutcome", "SchemaVersionError", "DamagedPartWarning", "SERIES_TABLES",
+           "ENDED_BY_OK", "fill_derived_columns", "final_of"]
 
 # The repository's own store: shipped data lives here.
 DEFAULT_ROOT = Path(__file__).resolve().parent / "store"
@@ -383,7 +388,7 @@ class Store:
         if run_id is not None:
             sql += " WHERE run_id = ?"
             params.append(run_id)
-        return _sql(sql + " ORDER BY recorded_utc, part", params).to_pandas()
+        return fill_derived_columns(_sql(sql + " ORDER BY recorded_utc, part", params).to_pandas())
 
     def _effective(self, *, statuses=STATUSES, run_id: str | None = None) -> pa.Table:
         files = self.part_files("runs")
@@ -408,7 +413,7 @@ class Store:
 
         statuses (tuple of str): keep runs whose effective status is one of these.
         """
-        return self._effective(statuses=statuses).to_pandas()
+        return fill_derived_columns(self._effective(statuses=statuses).to_pandas())
 
     def run_status(self) -> dict[str, str]:
         """Effective status ("ok" or "failed") of every stored run_id."""
@@ -426,6 +431,8 @@ class Store:
         if not rows:
             raise KeyError(f"run {run_id!r} is not in store {self.root}")
         row = rows[0]
+        if row.get("final") is None:  # a part file written before the column existed
+            row["final"] = final_of(row.get("ended_by"), row.get("status"))
         part = row.pop("part")
         settings = json.loads(row.pop("settings_json"))
         extra_json = row.pop("extra_json")
@@ -549,7 +556,7 @@ class Store:
             raise _release.IntegrityError(
                 f"part {twice[0][1]} holds run {twice[0][0]} of release {name!r} more than once; run `{verify}`")
         runs = rows.filter(pa.array(keep, pa.bool_())).sort_by("run_id")
-        return runs.to_pandas()
+        return fill_derived_columns(runs.to_pandas())
 
     def load(self, release: str | None = None, *, physics_version: int | None = None,
              include_failed: bool = False) -> pd.DataFrame:
@@ -570,7 +577,30 @@ class Store:
 
 # -- records: one result dict turned into rows ----------------------------------------------------------------
 
-ENDED_BY_OK = ("rest", "drained", "max_time")  # the stop rules of a complete run
+ENDED_BY_OK = ("rest", "drained", "settled", "max_time")  # the stop rules of a complete run
+
+
+def final_of(ended_by, status) -> bool:
+    """The ``final`` flag of a run (:mod:`database.schema`): it succeeded and ended by one of
+    :data:`dem.scenes.slit_dam.FINAL_ENDINGS` (rest, drained, settled); False for a run cut by max_time or
+    max_steps and for a failed run."""
+    from dem.scenes.slit_dam import is_final
+
+    return is_final(ended_by, status)
+
+
+def fill_derived_columns(frame: pd.DataFrame) -> pd.DataFrame:
+    """``frame`` (rows of the runs table) with every derived column of :data:`database.schema.DERIVED_COLUMNS`,
+    filled by its rule where the part file a row came from lacks it: ``final`` = :func:`final_of` (ended_by,
+    status). Rows that carry the column keep their value. The column is bool."""
+    # DERIVED_COLUMNS is ("final",): a column added to it needs its rule here
+    frame = frame.copy()
+    stored = frame["final"].astype(object) if "final" in frame.columns else pd.Series(None, index=frame.index,
+                                                                                      dtype=object)
+    derived = pd.Series([final_of(e, s) for e, s in zip(frame["ended_by"], frame["status"])], index=frame.index,
+                        dtype=object)
+    frame["final"] = stored.where(stored.notna(), derived).astype(bool)
+    return frame
 
 
 def problems_of_successful_run(row: dict, kinetic_energy=None) -> list[str]:
@@ -588,6 +618,8 @@ def problems_of_successful_run(row: dict, kinetic_energy=None) -> list[str]:
         problems.append(f"it carries an error ({str(row['error'])[:80]!r})")
     if row.get("ended_by") not in ENDED_BY_OK:
         problems.append(f"ended_by is {row.get('ended_by')!r}, not one of {ENDED_BY_OK}")
+    elif row.get("final") is not None and bool(row["final"]) != final_of(row["ended_by"], "ok"):
+        problems.append(f"final is {row['final']!r} but it ended by {row['ended_by']!r}")
 
     def finite(value):
         return value is not None and isinstance(value, (int, float)) and math.isfinite(value)
@@ -634,6 +666,13 @@ def _record_of_result(result: dict) -> _Record:
         row[name] = _coerce(name, result.get(name))
     row["status"] = status
     row["error"] = None if result.get("error") is None else str(result["error"])
+    final = final_of(row.get("ended_by"), status)
+    if row.get("final") is None:
+        row["final"] = final  # a result of a scene from before the flag: its rule
+    elif row["final"] != final:
+        raise ValueError(f"run {run_id} says final = {row['final']!r}, but a run with status {status!r} that ended "
+                         f"by {row.get('ended_by')!r} is {'final' if final else 'not final'} "
+                         f"(dem.scenes.slit_dam.FINAL_ENDINGS)")
     if status == "ok":
         problems = problems_of_successful_run(row, result.get("kinetic_energy"))
         if problems:

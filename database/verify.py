@@ -11,7 +11,9 @@
   checksums of exactly the parts of its runs: database.release.manifest_problems);
 - every run a release lists is in the part it names, succeeded, and has the release's physics version, and
   every successful run of that physics version in a part it names is listed (or recorded as superseded or
-  left out), so a run dropped from the list is found.
+  left out), so a run dropped from the list is found;
+- a release's ``not_final`` (when it records one) names exactly its runs whose ``final`` flag is false, and a
+  row's ``final`` agrees with how it ended (rows of part files from before the flag get it from ``ended_by``).
 
 Leftovers of writers that were killed (in ``tmp/``) are harmless and reported as warnings; ``python -m database
 clean`` removes them.
@@ -28,7 +30,7 @@ import pyarrow.parquet as pq
 from .provenance import compute_run_id
 from .release import IntegrityError, manifest_problems, read_manifest_file, releases_dir, sha256_file
 from .schema import SCHEMA_VERSION, check_arrow_schema
-from .store import PART_FILES, STATUSES, Store, problems_of_successful_run
+from .store import PART_FILES, STATUSES, Store, final_of, problems_of_successful_run
 
 __all__ = ["VerifyReport", "verify"]
 
@@ -77,7 +79,7 @@ def verify(root: str | Path | None = None) -> VerifyReport:
     elif version is not None and version != SCHEMA_VERSION:
         report.problems.append(f"store.json has schema version {version}, expected {SCHEMA_VERSION}")
 
-    rows_of_part: dict[str, dict[str, tuple[str, int | None]]] = {}
+    rows_of_part: dict[str, dict[str, tuple[str, int | None, bool]]] = {}
     for part in store.part_names():
         report.n_parts += 1
         rows_of_part[part] = _verify_part(store.parts_dir / part, report)
@@ -96,8 +98,8 @@ def verify(root: str | Path | None = None) -> VerifyReport:
     return report
 
 
-def _verify_part(folder: Path, report: VerifyReport) -> dict[str, tuple[str, int | None]]:
-    """Check one part; return {run_id: (status, physics_version)} of its runs (empty if unreadable)."""
+def _verify_part(folder: Path, report: VerifyReport) -> dict[str, tuple[str, int | None, bool]]:
+    """Check one part; return {run_id: (status, physics_version, final)} of its runs (empty if unreadable)."""
     name = folder.name
     meta_path = folder / "part.json"
     try:
@@ -152,7 +154,9 @@ def _verify_part(folder: Path, report: VerifyReport) -> dict[str, tuple[str, int
         if row["status"] == "ok":
             for problem in problems_of_successful_run(row):
                 report.problems.append(f"part {name}: run {run_id} is marked ok but {problem}")
-        found[run_id] = (row["status"], row["physics_version"])
+        final = row.get("final")
+        found[run_id] = (row["status"], row["physics_version"],
+                         final_of(row.get("ended_by"), row["status"]) if final is None else bool(final))
     if sorted(found) != sorted(meta.get("run_ids", [])):
         report.problems.append(f"part {name}: runs differ from the run_ids in part.json")
     for table, ids in series_ids.items():
@@ -183,7 +187,7 @@ def _verify_release(store: Store, manifest: dict, manifest_path: Path, rows_of_p
         if stored is None:
             report.problems.append(f"release {name}: run {run_id} not found in part {part}")
             continue
-        status, physics = stored
+        status, physics, _ = stored
         if status != "ok":
             report.problems.append(f"release {name}: run {run_id} has status {status!r}")
         if physics != manifest.get("physics_version"):
@@ -195,8 +199,16 @@ def _verify_release(store: Store, manifest: dict, manifest_path: Path, rows_of_p
     named = {entry["part"] for entry in manifest["runs"]} | {
         rel_path.split("/")[1] for rel_path in manifest["files"] if rel_path.count("/") == 2}
     for part in sorted(named):
-        for run_id, (status, physics) in sorted(rows_of_part.get(part, {}).items()):
+        for run_id, (status, physics, _) in sorted(rows_of_part.get(part, {}).items()):
             if (status == "ok" and physics == manifest["physics_version"] and run_id not in listed
                     and run_id not in excused):
                 report.problems.append(f"release {name}: part {part} holds the successful run {run_id}, which "
                                        f"{manifest_file} does not list (dropped from the list?)")
+    if "not_final" in manifest:
+        stored_final = {entry["run_id"]: rows_of_part.get(entry["part"], {}).get(entry["run_id"])
+                        for entry in manifest["runs"]}
+        not_final = sorted(r for r, row in stored_final.items() if row is not None and not row[2])
+        recorded = sorted(manifest["not_final"])
+        if recorded != not_final:
+            report.problems.append(f"release {name}: {manifest_file} records not_final runs {recorded[:5]}, but the "
+                                   f"runs it lists whose final flag is false are {not_final[:5]}")
