@@ -29,7 +29,10 @@ is ``"as_asked"``.
 
 Warnings are only those that may change the choice, each saying what to do: a full-retention or
 energy-breaking band that reaches the widest sampled opening (a wider one may meet it too), a gentle slope,
-an answer from the user's own runs, a development release or runs at another fidelity than the article's.
+an answer from the user's own runs, a development release or runs at another fidelity than the article's,
+and not-final runs next to the band (cut by the time limit while the slit still drained, so their E_m and
+mechanism may change with a longer run: :func:`not_final_near` says which runs count, :func:`not_final_caveat`
+what the warning says). The training table keeps not-final runs (:mod:`designkit.data` says why).
 
 E_m and E_K are given at the centre of the band with a 90 % interval: the regressors are fitted in the logit
 of the fraction, so the central value and the interval stay in (0, 1), and the latent σ is calibrated so that
@@ -78,7 +81,8 @@ from .surrogate import load_surrogate
 __all__ = ["Recommendation", "OutsideSampledRegion", "DryRun", "FreshRunPlan", "fresh_run_plan",
            "FreshRunsInterrupted", "scan_openings", "band_edge_intervals", "recommend_slit", "select_band",
            "Band", "caveats", "OBJECTIVES", "OBJECTIVE_DEFAULTS", "BAND_RULES", "objective_parameters",
-           "stop_probability", "S_OVER_R_STEP", "FRESH_RUN_FIDELITIES", "R_STAR_RANGE"]
+           "stop_probability", "S_OVER_R_STEP", "FRESH_RUN_FIDELITIES", "R_STAR_RANGE", "not_final_near",
+           "not_final_caveat"]
 
 OBJECTIVES = ("full_retention", "progressive", "energy_breaking")
 #: the parameters of each objective's rule and their defaults (module docstring)
@@ -492,6 +496,53 @@ def caveats(theta_over_phi: float, *, release: str, note: str, fidelities, origi
     return warn
 
 
+def not_final_near(table, region, theta_over_phi: float, phi: float, s_over_r_min: float,
+                   s_over_r_max: float):
+    """The not-final runs of a training table (``final`` false) that could move a band [s_over_r_min, s_over_r_max]
+    of S/r [-] answered at (θ/φ [-], φ [deg]).
+
+    A run counts when it lies at a sampled (θ/φ, φ) pair the query is scanned from (the pair it coincides with,
+    else its two nearest in the region's scaled units, as :meth:`designkit.region.SampledRegion.s_over_r_values`)
+    and at an opening inside the band or at the nearest sampled opening below or above it there: the runs the
+    band's edges are drawn between. Runs further along S/r leave the band where it is whatever they become.
+    Returns the rows of ``table``, sorted by θ/φ and S/r.
+    """
+    if "final" not in table.columns:
+        return table.iloc[0:0]
+    q = np.array([theta_over_phi, phi], dtype=float)
+    points = region.points
+    d = np.linalg.norm((points - q) / region.scale, axis=1)
+    order = np.argsort(d)[:2]
+    if d[order[0]] < 1e-6:
+        order = order[:1]
+    pairs = np.round(table[["theta_over_phi", "phi"]].to_numpy(float), 9)
+    s_all = table["s_over_r"].to_numpy(float)
+    tol = 1e-9
+    near = np.zeros(len(table), dtype=bool)
+    for i in order:
+        at = np.all(pairs == points[i], axis=1)
+        sampled = np.unique(s_all[at])
+        edges = [sampled[sampled < s_over_r_min - tol].max(initial=-np.inf),
+                 sampled[sampled > s_over_r_max + tol].min(initial=np.inf)]
+        inside = (s_all >= s_over_r_min - tol) & (s_all <= s_over_r_max + tol)
+        near |= at & (inside | np.isin(s_all, edges))
+    found = table[near & ~table["final"].astype(bool).to_numpy()]
+    return found.sort_values(["theta_over_phi", "s_over_r"])
+
+
+def not_final_caveat(near, release: str) -> list[str]:
+    """The warning of an answer with not-final runs next to its band (:func:`not_final_near`), naming them and
+    saying what to do; empty when there are none."""
+    if len(near) == 0:
+        return []
+    where = "; ".join(f"theta = {theta:g} deg at S/r = {', '.join(f'{s:g}' for s in group['s_over_r'])}"
+                      for theta, group in near.groupby("theta", sort=True))
+    return [f"{len(near)} run(s) of release {release!r} next to this band were cut by the time limit while the slit "
+            f"still drained (not final: {where}): their E_m and mechanism may change in a longer run (a late arch "
+            f"reads as ineffective), and the band with them; before choosing an opening there, rerun those points "
+            f"with a longer max_time or the settled stop rule (settle_fraction, settle_duration) into a new release"]
+
+
 # -- fresh runs ---------------------------------------------------------------------------------------------------
 
 
@@ -755,6 +806,8 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     warn = list(band.notes) + fresh_warnings
     warn += caveats(theta_over_phi, release=surrogate.release, note=surrogate.note,
                     fidelities=surrogate.table["fidelity"], origin=located.origin, store=located.root)
+    warn += not_final_caveat(not_final_near(surrogate.table, surrogate.region, theta_over_phi, phi, float(grid[i]),
+                                            float(grid[j])), surrogate.release)
     return Recommendation(
         r_star=r_star, theta=theta, phi=phi, objective=objective,
         s_min=float(grid[i] * r_star), s_max=float(grid[j] * r_star),
