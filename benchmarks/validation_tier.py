@@ -199,7 +199,7 @@ def _reuse(out: Path, settings: dict) -> dict | None:
         return None
     previous = json.loads(path.read_text())
     if previous.get("settings") != settings or previous.get("status") != "ok" or previous.get("ended_by") not in (
-            "rest", "drained", "max_time"):
+            "rest", "drained", "settled", "max_time"):
         return None
     return previous
 

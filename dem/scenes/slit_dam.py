@@ -22,7 +22,9 @@ first observation with a grain touching the barrier (``t0_from = "observation"``
 barrier contact, exact to the step (``t0_from = "contact"``); v_f, h_f, Fr at the last observation before t0 (for the
 undisturbed run, before the front passes the barrier plane); E_K over t0 … t0 + 10 sqrt(H/g) against the
 undisturbed K(t); m_stop (mass at rest upstream at the end), m_base from the undisturbed run, E_m (Eq. 9);
-the ten-layer clogging times t_stop(z); the mechanism (``measurements.classify_mechanism``); ``ended_by``.
+the ten-layer clogging times t_stop(z); the mechanism by rule v1 (``measurements.classify_mechanism``) and v2
+(``measurements.classify_mechanism_v2``, on the whole clogged history), ``mechanism_rule`` saying whose letter
+is ``mechanism``; ``ended_by``.
 Rigid-limit check: ``overlap_max`` and ``overlap_mean_max``, the largest and the mean contact overlap δ/r
 over the open contacts, each the highest of the observations; a result warns when the mean passes
 ``RIGID_MEAN_OVERLAP`` (1 %), beyond which E_m and E_K may depend on the stiffness.
@@ -65,6 +67,7 @@ N_LAYERS = 10
 MIN_WING = 1e-6  # [m]: a wing narrower than this is left out (a slit as wide as the channel, within rounding)
 RIGID_MEAN_OVERLAP = 0.01  # [-]: the mean δ/r above which a run warns that it is not in the rigid limit
 T0_SOURCES = ("observation", "contact")  # how t0 is found (SlitDamParameters.t0_from)
+MECHANISM_RULES = ("v1", "v2")  # the mechanism rules (SlitDamParameters.mechanism_rule)
 #: the endings of a run whose outcomes are final: at rest, nothing left upstream, or no more outflow through
 #: the slit (settled); "max_time" and "max_steps" cut a run still moving, "error" is a failed run
 FINAL_ENDINGS = ("rest", "drained", "settled")
@@ -95,6 +98,8 @@ class SlitDamParameters:
     :func:`first_barrier_contact`, exact to the time step).
     front_velocity, front_height_quantile : how v_f and h_f are read off the section 1 m behind the foremost
     grain (:func:`dem.measurements.flow_front`'s ``velocity`` and ``height_quantile``; physics 2: "mean", 0.95).
+    mechanism_rule : "v1" or "v2", the rule whose letter is ``mechanism``; the result records both
+    (``mechanism_v1``, ``mechanism_v2``, with ``mechanism_features`` and ``mechanism_features_v2``).
     """
 
     theta: float = setting(35.0, "deg", 0.0, 90.0, high_open=True, doc="channel inclination θ", sweep=True)
@@ -147,10 +152,16 @@ class SlitDamParameters:
                                       "its upper half or its fastest grain (measurements.flow_front)")
     front_height_quantile: float = setting(0.95, "-", 0.0, 1.0,
                                            doc="quantile of the grain tops in the section read as h_f")
+    mechanism_rule: str = setting("v1", "-", kind=str, choices=MECHANISM_RULES,
+                                  doc="the rule whose letter is the run's mechanism: 'v1' "
+                                      "(measurements.classify_mechanism; physics 2) or 'v2' (the timed rule, "
+                                      "measurements.classify_mechanism_v2, on the run's whole clogged history); "
+                                      "both letters are recorded")
 
     def __post_init__(self):
         validate(self, ("fidelity", "theta", "s_over_r", "r", "radius_dispersion", "H", "W", "barrier_thickness",
-                        "seed", "no_barrier", "density", "t0_from", "front_velocity", "front_height_quantile"))
+                        "seed", "no_barrier", "density", "t0_from", "front_velocity", "front_height_quantile",
+                        "mechanism_rule"))
         if self.no_barrier:
             # the undisturbed run has no slit: its settings (and so its run id) must not depend on one
             object.__setattr__(self, "s_over_r", None)
@@ -475,6 +486,7 @@ def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
                "m_tot": state["m_tot"], "m_stop": nan, "m_base": nan, "t_stop": [nan] * N_LAYERS,
                "t_stop_z": [(k + 0.5) * params.H / N_LAYERS for k in range(N_LAYERS)],
                "kinetic_energy": {"t": state["t"], "K": state["K"]}, "mechanism_features": None,
+               "mechanism_v1": None, "mechanism_v2": None, "mechanism_features_v2": None,
                "removed_mass": sim.removed_mass, "overlap_max": state.get("overlap_max", nan),
                "overlap_mean_max": state.get("overlap_mean_max", nan)}
     if error is not None:
@@ -515,8 +527,14 @@ def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
         if params.slit_width > 0.0:
             outcome["mechanism_features"] = measurements.mechanism_features(np.asarray(outcome["t_stop"]), e_m,
                                                                            H=params.H, g=G)
-            outcome["mechanism"] = measurements.classify_mechanism(np.asarray(outcome["t_stop"]), e_m,
-                                                                   H=params.H, g=G)
+            t_stop = np.asarray(outcome["t_stop"])
+            history = ({"times": np.asarray(state["clog_t"]), "clogged_history": np.asarray(state["clogged"])}
+                       if state["clog_t"] else {})
+            outcome["mechanism_v1"] = measurements.classify_mechanism(t_stop, e_m, H=params.H, g=G)
+            outcome["mechanism_v2"] = measurements.classify_mechanism_v2(t_stop, e_m, H=params.H, g=G, **history)
+            outcome["mechanism_features_v2"] = measurements.mechanism_features_v2(t_stop, e_m, H=params.H, g=G,
+                                                                                 **history)
+            outcome["mechanism"] = outcome[f"mechanism_{params.mechanism_rule}"]
         else:
             warnings.append("closed barrier (S/r = 0): no slit, so no clogging times and no mechanism")
     if ended_by == "max_time":

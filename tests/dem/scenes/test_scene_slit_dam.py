@@ -237,3 +237,25 @@ def test_a_run_cut_once_the_e_k_window_has_closed_measures_the_full_runs_e_k(tmp
     assert n > 100
     for key in ("t", "K"):
         assert cut["kinetic_energy"][key][:n] == full["kinetic_energy"][key][:n]
+
+
+def test_the_run_records_both_mechanism_rules_and_names_its_own(tmp_path):
+    # wiring only (the rules are tested on hand-made histories in tests/dem/test_mechanism_v2.py): both
+    # letters come from the run's own t_stop, E_m and, for v2, the clogged history it wrote to clogging.csv
+    import csv
+
+    from dem import measurements
+    reference = run_slit_dam(SlitDamParameters(fidelity="tiny", theta=35.0, no_barrier=True), tmp_path / "ref")
+    result = run_slit_dam(SlitDamParameters(fidelity="tiny", theta=35.0, s_over_r=4.0, mechanism_rule="v2"),
+                          tmp_path / "v2", undisturbed=reference)
+    assert result["status"] == "ok" and math.isfinite(result["E_m"])
+    with open(tmp_path / "v2" / "clogging.csv") as fh:
+        rows = list(csv.reader(fh))[1:]
+    times = np.array([float(r[0]) for r in rows])
+    history = np.array([[c == "1" for c in r[1:]] for r in rows])
+    t_stop = np.asarray(result["t_stop"], dtype=float)
+    assert result["mechanism_v1"] == measurements.classify_mechanism(t_stop, result["E_m"], H=1.35)
+    assert result["mechanism_v2"] == measurements.classify_mechanism_v2(t_stop, result["E_m"], H=1.35, times=times,
+                                                                        clogged_history=history)
+    assert result["mechanism"] == result["mechanism_v2"]
+    assert result["mechanism_features_v2"]["n_unlockings"] is not None  # the history was used
