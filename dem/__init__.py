@@ -49,7 +49,12 @@ from .state import SimulationState  # noqa: E402
 
 __version__ = "0.1.0"
 # Changes whenever the contact law, the integration, a scene's default set-up or a measurement changes in a
-# way that can change results. 2: the slit-dam lattice is jittered by default (dem.scenes.slit_dam).
-PHYSICS_VERSION = 2
+# way that can change results. 2: the slit-dam lattice is jittered by default (dem.scenes.slit_dam). 3: the
+# slit-dam measurements (dem.scenes.slit_dam.PHYSICS2_MEASUREMENTS gives back version 2's): t0 is the engine's
+# first barrier contact, not the first observation that sees one; v_f is the fastest grain of the section and
+# h_f the 90 % quantile of its grain tops (benchmarks/flow_front_study.py), not the slab mean and 95 %; the
+# mechanism is rule v2's (dem.measurements.classify_mechanism_v2), rule v1's recorded beside it. The engine
+# and the flow are those of version 2: only what is read off them changed.
+PHYSICS_VERSION = 3
 
 __all__ = ["Simulation", "SimulationState", "ContactParameters", "SimulationError", "__version__", "PHYSICS_VERSION"]

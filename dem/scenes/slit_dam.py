@@ -68,6 +68,10 @@ MIN_WING = 1e-6  # [m]: a wing narrower than this is left out (a slit as wide as
 RIGID_MEAN_OVERLAP = 0.01  # [-]: the mean δ/r above which a run warns that it is not in the rigid limit
 T0_SOURCES = ("observation", "contact")  # how t0 is found (SlitDamParameters.t0_from)
 MECHANISM_RULES = ("v1", "v2")  # the mechanism rules (SlitDamParameters.mechanism_rule)
+#: the measurement settings of physics version 2 (dem.PHYSICS_VERSION): SlitDamParameters(**PHYSICS2_MEASUREMENTS)
+#: reads a run as version 2 did (the flow itself is the same in versions 2 and 3)
+PHYSICS2_MEASUREMENTS = {"t0_from": "observation", "front_velocity": "mean", "front_height_quantile": 0.95,
+                         "mechanism_rule": "v1"}
 #: the endings of a run whose outcomes are final: at rest, nothing left upstream, or no more outflow through
 #: the slit (settled); "max_time" and "max_steps" cut a run still moving, "error" is a failed run
 FINAL_ENDINGS = ("rest", "drained", "settled")
@@ -93,13 +97,16 @@ class SlitDamParameters:
     the upstream mass has fallen by less than settle_fraction · m_tot per second over the last
     settle_duration (at least observe_interval). E.g. 1e-3 /s over 10 s: less than 1 % of the released mass
     (≈ 76 of 7,640 grains) left upstream in the last 10 s.
-    t0_from : "observation" (t0 is the first observation instant with a grain touching the barrier, the
-    measurement of physics version 2) or "contact" (t0 is the engine's first barrier contact,
-    :func:`first_barrier_contact`, exact to the time step).
+    t0_from : "contact" (default: t0 is the engine's first barrier contact, :func:`first_barrier_contact`,
+    exact to the time step) or "observation" (the first observation instant with a grain touching the
+    barrier, the measurement of physics version 2, which misses a contact shorter than the interval).
     front_velocity, front_height_quantile : how v_f and h_f are read off the section 1 m behind the foremost
-    grain (:func:`dem.measurements.flow_front`'s ``velocity`` and ``height_quantile``; physics 2: "mean", 0.95).
-    mechanism_rule : "v1" or "v2", the rule whose letter is ``mechanism``; the result records both
+    grain (:func:`dem.measurements.flow_front`'s ``velocity`` and ``height_quantile``): by default the
+    fastest grain and the 90 % quantile, the readings closest to Table 4 in ``benchmarks/flow_front_study.py``
+    (physics 2: "mean", 0.95).
+    mechanism_rule : "v2" (default) or "v1", the rule whose letter is ``mechanism``; the result records both
     (``mechanism_v1``, ``mechanism_v2``, with ``mechanism_features`` and ``mechanism_features_v2``).
+    :data:`PHYSICS2_MEASUREMENTS` gives back physics version 2's readings of the same flow.
     """
 
     theta: float = setting(35.0, "deg", 0.0, 90.0, high_open=True, doc="channel inclination θ", sweep=True)
@@ -144,15 +151,15 @@ class SlitDamParameters:
     settle_duration: float | None = setting(None, "s", 0.0, 1e5, low_open=True,
                                             doc="settled stop rule: how long the outflow must stay below "
                                                 "settle_fraction (None: rule off)", default_doc="off")
-    t0_from: str = setting("observation", "-", kind=str, choices=T0_SOURCES,
+    t0_from: str = setting("contact", "-", kind=str, choices=T0_SOURCES,
                            doc="how t0 is found: 'observation' (the first observation with a grain touching the "
                                "barrier; physics 2) or 'contact' (the engine's first barrier contact, to the step)")
-    front_velocity: str = setting("mean", "-", kind=str, choices=measurements.FRONT_VELOCITIES,
+    front_velocity: str = setting("max", "-", kind=str, choices=measurements.FRONT_VELOCITIES,
                                   doc="how v_f is read off the section 1 m behind the front: the slab's mean, "
                                       "its upper half or its fastest grain (measurements.flow_front)")
-    front_height_quantile: float = setting(0.95, "-", 0.0, 1.0,
+    front_height_quantile: float = setting(0.9, "-", 0.0, 1.0,
                                            doc="quantile of the grain tops in the section read as h_f")
-    mechanism_rule: str = setting("v1", "-", kind=str, choices=MECHANISM_RULES,
+    mechanism_rule: str = setting("v2", "-", kind=str, choices=MECHANISM_RULES,
                                   doc="the rule whose letter is the run's mechanism: 'v1' "
                                       "(measurements.classify_mechanism; physics 2) or 'v2' (the timed rule, "
                                       "measurements.classify_mechanism_v2, on the run's whole clogged history); "

@@ -429,12 +429,13 @@ def test_one_or_two_grains_in_the_slit_dam_scene(n_grains, tmp_path):
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "dem/scenes/slit_dam.py run_slit_dam.record (lines 263-266): t0 is set only when a grain touches the "
-    "barrier at an observation instant (s._wdelta > 0 every observe_interval = 0.02 s), but a rebounding "
-    "grain touches it for t_c ~ 3.6 ms, so isolated impacts are missed: a lone grain first hits the wing at "
-    "0.43 s and t0 = 1.48 s is reported; the E_K window then runs past max_time and E_K is undefined"))
-def test_t0_of_a_lone_grain_is_its_first_impact(tmp_path):
-    params = SlitDamParameters(fidelity="tiny", n_grains=1)
+    "physics 2's reading, t0_from='observation': t0 is set only when a grain touches the barrier at an "
+    "observation instant (every observe_interval = 0.02 s), but a rebounding grain touches it for "
+    "t_c ~ 3.6 ms, so isolated impacts are missed: a lone grain first hits the wing at 0.43 s and "
+    "t0 = 1.48 s is reported; the E_K window then runs past max_time and E_K is undefined. Physics 3 reads "
+    "t0 from the engine's contacts (next test)"))
+def test_t0_of_a_lone_grain_is_its_first_impact_with_physics_2_reading(tmp_path):
+    params = SlitDamParameters(fidelity="tiny", n_grains=1, t0_from="observation")
     sim, geometry = build(params)
     first = []
 
@@ -450,11 +451,11 @@ def test_t0_of_a_lone_grain_is_its_first_impact(tmp_path):
     assert first[0] <= result["t0"] <= first[0] + params.observe_interval + 1e-9, (first[0], result["t0"])
 
 
-def test_t0_from_the_engine_contact_is_the_lone_grain_first_impact(tmp_path):
+def test_t0_of_a_lone_grain_is_its_first_impact(tmp_path):
     # the same grain as above, t0 taken from the engine's first barrier contact: the step at which the
     # grain's front first passes the wing's face (x + r > x_barrier; it meets the face, not the slit edge,
     # from lattice site y = 0.06 m), to within one time step
-    params = SlitDamParameters(fidelity="tiny", n_grains=1, t0_from="contact")
+    params = SlitDamParameters(fidelity="tiny", n_grains=1)  # t0_from="contact", the default
     sim, geometry = build(params)
     first = []
 
