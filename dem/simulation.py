@@ -206,6 +206,7 @@ class Simulation:
         self.state.mass = np.concatenate([self.state.mass, mass])
         self.state.ids = np.concatenate([self.state.ids, ids])
         self.state.fixed = np.concatenate([self.state.fixed, fix])
+        self.state.fixed_first_contact = np.concatenate([self.state.fixed_first_contact, np.full(n, math.inf)])
         nw = self.state.wall_type.shape[0]
         self.state.wxi = np.concatenate([self.state.wxi, np.zeros((n, nw, 3))])
         self.state.wdelta = np.concatenate([self.state.wdelta, np.zeros((n, nw))])
@@ -311,7 +312,8 @@ class Simulation:
         keep = np.flatnonzero(~mask)
         self.state.n_checked = int(np.sum(keep < self.state.n_checked))
         old_row_start, old_nbr, old_xi = self.state.row_start, self.state.nbr, self.state.xi
-        for name in ("x", "v", "w", "f", "tq", "radius", "mass", "ids", "fixed", "wxi", "wdelta", "x_ref"):
+        for name in ("x", "v", "w", "f", "tq", "radius", "mass", "ids", "fixed", "fixed_first_contact", "wxi",
+                     "wdelta", "x_ref"):
             setattr(self.state, name, np.ascontiguousarray(getattr(self.state, name)[keep]))
         if self.state.list_valid:
             row_start, nbr = build_half_list(self.state.x, self.state.radius, self.state.fixed, self.skin)
@@ -324,21 +326,27 @@ class Simulation:
     @property
     def contact_duration(self) -> float:
         """Damped duration t_c [s] of the shortest contact (lightest particle–particle pair, or particle–wall)."""
-        self._require_particles()
-        return self.contact.contact_duration(float(self.state.mass.min()))
+        return self.contact.contact_duration(self._lightest_mass())
 
     @property
     def time_step_bound(self) -> float:
         """Stability bound [s] of the explicit scheme with damping (:meth:`ContactParameters.time_step_bound`)."""
+        return self.contact.time_step_bound(self._lightest_mass())
+
+    def _lightest_mass(self) -> float:
+        """Mass [kg] of the lightest free grain, which sets the shortest contact: a fixed sphere's own mass enters
+        no contact (its contacts take the grain's mass), so it counts only when every sphere is fixed."""
         self._require_particles()
-        return self.contact.time_step_bound(float(self.state.mass.min()))
+        free = ~self.state.fixed
+        mass = self.state.mass[free] if free.any() else self.state.mass
+        return float(mass.min())
 
     def default_time_step(self) -> float:
         """dt = time_step_fraction · t_c [s]; for an overdamped contact (the clamped law below c ≈ 0.135 has
         ζ > 1 and no finite t_c) the undamped half-period π/ω0 of the lightest pair stands for t_c."""
         t_c = self.contact_duration
         if not math.isfinite(t_c):
-            m = float(self.state.mass.min())
+            m = self._lightest_mass()
             t_c = math.pi / math.sqrt(self.contact.k_n / (m / 2.0))  # the lightest pair: the shorter one
         return self.time_step_fraction * t_c
 
@@ -417,8 +425,8 @@ class Simulation:
             inv_m, inv_I = self._inverse_masses()  # per chunk: a callback may have removed grains
             done, st.row_start, st.nbr, st.xi, rebuilds = advance(
                 st.x, st.v, st.w, st.f, st.tq, st.radius, st.mass, inv_m, inv_I, self.gravity, cp,
-                st.wall_type, st.wall_geom, st.wall_remove_at, st.wxi, st.wdelta, st.wall_first_contact, st.row_start,
-                st.nbr, st.xi,
+                st.wall_type, st.wall_geom, st.wall_remove_at, st.wxi, st.wdelta, st.wall_first_contact,
+                st.fixed_first_contact, st.row_start, st.nbr, st.xi,
                 st.x_ref, float(self.skin), st.time, dt, k, st.step_count, n_chunks, err, errval)
             st.rebuilds += rebuilds
             st.wall_overlaps_stale = False
@@ -604,6 +612,14 @@ class Simulation:
         copy). Every step evaluates the forces, so a contact shorter than any observation interval is found, at
         the step it began; overlaps present when the wall or the grain was added count at the first step."""
         return self.state.wall_first_contact.copy()
+
+    @property
+    def fixed_first_contacts(self) -> np.ndarray:
+        """(n,) time [s] of the first force evaluation at which a free grain overlapped each fixed sphere (inf:
+        never, and inf for every free grain; a copy, in the order of the other per-grain arrays). Every step
+        evaluates the forces, so a contact shorter than any observation interval is found, at the step it began;
+        overlaps present when the sphere or the grain was added count at the first step."""
+        return self.state.fixed_first_contact.copy()
 
     @property
     def positions(self) -> np.ndarray:

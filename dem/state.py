@@ -25,7 +25,9 @@ class SimulationState:
     Grains: x (n, 3) centres [m]; v (n, 3) velocities [m/s]; w (n, 3) angular velocities [rad/s];
     f (n, 3) total force at the last step [N]; tq (n, 3) torque at the last step [N m]; radius (n,) [m];
     mass (n,) [kg]; ids (n,) int64, never reused; next_id, the id of the next grain added; fixed (n,) bool,
-    True for a fixed sphere (never moved; infinite mass in its contacts, which take the wall values).
+    True for a fixed sphere (never moved; infinite mass in its contacts, which take the wall values);
+    fixed_first_contact (n,) the time of the first force evaluation at which a free grain overlapped each fixed
+    sphere [s] (inf: never, and for every free grain; kept when the grain is removed).
     Walls: wall_type (n_w,) int64 (:data:`dem.kernels.PLANE`, :data:`dem.kernels.BOX`); wall_geom (n_w, 6)
     point and unit normal, or lower and upper corner [m]; wall_remove_at (n_w,) [s] (inf: kept);
     wxi (n, n_w, 3) tangential springs of the wall contacts [m]; wdelta (n, n_w) their overlaps at the last
@@ -53,6 +55,7 @@ class SimulationState:
     mass: np.ndarray = _empty(0)
     ids: np.ndarray = _empty(0, dtype=np.int64)
     fixed: np.ndarray = _empty(0, dtype=bool)
+    fixed_first_contact: np.ndarray = _empty(0)
     next_id: int = 0
     wall_type: np.ndarray = _empty(0, dtype=np.int64)
     wall_geom: np.ndarray = _empty(0, 6)

@@ -21,7 +21,7 @@ ERR_NAN, ERR_OVERLAP_PAIR, ERR_OVERLAP_WALL = 1, 2, 3
 
 @variants
 def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start, nbr, xi, cp, dt, step, pf, pnxf,
-                  pdelta, f_own, tq_own, cstart, cpair, cother, n_own, err, errval):
+                  pdelta, f_own, tq_own, cstart, cpair, cother, n_own, fixed_first_contact, t_now, err, errval):
     """Normal and tangential forces of every listed pair.
 
     Velocities enter at the end of the step, predicted from the half-step ones with the previous forces
@@ -36,7 +36,10 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start
     whose state is unknown (fresh list), so that its history is reset too.
 
     A fixed sphere (``inv_m = 0``: infinite mass, never moved) meets a grain as a wall does: m_eff is the
-    grain's mass and the wall values ζ_pw and μ_s,w apply (two fixed spheres are never listed together).
+    grain's mass and the wall values ζ_pw and μ_s,w apply (two fixed spheres are never listed together). A
+    fixed sphere overlapped for the first time gets ``fixed_first_contact[sphere] = t_now``, the time of this
+    force evaluation [s] (the grain's thread writes it; every thread writes the same value, so their order does
+    not matter).
 
     Per grain i it also starts the sums that :func:`gather_and_walls` completes: ``f_own[i]`` = m_i g plus the
     forces of the contacts in its own row, ``tq_own[i]`` their torques, and the first ``n_own[i]`` entries of
@@ -103,7 +106,15 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start
             vr2 = v[i, 2] + hi * f[i, 2] - v[j, 2] - hj * f[j, 2] - c2
             vn = vr0 * n0 + vr1 * n1 + vr2 * n2
             if inv_m[i] == 0.0 or inv_m[j] == 0.0:  # a grain against a fixed sphere
-                m_eff = mass[j] if inv_m[i] == 0.0 else mass[i]
+                # (two branches, not one index variable: the loop's i and a listed j would unify to a float)
+                if inv_m[i] == 0.0:
+                    m_eff = mass[j]
+                    if fixed_first_contact[i] > t_now:
+                        fixed_first_contact[i] = t_now
+                else:
+                    m_eff = mass[i]
+                    if fixed_first_contact[j] > t_now:
+                        fixed_first_contact[j] = t_now
                 zeta = zeta_pw
                 mu = mu_w
             else:

@@ -99,7 +99,7 @@ def kick(v, w, f, tq, tq_other, tq_wall_roll, wstar, qsum, radius, inv_m, inv_I,
 
 @variants(loops=False)
 def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
-            wall_type, wall_geom, wall_remove_at, wxi, wdelta, wall_first_contact,
+            wall_type, wall_geom, wall_remove_at, wxi, wdelta, wall_first_contact, fixed_first_contact,
             row_start, nbr, xi, x_ref, skin, time, dt, n_steps, first_step, n_chunks, err, errval):
     """Advance the system by up to ``n_steps`` steps of ``dt`` [s] from ``time`` [s].
 
@@ -160,7 +160,8 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
             near_wall_list(x_ref, radius, fixed, wall_type, wall_geom, skin, near_walls, n_near)
             fresh = False
         pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start, nbr, xi, cp, dt, step, pf,
-                      pnxf, pdelta, f_own, tq_own, cstart, cpair, cother, n_own, err, errval)
+                      pnxf, pdelta, f_own, tq_own, cstart, cpair, cother, n_own, fixed_first_contact, t_new, err,
+                      errval)
         gather_and_walls(x, v, w, tq, radius, mass, inv_I, trow_start, tpair, owner, pf, pnxf, pdelta, f_own, tq_own,
                          n_own, wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta, wall_first_contact,
                          t_new, cp, dt, step, f, tq_other, wstar, cstart, cpair, cother, n_pair_contacts, err, errval)
