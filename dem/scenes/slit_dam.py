@@ -2,9 +2,16 @@
 
 Geometry (x downslope, y across 0..W, z normal to the floor): a flat channel floor z = 0, side walls y = 0
 and y = W, a back wall x = 0, all frictional planes; no end wall — grains past the channel end are removed
-and count as passed. The barrier is two boxes (the wings) of thickness ``barrier_thickness`` and height H
-from x = x_barrier, leaving a central slit of width S = s_over_r · r; S/r = 0 closes the channel.
-``no_barrier`` builds the same scene without the wings (the undisturbed run of Eq. 8 and 9).
+and count as passed. The barrier is two wings of thickness ``barrier_thickness`` and height H from
+x = x_barrier, leaving a central slit of width S = s_over_r · r; S/r = 0 closes the channel. ``barrier``
+says what the wings are: two analytic boxes ("boxes", smooth faces and sharp slit edges), or fixed spheres of
+diameter ``barrier_sphere_diameter`` ("spheres"; the article's "assembly of compacted spheres" whose motion
+is prevented): a simple cubic packing inside each wing's volume, the rows along each axis stretched to span it
+(the first and last sphere touch its faces, neighbours touch or stand apart by less than a diameter over the
+row's count), so that the innermost column's surfaces lie on the slit edges (the slit between sphere surfaces
+is S) and the slit edges are the rough faces of spheres, which can hold arches a smooth edge lets go. A wing
+too narrow for one sphere is left out. ``no_barrier`` builds the same scene without the wings (the
+undisturbed run of Eq. 8 and 9).
 
 The mass is a cubic lattice of spacing 1.05 D, 18 sites across, 12 high, 36 long, filled x-major
 (x slowest, then z, then y, as ``shared/peers/liggghts_slit_dam.py``) up to ``n_grains`` and centred across
@@ -56,6 +63,8 @@ G = 9.81
 N_LAYERS = 10
 MIN_WING = 1e-6  # [m]: a wing narrower than this is left out (a slit as wide as the channel, within rounding)
 RIGID_MEAN_OVERLAP = 0.01  # [-]: the mean δ/r above which a run warns that it is not in the rigid limit
+BARRIER_KINDS = ("boxes", "spheres")  # what the wings are built of (SlitDamParameters.barrier)
+BARRIER_PACKING = "simple cubic"  # the packing of a barrier of spheres, recorded in the geometry
 T0_SOURCES = ("observation", "contact")  # how t0 is found (SlitDamParameters.t0_from)
 
 
@@ -70,6 +79,10 @@ class SlitDamParameters:
     r [m], radius_dispersion [-], density [kg/m³], n_grains, channel_length [m], W [m], H [m],
     barrier_thickness [m], release_gap [m] (from the preset: 3.4 m, Table 3): geometry (barrier thickness is
     not in the article).
+    barrier : "boxes" (two analytic boxes) or "spheres" (fixed spheres, see the module docstring);
+    barrier_sphere_diameter [m] : diameter of the barrier's spheres, default 2 r, in [r, min(3 r,
+    barrier_thickness, H)] (at 3 r the widest pore of the face still stops the smallest grain); None for
+    boxes and without barrier, which do not use it.
     k_n [N/m], restitution [-], mu_s, mu_r, wall_mu_s, wall_mu_r [-]: contact law (wall: mu_s, 2 mu_r).
     dt [s], max_time [s], observe_interval [s], keep_downstream [m] (grains further than this past the
     barrier's back face are removed; None keeps the whole channel), rest_energy_per_grain [J],
@@ -97,6 +110,12 @@ class SlitDamParameters:
     W: float = setting(1.9, "m", 0.0, 100.0, low_open=True, doc="channel width")
     H: float = setting(1.35, "m", 0.0, 100.0, low_open=True, doc="height of the barrier and channel walls")
     barrier_thickness: float = setting(0.2, "m", 0.0, 100.0, low_open=True, doc="barrier thickness along the flow")
+    barrier: str = setting("boxes", "-", kind=str, choices=BARRIER_KINDS,
+                           doc="what the wings are: 'boxes' (two analytic boxes) or 'spheres' (fixed spheres in a "
+                               "simple cubic packing, rough slit edges)")
+    barrier_sphere_diameter: float | None = setting(None, "m", 0.0, 100.0, low_open=True,
+                                                    doc="diameter of the barrier's fixed spheres (barrier='spheres')",
+                                                    default_doc="2 r; in [r, min(3 r, barrier_thickness, H)]")
     release_gap: float | None = setting(None, "m", 0.0, 1e3, doc="from the block's front to the barrier face")
     lattice_spacing: float = setting(1.05, "-", 1.0, 3.0, doc="lattice spacing over the mean diameter")
     lattice_jitter: float = setting(1.0, "-", 0.0, 1.0, doc="jitter as a fraction of each grain's free room")
@@ -120,12 +139,18 @@ class SlitDamParameters:
 
     def __post_init__(self):
         validate(self, ("fidelity", "theta", "s_over_r", "r", "radius_dispersion", "H", "W", "barrier_thickness",
-                        "seed", "no_barrier", "density", "t0_from"))
+                        "barrier", "barrier_sphere_diameter", "seed", "no_barrier", "density", "t0_from"))
         if self.no_barrier:
-            # the undisturbed run has no slit: its settings (and so its run id) must not depend on one
+            # the undisturbed run has no slit and no barrier: its settings (and so its run id) must depend on
+            # neither
             object.__setattr__(self, "s_over_r", None)
+            object.__setattr__(self, "barrier", "boxes")
         elif self.s_over_r is None:
             raise ValueError("s_over_r must be given for a run with a barrier (only no_barrier=True has none)")
+        if self.barrier != "spheres":
+            object.__setattr__(self, "barrier_sphere_diameter", None)  # boxes have no spheres: one run id
+        elif self.barrier_sphere_diameter is None:
+            object.__setattr__(self, "barrier_sphere_diameter", 2.0 * self.r)
         preset = fidelity_settings(self.fidelity)
         for name, value in preset.items():
             if getattr(self, name) is None:
@@ -155,6 +180,17 @@ class SlitDamParameters:
         if self.slit_width > self.W * (1.0 + 1e-9):
             raise ValueError(f"s_over_r must be at most W/r = {self.W / self.r:g} (slit wider than the channel), "
                              f"got {self.s_over_r}")
+        if self.barrier == "spheres":
+            d_b = self.barrier_sphere_diameter
+            check_range("barrier_sphere_diameter", d_b, self.r, min(3.0 * self.r, self.barrier_thickness, self.H))
+            r_pass = largest_passing_radius(self)
+            r_small = self.r * (1.0 - self.radius_dispersion)
+            if r_pass >= r_small:
+                raise ValueError(f"barrier_sphere_diameter = {d_b:g} m at s_over_r = {self.s_over_r:g} leaves pores "
+                                 f"in the barrier's face through which a grain of radius {r_pass:.4g} m passes (the "
+                                 f"smallest grain has {r_small:.4g} m): give another barrier_sphere_diameter in "
+                                 f"[{self.r:g}, {min(3.0 * self.r, self.barrier_thickness, self.H):g}] m or another "
+                                 f"s_over_r")
         validate(self, ("max_time", "k_n", "restitution", "phi", "release_gap", "keep_downstream",
                         "rest_energy_per_grain", "rest_duration"))
         if self.dt is None:
@@ -208,8 +244,77 @@ def barrier_position(points: np.ndarray, params: SlitDamParameters) -> float:
     return float(points[:, 0].max()) + params.r + params.release_gap
 
 
+def _row(lo: float, hi: float, d: float, anchor_high: bool) -> np.ndarray:
+    """Centres [m] of a row of spheres of diameter ``d`` [m] inside [lo, hi]: as many as fit side by side, the
+    first and the last touching the ends, neighbours equally spaced (touching, or apart by less than d over
+    the count); a single sphere touches the end ``anchor_high`` names (hi if True)."""
+    n = int(math.floor((hi - lo) / d * (1.0 + 1e-12)))
+    if n <= 0:
+        return np.zeros(0)
+    if n == 1:
+        return np.array([hi - 0.5 * d if anchor_high else lo + 0.5 * d])
+    return np.linspace(lo + 0.5 * d, hi - 0.5 * d, n)
+
+
+def wing_spans(params: SlitDamParameters) -> list[tuple[float, float, bool]]:
+    """Across-channel spans (y_lo, y_hi [m], slit edge at y_hi) of the wings of a barrier of spheres: one span
+    over the whole channel for a closed barrier (no seam), none for a wing narrower than one sphere."""
+    d_b = params.barrier_sphere_diameter
+    if params.slit_width == 0.0:
+        return [(0.0, params.W, True)]
+    slit_lo = (params.W - params.slit_width) / 2.0
+    slit_hi = (params.W + params.slit_width) / 2.0
+    spans = []
+    if slit_lo >= d_b * (1.0 - 1e-12):
+        spans.append((0.0, slit_lo, True))
+    if params.W - slit_hi >= d_b * (1.0 - 1e-12):
+        spans.append((slit_hi, params.W, False))
+    return spans
+
+
+def largest_passing_radius(params: SlitDamParameters) -> float:
+    """Radius [m] of the largest sphere that passes through the upstream face of a barrier of spheres.
+
+    A pore of the face is the rectangle of four neighbouring centres, spacings s_y and s_z: a sphere of radius
+    sqrt(s_y² + s_z²)/2 − a (a the barrier spheres' radius) passes its middle. A wing of a single column leaves
+    a gap L − d to the side wall (L its width): a sphere touching the wall and two neighbouring spheres of the
+    column, a distance s_z apart, has radius ((L − a)² + s_z²/4 − a²) / (2 L). 0 without spheres.
+    """
+    d_b = params.barrier_sphere_diameter
+    a = 0.5 * d_b
+    z = _row(0.0, params.H, d_b, False)
+    s_z = float(z[1] - z[0]) if z.size > 1 else 2.0 * params.H  # a single layer: open above (no lid)
+    worst = 0.0
+    for lo, hi, _ in wing_spans(params):
+        y = _row(lo, hi, d_b, True)
+        if y.size > 1:
+            worst = max(worst, math.hypot(float(y[1] - y[0]), s_z) / 2.0 - a)
+        else:
+            span = hi - lo
+            worst = max(worst, ((span - a) ** 2 + s_z * s_z / 4.0 - a * a) / (2.0 * span))
+    return worst
+
+
+def barrier_sphere_centres(params: SlitDamParameters, x_barrier: float) -> np.ndarray:
+    """Centres (n, 3) [m] of the fixed spheres of a barrier of spheres: a simple cubic packing of each wing's
+    volume (x_barrier … x_barrier + barrier_thickness, the wing's span across, 0 … H), rows from :func:`_row`,
+    the single sphere of a short row against the upstream face, the floor and the slit edge."""
+    d_b = params.barrier_sphere_diameter
+    xs = _row(x_barrier, x_barrier + params.barrier_thickness, d_b, False)
+    zs = _row(0.0, params.H, d_b, False)
+    blocks = []
+    for lo, hi, slit_at_hi in wing_spans(params):
+        ys = _row(lo, hi, d_b, slit_at_hi)
+        gx, gy, gz = np.meshgrid(xs, ys, zs, indexing="ij")
+        blocks.append(np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1))
+    return np.concatenate(blocks) if blocks else np.zeros((0, 3))
+
+
 def build(params: SlitDamParameters, threads: int | None = None) -> tuple[Simulation, dict]:
-    """The simulation of the scene and its geometry (x_barrier, slit bounds, removal plane, wall indices)."""
+    """The simulation of the scene and its geometry (x_barrier, slit bounds, removal plane, wall indices; for a
+    barrier of spheres also their ids, count, diameter, packing and the slit width between their surfaces).
+
+    The grains come first in the state arrays, the barrier's fixed spheres after them."""
     th = math.radians(params.theta)
     sim = Simulation(gravity=(G * math.sin(th), 0.0, -G * math.cos(th)), threads=threads)
     sim.set_contact(k_n=params.k_n, restitution=params.restitution, mu_s=params.mu_s, mu_r=params.mu_r,
@@ -223,7 +328,7 @@ def build(params: SlitDamParameters, threads: int | None = None) -> tuple[Simula
     barrier_walls = []
     slit_lo = (params.W - params.slit_width) / 2.0
     slit_hi = (params.W + params.slit_width) / 2.0
-    if not params.no_barrier:
+    if not params.no_barrier and params.barrier == "boxes":
         x1 = x_barrier + params.barrier_thickness
         if params.slit_width == 0.0:
             # closed barrier: one box, since two wings meeting at a seam would both push a grain there
@@ -238,20 +343,66 @@ def build(params: SlitDamParameters, threads: int | None = None) -> tuple[Simula
         x_remove = min(x_remove, x_barrier + params.barrier_thickness + params.keep_downstream)
     geometry = {"x_barrier": x_barrier, "slit_y_min": slit_lo, "slit_y_max": slit_hi, "x_remove": x_remove,
                 "barrier_walls": barrier_walls}
+    if not params.no_barrier and params.barrier == "spheres":
+        centres = barrier_sphere_centres(params, x_barrier)
+        a = 0.5 * params.barrier_sphere_diameter
+        ids = sim.add_spheres(centres, a, params.density, fixed=True)
+        left = centres[:, 1] < params.W / 2.0
+        if params.slit_width == 0.0:
+            effective = 0.0
+        else:  # between the innermost sphere surfaces (a wing left out: the channel's side wall)
+            y_lo = float(centres[left, 1].max()) + a if left.any() else 0.0
+            y_hi = float(centres[~left, 1].min()) - a if (~left).any() else params.W
+            effective = y_hi - y_lo
+        geometry.update(barrier_spheres=[int(i) for i in ids], barrier_sphere_count=int(ids.size),
+                        barrier_sphere_diameter=params.barrier_sphere_diameter, barrier_packing=BARRIER_PACKING,
+                        effective_slit_width=effective, barrier_passing_radius=largest_passing_radius(params))
     return sim, geometry
 
 
 def first_barrier_contact(sim: Simulation, geometry: dict) -> float:
     """Time [s] of the first force evaluation at which a grain touched the barrier (inf: not yet, or no barrier).
 
-    Read from the engine's per-wall first-contact times (:attr:`dem.Simulation.wall_first_contacts`), which
-    every step updates: a grain that touches a wing for a few milliseconds between two observations is found
-    at the step its contact began, where an observation would see it only if it still touched then.
+    Read from the engine's first-contact times of the barrier's walls (:attr:`dem.Simulation.wall_first_contacts`)
+    and of its fixed spheres (:attr:`dem.Simulation.fixed_first_contacts`, the spheres named by their ids in
+    ``geometry["barrier_spheres"]``), which every step updates: a grain that touches a wing for a few
+    milliseconds between two observations is found at the step its contact began, where an observation would
+    see it only if it still touched then.
     """
+    first = math.inf
     walls = np.asarray(geometry["barrier_walls"], dtype=np.int64)
-    if walls.size == 0:
-        return math.inf
-    return float(sim.wall_first_contacts[walls].min())
+    if walls.size:
+        first = float(sim.wall_first_contacts[walls].min())
+    spheres = barrier_sphere_mask(sim, geometry)
+    if spheres.any():
+        first = min(first, float(sim.fixed_first_contacts[spheres].min()))
+    return first
+
+
+def barrier_sphere_mask(sim: Simulation, geometry: dict) -> np.ndarray:
+    """(n,) bool, True for the barrier's fixed spheres (by id, ``geometry["barrier_spheres"]``; none for boxes)."""
+    ids = geometry.get("barrier_spheres")
+    if not ids:
+        return np.zeros(sim.n_particles, dtype=bool)
+    return np.isin(sim.state.ids, np.asarray(ids, dtype=np.int64))
+
+
+def grain_touches_spheres(sim: Simulation, spheres: np.ndarray) -> bool:
+    """True if a free grain overlaps one of the spheres where ``spheres`` (n,) bool is True, now (from the
+    positions: centre distance below the sum of the radii). Only grains within reach of the spheres' bounding
+    box are compared, each with every sphere."""
+    x, radius = sim.state.x, sim.state.radius
+    xs, rs = x[spheres], radius[spheres]
+    free = ~sim.state.fixed
+    if not xs.shape[0] or not free.any():
+        return False
+    reach = float(rs.max()) + float(radius[free].max())
+    near = free & np.all((x > xs.min(axis=0) - reach) & (x < xs.max(axis=0) + reach), axis=1)
+    for i in np.flatnonzero(near):
+        gap = np.sqrt(np.sum((xs - x[i]) ** 2, axis=1)) - rs - radius[i]
+        if np.any(gap < 0.0):
+            return True
+    return False
 
 
 class SlitDamScene:
@@ -266,7 +417,9 @@ class SlitDamScene:
         return build(params, threads)
 
     def fresh_state(self, params, sim, geometry) -> dict:
-        return {"settings": jsonable_settings(params), "geometry": geometry, "m_tot": float(sim.masses.sum()),
+        # the mass released: the grains, not the barrier's fixed spheres
+        m_tot = float(sim.state.mass[~sim.state.fixed].sum())
+        return {"settings": jsonable_settings(params), "geometry": geometry, "m_tot": m_tot,
                 "t": [], "K": [], "n_upstream": [], "clog_t": [], "clogged": [], "t0": None, "t_front": None,
                 "front": None, "below_since": None, "wall_seconds": 0.0, "particle_steps": 0,
                 "start_utc": utc_now()}
@@ -277,10 +430,12 @@ class SlitDamScene:
         barrier_walls = np.asarray(geometry["barrier_walls"], dtype=np.int64)
 
         def record(s: Simulation):
+            # every measurement is of the free grains: the barrier's fixed spheres (if any) are left out
             if s.n_particles:
-                s.remove_particles(s.state.x[:, 0] > geometry["x_remove"])
-            x, v, w = s.state.x, s.state.v, s.state.w
-            m, inertia = s.state.mass, s.inertia
+                s.remove_particles((s.state.x[:, 0] > geometry["x_remove"]) & ~s.state.fixed)
+            free = ~s.state.fixed
+            x, v, w = s.state.x[free], s.state.v[free], s.state.w[free]
+            m, inertia, radius = s.state.mass[free], s.inertia[free], s.state.radius[free]
             upstream = x[:, 0] < geometry["x_barrier"]
             K = measurements.kinetic_energy(v, w, m, inertia, mask=upstream) if x.shape[0] else 0.0
             state["t"].append(s.time)
@@ -292,13 +447,15 @@ class SlitDamScene:
                     state["t0"] = t_contact
                 elif barrier_walls.size and bool(np.any(s.state.wdelta[:, barrier_walls] > 0.0)):
                     state["t0"] = s.time
+                elif grain_touches_spheres(s, barrier_sphere_mask(s, geometry)):
+                    state["t0"] = s.time
                 elif x.shape[0]:
-                    state["front"] = measurements.flow_front(x, v, s.state.radius, g=G)
+                    state["front"] = measurements.flow_front(x, v, radius, g=G)
             if params.no_barrier and state["t_front"] is None and x.shape[0]:
                 if x[:, 0].max() >= geometry["x_barrier"]:
                     state["t_front"] = s.time
                 else:
-                    state["front"] = measurements.flow_front(x, v, s.state.radius, g=G)
+                    state["front"] = measurements.flow_front(x, v, radius, g=G)
             if state["t0"] is not None and x.shape[0] and geometry["slit_y_max"] > geometry["slit_y_min"]:
                 clogged, _, _ = measurements.clogging_layer_state(
                     x, v, w, m, inertia, params.r, x_barrier=geometry["x_barrier"],
@@ -427,7 +584,9 @@ def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
     front = state["front"] or {}
     outcome.update(v_f=front.get("v_f", nan), h_f=front.get("h_f", nan), Fr=front.get("Fr", nan))
     x_b = state["geometry"]["x_barrier"]
-    m_stop = measurements.mass_at_rest_upstream(sim.state.x, sim.state.v, sim.state.mass, x_b) if sim.n_particles else 0.0
+    free = ~sim.state.fixed  # the grains, not the barrier's fixed spheres
+    m_stop = measurements.mass_at_rest_upstream(sim.state.x[free], sim.state.v[free], sim.state.mass[free], x_b) \
+        if free.any() else 0.0
     outcome["m_stop"] = m_stop
     warnings = []
     if params.no_barrier:
