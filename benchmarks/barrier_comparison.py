@@ -19,7 +19,8 @@ letter, which agrees with nothing). The default barrier is the one whose modal l
 article's at more of the four points; a tie goes to "boxes" (cheaper, and the status quo). The θ/φ = 0.67
 points have no mechanism in the article's text (its Fig. 16 is lost) and are reported, not scored. The
 decision is final only when every scored run has finished (``"complete": true`` in the summary); before that
-the summary gives the counts so far.
+the summary gives the counts so far. A run of part of the study (``--points``, ``--seeds`` or ``--barriers``
+other than the defaults) gives no decision (``"full_study": false``).
 
 Runs (``--work``, default ``runs/barrier_comparison``): one folder per run, ``theta35_sr4_seed1_spheres``,
 ``theta35_seed1_undisturbed``. A folder whose ``result.json`` holds the same settings and a finished run is
@@ -168,6 +169,11 @@ def write_summary(path: Path, rows: list[dict], args) -> dict:
     summary = {"fidelity": args.fidelity, "phi": PHI, "seeds": list(args.seeds), "barriers": list(args.barriers),
                "runs": sorted(rows, key=lambda r: r["name"]),
                **summarize(rows, args.points, args.seeds, args.barriers)}
+    # a subset of the study (fewer points, seeds or barriers) shows the runs, not the study's decision
+    summary["full_study"] = (tuple(args.points) == POINTS and tuple(args.seeds) == SEEDS
+                             and tuple(args.barriers) == BARRIERS)
+    if not summary["full_study"]:
+        summary["default_barrier"] = None
     write_json_atomic(path, summary)
     return summary
 

@@ -84,3 +84,4 @@ def test_the_summary_reads_finished_runs_from_their_folders(tmp_path):
     assert summary["points"][1]["modal"] == "R" and summary["points"][1]["agrees"] is True
     assert summary["points"][0]["seeds_done"] == [] and not summary["complete"]
     assert summary["fidelity"] == "tiny"
+    assert summary["full_study"] is False and summary["default_barrier"] is None  # one point: no decision
