@@ -126,27 +126,41 @@ def reference_s_over_r(sweep: Sweep, parameters_cls) -> float:
     return min(p["s_over_r"] for p in sweep.points)
 
 
+def run_provenance(provenance: dict, params) -> dict:
+    """``provenance`` with the physics version the run's own settings make, where the scene states one
+    (``params.physics_version``, e.g. :attr:`dem.scenes.slit_dam.SlitDamParameters.physics_version`: a run with an
+    earlier version's measurement settings is a run of that version)."""
+    version = getattr(params, "physics_version", None)
+    return provenance if version is None else {**provenance, "physics_version": int(version)}
+
+
 def plan_runs(sweep: Sweep, parameters_cls=None, provenance: dict | None = None) -> list[PlannedRun]:
     """Every run of ``sweep``: the undisturbed references first, then the barrier runs, without duplicates.
 
     parameters_cls: the scene's frozen parameters dataclass (default SlitDamParameters), built with
         keywords theta, phi, s_over_r, seed, fidelity, no_barrier and the sweep's overrides.
     provenance (dict | None): engine_version, physics_version, git_commit, git_dirty; default: this
-        installation's (database.provenance.current_provenance).
+        installation's (database.provenance.current_provenance), with each run's physics version that of its
+        settings (:func:`run_provenance`). A given one is used as it is.
     """
     parameters_cls = parameters_cls or _default_parameters_cls()
+    own = provenance is None
     provenance = provenance or current_provenance()
     ref_opening = reference_s_over_r(sweep, parameters_cls)
 
     def planned(point, no_barrier, reference, of=None):
         kwargs = dict(point, fidelity=sweep.fidelity, no_barrier=no_barrier)
+        if sweep.physics_version is not None:
+            from dem.scenes.slit_dam import MEASUREMENTS_OF_PHYSICS
+            kwargs.update(MEASUREMENTS_OF_PHYSICS[sweep.physics_version])
         try:
             params = parameters_cls(**kwargs)
         except (TypeError, ValueError) as exc:
             what = f"point {point}" if of is None else f"the undisturbed reference run of point {of}"
             raise SweepError(f"{sweep.source}: {what} is rejected by {parameters_cls.__name__}: {exc}") from exc
         settings = dataclasses.asdict(params)
-        return PlannedRun(params, settings, compute_run_id(settings, **provenance), reference)
+        prov = run_provenance(provenance, params) if own else provenance
+        return PlannedRun(params, settings, compute_run_id(settings, **prov), reference)
 
     references, barriers = {}, {}
     for point in sweep.points:
@@ -383,8 +397,12 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
                          f"{scheduler!r:.80}")
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
+    own = provenance is None
     provenance = provenance or current_provenance()
-    plan = plan_runs(sweep, parameters_cls, provenance)
+    plan = plan_runs(sweep, parameters_cls, None if own else provenance)
+
+    def provenance_of(planned_run):
+        return run_provenance(provenance, planned_run.params) if own else provenance
     store = Store(root)
     store.initialise()
     stored = store.run_status()
@@ -447,7 +465,7 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
         if store.run_status().get(planned_run.run_id) == "ok":
             record(planned_run, {"run_id": planned_run.run_id, "status": "ok", "error": None})
             return
-        outcome = store.append(failed_result(planned_run.params, provenance, error))
+        outcome = store.append(failed_result(planned_run.params, provenance_of(planned_run), error))
         record(planned_run, {"run_id": outcome.run_id, "status": "failed", "error": error})
 
     try:
@@ -460,7 +478,7 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
                                                      f"rerun with --retry-failed")
                     continue
                 task = RunTask(root=str(store.root), params=planned_run.params, expected_run_id=planned_run.run_id,
-                               undisturbed_run_id=stored_as.get(ref, ref), provenance=provenance,
+                               undisturbed_run_id=stored_as.get(ref, ref), provenance=provenance_of(planned_run),
                                scene_fn=scene_fn, work_dir=None if work_dir is None else str(work_dir),
                                threads=threads)
                 in_flight[executor.submit(task)] = planned_run

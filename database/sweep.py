@@ -47,6 +47,7 @@ from pathlib import Path
 
 from dem.scenes.parameters import declared as _declared
 from dem.scenes.presets import SLIT_DAM_PRESETS as _PRESETS
+from dem.scenes.slit_dam import MEASUREMENTS_OF_PHYSICS as _MEASUREMENTS_OF_PHYSICS
 from dem.scenes.slit_dam import SlitDamParameters as _SlitDamParameters
 
 __all__ = ["FIDELITIES", "POINT_KEYS", "REQUIRED_KEYS", "Sweep", "SweepError", "parse_sweep", "load_sweep"]
@@ -93,7 +94,7 @@ def _point_keys() -> dict[str, _Key]:
 
 POINT_KEYS: dict[str, _Key] = _point_keys()
 REQUIRED_KEYS = ("theta", "phi", "s_over_r", "seed")
-_TOP_KEYS = ("name", "fidelity", "reference_s_over_r", "grid", "points")
+_TOP_KEYS = ("name", "fidelity", "reference_s_over_r", "physics_version", "grid", "points")
 
 
 class SweepError(ValueError):
@@ -110,6 +111,9 @@ class Sweep:
         stored as a tuple of new dicts, floats as floats and integers as ints, without duplicates, in order.
     reference_s_over_r (float | None): slit opening given to the undisturbed reference runs.
     source (str): where the sweep came from (its file), named in every error.
+    physics_version (int | None): the physics version whose measurement settings every run takes
+        (:data:`dem.scenes.slit_dam.MEASUREMENTS_OF_PHYSICS`; e.g. 2 for runs that join a release of version 2);
+        None: the engine's own (``dem.PHYSICS_VERSION``).
 
     Raises SweepError, naming the source, the key and the allowed values or range, for anything
     :func:`parse_sweep` would refuse in a file.
@@ -120,6 +124,7 @@ class Sweep:
     points: tuple
     reference_s_over_r: float | None = None
     source: str = "<string>"
+    physics_version: int | None = None
 
     def __post_init__(self):
         def fail(message):
@@ -131,6 +136,13 @@ class Sweep:
             fail(f"key 'fidelity' = {self.fidelity!r} is not allowed; allowed values: {', '.join(FIDELITIES)}")
         if not isinstance(self.name, str):
             fail("key 'name' must be a string")
+        version = self.physics_version
+        if version is not None and (isinstance(version, bool) or not isinstance(version, numbers.Integral)
+                                    or int(version) not in _MEASUREMENTS_OF_PHYSICS):
+            fail(f"key 'physics_version' = {version!r:.40} is not allowed; allowed values: "
+                 f"{', '.join(map(str, sorted(_MEASUREMENTS_OF_PHYSICS)))} (the versions this engine's runs can be "
+                 f"read as), or leave it out for the engine's own")
+        object.__setattr__(self, "physics_version", None if version is None else int(version))
         reference = self.reference_s_over_r
         if reference is not None:
             reference = _number("key 'reference_s_over_r'", "reference_s_over_r", reference, POINT_KEYS["s_over_r"],
@@ -178,7 +190,7 @@ def parse_sweep(text: str, source: str = "<string>") -> Sweep:
     points = _expand_grid(data["grid"], fail) if has_grid else data["points"]
     return Sweep(name=data.get("name", Path(source).stem if source != "<string>" else "sweep"),
                  fidelity=data.get("fidelity"), points=points, reference_s_over_r=data.get("reference_s_over_r"),
-                 source=source)
+                 source=source, physics_version=data.get("physics_version"))
 
 
 def _expand_grid(grid, fail) -> list[dict]:

@@ -668,26 +668,29 @@ def _simulate(theta, phi, s_over_r_values, *, fidelity, seeds, base: Located, wo
     the default user store (:func:`designkit.stores.user_store_root`), which first receives a checked copy of the parts
     ``base`` uses. ``nearest``: the nearest sampled (θ/φ, φ), for the announcement when ``progress``.
 
-    Raises ReleaseError, before any run, if ``base`` is of another physics version than the engine (its runs
-    and the fresh ones could not form one release), SweepError (a ValueError naming the key) if the scene
+    The fresh runs use the measurement settings of ``base``'s physics version
+    (:data:`dem.scenes.slit_dam.MEASUREMENTS_OF_PHYSICS`), so that they are runs of that version. Raises
+    ReleaseError, before any run, if ``base`` is of a physics version this engine cannot make, SweepError (a ValueError naming the key) if the scene
     refuses a point, and :class:`FreshRunsInterrupted` on Ctrl-C.
     """
     from database.campaign import plan_runs, run_campaign
     from database.sweep import Sweep
-    from dem import PHYSICS_VERSION
     from dem.scenes.runner import Interrupted
+    from dem.scenes.slit_dam import MEASUREMENTS_OF_PHYSICS
 
-    if int(base.manifest["physics_version"]) != PHYSICS_VERSION:
+    version = int(base.manifest["physics_version"])
+    if version not in MEASUREMENTS_OF_PHYSICS:
         raise database.ReleaseError(
-            f"release {base.release!r} holds runs of physics version {base.manifest['physics_version']}, the "
-            f"engine makes version {PHYSICS_VERSION}: fresh runs could not join it; answer from a release of "
-            f"version {PHYSICS_VERSION} (release=...) or regenerate {base.release!r}'s campaign with this engine")
+            f"release {base.release!r} holds runs of physics version {version}; this engine makes runs of version "
+            f"{' or '.join(map(str, sorted(MEASUREMENTS_OF_PHYSICS)))}: fresh runs could not join it; answer from a "
+            f"release of one of those (release=...) or regenerate {base.release!r}'s campaign with this engine")
     target = user_store_root().resolve() if base.root == shipped_root() else base.root
-    # every opening with every seed, in the order of a [grid] of these values
+    # every opening with every seed, in the order of a [grid] of these values, read as the release's runs were
+    # (an earlier physics version's measurement settings: the same flow, read as that version read it)
     points = [{"theta": float(theta), "phi": float(phi), "s_over_r": float(s), "seed": int(seed)}
               for s in s_over_r_values for seed in seeds]
     sweep = Sweep(name=f"recommend-theta{theta:g}-phi{phi:g}", fidelity=fidelity, points=points,
-                  source="recommend_slit")
+                  source="recommend_slit", physics_version=version)
     planned = plan_runs(sweep)  # the scene's own checks of every point, before anything is written
     if progress:
         _announce(theta, phi, s_over_r_values, seeds, fidelity, base.release, nearest, base.root, target, workers)

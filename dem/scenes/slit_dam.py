@@ -81,6 +81,8 @@ MECHANISM_RULES = ("v1", "v2")  # the mechanism rules (SlitDamParameters.mechani
 #: reads a run as version 2 did (the flow itself is the same in versions 2 and 3)
 PHYSICS2_MEASUREMENTS = {"t0_from": "observation", "front_velocity": "mean", "front_height_quantile": 0.95,
                          "mechanism_rule": "v1"}
+#: the measurement settings of each physics version a run of this engine can make (SlitDamParameters.physics_version)
+MEASUREMENTS_OF_PHYSICS = {2: PHYSICS2_MEASUREMENTS, 3: {}}
 #: the endings of a run whose outcomes are final: at rest, nothing left upstream, or no more outflow through
 #: the slit (settled); "max_time" and "max_steps" cut a run still moving, "error" is a failed run
 FINAL_ENDINGS = ("rest", "drained", "settled")
@@ -255,6 +257,20 @@ class SlitDamParameters:
         if self.settle_duration is not None and self.settle_duration < self.observe_interval:
             raise ValueError(f"settle_duration must be at least observe_interval = {self.observe_interval:g} s (the "
                              f"outflow is measured between observations), got {self.settle_duration!r}")
+
+    @property
+    def physics_version(self) -> int:
+        """The physics version whose measurements these settings make [-]: 2 when every setting of
+        :data:`PHYSICS2_MEASUREMENTS` has its version-2 value, else ``dem.PHYSICS_VERSION``.
+
+        Versions 2 and 3 step the same flow and differ only in how it is read, so a run made now with version
+        2's readings is a version-2 run: it can join a release of version 2 (a fresh run that answers a query
+        outside such a release's region, :func:`designkit.recommend_slit`). Its result and run id say so.
+        """
+        from .. import PHYSICS_VERSION
+        if all(getattr(self, name) == value for name, value in PHYSICS2_MEASUREMENTS.items()):
+            return 2
+        return PHYSICS_VERSION
 
     @property
     def lightest_mass(self) -> float:
@@ -641,6 +657,7 @@ def is_final(ended_by: str | None, status: str = "ok") -> bool:
 def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
     """The result dict; ``final`` is :func:`is_final` of the run's ending (False for a failed run)."""
     base = {"scene": "slit-dam", "settings": dataclasses.asdict(params), **provenance(),
+            "physics_version": params.physics_version,
             "start_utc": state["start_utc"],
             "end_utc": utc_now(), "wall_seconds": state["wall_seconds"], "particle_steps": state["particle_steps"],
             "dt": dt, "ended_by": ended_by, "final": is_final(ended_by, "ok" if error is None else "failed"),

@@ -80,7 +80,7 @@ def make_store(root: Path, *, note: str = "development release: synthetic runs f
 
 class FakeSlitDam:
     """Stands in for ``dem.scenes.slit_dam.run_slit_dam``: returns at once a result of the planned settings and
-    this installation's provenance (so the run has the id the campaign planned) with the synthetic truth's
+    this installation's provenance with the settings' physics version (so the run has the id the campaign planned) with the synthetic truth's
     outcomes. ``calls`` records (s_over_r, resume) of every call. ``interrupt_at`` (an S/r): the first call at
     that opening writes a checkpoint into its folder and raises the scene's Interrupted, as Ctrl-C does in a
     run; ``keyboard_interrupt_at``: the first call there raises KeyboardInterrupt without a checkpoint."""
@@ -105,7 +105,8 @@ class FakeSlitDam:
             raise KeyboardInterrupt
         if resume:
             assert (Path(out_dir) / CHECKPOINT).read_bytes() == b"checkpoint of a run stopped part-way"
-        return {"settings": dataclasses.asdict(params), **self.provenance,
+        # the physics version of the run's own settings, as the scene reports it (SlitDamParameters.physics_version)
+        return {"settings": dataclasses.asdict(params), **self.provenance, "physics_version": params.physics_version,
                 **_outcomes(params.theta, params.s_over_r, params.seed)}
 
 

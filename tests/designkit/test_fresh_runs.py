@@ -8,7 +8,6 @@ run; the campaign runs in this process (``workers=0``).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -179,13 +178,32 @@ def test_answers_from_a_users_own_store_say_so(synthetic_store):
                             f"store {Path(synthetic_store).resolve()}; drop --root") for w in rec.warnings)
 
 
-def test_fresh_runs_refuse_before_running_when_the_release_is_of_another_physics_version(tmp_path, fake_scene):
-    root = make_store(tmp_path / "store", replicates=False, physics_version=dem.PHYSICS_VERSION - 1,
-                      note="synthetic, older physics")
+def test_fresh_runs_refuse_before_running_when_the_release_is_of_a_physics_version_the_engine_cannot_make(
+        tmp_path, fake_scene):
+    # version 1 (the unjittered lattice) stepped another flow: no setting of this engine makes its runs
+    root = make_store(tmp_path / "store", replicates=False, physics_version=1, note="synthetic, older physics")
     before = tree_digest(root)
-    with pytest.raises(database.ReleaseError, match="physics version"):
+    with pytest.raises(database.ReleaseError, match="physics version 1; this engine makes runs of version 2 or 3"):
         fresh(root, s_over_r_values=[3.0])
     assert fake_scene.calls == [] and tree_digest(root) == before
+
+
+def test_fresh_runs_for_a_release_of_physics_2_are_read_as_version_2_read_its_runs(tmp_path, fake_scene):
+    # versions 2 and 3 step the same flow and differ in how it is read: the fresh runs take version 2's readings
+    # (t0 at the first observation of a contact, the slab-mean v_f and 95 % h_f, mechanism rule v1) and are
+    # runs of version 2, so they join the release
+    root = make_store(tmp_path / "store", replicates=False, physics_version=2, note="synthetic, physics 2")
+    v0_ids = set(database.load("v0", root=root)["run_id"])
+    rec = fresh(root, s_over_r_values=[3.0, 5.0])
+    assert rec.source == "dem" and rec.release == "v0-dem1"
+    runs = database.load(rec.release, root=root)
+    made = runs[~runs["run_id"].isin(v0_ids)]
+    assert len(made) == 3 and set(made["physics_version"]) == {2} and set(runs["physics_version"]) == {2}
+    store = database.Store(root)
+    for run_id in made["run_id"]:
+        settings = store.get_result(run_id)["settings"]
+        assert (settings["t0_from"], settings["front_velocity"], settings["front_height_quantile"],
+                settings["mechanism_rule"]) == ("observation", "mean", 0.95, "v1")
 
 
 def test_an_opening_the_scene_refuses_is_named_before_anything_is_written(tmp_path, fake_scene):
