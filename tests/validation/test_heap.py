@@ -16,14 +16,20 @@ from benchmarks import validation_tier as tier
 
 pytestmark = pytest.mark.validation
 
+# A heap is one realization of a chaotic fill. Rerun at physics 3 (901206f), the three heaps came out at 16.6,
+# 22.5 and 28.2 deg where the engine of c024ebb (physics 2; the same contact law, other floating-point summation
+# orders in the rebuilt kernels) gave 18.3, 26.0 and 27.5 deg: realizations of one heap differ by up to 3.5 deg,
+# more than the 3 deg tolerance. So a case is judged where both realizations lie within the tolerance (D10mm:
+# -1.0 and -2.7 deg), recorded as a known disagreement where both lie outside (D2mm: +4.0 and +4.7 deg), and
+# recorded, not judged, where they straddle it (D5mm: +3.8 and +0.3 deg).
 EQ3_CASES = [
     pytest.param("D10mm", id="D10mm"),
-    pytest.param("D5mm", id="D5mm", marks=pytest.mark.xfail(strict=True, reason=(
-        "the committed 5 mm heap is steeper than Eq. 3 beyond the 3 deg: phi = 26.0 deg against 22.2 deg "
-        "(+3.8 deg; book, validation chapter)"))),
+    pytest.param("D5mm", id="D5mm", marks=pytest.mark.xfail(strict=False, reason=(
+        "one realization of the 5 mm heap: two engine versions gave +3.8 and +0.3 deg against Eq. 3's 22.2 deg, "
+        "straddling the 3 deg tolerance, so it is recorded, not judged (book, validation chapter)"))),
     pytest.param("D2mm", id="D2mm", marks=pytest.mark.xfail(strict=True, reason=(
-        "the committed 2 mm heap is steeper than Eq. 3 beyond the 3 deg: phi = 27.5 deg against 23.5 deg "
-        "(+4.0 deg; book, validation chapter)"))),
+        "the 2 mm heap is steeper than Eq. 3 beyond the 3 deg in both realizations: phi = 27.5 and 28.2 deg "
+        "against 23.5 deg (+4.0 and +4.7 deg; book, validation chapter)"))),
 ]
 
 
