@@ -32,8 +32,9 @@ Checks (name: what, expected value and its source, tolerance):
   low retention (0.2). The letter itself and whether it is the article's are recorded beside the verdict.
 
 Finding (run here, not a pass/fail check): ``heap_reduced``, the same heap with 2,000 grains (seeds 1-3) and
-5,000 grains (seed 1) at the same stiffness (:data:`HEAP_REDUCED`). Their φ moves with the reservoir's size by
-more than the scatter between seeds, so a smaller reservoir cannot be the cheap version of the check.
+5,000 grains (seed 1) at the same stiffness (:data:`HEAP_REDUCED`). The full reservoir's own realizations differ
+(18.3° at an earlier engine commit, 16.6° at physics 3) by more than the reduced heaps' scatter between seeds, so
+these runs cannot show that a smaller reservoir reads the same φ: the check stays the full heap.
 
 The scene runs go to ``--work/<run>/`` (default ``runs/validation_tier``); a finished run found there with the
 same settings is read, not run again, and a run cut short resumes from its checkpoint, so the script picks up

@@ -5,8 +5,9 @@ and 2 μ_r, c = 0.2, at the benchmark's stiffness k_n D/(m g) = 7.8e3), run by t
 ``python benchmarks/heap_validation.py --cases D10mm`` (about 15 minutes on one core) and committed as
 ``benchmarks/results/heap_validation.json``; the book's validation chapter reads the same file. The tier does not
 run it: a cheaper heap does not stand in for it. With 2,000 grains (seeds 1-3) the heap came out at 16.2°, 15.4°,
-16.4° and with 5,000 at 14.5°, against 18.3° for the full reservoir (``benchmarks/validation_tier.py``, finding
-``heap_reduced``): φ moves with the reservoir's size by more than the scatter between seeds. Expected: Eq. 3 (``benchmarks/reference/heap_zhou2002.csv``); tolerance 3° (the
+16.4° and with 5,000 at 14.5°, against 16.6° and, at an earlier engine commit, 18.3° for the full reservoir
+(``benchmarks/validation_tier.py``, finding ``heap_reduced``): the full heap's realizations differ by more than
+the reduced heaps' seeds, so a smaller reservoir is not shown to stand in for it. Expected: Eq. 3 (``benchmarks/reference/heap_zhou2002.csv``); tolerance 3° (the
 project's, book chapter "Validation"). Cost: none (reads the record).
 """
 import pytest
