@@ -8,6 +8,7 @@ run; the campaign runs in this process (``workers=0``).
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
