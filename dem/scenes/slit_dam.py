@@ -24,7 +24,8 @@ which breaks the lanes without any overlap or injected energy; ``lattice_jitter 
 lattice (used by the side-by-side benchmark). The barrier face is
 ``release_gap`` downstream of the front of the block.
 
-Measurements (``dem.measurements``): K(t) upstream of the barrier face every observation interval; t0, the
+Measurements (``dem.measurements``): K(t) upstream of the barrier face every observation interval (and, for
+the record, K_all(t) of every grain in the channel: ``kinetic_energy.csv``); t0, the
 first observation with a grain touching the barrier (``t0_from = "observation"``) or the engine's first
 barrier contact, exact to the step (``t0_from = "contact"``); v_f, h_f, Fr at the last observation before t0 (for the
 undisturbed run, before the front passes the barrier plane); E_K over t0 … t0 + 10 sqrt(H/g) against the
@@ -493,7 +494,8 @@ class SlitDamScene:
         # the mass released: the grains, not the barrier's fixed spheres
         m_tot = float(sim.state.mass[~sim.state.fixed].sum())
         return {"settings": jsonable_settings(params), "geometry": geometry, "m_tot": m_tot,
-                "t": [], "K": [], "n_upstream": [], "m_upstream": [], "clog_t": [], "clogged": [], "t0": None,
+                "t": [], "K": [], "K_all": [], "n_upstream": [], "m_upstream": [], "clog_t": [], "clogged": [],
+                "t0": None,
                 "t_front": None,
                 "front": None, "below_since": None, "wall_seconds": 0.0, "particle_steps": 0,
                 "start_utc": utc_now()}
@@ -517,6 +519,10 @@ class SlitDamScene:
             state["K"].append(K)
             state["n_upstream"].append(int(upstream.sum()))
             state["m_upstream"].append(float(m[upstream].sum()) if x.shape[0] else 0.0)
+            # K of every free grain still in the channel [J] (the E_K study's channel reading); a state saved
+            # before this series existed resumes with NaN for its earlier observations
+            state.setdefault("K_all", [math.nan] * (len(state["t"]) - 1))
+            state["K_all"].append(measurements.kinetic_energy(v, w, m, inertia) if x.shape[0] else 0.0)
             if state["t0"] is None and not params.no_barrier:
                 t_contact = first_barrier_contact(s, geometry) if params.t0_from == "contact" else math.inf
                 if math.isfinite(t_contact):
@@ -579,8 +585,8 @@ class SlitDamScene:
     def write_outputs(self, out: Path, sim, result: dict, state: dict) -> None:
         with open(out / "kinetic_energy.csv", "w", newline="") as fh:
             writer = csv.writer(fh)
-            writer.writerow(["t", "K", "n_upstream", "m_upstream"])
-            writer.writerows(zip(state["t"], state["K"], state["n_upstream"], state["m_upstream"]))
+            writer.writerow(["t", "K", "n_upstream", "m_upstream", "K_all"])
+            writer.writerows(zip(state["t"], state["K"], state["n_upstream"], state["m_upstream"], state["K_all"]))
         if state["clog_t"]:
             with open(out / "clogging.csv", "w", newline="") as fh:
                 writer = csv.writer(fh)

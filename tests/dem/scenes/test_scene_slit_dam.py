@@ -259,3 +259,16 @@ def test_the_run_records_both_mechanism_rules_and_names_its_own(tmp_path):
                                                                         clogged_history=history)
     assert result["mechanism"] == result["mechanism_v2"]
     assert result["mechanism_features_v2"]["n_unlockings"] is not None  # the history was used
+
+
+def test_the_channel_kinetic_energy_holds_the_upstream_one(tmp_path):
+    # K_all sums Eq. 7 over every grain in the channel, K over those upstream of the barrier face: equal while
+    # every grain is upstream, never smaller after (same grains' energies, a superset)
+    result = run_slit_dam(SlitDamParameters(fidelity="tiny", theta=35.0, s_over_r=4.0), tmp_path)
+    rows = np.loadtxt(tmp_path / "kinetic_energy.csv", delimiter=",", skiprows=1)
+    t, K, n_upstream, K_all = rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 4]
+    all_upstream = n_upstream == 300
+    assert all_upstream[0] and not all_upstream.all(), "the tiny run must start upstream and pass the barrier"
+    assert np.array_equal(K_all[all_upstream], K[all_upstream])
+    assert np.all(K_all >= K * (1 - 1e-12))
+    assert result["status"] == "ok"

@@ -124,7 +124,7 @@ def test_a_run_that_stops_passing_grains_ends_settled_when_the_rule_is_on(draini
     assert not any(w.startswith("not final") for w in result["warnings"])
     # what the rule saw: the upstream mass of the last 0.2 s, in the new column of kinetic_energy.csv
     rows = np.loadtxt(out / "kinetic_energy.csv", delimiter=",", skiprows=1)
-    assert (out / "kinetic_energy.csv").read_text().startswith("t,K,n_upstream,m_upstream\n")
+    assert (out / "kinetic_energy.csv").read_text().startswith("t,K,n_upstream,m_upstream,K_all\n")
     last = rows[rows[:, 0] >= result["t_end"] - 0.2 - 1e-9]
     assert last[0, 3] - last[-1, 3] < 1e-3 * result["m_tot"] * 0.2
 
