@@ -5,6 +5,7 @@ A sweep names a fidelity and either a grid or a list of points::
     name = "theta-series"          # optional label, shown on the progress bar
     fidelity = "standard"          # required: smoke | tiny | quick | standard | paper
     reference_s_over_r = 4.0       # optional, see below
+    physics_version = 2            # optional: read every run as that version did (see below)
 
     [grid]                         # every combination of the listed values
     theta = [10.0, 20.0, 30.0]     # channel inclination [deg]
@@ -26,6 +27,10 @@ Every barrier point needs an undisturbed run (no barrier) with the same settings
 campaign runs it once and shares it among all openings. The reference has no slit (its ``s_over_r`` is
 None), so its identity does not depend on the openings of the sweep; ``reference_s_over_r`` is still read
 for older sweep files but changes nothing.
+
+``physics_version`` (optional) gives every run the measurement settings of an earlier physics version that
+this engine can make (``dem.scenes.slit_dam.MEASUREMENTS_OF_PHYSICS``: 2 or 3), so that the runs can join a
+release of that version; left out, the runs are of the engine's own version (``dem.PHYSICS_VERSION``).
 
 The point keys, their kinds, bounds and units are the slit-dam scene's parameters declared for sweeps
 (:class:`dem.scenes.slit_dam.SlitDamParameters`, :mod:`dem.scenes.parameters`).
