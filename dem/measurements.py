@@ -613,19 +613,7 @@ def clogging_times(times, clogged_history, t0):
     ndarray of float, shape (n_layers,)
         t_stop for each layer from the floor up [s], NaN where not clogged at the end.
     """
-    t = np.asarray(times, dtype=float)
-    if t.ndim != 1 or t.size < 1:
-        raise ValueError(f"times must be a 1-D array of at least one time, got shape {t.shape}")
-    if not np.all(np.isfinite(t)):
-        raise ValueError("times must be finite (no NaN or inf)")
-    if np.any(np.diff(t) <= 0.0):
-        raise ValueError("times must be strictly increasing")
-    c = np.asarray(clogged_history)
-    if c.ndim != 2 or c.shape[0] != t.size:
-        raise ValueError(f"clogged_history must have shape (n_times, n_layers) = ({t.size}, n_layers), "
-                         f"got {c.shape}")
-    if c.dtype != bool:
-        raise ValueError(f"clogged_history must be a boolean array, got dtype {c.dtype}")
+    t, c = _clogged_history(times, clogged_history)
     t0 = _scalar("t0", t0)
 
     n_times, n_layers = c.shape
@@ -1072,7 +1060,8 @@ def clogging_height(t_stop, *, H, g=9.81):
 
 
 def _clogged_history(times, clogged_history):
-    """Validated (times [s], clogged history of shape (n_times, n_layers)), as :func:`clogging_times` checks them."""
+    """Validated (times [s], clogged history of shape (n_times, n_layers)), for :func:`clogging_times` and
+    :func:`clogging_history_features`."""
     t = np.asarray(times, dtype=float)
     if t.ndim != 1 or t.size < 1:
         raise ValueError(f"times must be a 1-D array of at least one time, got shape {t.shape}")

@@ -428,14 +428,9 @@ def test_one_or_two_grains_in_the_slit_dam_scene(n_grains, tmp_path):
     assert np.all(np.isfinite(result["kinetic_energy"]["K"]))
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "physics 2's reading, t0_from='observation': t0 is set only when a grain touches the barrier at an "
-    "observation instant (every observe_interval = 0.02 s), but a rebounding grain touches it for "
-    "t_c ~ 3.6 ms, so isolated impacts are missed: a lone grain first hits the wing at 0.43 s and "
-    "t0 = 1.48 s is reported; the E_K window then runs past max_time and E_K is undefined. Physics 3 reads "
-    "t0 from the engine's contacts (next test)"))
-def test_t0_of_a_lone_grain_is_its_first_impact_with_physics_2_reading(tmp_path):
-    params = SlitDamParameters(fidelity="tiny", n_grains=1, t0_from="observation")
+def first_crossing_of_the_barrier_face(params):
+    """Time [s] of the first step after which the lone grain of ``params`` reaches past the barrier face
+    (x + r > x_barrier), from its own trajectory stepped one step at a time."""
     sim, geometry = build(params)
     first = []
 
@@ -446,6 +441,18 @@ def test_t0_of_a_lone_grain_is_its_first_impact_with_physics_2_reading(tmp_path)
 
     sim.run(params.max_time, dt=params.dt, chunk_steps=1, callback=until_contact)
     assert first, "the grain never reached the barrier"
+    return first[0]
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "physics 2's reading, t0_from='observation': t0 is set only when a grain touches the barrier at an "
+    "observation instant (every observe_interval = 0.02 s), but a rebounding grain touches it for "
+    "t_c ~ 3.6 ms, so isolated impacts are missed: a lone grain first hits the wing at 0.43 s and "
+    "t0 = 1.48 s is reported; the E_K window then runs past max_time and E_K is undefined. Physics 3 reads "
+    "t0 from the engine's contacts (next test)"))
+def test_t0_of_a_lone_grain_is_its_first_impact_with_physics_2_reading(tmp_path):
+    params = SlitDamParameters(fidelity="tiny", n_grains=1, t0_from="observation")
+    first = [first_crossing_of_the_barrier_face(params)]
     result = run_slit_dam(params, tmp_path)
     # t0 may lag the first impact by one observation interval
     assert first[0] <= result["t0"] <= first[0] + params.observe_interval + 1e-9, (first[0], result["t0"])
@@ -456,16 +463,7 @@ def test_t0_of_a_lone_grain_is_its_first_impact(tmp_path):
     # grain's front first passes the wing's face (x + r > x_barrier; it meets the face, not the slit edge,
     # from lattice site y = 0.06 m), to within one time step
     params = SlitDamParameters(fidelity="tiny", n_grains=1)  # t0_from="contact", the default
-    sim, geometry = build(params)
-    first = []
-
-    def until_contact(s):
-        if s.positions[0, 0] + s.radii[0] > geometry["x_barrier"]:
-            first.append(s.time)
-        return bool(first)
-
-    sim.run(params.max_time, dt=params.dt, chunk_steps=1, callback=until_contact)
-    assert first, "the grain never reached the barrier"
+    first = [first_crossing_of_the_barrier_face(params)]
     result = run_slit_dam(params, tmp_path)
     assert abs(result["t0"] - first[0]) <= params.dt * (1 + 1e-9), (first[0], result["t0"], params.dt)
     assert math.isfinite(result["E_K"]) or any(w.startswith("E_K undefined") for w in result["warnings"])
