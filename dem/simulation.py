@@ -55,7 +55,7 @@ def check_threads(threads) -> None:
                          f"got {threads!r}")
 #: the constructor's settings, saved with every checkpoint beside the state
 SETTINGS = ("skin", "time_step_fraction", "initial_overlap_tolerance", "energy_tolerance", "threads",
-            "parallel_threshold", "energy_check_steps")
+            "parallel_threshold", "energy_check_steps", "sleep_speed", "sleep_duration")
 
 
 class Simulation:
@@ -74,6 +74,15 @@ class Simulation:
         than this fraction of its scale (peak kinetic energy + elastic energy at the start + M g r) [-].
         Walls do no work while a run lasts (they move only between runs), so no physical process here can add
         energy; a scene that moves walls to load the grains switches the check off (``math.inf``).
+    sleep_speed [m/s], sleep_duration [s] : sleeping grains, off unless both are given. After every chunk of
+        steps (:meth:`update_sleep`), a free grain whose speed and whose r |ω| have stayed below
+        ``sleep_speed`` at every check for at least ``sleep_duration`` is calm; an island of grains (grains
+        linked by contacts; walls and fixed spheres do not link) falls asleep when every grain in it is calm.
+        A sleeping grain is not integrated (v = ω = 0, force and torque zeroed) and its contacts with sleeping
+        grains, fixed spheres and walls are not evaluated (their history is kept as it was); a contact with an
+        awake grain wakes its whole island at the end of that step, and moving or removing a wall wakes every
+        grain. Nothing sleeps before the last wall removal. Off, a run is bitwise that of an engine without
+        sleep.
 
     Examples
     --------
@@ -86,7 +95,8 @@ class Simulation:
 
     def __init__(self, gravity=(0.0, 0.0, -9.81), *, skin: float | None = None, time_step_fraction: float = 0.05,
                  initial_overlap_tolerance: float = 0.01, energy_tolerance: float = 0.05,
-                 threads: int | None = None, parallel_threshold: int = 2000):
+                 threads: int | None = None, parallel_threshold: int = 2000,
+                 sleep_speed: float | None = None, sleep_duration: float | None = None):
         try:
             g = np.asarray(gravity, dtype=float)
         except (TypeError, ValueError):
@@ -107,6 +117,13 @@ class Simulation:
         if isinstance(parallel_threshold, bool) or not isinstance(parallel_threshold, (int, np.integer)) \
                 or parallel_threshold < 0:
             raise ValueError(f"parallel_threshold must be an integer >= 0 (grains), got {parallel_threshold!r}")
+        if (sleep_speed is None) != (sleep_duration is None):
+            raise ValueError(f"sleep_speed and sleep_duration must be given together (both None: no sleep), got "
+                             f"sleep_speed = {sleep_speed!r}, sleep_duration = {sleep_duration!r}")
+        if sleep_speed is not None:
+            _positive("sleep_speed", sleep_speed)
+            if not (_finite(sleep_duration) and sleep_duration >= 0.0):
+                raise ValueError(f"sleep_duration must be a finite time >= 0 [s], got {sleep_duration!r}")
         self.gravity = g
         self.skin = skin
         self.time_step_fraction = float(time_step_fraction)
@@ -114,6 +131,8 @@ class Simulation:
         self.energy_tolerance = float(energy_tolerance)
         self.threads = threads
         self.parallel_threshold = int(parallel_threshold)
+        self.sleep_speed = None if sleep_speed is None else float(sleep_speed)
+        self.sleep_duration = None if sleep_duration is None else float(sleep_duration)
         self.contact = ContactParameters().resolved()
         self.energy_check_steps = 500
         self.state = SimulationState()
@@ -207,6 +226,9 @@ class Simulation:
         self.state.ids = np.concatenate([self.state.ids, ids])
         self.state.fixed = np.concatenate([self.state.fixed, fix])
         self.state.fixed_first_contact = np.concatenate([self.state.fixed_first_contact, np.full(n, math.inf)])
+        self.state.asleep = np.concatenate([self.state.asleep, np.zeros(n, dtype=bool)])
+        self.state.island = np.concatenate([self.state.island, np.full(n, -1, dtype=np.int64)])
+        self.state.calm_since = np.concatenate([self.state.calm_since, np.full(n, math.inf)])
         nw = self.state.wall_type.shape[0]
         self.state.wxi = np.concatenate([self.state.wxi, np.zeros((n, nw, 3))])
         self.state.wdelta = np.concatenate([self.state.wdelta, np.zeros((n, nw))])
@@ -273,6 +295,7 @@ class Simulation:
         if p is None:
             raise ValueError(f"point must be three finite numbers [m], got {point!r}")
         self.state.wall_geom[index, :3] = p
+        self.wake_all()
 
     def move_box(self, index: int, lower, upper) -> None:
         """Move box ``index`` to span corner ``lower`` to corner ``upper`` [m], between runs (see
@@ -285,6 +308,7 @@ class Simulation:
             raise ValueError(f"upper must exceed lower on every axis, got lower={lo}, upper={hi}")
         self.state.wall_geom[index, :3] = lo
         self.state.wall_geom[index, 3:] = hi
+        self.wake_all()
 
     def _check_wall(self, index, kind: int, method: str) -> None:
         n_walls = self.state.wall_type.shape[0]
@@ -312,9 +336,12 @@ class Simulation:
         keep = np.flatnonzero(~mask)
         self.state.n_checked = int(np.sum(keep < self.state.n_checked))
         old_row_start, old_nbr, old_xi = self.state.row_start, self.state.nbr, self.state.xi
-        for name in ("x", "v", "w", "f", "tq", "radius", "mass", "ids", "fixed", "fixed_first_contact", "wxi",
-                     "wdelta", "x_ref"):
+        for name in ("x", "v", "w", "f", "tq", "radius", "mass", "ids", "fixed", "fixed_first_contact", "asleep",
+                     "island", "calm_since", "wxi", "wdelta", "x_ref"):
             setattr(self.state, name, np.ascontiguousarray(getattr(self.state, name)[keep]))
+        asleep = self.state.asleep
+        if asleep.any():  # island labels index a per-grain array: keep them below the new grain count
+            self.state.island[asleep] = np.unique(self.state.island[asleep], return_inverse=True)[1]
         if self.state.list_valid:
             row_start, nbr = build_half_list(self.state.x, self.state.radius, self.state.fixed, self.skin)
             self.state.xi = carry_history(row_start, nbr, old_row_start, old_nbr, old_xi, keep.astype(np.int64))
@@ -420,15 +447,18 @@ class Simulation:
         threaded = self._use_threads()
         n_chunks = numba.get_num_threads() if threaded else 1
         advance = kernels.advance[threaded] if make_driver is None else make_driver(threaded)
+        sleeping = self.sleep_speed is not None
         while done_total < total:
             k = min(chunk_steps, total - done_total)
             inv_m, inv_I = self._inverse_masses()  # per chunk: a callback may have removed grains
-            done, st.row_start, st.nbr, st.xi, rebuilds = advance(
-                st.x, st.v, st.w, st.f, st.tq, st.radius, st.mass, inv_m, inv_I, self.gravity, cp,
-                st.wall_type, st.wall_geom, st.wall_remove_at, st.wxi, st.wdelta, st.wall_first_contact,
-                st.fixed_first_contact, st.row_start, st.nbr, st.xi,
+            done, st.row_start, st.nbr, st.xi, rebuilds, awake_steps = advance(
+                st.x, st.v, st.w, st.f, st.tq, st.radius, st.mass, inv_m, inv_I, st.asleep, st.island,
+                st.calm_since, sleeping, self.gravity, cp, st.wall_type, st.wall_geom, st.wall_remove_at, st.wxi,
+                st.wdelta, st.wall_first_contact, st.fixed_first_contact, st.row_start, st.nbr, st.xi,
                 st.x_ref, float(self.skin), st.time, dt, k, st.step_count, n_chunks, err, errval)
             st.rebuilds += rebuilds
+            st.grain_steps += done * int(np.count_nonzero(~st.fixed))
+            st.awake_grain_steps += int(awake_steps)
             st.wall_overlaps_stale = False
             st.step_count += done
             st.time += done * dt
@@ -436,9 +466,83 @@ class Simulation:
             if err[0] != 0:
                 self._raise_kernel_error(err, errval)
             self._check_energy()
+            if sleeping:
+                self.update_sleep()
             if callback is not None and callback(self):
                 break
         return done_total
+
+    def update_sleep(self) -> int:
+        """Put calm islands to sleep (the rule in the class docstring); returns how many grains sleep after it.
+
+        Called by :meth:`run` after every chunk of steps when sleep is on. A grain is calm at this check when its
+        speed and r |ω| are below ``sleep_speed`` [m/s] (a sleeping grain is calm); ``calm_since`` keeps the
+        time since which it has been calm at every check. Islands are the connected groups of the contact graph
+        of the free grains (pairs of the neighbour list whose spheres overlap). An island sleeps when each of
+        its grains has been calm for at least ``sleep_duration`` [s]; its grains get one label (``island``),
+        and those falling asleep now lose their velocity, spin, force and torque (kinetic energy below that of
+        ``sleep_speed`` per grain, removed, never added). A sleeping grain in an island that is no longer
+        wholly calm is woken (the stepping loop wakes islands on contact first, so this is a safeguard).
+        """
+        if self.sleep_speed is None:
+            raise ValueError("sleep is off: give Simulation(sleep_speed=..., sleep_duration=...) to use it")
+        st = self.state
+        n = self.n_particles
+        removals = st.wall_remove_at[np.isfinite(st.wall_remove_at)]
+        if n == 0 or not st.list_valid or (removals.size and st.time <= removals.max()):
+            return int(st.asleep.sum())
+        free = ~st.fixed
+        speed2 = np.einsum("ij,ij->i", st.v, st.v)
+        spin2 = np.einsum("ij,ij->i", st.w, st.w) * st.radius ** 2
+        limit2 = self.sleep_speed ** 2
+        calm = free & (st.asleep | ((speed2 < limit2) & (spin2 < limit2)))
+        st.calm_since = np.where(calm, np.minimum(st.calm_since, st.time), math.inf)
+        tolerance = 1e-9 * max(1.0, abs(st.time))  # a clock that sums steps
+        ready = calm & (st.time - st.calm_since >= self.sleep_duration - tolerance)
+        labels = self._islands()
+        unready = np.zeros(n, dtype=bool)
+        unready[labels[free & ~ready]] = True
+        sleeps = free & ~unready[labels]
+        falls = sleeps & ~st.asleep
+        for name in ("v", "w", "f", "tq"):
+            getattr(st, name)[falls] = 0.0
+        st.asleep[:] = sleeps
+        st.island[:] = np.where(sleeps, labels, -1)
+        return int(sleeps.sum())
+
+    def _islands(self) -> np.ndarray:
+        """(n,) int64 label of each grain's island: connected groups of free grains in contact (fixed spheres
+        and walls link nothing; a fixed sphere is an island of its own)."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        st = self.state
+        n = self.n_particles
+        first = np.repeat(np.arange(n), np.diff(st.row_start))
+        second = st.nbr
+        gap = np.einsum("ij,ij->i", st.x[first] - st.x[second], st.x[first] - st.x[second])
+        touching = (gap < (st.radius[first] + st.radius[second]) ** 2) & ~st.fixed[first] & ~st.fixed[second]
+        graph = coo_matrix((np.ones(int(touching.sum()), dtype=np.int8), (first[touching], second[touching])),
+                           shape=(n, n))
+        return connected_components(graph, directed=False)[1].astype(np.int64)
+
+    def wake_all(self) -> None:
+        """Wake every sleeping grain (a wall moved, or a caller wants the full dynamics back); they start from
+        rest and their calm time starts again."""
+        self.state.asleep[:] = False
+        self.state.island[:] = -1
+        self.state.calm_since[:] = math.inf
+
+    @property
+    def asleep(self) -> np.ndarray:
+        """(n,) bool, True for the sleeping grains (a copy)."""
+        return self.state.asleep.copy()
+
+    @property
+    def awake_share(self) -> float:
+        """Awake free grain-steps over all free grain-steps since the simulation began [-] (1 without sleep;
+        nan before any step): the share of the integration that sleep left."""
+        st = self.state
+        return st.awake_grain_steps / st.grain_steps if st.grain_steps else math.nan
 
     def _inverse_masses(self) -> tuple[np.ndarray, np.ndarray]:
         """1/m [1/kg] and 1/I [1/(kg m²)] of every grain, 0 for a fixed sphere (the kernels' mark of one)."""

@@ -28,6 +28,9 @@ class SimulationState:
     True for a fixed sphere (never moved; infinite mass in its contacts, which take the wall values);
     fixed_first_contact (n,) the time of the first force evaluation at which a free grain overlapped each fixed
     sphere [s] (inf: never, and for every free grain; kept when the grain is removed).
+    Sleep (:meth:`dem.Simulation.update_sleep`): asleep (n,) bool, True for a grain that is not integrated;
+    island (n,) int64, the label of a sleeping grain's island (−1 when awake); calm_since (n,) the time since
+    which a grain has been below the sleep thresholds at every check [s] (inf: not calm at the last check).
     Walls: wall_type (n_w,) int64 (:data:`dem.kernels.PLANE`, :data:`dem.kernels.BOX`); wall_geom (n_w, 6)
     point and unit normal, or lower and upper corner [m]; wall_remove_at (n_w,) [s] (inf: kept);
     wxi (n, n_w, 3) tangential springs of the wall contacts [m]; wdelta (n, n_w) their overlaps at the last
@@ -36,7 +39,9 @@ class SimulationState:
     Neighbour list: row_start (n+1,) int64 and nbr (m,) int64 (Verlet half list in CSR form); xi (m, 3)
     tangential springs of the pairs [m]; x_ref (n, 3) centres at the last list build [m]; list_valid, False
     once grains were added or removed.
-    Clock: time [s]; step_count; dt, the last time step [s] (None before a run); rebuilds of the list.
+    Clock: time [s]; step_count; dt, the last time step [s] (None before a run); rebuilds of the list;
+    grain_steps, free grains times steps summed over the run, and awake_grain_steps, the part of them not
+    asleep (their ratio is the share of the integration that sleep left).
     Removed grains: removed_mass [kg], removed_count, removed_energy (their kinetic + gravitational energy
     when removed) [J].
     Checks: started, True after the first run; n_checked, grains whose initial overlaps were checked;
@@ -56,6 +61,9 @@ class SimulationState:
     ids: np.ndarray = _empty(0, dtype=np.int64)
     fixed: np.ndarray = _empty(0, dtype=bool)
     fixed_first_contact: np.ndarray = _empty(0)
+    asleep: np.ndarray = _empty(0, dtype=bool)
+    island: np.ndarray = _empty(0, dtype=np.int64)
+    calm_since: np.ndarray = _empty(0)
     next_id: int = 0
     wall_type: np.ndarray = _empty(0, dtype=np.int64)
     wall_geom: np.ndarray = _empty(0, 6)
@@ -72,6 +80,8 @@ class SimulationState:
     step_count: int = 0
     dt: float | None = None
     rebuilds: int = 0
+    grain_steps: int = 0
+    awake_grain_steps: int = 0
     removed_mass: float = 0.0
     removed_count: int = 0
     removed_energy: float = 0.0
@@ -100,8 +110,24 @@ class SimulationState:
     def from_parts(cls, arrays: dict, scalars: dict) -> "SimulationState":
         """The state from :meth:`arrays` and :meth:`scalars` as saved; refuses a missing or unknown field."""
         names = {f.name for f in fields(cls)}
+        arrays, scalars = dict(arrays), dict(scalars)
+        n = np.asarray(arrays["x"]).shape[0] if "x" in arrays else 0
+        for name, make in _ADDED_LATER.items():  # fields a checkpoint of an earlier engine does not hold
+            if name not in arrays and name not in scalars:
+                value = make(n)
+                (arrays if isinstance(value, np.ndarray) else scalars)[name] = value
         given = set(arrays) | set(scalars)
         if given != names:
             missing, unknown = sorted(names - given), sorted(given - names)
             raise ValueError(f"checkpoint state does not match this engine: missing {missing}, unknown {unknown}")
         return cls(**{k: np.array(v) for k, v in arrays.items()}, **scalars)
+
+
+# fields added after checkpoints were first written, with the value that reproduces the earlier engine's run
+_ADDED_LATER = {
+    "asleep": lambda n: np.zeros(n, dtype=bool),
+    "island": lambda n: np.full(n, -1, dtype=np.int64),
+    "calm_since": lambda n: np.full(n, math.inf),
+    "grain_steps": lambda n: 0,
+    "awake_grain_steps": lambda n: 0,
+}

@@ -7,7 +7,8 @@ Nothing here imports the rest of the engine. Modules, one concern each:
 * :mod:`~dem.kernels.walls` — plane and box geometry, the walls near each grain.
 * :mod:`~dem.kernels.neighbours` — cell lists, the Verlet half list, its transpose, history carried over.
 * :mod:`~dem.kernels.forces` — the pair pass, the gather-and-walls pass, the rolling shares, contact energy.
-* :mod:`~dem.kernels.integration` — velocity-Verlet drift and kick, and the stepping loop :func:`advance`.
+* :mod:`~dem.kernels.integration` — velocity-Verlet drift and kick, the waking of sleeping islands, and the
+  stepping loop :func:`advance`.
 * :mod:`~dem.kernels.variants` — the one place that compiles each kernel serial and threaded
   (``kernel.serial``, ``kernel.threads``, or ``kernel[parallel]``).
 
@@ -41,7 +42,7 @@ from .contact_law import (ALPHA_T, CLAMP, K_N, K_T, MAX_OVERLAP, MU_R, MU_R_W, M
                           ZETA_PP, ZETA_PW)
 from .forces import (ERR_NAN, ERR_OVERLAP_PAIR, ERR_OVERLAP_WALL, contact_state, gather_and_walls, pair_contacts,
                      pair_owner, rolling_shares)
-from .integration import advance, drift, kick
+from .integration import advance, drift, kick, wake_islands
 from .neighbours import ROW_CAPACITY, build_cells, build_half_list, carry_history, transpose_list
 from .variants import Variants, variants
 from .walls import BOX, PLANE, near_wall_list, wall_geometry, wall_overlaps
@@ -50,4 +51,4 @@ __all__ = ["ALPHA_T", "BOX", "CLAMP", "ERR_NAN", "ERR_OVERLAP_PAIR", "ERR_OVERLA
            "MU_R", "MU_R_W", "MU_S", "MU_S_W", "N_CONTACT_PARAMS", "PLANE", "ROW_CAPACITY", "Variants", "ZETA_PP",
            "ZETA_PW", "advance", "build_cells", "build_half_list", "carry_history", "contact_state", "drift",
            "gather_and_walls", "kick", "near_wall_list", "pair_contacts", "pair_owner", "rolling_shares",
-           "transpose_list", "variants", "wall_geometry", "wall_overlaps"]
+           "transpose_list", "variants", "wake_islands", "wall_geometry", "wall_overlaps"]

@@ -20,8 +20,9 @@ ERR_NAN, ERR_OVERLAP_PAIR, ERR_OVERLAP_WALL = 1, 2, 3
 
 
 @variants
-def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start, nbr, xi, cp, dt, step, pf, pnxf,
-                  pdelta, f_own, tq_own, cstart, cpair, cother, n_own, fixed_first_contact, t_now, err, errval):
+def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, asleep, island, wake, gravity, row_start, nbr, xi, cp,
+                  dt, step, pf, pnxf, pdelta, f_own, tq_own, cstart, cpair, cother, n_own, fixed_first_contact, t_now,
+                  err, errval):
     """Normal and tangential forces of every listed pair.
 
     Velocities enter at the end of the step, predicted from the half-step ones with the previous forces
@@ -40,6 +41,13 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start
     fixed sphere overlapped for the first time gets ``fixed_first_contact[sphere] = t_now``, the time of this
     force evaluation [s] (the grain's thread writes it; every thread writes the same value, so their order does
     not matter).
+
+    Sleeping grains (``asleep``; :meth:`dem.Simulation.update_sleep`) do not move: a pair of two of them, or of
+    one and a fixed sphere, is not evaluated and keeps its tangential history (``pdelta[k] = -1``, state
+    unknown, so that no reader takes its force and the history is reset if the pair is found apart once it is
+    evaluated again). A pair of a sleeping grain and an awake one is evaluated as any other, and if it is in
+    contact the sleeping grain's island is marked to wake (``wake[island[sleeper]] = True``, after the step;
+    every thread writes the same value).
 
     Per grain i it also starts the sums that :func:`gather_and_walls` completes: ``f_own[i]`` = m_i g plus the
     forces of the contacts in its own row, ``tq_own[i]`` their torques, and the first ``n_own[i]`` entries of
@@ -65,6 +73,9 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start
         c = cstart[i]
         for k in range(row_start[i], row_start[i + 1]):
             j = nbr[k]
+            if (asleep[i] or asleep[j]) and (asleep[i] or inv_m[i] == 0.0) and (asleep[j] or inv_m[j] == 0.0):
+                pdelta[k] = -1.0  # both at rest for good: not evaluated, history kept
+                continue
             dx = x[i, 0] - x[j, 0]
             dy = x[i, 1] - x[j, 1]
             dz = x[i, 2] - x[j, 2]
@@ -78,6 +89,10 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start
                     xi[k, 1] = 0.0
                     xi[k, 2] = 0.0
                 continue
+            if asleep[i]:
+                wake[island[i]] = True
+            elif asleep[j]:
+                wake[island[j]] = True
             d = math.sqrt(d2)
             delta = rsum - d
             if delta > max_ov * min(radius[i], radius[j]):
@@ -154,8 +169,8 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start
 
 
 @variants
-def gather_and_walls(x, v, w, tq, radius, mass, inv_I, trow_start, tpair, owner, pf, pnxf, pdelta, f_own, tq_own,
-                     n_own, wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta, wall_first_contact,
+def gather_and_walls(x, v, w, tq, radius, mass, inv_I, asleep, trow_start, tpair, owner, pf, pnxf, pdelta, f_own,
+                     tq_own, n_own, wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta, wall_first_contact,
                      t_now, cp, dt, step, f, tq_other, wstar, cstart, cpair, cother, n_pair_contacts, err, errval):
     """Total force and non-rolling torque of every grain, and its rotation predicted for the next step.
 
@@ -167,7 +182,8 @@ def gather_and_walls(x, v, w, tq, radius, mass, inv_I, trow_start, tpair, owner,
     compact list for the rolling passes: ``cpair[cstart[i] + c]`` is the pair index k (own row) or −(k + 1)
     (k in the transposed row), ``cother`` the other grain, for c < ``n_pair_contacts[i]``. A wall overlapped
     for the first time gets ``wall_first_contact[wall] = t_now``, the time of this force evaluation [s] (every
-    thread writes the same value, so the order of the threads does not matter).
+    thread writes the same value, so the order of the threads does not matter). A sleeping grain gets zero force,
+    torque and ω*, no contact list, and its wall contacts are not evaluated (their history is kept).
     """
     n = x.shape[0]
     k_n = cp[K_N]
@@ -178,6 +194,13 @@ def gather_and_walls(x, v, w, tq, radius, mass, inv_I, trow_start, tpair, owner,
     clamp = cp[CLAMP] > 0.5
     max_ov = cp[MAX_OVERLAP]
     for i in prange(n):
+        if asleep[i]:
+            for a in range(3):
+                f[i, a] = 0.0
+                tq_other[i, a] = 0.0
+                wstar[i, a] = 0.0
+            n_pair_contacts[i] = 0
+            continue
         r = radius[i]
         m = mass[i]
         # end-of-step velocity predicted with the previous force (see pair_contacts)
@@ -259,20 +282,20 @@ def gather_and_walls(x, v, w, tq, radius, mass, inv_I, trow_start, tpair, owner,
 
 
 @variants
-def rolling_shares(wstar, radius, inv_I, cstart, cother, n_pair_contacts, near_walls, n_near, wdelta, cp, dt,
-                   qsum, tq_wall_roll):
+def rolling_shares(wstar, radius, inv_I, asleep, cstart, cother, n_pair_contacts, near_walls, n_near, wdelta, cp,
+                   dt, qsum, tq_wall_roll):
     """Per grain: the sum Q_i of |ω*_rel| over its contacts, and the rolling torques of its wall contacts.
 
     ω* = ω + dt T_other/I (``wstar``, from :func:`gather_and_walls`) is the rotation predicted for the next
     step without rolling resistance. A contact with a fixed sphere (``inv_I = 0``) counts if μ_r,w > 0, others if
-    μ_r > 0; a fixed sphere itself needs no sums (nothing turns it).
+    μ_r > 0; a fixed sphere and a sleeping grain need no sums (nothing turns them).
     """
     n = wstar.shape[0]
     mu_r = cp[MU_R]
     mur_w = cp[MU_R_W]
     k_n = cp[K_N]
     for i in prange(n):
-        if inv_I[i] == 0.0:
+        if inv_I[i] == 0.0 or asleep[i]:
             qsum[i] = 0.0
             tq_wall_roll[i, 0] = 0.0
             tq_wall_roll[i, 1] = 0.0

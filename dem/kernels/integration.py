@@ -26,12 +26,15 @@ from .walls import near_wall_list
 
 
 @variants
-def drift(x, v, w, f, tq, inv_m, inv_I, dt, x_ref, half_skin):
-    """First half kick and drift; returns how many grains moved more than half the skin since the last build."""
+def drift(x, v, w, f, tq, inv_m, inv_I, asleep, dt, x_ref, half_skin):
+    """First half kick and drift; returns how many grains moved more than half the skin since the last build.
+    A sleeping grain (``asleep``) is not moved."""
     n = x.shape[0]
     moved = 0
     lim2 = half_skin * half_skin
     for i in prange(n):
+        if asleep[i]:
+            continue
         d2 = 0.0
         for a in range(3):
             v[i, a] += 0.5 * dt * f[i, a] * inv_m[i]
@@ -45,13 +48,14 @@ def drift(x, v, w, f, tq, inv_m, inv_I, dt, x_ref, half_skin):
 
 
 @variants
-def kick(v, w, f, tq, tq_other, tq_wall_roll, wstar, qsum, radius, inv_m, inv_I, cstart, cpair, cother,
+def kick(v, w, f, tq, tq_other, tq_wall_roll, wstar, qsum, radius, inv_m, inv_I, asleep, cstart, cpair, cother,
          n_pair_contacts, pdelta, cp, dt, step, err, errval):
     """Assemble the torque of every grain (with its pair rolling torques) and apply the second half kick.
 
     Each pair's rolling torque is evaluated by both of its grains, with the same operands in the same order,
     so the two are exactly opposite and no per-pair array is needed. A contact with a fixed sphere takes μ_r,w.
-    A fixed sphere (``inv_m = 0``) is skipped: it keeps v = ω = 0 and its last torque. Flags non-finite
+    A fixed sphere (``inv_m = 0``) is skipped: it keeps v = ω = 0 and its last torque; so is a sleeping grain
+    (``asleep``), whose v, ω, force and torque were set to zero when it fell asleep. Flags non-finite
     velocities.
     """
     n = v.shape[0]
@@ -59,7 +63,7 @@ def kick(v, w, f, tq, tq_other, tq_wall_roll, wstar, qsum, radius, inv_m, inv_I,
     mu_pp = cp[MU_R]
     mu_w = cp[MU_R_W]
     for i in prange(n):
-        if inv_m[i] == 0.0:
+        if inv_m[i] == 0.0 or asleep[i]:
             continue
         T0 = tq_other[i, 0] + tq_wall_roll[i, 0]
         T1 = tq_other[i, 1] + tq_wall_roll[i, 1]
@@ -97,8 +101,27 @@ def kick(v, w, f, tq, tq_other, tq_wall_roll, wstar, qsum, radius, inv_m, inv_I,
             errval[0] = s
 
 
+@variants
+def wake_islands(asleep, island, calm_since, wake):
+    """Wake every sleeping grain whose island is marked in ``wake`` (by :func:`dem.kernels.pair_contacts`), then
+    clear the marks; returns how many grains woke. A woken grain starts from rest (its v, ω, force and torque
+    were zeroed when it fell asleep), so waking adds no energy; its calm time starts again (``calm_since`` =
+    inf)."""
+    n = asleep.shape[0]
+    woke = 0
+    for i in prange(n):
+        if asleep[i] and wake[island[i]]:
+            asleep[i] = False
+            island[i] = -1
+            calm_since[i] = math.inf
+            woke += 1
+    for i in prange(wake.shape[0]):
+        wake[i] = False
+    return woke
+
+
 @variants(loops=False)
-def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
+def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, asleep, island, calm_since, sleeping, gravity, cp,
             wall_type, wall_geom, wall_remove_at, wxi, wdelta, wall_first_contact, fixed_first_contact,
             row_start, nbr, xi, x_ref, skin, time, dt, n_steps, first_step, n_chunks, err, errval):
     """Advance the system by up to ``n_steps`` steps of ``dt`` [s] from ``time`` [s].
@@ -106,8 +129,13 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
     ``advance.threads`` runs the threaded kernels, ``advance.serial`` the serial ones; ``n_chunks`` (the
     thread count, 1 for serial) splits the list rebuild's counting sorts among them (the result does not
     depend on it). Stops early, with ``err[0] != 0``, at the first step that produces an error; the state is
-    then that at the end of the failing step. Returns the number of steps done, the (possibly rebuilt)
-    neighbour list and tangential history, and the number of list rebuilds.
+    then that at the end of the failing step.
+
+    With ``sleeping``, grains marked ``asleep`` are neither moved nor evaluated against each other, and a
+    contact with an awake grain wakes the sleeper's whole island (``island``, its label) at the end of that step
+    (:func:`wake_islands`); without, ``asleep`` must be all False and the loop is that of an engine without
+    sleep. Returns the number of steps done, the (possibly rebuilt) neighbour list and tangential history, the
+    number of list rebuilds and the number of awake grain-steps (free grains not asleep, summed over the steps).
     """
     n = x.shape[0]
     m = nbr.shape[0]
@@ -129,6 +157,12 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
     rolling = cp[MU_R] > 0.0 or cp[MU_R_W] > 0.0
     identity = np.arange(n)
     fixed = inv_m == 0.0  # fixed spheres: infinite mass
+    wake = np.zeros(n, dtype=np.bool_)  # per island label: marked to wake
+    n_awake = 0
+    for i in range(n):
+        if not (fixed[i] or asleep[i]):
+            n_awake += 1
+    awake_steps = 0
     rebuilds = 0
     done = 0
     fresh = True  # the per-list arrays below are made at the first step
@@ -137,7 +171,7 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
         t_new = time + (s + 1) * dt
         for wi in range(nw):
             wall_active[wi] = t_new <= wall_remove_at[wi]
-        moved = drift(x, v, w, f, tq, inv_m, inv_I, dt, x_ref, 0.5 * skin)
+        moved = drift(x, v, w, f, tq, inv_m, inv_I, asleep, dt, x_ref, 0.5 * skin)
         if moved > 0:
             new_row_start, new_nbr = build_half_list(x, radius, fixed, skin, n_chunks)
             xi = carry_history(new_row_start, new_nbr, row_start, nbr, xi, identity)
@@ -159,18 +193,22 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, cp,
             cother = np.empty(2 * m, dtype=np.int64)
             near_wall_list(x_ref, radius, fixed, wall_type, wall_geom, skin, near_walls, n_near)
             fresh = False
-        pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, gravity, row_start, nbr, xi, cp, dt, step, pf,
-                      pnxf, pdelta, f_own, tq_own, cstart, cpair, cother, n_own, fixed_first_contact, t_new, err,
-                      errval)
-        gather_and_walls(x, v, w, tq, radius, mass, inv_I, trow_start, tpair, owner, pf, pnxf, pdelta, f_own, tq_own,
-                         n_own, wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta, wall_first_contact,
-                         t_new, cp, dt, step, f, tq_other, wstar, cstart, cpair, cother, n_pair_contacts, err, errval)
+        pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, asleep, island, wake, gravity, row_start, nbr, xi,
+                      cp, dt, step, pf, pnxf, pdelta, f_own, tq_own, cstart, cpair, cother, n_own, fixed_first_contact,
+                      t_new, err, errval)
+        gather_and_walls(x, v, w, tq, radius, mass, inv_I, asleep, trow_start, tpair, owner, pf, pnxf, pdelta, f_own,
+                         tq_own, n_own, wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta,
+                         wall_first_contact, t_new, cp, dt, step, f, tq_other, wstar, cstart, cpair, cother,
+                         n_pair_contacts, err, errval)
         if rolling:
-            rolling_shares(wstar, radius, inv_I, cstart, cother, n_pair_contacts, near_walls, n_near, wdelta, cp, dt,
-                           qsum, tq_wall_roll)
-        kick(v, w, f, tq, tq_other, tq_wall_roll, wstar, qsum, radius, inv_m, inv_I, cstart, cpair, cother,
+            rolling_shares(wstar, radius, inv_I, asleep, cstart, cother, n_pair_contacts, near_walls, n_near, wdelta,
+                           cp, dt, qsum, tq_wall_roll)
+        kick(v, w, f, tq, tq_other, tq_wall_roll, wstar, qsum, radius, inv_m, inv_I, asleep, cstart, cpair, cother,
              n_pair_contacts, pdelta, cp, dt, step, err, errval)
+        awake_steps += n_awake
+        if sleeping:
+            n_awake += wake_islands(asleep, island, calm_since, wake)
         done += 1
         if err[0] != 0:
             break
-    return done, row_start, nbr, xi, rebuilds
+    return done, row_start, nbr, xi, rebuilds, awake_steps

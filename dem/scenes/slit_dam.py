@@ -113,6 +113,9 @@ class SlitDamParameters:
     the upstream mass has fallen by less than settle_fraction · m_tot per second over the last
     settle_duration (at least observe_interval). E.g. 1e-3 /s over 10 s: less than 1 % of the released mass
     (≈ 76 of 7,640 grains) left upstream in the last 10 s.
+    sleep_speed [m/s], sleep_duration [s]: sleeping grains, off unless both are given (``dem.Simulation``'s
+    rule, checked at every observation): an island of grains whose speeds and r |ω| have stayed below
+    sleep_speed for sleep_duration is no longer integrated until an awake grain touches it.
     t0_from : "contact" (default: t0 is the engine's first barrier contact, :func:`first_barrier_contact`,
     exact to the time step) or "observation" (the first observation instant with a grain touching the
     barrier, the measurement of physics version 2, which misses a contact shorter than the interval).
@@ -173,6 +176,12 @@ class SlitDamParameters:
     settle_duration: float | None = setting(None, "s", 0.0, 1e5, low_open=True,
                                             doc="settled stop rule: how long the outflow must stay below "
                                                 "settle_fraction (None: rule off)", default_doc="off")
+    sleep_speed: float | None = setting(None, "m/s", 0.0, 1.0, low_open=True,
+                                        doc="sleeping grains: speed (and r |omega|) below which a grain is calm "
+                                            "(None: no sleep)", default_doc="off")
+    sleep_duration: float | None = setting(None, "s", 0.0, 1e5,
+                                           doc="sleeping grains: how long every grain of an island must stay "
+                                               "calm before it sleeps (None: no sleep)", default_doc="off")
     t0_from: str = setting("contact", "-", kind=str, choices=T0_SOURCES,
                            doc="how t0 is found: 'observation' (the first observation with a grain touching the "
                                "barrier; physics 2) or 'contact' (the engine's first barrier contact, to the step)")
@@ -245,7 +254,11 @@ class SlitDamParameters:
                                  f"[{self.r:g}, {min(3.0 * self.r, self.barrier_thickness, self.H):g}] m or another "
                                  f"s_over_r")
         validate(self, ("max_time", "k_n", "restitution", "phi", "release_gap", "keep_downstream",
-                        "rest_energy_per_grain", "rest_duration", "settle_fraction", "settle_duration"))
+                        "rest_energy_per_grain", "rest_duration", "settle_fraction", "settle_duration", "sleep_speed",
+                        "sleep_duration"))
+        if (self.sleep_speed is None) != (self.sleep_duration is None):
+            raise ValueError(f"sleep_speed and sleep_duration must be given together (both None: no sleep), got "
+                             f"sleep_speed = {self.sleep_speed!r}, sleep_duration = {self.sleep_duration!r}")
         if (self.settle_fraction is None) != (self.settle_duration is None):
             raise ValueError(f"settle_fraction and settle_duration must be given together (both None: the settled "
                              f"stop rule is off), got settle_fraction = {self.settle_fraction!r}, "
@@ -390,7 +403,8 @@ def build(params: SlitDamParameters, threads: int | None = None) -> tuple[Simula
 
     The grains come first in the state arrays, the barrier's fixed spheres after them."""
     th = math.radians(params.theta)
-    sim = Simulation(gravity=(G * math.sin(th), 0.0, -G * math.cos(th)), threads=threads)
+    sim = Simulation(gravity=(G * math.sin(th), 0.0, -G * math.cos(th)), threads=threads,
+                     sleep_speed=params.sleep_speed, sleep_duration=params.sleep_duration)
     sim.set_contact(k_n=params.k_n, restitution=params.restitution, mu_s=params.mu_s, mu_r=params.mu_r,
                     wall_mu_s=params.wall_mu_s, wall_mu_r=params.wall_mu_r)
     sim.add_plane((0, 0, 0), (0, 0, 1))
@@ -666,7 +680,7 @@ def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
             "physics_version": params.physics_version,
             "start_utc": state["start_utc"],
             "end_utc": utc_now(), "wall_seconds": state["wall_seconds"], "particle_steps": state["particle_steps"],
-            "dt": dt, "ended_by": ended_by, "final": is_final(ended_by, "ok" if error is None else "failed"),
+            "awake_share": sim.awake_share, "dt": dt, "ended_by": ended_by, "final": is_final(ended_by, "ok" if error is None else "failed"),
             "t_end": sim.time, "geometry": state["geometry"]}
     nan = float("nan")
     outcome = {"E_m": nan, "E_K": nan, "mechanism": None, "v_f": nan, "h_f": nan, "Fr": nan, "t0": nan,

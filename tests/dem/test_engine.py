@@ -193,7 +193,7 @@ def test_serial_and_threaded_kernels_are_distinct_compilations():
     pairs = [kernels.drift, kernels.pair_contacts, kernels.gather_and_walls, kernels.rolling_shares, kernels.kick,
              neighbours._compact_rows, kernels.near_wall_list, kernels.pair_owner, neighbours._cell_ordered_copy,
              kernels.carry_history, neighbours._scan_cells, neighbours._assign_cells, neighbours._count_chunks,
-             neighbours._fill_chunks]
+             neighbours._fill_chunks, kernels.wake_islands]
     drivers = [kernels.advance, kernels.build_half_list, kernels.build_cells, kernels.transpose_list,
                neighbours.counting_sort]
     for serial, threaded in drivers:  # serial code in both, each variant calling kernels of its own kind
