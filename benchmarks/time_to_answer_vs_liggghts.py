@@ -1,0 +1,176 @@
+"""Time to the answer: a whole design run of this engine, from release to its own end, against LIGGGHTS
+simulating the same physical duration.
+
+What limits the design database is what a whole run costs, not the rate of its first 15,000 steps
+(``benchmarks/slit_dam_vs_liggghts.py``). At each point (φ = 30°, seed 1; default θ = 35° at S/r 4 and 6 and
+θ = 20° at S/r 10) this script runs, interleaved:
+
+* this engine's design preset (``--fidelity``, default ``quick``; ``--sleep SPEED,DURATION`` adds sleeping
+  grains) through the scene runner, from release to the end its stop rule or time limit gives, one thread:
+  wall seconds of the barrier run (everything ``run_slit_dam`` does: stepping, observations, measurements,
+  outputs); its undisturbed reference run is timed apart (one per θ and seed, shared by every S/r);
+* LIGGGHTS 3.8 (``../shared/peers/liggghts_slit_dam.py``, same contact law, dt = 1e-4 s, one core) for the
+  same simulated duration t_end, as steps = t_end / dt: its loop seconds.
+
+It prints the wall seconds of each, the ratio LIGGGHTS / engine (target: at least 3 at every point) and the
+medians over ``--repeats``. With ``--throughput`` it also runs the first point twice side by side with one
+thread each and once with two threads, and prints runs per hour for both ways of using this 2-core machine.
+
+Times depend on the machine and on what else runs on it: run it on a quiet machine and quote the machine.
+
+    python -m benchmarks.time_to_answer_vs_liggghts [--points 35:4,35:6,20:10] [--repeats 1] [--fidelity quick]
+                                                    [--sleep 0.001,0.5] [--throughput] [--no-liggghts]
+                                                    [--out benchmarks/results/time_to_answer_vs_liggghts.json]
+
+LIGGGHTS: ``apt-get install liggghts``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+DEFAULT_PEER = ROOT.parent / "shared" / "peers" / "liggghts_slit_dam.py"
+DEFAULT_OUT = HERE / "results" / "time_to_answer_vs_liggghts.json"
+POINTS = ((35.0, 4.0), (35.0, 6.0), (20.0, 10.0))  # (θ [deg], S/r)
+PHI = 30.0  # [deg]
+SEED = 1
+PEER_DT = 1e-4  # [s]: the peer's step (t_c/25)
+TARGET_RATIO = 3.0
+
+ENGINE_RUN = """
+import json, sys, time
+from pathlib import Path
+from dem.scenes.slit_dam import SlitDamParameters, run_slit_dam
+theta, s_over_r, fidelity, sleep, threads, out = json.loads(sys.argv[1])
+extra = {} if sleep is None else {"sleep_speed": sleep[0], "sleep_duration": sleep[1]}
+ref = SlitDamParameters(theta=theta, phi=%(phi)r, seed=%(seed)r, fidelity=fidelity, no_barrier=True)
+tic = time.perf_counter()
+undisturbed = run_slit_dam(ref, Path(out) / "undisturbed", threads=threads)
+ref_wall = time.perf_counter() - tic
+params = SlitDamParameters(theta=theta, phi=%(phi)r, s_over_r=s_over_r, seed=%(seed)r, fidelity=fidelity, **extra)
+tic = time.perf_counter()
+result = run_slit_dam(params, Path(out) / "barrier", threads=threads, undisturbed=undisturbed)
+wall = time.perf_counter() - tic
+print(json.dumps({"wall_seconds": wall, "undisturbed_wall_seconds": ref_wall, "t_end": result["t_end"],
+                  "ended_by": result["ended_by"], "E_m": result["E_m"], "mechanism": result["mechanism"],
+                  "stepping_seconds": result["wall_seconds"], "particle_steps": result["particle_steps"],
+                  "awake_share": result.get("awake_share")}))
+""" % {"phi": PHI, "seed": SEED}
+
+
+def engine_run(theta, s_over_r, fidelity, sleep, threads=1) -> dict:
+    """One design run (and its undisturbed reference) in a fresh interpreter whose kernels are compiled: the
+    numba cache is warmed by a first run of the script (``warm_up``)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        args = json.dumps([theta, s_over_r, fidelity, sleep, threads, tmp])
+        out = subprocess.run([sys.executable, "-c", ENGINE_RUN, args], capture_output=True, text=True, check=True,
+                             cwd=str(ROOT))
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def start_engine(theta, s_over_r, fidelity, sleep, threads, tmp) -> subprocess.Popen:
+    args = json.dumps([theta, s_over_r, fidelity, sleep, threads, tmp])
+    return subprocess.Popen([sys.executable, "-c", ENGINE_RUN, args], stdout=subprocess.PIPE, text=True,
+                            cwd=str(ROOT))
+
+
+def liggghts_run(peer, theta, s_over_r, duration) -> dict:
+    """LIGGGHTS simulating ``duration`` [s] of the same scene at dt = 1e-4 s: its loop seconds."""
+    steps = int(round(duration / PEER_DT))
+    with tempfile.TemporaryDirectory() as tmp:
+        out = subprocess.run([sys.executable, str(peer), "--theta", str(theta), "--s-over-r", str(s_over_r),
+                              "--steps", str(steps), "--dt", str(PEER_DT), "--seed", str(SEED), "--out", tmp,
+                              "--run"], capture_output=True, text=True, check=True)
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    result["steps"] = steps
+    return result
+
+
+def peer_seconds(result: dict) -> float:
+    """The peer's wall seconds: its loop time (the peer script reports it as ``loop_seconds``)."""
+    return float(result["loop_seconds"])
+
+
+def throughput(theta, s_over_r, fidelity, sleep) -> dict:
+    """Runs per hour at one point: two one-thread runs side by side, and one two-thread run."""
+    with tempfile.TemporaryDirectory() as a, tempfile.TemporaryDirectory() as b:
+        tic = time.perf_counter()
+        procs = [start_engine(theta, s_over_r, fidelity, sleep, 1, d) for d in (a, b)]
+        for p in procs:
+            p.communicate()
+            if p.returncode != 0:
+                raise RuntimeError("an engine run failed")
+        pair = time.perf_counter() - tic
+    tic = time.perf_counter()
+    engine_run(theta, s_over_r, fidelity, sleep, threads=2)
+    single = time.perf_counter() - tic
+    return {"two_one_thread_runs_wall": pair, "one_two_thread_run_wall": single,
+            "runs_per_hour_two_one_thread": 2 * 3600.0 / pair, "runs_per_hour_one_two_thread": 3600.0 / single}
+
+
+def parse_points(text: str) -> tuple:
+    return tuple((float(a), float(b)) for a, b in (item.split(":") for item in text.split(",")))
+
+
+def parse_sleep(text: str):
+    speed, duration = (float(x) for x in text.split(","))
+    return [speed, duration]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--points", type=parse_points, default=POINTS, help="theta:S/r pairs (default 35:4,35:6,20:10)")
+    ap.add_argument("--repeats", type=int, default=1, help="runs of each engine per point (default 1)")
+    ap.add_argument("--fidelity", default="quick", help="this engine's design preset (default quick)")
+    ap.add_argument("--sleep", type=parse_sleep, default=None, help="SPEED,DURATION [m/s, s]: sleeping grains")
+    ap.add_argument("--throughput", action="store_true", help="also measure runs per hour at the first point")
+    ap.add_argument("--no-liggghts", action="store_true", help="run this engine only")
+    ap.add_argument("--peer", type=Path, default=DEFAULT_PEER, help="the LIGGGHTS scene script")
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="result JSON")
+    args = ap.parse_args(argv)
+    if args.repeats < 1:
+        ap.error("--repeats must be >= 1")
+    cpu = [line for line in Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("model name")]
+    report = {"cpu": cpu[0].split(":", 1)[1].strip() if cpu else platform.machine(),
+              "python": platform.python_version(), "date": time.strftime("%Y-%m-%d"), "fidelity": args.fidelity,
+              "sleep": args.sleep, "points": []}
+    engine_run(*args.points[0], args.fidelity, args.sleep)  # compile once, outside every timing
+    for theta, s_over_r in args.points:
+        engine, peer = [], []
+        for _ in range(args.repeats):  # interleaved, so that a drift in load affects both alike
+            engine.append(engine_run(theta, s_over_r, args.fidelity, args.sleep))
+            if not args.no_liggghts:
+                peer.append(liggghts_run(args.peer, theta, s_over_r, engine[-1]["t_end"]))
+        row = {"theta": theta, "s_over_r": s_over_r, "engine": engine, "liggghts": peer,
+               "engine_wall_median": statistics.median(r["wall_seconds"] for r in engine)}
+        if peer:
+            row["liggghts_wall_median"] = statistics.median(peer_seconds(r) for r in peer)
+            row["ratio"] = row["liggghts_wall_median"] / row["engine_wall_median"]
+        report["points"].append(row)
+        print(f"theta {theta:g}, S/r {s_over_r:g}: engine {row['engine_wall_median']:.0f} s to its end at "
+              f"t = {engine[-1]['t_end']:.1f} s ({engine[-1]['ended_by']}; undisturbed run "
+              f"{engine[-1]['undisturbed_wall_seconds']:.0f} s apart)"
+              + (f"; LIGGGHTS {row['liggghts_wall_median']:.0f} s for the same duration; ratio {row['ratio']:.2f} "
+                 f"(target {TARGET_RATIO:g})" if peer else ""), flush=True)
+    if args.throughput:
+        report["throughput"] = throughput(*args.points[0], args.fidelity, args.sleep)
+        t = report["throughput"]
+        print(f"throughput at theta {args.points[0][0]:g}, S/r {args.points[0][1]:g}: two one-thread runs side by "
+              f"side {t['runs_per_hour_two_one_thread']:.1f} runs/h, one two-thread run "
+              f"{t['runs_per_hour_one_two_thread']:.1f} runs/h")
+    args.out.write_text(json.dumps(report, indent=1) + "\n")
+    print(f"machine: {report['cpu']}; written {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
