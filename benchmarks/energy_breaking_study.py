@@ -10,7 +10,10 @@ stored runs give E_K = 0.38-0.57 at θ = 20-40° and 0.11-0.24 at 10°, with the
 Runs (:func:`plan`, fixed before any run): θ = 20° and 35° (θ/φ = 0.67, 1.17), S/r = 6, 10, 14, 18, 23
 (S/W = 0.16 to 0.61), seed 1, fidelity ``quick`` but keeping the whole channel (``keep_downstream=None``, so that
 the grains that passed the slit count in the channel reading), each barrier run against the undisturbed run of
-its slope and settings. Readings of each pair (:func:`readings`), all from the runs' ``kinetic_energy.csv``:
+its slope and settings. Every run stops at 12 s of simulated time (``max_time``): the readings below use
+nothing later than t0 + 20 sqrt(H/g) ≤ 1.3 + 7.4 s, and a run is the same run up to its end whatever its time
+limit, so the limit changes no reading and spares minutes of drain per run. Readings of each pair
+(:func:`readings`), all from the runs' ``kinetic_energy.csv``:
 
 * ``scene``: the scene's E_K (K upstream, window 10 sqrt(H/g));
 * ``window_2x``: K upstream, window 20 sqrt(H/g) (how much the window's end matters);
@@ -56,7 +59,7 @@ SLOPES = (20.0, 35.0)  # [deg]
 OPENINGS = (6.0, 10.0, 14.0, 18.0, 23.0)  # S/r [-]
 SEED = 1
 FIDELITY = "quick"
-OVERRIDES = {"keep_downstream": None}
+OVERRIDES = {"keep_downstream": None, "max_time": 12.0}  # [m], [s]: whole channel; past every reading's window
 VERY_HIGH = 0.8  # [-] "always very high", as read here
 WEAK_SLOPE = 0.1  # [-] "a weak function of the channel inclination", as read here
 FINISHED = ("rest", "drained", "settled", "max_time")
