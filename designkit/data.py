@@ -24,7 +24,7 @@ import pandas as pd
 import database
 import database.store
 
-from .models import FEATURES
+from .common import FEATURES
 
 __all__ = ["training_table", "design_matrix"]
 

@@ -30,6 +30,9 @@ interval ``expit(μ ± c σ)`` lie inside (0, 1) whatever the data or the slope.
 of z, and an interval's coverage is that of the latent interval (the map is monotone), so a calibration
 factor on σ keeps its meaning. ``link="identity"`` (the default of the class; the surrogates of a release use
 "logit") fits y itself.
+
+The coordinates, the links and :func:`one_blas_thread` are defined in :mod:`designkit.common`, which imports
+without scikit-learn, and re-exported here.
 """
 
 from __future__ import annotations
@@ -45,56 +48,14 @@ from sklearn.preprocessing import PolynomialFeatures, StandardScaler
 from sklearn.utils.multiclass import unique_labels
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from dem.measurements import MECHANISMS  # R, P, B, I (Fig. 15): the labels the engine gives the runs
+from .common import (FEATURES, FRACTION_CLIP, LINKS, MECHANISMS, Z90, link_forward, link_inverse,  # noqa: F401
+                     one_blas_thread)
 
 __all__ = ["FEATURES", "MECHANISMS", "Z90", "CLASSIFIER_FAMILIES", "REGRESSOR_FAMILIES", "LINKS", "FRACTION_CLIP",
            "MechanismClassifier", "EfficiencyRegressor", "one_blas_thread", "link_forward", "link_inverse"]
 
-FEATURES = ("theta_over_phi", "s_over_r", "phi")
 CLASSIFIER_FAMILIES = ("gaussian_process", "logistic", "random_forest")
 REGRESSOR_FAMILIES = ("gaussian_process", "bayesian_polynomial", "random_forest")
-Z90 = 1.6448536269514722  # a 90 % interval is mean ± Z90 σ (normal quantile 0.95)
-LINKS = ("identity", "logit")
-# a fraction is clipped to [ε, 1 − ε] before its logit: logit(0.98) = 3.9, so a run that kept everything does not
-# pull the latent curve far out, and the noise of a value near 0 or 1 does not dominate the fit (on the synthetic
-# linear truth of the tests ε = 0.005 doubled the leave-one-slope-out RMSE); predictions stay within (0, 1), and
-# near [0.02, 0.98] at the data: a retention of 0.98 or more reads as 0.98
-FRACTION_CLIP = 0.02
-
-
-def link_forward(y, link: str) -> np.ndarray:
-    """y in the space the regressor fits: y itself ("identity") or logit(clip(y, ε, 1 − ε)) ("logit")."""
-    y = np.asarray(y, dtype=float)
-    if link == "identity":
-        return y
-    if link == "logit":
-        c = np.clip(y, FRACTION_CLIP, 1.0 - FRACTION_CLIP)
-        return np.log(c) - np.log1p(-c)
-    raise ValueError(f"link must be one of {LINKS}, got {link!r}")
-
-
-def link_inverse(z, link: str) -> np.ndarray:
-    """The inverse of :func:`link_forward` (the logistic function for "logit"), without the clipping."""
-    z = np.asarray(z, dtype=float)
-    if link == "identity":
-        return z
-    if link == "logit":
-        return 0.5 * (1.0 + np.tanh(0.5 * z))  # expit, without overflow warnings
-    raise ValueError(f"link must be one of {LINKS}, got {link!r}")
-
-
-_CONTROLLER = None
-
-
-def one_blas_thread():
-    """Context in which BLAS (numpy's and scipy's OpenBLAS or MKL) runs on one thread. The thread pools are found
-    once per process (finding them costs milliseconds, more than a prediction)."""
-    global _CONTROLLER
-    if _CONTROLLER is None:
-        from threadpoolctl import ThreadpoolController
-
-        _CONTROLLER = ThreadpoolController()
-    return _CONTROLLER.limit(limits=1, user_api="blas")
 
 
 def _rbf(n_features: int):

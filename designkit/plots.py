@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .models import MECHANISMS
+from .common import MECHANISMS
 
 __all__ = ["MECHANISM_COLOURS", "state_diagram", "efficiency_curves", "recommended_band"]
 

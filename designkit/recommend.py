@@ -73,7 +73,7 @@ from database.release import list_releases
 from database.sweep import INT64_MAX
 from dem.constitutive import friction_from_repose_angle, max_repose_angle
 
-from .models import MECHANISMS, Z90
+from .common import MECHANISMS, Z90
 from .stores import (FRESH_RUN_NOTE, WORK_DIR, Located, check_release_name, check_root, copy_release_parts,
                      is_fresh_run_release, locate, shipped_root, user_store_root)
 from .surrogate import load_surrogate

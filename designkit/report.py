@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .models import MECHANISMS
+from .common import MECHANISMS
 from .plots import MECHANISM_COLOURS, MECHANISM_NAMES, state_diagram
 
 __all__ = ["answer_text", "report_figure", "write_report", "REPORT_SUFFIXES"]

@@ -26,9 +26,9 @@ import numpy as np
 import pandas as pd
 from sklearn.exceptions import ConvergenceWarning
 
+from .common import FEATURES, MECHANISMS, Z90, link_forward, link_inverse, one_blas_thread
 from .data import design_matrix, training_table
-from .models import (FEATURES, MECHANISMS, Z90, EfficiencyRegressor, MechanismClassifier, link_forward,
-                     link_inverse, one_blas_thread)
+from .models import EfficiencyRegressor, MechanismClassifier
 from .region import SampledRegion
 
 __all__ = ["Surrogate", "load_surrogate", "calibration_factor", "factor_holding_ninety_percent", "calibration_key",
@@ -315,7 +315,7 @@ def calibration_key(table: pd.DataFrame, regressor_family: str) -> str:
     digest.update(table[columns].to_csv(index=False).encode())
     digest.update(f"{regressor_family} link {EFFICIENCY_LINK} sklearn {sklearn.__version__} numpy {np.__version__} "
                   f"scipy {scipy.__version__}".encode())
-    for name in ("data.py", "models.py", "selection.py", "surrogate.py"):
+    for name in ("common.py", "data.py", "models.py", "selection.py", "surrogate.py"):
         digest.update((here / name).read_bytes())
     return digest.hexdigest()
 
@@ -404,8 +404,6 @@ def calibration_factor(table: pd.DataFrame, target: str, family: str = DEFAULT_R
 def factor_holding_ninety_percent(y, mean, std) -> float:
     """The least factor c >= 1 such that |y − mean| <= 1.645 c σ for at least 90 % of the values (see
     :func:`calibration_factor`)."""
-    from .models import Z90
-
     z = np.sort(np.abs(np.asarray(y, float) - mean) / np.maximum(std, 1e-12))
     needed = z[math.ceil(0.9 * len(z)) - 1] * (1.0 + 1e-9)
     return float(max(1.0, needed / Z90))
