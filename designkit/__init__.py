@@ -8,15 +8,36 @@ Modules: :mod:`designkit.models` (scikit-learn estimators of the mechanism, E_m 
 :mod:`designkit.selection` (cross-validation by slope, calibration), :mod:`designkit.region` (the sampled
 region), :mod:`designkit.surrogate` (the models fitted to a release), :mod:`designkit.stores` (the shipped store, which
 designkit only reads, and the user stores its fresh runs go to), :mod:`designkit.recommend` (``recommend_slit``),
-:mod:`designkit.plots` (design charts). Command line: ``python -m designkit --help``.
+:mod:`designkit.plots` (design charts), :mod:`designkit.common` (what the models share). Command line:
+``python -m designkit --help``.
 """
 
-from .models import FEATURES, MECHANISMS, EfficiencyRegressor, MechanismClassifier
-from .recommend import (OBJECTIVES, Band, FreshRunsInterrupted, OutsideSampledRegion, Recommendation, recommend_slit,
-                        select_band)
-from .region import SampledRegion
-from .surrogate import Surrogate, load_surrogate
+import importlib
 
 __all__ = ["recommend_slit", "Recommendation", "OutsideSampledRegion", "FreshRunsInterrupted", "select_band", "Band",
            "OBJECTIVES", "Surrogate", "load_surrogate", "SampledRegion", "MechanismClassifier", "EfficiencyRegressor",
            "FEATURES", "MECHANISMS"]
+
+# where each name of __all__ is defined. The modules are imported when a name (or a submodule) is first asked
+# for, not by `import designkit`, so that what does not need scikit-learn (designkit.models) does not import it
+_HOMES = {"recommend_slit": "recommend", "Recommendation": "recommend", "OutsideSampledRegion": "recommend",
+          "FreshRunsInterrupted": "recommend", "select_band": "recommend", "Band": "recommend",
+          "OBJECTIVES": "recommend", "Surrogate": "surrogate", "load_surrogate": "surrogate",
+          "SampledRegion": "region", "MechanismClassifier": "models", "EfficiencyRegressor": "models",
+          "FEATURES": "common", "MECHANISMS": "common"}
+_SUBMODULES = ("common", "data", "models", "plots", "recommend", "region", "report", "selection", "stores",
+               "surrogate")
+
+
+def __getattr__(name: str):
+    if name in _SUBMODULES:
+        return importlib.import_module(f"{__name__}.{name}")
+    if name not in _HOMES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{_HOMES[name]}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__) | set(_SUBMODULES))
