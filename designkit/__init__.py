@@ -8,8 +8,8 @@ Modules: :mod:`designkit.models` (scikit-learn estimators of the mechanism, E_m 
 :mod:`designkit.selection` (cross-validation by slope, calibration), :mod:`designkit.region` (the sampled
 region), :mod:`designkit.surrogate` (the models fitted to a release), :mod:`designkit.stores` (the shipped store, which
 designkit only reads, and the user stores its fresh runs go to), :mod:`designkit.recommend` (``recommend_slit``),
-:mod:`designkit.plots` (design charts), :mod:`designkit.common` (what the models share). Command line:
-``python -m designkit --help``.
+:mod:`designkit.plots` (design charts), :mod:`designkit.fitted` (the fitted Gaussian processes as arrays),
+:mod:`designkit.common` (what the models share). Command line: ``python -m designkit --help``.
 """
 
 import importlib
@@ -25,8 +25,8 @@ _HOMES = {"recommend_slit": "recommend", "Recommendation": "recommend", "Outside
           "OBJECTIVES": "recommend", "Surrogate": "surrogate", "load_surrogate": "surrogate",
           "SampledRegion": "region", "MechanismClassifier": "models", "EfficiencyRegressor": "models",
           "FEATURES": "common", "MECHANISMS": "common"}
-_SUBMODULES = ("common", "data", "models", "plots", "recommend", "region", "report", "selection", "stores",
-               "surrogate")
+_SUBMODULES = ("common", "data", "fitted", "models", "plots", "recommend", "region", "report", "selection",
+               "stores", "surrogate")
 
 
 def __getattr__(name: str):

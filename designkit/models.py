@@ -31,8 +31,9 @@ of z, and an interval's coverage is that of the latent interval (the map is mono
 factor on σ keeps its meaning. ``link="identity"`` (the default of the class; the surrogates of a release use
 "logit") fits y itself.
 
-The coordinates, the links and :func:`one_blas_thread` are defined in :mod:`designkit.common`, which imports
-without scikit-learn, and re-exported here.
+The coordinates, the links and :func:`one_blas_thread` are defined in :mod:`designkit.common`, which answers from
+fitted models import without scikit-learn, and re-exported here; the fitted Gaussian processes predict as plain
+arrays (:mod:`designkit.fitted`).
 """
 
 from __future__ import annotations
@@ -52,22 +53,36 @@ from .common import (FEATURES, FRACTION_CLIP, LINKS, MECHANISMS, Z90, link_forwa
                      one_blas_thread)
 
 __all__ = ["FEATURES", "MECHANISMS", "Z90", "CLASSIFIER_FAMILIES", "REGRESSOR_FAMILIES", "LINKS", "FRACTION_CLIP",
-           "MechanismClassifier", "EfficiencyRegressor", "one_blas_thread", "link_forward", "link_inverse"]
+           "MechanismClassifier", "EfficiencyRegressor", "one_blas_thread", "link_forward", "link_inverse",
+           "classifier_kernel", "regressor_kernel"]
 
 CLASSIFIER_FAMILIES = ("gaussian_process", "logistic", "random_forest")
 REGRESSOR_FAMILIES = ("gaussian_process", "bayesian_polynomial", "random_forest")
 
 
-def _rbf(n_features: int):
+def _rbf(n_features: int, length_scale=None):
     # inputs are standardised; a length scale under 0.5 standard deviations would let the model fall back
     # to its prior between neighbouring sampled openings (S/r is sampled every ~0.3 standard deviations)
-    return RBF(length_scale=np.ones(n_features), length_scale_bounds=(0.5, 1e3))
+    return RBF(length_scale=np.ones(n_features) if length_scale is None else length_scale,
+               length_scale_bounds=(0.5, 1e3))
+
+
+def classifier_kernel(n_features: int, constant=1.0, length_scale=None):
+    """The Gaussian-process classifier's kernel c · RBF(ℓ) over standardised inputs, within the bounds its fit
+    searches; the hyper-parameters c [-] and ℓ [-] (one per input) default to where the fit starts."""
+    return ConstantKernel(constant, (1e-2, 1e2)) * _rbf(n_features, length_scale)
+
+
+def regressor_kernel(n_features: int, constant=0.1, length_scale=None, noise_level=1e-3):
+    """The Gaussian-process regressor's kernel c · RBF(ℓ) + white noise σ_n² over standardised inputs, within the
+    bounds its fit searches; the hyper-parameters default to where the fit starts."""
+    return (ConstantKernel(constant, (1e-3, 1e1)) * _rbf(n_features, length_scale)
+            + WhiteKernel(noise_level, (1e-6, 1e0)))
 
 
 def _classifier_of(family: str, n_features: int, random_state, n_estimators: int = 200):
     if family == "gaussian_process":
-        kernel = ConstantKernel(1.0, (1e-2, 1e2)) * _rbf(n_features)
-        return GaussianProcessClassifier(kernel=kernel, random_state=random_state)
+        return GaussianProcessClassifier(kernel=classifier_kernel(n_features), random_state=random_state)
     if family == "logistic":
         return make_pipeline(PolynomialFeatures(2), StandardScaler(), LogisticRegression(C=1.0, max_iter=2000))
     if family == "random_forest":
@@ -77,10 +92,8 @@ def _classifier_of(family: str, n_features: int, random_state, n_estimators: int
 
 def _regressor_of(family: str, n_features: int, random_state, n_estimators: int = 200, n_restarts: int = 2):
     if family == "gaussian_process":
-        kernel = (ConstantKernel(0.1, (1e-3, 1e1)) * _rbf(n_features)
-                  + WhiteKernel(1e-3, (1e-6, 1e0)))
-        return GaussianProcessRegressor(kernel=kernel, normalize_y=True, n_restarts_optimizer=n_restarts,
-                                        random_state=random_state)
+        return GaussianProcessRegressor(kernel=regressor_kernel(n_features), normalize_y=True,
+                                        n_restarts_optimizer=n_restarts, random_state=random_state)
     if family == "bayesian_polynomial":
         return make_pipeline(PolynomialFeatures(2), StandardScaler(), BayesianRidge())
     if family == "random_forest":

@@ -1,8 +1,9 @@
 """The fitted surrogates of one database release, and the sampled region they may answer in.
 
 Models are fitted from the release's runs each time a :class:`Surrogate` is built (a second or two for a
-few hundred runs); nothing is read back from a pickle. :func:`load_surrogate` keeps one per (store, release,
-manifest content, families) in memory.
+few hundred runs, with scikit-learn); the Gaussian-process fits are kept, and predict, as plain arrays
+(:mod:`designkit.fitted`); nothing is read back from a pickle. :func:`load_surrogate` keeps one per (store,
+release, manifest content, families) in memory.
 
 The interval calibration (:func:`calibration_factor`, some seconds of cross-validation fits) is cached on disk
 in :func:`calibration_cache_dir` (``~/.cache/slitdam/designkit``), one JSON file per :func:`calibration_key`, the
@@ -24,11 +25,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from sklearn.exceptions import ConvergenceWarning
 
 from .common import FEATURES, MECHANISMS, Z90, link_forward, link_inverse, one_blas_thread
 from .data import design_matrix, training_table
-from .models import EfficiencyRegressor, MechanismClassifier
+from .fitted import BinaryLaplaceGP, FittedClassifier, FittedRegressor, SurrogateFits, fitted_form
 from .region import SampledRegion
 
 __all__ = ["Surrogate", "load_surrogate", "calibration_factor", "factor_holding_ninety_percent", "calibration_key",
@@ -48,6 +48,7 @@ EFFICIENCY_LINK = "logit"
 
 _CACHE: dict[tuple, "Surrogate"] = {}
 N_BOOTSTRAP = 20  # refits behind the band's edge intervals
+BOOTSTRAP_SEED = 0  # seed of their resampling
 N_BOOTSTRAP_MIN_RUNS = 10  # fewer runs than this: no refits (a resample would hold too few distinct runs)
 
 
@@ -68,11 +69,17 @@ class Surrogate:
     situation of a query between sampled slopes, and at the gentlest and steepest slopes a harder one, so the
     factor errs on the wide side. A release of fewer than three slopes keeps the factor at 1. ``interval_scale``
     may be given (:meth:`from_release` reads it from its cache, module docstring).
+
+    ``classifier``, ``E_m_model``, ``E_K_model``: the fitted models, of the Gaussian-process family as
+    :class:`designkit.fitted.FittedClassifier` and :class:`designkit.fitted.FittedRegressor` (which predict as
+    the scikit-learn estimators they were taken from), of another family as the estimators of
+    :mod:`designkit.models`. ``fits`` (:class:`designkit.fitted.SurrogateFits` | None) may give them, with or
+    without the bootstrap refits, instead of fitting them; they must be of the named families.
     """
 
     def __init__(self, table: pd.DataFrame, release: str, *, note: str = "", root=None,
                  classifier_family: str = DEFAULT_CLASSIFIER, regressor_family: str = DEFAULT_REGRESSOR,
-                 interval_scale: dict | None = None, origin: str | None = None):
+                 interval_scale: dict | None = None, origin: str | None = None, fits: SurrogateFits | None = None):
         if len(table) < 3:
             raise ValueError(f"release {release!r} holds {len(table)} usable barrier runs; the surrogates need "
                              f"at least 3")
@@ -82,22 +89,29 @@ class Surrogate:
         self.root = root
         self.origin = origin
         X = design_matrix(table)
-        with warnings.catch_warnings():
-            # GP hyper-parameters at a bound (phi constant in a one-material release) are expected
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            self.classifier = MechanismClassifier(classifier_family).fit(X, table["mechanism"].to_numpy())
-            self.E_m_model = EfficiencyRegressor(regressor_family, link=EFFICIENCY_LINK).fit(X, table["E_m"].to_numpy())
-            self.E_K_model = EfficiencyRegressor(regressor_family, link=EFFICIENCY_LINK).fit(X, table["E_K"].to_numpy())
-            if interval_scale is None:
-                interval_scale = {target: calibration_factor(table, target, regressor_family, EFFICIENCY_LINK)
-                                  for target in ("E_m", "E_K")}
-            self.interval_scale = {target: float(interval_scale[target]) for target in ("E_m", "E_K")}
+        if fits is not None and (fits.classifier.family, fits.E_m.family, fits.E_K.family) != (
+                classifier_family, regressor_family, regressor_family):
+            raise ValueError(f"the fits given are of the families {fits.classifier.family!r}, {fits.E_m.family!r}, "
+                             f"not {classifier_family!r}, {regressor_family!r}")
+        if fits is None or interval_scale is None:
+            from sklearn.exceptions import ConvergenceWarning
+
+            with warnings.catch_warnings():
+                # GP hyper-parameters at a bound (phi constant in a one-material release) are expected
+                warnings.simplefilter("ignore", ConvergenceWarning)
+                if fits is None:
+                    fits = _fit(X, table, classifier_family, regressor_family)
+                if interval_scale is None:
+                    interval_scale = {target: calibration_factor(table, target, regressor_family, EFFICIENCY_LINK)
+                                      for target in ("E_m", "E_K")}
+        self.classifier, self.E_m_model, self.E_K_model = fits.classifier, fits.E_m, fits.E_K
+        self.interval_scale = {target: float(interval_scale[target]) for target in ("E_m", "E_K")}
         pairs = table[["theta_over_phi", "phi"]].to_numpy(float)
         by_point: dict = {}
         for (top, phi), s in zip(np.round(pairs, 9), table["s_over_r"].to_numpy(float)):
             by_point.setdefault((top, phi), set()).add(float(s))
         self.region = SampledRegion(pairs, {k: sorted(v) for k, v in by_point.items()})
-        self._bootstrap: dict = {}
+        self._bootstrap: dict = {} if fits.bootstrap is None else {(N_BOOTSTRAP, BOOTSTRAP_SEED): fits.bootstrap}
         self._design = X
 
     @classmethod
@@ -150,7 +164,7 @@ class Surrogate:
 
     # -- bootstrap refits: the band's own uncertainty ----------------------------------------------------------
 
-    def bootstrap(self, n: int = N_BOOTSTRAP, seed: int = 0) -> list[dict]:
+    def bootstrap(self, n: int = N_BOOTSTRAP, seed: int = BOOTSTRAP_SEED) -> list[dict]:
         """``n`` refits of the classifier and the two regressors, each to a resample (with replacement, by run) of
         the training table, fitted once per surrogate and kept. A Gaussian-process refit keeps the kernel
         hyper-parameters of the full fit (the classifier's one per mechanism, one-vs-rest as the full fit) and
@@ -166,16 +180,18 @@ class Surrogate:
     def _fit_bootstrap(self, n: int, seed: int) -> list[dict]:
         if len(self.table) < N_BOOTSTRAP_MIN_RUNS:
             return []
+        from sklearn.exceptions import ConvergenceWarning
         from sklearn.gaussian_process import GaussianProcessClassifier
+
+        from .models import EfficiencyRegressor, MechanismClassifier
 
         X = design_matrix(self.table)
         labels = self.table["mechanism"].to_numpy()
         rng = np.random.default_rng(seed)
         classes = list(self.classifier.classes_)
-        gp = self.classifier.family == "gaussian_process" and self.classifier.model_ is not None
+        gp = isinstance(self.classifier, FittedClassifier) and self.classifier.binaries is not None
         if gp:
-            base = self.classifier.model_.base_estimator_
-            kernels = ([e.kernel_ for e in base.estimators_] if len(classes) > 2 else [base.kernel_])
+            kernels = [binary.kernel.to_sklearn() for binary in self.classifier.binaries]
         refits = []
         with warnings.catch_warnings(), one_blas_thread():
             warnings.simplefilter("ignore", ConvergenceWarning)
@@ -191,15 +207,15 @@ class Surrogate:
                         if target.min() == target.max():
                             binaries.append(float(target[0]))       # a constant: the class always or never
                         else:
-                            binaries.append(GaussianProcessClassifier(kernel=kernels[k], optimizer=None)
-                                            .fit(Zb, target))
+                            fitted = GaussianProcessClassifier(kernel=kernels[k], optimizer=None).fit(Zb, target)
+                            binaries.append(BinaryLaplaceGP.from_sklearn(fitted.base_estimator_))
                     refit["classifiers"] = binaries
                 else:
-                    refit["classifiers"] = MechanismClassifier(self.classifier.family).fit(Xb, yb)
+                    refit["classifiers"] = fitted_form(MechanismClassifier(self.classifier.family).fit(Xb, yb))
                 for target, model in (("E_m", self.E_m_model), ("E_K", self.E_K_model)):
-                    kernel = model.model_.kernel_ if model.family == "gaussian_process" else None
-                    refit[target] = EfficiencyRegressor(model.family, link=model.link, kernel=kernel).fit(
-                        Xb, self.table[target].to_numpy(float)[rows])
+                    kernel = model.kernel.to_sklearn() if isinstance(model, FittedRegressor) else None
+                    refit[target] = fitted_form(EfficiencyRegressor(model.family, link=model.link, kernel=kernel).fit(
+                        Xb, self.table[target].to_numpy(float)[rows]))
                 refits.append(refit)
         return refits
 
@@ -231,8 +247,7 @@ class Surrogate:
                 models = refit["classifiers"]
                 if isinstance(models, list):
                     cols = [np.full(len(s), m) if isinstance(m, float) else
-                            _binary_gpc_proba(m.base_estimator_, columns(m.base_estimator_.kernel_, k, rows), Z)
-                            for k, m in enumerate(models)]
+                            m.proba_from_kernel(columns(m.kernel, k, rows), Z) for k, m in enumerate(models)]
                     if len(classes) == 2:
                         raw = np.column_stack([1.0 - cols[0], cols[0]])
                     else:
@@ -248,13 +263,12 @@ class Surrogate:
                 pred = {"proba": proba}
                 for target in ("E_m", "E_K"):
                     model = refit[target]
-                    if model.family == "gaussian_process":
-                        gpr = model.model_
-                        key = (target, id(gpr.kernel_))
+                    if isinstance(model, FittedRegressor):
+                        key = (target, id(model))
                         if key not in gram:
-                            gram[key] = gpr.kernel_(_scaled(model.scaler_, X), _scaled(model.scaler_, X_all))
-                        latent = gram[key][:, rows] @ gpr.alpha_
-                        latent = latent * gpr._y_train_std + gpr._y_train_mean
+                            gram[key] = model.kernel(_scaled(model.scaler_, X), _scaled(model.scaler_, X_all))
+                        latent = gram[key][:, rows] @ model.alpha
+                        latent = latent * model.y_std + model.y_mean
                         pred[target] = link_inverse(latent, model.link)
                     else:
                         pred[target] = model.predict(X)
@@ -263,26 +277,20 @@ class Surrogate:
 
 
 def _scaled(scaler, X: np.ndarray) -> np.ndarray:
-    """``scaler.transform(X)`` of a fitted StandardScaler, without its input checks (X is ours)."""
+    """``scaler.transform(X)`` of a fitted StandardScaler or Standardisation, without its input checks (X is
+    ours)."""
     return (X - scaler.mean_) / scaler.scale_
 
 
-def _binary_gpc_proba(binary, K_star: np.ndarray, Z: np.ndarray) -> np.ndarray:
-    """P(class) of a fitted binary Laplace GP classifier (scikit-learn's _BinaryGaussianProcessClassifierLaplace)
-    from the kernel between the query points and its training points, ``K_star`` (m, n): GPML Algorithm 3.2,
-    lines 4-7, as its predict_proba computes them."""
-    from scipy.linalg import solve_triangular
-    from scipy.special import erf
-    from sklearn.gaussian_process._gpc import COEFS, LAMBDAS
+def _fit(X: np.ndarray, table: pd.DataFrame, classifier_family: str, regressor_family: str) -> SurrogateFits:
+    """The classifier and the two regressors fitted to the design matrix ``X`` of ``table`` (scikit-learn),
+    Gaussian processes in their fitted form (:func:`designkit.fitted.fitted_form`); no bootstrap refits yet."""
+    from .models import EfficiencyRegressor, MechanismClassifier
 
-    f_star = K_star @ (binary.y_train_ - binary.pi_)
-    v = solve_triangular(binary.L_, binary.W_sr_[:, None] * K_star.T, lower=True)
-    var = np.maximum(binary.kernel_.diag(Z) - np.einsum("ij,ij->j", v, v), 1e-12)
-    alpha = 1 / (2 * var)
-    gamma = LAMBDAS * f_star
-    integrals = (np.sqrt(np.pi / alpha) * erf(gamma * np.sqrt(alpha / (alpha + LAMBDAS ** 2)))
-                 / (2 * np.sqrt(var * 2 * np.pi)))
-    return (COEFS * integrals).sum(axis=0) + 0.5 * COEFS.sum()
+    classifier = MechanismClassifier(classifier_family).fit(X, table["mechanism"].to_numpy())
+    E_m = EfficiencyRegressor(regressor_family, link=EFFICIENCY_LINK).fit(X, table["E_m"].to_numpy())
+    E_K = EfficiencyRegressor(regressor_family, link=EFFICIENCY_LINK).fit(X, table["E_K"].to_numpy())
+    return SurrogateFits(fitted_form(classifier), fitted_form(E_m), fitted_form(E_K))
 
 
 # -- the calibration cache ---------------------------------------------------------------------------------------

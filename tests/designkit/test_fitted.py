@@ -1,0 +1,112 @@
+"""The fitted Gaussian processes as arrays (designkit.fitted) predict as the scikit-learn estimators they are
+taken from, to the last bit: equalities here are exact (``np.testing.assert_array_equal``), never approximate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from designkit.data import design_matrix, training_table
+from designkit.fitted import BinaryLaplaceGP, FittedClassifier, FittedRegressor, GPKernel
+from designkit.models import EfficiencyRegressor, MechanismClassifier, regressor_kernel
+
+# the estimators fitted here reach the bounds of their hyper-parameters on the small synthetic grid, as expected
+pytestmark = pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
+
+
+def queries(n: int = 200) -> np.ndarray:
+    """Design points inside and around the synthetic grid (θ/φ 0.33-1.33, S/r 2-12, φ 30 deg) and beyond it."""
+    rng = np.random.default_rng(7)
+    return np.column_stack([rng.uniform(0.1, 1.8, n), rng.uniform(0.5, 16.0, n), rng.uniform(25.0, 35.0, n)])
+
+
+@pytest.mark.parametrize("mechanisms", [("R", "P"), ("R", "P", "B", "I")])
+def test_fitted_classifier_predicts_as_the_estimator_to_the_last_bit(synthetic_store, mechanisms):
+    table = training_table(root=synthetic_store)
+    table = table[table["mechanism"].isin(mechanisms)]
+    estimator = MechanismClassifier().fit(design_matrix(table), table["mechanism"].to_numpy())
+    fitted = FittedClassifier.from_estimator(estimator)
+    assert len(fitted.binaries) == (1 if len(mechanisms) == 2 else len(mechanisms))
+    X = queries()
+    np.testing.assert_array_equal(fitted.predict_proba(X), estimator.predict_proba(X))
+    np.testing.assert_array_equal(fitted.predict(X), estimator.predict(X))
+    np.testing.assert_array_equal(fitted.classes_, estimator.classes_)
+
+
+def test_fitted_classifier_of_one_mechanism_is_certain():
+    X = np.random.default_rng(0).uniform(size=(6, 3))
+    fitted = FittedClassifier.from_estimator(MechanismClassifier().fit(X, ["B"] * 6))
+    assert fitted.binaries is None and fitted.predict(X[:2]).tolist() == ["B", "B"]
+    np.testing.assert_array_equal(fitted.predict_proba(X[:2]), [[1.0], [1.0]])
+
+
+@pytest.mark.parametrize("target, link", [("E_m", "logit"), ("E_K", "logit"), ("E_m", "identity")])
+def test_fitted_regressor_predicts_as_the_estimator_to_the_last_bit(synthetic_store, target, link):
+    table = training_table(root=synthetic_store)
+    estimator = EfficiencyRegressor(link=link).fit(design_matrix(table), table[target].to_numpy())
+    fitted = FittedRegressor.from_estimator(estimator)
+    X = queries()
+    for got, want in zip(fitted.predict_latent(X), estimator.predict_latent(X)):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(fitted.predict_latent(X, return_std=False)[0],
+                                  estimator.predict_latent(X, return_std=False)[0])
+    np.testing.assert_array_equal(fitted.predict(X), estimator.predict(X))
+    for got, want in zip(fitted.predict_interval(X, factor=1.7), estimator.predict_interval(X, factor=1.7)):
+        np.testing.assert_array_equal(got, want)
+
+
+def test_fitted_models_refuse_inputs_that_are_not_design_points(synthetic_store):
+    table = training_table(root=synthetic_store)
+    X = design_matrix(table)
+    fitted = FittedRegressor.from_estimator(EfficiencyRegressor(n_restarts=0).fit(X, table["E_m"].to_numpy()))
+    with pytest.raises(ValueError, match="3 columns"):
+        fitted.predict(X[:, :2])
+    with pytest.raises(ValueError, match="finite"):
+        fitted.predict(np.array([[0.5, np.nan, 30.0]]))
+
+
+def test_a_kernel_rebuilt_from_its_hyper_parameters_refits_as_the_original(synthetic_store):
+    # the bootstrap refits keep the full fit's kernel: rebuilt from the arrays (to_sklearn), it must give the same
+    # kernel values and the same refits as the fitted scikit-learn kernel itself
+    from sklearn.gaussian_process import GaussianProcessClassifier
+
+    table = training_table(root=synthetic_store)
+    X, rows = design_matrix(table), np.random.default_rng(3).integers(0, len(table), len(table))
+    regressor = EfficiencyRegressor(link="logit").fit(X, table["E_K"].to_numpy())
+    kernel = FittedRegressor.from_estimator(regressor).kernel
+    Z = regressor.scaler_.transform(X)
+    np.testing.assert_array_equal(kernel.to_sklearn()(Z[:7], Z), regressor.model_.kernel_(Z[:7], Z))
+    np.testing.assert_array_equal(kernel(Z[:7], Z), regressor.model_.kernel_(Z[:7], Z))
+    np.testing.assert_array_equal(kernel.diag(Z), regressor.model_.kernel_.diag(Z))
+    refits = [EfficiencyRegressor(link="logit", kernel=k).fit(X[rows], table["E_K"].to_numpy()[rows])
+              for k in (regressor.model_.kernel_, kernel.to_sklearn())]
+    for got, want in zip(refits[1].predict_latent(queries()), refits[0].predict_latent(queries())):
+        np.testing.assert_array_equal(got, want)
+    # a refit without optimiser sets the kernel's hyper-parameters to exp(log(value)), which is not always the
+    # value: at hyper-parameters where it is not, the rebuilt kernel must still refit as the original
+    rng = np.random.default_rng(11)
+    values = [v for v in rng.uniform(0.5, 5.0, 200) if np.exp(np.log(v)) != v]
+    original = regressor_kernel(3, values[0], np.array(values[1:4]), values[4] * 1e-3)
+    rebuilt = GPKernel.from_sklearn(original).to_sklearn()
+    refits = [EfficiencyRegressor(link="logit", kernel=k).fit(X[rows], table["E_K"].to_numpy()[rows])
+              for k in (original, rebuilt)]
+    for got, want in zip(refits[1].predict_latent(queries()), refits[0].predict_latent(queries())):
+        np.testing.assert_array_equal(got, want)
+
+    classifier = MechanismClassifier().fit(X, table["mechanism"].to_numpy())
+    original = classifier.model_.base_estimator_.estimators_[0].kernel_
+    rebuilt = FittedClassifier.from_estimator(classifier).binaries[0].kernel.to_sklearn()
+    target = (table["mechanism"].to_numpy()[rows] == classifier.classes_[0]).astype(int)
+    Zb = classifier.scaler_.transform(X[rows])
+    binaries = [BinaryLaplaceGP.from_sklearn(GaussianProcessClassifier(kernel=k, optimizer=None).fit(Zb, target)
+                                             .base_estimator_) for k in (original, rebuilt)]
+    Zq = classifier.scaler_.transform(queries())
+    np.testing.assert_array_equal(binaries[1].proba(Zq), binaries[0].proba(Zq))
+
+
+def test_kernel_of_another_form_is_refused():
+    from sklearn.gaussian_process.kernels import RBF
+
+    with pytest.raises(TypeError, match="not a kernel"):
+        GPKernel.from_sklearn(RBF(1.0))
