@@ -8,8 +8,9 @@ Modules: :mod:`designkit.models` (scikit-learn estimators of the mechanism, E_m 
 :mod:`designkit.selection` (cross-validation by slope, calibration), :mod:`designkit.region` (the sampled
 region), :mod:`designkit.surrogate` (the models fitted to a release), :mod:`designkit.stores` (the shipped store, which
 designkit only reads, and the user stores its fresh runs go to), :mod:`designkit.recommend` (``recommend_slit``),
-:mod:`designkit.plots` (design charts), :mod:`designkit.fitted` (the fitted Gaussian processes as arrays),
-:mod:`designkit.common` (what the models share). Command line: ``python -m designkit --help``.
+:mod:`designkit.plots` (design charts), :mod:`designkit.fitted` and :mod:`designkit.model_cache` (the fitted
+Gaussian processes as arrays, and their cache on disk), :mod:`designkit.common` (what the models share).
+Command line: ``python -m designkit --help``.
 """
 
 import importlib
@@ -19,14 +20,15 @@ __all__ = ["recommend_slit", "Recommendation", "OutsideSampledRegion", "FreshRun
            "FEATURES", "MECHANISMS"]
 
 # where each name of __all__ is defined. The modules are imported when a name (or a submodule) is first asked
-# for, not by `import designkit`, so that what does not need scikit-learn (designkit.models) does not import it
+# for, not by `import designkit`: an answer from fitted models in the model cache needs neither scikit-learn
+# (designkit.models) nor matplotlib (designkit.plots), whose imports would take most of a cold start
 _HOMES = {"recommend_slit": "recommend", "Recommendation": "recommend", "OutsideSampledRegion": "recommend",
           "FreshRunsInterrupted": "recommend", "select_band": "recommend", "Band": "recommend",
           "OBJECTIVES": "recommend", "Surrogate": "surrogate", "load_surrogate": "surrogate",
           "SampledRegion": "region", "MechanismClassifier": "models", "EfficiencyRegressor": "models",
           "FEATURES": "common", "MECHANISMS": "common"}
-_SUBMODULES = ("common", "data", "fitted", "models", "plots", "recommend", "region", "report", "selection",
-               "stores", "surrogate")
+_SUBMODULES = ("common", "data", "fitted", "model_cache", "models", "plots", "recommend", "region", "report",
+               "selection", "stores", "surrogate")
 
 
 def __getattr__(name: str):

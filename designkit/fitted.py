@@ -17,8 +17,11 @@ The kernels are c · RBF(ℓ) (classifier) and c · RBF(ℓ) + σ_n² δ (regres
 :class:`designkit.models.MechanismClassifier` and :class:`designkit.models.EfficiencyRegressor` of that family
 do: the operations of scikit-learn's own predictions, on the same arrays and in the same order, so the same
 numbers to the last bit (tests/designkit/test_fitted.py compares them with the installed scikit-learn). A
-:class:`designkit.surrogate.Surrogate` keeps its Gaussian-process fits in this form and predicts from them;
-fitting needs scikit-learn, predicting does not.
+:class:`designkit.surrogate.Surrogate` keeps its Gaussian-process fits in this form, fitted at load or read back
+from the model cache (:mod:`designkit.model_cache`); fitting needs scikit-learn, predicting does not.
+
+:func:`fits_to_arrays` and :func:`fits_from_arrays` turn a surrogate's fits (:class:`SurrogateFits`) into named
+arrays and back, checking every name, dtype, shape and value on the way back.
 """
 
 from __future__ import annotations
@@ -31,10 +34,10 @@ from scipy.linalg import solve, solve_triangular
 from scipy.spatial.distance import cdist
 from scipy.special import erf
 
-from .common import Z90, link_inverse, one_blas_thread
+from .common import FEATURES, LINKS, Z90, link_inverse, one_blas_thread
 
 __all__ = ["GPKernel", "Standardisation", "BinaryLaplaceGP", "FittedClassifier", "FittedRegressor",
-           "SurrogateFits", "fitted_form"]
+           "SurrogateFits", "fitted_form", "fits_to_arrays", "fits_from_arrays"]
 
 GAUSSIAN_PROCESS = "gaussian_process"
 
@@ -287,3 +290,208 @@ class SurrogateFits:
     E_m: object
     E_K: object
     bootstrap: list | None = None
+
+
+# -- to arrays and back --------------------------------------------------------------------------------------------
+
+
+def _put_kernel(out: dict, name: str, kernel: GPKernel) -> None:
+    out[f"{name}.constant"] = np.asarray(kernel.constant, dtype=float)
+    out[f"{name}.length_scale"] = np.asarray(kernel.length_scale, dtype=float)
+    if kernel.noise_level is not None:
+        out[f"{name}.noise_level"] = np.asarray(kernel.noise_level, dtype=float)
+
+
+def _put_scaler(out: dict, name: str, scaler: Standardisation) -> None:
+    out[f"{name}.mean"] = np.asarray(scaler.mean_, dtype=float)
+    out[f"{name}.scale"] = np.asarray(scaler.scale_, dtype=float)
+
+
+def _put_binary(out: dict, name: str, b: BinaryLaplaceGP) -> None:
+    for field in ("X_train", "y_train", "pi", "W_sr", "L", "coefs", "lambdas"):
+        out[f"{name}.{field}"] = np.asarray(getattr(b, field))
+    _put_kernel(out, f"{name}.kernel", b.kernel)
+
+
+def _put_classifier(out: dict, name: str, c: FittedClassifier) -> dict:
+    out[f"{name}.classes"] = np.asarray(c.classes_, dtype=str)
+    _put_scaler(out, f"{name}.scaler", c.scaler_)
+    for k, b in enumerate(c.binaries or []):
+        _put_binary(out, f"{name}.binary{k}", b)
+    return {"binaries": None if c.binaries is None else len(c.binaries)}
+
+
+def _put_regressor(out: dict, name: str, r: FittedRegressor) -> dict:
+    _put_scaler(out, f"{name}.scaler", r.scaler_)
+    for field in ("X_train", "alpha", "L"):
+        out[f"{name}.{field}"] = np.asarray(getattr(r, field))
+    out[f"{name}.y_mean"] = np.asarray(r.y_mean, dtype=float)
+    out[f"{name}.y_std"] = np.asarray(r.y_std, dtype=float)
+    _put_kernel(out, f"{name}.kernel", r.kernel)
+    return {"link": r.link}
+
+
+def fits_to_arrays(fits: SurrogateFits) -> tuple[dict, dict]:
+    """(layout, arrays): a JSON-able description of ``fits`` and its named arrays. Only fits of the
+    Gaussian-process families with their bootstrap refits can be written (ValueError otherwise)."""
+    if fits.bootstrap is None:
+        raise ValueError("the bootstrap refits must be fitted before the fits are written")
+    models = (fits.classifier, fits.E_m, fits.E_K)
+    if not (isinstance(fits.classifier, FittedClassifier) and isinstance(fits.E_m, FittedRegressor)
+            and isinstance(fits.E_K, FittedRegressor)):
+        raise ValueError(f"only Gaussian-process fits can be written, got {[type(m).__name__ for m in models]}")
+    arrays: dict = {}
+    layout = {"classifier": _put_classifier(arrays, "classifier", fits.classifier),
+              "E_m": _put_regressor(arrays, "E_m", fits.E_m), "E_K": _put_regressor(arrays, "E_K", fits.E_K),
+              "bootstrap": []}
+    for i, refit in enumerate(fits.bootstrap):
+        name = f"bootstrap{i}"
+        arrays[f"{name}.rows"] = np.asarray(refit["rows"], dtype=np.int64)
+        entry = {"classes": [str(c) for c in refit["classes"]]}
+        models = refit["classifiers"]
+        if isinstance(models, FittedClassifier):                     # a release of a single mechanism
+            entry["classifiers"] = {"single": _put_classifier(arrays, f"{name}.classifier", models)}
+        elif isinstance(models, list):
+            kinds = []
+            for k, m in enumerate(models):
+                if isinstance(m, float):                             # the class always or never, in this resample
+                    arrays[f"{name}.classifier{k}.constant"] = np.asarray(m, dtype=float)
+                    kinds.append("constant")
+                else:
+                    _put_binary(arrays, f"{name}.classifier{k}", m)
+                    kinds.append("binary")
+            entry["classifiers"] = {"binaries": kinds}
+        else:
+            raise ValueError(f"only Gaussian-process refits can be written, got {type(models).__name__}")
+        for target in ("E_m", "E_K"):
+            if not isinstance(refit[target], FittedRegressor):
+                raise ValueError(f"only Gaussian-process refits can be written, got {type(refit[target]).__name__}")
+            entry[target] = _put_regressor(arrays, f"{name}.{target}", refit[target])
+        layout["bootstrap"].append(entry)
+    return layout, arrays
+
+
+class _Reader:
+    """Takes arrays out of a dict by name, each checked for its dtype kind, shape and finite values; raises
+    ValueError naming the array. ``unused()``: the names never taken."""
+
+    def __init__(self, arrays: dict):
+        self.arrays, self.taken = arrays, set()
+
+    def get(self, name: str, shape: tuple, kind: str = "f") -> np.ndarray:
+        if name not in self.arrays:
+            raise ValueError(f"array {name!r} is missing")
+        a = self.arrays[name]
+        self.taken.add(name)
+        if a.dtype.kind != kind or (kind in "fi" and a.dtype.itemsize != 8):
+            raise ValueError(f"array {name!r} is of dtype {a.dtype}, not the expected one")
+        if a.ndim != len(shape) or any(want is not None and got != want for got, want in zip(a.shape, shape)):
+            raise ValueError(f"array {name!r} has shape {a.shape}, not {shape}")
+        if kind == "f" and not np.isfinite(a).all():
+            raise ValueError(f"array {name!r} holds values that are not finite")
+        return a
+
+    def unused(self) -> list[str]:
+        return sorted(set(self.arrays) - self.taken)
+
+
+def _get_kernel(r: _Reader, name: str, d: int, noise: bool) -> GPKernel:
+    # one length scale per input (the kernels of designkit.models are anisotropic), or a single one
+    stored = r.arrays.get(f"{name}.length_scale")
+    length_scale = r.get(f"{name}.length_scale", () if stored is not None and stored.ndim == 0 else (d,))
+    kernel = GPKernel(r.get(f"{name}.constant", ()), length_scale, r.get(f"{name}.noise_level", ()) if noise else None)
+    if kernel.constant <= 0 or np.any(kernel.length_scale <= 0) or (noise and kernel.noise_level < 0):
+        raise ValueError(f"kernel {name!r} has a hyper-parameter out of its range")
+    return kernel
+
+
+def _get_scaler(r: _Reader, name: str, d: int) -> Standardisation:
+    scale = r.get(f"{name}.scale", (d,))
+    if np.any(scale <= 0):
+        raise ValueError(f"array {name + '.scale'!r} holds a scale that is not positive")
+    return Standardisation(r.get(f"{name}.mean", (d,)), scale)
+
+
+def _get_binary(r: _Reader, name: str, d: int) -> BinaryLaplaceGP:
+    X_train = r.get(f"{name}.X_train", (None, d))
+    n = X_train.shape[0]
+    y_train = r.get(f"{name}.y_train", (n,), kind="i")
+    if not np.isin(y_train, (0, 1)).all():
+        raise ValueError(f"array {name + '.y_train'!r} holds labels other than 0 and 1")
+    return BinaryLaplaceGP(X_train, y_train, r.get(f"{name}.pi", (n,)), r.get(f"{name}.W_sr", (n,)),
+                           r.get(f"{name}.L", (n, n)), _get_kernel(r, f"{name}.kernel", d, noise=False),
+                           r.get(f"{name}.coefs", (5, 1)), r.get(f"{name}.lambdas", (5, 1)))
+
+
+def _get_classifier(r: _Reader, name: str, layout: dict, d: int) -> FittedClassifier:
+    classes = r.get(f"{name}.classes", (None,), kind="U")
+    scaler = _get_scaler(r, f"{name}.scaler", d)
+    count = layout.get("binaries")
+    if count is None:
+        if len(classes) != 1:
+            raise ValueError(f"classifier {name!r} has no binary classifiers but {len(classes)} classes")
+        return FittedClassifier(classes, scaler, None)
+    if len(classes) < 2 or count != (len(classes) if len(classes) > 2 else 1):
+        raise ValueError(f"classifier {name!r} has {count} binary classifiers for {len(classes)} classes")
+    return FittedClassifier(classes, scaler, [_get_binary(r, f"{name}.binary{k}", d) for k in range(count)])
+
+
+def _get_regressor(r: _Reader, name: str, layout: dict, d: int) -> FittedRegressor:
+    if layout.get("link") not in LINKS:
+        raise ValueError(f"regressor {name!r} has the link {layout.get('link')!r}, not one of {LINKS}")
+    X_train = r.get(f"{name}.X_train", (None, d))
+    n = X_train.shape[0]
+    y_std = r.get(f"{name}.y_std", ())
+    if y_std <= 0:
+        raise ValueError(f"regressor {name!r} has a normalisation that is not positive")
+    return FittedRegressor(layout["link"], _get_scaler(r, f"{name}.scaler", d), X_train, r.get(f"{name}.alpha", (n,)),
+                           r.get(f"{name}.L", (n, n)), r.get(f"{name}.y_mean", ()), y_std,
+                           _get_kernel(r, f"{name}.kernel", d, noise=True))
+
+
+def fits_from_arrays(layout: dict, arrays: dict, n_runs: int, n_refits: int) -> SurrogateFits:
+    """The :class:`SurrogateFits` that :func:`fits_to_arrays` gave ``layout`` and ``arrays`` for, for a training
+    table of ``n_runs`` runs and ``n_refits`` bootstrap refits. Raises ValueError saying what does not fit: a
+    missing or extra array, a dtype or shape other than expected, a value that is not finite or out of its range,
+    a layout that does not add up."""
+    if not isinstance(layout, dict) or not isinstance(layout.get("bootstrap"), list):
+        raise ValueError("the layout is not a description of fits")
+    if len(layout["bootstrap"]) != n_refits:
+        raise ValueError(f"it holds {len(layout['bootstrap'])} bootstrap refits, not {n_refits}")
+    d = len(FEATURES)
+    r = _Reader(arrays)
+    try:
+        classifier = _get_classifier(r, "classifier", layout["classifier"], d)
+        E_m = _get_regressor(r, "E_m", layout["E_m"], d)
+        E_K = _get_regressor(r, "E_K", layout["E_K"], d)
+        refits = []
+        for i, entry in enumerate(layout["bootstrap"]):
+            name = f"bootstrap{i}"
+            rows = r.get(f"{name}.rows", (n_runs,), kind="i")
+            if rows.min(initial=0) < 0 or rows.max(initial=0) >= n_runs:
+                raise ValueError(f"array {name + '.rows'!r} indexes runs outside the training table")
+            refit = {"classes": [str(c) for c in entry["classes"]], "rows": rows}
+            models = entry["classifiers"]
+            if "single" in models:
+                refit["classifiers"] = _get_classifier(r, f"{name}.classifier", models["single"], d)
+            else:
+                binaries = []
+                for k, kind in enumerate(models["binaries"]):
+                    if kind == "constant":
+                        value = float(r.get(f"{name}.classifier{k}.constant", ()))
+                        if value not in (0.0, 1.0):
+                            raise ValueError(f"refit {name!r} has a constant probability {value!r}, not 0 or 1")
+                        binaries.append(value)
+                    elif kind == "binary":
+                        binaries.append(_get_binary(r, f"{name}.classifier{k}", d))
+                    else:
+                        raise ValueError(f"refit {name!r} has a classifier of unknown kind {kind!r}")
+                refit["classifiers"] = binaries
+            for target in ("E_m", "E_K"):
+                refit[target] = _get_regressor(r, f"{name}.{target}", entry[target], d)
+            refits.append(refit)
+    except (KeyError, TypeError, AttributeError) as exc:  # a layout of the wrong shape
+        raise ValueError(f"the layout does not describe fits ({type(exc).__name__}: {exc})") from None
+    if r.unused():
+        raise ValueError(f"arrays {', '.join(r.unused()[:3])} belong to no fit")
+    return SurrogateFits(classifier, E_m, E_K, refits)

@@ -1,9 +1,11 @@
 """The fitted surrogates of one database release, and the sampled region they may answer in.
 
-Models are fitted from the release's runs each time a :class:`Surrogate` is built (a second or two for a
-few hundred runs, with scikit-learn); the Gaussian-process fits are kept, and predict, as plain arrays
-(:mod:`designkit.fitted`); nothing is read back from a pickle. :func:`load_surrogate` keeps one per (store,
-release, manifest content, families) in memory.
+Models are fitted from the release's runs when a :class:`Surrogate` is built (seconds for a few hundred runs,
+with scikit-learn); the Gaussian-process fits are kept as plain arrays (:mod:`designkit.fitted`), and
+:meth:`Surrogate.from_release` keeps those of the default families in the model cache
+(:mod:`designkit.model_cache`), from which later loads take them without fitting or importing scikit-learn;
+nothing is read back from a pickle. :func:`load_surrogate` keeps one surrogate per (store, release, manifest
+content, families) in memory.
 
 The interval calibration (:func:`calibration_factor`, some seconds of cross-validation fits) is cached on disk
 in :func:`calibration_cache_dir` (``~/.cache/slitdam/designkit``), one JSON file per :func:`calibration_key`, the
@@ -74,7 +76,8 @@ class Surrogate:
     :class:`designkit.fitted.FittedClassifier` and :class:`designkit.fitted.FittedRegressor` (which predict as
     the scikit-learn estimators they were taken from), of another family as the estimators of
     :mod:`designkit.models`. ``fits`` (:class:`designkit.fitted.SurrogateFits` | None) may give them, with or
-    without the bootstrap refits, instead of fitting them; they must be of the named families.
+    without the bootstrap refits, instead of fitting them (:meth:`from_release` reads them from the model cache);
+    they must be of the named families.
     """
 
     def __init__(self, table: pd.DataFrame, release: str, *, note: str = "", root=None,
@@ -120,20 +123,34 @@ class Surrogate:
         says which release None means and where an explicit release is looked for).
 
         The interval calibration is read from its cache (:func:`read_calibration`) when an entry for this
-        training table, regressor family and code passes its check, else computed and written there.
+        training table, regressor family and code passes its check, else computed and written there. The fits of
+        the default (Gaussian-process) families, the bootstrap refits included, are read likewise from the model
+        cache (:func:`designkit.model_cache.read_fits`), else fitted and written there.
         """
+        from .model_cache import model_cache_key, read_fits, write_fits
         from .stores import locate
 
         located = locate(release, root)
         manifest = located.manifest
         table = training_table(manifest["name"], root=located.root)
+        classifier = families.get("classifier_family", DEFAULT_CLASSIFIER)
         regressor = families.get("regressor_family", DEFAULT_REGRESSOR)
         key = calibration_key(table, regressor)
         scale = read_calibration(key)
+        cacheable = classifier == regressor == "gaussian_process"
+        fits = None
+        if cacheable:
+            fits_key = model_cache_key(table, classifier, regressor, link=EFFICIENCY_LINK, n_bootstrap=N_BOOTSTRAP,
+                                       bootstrap_seed=BOOTSTRAP_SEED)
+            n_refits = N_BOOTSTRAP if len(table) >= N_BOOTSTRAP_MIN_RUNS else 0  # as _fit_bootstrap makes them
+            fits = read_fits(fits_key, len(table), n_refits)
         surrogate = cls(table, manifest["name"], note=manifest.get("note", ""), root=located.root,
-                        interval_scale=scale, origin=located.origin, **families)
+                        interval_scale=scale, origin=located.origin, fits=fits, **families)
         if scale is None:
             write_calibration(key, surrogate.interval_scale)
+        if cacheable and fits is None:
+            write_fits(fits_key, SurrogateFits(surrogate.classifier, surrogate.E_m_model, surrogate.E_K_model,
+                                               surrogate.bootstrap()))
         return surrogate
 
     def predict(self, theta_over_phi: float, phi: float, s_over_r) -> dict:
@@ -313,16 +330,17 @@ def calibration_cache_dir() -> Path:
 def calibration_key(table: pd.DataFrame, regressor_family: str) -> str:
     """sha256 (hex) of everything a calibration factor is computed from: the training table's design
     coordinates, outcomes and slopes (its content, whichever release or store it came from), the regressor
-    family, the versions of scikit-learn, numpy and scipy, and designkit's model, table and calibration code."""
-    import scipy
-    import sklearn
+    family, the versions of scikit-learn, numpy and scipy (scikit-learn's from its installed metadata: the key is
+    computed without importing it), and designkit's model, table and calibration code."""
+    from .model_cache import library_versions
 
+    versions = library_versions()
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256(f"designkit calibration {CALIBRATION_FORMAT}\n".encode())
     columns = list(dict.fromkeys(list(FEATURES) + list(_TARGETS)))
     digest.update(table[columns].to_csv(index=False).encode())
-    digest.update(f"{regressor_family} link {EFFICIENCY_LINK} sklearn {sklearn.__version__} numpy {np.__version__} "
-                  f"scipy {scipy.__version__}".encode())
+    digest.update(f"{regressor_family} link {EFFICIENCY_LINK} sklearn {versions['sklearn']} numpy "
+                  f"{versions['numpy']} scipy {versions['scipy']}".encode())
     for name in ("common.py", "data.py", "models.py", "selection.py", "surrogate.py"):
         digest.update((here / name).read_bytes())
     return digest.hexdigest()

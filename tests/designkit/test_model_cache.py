@@ -1,0 +1,359 @@
+"""The cache of the fitted Gaussian processes on disk (designkit.model_cache).
+
+A surrogate read back from the cache must answer as the refit does, to the last bit (equalities here are exact,
+``np.testing.assert_array_equal``); an entry is used only for the inputs it was fitted from, and a damaged one is
+refused, refitted and rewritten; an answer from the cache imports no scikit-learn. That the fitted form predicts
+as the scikit-learn estimators is tested in test_fitted.py.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import designkit
+import designkit.model_cache as model_cache
+import designkit.surrogate as surrogate_module
+from designkit.data import training_table
+from designkit.fitted import FittedClassifier, FittedRegressor, SurrogateFits
+from designkit.model_cache import ModelCacheWarning, model_cache_key, read_fits, write_fits
+from designkit.surrogate import BOOTSTRAP_SEED, EFFICIENCY_LINK, N_BOOTSTRAP, Surrogate
+from tests.designkit.conftest import make_store
+
+REPOSITORY = Path(__file__).resolve().parents[2]
+
+
+def key_of(table, classifier="gaussian_process", regressor="gaussian_process", link=EFFICIENCY_LINK,
+           n_bootstrap=N_BOOTSTRAP, seed=BOOTSTRAP_SEED) -> str:
+    return model_cache_key(table, classifier, regressor, link=link, n_bootstrap=n_bootstrap, bootstrap_seed=seed)
+
+
+@pytest.fixture
+def models_dir(tmp_path, monkeypatch):
+    """A model cache of this test's own (the calibration cache stays the worker's, computed once per content)."""
+    folder = tmp_path / "models"
+    monkeypatch.setattr(model_cache, "model_cache_dir", lambda: folder)
+    monkeypatch.setattr(surrogate_module, "_CACHE", {})
+    return folder
+
+
+@pytest.fixture
+def fits_counted(monkeypatch):
+    """The number of times a surrogate fits its models (the classifier and regressors; the bootstrap refits)."""
+    calls = {"models": 0, "bootstrap": 0}
+    fit, fit_bootstrap = surrogate_module._fit, Surrogate._fit_bootstrap
+
+    def counted_fit(*args, **kwargs):
+        calls["models"] += 1
+        return fit(*args, **kwargs)
+
+    def counted_bootstrap(self, *args, **kwargs):
+        calls["bootstrap"] += 1
+        return fit_bootstrap(self, *args, **kwargs)
+
+    monkeypatch.setattr(surrogate_module, "_fit", counted_fit)
+    monkeypatch.setattr(Surrogate, "_fit_bootstrap", counted_bootstrap)
+    return calls
+
+
+def assert_same_predictions(a: Surrogate, b: Surrogate) -> None:
+    for theta_over_phi in (10 / 30, 0.5, 20 / 30, 0.8, 35 / 30):
+        grid = np.arange(2.0, 12.01, 0.1)
+        pa, pb = a.predict(theta_over_phi, 30.0, grid), b.predict(theta_over_phi, 30.0, grid)
+        assert pa.keys() == pb.keys()
+        for name in pa:
+            np.testing.assert_array_equal(pa[name], pb[name], err_msg=name)
+        refits_a, refits_b = a.bootstrap_predict(theta_over_phi, 30.0, grid), b.bootstrap_predict(theta_over_phi, 30.0,
+                                                                                                  grid)
+        assert len(refits_a) == len(refits_b) == N_BOOTSTRAP
+        for ra, rb in zip(refits_a, refits_b):
+            for name in ("proba", "E_m", "E_K"):
+                np.testing.assert_array_equal(ra[name], rb[name], err_msg=name)
+
+
+# -- the cache ---------------------------------------------------------------------------------------------------
+
+
+def test_a_cached_load_answers_as_the_refit_to_the_last_bit(synthetic_store, models_dir, fits_counted):
+    refit = Surrogate.from_release(root=synthetic_store)
+    assert fits_counted == {"models": 1, "bootstrap": 1}                  # the entry holds the refits too
+    (entry,) = models_dir.glob("*.npz")
+    assert entry.name == f"{key_of(refit.table)}.npz"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ModelCacheWarning)
+        cached = Surrogate.from_release(root=synthetic_store)
+    assert fits_counted == {"models": 1, "bootstrap": 1}                  # nothing fitted again
+    assert isinstance(cached.classifier, FittedClassifier) and isinstance(cached.E_m_model, FittedRegressor)
+    assert cached.interval_scale == refit.interval_scale
+    assert_same_predictions(refit, cached)
+    # the answers, through load_surrogate's in-memory cache: one surrogate refitted, one read back
+    answers = []
+    for _ in range(2):
+        surrogate_module._CACHE.clear()
+        for objective in ("progressive", "full_retention", "energy_breaking"):
+            answers.append(designkit.recommend_slit(0.4, 28.0, 30.0, objective=objective, root=synthetic_store,
+                                                    on_outside="raise").to_dict())
+        models_dir.joinpath(entry.name).unlink()                        # the second round refits
+    assert answers[:3] == answers[3:]
+    assert fits_counted == {"models": 2, "bootstrap": 2}
+
+
+def test_an_entry_serves_the_same_runs_in_another_store(tmp_path, models_dir, fits_counted):
+    first = Surrogate.from_release(root=make_store(tmp_path / "a"))
+    twin = Surrogate.from_release(root=make_store(tmp_path / "twin"))
+    assert fits_counted["models"] == 1 and len(list(models_dir.glob("*.npz"))) == 1
+    assert_same_predictions(first, twin)
+
+
+def test_other_runs_are_another_entry(tmp_path, models_dir, fits_counted):
+    # a release of other runs (fewer here; other outcomes below) is another training table, so another key
+    Surrogate.from_release(root=make_store(tmp_path / "a"))
+    Surrogate.from_release(root=make_store(tmp_path / "fewer", replicates=False))
+    Surrogate.from_release(root=make_store(tmp_path / "other", E_m_of=lambda theta, s: 0.9 - 0.05 * s))
+    assert fits_counted["models"] == 3 and len(list(models_dir.glob("*.npz"))) == 3
+
+
+def test_the_key_names_every_input_of_the_fits(synthetic_store, monkeypatch):
+    table = training_table(root=synthetic_store)
+    key = key_of(table)
+    assert key_of(table.copy()) == key
+    other_outcome = table.assign(E_K=table["E_K"].to_numpy() + 1e-12)
+    other_mechanism = table.assign(mechanism=table["mechanism"].where(table.index != 3, "I"))
+    others = [key_of(other_outcome), key_of(other_mechanism), key_of(table.iloc[1:]),
+              key_of(table, classifier="logistic"), key_of(table, regressor="random_forest"),
+              key_of(table, link="identity"), key_of(table, n_bootstrap=10), key_of(table, seed=1)]
+    versions = model_cache.library_versions()
+    for name, value in (("MODEL_FORMAT", model_cache.MODEL_FORMAT + 1),
+                        ("library_versions", lambda: {**versions, "sklearn": "0.1"}),
+                        ("_blas", lambda: ["openblas 0.0 Prescott"])):
+        with monkeypatch.context() as patched:
+            patched.setattr(model_cache, name, value)
+            others.append(key_of(table))
+    assert len(set(others) | {key}) == len(others) + 1
+
+
+def test_a_new_model_version_refits(synthetic_store, models_dir, fits_counted, monkeypatch):
+    Surrogate.from_release(root=synthetic_store)
+    monkeypatch.setattr(model_cache, "MODEL_FORMAT", model_cache.MODEL_FORMAT + 1)
+    Surrogate.from_release(root=synthetic_store)
+    assert fits_counted["models"] == 2 and len(list(models_dir.glob("*.npz"))) == 2
+    # an entry of the old version under the new key is refused, not read
+    (old,) = [p for p in models_dir.glob("*.npz") if json.loads(_entry(p)[0])["format"] != model_cache.MODEL_FORMAT]
+    table = training_table(root=synthetic_store)
+    new_key = key_of(table)
+    old.replace(models_dir / f"{new_key}.npz")
+    with pytest.warns(ModelCacheWarning, match="its format is"):
+        assert read_fits(new_key, len(table), N_BOOTSTRAP) is None
+
+
+def test_other_families_are_not_cached(synthetic_store, models_dir, fits_counted):
+    Surrogate.from_release(root=synthetic_store, regressor_family="bayesian_polynomial")
+    Surrogate.from_release(root=synthetic_store, classifier_family="logistic")
+    assert fits_counted["models"] == 2 and not models_dir.exists()
+
+
+def test_a_fitted_surrogate_of_other_families_cannot_be_written(synthetic_store, models_dir):
+    surrogate = Surrogate(training_table(root=synthetic_store), "v0", regressor_family="bayesian_polynomial",
+                          interval_scale={"E_m": 1.0, "E_K": 1.0})
+    with pytest.raises(ValueError, match="only Gaussian-process fits"):
+        write_fits("ab" * 32, SurrogateFits(surrogate.classifier, surrogate.E_m_model, surrogate.E_K_model, []))
+
+
+# -- damaged entries ----------------------------------------------------------------------------------------------
+
+
+def _entry(path: Path) -> tuple[str, dict]:
+    """The header text and the blobs of an entry."""
+    with np.load(path, allow_pickle=False) as data:
+        blobs = {name: data[name] for name in data.files}
+    return str(blobs.pop("header")), blobs
+
+
+def _rewrite(path: Path, edit, reseal: bool = True) -> None:
+    """Apply ``edit(header, arrays)`` to the entry's header and unpacked arrays, pack them again and, with
+    ``reseal``, recompute the checksum, as an editor who knew the format would."""
+    text, blobs = _entry(path)
+    header = json.loads(text)
+    arrays = {name: a.copy() for name, a in model_cache._unpack(header["index"], blobs).items()}
+    header, arrays = edit(header, arrays)
+    header["index"], blobs = model_cache._pack(arrays)
+    if reseal:
+        header["sha256"] = model_cache._checksum(header, blobs)
+    with open(path, "wb") as f:
+        np.savez(f, header=np.array(json.dumps(header)), **blobs)
+
+
+def _edited(name, value):
+    def edit(header, arrays):
+        arrays[name] = value(arrays[name])
+        return header, arrays
+    return edit
+
+
+def _without(name):
+    def edit(header, arrays):
+        del arrays[name]
+        return header, arrays
+    return edit
+
+
+def _flip_a_byte(path: Path) -> None:
+    text, blobs = _entry(path)
+    blob = blobs["blob_f8"].copy()
+    blob.view(np.uint8)[1001] ^= 0x10
+    with open(path, "wb") as f:
+        np.savez(f, header=np.array(text), **{**blobs, "blob_f8": blob})
+
+
+def _pickled(path: Path) -> None:
+    text, blobs = _entry(path)
+    with open(path, "wb") as f:
+        np.savez(f, header=np.array(text), **blobs, extra=np.array([{"a": 1}], dtype=object))
+
+
+def _saved(path: Path, *, header=None, blobs=None, npy=None) -> None:
+    """Replace the entry by an .npz of ``header`` (text) and ``blobs``, or by the .npy array ``npy``."""
+    with open(path, "wb") as f:
+        if npy is not None:
+            np.save(f, npy)
+        else:
+            np.savez(f, **({} if header is None else {"header": np.array(header)}), **blobs)
+
+
+def _misplace(path: Path) -> None:
+    """The index places an array past the end of its blob, the checksum resealed."""
+    text, blobs = _entry(path)
+    header = json.loads(text)
+    header["index"]["E_m.alpha"][1] = int(blobs["blob_f8"].size)
+    header["sha256"] = model_cache._checksum(header, blobs)
+    _saved(path, header=json.dumps(header), blobs=blobs)
+
+
+DAMAGES = {
+    "truncated": lambda p: p.write_bytes(p.read_bytes()[: p.stat().st_size // 2]),
+    "not an archive": lambda p: p.write_bytes(b"\xff\xfe\x00garbage" * 100),
+    "empty": lambda p: p.write_bytes(b""),
+    "an .npy array": lambda p: _saved(p, npy=np.zeros(3)),
+    "a byte of a weight flipped": _flip_a_byte,
+    "an object array to unpickle": _pickled,
+    "no header": lambda p: _saved(p, blobs=_entry(p)[1]),
+    "header not JSON": lambda p: _saved(p, header="{not json", blobs=_entry(p)[1]),
+    "weights edited, checksum kept": lambda p: _rewrite(p, _edited("E_m.alpha", lambda a: a * 2), reseal=False),
+    "another key, resealed": lambda p: _rewrite(p, lambda h, a: ({**h, "key": "0" * 64}, a)),
+    "another format": lambda p: _rewrite(p, lambda h, a: ({**h, "format": 0}, a)),
+    "checksum removed": lambda p: _rewrite(p, lambda h, a: ({k: v for k, v in h.items() if k != "sha256"}, a),
+                                           reseal=False),
+    "an array missing, resealed": lambda p: _rewrite(p, _without("classifier.binary2.L")),
+    "an array of another shape, resealed": lambda p: _rewrite(p, _edited("E_K.L", lambda a: a[:-1, :-1])),
+    "an array of another dtype, resealed": lambda p: _rewrite(p, _edited("E_K.alpha", lambda a: a.astype(np.float32))),
+    "a NaN weight, resealed": lambda p: _rewrite(p, _edited("bootstrap3.E_m.alpha", lambda a: a * np.nan)),
+    "a negative length scale, resealed": lambda p: _rewrite(p, _edited("E_m.kernel.length_scale", lambda a: -a)),
+    "rows outside the table, resealed": lambda p: _rewrite(p, _edited("bootstrap0.rows", lambda a: a + 1000)),
+    "an extra array, resealed": lambda p: _rewrite(p, lambda h, a: (h, {**a, "E_m.extra": np.zeros(2)})),
+    "a refit missing from the layout, resealed": lambda p: _rewrite(
+        p, lambda h, a: ({**h, "layout": {**h["layout"], "bootstrap": h["layout"]["bootstrap"][:-1]}}, a)),
+    "an index outside its blob, resealed": _misplace,
+}
+
+
+@pytest.fixture(scope="module")
+def written_entry(tmp_path_factory, synthetic_store):
+    """A valid entry of the synthetic release, its key and the number of runs of its table."""
+    folder = tmp_path_factory.mktemp("entry")
+    surrogate = Surrogate(training_table(root=synthetic_store), "v0", interval_scale={"E_m": 1.0, "E_K": 1.0})
+    fits = SurrogateFits(surrogate.classifier, surrogate.E_m_model, surrogate.E_K_model, surrogate.bootstrap())
+    key = key_of(surrogate.table)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(model_cache, "model_cache_dir", lambda: folder)
+        write_fits(key, fits)
+    return (folder / f"{key}.npz").read_bytes(), key, len(surrogate.table)
+
+
+def test_a_written_entry_reads_back(written_entry, models_dir):
+    data, key, n = written_entry
+    models_dir.mkdir()
+    (models_dir / f"{key}.npz").write_bytes(data)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ModelCacheWarning)
+        fits = read_fits(key, n, N_BOOTSTRAP)
+        assert read_fits("cd" * 32, n, N_BOOTSTRAP) is None                            # no entry: no warning either
+    assert len(fits.bootstrap) == N_BOOTSTRAP and len(fits.classifier.binaries) == 4
+
+
+@pytest.mark.parametrize("how", DAMAGES)
+def test_a_damaged_entry_is_refused_with_a_warning_naming_its_file(written_entry, models_dir, how):
+    data, key, n = written_entry
+    models_dir.mkdir()
+    path = models_dir / f"{key}.npz"
+    path.write_bytes(data)
+    DAMAGES[how](path)
+    with pytest.warns(ModelCacheWarning, match=re.escape(f"model cache {path} failed its check")):
+        assert read_fits(key, n, N_BOOTSTRAP) is None
+
+
+def test_an_entry_of_other_sizes_is_refused(written_entry, models_dir):
+    data, key, n = written_entry
+    models_dir.mkdir()
+    (models_dir / f"{key}.npz").write_bytes(data)
+    with pytest.warns(ModelCacheWarning, match="rows"):
+        assert read_fits(key, n + 1, N_BOOTSTRAP) is None
+    with pytest.warns(ModelCacheWarning, match="bootstrap refits"):
+        assert read_fits(key, n, N_BOOTSTRAP - 1) is None
+
+
+def test_a_damaged_entry_is_refitted_and_rewritten_on_load(synthetic_store, models_dir, fits_counted):
+    first = Surrogate.from_release(root=synthetic_store)
+    (path,) = models_dir.glob("*.npz")
+    _flip_a_byte(path)
+    with pytest.warns(ModelCacheWarning, match=re.escape(f"model cache {path}")):
+        again = Surrogate.from_release(root=synthetic_store)
+    assert fits_counted == {"models": 2, "bootstrap": 2}                  # refitted, not trusted
+    assert_same_predictions(first, again)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ModelCacheWarning)
+        Surrogate.from_release(root=synthetic_store)
+    assert fits_counted == {"models": 2, "bootstrap": 2}                  # the rewritten entry passes its check
+
+
+def test_an_unwritable_cache_costs_only_the_fits(synthetic_store, tmp_path, monkeypatch, fits_counted):
+    blocked = tmp_path / "a file"
+    blocked.write_text("not a folder")
+    monkeypatch.setattr(model_cache, "model_cache_dir", lambda: blocked / "models")
+    monkeypatch.setattr(surrogate_module, "_CACHE", {})
+    for _ in range(2):
+        Surrogate.from_release(root=synthetic_store)
+    assert fits_counted["models"] == 2
+
+
+# -- an answer from the cache needs no scikit-learn -----------------------------------------------------------
+
+
+CHILD = """
+import json, sys
+import designkit
+assert "sklearn" not in sys.modules, "import designkit imported scikit-learn"
+rec = designkit.recommend_slit(0.4, 28.0, 30.0, root=sys.argv[1], on_outside="raise")
+print(json.dumps({"answer": rec.to_dict(), "sklearn": sorted(m for m in sys.modules if m.split(".")[0] == "sklearn"),
+                  "matplotlib": "matplotlib" in sys.modules}))
+"""
+
+
+def test_an_answer_from_the_cache_imports_no_scikit_learn_and_is_the_refit_answer(synthetic_store, private_cache,
+                                                                                  monkeypatch):
+    monkeypatch.setattr(surrogate_module, "_CACHE", {})
+    here = designkit.recommend_slit(0.4, 28.0, 30.0, root=synthetic_store, on_outside="raise").to_dict()
+    assert list(model_cache.model_cache_dir().glob(f"{key_of(training_table(root=synthetic_store))}.npz"))
+    env = dict(os.environ, PYTHONPATH=str(REPOSITORY), XDG_CACHE_HOME=str(private_cache))
+    done = subprocess.run([sys.executable, "-c", CHILD, str(synthetic_store)], env=env, capture_output=True,
+                          text=True, check=True)
+    child = json.loads(done.stdout.strip().splitlines()[-1])
+    assert child["sklearn"] == [] and not child["matplotlib"]
+    assert child["answer"] == json.loads(json.dumps(here))
