@@ -30,6 +30,10 @@ interval ``expit(μ ± c σ)`` lie inside (0, 1) whatever the data or the slope.
 of z, and an interval's coverage is that of the latent interval (the map is monotone), so a calibration
 factor on σ keeps its meaning. ``link="identity"`` (the default of the class; the surrogates of a release use
 "logit") fits y itself.
+
+The coordinates, the links and :func:`one_blas_thread` are defined in :mod:`designkit.common`, which answers from
+fitted models import without scikit-learn, and re-exported here; the fitted Gaussian processes predict as plain
+arrays (:mod:`designkit.fitted`).
 """
 
 from __future__ import annotations
@@ -45,68 +49,40 @@ from sklearn.preprocessing import PolynomialFeatures, StandardScaler
 from sklearn.utils.multiclass import unique_labels
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from dem.measurements import MECHANISMS  # R, P, B, I (Fig. 15): the labels the engine gives the runs
+from .common import (FEATURES, FRACTION_CLIP, LINKS, MECHANISMS, Z90, link_forward, link_inverse,  # noqa: F401
+                     one_blas_thread)
 
 __all__ = ["FEATURES", "MECHANISMS", "Z90", "CLASSIFIER_FAMILIES", "REGRESSOR_FAMILIES", "LINKS", "FRACTION_CLIP",
-           "MechanismClassifier", "EfficiencyRegressor", "one_blas_thread", "link_forward", "link_inverse"]
+           "MechanismClassifier", "EfficiencyRegressor", "one_blas_thread", "link_forward", "link_inverse",
+           "classifier_kernel", "regressor_kernel"]
 
-FEATURES = ("theta_over_phi", "s_over_r", "phi")
 CLASSIFIER_FAMILIES = ("gaussian_process", "logistic", "random_forest")
 REGRESSOR_FAMILIES = ("gaussian_process", "bayesian_polynomial", "random_forest")
-Z90 = 1.6448536269514722  # a 90 % interval is mean ± Z90 σ (normal quantile 0.95)
-LINKS = ("identity", "logit")
-# a fraction is clipped to [ε, 1 − ε] before its logit: logit(0.98) = 3.9, so a run that kept everything does not
-# pull the latent curve far out, and the noise of a value near 0 or 1 does not dominate the fit (on the synthetic
-# linear truth of the tests ε = 0.005 doubled the leave-one-slope-out RMSE); predictions stay within (0, 1), and
-# near [0.02, 0.98] at the data: a retention of 0.98 or more reads as 0.98
-FRACTION_CLIP = 0.02
 
 
-def link_forward(y, link: str) -> np.ndarray:
-    """y in the space the regressor fits: y itself ("identity") or logit(clip(y, ε, 1 − ε)) ("logit")."""
-    y = np.asarray(y, dtype=float)
-    if link == "identity":
-        return y
-    if link == "logit":
-        c = np.clip(y, FRACTION_CLIP, 1.0 - FRACTION_CLIP)
-        return np.log(c) - np.log1p(-c)
-    raise ValueError(f"link must be one of {LINKS}, got {link!r}")
-
-
-def link_inverse(z, link: str) -> np.ndarray:
-    """The inverse of :func:`link_forward` (the logistic function for "logit"), without the clipping."""
-    z = np.asarray(z, dtype=float)
-    if link == "identity":
-        return z
-    if link == "logit":
-        return 0.5 * (1.0 + np.tanh(0.5 * z))  # expit, without overflow warnings
-    raise ValueError(f"link must be one of {LINKS}, got {link!r}")
-
-
-_CONTROLLER = None
-
-
-def one_blas_thread():
-    """Context in which BLAS (numpy's and scipy's OpenBLAS or MKL) runs on one thread. The thread pools are found
-    once per process (finding them costs milliseconds, more than a prediction)."""
-    global _CONTROLLER
-    if _CONTROLLER is None:
-        from threadpoolctl import ThreadpoolController
-
-        _CONTROLLER = ThreadpoolController()
-    return _CONTROLLER.limit(limits=1, user_api="blas")
-
-
-def _rbf(n_features: int):
+def _rbf(n_features: int, length_scale=None):
     # inputs are standardised; a length scale under 0.5 standard deviations would let the model fall back
     # to its prior between neighbouring sampled openings (S/r is sampled every ~0.3 standard deviations)
-    return RBF(length_scale=np.ones(n_features), length_scale_bounds=(0.5, 1e3))
+    return RBF(length_scale=np.ones(n_features) if length_scale is None else length_scale,
+               length_scale_bounds=(0.5, 1e3))
+
+
+def classifier_kernel(n_features: int, constant=1.0, length_scale=None):
+    """The Gaussian-process classifier's kernel c · RBF(ℓ) over standardised inputs, within the bounds its fit
+    searches; the hyper-parameters c [-] and ℓ [-] (one per input) default to where the fit starts."""
+    return ConstantKernel(constant, (1e-2, 1e2)) * _rbf(n_features, length_scale)
+
+
+def regressor_kernel(n_features: int, constant=0.1, length_scale=None, noise_level=1e-3):
+    """The Gaussian-process regressor's kernel c · RBF(ℓ) + white noise σ_n² over standardised inputs, within the
+    bounds its fit searches; the hyper-parameters default to where the fit starts."""
+    return (ConstantKernel(constant, (1e-3, 1e1)) * _rbf(n_features, length_scale)
+            + WhiteKernel(noise_level, (1e-6, 1e0)))
 
 
 def _classifier_of(family: str, n_features: int, random_state, n_estimators: int = 200):
     if family == "gaussian_process":
-        kernel = ConstantKernel(1.0, (1e-2, 1e2)) * _rbf(n_features)
-        return GaussianProcessClassifier(kernel=kernel, random_state=random_state)
+        return GaussianProcessClassifier(kernel=classifier_kernel(n_features), random_state=random_state)
     if family == "logistic":
         return make_pipeline(PolynomialFeatures(2), StandardScaler(), LogisticRegression(C=1.0, max_iter=2000))
     if family == "random_forest":
@@ -116,10 +92,8 @@ def _classifier_of(family: str, n_features: int, random_state, n_estimators: int
 
 def _regressor_of(family: str, n_features: int, random_state, n_estimators: int = 200, n_restarts: int = 2):
     if family == "gaussian_process":
-        kernel = (ConstantKernel(0.1, (1e-3, 1e1)) * _rbf(n_features)
-                  + WhiteKernel(1e-3, (1e-6, 1e0)))
-        return GaussianProcessRegressor(kernel=kernel, normalize_y=True, n_restarts_optimizer=n_restarts,
-                                        random_state=random_state)
+        return GaussianProcessRegressor(kernel=regressor_kernel(n_features), normalize_y=True,
+                                        n_restarts_optimizer=n_restarts, random_state=random_state)
     if family == "bayesian_polynomial":
         return make_pipeline(PolynomialFeatures(2), StandardScaler(), BayesianRidge())
     if family == "random_forest":

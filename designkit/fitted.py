@@ -1,0 +1,497 @@
+"""The fitted Gaussian processes of a surrogate as plain arrays, predicting with numpy and scipy alone.
+
+The default families of :mod:`designkit.models` are Gaussian processes: the mechanism classifier is one binary
+Laplace GP per mechanism (one-vs-rest; a single one for two mechanisms), each regressor a GP with white noise.
+What a prediction needs from their fit is a few arrays and the kernel's hyper-parameters, all in the
+standardised inputs (dimensionless):
+
+- a binary Laplace GP classifier (:class:`BinaryLaplaceGP`): its training inputs, labels y (0 or 1), the
+  posterior mode's π and √W and the Cholesky factor L of B = I + √W K √W (GPML Algorithm 3.1), and the kernel;
+  P(class) is GPML Algorithm 3.2, the logistic integral approximated by five error functions (Williams & Barber
+  1998), with the coefficients the fitting library used, recorded with the fit;
+- a GP regressor (:class:`FittedRegressor`): its training inputs, the weights α = (K + σ_n² I)⁻¹ y, the Cholesky
+  factor L of K + σ_n² I, the mean and standard deviation by which y was normalised, and the kernel.
+
+The kernels are c · RBF(ℓ) (classifier) and c · RBF(ℓ) + σ_n² δ (regressor) (:class:`GPKernel`).
+:class:`FittedClassifier` and :class:`FittedRegressor` hold these with the input standardisation and predict as
+:class:`designkit.models.MechanismClassifier` and :class:`designkit.models.EfficiencyRegressor` of that family
+do: the operations of scikit-learn's own predictions, on the same arrays and in the same order, so the same
+numbers to the last bit (tests/designkit/test_fitted.py compares them with the installed scikit-learn). A
+:class:`designkit.surrogate.Surrogate` keeps its Gaussian-process fits in this form, fitted at load or read back
+from the model cache (:mod:`designkit.model_cache`); fitting needs scikit-learn, predicting does not.
+
+:func:`fits_to_arrays` and :func:`fits_from_arrays` turn a surrogate's fits (:class:`SurrogateFits`) into named
+arrays and back, checking every name, dtype, shape and value on the way back.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import solve, solve_triangular
+from scipy.spatial.distance import cdist
+from scipy.special import erf
+
+from .common import FEATURES, LINKS, Z90, link_inverse, one_blas_thread
+
+__all__ = ["GPKernel", "Standardisation", "BinaryLaplaceGP", "FittedClassifier", "FittedRegressor",
+           "SurrogateFits", "fitted_form", "fits_to_arrays", "fits_from_arrays"]
+
+GAUSSIAN_PROCESS = "gaussian_process"
+
+
+class GPKernel:
+    """c · RBF(ℓ), plus white noise σ_n² when ``noise_level`` is given, over standardised inputs.
+
+    constant (float): c [-]; length_scale (array of one per input, or one): ℓ [-]; noise_level (float | None):
+    σ_n² [-] (regressor), None for the classifier's kernel. k(x, x') = c exp(−|x/ℓ − x'/ℓ|² / 2), and
+    + σ_n² where x and x' are the same training input (on the diagonal: :meth:`diag`).
+    """
+
+    def __init__(self, constant, length_scale, noise_level=None):
+        self.constant = np.float64(constant)
+        self.length_scale = np.squeeze(np.asarray(length_scale, dtype=float))
+        self.noise_level = None if noise_level is None else np.float64(noise_level)
+
+    def __call__(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """(len(X), len(Y)) kernel between two sets of inputs (the white noise adds nothing between them)."""
+        X = np.atleast_2d(X)
+        rbf = np.exp(-0.5 * cdist(X / self.length_scale, Y / self.length_scale, metric="sqeuclidean"))
+        return np.full((X.shape[0], Y.shape[0]), self.constant) * rbf
+
+    def diag(self, X: np.ndarray) -> np.ndarray:
+        """k(x, x) of each input: c, plus σ_n² with the white noise."""
+        diagonal = np.full(X.shape[0], self.constant) * np.ones(X.shape[0])
+        return diagonal if self.noise_level is None else diagonal + np.full(X.shape[0], self.noise_level)
+
+    def to_sklearn(self):
+        """The same kernel as the scikit-learn kernel of :mod:`designkit.models` it was fitted as (hyper-parameters
+        and bounds), for the bootstrap refits that keep it."""
+        from .models import classifier_kernel, regressor_kernel
+
+        n = self.length_scale.size
+        if self.noise_level is None:
+            return classifier_kernel(n, self.constant, self.length_scale)
+        return regressor_kernel(n, self.constant, self.length_scale, self.noise_level)
+
+    @classmethod
+    def from_sklearn(cls, kernel) -> "GPKernel":
+        """The hyper-parameters of a fitted ConstantKernel * RBF, or (ConstantKernel * RBF) + WhiteKernel."""
+        from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Product, Sum, WhiteKernel
+
+        noise = None
+        if isinstance(kernel, Sum) and isinstance(kernel.k2, WhiteKernel):
+            kernel, noise = kernel.k1, kernel.k2.noise_level
+        if not (isinstance(kernel, Product) and isinstance(kernel.k1, ConstantKernel)
+                and isinstance(kernel.k2, RBF)):
+            raise TypeError(f"not a kernel of designkit's Gaussian processes: {kernel!r}")
+        return cls(kernel.k1.constant_value, kernel.k2.length_scale, noise)
+
+
+@dataclass(frozen=True)
+class Standardisation:
+    """The input standardisation of a fitted model: z = (x − mean_) / scale_, per input (θ/φ [-], S/r [-],
+    φ [deg]); named as scikit-learn's StandardScaler names them."""
+
+    mean_: np.ndarray
+    scale_: np.ndarray
+
+    def transform(self, X: np.ndarray) -> np.ndarray:
+        return (X - self.mean_) / self.scale_
+
+
+def _checked_inputs(X, n_features: int) -> np.ndarray:
+    """X as a 2-d float array of n_features columns of finite numbers, or ValueError."""
+    X = np.asarray(X, dtype=np.float64)
+    if X.ndim != 2 or X.shape[1] != n_features:
+        raise ValueError(f"X must be a 2-d array of {n_features} columns, got shape {X.shape}")
+    if not np.isfinite(X).all():
+        raise ValueError("X must hold finite numbers only (no NaN or infinity)")
+    return X
+
+
+class BinaryLaplaceGP:
+    """A fitted binary Laplace Gaussian-process classifier (see the module docstring); inputs standardised.
+
+    X_train (n, d), y_train (n,) of 0 and 1, pi (n,), W_sr (n,), L (n, n) lower triangular, kernel
+    (:class:`GPKernel`), coefs and lambdas (5, 1): the error-function approximation of the logistic integral.
+    """
+
+    def __init__(self, X_train, y_train, pi, W_sr, L, kernel: GPKernel, coefs, lambdas):
+        self.X_train, self.y_train, self.pi, self.W_sr, self.L = X_train, y_train, pi, W_sr, L
+        self.kernel, self.coefs, self.lambdas = kernel, coefs, lambdas
+
+    @classmethod
+    def from_sklearn(cls, binary) -> "BinaryLaplaceGP":
+        """From a fitted scikit-learn binary Laplace classifier (a GaussianProcessClassifier's base estimator of
+        two classes, or one of its one-vs-rest estimators)."""
+        from sklearn.gaussian_process._gpc import COEFS, LAMBDAS
+
+        return cls(binary.X_train_, binary.y_train_, binary.pi_, binary.W_sr_, binary.L_,
+                   GPKernel.from_sklearn(binary.kernel_), COEFS, LAMBDAS)
+
+    def _integral(self, latent_mean: np.ndarray, latent_var: np.ndarray) -> np.ndarray:
+        """P(class) from the latent mean and variance (GPML Algorithm 3.2, line 7)."""
+        alpha = 1 / (2 * latent_var)
+        gamma = self.lambdas * latent_mean
+        integrals = (np.sqrt(np.pi / alpha) * erf(gamma * np.sqrt(alpha / (alpha + self.lambdas ** 2)))
+                     / (2 * np.sqrt(latent_var * 2 * np.pi)))
+        return (self.coefs * integrals).sum(axis=0) + 0.5 * self.coefs.sum()
+
+    def proba(self, Z: np.ndarray) -> np.ndarray:
+        """P(class) at standardised inputs Z (m, d), as scikit-learn's predict_proba(Z)[:, 1]."""
+        K_star = self.kernel(self.X_train, Z)
+        latent_mean = K_star.T.dot(self.y_train - self.pi)
+        v = solve(self.L, self.W_sr[:, np.newaxis] * K_star)
+        latent_var = self.kernel.diag(Z) - np.einsum("ij,ij->j", v, v)
+        return self._integral(latent_mean, latent_var)
+
+    def proba_from_kernel(self, K_star: np.ndarray, Z: np.ndarray) -> np.ndarray:
+        """P(class) at Z (m, d) from the kernel between Z and the training inputs, ``K_star`` (m, n), given (the
+        bootstrap refits, which share their query kernels): lines 4-7 of GPML Algorithm 3.2 with a triangular
+        solve and the variance kept above 1e-12."""
+        f_star = K_star @ (self.y_train - self.pi)
+        v = solve_triangular(self.L, self.W_sr[:, None] * K_star.T, lower=True)
+        var = np.maximum(self.kernel.diag(Z) - np.einsum("ij,ij->j", v, v), 1e-12)
+        return self._integral(f_star, var)
+
+
+class FittedClassifier:
+    """The Gaussian-process mechanism classifier, fitted: probabilities of the mechanisms over (θ/φ, S/r, φ).
+
+    classes_ (array of str): the mechanisms seen in the fit, sorted; scaler_ (:class:`Standardisation`);
+    binaries (list of :class:`BinaryLaplaceGP` | None): one per class (one-vs-rest) for three classes or more, one
+    for two, None for a single class (then predicted with probability one).
+    """
+
+    family = GAUSSIAN_PROCESS
+
+    def __init__(self, classes, scaler: Standardisation, binaries):
+        self.classes_ = np.asarray(classes)
+        self.scaler_ = scaler
+        self.binaries = binaries
+        self.n_features_in_ = len(scaler.mean_)
+
+    @classmethod
+    def from_estimator(cls, estimator) -> "FittedClassifier":
+        """From a fitted :class:`designkit.models.MechanismClassifier` of the Gaussian-process family."""
+        scaler = Standardisation(estimator.scaler_.mean_, estimator.scaler_.scale_)
+        if estimator.model_ is None:
+            return cls(estimator.classes_, scaler, None)
+        base = estimator.model_.base_estimator_
+        binaries = base.estimators_ if len(estimator.classes_) > 2 else [base]
+        return cls(estimator.classes_, scaler, [BinaryLaplaceGP.from_sklearn(b) for b in binaries])
+
+    def predict_proba(self, X) -> np.ndarray:
+        """(n, n_classes) probabilities, columns in the order of ``classes_`` (one-vs-rest probabilities
+        normalised to sum to one)."""
+        X = _checked_inputs(X, self.n_features_in_)
+        if self.binaries is None:
+            return np.ones((X.shape[0], 1))
+        with one_blas_thread():
+            Z = self.scaler_.transform(X)
+            if len(self.binaries) == 1:
+                p = self.binaries[0].proba(Z)
+                return np.vstack((1 - p, p)).T
+            Y = np.array([binary.proba(Z) for binary in self.binaries]).T
+            row_sums = np.sum(Y, axis=1)[:, np.newaxis]
+            np.divide(Y, row_sums, out=Y, where=row_sums != 0)
+            return Y
+
+    def predict(self, X) -> np.ndarray:
+        """The most probable mechanism of each row."""
+        return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
+
+
+class FittedRegressor:
+    """A Gaussian-process efficiency regressor, fitted (see :class:`designkit.models.EfficiencyRegressor`).
+
+    link (str): "identity" or "logit"; scaler_ (:class:`Standardisation`); X_train (n, d) standardised;
+    alpha (n,); L (n, n) lower triangular; y_mean, y_std: the normalisation of the latent y; kernel
+    (:class:`GPKernel`, with white noise).
+    """
+
+    family = GAUSSIAN_PROCESS
+
+    def __init__(self, link: str, scaler: Standardisation, X_train, alpha, L, y_mean, y_std, kernel: GPKernel):
+        self.link, self.scaler_ = link, scaler
+        self.X_train, self.alpha, self.L = X_train, alpha, L
+        self.y_mean, self.y_std = np.float64(y_mean), np.float64(y_std)
+        self.kernel = kernel
+        self.n_features_in_ = len(scaler.mean_)
+
+    @classmethod
+    def from_estimator(cls, estimator) -> "FittedRegressor":
+        """From a fitted :class:`designkit.models.EfficiencyRegressor` of the Gaussian-process family."""
+        gpr = estimator.model_
+        if gpr.alpha_.ndim != 1:
+            raise ValueError("a regressor of one target was expected")
+        return cls(estimator.link, Standardisation(estimator.scaler_.mean_, estimator.scaler_.scale_),
+                   gpr.X_train_, gpr.alpha_, gpr.L_, gpr._y_train_mean, gpr._y_train_std,
+                   GPKernel.from_sklearn(gpr.kernel_))
+
+    def predict(self, X, return_std: bool = False):
+        """The central value (inverse link of the latent mean); with ``return_std``, ``(centre, std)``, std the
+        latent σ."""
+        mean, std = self.predict_latent(X, return_std=return_std)
+        centre = link_inverse(mean, self.link)
+        return (centre, std) if return_std else centre
+
+    def predict_latent(self, X, return_std: bool = True):
+        """Latent (link-space) mean and standard deviation (std None unless ``return_std``)."""
+        X = _checked_inputs(X, self.n_features_in_)
+        with one_blas_thread():
+            Z = self.scaler_.transform(X)
+            K_trans = self.kernel(Z, self.X_train)
+            mean = self.y_std * (K_trans @ self.alpha) + self.y_mean
+            if not return_std:
+                return mean, None
+            V = solve_triangular(self.L, K_trans.T, lower=True, check_finite=False)
+            var = self.kernel.diag(Z).copy()
+            var -= np.einsum("ij,ji->i", V.T, V)
+            negative = var < 0
+            if np.any(negative):
+                warnings.warn("Predicted variances smaller than 0. Setting those variances to 0.")
+                var[negative] = 0.0
+            var = np.outer(var, self.y_std ** 2).reshape(*var.shape, -1)
+            return mean, np.sqrt(np.squeeze(var, axis=1))
+
+    def predict_interval(self, X, factor: float = 1.0, z: float = Z90):
+        """(centre, low, high) on y's scale: the inverse link of μ and of μ ∓ z · factor · σ (90 % for the
+        default z)."""
+        mean, std = self.predict_latent(X)
+        half = z * factor * std
+        return (link_inverse(mean, self.link), link_inverse(mean - half, self.link),
+                link_inverse(mean + half, self.link))
+
+
+def fitted_form(estimator):
+    """A fitted MechanismClassifier or EfficiencyRegressor of the Gaussian-process family as a
+    :class:`FittedClassifier` or :class:`FittedRegressor`; an estimator of another family as it is."""
+    if getattr(estimator, "family", None) != GAUSSIAN_PROCESS:
+        return estimator
+    from .models import EfficiencyRegressor, MechanismClassifier
+
+    if isinstance(estimator, MechanismClassifier):
+        return FittedClassifier.from_estimator(estimator)
+    if isinstance(estimator, EfficiencyRegressor):
+        return FittedRegressor.from_estimator(estimator)
+    return estimator
+
+
+@dataclass
+class SurrogateFits:
+    """What a surrogate fits to a release: the mechanism ``classifier``, the ``E_m`` and ``E_K`` regressors and
+    the ``bootstrap`` refits (:meth:`designkit.surrogate.Surrogate.bootstrap`; None: not fitted yet)."""
+
+    classifier: object
+    E_m: object
+    E_K: object
+    bootstrap: list | None = None
+
+
+# -- to arrays and back --------------------------------------------------------------------------------------------
+
+
+def _put_kernel(out: dict, name: str, kernel: GPKernel) -> None:
+    out[f"{name}.constant"] = np.asarray(kernel.constant, dtype=float)
+    out[f"{name}.length_scale"] = np.asarray(kernel.length_scale, dtype=float)
+    if kernel.noise_level is not None:
+        out[f"{name}.noise_level"] = np.asarray(kernel.noise_level, dtype=float)
+
+
+def _put_scaler(out: dict, name: str, scaler: Standardisation) -> None:
+    out[f"{name}.mean"] = np.asarray(scaler.mean_, dtype=float)
+    out[f"{name}.scale"] = np.asarray(scaler.scale_, dtype=float)
+
+
+def _put_binary(out: dict, name: str, b: BinaryLaplaceGP) -> None:
+    for field in ("X_train", "y_train", "pi", "W_sr", "L", "coefs", "lambdas"):
+        out[f"{name}.{field}"] = np.asarray(getattr(b, field))
+    _put_kernel(out, f"{name}.kernel", b.kernel)
+
+
+def _put_classifier(out: dict, name: str, c: FittedClassifier) -> dict:
+    out[f"{name}.classes"] = np.asarray(c.classes_, dtype=str)
+    _put_scaler(out, f"{name}.scaler", c.scaler_)
+    for k, b in enumerate(c.binaries or []):
+        _put_binary(out, f"{name}.binary{k}", b)
+    return {"binaries": None if c.binaries is None else len(c.binaries)}
+
+
+def _put_regressor(out: dict, name: str, r: FittedRegressor) -> dict:
+    _put_scaler(out, f"{name}.scaler", r.scaler_)
+    for field in ("X_train", "alpha", "L"):
+        out[f"{name}.{field}"] = np.asarray(getattr(r, field))
+    out[f"{name}.y_mean"] = np.asarray(r.y_mean, dtype=float)
+    out[f"{name}.y_std"] = np.asarray(r.y_std, dtype=float)
+    _put_kernel(out, f"{name}.kernel", r.kernel)
+    return {"link": r.link}
+
+
+def fits_to_arrays(fits: SurrogateFits) -> tuple[dict, dict]:
+    """(layout, arrays): a JSON-able description of ``fits`` and its named arrays. Only fits of the
+    Gaussian-process families with their bootstrap refits can be written (ValueError otherwise)."""
+    if fits.bootstrap is None:
+        raise ValueError("the bootstrap refits must be fitted before the fits are written")
+    models = (fits.classifier, fits.E_m, fits.E_K)
+    if not (isinstance(fits.classifier, FittedClassifier) and isinstance(fits.E_m, FittedRegressor)
+            and isinstance(fits.E_K, FittedRegressor)):
+        raise ValueError(f"only Gaussian-process fits can be written, got {[type(m).__name__ for m in models]}")
+    arrays: dict = {}
+    layout = {"classifier": _put_classifier(arrays, "classifier", fits.classifier),
+              "E_m": _put_regressor(arrays, "E_m", fits.E_m), "E_K": _put_regressor(arrays, "E_K", fits.E_K),
+              "bootstrap": []}
+    for i, refit in enumerate(fits.bootstrap):
+        name = f"bootstrap{i}"
+        arrays[f"{name}.rows"] = np.asarray(refit["rows"], dtype=np.int64)
+        entry = {"classes": [str(c) for c in refit["classes"]]}
+        models = refit["classifiers"]
+        if isinstance(models, FittedClassifier):                     # a release of a single mechanism
+            entry["classifiers"] = {"single": _put_classifier(arrays, f"{name}.classifier", models)}
+        elif isinstance(models, list):
+            kinds = []
+            for k, m in enumerate(models):
+                if isinstance(m, float):                             # the class always or never, in this resample
+                    arrays[f"{name}.classifier{k}.constant"] = np.asarray(m, dtype=float)
+                    kinds.append("constant")
+                else:
+                    _put_binary(arrays, f"{name}.classifier{k}", m)
+                    kinds.append("binary")
+            entry["classifiers"] = {"binaries": kinds}
+        else:
+            raise ValueError(f"only Gaussian-process refits can be written, got {type(models).__name__}")
+        for target in ("E_m", "E_K"):
+            if not isinstance(refit[target], FittedRegressor):
+                raise ValueError(f"only Gaussian-process refits can be written, got {type(refit[target]).__name__}")
+            entry[target] = _put_regressor(arrays, f"{name}.{target}", refit[target])
+        layout["bootstrap"].append(entry)
+    return layout, arrays
+
+
+class _Reader:
+    """Takes arrays out of a dict by name, each checked for its dtype kind, shape and finite values; raises
+    ValueError naming the array. ``unused()``: the names never taken."""
+
+    def __init__(self, arrays: dict):
+        self.arrays, self.taken = arrays, set()
+
+    def get(self, name: str, shape: tuple, kind: str = "f") -> np.ndarray:
+        if name not in self.arrays:
+            raise ValueError(f"array {name!r} is missing")
+        a = self.arrays[name]
+        self.taken.add(name)
+        if a.dtype.kind != kind or (kind in "fi" and a.dtype.itemsize != 8):
+            raise ValueError(f"array {name!r} is of dtype {a.dtype}, not the expected one")
+        if a.ndim != len(shape) or any(want is not None and got != want for got, want in zip(a.shape, shape)):
+            raise ValueError(f"array {name!r} has shape {a.shape}, not {shape}")
+        if kind == "f" and not np.isfinite(a).all():
+            raise ValueError(f"array {name!r} holds values that are not finite")
+        return a
+
+    def unused(self) -> list[str]:
+        return sorted(set(self.arrays) - self.taken)
+
+
+def _get_kernel(r: _Reader, name: str, d: int, noise: bool) -> GPKernel:
+    # one length scale per input (the kernels of designkit.models are anisotropic), or a single one
+    stored = r.arrays.get(f"{name}.length_scale")
+    length_scale = r.get(f"{name}.length_scale", () if stored is not None and stored.ndim == 0 else (d,))
+    kernel = GPKernel(r.get(f"{name}.constant", ()), length_scale, r.get(f"{name}.noise_level", ()) if noise else None)
+    if kernel.constant <= 0 or np.any(kernel.length_scale <= 0) or (noise and kernel.noise_level < 0):
+        raise ValueError(f"kernel {name!r} has a hyper-parameter out of its range")
+    return kernel
+
+
+def _get_scaler(r: _Reader, name: str, d: int) -> Standardisation:
+    scale = r.get(f"{name}.scale", (d,))
+    if np.any(scale <= 0):
+        raise ValueError(f"array {name + '.scale'!r} holds a scale that is not positive")
+    return Standardisation(r.get(f"{name}.mean", (d,)), scale)
+
+
+def _get_binary(r: _Reader, name: str, d: int) -> BinaryLaplaceGP:
+    X_train = r.get(f"{name}.X_train", (None, d))
+    n = X_train.shape[0]
+    y_train = r.get(f"{name}.y_train", (n,), kind="i")
+    if not np.isin(y_train, (0, 1)).all():
+        raise ValueError(f"array {name + '.y_train'!r} holds labels other than 0 and 1")
+    return BinaryLaplaceGP(X_train, y_train, r.get(f"{name}.pi", (n,)), r.get(f"{name}.W_sr", (n,)),
+                           r.get(f"{name}.L", (n, n)), _get_kernel(r, f"{name}.kernel", d, noise=False),
+                           r.get(f"{name}.coefs", (5, 1)), r.get(f"{name}.lambdas", (5, 1)))
+
+
+def _get_classifier(r: _Reader, name: str, layout: dict, d: int) -> FittedClassifier:
+    classes = r.get(f"{name}.classes", (None,), kind="U")
+    scaler = _get_scaler(r, f"{name}.scaler", d)
+    count = layout.get("binaries")
+    if count is None:
+        if len(classes) != 1:
+            raise ValueError(f"classifier {name!r} has no binary classifiers but {len(classes)} classes")
+        return FittedClassifier(classes, scaler, None)
+    if len(classes) < 2 or count != (len(classes) if len(classes) > 2 else 1):
+        raise ValueError(f"classifier {name!r} has {count} binary classifiers for {len(classes)} classes")
+    return FittedClassifier(classes, scaler, [_get_binary(r, f"{name}.binary{k}", d) for k in range(count)])
+
+
+def _get_regressor(r: _Reader, name: str, layout: dict, d: int) -> FittedRegressor:
+    if layout.get("link") not in LINKS:
+        raise ValueError(f"regressor {name!r} has the link {layout.get('link')!r}, not one of {LINKS}")
+    X_train = r.get(f"{name}.X_train", (None, d))
+    n = X_train.shape[0]
+    y_std = r.get(f"{name}.y_std", ())
+    if y_std <= 0:
+        raise ValueError(f"regressor {name!r} has a normalisation that is not positive")
+    return FittedRegressor(layout["link"], _get_scaler(r, f"{name}.scaler", d), X_train, r.get(f"{name}.alpha", (n,)),
+                           r.get(f"{name}.L", (n, n)), r.get(f"{name}.y_mean", ()), y_std,
+                           _get_kernel(r, f"{name}.kernel", d, noise=True))
+
+
+def fits_from_arrays(layout: dict, arrays: dict, n_runs: int, n_refits: int) -> SurrogateFits:
+    """The :class:`SurrogateFits` that :func:`fits_to_arrays` gave ``layout`` and ``arrays`` for, for a training
+    table of ``n_runs`` runs and ``n_refits`` bootstrap refits. Raises ValueError saying what does not fit: a
+    missing or extra array, a dtype or shape other than expected, a value that is not finite or out of its range,
+    a layout that does not add up."""
+    if not isinstance(layout, dict) or not isinstance(layout.get("bootstrap"), list):
+        raise ValueError("the layout is not a description of fits")
+    if len(layout["bootstrap"]) != n_refits:
+        raise ValueError(f"it holds {len(layout['bootstrap'])} bootstrap refits, not {n_refits}")
+    d = len(FEATURES)
+    r = _Reader(arrays)
+    try:
+        classifier = _get_classifier(r, "classifier", layout["classifier"], d)
+        E_m = _get_regressor(r, "E_m", layout["E_m"], d)
+        E_K = _get_regressor(r, "E_K", layout["E_K"], d)
+        refits = []
+        for i, entry in enumerate(layout["bootstrap"]):
+            name = f"bootstrap{i}"
+            rows = r.get(f"{name}.rows", (n_runs,), kind="i")
+            if rows.min(initial=0) < 0 or rows.max(initial=0) >= n_runs:
+                raise ValueError(f"array {name + '.rows'!r} indexes runs outside the training table")
+            refit = {"classes": [str(c) for c in entry["classes"]], "rows": rows}
+            models = entry["classifiers"]
+            if "single" in models:
+                refit["classifiers"] = _get_classifier(r, f"{name}.classifier", models["single"], d)
+            else:
+                binaries = []
+                for k, kind in enumerate(models["binaries"]):
+                    if kind == "constant":
+                        value = float(r.get(f"{name}.classifier{k}.constant", ()))
+                        if value not in (0.0, 1.0):
+                            raise ValueError(f"refit {name!r} has a constant probability {value!r}, not 0 or 1")
+                        binaries.append(value)
+                    elif kind == "binary":
+                        binaries.append(_get_binary(r, f"{name}.classifier{k}", d))
+                    else:
+                        raise ValueError(f"refit {name!r} has a classifier of unknown kind {kind!r}")
+                refit["classifiers"] = binaries
+            for target in ("E_m", "E_K"):
+                refit[target] = _get_regressor(r, f"{name}.{target}", entry[target], d)
+            refits.append(refit)
+    except (KeyError, TypeError, AttributeError) as exc:  # a layout of the wrong shape
+        raise ValueError(f"the layout does not describe fits ({type(exc).__name__}: {exc})") from None
+    if r.unused():
+        raise ValueError(f"arrays {', '.join(r.unused()[:3])} belong to no fit")
+    return SurrogateFits(classifier, E_m, E_K, refits)
