@@ -1,7 +1,9 @@
 """How long designkit takes to load and to answer inside the sampled region.
 
-Loading = a fresh Python process importing designkit (import) and fitting the surrogates of the release and their
-bootstrap refits (the models are fitted from the database at load, never unpickled); answering =
+Loading = a fresh Python process importing designkit (import; its modules load on first use, so this is
+near zero and their cost moves into the load) and loading the surrogates of the release with their bootstrap
+refits (fitted from the database on a first load, then read back from the model cache, :mod:`designkit.model_cache`,
+never unpickled); answering =
 ``recommend_slit`` for in-region queries once loaded, at slopes between and on the sampled ones, for the three
 objectives, the band's edge intervals included. Medians of ``--repeats`` fresh processes, and of 30 answers per
 process.
