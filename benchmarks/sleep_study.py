@@ -8,7 +8,8 @@ free grain-steps) and the wall time.
 
 Points (φ = 30°): the fidelity study's six, θ = 20° and 35° at S/r = 4, 6, 10; seeds 1, 2, 3; variants
 ``none`` (the preset as it is) and one per threshold pair in ``THRESHOLDS`` (``--variants`` picks some), at the
-``--fidelity`` preset (default ``quick``). Each run's undisturbed reference is run without sleep and shared by
+``--fidelity`` preset (default ``quick``; a variant is screened only against ``none`` runs of the same work
+folder). Each run's undisturbed reference is run without sleep and shared by
 the variants of its (θ, seed), so E_m's m_base is the same for all of them.
 
 Decision rule (written before any run of this study). Sleep can become ``quick``'s default only through the
@@ -225,8 +226,6 @@ def main(argv=None) -> int:
     unknown = set(args.variants) - set(THRESHOLDS)
     if unknown:
         ap.error(f"--variants: unknown {sorted(unknown)}; allowed: {', '.join(THRESHOLDS)}")
-    if "none" not in args.variants:
-        ap.error("--variants must include none (the runs every variant is compared with)")
     if args.workers < 1:
         ap.error("--workers must be >= 1")
     work = Path(args.work)
