@@ -139,6 +139,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error("--repeats must be >= 1")
+    from dem.scenes.presets import SLIT_DAM_PRESETS
+    if not args.no_liggghts and SLIT_DAM_PRESETS[args.fidelity]["n_grains"] != 7640:
+        ap.error(f"--fidelity {args.fidelity} releases {SLIT_DAM_PRESETS[args.fidelity]['n_grains']} grains; the "
+                 f"LIGGGHTS scene releases 7,640: compare a full preset (quick, standard, paper) or give --no-liggghts")
     cpu = [line for line in Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("model name")]
     report = {"cpu": cpu[0].split(":", 1)[1].strip() if cpu else platform.machine(),
               "python": platform.python_version(), "date": time.strftime("%Y-%m-%d"), "fidelity": args.fidelity,
