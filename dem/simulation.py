@@ -409,7 +409,8 @@ class Simulation:
         """
         from .profiling import timed_driver
         seconds: dict[str, float] = {}
-        self._run(duration, dt, 10**9, None, lambda threaded: timed_driver(kernels.advance[threaded], seconds))
+        self._run(duration, dt, 10**9, None,
+                  lambda threaded, sleeping: timed_driver(kernels.advance.pick(threaded, sleeping), seconds))
         return seconds
 
     def _run(self, duration, dt, chunk_steps, callback, make_driver) -> int:
@@ -446,14 +447,14 @@ class Simulation:
         done_total = 0
         threaded = self._use_threads()
         n_chunks = numba.get_num_threads() if threaded else 1
-        advance = kernels.advance[threaded] if make_driver is None else make_driver(threaded)
         sleeping = self.sleep_speed is not None
+        advance = kernels.advance.pick(threaded, sleeping) if make_driver is None else make_driver(threaded, sleeping)
         while done_total < total:
             k = min(chunk_steps, total - done_total)
             inv_m, inv_I = self._inverse_masses()  # per chunk: a callback may have removed grains
             done, st.row_start, st.nbr, st.xi, rebuilds, awake_steps = advance(
                 st.x, st.v, st.w, st.f, st.tq, st.radius, st.mass, inv_m, inv_I, st.asleep, st.island,
-                st.calm_since, sleeping, self.gravity, cp, st.wall_type, st.wall_geom, st.wall_remove_at, st.wxi,
+                st.calm_since, self.gravity, cp, st.wall_type, st.wall_geom, st.wall_remove_at, st.wxi,
                 st.wdelta, st.wall_first_contact, st.fixed_first_contact, st.row_start, st.nbr, st.xi,
                 st.x_ref, float(self.skin), st.time, dt, k, st.step_count, n_chunks, err, errval)
             st.rebuilds += rebuilds

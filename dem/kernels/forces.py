@@ -17,6 +17,9 @@ from .variants import variants
 from .walls import wall_geometry
 
 ERR_NAN, ERR_OVERLAP_PAIR, ERR_OVERLAP_WALL = 1, 2, 3
+# sleeping grains: the kernels reading it are compiled with it False and True (dem.kernels.variants); the code
+# under ``if SLEEP:`` exists only in the sleeping flavour
+SLEEP = False
 
 
 @variants
@@ -73,9 +76,10 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, asleep, island, wa
         c = cstart[i]
         for k in range(row_start[i], row_start[i + 1]):
             j = nbr[k]
-            if (asleep[i] or asleep[j]) and (asleep[i] or inv_m[i] == 0.0) and (asleep[j] or inv_m[j] == 0.0):
-                pdelta[k] = -1.0  # both at rest for good: not evaluated, history kept
-                continue
+            if SLEEP:
+                if (asleep[i] or asleep[j]) and (asleep[i] or inv_m[i] == 0.0) and (asleep[j] or inv_m[j] == 0.0):
+                    pdelta[k] = -1.0  # both at rest for good: not evaluated, history kept
+                    continue
             dx = x[i, 0] - x[j, 0]
             dy = x[i, 1] - x[j, 1]
             dz = x[i, 2] - x[j, 2]
@@ -89,10 +93,11 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, asleep, island, wa
                     xi[k, 1] = 0.0
                     xi[k, 2] = 0.0
                 continue
-            if asleep[i]:
-                wake[island[i]] = True
-            elif asleep[j]:
-                wake[island[j]] = True
+            if SLEEP:
+                if asleep[i]:
+                    wake[island[i]] = True
+                elif asleep[j]:
+                    wake[island[j]] = True
             d = math.sqrt(d2)
             delta = rsum - d
             if delta > max_ov * min(radius[i], radius[j]):
@@ -194,13 +199,14 @@ def gather_and_walls(x, v, w, tq, radius, mass, inv_I, asleep, trow_start, tpair
     clamp = cp[CLAMP] > 0.5
     max_ov = cp[MAX_OVERLAP]
     for i in prange(n):
-        if asleep[i]:
-            for a in range(3):
-                f[i, a] = 0.0
-                tq_other[i, a] = 0.0
-                wstar[i, a] = 0.0
-            n_pair_contacts[i] = 0
-            continue
+        if SLEEP:
+            if asleep[i]:
+                for a in range(3):
+                    f[i, a] = 0.0
+                    tq_other[i, a] = 0.0
+                    wstar[i, a] = 0.0
+                n_pair_contacts[i] = 0
+                continue
         r = radius[i]
         m = mass[i]
         # end-of-step velocity predicted with the previous force (see pair_contacts)
@@ -295,7 +301,7 @@ def rolling_shares(wstar, radius, inv_I, asleep, cstart, cother, n_pair_contacts
     mur_w = cp[MU_R_W]
     k_n = cp[K_N]
     for i in prange(n):
-        if inv_I[i] == 0.0 or asleep[i]:
+        if inv_I[i] == 0.0 or (SLEEP and asleep[i]):
             qsum[i] = 0.0
             tq_wall_roll[i, 0] = 0.0
             tq_wall_roll[i, 1] = 0.0

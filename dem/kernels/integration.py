@@ -20,6 +20,8 @@ from numba import prange
 
 from .contact_law import K_N, MU_R, MU_R_W, pair_rolling_torque
 from .forces import ERR_NAN, gather_and_walls, pair_contacts, pair_owner, rolling_shares
+
+SLEEP = False  # the sleeping flavour's switch (dem.kernels.variants; dem.kernels.forces)
 from .neighbours import build_half_list, carry_history, transpose_list
 from .variants import variants
 from .walls import near_wall_list
@@ -33,8 +35,9 @@ def drift(x, v, w, f, tq, inv_m, inv_I, asleep, dt, x_ref, half_skin):
     moved = 0
     lim2 = half_skin * half_skin
     for i in prange(n):
-        if asleep[i]:
-            continue
+        if SLEEP:
+            if asleep[i]:
+                continue
         d2 = 0.0
         for a in range(3):
             v[i, a] += 0.5 * dt * f[i, a] * inv_m[i]
@@ -63,7 +66,7 @@ def kick(v, w, f, tq, tq_other, tq_wall_roll, wstar, qsum, radius, inv_m, inv_I,
     mu_pp = cp[MU_R]
     mu_w = cp[MU_R_W]
     for i in prange(n):
-        if inv_m[i] == 0.0 or asleep[i]:
+        if inv_m[i] == 0.0 or (SLEEP and asleep[i]):
             continue
         T0 = tq_other[i, 0] + tq_wall_roll[i, 0]
         T1 = tq_other[i, 1] + tq_wall_roll[i, 1]
@@ -121,7 +124,7 @@ def wake_islands(asleep, island, calm_since, wake):
 
 
 @variants(loops=False)
-def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, asleep, island, calm_since, sleeping, gravity, cp,
+def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, asleep, island, calm_since, gravity, cp,
             wall_type, wall_geom, wall_remove_at, wxi, wdelta, wall_first_contact, fixed_first_contact,
             row_start, nbr, xi, x_ref, skin, time, dt, n_steps, first_step, n_chunks, err, errval):
     """Advance the system by up to ``n_steps`` steps of ``dt`` [s] from ``time`` [s].
@@ -131,11 +134,12 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, asleep, island, calm_sin
     depend on it). Stops early, with ``err[0] != 0``, at the first step that produces an error; the state is
     then that at the end of the failing step.
 
-    With ``sleeping``, grains marked ``asleep`` are neither moved nor evaluated against each other, and a
-    contact with an awake grain wakes the sleeper's whole island (``island``, its label) at the end of that step
-    (:func:`wake_islands`); without, ``asleep`` must be all False and the loop is that of an engine without
-    sleep. Returns the number of steps done, the (possibly rebuilt) neighbour list and tangential history, the
-    number of list rebuilds and the number of awake grain-steps (free grains not asleep, summed over the steps).
+    In the sleeping flavour (``advance.pick(parallel, True)``), grains marked ``asleep`` are neither moved nor
+    evaluated against each other, and a contact with an awake grain wakes the sleeper's whole island
+    (``island``, its label) at the end of that step (:func:`wake_islands`); the ordinary flavour ignores
+    ``asleep``, ``island`` and ``calm_since`` and is the loop of an engine without sleep. Returns the number of
+    steps done, the (possibly rebuilt) neighbour list and tangential history, the number of list rebuilds and the
+    number of awake grain-steps (free grains not asleep, summed over the steps).
     """
     n = x.shape[0]
     m = nbr.shape[0]
@@ -206,7 +210,7 @@ def advance(x, v, w, f, tq, radius, mass, inv_m, inv_I, asleep, island, calm_sin
         kick(v, w, f, tq, tq_other, tq_wall_roll, wstar, qsum, radius, inv_m, inv_I, asleep, cstart, cpair, cother,
              n_pair_contacts, pdelta, cp, dt, step, err, errval)
         awake_steps += n_awake
-        if sleeping:
+        if SLEEP:
             n_awake += wake_islands(asleep, island, calm_since, wake)
         done += 1
         if err[0] != 0:

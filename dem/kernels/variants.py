@@ -8,9 +8,15 @@ A driver (a kernel that only calls other kernels, such as the stepping loop or t
 compiled twice as well, each variant calling the kernels of its own kind, so that no driver branches on the
 thread mode. The driver itself is serial code in both.
 
+A kernel that reads the module constant ``SLEEP`` (sleeping grains, :class:`dem.Simulation`) is compiled in two
+flavours more, with ``SLEEP`` True: numba takes a global as a compile-time constant, so the code under
+``if SLEEP:`` is not even compiled into the ordinary flavour, which stays the engine without sleep, instruction
+for instruction. A driver gets the sleeping flavour when one of its callees has one, each flavour calling the
+kernels of its own (:meth:`Variants.pick`).
+
 numba names a kernel's cache files after the function's qualified name and first line, not after its compile
-options or globals, so each variant gets its own qualified name (``drift_serial``, ``drift_threads``);
-otherwise whichever was compiled first would be loaded for both.
+options or globals, so each variant gets its own qualified name (``drift_serial``, ``drift_threads``,
+``drift_serial_sleep``, ``drift_threads_sleep``); otherwise whichever was compiled first would be loaded for all.
 """
 from __future__ import annotations
 
@@ -21,14 +27,23 @@ from numba import njit
 
 
 class Variants(NamedTuple):
-    """A kernel's two compiled variants; ``kernel[parallel]`` picks one by a bool."""
+    """A kernel's compiled variants; ``kernel[parallel]`` picks the serial or threaded one by a bool, and
+    :meth:`pick` the sleeping flavour too (None for a kernel without one)."""
 
     serial: object
     threads: object
+    serial_sleep: object = None
+    threads_sleep: object = None
 
     def __call__(self, *args, parallel: bool = False):
         """Call the serial variant, or the threaded one with ``parallel=True`` (from Python)."""
         return self[parallel](*args)
+
+    def pick(self, parallel: bool, sleep: bool = False):
+        """The variant of this thread mode, in the sleeping flavour if ``sleep`` and the kernel has one."""
+        if sleep and self.serial_sleep is not None:
+            return self.threads_sleep if parallel else self.serial_sleep
+        return self.threads if parallel else self.serial
 
 
 def variants(func=None, *, loops: bool = True):
@@ -41,15 +56,22 @@ def variants(func=None, *, loops: bool = True):
     """
     if func is None:
         return lambda f: variants(f, loops=loops)
+    names = func.__code__.co_names
+    callees = {n: func.__globals__[n] for n in names if isinstance(func.__globals__.get(n), Variants)}
+    flavours = (False, True) if "SLEEP" in names or any(v.serial_sleep is not None for v in callees.values()) \
+        else (False,)
     made = []
-    for name, threaded in (("serial", False), ("threads", True)):
-        scope = dict(func.__globals__)
-        for callee in func.__code__.co_names:
-            if isinstance(scope.get(callee), Variants):
-                scope[callee] = scope[callee][threaded]
-        copy = types.FunctionType(func.__code__, scope, f"{func.__name__}_{name}", func.__defaults__,
-                                  func.__closure__)
-        copy.__qualname__ = f"{func.__qualname__}_{name}"
-        copy.__doc__ = func.__doc__
-        made.append(njit(parallel=threaded and loops, cache=True)(copy))
+    for sleep in flavours:
+        for name, threaded in (("serial", False), ("threads", True)):
+            scope = dict(func.__globals__)
+            if len(flavours) > 1:
+                scope["SLEEP"] = sleep
+            for callee, kernel in callees.items():
+                scope[callee] = kernel.pick(threaded, sleep)
+            suffix = f"{name}_sleep" if sleep else name
+            copy = types.FunctionType(func.__code__, scope, f"{func.__name__}_{suffix}", func.__defaults__,
+                                      func.__closure__)
+            copy.__qualname__ = f"{func.__qualname__}_{suffix}"
+            copy.__doc__ = func.__doc__
+            made.append(njit(parallel=threaded and loops, cache=True)(copy))
     return Variants(*made)

@@ -196,6 +196,21 @@ def test_serial_and_threaded_kernels_are_distinct_compilations():
              neighbours._fill_chunks, kernels.wake_islands]
     drivers = [kernels.advance, kernels.build_half_list, kernels.build_cells, kernels.transpose_list,
                neighbours.counting_sort]
+    assert kernels.pair_contacts.serial_sleep is not None and kernels.advance.threads_sleep is not None
+    assert kernels.build_half_list.serial_sleep is None  # no sleeping flavour where nothing reads SLEEP
+    for parallel in (False, True):  # each flavour of the stepping loop calls the kernels of its own flavour
+        for sleep in (False, True):
+            scope = kernels.advance.pick(parallel, sleep).py_func.__globals__
+            assert scope["pair_contacts"] is kernels.pair_contacts.pick(parallel, sleep)
+            assert scope["kick"] is kernels.kick.pick(parallel, sleep)
+            assert scope["SLEEP"] is sleep
+    for kernel in pairs + drivers:  # every flavour its own compilation, named apart
+        made = [v for v in kernel if v is not None]
+        assert len({v.py_func.__qualname__ for v in made}) == len(made)
+    drivers = [(k.serial, k.threads) for k in drivers] + [(k.serial_sleep, k.threads_sleep) for k in drivers
+                                                          if k.serial_sleep is not None]
+    pairs = [(k.serial, k.threads) for k in pairs] + [(k.serial_sleep, k.threads_sleep) for k in pairs
+                                                      if k.serial_sleep is not None]
     for serial, threaded in drivers:  # serial code in both, each variant calling kernels of its own kind
         assert serial.py_func.__qualname__ != threaded.py_func.__qualname__
         assert not serial.targetoptions.get("parallel") and not threaded.targetoptions.get("parallel")
