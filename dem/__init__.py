@@ -20,6 +20,16 @@ if "NUMBA_THREADING_LAYER" not in _os.environ and "NUMBA_THREADING_LAYER_PRIORIT
 
 
 
+# Kernels are compiled for the baseline x86-64 ("generic", no optional instruction-set features) rather than for
+# this machine's CPU, so that every x86-64 machine runs the same machine code: on the project's machine (znver3)
+# it costs 3 % of the stepping rate and gives bitwise the same states as host code (benchmarks/cpu_target_cost.py,
+# decided by its rule: at most 10 %). A user's NUMBA_CPU_NAME or NUMBA_CPU_FEATURES still wins (e.g.
+# NUMBA_CPU_NAME=znver3 for code of that CPU). It takes effect if numba compiles nothing before dem is imported.
+if "NUMBA_CPU_NAME" not in _os.environ and "NUMBA_CPU_FEATURES" not in _os.environ:
+    _numba.config.CPU_NAME = "generic"
+    _numba.config.CPU_FEATURES = ""
+
+
 def _source_stamp() -> str:
     """Hash of the engine's source files: names the folder of numba's compiled-kernel cache."""
     digest = _hashlib.sha256()

@@ -28,13 +28,14 @@ def git_state(path: str | Path | None = None) -> tuple[str, bool]:
 
 
 def cpu_name() -> str:
-    """The CPU numba compiles the kernels for: ``NUMBA_CPU_NAME`` if set, else LLVM's name for the host's
-    processor (e.g. "znver3", "rocketlake"). Runs are bitwise reproducible only between machines where it
-    is the same: another instruction set rounds differently, and the chaotic flow makes of it another
-    realization (book, fidelity chapter)."""
-    forced = os.environ.get("NUMBA_CPU_NAME")
+    """The CPU numba compiles the kernels for: "generic" (the baseline x86-64, the engine's default, see
+    ``dem/__init__.py``) or what ``NUMBA_CPU_NAME`` names, else LLVM's name for the host's processor (e.g.
+    "znver3", "rocketlake"). Code compiled for another instruction set may round differently, and the chaotic
+    flow makes of it another realization (book, fidelity chapter)."""
+    import numba
+    forced = numba.config.CPU_NAME or os.environ.get("NUMBA_CPU_NAME")
     if forced:
-        return forced
+        return str(forced)
     try:
         import llvmlite.binding as llvm
         return str(llvm.get_host_cpu_name())

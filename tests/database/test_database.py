@@ -918,10 +918,25 @@ def test_host_names_the_cpu_the_kernels_are_compiled_for(monkeypatch):
     from database.provenance import host_name
     from dem.provenance import cpu_name
 
-    monkeypatch.delenv("NUMBA_CPU_NAME", raising=False)
     import llvmlite.binding as llvm
+    import numba
+    assert numba.config.CPU_NAME == "generic"  # the engine's default (dem/__init__.py), the test runs with it
+    assert cpu_name() == "generic" and host_name() == f"{socket.gethostname()} (generic)"
+    monkeypatch.setattr(numba.config, "CPU_NAME", None)  # as under NUMBA_CPU_NAME=host or an older default
+    monkeypatch.delenv("NUMBA_CPU_NAME", raising=False)
     assert cpu_name() == llvm.get_host_cpu_name()
     assert host_name() == f"{socket.gethostname()} ({llvm.get_host_cpu_name()})"
-    monkeypatch.setenv("NUMBA_CPU_NAME", "generic")
-    assert cpu_name() == "generic"
-    assert host_name().endswith("(generic)")
+
+
+def test_kernels_compile_for_generic_x86_64_unless_the_user_names_a_cpu():
+    # in fresh interpreters: no NUMBA_CPU_NAME gives generic code without optional features; a user's choice wins
+    import os
+    import subprocess
+    import sys
+    code = "import dem, numba; print(numba.config.CPU_NAME, repr(numba.config.CPU_FEATURES))"
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.split() == ["generic", "''"]
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env=dict(env, NUMBA_CPU_NAME="znver3"))
+    assert out.stdout.split()[0] == "znver3"
