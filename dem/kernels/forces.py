@@ -175,8 +175,9 @@ def pair_contacts(x, v, w, f, tq, radius, mass, inv_m, inv_I, asleep, island, wa
 
 @variants
 def gather_and_walls(x, v, w, tq, radius, mass, inv_I, asleep, trow_start, tpair, owner, pf, pnxf, pdelta, f_own,
-                     tq_own, n_own, wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta, wall_first_contact,
-                     t_now, cp, dt, step, f, tq_other, wstar, cstart, cpair, cother, n_pair_contacts, err, errval):
+                     tq_own, n_own, wall_type, wall_geom, wall_active, near_walls, n_near, wxi, wdelta,
+                     wall_first_contact, t_now, cp, dt, step, f, tq_other, wstar, cstart, cpair, cother,
+                     n_pair_contacts, err, errval):
     """Total force and non-rolling torque of every grain, and its rotation predicted for the next step.
 
     Completes the sums begun by :func:`pair_contacts` (gravity and the grain's own row) with the pairs in which

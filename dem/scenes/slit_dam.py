@@ -680,7 +680,8 @@ def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
             "physics_version": params.physics_version,
             "start_utc": state["start_utc"],
             "end_utc": utc_now(), "wall_seconds": state["wall_seconds"], "particle_steps": state["particle_steps"],
-            "awake_share": sim.awake_share, "dt": dt, "ended_by": ended_by, "final": is_final(ended_by, "ok" if error is None else "failed"),
+            "awake_share": sim.awake_share, "dt": dt,
+            "ended_by": ended_by, "final": is_final(ended_by, "ok" if error is None else "failed"),
             "t_end": sim.time, "geometry": state["geometry"]}
     nan = float("nan")
     outcome = {"E_m": nan, "E_K": nan, "mechanism": None, "v_f": nan, "h_f": nan, "Fr": nan, "t0": nan,
