@@ -54,7 +54,7 @@ BARRIERS = ("boxes", "spheres")
 # the article's mechanisms (Fig. 15, θ/φ = 1.17), by (θ [deg], S/r): the points the decision scores
 ARTICLE_MECHANISMS = {(35.0, 4.0): "R", (35.0, 5.0): "P", (35.0, 6.0): "B", (35.0, 10.0): "I"}
 DEFAULT_BARRIER = "boxes"  # the tie's winner
-FINISHED = ("rest", "drained", "max_time", "error")  # ended_by of a run that is done (error: a failed run)
+FINISHED = ("rest", "drained", "settled", "max_time", "error")  # ended_by of a run that is done (error: failed)
 
 
 def run_name(theta: float, s_over_r: float | None, seed: int, barrier: str | None) -> str:

@@ -44,6 +44,8 @@ HERE = Path(__file__).resolve().parent
 if str(HERE.parent) not in sys.path:
     sys.path.insert(0, str(HERE.parent))
 
+from benchmarks.barrier_comparison import finished_result, parse_points  # noqa: E402  (same run folders)
+
 PHI = 30.0  # [deg]
 POINTS = ((20.0, 4.0), (20.0, 6.0), (20.0, 10.0), (35.0, 4.0), (35.0, 6.0), (35.0, 10.0))  # (θ [deg], S/r)
 SEEDS = (1, 2, 3)
@@ -51,7 +53,6 @@ SEEDS = (1, 2, 3)
 THRESHOLDS = {"none": None, "sleep1mm": (1e-3, 0.5), "sleep5mm": (5e-3, 0.5)}
 AWAKE_SHARE_LIMIT = 0.9  # the screen's least saving: a tenth of the grain-steps
 SINGLE_SEED_E_MARGIN = 0.02  # |ΔE_m|, |ΔE_K| allowed when no seed scatter is available
-FINISHED = ("rest", "drained", "settled", "max_time", "error")  # ended_by of a run that is done
 
 
 def run_name(theta, s_over_r, seed, variant) -> str:
@@ -68,18 +69,6 @@ def parameters(theta, s_over_r, seed, variant, fidelity):
     sleep = THRESHOLDS[variant]
     extra = {} if sleep is None else {"sleep_speed": sleep[0], "sleep_duration": sleep[1]}
     return SlitDamParameters(theta=theta, phi=PHI, s_over_r=s_over_r, seed=seed, fidelity=fidelity, **extra)
-
-
-def finished_result(folder: Path, params) -> dict | None:
-    """The run's result if ``folder`` holds a finished run of exactly these settings, else None."""
-    from dem.scenes.parameters import jsonable_settings
-    path = folder / "result.json"
-    if not path.exists():
-        return None
-    result = json.loads(path.read_text())
-    if result.get("settings") != jsonable_settings(params) or result.get("ended_by") not in FINISHED:
-        return None
-    return result
 
 
 def run_one(task: dict) -> dict:
@@ -203,10 +192,6 @@ def _run_all(batch, workers, on_done):
         futures = {pool.submit(run_one, task): task for task in batch}
         for future in as_completed(futures):
             on_done(futures[future], future.result())
-
-
-def parse_points(text: str) -> tuple:
-    return tuple((float(a), float(b)) for a, b in (item.split(":") for item in text.split(",")))
 
 
 def main(argv=None) -> int:
