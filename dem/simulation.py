@@ -23,7 +23,7 @@ import numpy as np
 from . import kernels
 from .contact import ContactParameters, _finite, _positive
 from .errors import SimulationError
-from .kernels import build_half_list, carry_history
+from .kernels import build_cells, build_half_list, carry_history
 from .state import SimulationState
 
 CHECKPOINT_FORMAT = 2
@@ -55,7 +55,7 @@ def check_threads(threads) -> None:
                          f"got {threads!r}")
 #: the constructor's settings, saved with every checkpoint beside the state
 SETTINGS = ("skin", "time_step_fraction", "initial_overlap_tolerance", "energy_tolerance", "threads",
-            "parallel_threshold", "energy_check_steps", "sleep_speed", "sleep_duration")
+            "parallel_threshold", "energy_check_steps", "sleep_speed", "sleep_duration", "sort_interval")
 
 
 class Simulation:
@@ -83,6 +83,11 @@ class Simulation:
         awake grain wakes its whole island at the end of that step, and moving or removing a wall wakes every
         grain. Nothing sleeps before the last wall removal. Off, a run is bitwise that of an engine without
         sleep.
+    sort_interval : steps between two sorts of the grains into the neighbour search's cell order
+        (:meth:`sort_particles`), checked at the start of every chunk of steps; None (default) never sorts. Grains
+        that touch lie close in memory once sorted, which makes a dense deposit cheaper per step. It changes
+        the order of the sums, so a sorted run is not bitwise the unsorted one (it is bitwise reproducible,
+        for any thread count, and across a checkpoint).
 
     Examples
     --------
@@ -96,7 +101,8 @@ class Simulation:
     def __init__(self, gravity=(0.0, 0.0, -9.81), *, skin: float | None = None, time_step_fraction: float = 0.05,
                  initial_overlap_tolerance: float = 0.01, energy_tolerance: float = 0.05,
                  threads: int | None = None, parallel_threshold: int = 2000,
-                 sleep_speed: float | None = None, sleep_duration: float | None = None):
+                 sleep_speed: float | None = None, sleep_duration: float | None = None,
+                 sort_interval: int | None = None):
         try:
             g = np.asarray(gravity, dtype=float)
         except (TypeError, ValueError):
@@ -124,6 +130,10 @@ class Simulation:
             _positive("sleep_speed", sleep_speed)
             if not (_finite(sleep_duration) and sleep_duration >= 0.0):
                 raise ValueError(f"sleep_duration must be a finite time >= 0 [s], got {sleep_duration!r}")
+        if sort_interval is not None and (isinstance(sort_interval, bool) or not isinstance(
+                sort_interval, (int, np.integer)) or sort_interval < 1):
+            raise ValueError(f"sort_interval must be an integer >= 1 (steps) or None (never sort), "
+                             f"got {sort_interval!r}")
         self.gravity = g
         self.skin = skin
         self.time_step_fraction = float(time_step_fraction)
@@ -133,6 +143,7 @@ class Simulation:
         self.parallel_threshold = int(parallel_threshold)
         self.sleep_speed = None if sleep_speed is None else float(sleep_speed)
         self.sleep_duration = None if sleep_duration is None else float(sleep_duration)
+        self.sort_interval = None if sort_interval is None else int(sort_interval)
         self.contact = ContactParameters().resolved()
         self.energy_check_steps = 500
         self.state = SimulationState()
@@ -331,9 +342,30 @@ class Simulation:
         self.state.removed_energy += self._energy_of(mask)
         self.state.removed_mass += float(self.state.mass[mask].sum())
         self.state.removed_count += count
+        self._reorder(np.flatnonzero(~mask))
+        return count
+
+    def sort_particles(self) -> None:
+        """Put the grains in the cell order of the neighbour search (cells 2 r_max + skin wide, ordered along x,
+        then y, then z; within a cell by index): free grains first, then the fixed spheres, and the grains
+        added since the last run, whose overlaps are not checked yet, last in their order. Every per-grain
+        array, the contact history and the wall contacts follow their grain; ids do not change."""
+        st = self.state
+        if self.n_particles < 2 or self.skin is None:
+            return
+        checked = st.n_checked
+        x = st.x[:checked]
+        cell_list = build_cells(x, 2.0 * float(st.radius[:checked].max()) + float(self.skin), 1)[4] \
+            if checked else np.zeros(0, dtype=np.int64)
+        fixed = st.fixed[cell_list]
+        order = np.concatenate([cell_list[~fixed], cell_list[fixed], np.arange(checked, self.n_particles)])
+        self._reorder(order.astype(np.int64))
+        st.sorted_at = st.step_count
+
+    def _reorder(self, keep: np.ndarray) -> None:
+        """Keep the grains ``keep`` (old indices, int64), in that order, with their state and contact history."""
         if not self.state.list_valid and self.state.started:
             self._rebuild_list()  # index the history by the current grain order before it is compacted
-        keep = np.flatnonzero(~mask)
         self.state.n_checked = int(np.sum(keep < self.state.n_checked))
         old_row_start, old_nbr, old_xi = self.state.row_start, self.state.nbr, self.state.xi
         for name in ("x", "v", "w", "f", "tq", "radius", "mass", "ids", "fixed", "fixed_first_contact", "asleep",
@@ -347,7 +379,6 @@ class Simulation:
             self.state.xi = carry_history(row_start, nbr, old_row_start, old_nbr, old_xi, keep.astype(np.int64))
             self.state.row_start, self.state.nbr = row_start, nbr
             self.state.x_ref[:] = self.state.x
-        return count
 
     # ------------------------------------------------------------------ time step
     @property
@@ -451,7 +482,9 @@ class Simulation:
         advance = kernels.advance.pick(threaded, sleeping) if make_driver is None else make_driver(threaded, sleeping)
         while done_total < total:
             k = min(chunk_steps, total - done_total)
-            inv_m, inv_I = self._inverse_masses()  # per chunk: a callback may have removed grains
+            if self.sort_interval is not None and st.step_count - st.sorted_at >= self.sort_interval:
+                self.sort_particles()
+            inv_m, inv_I = self._inverse_masses()  # per chunk: a callback (or the sort) may have moved grains
             done, st.row_start, st.nbr, st.xi, rebuilds, awake_steps = advance(
                 st.x, st.v, st.w, st.f, st.tq, st.radius, st.mass, inv_m, inv_I, st.asleep, st.island,
                 st.calm_since, self.gravity, cp, st.wall_type, st.wall_geom, st.wall_remove_at, st.wxi,

@@ -40,6 +40,7 @@ class SimulationState:
     tangential springs of the pairs [m]; x_ref (n, 3) centres at the last list build [m]; list_valid, False
     once grains were added or removed.
     Clock: time [s]; step_count; dt, the last time step [s] (None before a run); rebuilds of the list;
+    sorted_at, the step of the last sort of the grains into cell order (:meth:`dem.Simulation.sort_particles`);
     grain_steps, free grains times steps summed over the run, and awake_grain_steps, the part of them not
     asleep (their ratio is the share of the integration that sleep left).
     Removed grains: removed_mass [kg], removed_count, removed_energy (their kinetic + gravitational energy
@@ -80,6 +81,7 @@ class SimulationState:
     step_count: int = 0
     dt: float | None = None
     rebuilds: int = 0
+    sorted_at: int = 0
     grain_steps: int = 0
     awake_grain_steps: int = 0
     removed_mass: float = 0.0
@@ -130,4 +132,5 @@ _ADDED_LATER = {
     "calm_since": lambda n: np.full(n, math.inf),
     "grain_steps": lambda n: 0,
     "awake_grain_steps": lambda n: 0,
+    "sorted_at": lambda n: 0,
 }
