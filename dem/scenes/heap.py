@@ -89,6 +89,9 @@ TABLE1_MU_R = {0.002: 0.05, 0.005: 0.04, 0.010: 0.02}
 REMOVE_BELOW_IN_D = 2.0       # grains whose centre is this far below the plate top have left it [D]
 SIDE_WALL_SETBACK_IN_D = 0.01  # set-back of the upper side walls from the gate planes [D]
 PLATE_THICKNESS_IN_D = 2.0
+#: steps between two sorts of the grains into cell order (``dem.Simulation(sort_interval=...)``; None: never), as
+#: in the slit-dam scene (:data:`dem.scenes.slit_dam.SORT_INTERVAL`)
+SORT_INTERVAL: int | None = None
 
 
 def table1_mu_r(D: float) -> float | None:
@@ -315,7 +318,8 @@ def build(params: HeapParameters, threads: int | None = None) -> tuple[Simulatio
     half_w = 0.5 * params.width_in_D * D
     half_t = 0.5 * params.thickness_in_D * D
     gate = params.gate_in_D * D
-    sim = Simulation(gravity=(0.0, 0.0, -G), threads=threads, time_step_fraction=params.time_step_fraction)
+    sim = Simulation(gravity=(0.0, 0.0, -G), threads=threads, time_step_fraction=params.time_step_fraction,
+                     sort_interval=SORT_INTERVAL)
     sim.set_contact(k_n=params.k_n, k_t=params.k_t, restitution=params.restitution, mu_s=params.mu_s,
                     mu_r=params.mu_r, alpha_t=params.alpha_t, wall_mu_s=params.mu_s_w, wall_mu_r=params.mu_r_w)
     points, radii = grains(params)
@@ -466,7 +470,8 @@ def _result(params, sim, state, ended_by, error) -> dict:
     geometry = state["geometry"]
     base = {"scene": "heap", "settings": dataclasses.asdict(params), **provenance(), "start_utc": state["start_utc"],
             "end_utc": utc_now(), "wall_seconds": state["wall_seconds"], "particle_steps": state["particle_steps"],
-            "dt": params.dt, "contact_duration": params.contact_duration, "ended_by": ended_by, "t_end": sim.time,
+            "dt": params.dt, "contact_duration": params.contact_duration, "sort_interval": sim.sort_interval,
+            "ended_by": ended_by, "t_end": sim.time,
             "geometry": geometry, "n_grains": state["n_start"], "removed_count": sim.removed_count,
             "removed_mass": sim.removed_mass,
             "kinetic_energy_before_open": state["K_before_open"],

@@ -87,6 +87,9 @@ MEASUREMENTS_OF_PHYSICS = {2: PHYSICS2_MEASUREMENTS, 3: {}}
 #: the endings of a run whose outcomes are final: at rest, nothing left upstream, or no more outflow through
 #: the slit (settled); "max_time" and "max_steps" cut a run still moving, "error" is a failed run
 FINAL_ENDINGS = ("rest", "drained", "settled")
+#: steps between two sorts of the grains into cell order (``dem.Simulation(sort_interval=...)``; None: never). A
+#: numerical choice, not a setting: it changes only the order of the sums (``benchmarks/sort_study.py``)
+SORT_INTERVAL: int | None = None
 
 
 @dataclass(frozen=True)
@@ -404,7 +407,7 @@ def build(params: SlitDamParameters, threads: int | None = None) -> tuple[Simula
     The grains come first in the state arrays, the barrier's fixed spheres after them."""
     th = math.radians(params.theta)
     sim = Simulation(gravity=(G * math.sin(th), 0.0, -G * math.cos(th)), threads=threads,
-                     sleep_speed=params.sleep_speed, sleep_duration=params.sleep_duration)
+                     sleep_speed=params.sleep_speed, sleep_duration=params.sleep_duration, sort_interval=SORT_INTERVAL)
     sim.set_contact(k_n=params.k_n, restitution=params.restitution, mu_s=params.mu_s, mu_r=params.mu_r,
                     wall_mu_s=params.wall_mu_s, wall_mu_r=params.wall_mu_r)
     sim.add_plane((0, 0, 0), (0, 0, 1))
@@ -680,7 +683,7 @@ def _result(params, sim, state, ended_by, dt, undisturbed, error) -> dict:
             "physics_version": params.physics_version,
             "start_utc": state["start_utc"],
             "end_utc": utc_now(), "wall_seconds": state["wall_seconds"], "particle_steps": state["particle_steps"],
-            "awake_share": sim.awake_share, "dt": dt,
+            "awake_share": sim.awake_share, "sort_interval": sim.sort_interval, "dt": dt,
             "ended_by": ended_by, "final": is_final(ended_by, "ok" if error is None else "failed"),
             "t_end": sim.time, "geometry": state["geometry"]}
     nan = float("nan")
