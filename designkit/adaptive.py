@@ -1,0 +1,185 @@
+"""An adaptive campaign: an initial design, then batches placed by the acquisition rule until it is done.
+
+``adaptive_campaign(initial, budget=600, batch_dir=...)`` runs the initial sweep with
+:func:`database.campaign.run_campaign` (stored runs are skipped), then repeats: read the campaign's barrier runs
+from the store, ask :func:`designkit.acquisition.propose_batch` for the next batch within the budget left, write
+it as a sweep file ``<batch_dir>/<name>-batch<k>.toml`` and run it. It ends when the rule proposes nothing
+(every point settled, no boundary left), when the budget of barrier runs is spent, or after ``max_batches``.
+
+The campaign's runs are the store's runs (every release and none: the "working" set) of the initial sweep's
+fidelity and physics version, made by the code the campaign runs (its git commit), on the lines (θ/φ, φ) the
+initial sweep samples; their count is what the budget counts. A new point takes the other keys of its line's
+points in the initial sweep (overrides such as ``max_time``).
+
+Resuming: the batch files are the campaign's record. A batch file already written is run again (its stored
+runs skipped) instead of a new proposal, so a campaign stopped at any moment continues with the same batches;
+only once the last written batch is complete is the next one proposed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+
+from .acquisition import AcquisitionRule, proposals_as_points, propose_batch
+
+__all__ = ["AdaptiveReport", "adaptive_campaign", "campaign_table", "sweep_text"]
+
+
+@dataclass
+class AdaptiveReport:
+    """What an adaptive campaign did: batch files run (the initial sweep first), runs counted against the
+    budget, and why it ended ("done", "budget" or "max_batches")."""
+
+    batches: list = field(default_factory=list)
+    barrier_runs: int = 0
+    ended_by: str = ""
+
+
+def _line(theta_over_phi, phi) -> tuple:
+    return round(float(theta_over_phi), 6), round(float(phi), 6)
+
+
+def campaign_table(runs: pd.DataFrame, initial, commit: str | None) -> pd.DataFrame:
+    """The campaign's barrier runs among ``runs`` (a store frame): the initial sweep's fidelity, the commit
+    (None: any) and the lines (θ/φ, φ) of its points, with a mechanism and an E_m; columns theta_over_phi, phi,
+    s_over_r, mechanism, E_m, E_K, seed, final, run_id."""
+    lines = {_line(p["theta"] / p["phi"], p["phi"]) for p in initial.points}
+    sel = runs[~runs["no_barrier"].astype(bool) & (runs["fidelity"] == initial.fidelity)]
+    if commit is not None:
+        sel = sel[sel["git_commit"] == commit]
+    sel = sel.dropna(subset=["mechanism", "E_m"])
+    table = pd.DataFrame({"theta_over_phi": sel["theta"].to_numpy(float) / sel["phi"].to_numpy(float),
+                          "phi": sel["phi"].to_numpy(float), "s_over_r": sel["s_over_r"].to_numpy(float),
+                          "mechanism": sel["mechanism"].astype(str).to_numpy(), "E_m": sel["E_m"].to_numpy(float),
+                          "E_K": sel["E_K"].to_numpy(float), "seed": sel["seed"].to_numpy(int),
+                          "final": sel["final"].astype(bool).to_numpy() if "final" in sel else True,
+                          "run_id": sel["run_id"].astype(str).to_numpy()})
+    keep = [_line(t, p) in lines for t, p in zip(table["theta_over_phi"], table["phi"])]
+    return table[keep].reset_index(drop=True)
+
+
+def _value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError(f"a sweep value must be finite, got {v!r}")
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    raise ValueError(f"a sweep value must be a number, a bool or a string, got {v!r}")
+
+
+def sweep_text(name: str, fidelity: str, points: list[dict], physics_version: int | None = None,
+               comment: str = "") -> str:
+    """A sweep file of ``[[points]]`` (:mod:`database.sweep`)."""
+    lines = [f"# {line}" for line in comment.splitlines()]
+    lines += [f"name = {_value(name)}", f"fidelity = {_value(fidelity)}"]
+    if physics_version is not None:
+        lines.append(f"physics_version = {int(physics_version)}")
+    for point in points:
+        lines += ["", "[[points]]"] + [f"{k} = {_value(v)}" for k, v in point.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _with_line_keys(points: list[dict], initial) -> list[dict]:
+    """Each new point with the other keys of its line's points in the initial sweep."""
+    extra = {}
+    for p in initial.points:
+        key = _line(p["theta"] / p["phi"], p["phi"])
+        extra.setdefault(key, {k: v for k, v in p.items() if k not in ("theta", "phi", "s_over_r", "seed")})
+    out = []
+    for p in points:
+        line = extra.get(_line(p["theta"] / p["phi"], p["phi"]), {})
+        out.append({**p, **line})
+    return out
+
+
+def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: AcquisitionRule = AcquisitionRule(),
+                      max_batches: int | None = None, commit: str | None = "current", **campaign) -> AdaptiveReport:
+    """Run ``initial`` (a Sweep or a sweep file) and then the rule's batches (module docstring).
+
+    budget: barrier runs the campaign may hold in all (the initial design's included); batch_dir: folder of the
+    batch files (created); root: the store; rule: the acquisition thresholds; max_batches: stop after this many
+    batches (None: no limit); commit: the git commit whose runs count ("current": this installation's, as the
+    campaign runner records it; None: any); ``campaign``: passed to :func:`database.campaign.run_campaign`
+    (workers, client, scheduler, scene_fn, parameters_cls, provenance, progress, work_dir, threads).
+
+    Raises ValueError naming the argument for a budget that is not an integer >= 1 or a max_batches that is
+    not an integer >= 0 or None, before any run.
+    """
+    import database
+    from database.campaign import run_campaign
+    from database.provenance import current_provenance
+    from database.sweep import Sweep, load_sweep, parse_sweep
+
+    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
+        raise ValueError(f"budget must be an integer >= 1 (barrier runs), got {budget!r}")
+    if max_batches is not None and (isinstance(max_batches, bool) or not isinstance(max_batches, int)
+                                    or max_batches < 0):
+        raise ValueError(f"max_batches must be an integer >= 0 or None, got {max_batches!r}")
+    sweep = initial if isinstance(initial, Sweep) else load_sweep(initial)
+    batch_dir = Path(batch_dir)
+    batch_dir.mkdir(parents=True, exist_ok=True)
+    if commit == "current":
+        commit = (campaign.get("provenance") or current_provenance())["git_commit"]
+    report = AdaptiveReport()
+
+    def table():
+        try:
+            runs = database.load(database.WORKING, root=root, physics_version=_physics(sweep, campaign))
+        except database.ReleaseError:
+            return pd.DataFrame(columns=["theta_over_phi", "phi", "s_over_r", "mechanism", "E_m", "seed"])
+        return campaign_table(runs, sweep, commit)
+
+    run_campaign(sweep, root=root, **campaign)
+    report.batches.append(str(getattr(sweep, "source", sweep.name)))
+    k = 0
+    while True:
+        k += 1
+        path = batch_dir / f"{sweep.name}-batch{k}.toml"
+        if path.exists():  # written before an interruption: run it again, stored runs are skipped
+            run_campaign(load_sweep(path), root=root, **campaign)
+            report.batches.append(str(path))
+            continue
+        current = table()
+        report.barrier_runs = len(current)
+        left = budget - len(current)
+        if left <= 0:
+            report.ended_by = "budget"
+            return report
+        if max_batches is not None and k > max_batches:
+            report.ended_by = "max_batches"
+            return report
+        batch = propose_batch(current, rule, budget_left=left)
+        if not batch:
+            report.ended_by = "done"
+            return report
+        points = _with_line_keys(proposals_as_points(batch), sweep)
+        reasons = ", ".join(f"{p.reason} at θ/φ {p.theta_over_phi:.3g} φ {p.phi:g} S/r {p.s_over_r:g}" for p in batch)
+        text = sweep_text(f"{sweep.name}-batch{k}", sweep.fidelity, points, sweep.physics_version,
+                          comment=f"batch {k} of the adaptive campaign {sweep.name} (designkit.acquisition):\n"
+                                  f"{reasons}")
+        parse_sweep(text, source=str(path))  # refuse before writing what the runner would refuse
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(path)
+        run_campaign(load_sweep(path), root=root, **campaign)
+        report.batches.append(str(path))
+
+
+def _physics(sweep, campaign) -> int | None:
+    """The physics version of the campaign's runs: the sweep's, else the provenance's, else the engine's."""
+    if sweep.physics_version is not None:
+        return sweep.physics_version
+    prov = campaign.get("provenance")
+    if prov and prov.get("physics_version") is not None:
+        return int(prov["physics_version"])
+    import dem
+    return dem.PHYSICS_VERSION

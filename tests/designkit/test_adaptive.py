@@ -1,0 +1,94 @@
+"""The adaptive campaign (designkit.adaptive) on a fake scene whose answer is a known step in S/r."""
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from database.sweep import parse_sweep
+from designkit.adaptive import adaptive_campaign, sweep_text
+from tests.database.test_database import PROV, FakeParameters
+
+EDGE = 5.0  # the fake barrier retains (R, E_m 0.9) up to S/r = EDGE and lets through (I, E_m 0.05) above
+
+
+@dataclasses.dataclass(frozen=True)
+class StepScene:
+    """run_slit_dam's signature; mechanism and E_m a step in S/r at EDGE, E_K 0.5."""
+
+    calls: str
+
+    def __call__(self, params, out_dir, *, threads=1, progress=False, undisturbed=None):
+        settings = dataclasses.asdict(params)
+        with open(self.calls, "a") as fh:
+            fh.write(json.dumps(settings) + "\n")
+        barrier = not params.no_barrier
+        retains = barrier and params.s_over_r <= EDGE
+        result = {"settings": settings, **PROV, "host": "fake", "start_utc": "2025-01-01T00:00:00Z",
+                  "end_utc": "2025-01-01T00:00:01Z", "wall_seconds": 0.0, "particle_steps": 1, "ended_by": "rest",
+                  "mechanism": ("R" if retains else "I") if barrier else None, "v_f": 1.0, "h_f": 0.2, "Fr": 0.7,
+                  "t0": 0.3, "m_tot": 100.0, "m_stop": 90.0 if retains else 5.0, "m_base": 0.0 if barrier else None,
+                  "E_m": (0.9 if retains else 0.05) if barrier else math.nan, "E_K": 0.5 if barrier else math.nan,
+                  "t_stop": [math.nan] * 10, "t_stop_z": [0.135 * (j + 0.5) for j in range(10)],
+                  "kinetic_energy": {"t": [0.0, 0.1], "K": [1.0, 0.5]}, "status": "ok", "error": None}
+        (Path(out_dir) / "result.json").write_text(json.dumps(result))
+        return result
+
+
+INITIAL = """
+name = "step"
+fidelity = "smoke"
+[grid]
+theta = 30.0
+phi = 30.0
+s_over_r = [2.0, 4.0, 8.0]
+seed = [1, 2, 3]
+max_time = 7.0
+"""
+
+
+def campaign(tmp_path, **kwargs):
+    calls = tmp_path / "calls.jsonl"
+    return adaptive_campaign(parse_sweep(INITIAL), root=tmp_path / "store", batch_dir=tmp_path / "batches",
+                             scene_fn=StepScene(str(calls)), parameters_cls=FakeParameters, provenance=PROV,
+                             workers=0, progress=False, **kwargs), calls
+
+
+def test_the_campaign_closes_in_on_the_step_and_stops_when_done(tmp_path):
+    import database
+    report, calls = campaign(tmp_path, budget=100)
+    assert report.ended_by == "done"
+    runs = database.load(database.WORKING, root=tmp_path / "store", physics_version=1)
+    barrier = runs[~runs["no_barrier"]]
+    # 4 | 8 brackets the step: 6 (I), then 4 | 6: 5 (R); 5 | 6 is within min_gap: done
+    assert sorted(set(barrier["s_over_r"])) == [2.0, 4.0, 5.0, 6.0, 8.0]
+    assert len(barrier) == 15 and report.barrier_runs == 15
+    assert set(barrier["max_time"]) == {7.0}  # new points carry their line's overrides
+    assert [Path(b).name for b in report.batches[1:]] == ["step-batch1.toml", "step-batch2.toml"]
+    n_calls = len(calls.read_text().splitlines())
+    again, _ = campaign(tmp_path, budget=100)  # resumed: the batch files are run again, nothing is rerun
+    assert again.ended_by == "done" and len(calls.read_text().splitlines()) == n_calls
+
+
+def test_the_budget_and_max_batches_end_the_campaign(tmp_path):
+    report, _ = campaign(tmp_path / "a", budget=12)
+    assert report.ended_by == "budget" and report.barrier_runs == 12
+    report, _ = campaign(tmp_path / "b", budget=100, max_batches=1)
+    assert report.ended_by == "max_batches" and len(report.batches) == 2
+
+
+def test_bad_arguments_are_refused_before_any_run(tmp_path):
+    with pytest.raises(ValueError, match="budget must be an integer >= 1"):
+        campaign(tmp_path, budget=0)
+    with pytest.raises(ValueError, match="max_batches must be an integer >= 0"):
+        campaign(tmp_path, budget=10, max_batches=-1)
+    assert not (tmp_path / "store").exists()
+
+
+def test_sweep_text_reads_back_as_the_same_points():
+    points = [{"theta": 20.0, "phi": 30.0, "s_over_r": 6.5, "seed": 4, "max_time": 60.0}]
+    sweep = parse_sweep(sweep_text("b1", "quick", points, physics_version=3, comment="two\nlines"))
+    assert sweep.points == tuple(points) and sweep.physics_version == 3 and sweep.name == "b1"
+    with pytest.raises(ValueError, match="must be finite"):
+        sweep_text("b", "quick", [{"theta": math.nan}])
