@@ -1,5 +1,6 @@
-"""Command line: ``python -m designkit recommend ...``, ``python -m designkit report ... --out FILE`` and
-``python -m designkit select``.
+"""Command line: ``python -m designkit recommend ...``, ``python -m designkit report ... --out FILE``,
+``python -m designkit select`` and ``python -m designkit adaptive SWEEP --budget N --batch-dir DIR`` (an
+initial sweep, then the acquisition rule's batches: :mod:`designkit.adaptive`).
 
 Exit status: 0 on success (and after a ``--dry-run`` plan), 2 on invalid input (an argument out of range, a
 release or store that cannot be read), 3 when ``--on-outside raise`` refuses a query outside the sampled region,
@@ -146,7 +147,31 @@ def _parser():
     sel.add_argument("--release", default=None, help="database release (default as for recommend)")
     sel.add_argument("--root", type=_path, default=None, help="store folder (default: the shipped store)")
     sel.add_argument("--out", type=_path, default=None, help="also write the table to this CSV file (default: none)")
+    ada = sub.add_parser("adaptive", help="run an initial sweep, then batches placed by the acquisition rule")
+    ada.add_argument("sweep", type=_path, help="the initial design, a sweep file (database.sweep)")
+    ada.add_argument("--budget", type=int, required=True, help="barrier runs in all, >= 1 (required)")
+    ada.add_argument("--batch-dir", type=_path, required=True,
+                     help="folder of the batch files, the campaign's record (required)")
+    ada.add_argument("--max-batches", type=int, default=None, help="stop after this many batches (default: no limit)")
+    ada.add_argument("--root", type=_path, default=None, help="store folder (default: the repository's store)")
+    where = ada.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None,
+                       help="local processes, >= 0, 0 runs in this process (default: one per CPU)")
+    where.add_argument("--scheduler", default=None, help="address of a Dask scheduler, e.g. tcp://host:8786")
+    ada.add_argument("--work-dir", type=_path, default=None,
+                     help="keep each run's folder (and its checkpoints) here (default: temporary folders)")
     return parser
+
+
+def _adaptive(args) -> int:
+    from .adaptive import adaptive_campaign
+
+    report = adaptive_campaign(args.sweep, budget=args.budget, batch_dir=args.batch_dir, root=args.root,
+                               max_batches=args.max_batches, workers=args.workers, scheduler=args.scheduler,
+                               work_dir=args.work_dir)
+    print(f"{len(report.batches)} sweep(s) run ({', '.join(Path(b).name for b in report.batches)}); "
+          f"{report.barrier_runs} barrier runs; ended: {report.ended_by}")
+    return 0
 
 
 def main(argv=None) -> int:
@@ -156,7 +181,8 @@ def main(argv=None) -> int:
 
     args = _parser().parse_args(argv)
     try:
-        return {"recommend": _recommend, "report": _report, "select": _select}[args.command](args)
+        return {"recommend": _recommend, "report": _report, "select": _select,
+                "adaptive": _adaptive}[args.command](args)
     except DryRun as exc:
         print(f"{exc}", file=sys.stderr)
         return 0

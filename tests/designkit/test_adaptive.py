@@ -92,3 +92,11 @@ def test_sweep_text_reads_back_as_the_same_points():
     assert sweep.points == tuple(points) and sweep.physics_version == 3 and sweep.name == "b1"
     with pytest.raises(ValueError, match="must be finite"):
         sweep_text("b", "quick", [{"theta": math.nan}])
+
+
+def test_the_command_line_refuses_a_bad_budget_with_its_name(tmp_path, capsys):
+    from designkit.__main__ import main
+    (tmp_path / "initial.toml").write_text(INITIAL)
+    code = main(["adaptive", str(tmp_path / "initial.toml"), "--budget", "0", "--batch-dir", str(tmp_path / "b"),
+                 "--root", str(tmp_path / "store")])
+    assert code == 2 and "budget must be an integer >= 1" in capsys.readouterr().err
