@@ -162,7 +162,8 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
             report.ended_by = "done"
             return report
         points = _with_line_keys(proposals_as_points(batch), sweep)
-        reasons = ", ".join(f"{p.reason} at θ/φ {p.theta_over_phi:.3g} φ {p.phi:g} S/r {p.s_over_r:g}" for p in batch)
+        reasons = ", ".join(f"{p.reason} at θ/φ {p.theta_over_phi:.3g} φ {p.phi:g} S/r {p.s_over_r:g}"
+                            for p in batch)
         text = sweep_text(f"{sweep.name}-batch{k}", sweep.fidelity, points, sweep.physics_version,
                           comment=f"batch {k} of the adaptive campaign {sweep.name} (designkit.acquisition):\n"
                                   f"{reasons}")
