@@ -91,7 +91,7 @@ SIDE_WALL_SETBACK_IN_D = 0.01  # set-back of the upper side walls from the gate 
 PLATE_THICKNESS_IN_D = 2.0
 #: steps between two sorts of the grains into cell order (``dem.Simulation(sort_interval=...)``; None: never), as
 #: in the slit-dam scene (:data:`dem.scenes.slit_dam.SORT_INTERVAL`)
-SORT_INTERVAL: int | None = None
+SORT_INTERVAL: int | None = 1000
 
 
 def table1_mu_r(D: float) -> float | None:

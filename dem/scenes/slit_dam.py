@@ -88,8 +88,10 @@ MEASUREMENTS_OF_PHYSICS = {2: PHYSICS2_MEASUREMENTS, 3: {}}
 #: the slit (settled); "max_time" and "max_steps" cut a run still moving, "error" is a failed run
 FINAL_ENDINGS = ("rest", "drained", "settled")
 #: steps between two sorts of the grains into cell order (``dem.Simulation(sort_interval=...)``; None: never). A
-#: numerical choice, not a setting: it changes only the order of the sums (``benchmarks/sort_study.py``)
-SORT_INTERVAL: int | None = None
+#: numerical choice, not a setting: it changes only the order of the sums. ``benchmarks/sort_study.py`` measured
+#: 1.09 times the particle-step rate over a whole run (θ = 35°, S/r 4) with outcomes equivalent at S/r 4 and 10,
+#: and its rule made it the default
+SORT_INTERVAL: int | None = 1000
 
 
 @dataclass(frozen=True)
