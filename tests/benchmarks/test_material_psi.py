@@ -1,0 +1,38 @@
+"""The rate rule of the material ψ study (its docstring), on synthetic triaxial results."""
+from benchmarks import material_psi as mp
+
+
+def result(mu_s, mu_r, i, peak, res, status="ok"):
+    return {"settings": {"mu_s": mu_s, "mu_r": mu_r, "inertial_number": i}, "status": status, "psi_peak": peak,
+            "psi_res": res, "inertial_number_measured": 0.9 * i, "wall_seconds": 1.0}
+
+
+def test_rates_halve_from_the_first_to_the_slowest():
+    assert mp.rates() == [5e-4, 2.5e-4, 1.25e-4, 6.25e-5]
+
+
+def test_a_pair_halves_until_both_angles_move_less_than_the_tolerance():
+    a = mp.PAIRS[2]
+    seq = {}
+    assert mp._next_tasks(seq, [a], "w") == [(*a, 5e-4, "w")]
+    seq[mp.test_name(*a, 5e-4)] = result(*a, 5e-4, 34.8, 22.8)
+    assert mp._next_tasks(seq, [a], "w") == [(*a, 2.5e-4, "w")]  # one rate says nothing yet
+    seq[mp.test_name(*a, 2.5e-4)] = result(*a, 2.5e-4, 34.3, 22.6)  # peak moved 0.5: halve again
+    assert mp._next_tasks(seq, [a], "w") == [(*a, 1.25e-4, "w")]
+    seq[mp.test_name(*a, 1.25e-4)] = result(*a, 1.25e-4, 34.1, 22.5)  # 0.2 and 0.1: converged
+    assert mp._next_tasks(seq, [a], "w") == []
+    p = mp.summarize(seq)["pairs"]["0.58,0.068"]
+    assert p["converged"] and p["psi_peak_deg"] == 34.1 and p["at_inertial_number"] == 1.25e-4
+    assert [round(m["peak"], 6) for m in p["moves_deg"]] == [-0.5, -0.2]
+
+
+def test_a_pair_that_does_not_converge_stops_at_the_slowest_rate_and_a_failure_ends_it():
+    a, b = mp.PAIRS[0], mp.PAIRS[1]
+    seq = {mp.test_name(*a, i): result(*a, i, 30.0 - k, 20.0) for k, i in enumerate(mp.rates())}
+    assert mp._next_tasks(seq, [a], "w") == []
+    p = mp.summarize(seq)["pairs"]["0.2,0.0234"]
+    assert not p["converged"] and not p["next_due"] and p["at_inertial_number"] == 6.25e-5
+    seq[mp.test_name(*b, 5e-4)] = result(*b, 5e-4, None, None, status="failed")
+    assert mp._next_tasks(seq, [b], "w") == []
+    p = mp.summarize(seq)["pairs"]["0.4,0.0469"]
+    assert p["failed"] and not p["next_due"] and p["psi_peak_deg"] is None
