@@ -4,7 +4,8 @@ Builds the scene of ``slit_dam_vs_liggghts.py`` (θ = 35°, S/r = 6, the peer's 
 0.25 D) and the default jittered lattice of the same point, advances each by ``--steps`` steps with 1 and with 2
 threads, each in a fresh process, and prints the SHA-256 of the positions, velocities, angular velocities and
 forces (and their largest difference between the thread counts). A refactoring of the engine must leave every
-digest unchanged on one machine; the digests are not comparable across CPUs of other instruction sets (numba
+digest unchanged on one machine. The scene's sort into cell order (``dem.scenes.slit_dam.SORT_INTERVAL``) is
+switched off here, so that the digests stay comparable with those written before the scenes sorted; the digests are not comparable across CPUs of other instruction sets (numba
 compiles for the host).
 
     python benchmarks/bitwise_state.py [--steps 3000] [--out FILE] [--compare FILE]
@@ -37,6 +38,7 @@ from dem.scenes.slit_dam import SlitDamParameters, build
 p = SlitDamParameters(theta=35.0, s_over_r=6.0, dt=1e-4, seed=1, {CASES[case]})
 sim, geo = build(p, threads={threads})
 sim.skin = 0.25 * 2 * p.r
+sim.sort_interval = None
 sim.parallel_threshold = 0 if {threads} > 1 else 10**9
 sim.run({steps} * 1e-4, dt=1e-4)
 out = {{"steps": sim.step_count, "n": sim.n_particles, "rebuilds": sim.rebuilds}}
