@@ -77,12 +77,14 @@ def _value(v) -> str:
 
 
 def sweep_text(name: str, fidelity: str, points: list[dict], physics_version: int | None = None,
-               comment: str = "") -> str:
+               comment: str = "", reference_s_over_r: float | None = None) -> str:
     """A sweep file of ``[[points]]`` (:mod:`database.sweep`)."""
     lines = [f"# {line}" for line in comment.splitlines()]
     lines += [f"name = {_value(name)}", f"fidelity = {_value(fidelity)}"]
     if physics_version is not None:
         lines.append(f"physics_version = {int(physics_version)}")
+    if reference_s_over_r is not None:
+        lines.append(f"reference_s_over_r = {_value(float(reference_s_over_r))}")
     for point in points:
         lines += ["", "[[points]]"] + [f"{k} = {_value(v)}" for k, v in point.items()]
     return "\n".join(lines) + "\n"
@@ -115,7 +117,7 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
     not an integer >= 0 or None, before any run.
     """
     import database
-    from database.campaign import run_campaign
+    from database.campaign import reference_s_over_r, run_campaign
     from database.provenance import current_provenance
     from database.sweep import Sweep, load_sweep, parse_sweep
 
@@ -130,6 +132,12 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
     if commit == "current":
         commit = (campaign.get("provenance") or current_provenance())["git_commit"]
     report = AdaptiveReport()
+    # the batches share the initial sweep's undisturbed runs, whatever the parameters class makes of a sweep
+    if campaign.get("parameters_cls") is None:
+        from dem.scenes.slit_dam import SlitDamParameters as parameters_cls
+    else:
+        parameters_cls = campaign["parameters_cls"]
+    reference = reference_s_over_r(sweep, parameters_cls)
 
     def table():
         try:
@@ -166,7 +174,7 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
                             for p in batch)
         text = sweep_text(f"{sweep.name}-batch{k}", sweep.fidelity, points, sweep.physics_version,
                           comment=f"batch {k} of the adaptive campaign {sweep.name} (designkit.acquisition):\n"
-                                  f"{reasons}")
+                                  f"{reasons}", reference_s_over_r=reference)
         parse_sweep(text, source=str(path))  # refuse before writing what the runner would refuse
         tmp = path.with_name(path.name + ".tmp")
         tmp.write_text(text, encoding="utf-8")

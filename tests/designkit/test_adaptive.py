@@ -100,3 +100,21 @@ def test_the_command_line_refuses_a_bad_budget_with_its_name(tmp_path, capsys):
     code = main(["adaptive", str(tmp_path / "initial.toml"), "--budget", "0", "--batch-dir", str(tmp_path / "b"),
                  "--root", str(tmp_path / "store")])
     assert code == 2 and "budget must be an integer >= 1" in capsys.readouterr().err
+
+
+def test_the_same_campaign_on_a_dask_local_cluster_stores_the_same_runs(tmp_path):
+    import database
+    distributed = pytest.importorskip("distributed")
+    pool, _ = campaign(tmp_path / "pool", budget=100)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        calls = tmp_path / "dask_calls.jsonl"
+        report = adaptive_campaign(parse_sweep(INITIAL), root=tmp_path / "dask" / "store",
+                                   batch_dir=tmp_path / "dask" / "batches", scene_fn=StepScene(str(calls)),
+                                   parameters_cls=FakeParameters, provenance=PROV, client=client, progress=False,
+                                   budget=100)
+    assert report.ended_by == pool.ended_by == "done"
+    ids = [set(database.load(database.WORKING, root=root, physics_version=1)["run_id"])
+           for root in (tmp_path / "pool" / "store", tmp_path / "dask" / "store")]
+    assert ids[0] == ids[1]
+    assert len(ids[0]) == 15 + 3, len(ids[0])  # the barrier runs and one undisturbed run per seed
