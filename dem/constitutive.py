@@ -1,10 +1,18 @@
 """Constitutive link between the angle of repose φ and the contact parameters (μ_s, μ_r), SPEC §2d.
 
-The article fits φ = sqrt(μ_s a(μ_r)), a = 23000 μ_r for μ_r ≤ 0.12 and 2800 otherwise (Eqs. 4-5), and
-simplifies it to φ = 150 sqrt(μ_s μ_r) for μ_r ≤ 0.12, μ_s ≤ 0.7 (Eq. 6), φ in degrees. Many pairs give the
-same φ; the rule used here keeps the ratio μ_r/μ_s of the article's own choice for φ = 30° (μ_s = 0.58,
-μ_r = 0.068, Table 3), so that φ = 30° maps to (0.584, 0.0685), within 1 % of the article's pair. The pair
-must stay inside Eq. 6's domain, which caps φ at about 35.9°.
+Two maps, by name (:data:`MATERIAL_MAPS`):
+
+* ``"eq6"``: the article's. It fits φ = sqrt(μ_s a(μ_r)), a = 23000 μ_r for μ_r ≤ 0.12 and 2800 otherwise
+  (Eqs. 4-5), and simplifies it to φ = 150 sqrt(μ_s μ_r) for μ_r ≤ 0.12, μ_s ≤ 0.7 (Eq. 6), φ in degrees. The
+  pair must stay inside Eq. 6's domain, which caps φ at about 35.9°.
+* ``"heaps"``: this engine's, fitted to heaps of the slit-dam scene's grains (``benchmarks/material_map.py``)
+  in the continuous form of Eq. 4-5, φ = sqrt(A μ_s min(μ_r, μ_r*)), with the coefficients of
+  :data:`HEAP_MAP`, inside the span of the heaps on the ratio line (μ_s 0.2-1.0).
+
+Many pairs give the same φ; the inverse used here keeps the ratio μ_r/μ_s of the article's own choice for
+φ = 30° (μ_s = 0.58, μ_r = 0.068, Table 3), so that with Eq. 6 φ = 30° maps to (0.584, 0.0685), within 1 % of the
+article's pair. The default map is :data:`DEFAULT_MATERIAL_MAP` (Eq. 6 until the heap grid is complete; changing
+it changes every run's friction for a given φ, a new physics version).
 """
 from __future__ import annotations
 
@@ -16,6 +24,28 @@ RATIO = ARTICLE_MU_R / ARTICLE_MU_S  # μ_r / μ_s kept along the map
 MU_S_MAX = 0.7
 MU_R_MAX = 0.12
 
+MATERIAL_MAPS = ("eq6", "heaps")
+DEFAULT_MATERIAL_MAP = "eq6"
+#: the engine's map of heaps, φ = sqrt(A μ_s min(μ_r, μ_r*)) [deg]: the fit of ``benchmarks/material_map.py``
+#: (``fit_map``) to the heaps named in ``heaps`` (their rows in ``benchmarks/results/material_map.json``;
+#: ``tests/dem/test_constitutive.py`` refits them), valid for μ_s in ``mu_s_range`` on the ratio line.
+#: Provisional: fitted to the grid heaps finished so far (``complete`` False), not the default.
+HEAP_MAP = {
+    "A": 36487.7629871919,            # [deg²]
+    "mu_r_star": 0.04523059728487667,  # [-]
+    "mu_s_range": (0.2, 1.0),
+    "complete": False,
+    "heaps": ("mu_s0.2_mu_r0.0234_seed1", "mu_s0.2_mu_r0.0234_seed2", "mu_s0.4_mu_r0.0469_seed1",
+              "mu_s0.4_mu_r0.0469_seed2", "mu_s0.58_mu_r0.068_seed1", "mu_s0.58_mu_r0.068_seed2"),
+}
+
+
+def _check_map(material_map) -> str:
+    name = DEFAULT_MATERIAL_MAP if material_map is None else material_map
+    if name not in MATERIAL_MAPS:
+        raise ValueError(f"material_map must be one of {', '.join(MATERIAL_MAPS)}, got {material_map!r}")
+    return name
+
 
 def repose_angle_eq6(mu_s: float, mu_r: float) -> float:
     """Angle of repose φ [deg] from Eq. 6, φ = 150 sqrt(μ_s μ_r)."""
@@ -25,17 +55,52 @@ def repose_angle_eq6(mu_s: float, mu_r: float) -> float:
     return 150.0 * math.sqrt(mu_s * mu_r)
 
 
-def max_repose_angle() -> float:
-    """Largest φ [deg] the rule reaches inside Eq. 6's domain."""
+def repose_angle(mu_s: float, mu_r: float, material_map: str | None = None) -> float:
+    """Angle of repose φ [deg] of the pair (μ_s, μ_r) [-] on the named map (default :data:`DEFAULT_MATERIAL_MAP`);
+    ValueError outside the map's domain (Eq. 6's, or μ_s and μ_r ≥ 0 for the heaps' form)."""
+    if _check_map(material_map) == "eq6":
+        return repose_angle_eq6(mu_s, mu_r)
+    if not (math.isfinite(mu_s) and math.isfinite(mu_r) and mu_s >= 0 and mu_r >= 0):
+        raise ValueError(f"mu_s and mu_r must be finite and >= 0, got mu_s={mu_s}, mu_r={mu_r}")
+    return math.sqrt(HEAP_MAP["A"] * mu_s * min(mu_r, HEAP_MAP["mu_r_star"]))
+
+
+def repose_angle_range(material_map: str | None = None) -> tuple[float, float]:
+    """(lowest, highest) φ [deg] the named map reaches on the ratio line μ_r = RATIO μ_s: (0, 35.95) for Eq. 6
+    (0 excluded), the span of the heaps for the heaps' map."""
+    if _check_map(material_map) == "eq6":
+        return 0.0, max_repose_angle()
+    lo, hi = HEAP_MAP["mu_s_range"]
+    return repose_angle(lo, RATIO * lo, "heaps"), repose_angle(hi, RATIO * hi, "heaps")
+
+
+def max_repose_angle(material_map: str | None = "eq6") -> float:
+    """Largest φ [deg] the rule reaches: inside Eq. 6's domain (default), or on the named map."""
+    if _check_map(material_map) == "heaps":
+        return repose_angle_range("heaps")[1]
     mu_s = min(MU_S_MAX, MU_R_MAX / RATIO)
     return 150.0 * math.sqrt(mu_s * RATIO * mu_s)
 
 
-def friction_from_repose_angle(phi: float) -> tuple[float, float]:
-    """(μ_s, μ_r) [-] for an angle of repose ``phi`` [deg] by Eq. 6 at the article's ratio μ_r/μ_s."""
-    phi_max = max_repose_angle()
-    if not (isinstance(phi, (int, float)) and math.isfinite(phi) and 0.0 < phi <= phi_max):
-        raise ValueError(f"phi must lie in (0, {phi_max:.2f}] degrees (Eq. 6 domain), got {phi!r}")
-    product = (phi / 150.0) ** 2
-    mu_s = math.sqrt(product / RATIO)
+def friction_from_repose_angle(phi: float, material_map: str | None = None) -> tuple[float, float]:
+    """(μ_s, μ_r) [-] for an angle of repose ``phi`` [deg] on the named map (default
+    :data:`DEFAULT_MATERIAL_MAP`), at the article's ratio μ_r/μ_s; ValueError naming ``phi`` and the range the
+    map reaches."""
+    name = _check_map(material_map)
+    finite = isinstance(phi, (int, float)) and not isinstance(phi, bool) and math.isfinite(phi)
+    if name == "eq6":
+        phi_max = max_repose_angle()
+        if not (finite and 0.0 < phi <= phi_max):
+            raise ValueError(f"phi must lie in (0, {phi_max:.2f}] degrees (Eq. 6 domain), got {phi!r}")
+        product = (phi / 150.0) ** 2
+        mu_s = math.sqrt(product / RATIO)
+        return mu_s, RATIO * mu_s
+    lo, hi = repose_angle_range("heaps")
+    if not (finite and lo <= phi <= hi):
+        raise ValueError(f"phi must lie in [{lo:.2f}, {hi:.2f}] degrees (the heaps' map on the ratio line, mu_s "
+                         f"{HEAP_MAP['mu_s_range'][0]:g}-{HEAP_MAP['mu_s_range'][1]:g}), got {phi!r}")
+    A, b = HEAP_MAP["A"], HEAP_MAP["mu_r_star"]
+    mu_s = phi / math.sqrt(A * RATIO)      # below the saturation: φ = μ_s sqrt(A k)
+    if RATIO * mu_s > b:
+        mu_s = phi**2 / (A * b)            # saturated: φ = sqrt(A μ_r* μ_s)
     return mu_s, RATIO * mu_s

@@ -15,6 +15,8 @@ import json
 import math
 import sys
 
+from ..constitutive import DEFAULT_MATERIAL_MAP, MATERIAL_MAPS, friction_from_repose_angle
+
 
 def _positive_int(text: str) -> int:
     try:
@@ -98,12 +100,18 @@ def _slit_dam(args) -> int:
     overrides = {k: v for k, v in {"dt": args.dt, "max_time": args.max_time, "n_grains": args.n_grains}.items()
                  if v is not None}
 
+    def params():
+        friction = {}
+        if args.material_map is not None and args.material_map != DEFAULT_MATERIAL_MAP:
+            # another map than the scene's own: its friction for this phi, given explicitly
+            friction["mu_s"], friction["mu_r"] = friction_from_repose_angle(args.phi, args.material_map)
+        return SlitDamParameters(theta=args.theta, phi=args.phi, s_over_r=args.s_over_r, seed=args.seed,
+                                 fidelity=args.fidelity, no_barrier=args.no_barrier, **overrides, **friction)
+
     def run(params, out, **kw):
         return run_slit_dam(params, out, vtk_every=args.vtk_every, **kw)
 
-    return _run(args, lambda: SlitDamParameters(theta=args.theta, phi=args.phi, s_over_r=args.s_over_r,
-                                                seed=args.seed, fidelity=args.fidelity, no_barrier=args.no_barrier,
-                                                **overrides), run,
+    return _run(args, params, run,
                 ["status", "ended_by", "mechanism", "E_m", "E_K", "v_f", "h_f", "Fr", "t0", "m_tot", "m_stop",
                  "m_base", "wall_seconds", "particle_steps", "error"])
 
@@ -246,6 +254,9 @@ def main(argv=None) -> int:
     from .slit_dam import SlitDamParameters
     add_setting_flags(sd, SlitDamParameters, ("theta", "phi", "s_over_r", "seed", "fidelity", "dt", "max_time",
                                               "n_grains"))
+    sd.add_argument("--material-map", choices=MATERIAL_MAPS, default=None,
+                    help=f"how --phi becomes (mu_s, mu_r): 'eq6' (the article's Eq. 6) or 'heaps' (this engine's "
+                         f"map of heaps); default {DEFAULT_MATERIAL_MAP} (dem.constitutive)")
     sd.add_argument("--no-barrier", action="store_true", help="the undisturbed reference run")
     sd.add_argument("--max-steps", type=_positive_int, help="stop after this many steps")
     sd.add_argument("--threads", type=_threads, default=None, help="numba threads (default: all cores)")

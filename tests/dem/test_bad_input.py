@@ -176,3 +176,14 @@ def test_cli_prints_the_warnings_of_a_run_to_stderr(tmp_path, capsys):
     code, out, err = run_cli(["run", "slit-dam", "--fidelity", "tiny", "--n-grains", "30", "--max-time", "0.05",
                               "--no-progress", "--out", str(tmp_path / "run")], capsys)
     assert code == 0 and "warning: stopped by max_time" in err
+
+
+def test_cli_material_map_turns_phi_into_that_maps_friction_and_refuses_its_out_of_range_phi(tmp_path, capsys):
+    from dem.constitutive import friction_from_repose_angle, repose_angle_range
+    code, _, _ = run_cli(TINY + ["--max-steps", "1", "--phi", "25", "--material-map", "heaps", "--out",
+                                 str(tmp_path / "heaps")], capsys)
+    settings = json.loads((tmp_path / "heaps" / "result.json").read_text())["settings"]
+    assert code == 0 and (settings["mu_s"], settings["mu_r"]) == friction_from_repose_angle(25.0, "heaps")
+    code, _, err = run_cli(TINY + ["--phi", str(repose_angle_range("heaps")[1] + 1.0), "--material-map", "heaps",
+                                   "--out", str(tmp_path / "far")], capsys)
+    assert code == 2 and "heaps' map on the ratio line" in err and "Traceback" not in err
