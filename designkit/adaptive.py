@@ -4,7 +4,9 @@
 :func:`database.campaign.run_campaign` (stored runs are skipped), then repeats: read the campaign's barrier runs
 from the store, ask :func:`designkit.acquisition.propose_batch` for the next batch within the budget left, write
 it as a sweep file ``<batch_dir>/<name>-batch<k>.toml`` and run it. It ends when the rule proposes nothing
-(every point settled, no boundary left), when the budget of barrier runs is spent, or after ``max_batches``.
+(every point settled, no boundary left), when the budget of barrier runs is spent, or after ``max_batches``;
+and it stops ("stalled") when a new batch stores no outcome, all its runs having failed, rather than propose the
+same batch again (failed runs are retried only on purpose: ``python -m database campaign FILE --retry-failed``).
 
 The campaign's runs are the store's runs (every release and none: the "working" set) of the initial sweep's
 fidelity and physics version, made by the code the campaign runs (its git commit), on the lines (θ/φ, φ) the
@@ -32,7 +34,7 @@ __all__ = ["AdaptiveReport", "adaptive_campaign", "campaign_table", "sweep_text"
 @dataclass
 class AdaptiveReport:
     """What an adaptive campaign did: batch files run (the initial sweep first), runs counted against the
-    budget, and why it ended ("done", "budget" or "max_batches")."""
+    budget, and why it ended ("done", "budget", "max_batches", or "stalled": a new batch stored no outcome)."""
 
     batches: list = field(default_factory=list)
     barrier_runs: int = 0
@@ -148,13 +150,16 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
 
     run_campaign(sweep, root=root, **campaign)
     report.batches.append(str(getattr(sweep, "source", sweep.name)))
+    tried = set()  # the points of the batch files run so far
     k = 0
     while True:
         k += 1
         path = batch_dir / f"{sweep.name}-batch{k}.toml"
         if path.exists():  # written before an interruption: run it again, stored runs are skipped
-            run_campaign(load_sweep(path), root=root, **campaign)
+            earlier = load_sweep(path)
+            run_campaign(earlier, root=root, **campaign)
             report.batches.append(str(path))
+            tried |= {tuple(sorted(p.items())) for p in earlier.points}
             continue
         current = table()
         report.barrier_runs = len(current)
@@ -170,6 +175,10 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
             report.ended_by = "done"
             return report
         points = _with_line_keys(proposals_as_points(batch), sweep)
+        if {tuple(sorted(p.items())) for p in points} <= tried:
+            # every run proposed was tried in an earlier batch and stored no outcome (it failed): stop here
+            report.ended_by = "stalled"
+            return report
         reasons = ", ".join(f"{p.reason} at θ/φ {p.theta_over_phi:.3g} φ {p.phi:g} S/r {p.s_over_r:g}"
                             for p in batch)
         text = sweep_text(f"{sweep.name}-batch{k}", sweep.fidelity, points, sweep.physics_version,
@@ -181,6 +190,12 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
         tmp.replace(path)
         run_campaign(load_sweep(path), root=root, **campaign)
         report.batches.append(str(path))
+        tried |= {tuple(sorted(p.items())) for p in load_sweep(path).points}
+        if len(table()) == len(current):
+            # every run of the batch failed (stored as failed, skipped by later campaigns): proposing it again
+            # would loop; its runs are retried only on purpose (python -m database campaign FILE --retry-failed)
+            report.ended_by = "stalled"
+            return report
 
 
 def _physics(sweep, campaign) -> int | None:

@@ -18,11 +18,14 @@ class StepScene:
     """run_slit_dam's signature; mechanism and E_m a step in S/r at EDGE, E_K 0.5."""
 
     calls: str
+    fail_at: float | None = None  # S/r at which every barrier run raises
 
     def __call__(self, params, out_dir, *, threads=1, progress=False, undisturbed=None):
         settings = dataclasses.asdict(params)
         with open(self.calls, "a") as fh:
             fh.write(json.dumps(settings) + "\n")
+        if not params.no_barrier and params.s_over_r == self.fail_at:
+            raise RuntimeError(f"fake failure at S/r {self.fail_at}")
         barrier = not params.no_barrier
         retains = barrier and params.s_over_r <= EDGE
         result = {"settings": settings, **PROV, "host": "fake", "start_utc": "2025-01-01T00:00:00Z",
@@ -48,10 +51,10 @@ max_time = 7.0
 """
 
 
-def campaign(tmp_path, **kwargs):
+def campaign(tmp_path, fail_at=None, **kwargs):
     calls = tmp_path / "calls.jsonl"
     return adaptive_campaign(parse_sweep(INITIAL), root=tmp_path / "store", batch_dir=tmp_path / "batches",
-                             scene_fn=StepScene(str(calls)), parameters_cls=FakeParameters, provenance=PROV,
+                             scene_fn=StepScene(str(calls), fail_at), parameters_cls=FakeParameters, provenance=PROV,
                              workers=0, progress=False, **kwargs), calls
 
 
@@ -76,6 +79,15 @@ def test_the_budget_and_max_batches_end_the_campaign(tmp_path):
     assert report.ended_by == "budget" and report.barrier_runs == 12
     report, _ = campaign(tmp_path / "b", budget=100, max_batches=1)
     assert report.ended_by == "max_batches" and len(report.batches) == 2
+
+
+def test_a_batch_whose_runs_all_fail_stops_the_campaign_instead_of_being_proposed_again(tmp_path):
+    report, calls = campaign(tmp_path, fail_at=6.0, budget=100)
+    assert report.ended_by == "stalled" and len(report.batches) == 2  # the initial sweep and batch 1 (S/r 6)
+    n_calls = len(calls.read_text().splitlines())
+    again, _ = campaign(tmp_path, fail_at=6.0, budget=100)  # resumed: batch 1 is skipped (failed), no batch 2
+    assert again.ended_by == "stalled" and len(calls.read_text().splitlines()) == n_calls
+    assert sorted(p.name for p in (tmp_path / "batches").iterdir()) == ["step-batch1.toml"]
 
 
 def test_bad_arguments_are_refused_before_any_run(tmp_path):
