@@ -34,7 +34,8 @@ __all__ = ["AdaptiveReport", "adaptive_campaign", "campaign_table", "sweep_text"
 @dataclass
 class AdaptiveReport:
     """What an adaptive campaign did: batch files run (the initial sweep first), runs counted against the
-    budget, and why it ended ("done", "budget", "max_batches", or "stalled": a new batch stored no outcome)."""
+    budget, and why it ended ("done", "budget", "max_batches", "stalled": a new batch stored no outcome, or
+    "no_outcomes": no run of the design has a mechanism and an E_m)."""
 
     batches: list = field(default_factory=list)
     barrier_runs: int = 0
@@ -170,9 +171,15 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
         if max_batches is not None and k > max_batches:
             report.ended_by = "max_batches"
             return report
+        if current.empty:
+            # no run of the design has a mechanism and an E_m (e.g. a preset whose runs end before the front
+            # reaches the barrier): nothing to place batches by
+            report.ended_by = "no_outcomes"
+            return report
         batch = propose_batch(current, rule, budget_left=left)
         if not batch:
-            report.ended_by = "done"
+            # nothing proposed at all, or nothing that fits in the budget left
+            report.ended_by = "budget" if propose_batch(current, rule) else "done"
             return report
         points = _with_line_keys(proposals_as_points(batch), sweep)
         if {tuple(sorted(p.items())) for p in points} <= tried:

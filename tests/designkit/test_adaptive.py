@@ -19,6 +19,7 @@ class StepScene:
 
     calls: str
     fail_at: float | None = None  # S/r at which every barrier run raises
+    outcomes: bool = True         # False: runs that end before the front reaches the barrier (no E_m, no letter)
 
     def __call__(self, params, out_dir, *, threads=1, progress=False, undisturbed=None):
         settings = dataclasses.asdict(params)
@@ -28,11 +29,12 @@ class StepScene:
             raise RuntimeError(f"fake failure at S/r {self.fail_at}")
         barrier = not params.no_barrier
         retains = barrier and params.s_over_r <= EDGE
+        measured = barrier and self.outcomes
         result = {"settings": settings, **PROV, "host": "fake", "start_utc": "2025-01-01T00:00:00Z",
                   "end_utc": "2025-01-01T00:00:01Z", "wall_seconds": 0.0, "particle_steps": 1, "ended_by": "rest",
-                  "mechanism": ("R" if retains else "I") if barrier else None, "v_f": 1.0, "h_f": 0.2, "Fr": 0.7,
+                  "mechanism": ("R" if retains else "I") if measured else None, "v_f": 1.0, "h_f": 0.2, "Fr": 0.7,
                   "t0": 0.3, "m_tot": 100.0, "m_stop": 90.0 if retains else 5.0, "m_base": 0.0 if barrier else None,
-                  "E_m": (0.9 if retains else 0.05) if barrier else math.nan, "E_K": 0.5 if barrier else math.nan,
+                  "E_m": (0.9 if retains else 0.05) if measured else math.nan, "E_K": 0.5 if barrier else math.nan,
                   "t_stop": [math.nan] * 10, "t_stop_z": [0.135 * (j + 0.5) for j in range(10)],
                   "kinetic_energy": {"t": [0.0, 0.1], "K": [1.0, 0.5]}, "status": "ok", "error": None}
         (Path(out_dir) / "result.json").write_text(json.dumps(result))
@@ -51,10 +53,10 @@ max_time = 7.0
 """
 
 
-def campaign(tmp_path, fail_at=None, **kwargs):
+def campaign(tmp_path, fail_at=None, outcomes=True, **kwargs):
     calls = tmp_path / "calls.jsonl"
     return adaptive_campaign(parse_sweep(INITIAL), root=tmp_path / "store", batch_dir=tmp_path / "batches",
-                             scene_fn=StepScene(str(calls), fail_at), parameters_cls=FakeParameters, provenance=PROV,
+                             scene_fn=StepScene(str(calls), fail_at, outcomes), parameters_cls=FakeParameters, provenance=PROV,
                              workers=0, progress=False, **kwargs), calls
 
 
@@ -77,6 +79,8 @@ def test_the_campaign_closes_in_on_the_step_and_stops_when_done(tmp_path):
 def test_the_budget_and_max_batches_end_the_campaign(tmp_path):
     report, _ = campaign(tmp_path / "a", budget=12)
     assert report.ended_by == "budget" and report.barrier_runs == 12
+    report, _ = campaign(tmp_path / "c", budget=11)  # the next proposal (3 runs) does not fit in the 2 left
+    assert report.ended_by == "budget" and report.barrier_runs == 9
     report, _ = campaign(tmp_path / "b", budget=100, max_batches=1)
     assert report.ended_by == "max_batches" and len(report.batches) == 2
 
@@ -88,6 +92,11 @@ def test_a_batch_whose_runs_all_fail_stops_the_campaign_instead_of_being_propose
     again, _ = campaign(tmp_path, fail_at=6.0, budget=100)  # resumed: batch 1 is skipped (failed), no batch 2
     assert again.ended_by == "stalled" and len(calls.read_text().splitlines()) == n_calls
     assert sorted(p.name for p in (tmp_path / "batches").iterdir()) == ["step-batch1.toml"]
+
+
+def test_a_design_without_outcomes_says_so_rather_than_done(tmp_path):
+    report, _ = campaign(tmp_path, outcomes=False, budget=100)
+    assert report.ended_by == "no_outcomes" and report.barrier_runs == 0 and len(report.batches) == 1
 
 
 def test_bad_arguments_are_refused_before_any_run(tmp_path):
