@@ -56,8 +56,8 @@ max_time = 7.0
 def campaign(tmp_path, fail_at=None, outcomes=True, **kwargs):
     calls = tmp_path / "calls.jsonl"
     return adaptive_campaign(parse_sweep(INITIAL), root=tmp_path / "store", batch_dir=tmp_path / "batches",
-                             scene_fn=StepScene(str(calls), fail_at, outcomes), parameters_cls=FakeParameters, provenance=PROV,
-                             workers=0, progress=False, **kwargs), calls
+                             scene_fn=StepScene(str(calls), fail_at, outcomes), parameters_cls=FakeParameters,
+                             provenance=PROV, workers=0, progress=False, **kwargs), calls
 
 
 def test_the_campaign_closes_in_on_the_step_and_stops_when_done(tmp_path):
