@@ -89,7 +89,8 @@ def test_final_endings_are_rest_drained_and_settled():
 # never reached (the few grains left upstream keep ~1e-5 J), so without the settled rule the run goes to
 # max_time = 4.5 s; with 1e-3 of m_tot per second over 0.2 s (0.079 kg of 392.6 kg, less than one grain of
 # 1.1-1.5 kg) it ends at the first observation 0.2 s after the window, which opens within one observation
-# (0.02 s) of its end.
+# (0.02 s) of its end. These are properties of one realization, read with the scene's grains unsorted: the runs
+# here keep the sort off (dem.scenes.slit_dam.SORT_INTERVAL), which changes the realization, not the rule.
 SETTLE = {"settle_fraction": 1e-3, "settle_duration": 0.2}
 NEVER_AT_REST = {"rest_energy_per_grain": 1e-12}
 WINDOW = 10.0 * math.sqrt(1.35 / 9.81)  # [s]
@@ -97,6 +98,13 @@ WINDOW = 10.0 * math.sqrt(1.35 / 9.81)  # [s]
 
 def tiny(**kw):
     return SlitDamParameters(fidelity="tiny", theta=35.0, s_over_r=10.0, **kw)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def unsorted_realization():
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr("dem.scenes.slit_dam.SORT_INTERVAL", None)
+        yield
 
 
 @pytest.fixture(scope="module")
