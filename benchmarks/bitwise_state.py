@@ -5,8 +5,8 @@ Builds the scene of ``slit_dam_vs_liggghts.py`` (θ = 35°, S/r = 6, the peer's 
 threads, each in a fresh process, and prints the SHA-256 of the positions, velocities, angular velocities and
 forces (and their largest difference between the thread counts). A refactoring of the engine must leave every
 digest unchanged on one machine. The scene's sort into cell order (``dem.scenes.slit_dam.SORT_INTERVAL``) is
-switched off here, so that the digests stay comparable with those written before the scenes sorted; the digests are not comparable across CPUs of other instruction sets (numba
-compiles for the host).
+switched off here, so that the digests stay comparable with those written before the scenes sorted. The digests
+are not comparable across CPUs of other instruction sets (numba compiles for the host).
 
     python benchmarks/bitwise_state.py [--steps 3000] [--out FILE] [--compare FILE]
 

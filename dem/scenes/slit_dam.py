@@ -409,7 +409,8 @@ def build(params: SlitDamParameters, threads: int | None = None) -> tuple[Simula
     The grains come first in the state arrays, the barrier's fixed spheres after them."""
     th = math.radians(params.theta)
     sim = Simulation(gravity=(G * math.sin(th), 0.0, -G * math.cos(th)), threads=threads,
-                     sleep_speed=params.sleep_speed, sleep_duration=params.sleep_duration, sort_interval=SORT_INTERVAL)
+                     sleep_speed=params.sleep_speed, sleep_duration=params.sleep_duration,
+                     sort_interval=SORT_INTERVAL)
     sim.set_contact(k_n=params.k_n, restitution=params.restitution, mu_s=params.mu_s, mu_r=params.mu_r,
                     wall_mu_s=params.wall_mu_s, wall_mu_r=params.wall_mu_r)
     sim.add_plane((0, 0, 0), (0, 0, 1))
