@@ -28,7 +28,17 @@ import pandas as pd
 
 from .acquisition import AcquisitionRule, proposals_as_points, propose_batch
 
-__all__ = ["AdaptiveReport", "adaptive_campaign", "campaign_table", "sweep_text"]
+__all__ = ["AdaptiveReport", "adaptive_campaign", "campaign_table", "sweep_text", "initial_design",
+           "V1_THETA_OVER_PHI", "V1_S_OVER_R", "V1_SPARSE_THETA_OVER_PHI", "V1_SPARSE_S_OVER_R"]
+
+#: release v1's initial design (the book's design chapter, "The next release"): the full grid at the main φ
+#: (θ/φ in sixths: 0.33, 0.5, 0.67, 0.83, 1.0, 1.17, 1.33, so that φ = 30° gives θ = 10, 15, ... 40°) ...
+V1_THETA_OVER_PHI = (2 / 6, 3 / 6, 4 / 6, 5 / 6, 6 / 6, 7 / 6, 8 / 6)
+V1_S_OVER_R = (2.0, 4.0, 6.0, 8.0, 10.0, 14.0, 23.0)
+#: ... and, at the other φ, this sparse grid when the θ/φ scaling holds (else the full one)
+V1_SPARSE_THETA_OVER_PHI = (2 / 6, 4 / 6, 6 / 6, 8 / 6)
+V1_SPARSE_S_OVER_R = (2.0, 4.0, 6.0, 10.0, 23.0)
+V1_SEEDS = (1, 2, 3)
 
 
 @dataclass
@@ -40,6 +50,29 @@ class AdaptiveReport:
     batches: list = field(default_factory=list)
     barrier_runs: int = 0
     ended_by: str = ""
+
+
+def initial_design(other_phis, *, scaling_holds: bool, main_phi: float = 30.0, fidelity: str = "quick",
+                   name: str = "v1"):
+    """Release v1's initial design as a Sweep: the full grid at ``main_phi`` [deg] and, at each of
+    ``other_phis`` [deg], the sparse grid if ``scaling_holds`` (the φ study's θ/φ claim) else the full one; θ =
+    θ/φ · φ rounded to 1e-6 deg; seeds 1-3. Raises SweepError for a φ or θ out of the scene's range."""
+    from database.sweep import Sweep
+
+    if not isinstance(scaling_holds, bool):
+        raise ValueError(f"scaling_holds must be True or False (the phi study's answer), got {scaling_holds!r}")
+    phis = [float(main_phi)] + [float(p) for p in other_phis]
+    if len(set(phis)) != len(phis):
+        raise ValueError(f"the angles of repose must differ, got main_phi = {main_phi!r}, other_phis = "
+                         f"{tuple(other_phis)!r}")
+    points = []
+    for k, phi in enumerate(phis):
+        sparse = k > 0 and scaling_holds
+        for t in (V1_SPARSE_THETA_OVER_PHI if sparse else V1_THETA_OVER_PHI):
+            for s in (V1_SPARSE_S_OVER_R if sparse else V1_S_OVER_R):
+                for seed in V1_SEEDS:
+                    points.append({"theta": round(t * phi, 6), "phi": phi, "s_over_r": s, "seed": seed})
+    return Sweep(name=name, fidelity=fidelity, points=points, source=f"designkit.adaptive.initial_design({name})")
 
 
 def _line(theta_over_phi, phi) -> tuple:

@@ -139,3 +139,19 @@ def test_the_same_campaign_on_a_dask_local_cluster_stores_the_same_runs(tmp_path
            for root in (tmp_path / "pool" / "store", tmp_path / "dask" / "store")]
     assert ids[0] == ids[1]
     assert len(ids[0]) == 15 + 3, len(ids[0])  # the barrier runs and one undisturbed run per seed
+
+
+def test_the_initial_design_of_v1_is_the_books_plan():
+    from designkit.adaptive import initial_design
+    sparse = initial_design((22.0, 38.0, 44.0), scaling_holds=True)
+    full = initial_design((22.0, 38.0, 44.0), scaling_holds=False)
+    at = lambda sweep, phi: [p for p in sweep.points if p["phi"] == phi]  # noqa: E731
+    assert len(at(sparse, 30.0)) == len(at(full, 30.0)) == 7 * 7 * 3 == 147
+    assert len(sparse.points) == 147 + 3 * 60 and len(full.points) == 4 * 147
+    assert {p["theta"] for p in at(sparse, 30.0)} == {10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0}
+    assert max(p["theta"] for p in full.points) == pytest.approx(4 / 3 * 44.0, abs=1e-6)
+    assert {p["s_over_r"] for p in at(sparse, 44.0)} == {2.0, 4.0, 6.0, 10.0, 23.0}
+    with pytest.raises(ValueError, match="angles of repose must differ"):
+        initial_design((30.0,), scaling_holds=True)
+    with pytest.raises(ValueError, match="scaling_holds must be True or False"):
+        initial_design((25.0,), scaling_holds="yes")
