@@ -82,7 +82,6 @@ COMPARISONS = (("phi_enough", "phi30_alt", "phi30_ratio"),
                ("theta_over_phi_scaling", "phi35_ratio", "phi30_ratio"))
 MARGINS = {"E_m": 0.10, "E_K": 0.05}
 CONFIDENCE = 0.90
-FINISHED = ("rest", "drained", "settled", "max_time", "error")
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -159,15 +158,10 @@ def parameters(material: dict, theta: float, s_over_r, seed: int, fidelity: str)
 
 
 def finished_result(folder: Path, params) -> dict | None:
-    """The run's result if ``folder`` holds a finished run of these settings, else None."""
-    from dem.scenes.parameters import jsonable_settings
-    path = folder / "result.json"
-    if not path.exists():
-        return None
-    result = json.loads(path.read_text())
-    if result.get("settings") != jsonable_settings(params) or result.get("ended_by") not in FINISHED:
-        return None
-    return result
+    """The run's result if ``folder`` holds a finished run of these settings, else None (the barrier
+    comparison's check)."""
+    from benchmarks.barrier_comparison import finished_result as finished
+    return finished(folder, params)
 
 
 def tasks(plan: dict, materials, seeds, fidelity: str, work: Path, threads: int) -> tuple[list, list]:
@@ -293,6 +287,7 @@ def compare_point(rows_a: list[dict], rows_b: list[dict]) -> dict:
 
 def summarize(rows: list[dict], seeds=SEEDS) -> dict:
     """Every comparison at every point, and the verdict of each claim (module rule)."""
+    from benchmarks.barrier_comparison import FINISHED
     by = {}
     for r in rows:
         if r["s_over_r"] is not None:
