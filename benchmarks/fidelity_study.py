@@ -15,7 +15,24 @@ and 6 undisturbed references per variant). Variants:
 * ``quick_60s``: ``quick`` as it was before this study's first results, stopped at 60 s of simulated time
   (the presets now all stop at 150 s). Not run by default: its runs are the study's record of what the
   shorter time limit costs. A run that ended by its stop rule before 60 s counts for ``quick`` and
-  ``quick_60s`` alike (:func:`variants_of`).
+  ``quick_60s`` alike (:func:`variants_of`);
+* ``quick_dt8`` and ``quick_dt6``: ``quick`` with the coarser steps dt = t_c/8 and t_c/6 (not run by default).
+
+**Coarser steps for the design preset.** What a database point costs is, at a given rate per particle-step, the
+number of steps to its answer, and ``quick``'s t_c/12 is not the coarsest step the contact law survives (the
+damped stability bound of the lightest pair is 1.30 ms, t_c/6 is 0.41 ms; a head-on impact at c = 0.8 returns
+0.78 on average at t_c/6, 0.79 at t_c/8, 0.795 at t_c/12, over nine phases of the step against the contact's
+onset). Rule, fixed before any of their runs: ``quick_dt6`` runs first, and ``quick_dt8`` only if ``quick_dt6``
+does not stand in. The coarsest of the two whose ``stands_in`` is True (:func:`verdicts`, unchanged, the rule
+``quick`` passed) becomes the step of a new preset that is ``quick`` in every other setting, and the design
+releases from v1 on use it; ``quick`` itself stays as it is, for v0 and its fresh runs. If neither stands in,
+the design releases stay at ``quick``. Their runs are made as every run is now, with the grains sorted into
+cell order every 1,000 steps (``dem.scenes.slit_dam.SORT_INTERVAL``; the other variants' stored runs predate it,
+and ``benchmarks/sort_study.py`` found sorted and unsorted runs equivalent).
+
+The study's stored runs read the flow as physics version 2 did (:data:`STUDY_PHYSICS_VERSION`); version 3
+steps the same flow and reads it otherwise, so every run the study makes now takes version 2's readings, and
+the analysis compares runs of that version only.
 
 Runs go through the campaign runner into their own store (``--root``, default
 ``benchmarks/results/fidelity_store``, committed with the results), one sweep per variant, so that the study
@@ -80,7 +97,13 @@ VARIANTS = {
     "kn_1e7": ("standard", {"k_n": 1e7}),
     # the quick preset before the study: stopped at 60 s, which cut off late clogging (not run by default)
     "quick_60s": ("quick", {"max_time": 60.0}),
+    # quick with coarser time steps, candidates for the design preset (module docstring; not run by default)
+    "quick_dt8": ("quick", {"dt_fraction": 1 / 8}),
+    "quick_dt6": ("quick", {"dt_fraction": 1 / 6}),
 }
+#: the physics version whose readings every run of the study takes (dem.scenes.slit_dam.MEASUREMENTS_OF_PHYSICS):
+#: the stored runs were made under version 2, and version 3 steps the same flow, reading it otherwise
+STUDY_PHYSICS_VERSION = 2
 # variants whose time limit is not the presets' (left out of the pooled seed scatter, point_table)
 OTHER_TIME_LIMIT = tuple(name for name, (_, overrides) in VARIANTS.items() if "max_time" in overrides)
 # Time limit [s] of an E_K-window run (``run --e-k-only``): E_K's window closes at t0 + 10 sqrt(H/g) = t0 + 3.71 s,
@@ -129,7 +152,8 @@ def variant_sweep(name: str, seeds=SEEDS, points_wanted=None, e_k_only=False):
     preset, _ = VARIANTS[name]
     return Sweep(name=f"fidelity-{name}" + ("-e_k" if e_k_only else ""), fidelity=preset,
                  points=tuple(variant_points(name, seeds, points_wanted, e_k_only)),
-                 reference_s_over_r=REFERENCE_S_OVER_R, source=f"fidelity_study:{name}")
+                 reference_s_over_r=REFERENCE_S_OVER_R, source=f"fidelity_study:{name}",
+                 physics_version=STUDY_PHYSICS_VERSION)
 
 
 def same_time_limit(row, max_time: float) -> bool:
@@ -257,18 +281,17 @@ def run(args) -> int:
 
 def stored_study_runs(root):
     """Every barrier run in the study's store at the study's points, successful or failed (a refused setting
-    is that variant's outcome at the point), from any commit, at this engine's physics version: one row per
+    is that variant's outcome at the point), from any commit, of the study's physics version: one row per
     variant the run belongs to (:func:`variants_of`, and :func:`e_k_variants_of` with ``e_k_only`` True), with
     columns variant, theta, s_over_r, seed, status, wall_seconds, e_k_only.
     """
     import pandas as pd
 
     import database
-    from dem import PHYSICS_VERSION
 
     columns = ["variant", "theta", "s_over_r", "seed", "status", "wall_seconds", "e_k_only"]
     try:
-        runs = database.load("working", root=root, physics_version=PHYSICS_VERSION, include_failed=True)
+        runs = database.load("working", root=root, physics_version=STUDY_PHYSICS_VERSION, include_failed=True)
     except database.ReleaseError:
         return pd.DataFrame(columns=columns)
     rows = []
@@ -727,7 +750,8 @@ def main(argv=None) -> int:
                         "E_K for a fraction of its cost (not its E_m, mechanism or t_stop); for points whose "
                         "full run is neither stored nor an E_K-window run")
     a = sub.add_parser("analyse", help="tables of the stored runs against paper")
-    a.add_argument("--physics-version", type=int, default=None)
+    a.add_argument("--physics-version", type=int, default=STUDY_PHYSICS_VERSION,
+                   help="read the runs of this physics version (default: %(default)s, the study's)")
     st = sub.add_parser("status", help="which of the study's runs are stored and which are missing")
     for p in (r, a, st):
         p.add_argument("--root", default=str(DEFAULT_ROOT), help="the study's own store")

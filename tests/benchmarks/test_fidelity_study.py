@@ -154,6 +154,30 @@ def test_stored_runs_are_assigned_to_their_variants():
     # a numerical failure at 1 s under the old standard limit (120 s) is the same failure under the new one
     assert study.variants_of(run("standard", t_c / 10, max_time=120.0, ended_by="error", t_end=1.0)) == ["dt_10"]
     assert study.variants_of(run("standard", t_c / 10, max_time=120.0, ended_by="max_time", t_end=120.0)) == []
+    # quick's coarser steps are quick in every other setting
+    assert study.variants_of(run("quick", t_c / 6)) == ["quick_dt6"]
+    assert study.variants_of(run("quick", t_c / 8)) == ["quick_dt8"]
+
+
+def test_the_study_runs_and_reads_its_own_physics_version(monkeypatch):
+    import database
+    from dem.scenes.slit_dam import SlitDamParameters
+
+    sweep = study.variant_sweep("quick_dt6", seeds=(1,), points_wanted=[(35.0, 4.0)])
+    assert sweep.physics_version == study.STUDY_PHYSICS_VERSION == 2
+    (point,) = sweep.points
+    params = SlitDamParameters(theta=35.0, phi=30.0, s_over_r=4.0, seed=1, fidelity="quick")
+    assert point["dt"] == pytest.approx(params.contact_duration / 6, rel=1e-12)
+    # the stored runs are looked for under the study's version, not the engine's
+    seen = {}
+
+    def load(release, root, physics_version, include_failed):
+        seen["version"] = physics_version
+        raise database.ReleaseError("nothing stored")
+
+    monkeypatch.setattr(database, "load", load)
+    assert study.stored_study_runs("unused").empty
+    assert seen["version"] == 2
 
 
 def test_run_skips_what_an_equivalent_stored_run_already_covers(monkeypatch):
