@@ -40,12 +40,13 @@ import json
 import math
 import sys
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 if str(HERE.parent) not in sys.path:
     sys.path.insert(0, str(HERE.parent))
+
+from benchmarks.process_pool import run_tasks  # noqa: E402
 
 PHI = 30.0  # [deg]
 POINTS = ((35.0, 4.0), (35.0, 5.0), (35.0, 6.0), (35.0, 10.0), (20.0, 6.0), (20.0, 10.0))  # (θ [deg], S/r)
@@ -197,18 +198,6 @@ def tasks(args) -> tuple[list[dict], list[dict]]:
     return refs, runs
 
 
-def _run_all(batch, workers, rows, on_done):
-    if workers <= 1:
-        for task in batch:
-            on_done(task, run_one(task))
-        return
-    import multiprocessing
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(run_one, task): task for task in batch}
-        for future in as_completed(futures):
-            on_done(futures[future], future.result())
-
-
 def parse_points(text: str) -> tuple:
     out = []
     for item in text.split(","):
@@ -256,8 +245,8 @@ def main(argv=None) -> int:
         print(f"{name}: {result.get('ended_by')}, E_m = {result.get('E_m')}, mechanism = {result.get('mechanism')}, "
               f"{result.get('wall_seconds', 0.0):.0f} s; agreement so far {summary['agreement']}", flush=True)
 
-    _run_all([t for t in refs if Path(t["folder"]).name not in done], args.workers, rows, on_done)
-    _run_all([t for t in runs if Path(t["folder"]).name not in done], args.workers, rows, on_done)
+    run_tasks(run_one, [t for t in refs if Path(t["folder"]).name not in done], args.workers, on_done)
+    run_tasks(run_one, [t for t in runs if Path(t["folder"]).name not in done], args.workers, on_done)
     summary = write_summary(summary_path, rows, args)
     print(f"default barrier: {summary['default_barrier']} (complete: {summary['complete']}, agreement "
           f"{summary['agreement']})")

@@ -58,12 +58,13 @@ import json
 import math
 import statistics
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 if str(HERE.parent) not in sys.path:
     sys.path.insert(0, str(HERE.parent))
+
+from benchmarks.process_pool import run_tasks  # noqa: E402
 
 DEFAULT_WORK = HERE / "results" / "phi_study_runs"
 #: the materials, by name: φ [deg] and the path through (μ_s, μ_r) on which the map is inverted
@@ -328,18 +329,6 @@ def write_summary(path: Path, plan: dict, rows: list[dict], args) -> dict:
     return summary
 
 
-def _run_all(batch, workers, on_done):
-    if workers <= 1:
-        for task in batch:
-            on_done(task, run_one(task))
-        return
-    import multiprocessing
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(run_one, task): task for task in batch}
-        for future in as_completed(futures):
-            on_done(futures[future], future.result())
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", default=str(DEFAULT_WORK), help="run folders and summary (default: %(default)s)")
@@ -394,8 +383,8 @@ def main(argv=None) -> int:
               f"mechanism = {result.get('mechanism')}, {result.get('wall_seconds', 0.0):.0f} s; "
               f"claims {summary['claims']}", flush=True)
 
-    _run_all([t for t in refs if Path(t["folder"]).name not in done], args.workers, on_done)
-    _run_all([t for t in runs if Path(t["folder"]).name not in done], args.workers, on_done)
+    run_tasks(run_one, [t for t in refs if Path(t["folder"]).name not in done], args.workers, on_done)
+    run_tasks(run_one, [t for t in runs if Path(t["folder"]).name not in done], args.workers, on_done)
     summary = write_summary(summary_path, plan, rows, args)
     print(f"claims: {summary['claims']}")
     return 0

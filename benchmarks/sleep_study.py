@@ -37,13 +37,13 @@ import json
 import math
 import statistics
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 if str(HERE.parent) not in sys.path:
     sys.path.insert(0, str(HERE.parent))
 
+from benchmarks.process_pool import run_tasks  # noqa: E402
 from benchmarks.barrier_comparison import finished_result, parse_points  # noqa: E402  (same run folders)
 
 PHI = 30.0  # [deg]
@@ -182,18 +182,6 @@ def write_summary(path: Path, rows, args) -> dict:
     return summary
 
 
-def _run_all(batch, workers, on_done):
-    if workers <= 1:
-        for task in batch:
-            on_done(task, run_one(task))
-        return
-    import multiprocessing
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(run_one, task): task for task in batch}
-        for future in as_completed(futures):
-            on_done(futures[future], future.result())
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", default="runs/sleep_study", help="run folders (default runs/sleep_study)")
@@ -235,8 +223,8 @@ def main(argv=None) -> int:
         print(f"{name}: {result.get('ended_by')}, E_m = {result.get('E_m')}, mechanism = {result.get('mechanism')}, "
               f"awake share {result.get('awake_share')}, {result.get('wall_seconds', 0.0):.0f} s", flush=True)
 
-    _run_all([t for t in refs if Path(t["folder"]).name not in done], args.workers, on_done)
-    _run_all([t for t in runs if Path(t["folder"]).name not in done], args.workers, on_done)
+    run_tasks(run_one, [t for t in refs if Path(t["folder"]).name not in done], args.workers, on_done)
+    run_tasks(run_one, [t for t in runs if Path(t["folder"]).name not in done], args.workers, on_done)
     summary = write_summary(summary_path, rows, args)
     print(json.dumps(summary["screen"], indent=1))
     return 0
