@@ -51,6 +51,16 @@ Checks at the article's pair, seed 1 (SPEC §2a; planned with the grid, run with
 * container thickness: T = 6 D and 24 D against 12 D, n_grains ∝ T (3,820 and 15,280) so that the settled
   column keeps its height. Zhou et al. (2001): φ falls as T grows; reported, not judged.
 
+The time-step check (``--checks time_step``; rule fixed before its runs). The grid runs at t_c/50, the step the
+heap scene takes for Zhou's strongly damped grains (c = 0.2); the production grains are those of the slit-dam
+runs (c = 0.8), whose design preset steps at t_c/12, where the contact law returns c = 0.8 within 0.8 %. A heap
+at t_c/12 costs about a quarter as much. The check reruns the ten heaps of the ratio line (its five pairs, seeds
+1 and 2, all at rest at t_c/50) at dt = t_c/12 (``dt12_`` runs) and takes Δφ = φ(t_c/12) − φ(t_c/50) heap by heap
+(a different realization of the same heap, so Δφ scatters about as two seeds do). It passes if every one of the
+twenty heaps came to rest and the 90 % Student interval of the mean Δφ lies inside ±1.5°
+(:data:`TIME_STEP_MARGIN_DEG`). If it passes, the grid's remaining heaps and the other checks run at t_c/12 and
+the map is fitted to the heaps of one time step only; if not, the grid stays at t_c/50.
+
 Resuming: each run has its folder ``--work/<key>``; a finished run (``result.json``) is read, not rerun (refused
 if its settings differ from the script's: move the folder); an interrupted one (``checkpoint.npz``, written
 every 5 minutes and on Ctrl-C) resumes from its checkpoint. ``benchmarks/results/material_map.json`` is
@@ -118,6 +128,11 @@ CHECKS: dict[str, dict[str, dict]] = {
 }
 CHECK_SEED = 1
 STIFFNESS_TOLERANCE_DEG = 1.0
+#: the time-step check (module docstring): the ratio line's pairs (indices into GRID) and seeds rerun at t_c/12
+TIME_STEP_CHECK = {"variant": "dt12", "overrides": {"time_step_fraction": 1.0 / 12.0}, "pairs": (0, 1, 2, 3, 4),
+                   "seeds": (1, 2)}
+TIME_STEP_MARGIN_DEG = 1.5  # equivalence margin of the mean Δφ [deg]
+TIME_STEP_CONFIDENCE = 0.90  # two-sided Student interval of the mean Δφ
 #: Eq. 4-5 with the article's constants (continuous form) and Eq. 6
 ARTICLE_FIT = {"A": 23000.0, "mu_r_star": 0.12}
 EQ6_FIT = {"A": 150.0**2, "mu_r_star": math.inf}
@@ -145,6 +160,15 @@ def plan_runs(pairs=None, seeds=SEEDS, checks=()) -> list[dict]:
             runs.append({"key": run_key(mu_s, mu_r, seed), "kind": "grid", "pair": i, "mu_s": mu_s, "mu_r": mu_r,
                          "seed": int(seed), "overrides": {}})
     for name in checks:
+        if name == "time_step":
+            c = TIME_STEP_CHECK
+            for i in c["pairs"]:
+                mu_s, mu_r = GRID[i]
+                for seed in c["seeds"]:
+                    runs.append({"key": run_key(mu_s, mu_r, seed, c["variant"]), "kind": name,
+                                 "variant": c["variant"], "pair": i, "mu_s": mu_s, "mu_r": mu_r, "seed": int(seed),
+                                 "overrides": dict(c["overrides"])})
+            continue
         for variant, overrides in CHECKS[name].items():
             mu_s, mu_r = ARTICLE_PAIR
             runs.append({"key": run_key(mu_s, mu_r, CHECK_SEED, variant), "kind": name, "variant": variant,
@@ -159,9 +183,10 @@ def params_for(run: dict):
 
 
 def estimated_wall_seconds(run: dict, per_heap: float) -> float:
-    """Wall seconds of a run from those of one production heap: ∝ grains × sqrt(k_n) (steps ∝ 1/dt)."""
+    """Wall seconds of a run from those of one production heap (at t_c/50): ∝ grains × sqrt(k_n) / (dt/t_c)
+    (steps ∝ 1/dt)."""
     p = params_for(run)
-    return per_heap * p.n_grains / 7640.0 * math.sqrt(p.k_n / 1.0e6)
+    return per_heap * p.n_grains / 7640.0 * math.sqrt(p.k_n / 1.0e6) * (1.0 / 50.0) / p.time_step_fraction
 
 
 def run_one(run: dict, work: str, threads: int = 1) -> dict:
@@ -382,6 +407,43 @@ def analyse(rows: dict) -> dict:
                     entry["tolerance_deg"], entry["passes"] = tol, abs(entry["delta_deg"]) <= tol
             check["variants"][variant] = entry
         out["checks"][name] = check
+    out["checks"]["time_step"] = time_step_check(rows)
+    return out
+
+
+def time_step_check(rows: dict) -> dict:
+    """The time-step check (module docstring) from the rows by key: Δφ per heap of the ratio line, the mean
+    and its Student interval, and ``passes`` (None until every one of the heaps has finished)."""
+    import numpy as np
+    from scipy.stats import t as student_t
+
+    c = TIME_STEP_CHECK
+    pairs = {}
+    for i in c["pairs"]:
+        mu_s, mu_r = GRID[i]
+        for seed in c["seeds"]:
+            base, coarse = rows.get(run_key(mu_s, mu_r, seed)), rows.get(run_key(mu_s, mu_r, seed, c["variant"]))
+            entry = {"phi_ridge_deg": base["phi_ridge_deg"] if base else None,
+                     "phi_ridge_coarse_deg": coarse["phi_ridge_deg"] if coarse else None,
+                     "ended_by": base["ended_by"] if base else None,
+                     "ended_by_coarse": coarse["ended_by"] if coarse else None}
+            if base and coarse:
+                entry["delta_deg"] = coarse["phi_ridge_deg"] - base["phi_ridge_deg"]
+            pairs[run_key(mu_s, mu_r, seed)] = entry
+    out = {"variant": c["variant"], "time_step_fraction": c["overrides"]["time_step_fraction"],
+           "margin_deg": TIME_STEP_MARGIN_DEG, "confidence": TIME_STEP_CONFIDENCE, "heaps": pairs,
+           "mean_delta_deg": None, "interval_deg": None, "passes": None}
+    complete = all(e["ended_by"] is not None and e["ended_by_coarse"] is not None for e in pairs.values())
+    if not complete:
+        return out
+    if not all(e["ended_by"] == "rest" and e["ended_by_coarse"] == "rest" for e in pairs.values()):
+        out["passes"] = False
+        return out
+    d = np.array([e["delta_deg"] for e in pairs.values()], dtype=float)
+    half = float(student_t.ppf(0.5 + TIME_STEP_CONFIDENCE / 2, d.size - 1) * d.std(ddof=1) / math.sqrt(d.size))
+    mean = float(d.mean())
+    out.update(mean_delta_deg=mean, interval_deg=[mean - half, mean + half],
+               passes=bool(-TIME_STEP_MARGIN_DEG <= mean - half and mean + half <= TIME_STEP_MARGIN_DEG))
     return out
 
 
@@ -432,7 +494,7 @@ def main(argv=None) -> int:
     parser.add_argument("--pairs", default="all", help=f"comma-separated indices into the grid (0-{len(GRID) - 1}), "
                                                        "'all' or 'none'")
     parser.add_argument("--seeds", default=",".join(map(str, SEEDS)))
-    parser.add_argument("--checks", default="", help=f"comma-separated, from {', '.join(CHECKS)}")
+    parser.add_argument("--checks", default="", help=f"comma-separated, from {', '.join([*CHECKS, 'time_step'])}")
     parser.add_argument("--only", default="", help="comma-separated run keys: of the runs selected, only these, "
                                                    "in this order")
     parser.add_argument("--work", default=str(DEFAULT_WORK))
@@ -452,8 +514,8 @@ def main(argv=None) -> int:
         parser.error(f"--pairs: indices run from 0 to {len(GRID) - 1}")
     checks = [c for c in args.checks.split(",") if c]
     for c in checks:
-        if c not in CHECKS:
-            parser.error(f"--checks: unknown check {c!r}; allowed: {', '.join(CHECKS)}")
+        if c not in CHECKS and c != "time_step":
+            parser.error(f"--checks: unknown check {c!r}; allowed: {', '.join([*CHECKS, 'time_step'])}")
     if args.workers < 1:
         parser.error("--workers must be >= 1")
     out = Path(args.out)

@@ -197,3 +197,50 @@ def test_only_restricts_and_orders_the_runs(tmp_path, monkeypatch):
     assert stored["checks"]["stiffness"]["variants"]["kn1e5"]["ended_by"] == "rest"
     with pytest.raises(SystemExit):
         mm.main(["--pairs", "2", "--only", "kn1e5_mu_s0.58_mu_r0.068_seed1", "--work", str(tmp_path)])
+
+
+def _time_step_rows(deltas, ended=("rest", "rest")):
+    """Rows of the time-step check's twenty heaps: φ at t_c/50 from the ratio line, the t_c/12 rerun off by
+    ``deltas`` [deg] heap by heap."""
+    rows = {}
+    c = mm.TIME_STEP_CHECK
+    k = 0
+    for i in c["pairs"]:
+        mu_s, mu_r = mm.GRID[i]
+        for seed in c["seeds"]:
+            phi = 10.0 + 25.0 * mu_s
+            rows[mm.run_key(mu_s, mu_r, seed)] = {"phi_ridge_deg": phi, "ended_by": ended[0], "kind": "grid"}
+            rows[mm.run_key(mu_s, mu_r, seed, c["variant"])] = {"phi_ridge_deg": phi + deltas[k],
+                                                                "ended_by": ended[1], "kind": "time_step"}
+            k += 1
+    return rows
+
+
+def test_time_step_check_passes_inside_the_margin_and_fails_outside_it():
+    from scipy.stats import t as student_t
+
+    small = [0.3, -0.5, 0.8, -0.2, 0.1, 0.4, -0.6, 0.2, 0.0, 0.5]
+    check = mm.time_step_check(_time_step_rows(small))
+    half = student_t.ppf(0.95, 9) * np.std(small, ddof=1) / math.sqrt(10)
+    assert check["mean_delta_deg"] == pytest.approx(np.mean(small))
+    assert check["interval_deg"] == pytest.approx([np.mean(small) - half, np.mean(small) + half])
+    assert check["passes"] is True
+    # the same scatter about a 1.5 deg shift: the interval leaves the margin
+    assert mm.time_step_check(_time_step_rows([d + 1.5 for d in small]))["passes"] is False
+    # a wide scatter about zero is not equivalence either
+    assert mm.time_step_check(_time_step_rows([8.0 * d for d in small]))["passes"] is False
+
+
+def test_time_step_check_waits_for_every_heap_and_needs_every_one_at_rest():
+    rows = _time_step_rows([0.0] * 10)
+    del rows[mm.run_key(1.0, 0.1172, 2, "dt12")]
+    assert mm.time_step_check(rows)["passes"] is None
+    assert mm.time_step_check(_time_step_rows([0.0] * 10, ended=("rest", "max_time")))["passes"] is False
+
+
+def test_time_step_runs_are_the_ratio_line_at_a_twelfth_of_t_c():
+    runs = mm.plan_runs(pairs=[], checks=["time_step"])
+    assert [r["key"] for r in runs][:2] == ["dt12_mu_s0.2_mu_r0.0234_seed1", "dt12_mu_s0.2_mu_r0.0234_seed2"]
+    assert len(runs) == 10 and {r["kind"] for r in runs} == {"time_step"}
+    p = mm.params_for(runs[0])
+    assert p.dt == pytest.approx(p.contact_duration / 12.0)
