@@ -9,8 +9,9 @@ map with this engine, so that a φ asked of the toolkit becomes the (μ_s, μ_r)
 Heaps (``dem.scenes.heap.production_heap_parameters``): the heap test of SPEC §2a scaled with D, made of the
 slit-dam scene's grains: D = 0.1 m, radii ±5 %, ρ = 2500 kg/m³, k_n = 1e6 N/m, k_t = 2/7 k_n, c = 0.8, α_t = 0,
 7,640 grains (Table 2), walls μ_s,w = 1.5 μ_s and μ_r,w = 2 μ_r; plate 20 D, reservoir 40 D, container 12 D
-thick, gates 5 D, collector 20 D below; dt = t_c/50; the scene's stop rule (rest: kinetic energy on the plate
-below 1e-5 m g D per grain for 5 τ, τ = sqrt(D/g) = 0.101 s) and time limit (400 τ after the gates open).
+thick, gates 5 D, collector 20 D below; dt = t_c/50 or t_c/12 (:data:`GRID_STEP`, below); the scene's stop
+rule (rest: kinetic energy on the plate below 1e-5 m g D per grain for 5 τ, τ = sqrt(D/g) = 0.101 s) and time
+limit (400 τ after the gates open).
 
 The grid (:data:`GRID`, fixed before any run; 17 pairs × seeds 1 and 2 = 34 heaps):
 
@@ -59,7 +60,8 @@ at t_c/12 costs about a quarter as much. The check reruns the ten heaps of the r
 (a different realization of the same heap, so Δφ scatters about as two seeds do). It passes if every one of the
 twenty heaps came to rest and the 90 % Student interval of the mean Δφ lies inside ±1.5°
 (:data:`TIME_STEP_MARGIN_DEG`). If it passes, the grid's remaining heaps and the other checks run at t_c/12 and
-the map is fitted to the heaps of one time step only; if not, the grid stays at t_c/50.
+the map is fitted to the heaps of one time step only; if not, the grid stays at t_c/50. :data:`GRID_STEP` names
+the grid's step (the prefix of its runs' keys); the heaps of the other step are the check's.
 
 Resuming: each run has its folder ``--work/<key>``; a finished run (``result.json``) is read, not rerun (refused
 if its settings differ from the script's: move the folder); an interrupted one (``checkpoint.npz``, written
@@ -133,6 +135,11 @@ TIME_STEP_CHECK = {"variant": "dt12", "overrides": {"time_step_fraction": 1.0 / 
                    "seeds": (1, 2)}
 TIME_STEP_MARGIN_DEG = 1.5  # equivalence margin of the mean Δφ [deg]
 TIME_STEP_CONFIDENCE = 0.90  # two-sided Student interval of the mean Δφ
+#: the time steps of the study's heaps, by the prefix of their keys: dt = fraction · t_c
+STEP_FRACTIONS = {"": 1.0 / 50.0, "dt12": 1.0 / 12.0}
+#: the time step (a key of STEP_FRACTIONS) of the grid and of the stiffness and thickness checks: the map is
+#: fitted to the grid heaps of this step only
+GRID_STEP = ""
 #: Eq. 4-5 with the article's constants (continuous form) and Eq. 6
 ARTICLE_FIT = {"A": 23000.0, "mu_r_star": 0.12}
 EQ6_FIT = {"A": 150.0**2, "mu_r_star": math.inf}
@@ -145,34 +152,44 @@ FIT_ENDINGS = ("rest", "drained")
 # runs
 # ---------------------------------------------------------------------------------------------------------------
 
-def run_key(mu_s: float, mu_r: float, seed: int, check: str | None = None) -> str:
-    """Folder name of a run, e.g. ``mu_s0.58_mu_r0.068_seed1`` or ``kn1e5_mu_s0.58_mu_r0.068_seed1``."""
-    return (f"{check}_" if check else "") + f"mu_s{mu_s:g}_mu_r{mu_r:g}_seed{seed}"
+def run_key(mu_s: float, mu_r: float, seed: int, check: str | None = None, step: str = "") -> str:
+    """Folder name of a run, e.g. ``mu_s0.58_mu_r0.068_seed1``, ``kn1e5_mu_s0.58_mu_r0.068_seed1``, or at the
+    time step ``step`` (a key of :data:`STEP_FRACTIONS`) ``dt12_mu_s0.58_mu_r0.068_seed1``."""
+    return "".join(f"{part}_" for part in (step, check) if part) + f"mu_s{mu_s:g}_mu_r{mu_r:g}_seed{seed}"
+
+
+def step_overrides(step: str) -> dict:
+    """HeapParameters overrides of the time step ``step`` (none for the scene's own t_c/50)."""
+    fraction = STEP_FRACTIONS[step]
+    return {} if fraction == STEP_FRACTIONS[""] else {"time_step_fraction": fraction}
 
 
 def plan_runs(pairs=None, seeds=SEEDS, checks=()) -> list[dict]:
-    """The runs asked for: grid pairs (indices into GRID, default all) × seeds, then the named checks."""
+    """The runs asked for: grid pairs (indices into GRID, default all) × seeds at the grid's time step, then the
+    named checks (the time-step check: the ratio line at the time step that is not the grid's)."""
     pairs = range(len(GRID)) if pairs is None else pairs
     runs = []
     for i in pairs:
         mu_s, mu_r = GRID[i]
         for seed in seeds:
-            runs.append({"key": run_key(mu_s, mu_r, seed), "kind": "grid", "pair": i, "mu_s": mu_s, "mu_r": mu_r,
-                         "seed": int(seed), "overrides": {}})
+            runs.append({"key": run_key(mu_s, mu_r, seed, step=GRID_STEP), "kind": "grid", "pair": i, "mu_s": mu_s,
+                         "mu_r": mu_r, "seed": int(seed), "overrides": step_overrides(GRID_STEP)})
     for name in checks:
         if name == "time_step":
             c = TIME_STEP_CHECK
+            other = "" if GRID_STEP == c["variant"] else c["variant"]
             for i in c["pairs"]:
                 mu_s, mu_r = GRID[i]
                 for seed in c["seeds"]:
-                    runs.append({"key": run_key(mu_s, mu_r, seed, c["variant"]), "kind": name,
-                                 "variant": c["variant"], "pair": i, "mu_s": mu_s, "mu_r": mu_r, "seed": int(seed),
-                                 "overrides": dict(c["overrides"])})
+                    runs.append({"key": run_key(mu_s, mu_r, seed, step=other), "kind": name,
+                                 "variant": other or "tc50", "pair": i, "mu_s": mu_s, "mu_r": mu_r,
+                                 "seed": int(seed), "overrides": step_overrides(other)})
             continue
         for variant, overrides in CHECKS[name].items():
             mu_s, mu_r = ARTICLE_PAIR
-            runs.append({"key": run_key(mu_s, mu_r, CHECK_SEED, variant), "kind": name, "variant": variant,
-                         "mu_s": mu_s, "mu_r": mu_r, "seed": CHECK_SEED, "overrides": dict(overrides)})
+            runs.append({"key": run_key(mu_s, mu_r, CHECK_SEED, variant, step=GRID_STEP), "kind": name,
+                         "variant": variant, "mu_s": mu_s, "mu_r": mu_r, "seed": CHECK_SEED,
+                         "overrides": {**step_overrides(GRID_STEP), **overrides}})
     return runs
 
 
@@ -365,7 +382,8 @@ def analyse(rows: dict) -> dict:
     checks, from the rows by key."""
     import numpy as np
 
-    grid = [r for r in rows.values() if r["kind"] == "grid"]
+    grid = [rows[key] for key in (run_key(mu_s, mu_r, seed, step=GRID_STEP) for mu_s, mu_r in GRID for seed in SEEDS)
+            if key in rows]
     used = [r for r in grid if r["status"] == "ok" and r["ended_by"] in FIT_ENDINGS
             and math.isfinite(r["phi_ridge_deg"])]
     left_out = {r["key"]: f"{r['status']}, ended by {r['ended_by']}" for r in grid if r not in used}
@@ -396,7 +414,7 @@ def analyse(rows: dict) -> dict:
     for name, variants in CHECKS.items():
         check = {"reference": base_phi.get(CHECK_SEED), "seed_spread_deg": spread, "variants": {}}
         for variant in variants:
-            r = rows.get(run_key(*ARTICLE_PAIR, CHECK_SEED, variant))
+            r = rows.get(run_key(*ARTICLE_PAIR, CHECK_SEED, variant, step=GRID_STEP))
             if r is None:
                 continue
             entry = {"phi_ridge_deg": r["phi_ridge_deg"], "ended_by": r["ended_by"]}
@@ -422,7 +440,8 @@ def time_step_check(rows: dict) -> dict:
     for i in c["pairs"]:
         mu_s, mu_r = GRID[i]
         for seed in c["seeds"]:
-            base, coarse = rows.get(run_key(mu_s, mu_r, seed)), rows.get(run_key(mu_s, mu_r, seed, c["variant"]))
+            base = rows.get(run_key(mu_s, mu_r, seed))
+            coarse = rows.get(run_key(mu_s, mu_r, seed, step=c["variant"]))
             entry = {"phi_ridge_deg": base["phi_ridge_deg"] if base else None,
                      "phi_ridge_coarse_deg": coarse["phi_ridge_deg"] if coarse else None,
                      "ended_by": base["ended_by"] if base else None,
@@ -466,6 +485,7 @@ def write_results(rows: dict, path: Path) -> dict:
     except (OSError, subprocess.SubprocessError):
         dirty_paths = None
     data = {"study": "material_map", "grid": [list(p) for p in GRID], "seeds": list(SEEDS), "ratio": RATIO,
+            "grid_step": GRID_STEP, "grid_time_step_fraction": STEP_FRACTIONS[GRID_STEP],
             "fit_form": "phi = sqrt(A mu_s min(mu_r, mu_r_star)) [deg] (Eq. 4-5 made continuous)",
             "phi_measure": "dem.measurements.ridge_repose_angles on heap_final.csv (20 segments across the plate)",
             "pilot_wall_seconds": pilot["wall_seconds"] if pilot else None,
@@ -476,9 +496,10 @@ def write_results(rows: dict, path: Path) -> dict:
 
 
 def per_heap_seconds(rows: dict) -> tuple[float, str]:
-    """Wall seconds of one production heap (7,640 grains, k_n = 1e6): the mean of the finished grid runs, or
-    the default guess."""
-    done = [r["wall_seconds"] for r in rows.values() if r["kind"] == "grid" and r.get("wall_seconds")
+    """Wall seconds of one production heap (7,640 grains, k_n = 1e6) at t_c/50: the mean of the finished grid
+    runs (a run at another step counted at its cost times its steps per t_c/50 step), or the default guess."""
+    done = [r["wall_seconds"] * STEP_FRACTIONS[GRID_STEP] / STEP_FRACTIONS[""] for r in rows.values()
+            if r["key"] == run_key(r["mu_s"], r["mu_r"], r["seed"], step=GRID_STEP) and r.get("wall_seconds")
             and r.get("n_grains") == 7640 and r.get("k_n") == 1e6]
     if done:
         return sum(done) / len(done), f"the mean of {len(done)} finished heap(s)"

@@ -244,3 +244,25 @@ def test_time_step_runs_are_the_ratio_line_at_a_twelfth_of_t_c():
     assert len(runs) == 10 and {r["kind"] for r in runs} == {"time_step"}
     p = mm.params_for(runs[0])
     assert p.dt == pytest.approx(p.contact_duration / 12.0)
+
+
+def test_at_the_coarser_grid_step_the_grid_and_checks_move_and_the_t_c_50_heaps_become_the_reference(monkeypatch):
+    monkeypatch.setattr(mm, "GRID_STEP", "dt12")
+    runs = {r["key"]: r for r in mm.plan_runs([2], [1], ["stiffness", "time_step"])}
+    grid = runs["dt12_mu_s0.58_mu_r0.068_seed1"]
+    assert grid["kind"] == "grid" and grid["overrides"] == {"time_step_fraction": 1.0 / 12.0}
+    assert runs["dt12_kn1e5_mu_s0.58_mu_r0.068_seed1"]["overrides"] == {"time_step_fraction": 1.0 / 12.0,
+                                                                         "k_n": 1.0e5}
+    reference = runs["mu_s0.58_mu_r0.068_seed1"]
+    assert reference["kind"] == "time_step" and reference["overrides"] == {}
+    # the fit takes the grid heaps of the grid's step only
+    rows = _time_step_rows([1.0] * 10)
+    for key, row in rows.items():
+        mu_s = float(key.split("mu_s")[1].split("_")[0])
+        mu_r = float(key.split("mu_r")[1].split("_")[0])
+        seed = int(key.split("seed")[1])
+        row.update(key=key, mu_s=mu_s, mu_r=mu_r, seed=seed, status="ok")
+    fitted = mm.analyse(rows)
+    assert fitted["fit"]["n_heaps"] == 10
+    assert all(k.startswith("dt12_") for k in fitted["fit"]["residuals_deg"])
+    assert fitted["checks"]["time_step"]["mean_delta_deg"] == pytest.approx(1.0)
