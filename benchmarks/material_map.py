@@ -321,7 +321,8 @@ def fit_map(mu_s, mu_r, phi) -> dict:
     resolved = b < top * (1.0 - 1e-6) and bool(np.any(mu_r > b))
     return {"form": "phi = sqrt(A mu_s min(mu_r, mu_r_star)) [deg]", "A": A,
             "mu_r_star": b if resolved else math.inf, "mu_r_star_fitted": b, "mu_r_star_resolved": resolved,
-            "n_heaps": int(phi.size), "residuals_deg": res.tolist(), "rms_residual_deg": float(np.sqrt(np.mean(res**2))),
+            "n_heaps": int(phi.size), "residuals_deg": res.tolist(),
+            "rms_residual_deg": float(np.sqrt(np.mean(res**2))),
             "max_abs_residual_deg": float(np.max(np.abs(res))), "mu_s_range": [float(mu_s.min()), float(mu_s.max())],
             "mu_r_range": [float(mu_r.min()), top]}
 
