@@ -27,11 +27,12 @@ K_N = 1.0e6
 OUT = Path(__file__).resolve().parent / "results" / "closed_form.json"
 
 
-def restitution_against_step(c: float, fraction: float) -> float:
-    """Returned coefficient of a head-on impact of two equal spheres at dt = fraction · t_c."""
+def restitution_against_step(c: float, fraction: float, gap: float = 2e-3) -> float:
+    """Returned coefficient of a head-on impact of two equal spheres at dt = fraction · t_c, closing at 1 m/s
+    from ``gap`` [m] apart (the gap sets where in a step the contact begins)."""
     sim = dem.Simulation(gravity=(0.0, 0.0, 0.0))
     sim.set_contact(k_n=K_N, restitution=c, mu_s=0.0, mu_r=0.0)
-    sim.add_spheres([[-R - 1e-3, 0, 0], [R + 1e-3, 0, 0]], radii=R, density=RHO,
+    sim.add_spheres([[-R - gap / 2, 0, 0], [R + gap / 2, 0, 0]], radii=R, density=RHO,
                     velocities=[[0.5, 0, 0], [-0.5, 0, 0]])
     sim.time_step_fraction = fraction
     sim.run(3 * sim.contact_duration + 4e-3)
@@ -94,13 +95,21 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
     tic = time.perf_counter()
-    fractions = [1 / 10, 1 / 20, 1 / 30, 1 / 50, 1 / 100]
+    fractions = [1 / 6, 1 / 8, 1 / 10, 1 / 12, 1 / 20, 1 / 30, 1 / 50, 1 / 100]
     restitution = [{"c": c, "fraction": f, "returned": restitution_against_step(c, f)}
                    for c in (0.2, 0.5, 0.8, 1.0) for f in fractions]
+    # at coarse steps the result depends on where in a step the contact begins: nine onsets, c = 0.8
+    gaps = [1e-4 + k * (2e-3 - 1e-4) / 8 for k in range(9)]
+    phases = []
+    for f in fractions:
+        returned = [restitution_against_step(0.8, f, gap) for gap in gaps]
+        phases.append({"c": 0.8, "fraction": f, "mean": sum(returned) / len(returned), "min": min(returned),
+                       "max": max(returned), "onsets": len(returned)})
     result = {
         "description": "closed-form cases of the contact law (benchmarks/closed_form_cases.py)",
         "provenance": provenance(), "machine": platform.processor() or platform.machine(),
-        "restitution": restitution, "sliding": sliding_to_rolling(), "rolling": rolling_resistance_stop(),
+        "restitution": restitution, "restitution_onsets": phases, "sliding": sliding_to_rolling(),
+        "rolling": rolling_resistance_stop(),
         "incline": [incline(th, mr) for th, mr in ((10, 0.0), (10, 0.1), (20, 0.1), (5, 0.1))],
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -108,6 +117,9 @@ def main(argv=None) -> int:
     for row in restitution:
         print(f"c = {row['c']:.1f}  dt = t_c/{1 / row['fraction']:.0f}: returned {row['returned']:.4f} "
               f"({100 * (row['returned'] / row['c'] - 1):+.2f} %)")
+    for row in phases:
+        print(f"c = 0.8  dt = t_c/{1 / row['fraction']:.0f}, {row['onsets']} onsets: returned {row['mean']:.4f} on "
+              f"average, {row['min']:.4f} to {row['max']:.4f}")
     for row in result["incline"]:
         print(f"incline {row['theta']} deg, mu_r {row['mu_r']}: a = {row['a']:.4f} m/s², exact {row['a_exact']:.4f}")
     print(f"wrote {args.out} in {time.perf_counter() - tic:.0f} s")

@@ -54,7 +54,8 @@ Checks at the article's pair, seed 1 (SPEC §2a; planned with the grid, run with
 
 The time-step check (``--checks time_step``; rule fixed before its runs). The grid runs at t_c/50, the step the
 heap scene takes for Zhou's strongly damped grains (c = 0.2); the production grains are those of the slit-dam
-runs (c = 0.8), whose design preset steps at t_c/12, where the contact law returns c = 0.8 within 0.8 %. A heap
+runs (c = 0.8), whose design preset steps at t_c/12, where a head-on impact returns c = 0.793 on average over
+the contact's onsets within a step (``benchmarks/closed_form_cases.py``), against 0.7997 at t_c/50. A heap
 at t_c/12 costs about a quarter as much. The check reruns the ten heaps of the ratio line (its five pairs, seeds
 1 and 2, all at rest at t_c/50) at dt = t_c/12 (``dt12_`` runs) and takes Δφ = φ(t_c/12) − φ(t_c/50) heap by heap
 (a different realization of the same heap, so Δφ scatters about as two seeds do). It passes if every one of the
