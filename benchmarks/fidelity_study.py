@@ -22,8 +22,8 @@ and 6 undisturbed references per variant). Variants:
 number of steps to its answer, and ``quick``'s t_c/12 is not the coarsest step the contact law survives (the
 damped stability bound of the lightest pair is 1.30 ms, t_c/6 is 0.41 ms; a head-on impact at c = 0.8, 1 m/s,
 returns 0.782 on average over nine onsets of the contact within a step at t_c/6 (0.773-0.792), 0.787 at t_c/8
-and 0.793 at t_c/12, ``benchmarks/closed_form_cases.py``). Rule, fixed before any of their runs: ``quick_dt6`` runs first, and ``quick_dt8`` only if ``quick_dt6``
-does not stand in. The coarsest of the two whose ``stands_in`` is True (:func:`verdicts`, unchanged, the rule
+and 0.793 at t_c/12, ``benchmarks/closed_form_cases.py``). Rule, fixed before any of their runs: ``quick_dt6``
+runs first, and ``quick_dt8`` only if ``quick_dt6`` does not stand in. The coarsest of the two whose ``stands_in`` is True (:func:`verdicts`, unchanged, the rule
 ``quick`` passed) becomes the step of a new preset that is ``quick`` in every other setting, and the design
 releases from v1 on use it; ``quick`` itself stays as it is, for v0 and its fresh runs. If neither stands in,
 the design releases stay at ``quick``. Their runs are made as every run is now, with the grains sorted into
