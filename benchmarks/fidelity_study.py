@@ -71,9 +71,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+if not __package__ and str(HERE.parent) not in sys.path[:1]:
+    # run as python benchmarks/fidelity_study.py: run this work tree's engine, not an installed one (a run
+    # records the commit of the tree its engine comes from)
+    sys.path.insert(0, str(HERE.parent))
 DEFAULT_ROOT = HERE / "results" / "fidelity_store"
 RESULTS = HERE / "results"
 DEFAULT_WORK_DIR = HERE.parent / "runs" / "fidelity_study"  # not committed: checkpoints of runs in flight
