@@ -19,16 +19,16 @@ and 6 undisturbed references per variant). Variants:
 * ``quick_dt8`` and ``quick_dt6``: ``quick`` with the coarser steps dt = t_c/8 and t_c/6 (not run by default).
 
 **Coarser steps for the design preset.** What a database point costs is, at a given rate per particle-step, the
-number of steps to its answer, and ``quick``'s t_c/12 is not the coarsest step the contact law survives (the
-damped stability bound of the lightest pair is 1.30 ms, t_c/6 is 0.41 ms; a head-on impact at c = 0.8, 1 m/s,
-returns 0.782 on average over nine onsets of the contact within a step at t_c/6 (0.773-0.792), 0.787 at t_c/8
-and 0.793 at t_c/12, ``benchmarks/closed_form_cases.py``). Rule, fixed before any of their runs: ``quick_dt6``
-runs first, and ``quick_dt8`` only if ``quick_dt6`` does not stand in. The coarsest of the two whose ``stands_in`` is True (:func:`verdicts`, unchanged, the rule
-``quick`` passed) becomes the step of a new preset that is ``quick`` in every other setting, and the design
-releases from v1 on use it; ``quick`` itself stays as it is, for v0 and its fresh runs. If neither stands in,
-the design releases stay at ``quick``. Their runs are made as every run is now, with the grains sorted into
-cell order every 1,000 steps (``dem.scenes.slit_dam.SORT_INTERVAL``; the other variants' stored runs predate it,
-and ``benchmarks/sort_study.py`` found sorted and unsorted runs equivalent).
+number of steps to its answer, and ``quick``'s t_c/12 is not the coarsest step the contact law survives (the damped
+stability bound of the lightest pair is 1.30 ms, t_c/6 is 0.41 ms; a head-on impact at c = 0.8, 1 m/s, returns 0.782
+on average over nine onsets of the contact within a step at t_c/6 (0.773-0.792), 0.787 at t_c/8 and 0.793 at t_c/12,
+``benchmarks/closed_form_cases.py``). Rule, fixed before any of their runs: ``quick_dt6`` runs first, and
+``quick_dt8`` only if ``quick_dt6`` does not stand in. The coarsest of the two whose ``stands_in`` is True
+(:func:`verdicts`, unchanged, the rule ``quick`` passed) becomes the step of a new preset that is ``quick`` in every
+other setting, and the design releases from v1 on use it; ``quick`` itself stays as it is, for v0 and its fresh
+runs. If neither stands in, the design releases stay at ``quick``. Their runs are made as every run is now, with the
+grains sorted into cell order every 1,000 steps (``dem.scenes.slit_dam.SORT_INTERVAL``; the other variants' stored
+runs predate it, and ``benchmarks/sort_study.py`` found sorted and unsorted runs equivalent).
 
 The study's stored runs read the flow as physics version 2 did (:data:`STUDY_PHYSICS_VERSION`); version 3
 steps the same flow and reads it otherwise, so every run the study makes now takes version 2's readings, and

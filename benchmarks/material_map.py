@@ -131,9 +131,11 @@ CHECKS: dict[str, dict[str, dict]] = {
 }
 CHECK_SEED = 1
 STIFFNESS_TOLERANCE_DEG = 1.0
-#: the time-step check (module docstring): the ratio line's pairs (indices into GRID) and seeds rerun at t_c/12
-TIME_STEP_CHECK = {"variant": "dt12", "overrides": {"time_step_fraction": 1.0 / 12.0}, "pairs": (0, 1, 2, 3, 4),
-                   "seeds": (1, 2)}
+#: the time-step check (module docstring): the ratio line's pairs (indices into GRID) and seeds rerun at the
+#: step "variant" (a key of STEP_FRACTIONS, t_c/12)
+TIME_STEP_CHECK = {"variant": "dt12", "pairs": (0, 1, 2, 3, 4), "seeds": (1, 2)}
+#: every check --checks knows: those at the article's pair, and the time-step check
+CHECK_NAMES = (*CHECKS, "time_step")
 TIME_STEP_MARGIN_DEG = 1.5  # equivalence margin of the mean Δφ [deg]
 TIME_STEP_CONFIDENCE = 0.90  # two-sided Student interval of the mean Δφ
 #: the time steps of the study's heaps, by the prefix of their keys: dt = fraction · t_c
@@ -451,7 +453,7 @@ def time_step_check(rows: dict) -> dict:
             if base and coarse:
                 entry["delta_deg"] = coarse["phi_ridge_deg"] - base["phi_ridge_deg"]
             pairs[run_key(mu_s, mu_r, seed)] = entry
-    out = {"variant": c["variant"], "time_step_fraction": c["overrides"]["time_step_fraction"],
+    out = {"variant": c["variant"], "time_step_fraction": STEP_FRACTIONS[c["variant"]],
            "margin_deg": TIME_STEP_MARGIN_DEG, "confidence": TIME_STEP_CONFIDENCE, "heaps": pairs,
            "mean_delta_deg": None, "interval_deg": None, "passes": None}
     complete = all(e["ended_by"] is not None and e["ended_by_coarse"] is not None for e in pairs.values())
@@ -517,7 +519,7 @@ def main(argv=None) -> int:
     parser.add_argument("--pairs", default="all", help=f"comma-separated indices into the grid (0-{len(GRID) - 1}), "
                                                        "'all' or 'none'")
     parser.add_argument("--seeds", default=",".join(map(str, SEEDS)))
-    parser.add_argument("--checks", default="", help=f"comma-separated, from {', '.join([*CHECKS, 'time_step'])}")
+    parser.add_argument("--checks", default="", help=f"comma-separated, from {', '.join(CHECK_NAMES)}")
     parser.add_argument("--only", default="", help="comma-separated run keys: of the runs selected, only these, "
                                                    "in this order")
     parser.add_argument("--work", default=str(DEFAULT_WORK))
@@ -537,8 +539,8 @@ def main(argv=None) -> int:
         parser.error(f"--pairs: indices run from 0 to {len(GRID) - 1}")
     checks = [c for c in args.checks.split(",") if c]
     for c in checks:
-        if c not in CHECKS and c != "time_step":
-            parser.error(f"--checks: unknown check {c!r}; allowed: {', '.join([*CHECKS, 'time_step'])}")
+        if c not in CHECK_NAMES:
+            parser.error(f"--checks: unknown check {c!r}; allowed: {', '.join(CHECK_NAMES)}")
     if args.workers < 1:
         parser.error("--workers must be >= 1")
     out = Path(args.out)

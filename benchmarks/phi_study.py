@@ -65,6 +65,7 @@ if str(HERE.parent) not in sys.path:
     sys.path.insert(0, str(HERE.parent))
 
 from benchmarks.process_pool import run_tasks  # noqa: E402
+from benchmarks.barrier_comparison import FINISHED, finished_result  # noqa: E402  (the same run folders)
 
 DEFAULT_WORK = HERE / "results" / "phi_study_runs"
 #: the materials, by name: φ [deg] and the path through (μ_s, μ_r) on which the map is inverted
@@ -156,13 +157,6 @@ def parameters(material: dict, theta: float, s_over_r, seed: int, fidelity: str)
     if s_over_r is None:
         return SlitDamParameters(no_barrier=True, **common)
     return SlitDamParameters(s_over_r=s_over_r, **common)
-
-
-def finished_result(folder: Path, params) -> dict | None:
-    """The run's result if ``folder`` holds a finished run of these settings, else None (the barrier
-    comparison's check)."""
-    from benchmarks.barrier_comparison import finished_result as finished
-    return finished(folder, params)
 
 
 def tasks(plan: dict, materials, seeds, fidelity: str, work: Path, threads: int) -> tuple[list, list]:
@@ -288,7 +282,6 @@ def compare_point(rows_a: list[dict], rows_b: list[dict]) -> dict:
 
 def summarize(rows: list[dict], seeds=SEEDS) -> dict:
     """Every comparison at every point, and the verdict of each claim (module rule)."""
-    from benchmarks.barrier_comparison import FINISHED
     by = {}
     for r in rows:
         if r["s_over_r"] is not None:
