@@ -40,6 +40,21 @@ scan, A solved in closed form at each); residuals are reported per heap, with th
 those of the article's Eq. 4-5 and Eq. 6 against the same heaps. When the best μ_r* is at or above the largest
 μ_r fitted, the data show no saturation and μ_r* is reported as unresolved.
 
+A second form (stated after 14 grid heaps had come in, before any of the other 20: the first form misses
+them by 5.9° rms, largest 9.0°, because φ on the ratio line grows less than linearly with μ_s while φ still
+rises with μ_r at μ_s = 0.2 and 0.58). The heaps seen when it was written are the ratio line's ten, (0.2, 0.2)
+and (0.58, 0.15), seeds 1 and 2 (results of 57242f8). A saturating product, zero without rolling resistance
+or friction like Eq. 4-5 and bounded like the article's a(μ_r):
+
+    φ = φ_∞ x / (1 + x),   x = C μ_s^a μ_r^b   [deg],    parameters φ_∞ [deg], C, a, b [-]
+
+(:func:`saturating_model`, least squares on φ in degrees like the first). Which form is the map (rule fixed with
+the form): each form's leave-one-pair-out error (both seeds of a pair left out, the pair predicted by the fit to
+the rest; rms over all heaps of the fit) is computed on the finished grid; the map is the form with the smaller
+one. Reported beside it, as a test of the second form on heaps it was not shaped on: both forms fitted to the
+14 heaps above predict the heaps finished after them (rms and largest error). Whichever form is chosen, the
+book states its leave-one-pair-out error as the map's uncertainty in φ.
+
 Inverse (:func:`material_for_phi`): along the ratio line μ_r = k μ_s (default; unique, φ grows with μ_s) or
 at fixed μ_s, inside the span of the grid on that path (μ_s 0.2-1.0 on the ratio line: ValueError outside,
 stating the φ range). :func:`phi_of` and :func:`material_for_phi` live here until the map is adopted; they move
