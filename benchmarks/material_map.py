@@ -57,7 +57,10 @@ book states its leave-one-pair-out error as the map's uncertainty in φ.
 
 Inverse (:func:`material_for_phi`): along the ratio line μ_r = k μ_s (default; unique, φ grows with μ_s) or
 at fixed μ_s, inside the span of the grid on that path (μ_s 0.2-1.0 on the ratio line: ValueError outside,
-stating the φ range). :func:`phi_of` and :func:`material_for_phi` live here until the map is adopted; they move
+stating the φ range). The ratio line ends at φ ≈ 36° (μ_s = 1.0); the path that reaches the grid's largest φ,
+stated with the second form, is "ratio_then_mu_r": the ratio line up to μ_s = 1.0, then μ_r from 0.117 up
+to 0.2 at μ_s = 1.0 (both forms grow with μ_s and μ_r, so φ grows along it and the answer is unique); the
+grid's corner (1.0, 0.2) bounds what the map may answer. :func:`phi_of` and :func:`material_for_phi` live here until the map is adopted; they move
 to the toolkit then.
 
 Checks at the article's pair, seed 1 (SPEC §2a; planned with the grid, run with ``--checks``):
@@ -159,6 +162,15 @@ STEP_FRACTIONS = {"": 1.0 / 50.0, "dt12": 1.0 / 12.0}
 #: fitted to the grid heaps of this step only
 GRID_STEP = ""
 #: Eq. 4-5 with the article's constants (continuous form) and Eq. 6
+#: the grid heaps finished when the second form and the rule choosing between the forms were written (module
+#: docstring): the ratio line's ten, (0.2, 0.2) and (0.58, 0.15), seeds 1 and 2
+SEEN_BEFORE_SECOND_FORM = tuple(f"mu_s{m:g}_mu_r{r:g}_seed{seed}" for m, r in (*GRID[:5], GRID[10], GRID[11])
+                                for seed in SEEDS)
+#: the two forms of the map, by name: the first (Eq. 4-5 made continuous, fixed before any run) and the second
+#: (saturating, stated after the heaps above)
+FORMS = ("eq4_5", "saturating")
+#: the paths through (μ_s, μ_r) along which a φ is turned into a pair (:func:`path_point`)
+PATHS = ("ratio", "fixed_mu_s", "ratio_then_mu_r")
 ARTICLE_FIT = {"A": 23000.0, "mu_r_star": 0.12}
 EQ6_FIT = {"A": 150.0**2, "mu_r_star": math.inf}
 #: wall seconds of one production heap (7,640 grains, k_n = 1e6) assumed by --plan until a run has finished
@@ -345,6 +357,117 @@ def fit_map(mu_s, mu_r, phi) -> dict:
             "mu_r_range": [float(mu_r.min()), top]}
 
 
+def saturating_model(mu_s, mu_r, phi_inf: float, C: float, a: float, b: float):
+    """The second form: φ = φ_∞ x / (1 + x), x = C μ_s^a μ_r^b [deg]; zero where μ_s or μ_r is; arrays broadcast."""
+    import numpy as np
+    mu_s, mu_r = np.broadcast_arrays(np.asarray(mu_s, dtype=float), np.asarray(mu_r, dtype=float))
+    x = np.zeros(mu_s.shape)
+    pos = (mu_s > 0.0) & (mu_r > 0.0)
+    x[pos] = C * mu_s[pos] ** a * mu_r[pos] ** b
+    return phi_inf * x / (1.0 + x)
+
+
+def fit_saturating(mu_s, mu_r, phi) -> dict:
+    """Least-squares fit of :func:`saturating_model` to heaps (μ_s, μ_r, φ [deg]), in the parameters φ_∞, ln C,
+    a and b (φ_∞ in (0, 90], a and b in (0, 5]), started from a fixed set of points and kept at the lowest sum
+    of squares; returns the coefficients and the residuals φ − f per heap [deg] with their rms and maximum."""
+    import numpy as np
+    from scipy.optimize import least_squares
+
+    mu_s, mu_r, phi = (np.asarray(v, dtype=float) for v in (mu_s, mu_r, phi))
+    if not (mu_s.shape == mu_r.shape == phi.shape and mu_s.ndim == 1):
+        raise ValueError("mu_s, mu_r and phi must be 1-D arrays of one length")
+    if mu_s.size < 5:
+        raise ValueError(f"the saturating fit needs at least 5 heaps, got {mu_s.size}")
+    if not np.all(np.isfinite(phi)):
+        raise ValueError("phi must be finite")
+    if not np.any((mu_s > 0.0) & (mu_r > 0.0) & (phi > 0.0)):
+        raise ValueError("the saturating fit needs heaps with mu_s > 0, mu_r > 0 and phi > 0")
+
+    def residuals(p):
+        return saturating_model(mu_s, mu_r, p[0], math.exp(p[1]), p[2], p[3]) - phi
+
+    best = None
+    top = max(float(phi.max()), 1.0)
+    for phi_inf in (1.2 * top, 2.0 * top):
+        for a in (0.5, 1.0):
+            for b in (0.5, 1.0):
+                sol = least_squares(residuals, x0=[min(phi_inf, 90.0), 3.0, a, b],
+                                    bounds=([1e-6, -30.0, 1e-3, 1e-3], [90.0, 30.0, 5.0, 5.0]))
+                if best is None or sol.cost < best.cost:
+                    best = sol
+    phi_inf, log_c, a, b = (float(v) for v in best.x)
+    res = -residuals(best.x)
+    return {"form": "phi = phi_inf x / (1 + x), x = C mu_s^a mu_r^b [deg]", "phi_inf": phi_inf,
+            "C": math.exp(log_c), "a": a, "b": b, "n_heaps": int(phi.size), "residuals_deg": res.tolist(),
+            "rms_residual_deg": float(np.sqrt(np.mean(res**2))), "max_abs_residual_deg": float(np.max(np.abs(res))),
+            "mu_s_range": [float(mu_s.min()), float(mu_s.max())],
+            "mu_r_range": [float(mu_r.min()), float(mu_r.max())]}
+
+
+def fit_form(form: str, mu_s, mu_r, phi) -> dict:
+    """The fit of the named form (:data:`FORMS`) to heaps, with ``form_name`` set."""
+    if form == "eq4_5":
+        fit = fit_map(mu_s, mu_r, phi)
+    elif form == "saturating":
+        fit = fit_saturating(mu_s, mu_r, phi)
+    else:
+        raise ValueError(f"form must be one of {', '.join(FORMS)}, got {form!r}")
+    return {**fit, "form_name": form}
+
+
+def predict(fit: dict, mu_s, mu_r):
+    """φ [deg] of a fit of either form at (μ_s, μ_r)."""
+    if fit.get("form_name", "eq4_5") == "saturating":
+        return saturating_model(mu_s, mu_r, fit["phi_inf"], fit["C"], fit["a"], fit["b"])
+    return model(mu_s, mu_r, fit["A"], fit["mu_r_star"])
+
+
+def leave_one_pair_out(form: str, mu_s, mu_r, phi) -> dict:
+    """Each (μ_s, μ_r) pair's heaps predicted by the form fitted to the other pairs' heaps: the errors
+    f − φ per heap [deg] (in the input order), their rms and maximum."""
+    import numpy as np
+    mu_s, mu_r, phi = (np.asarray(v, dtype=float) for v in (mu_s, mu_r, phi))
+    err = np.full(phi.size, np.nan)
+    for pair in sorted(set(zip(mu_s.tolist(), mu_r.tolist()))):
+        out = (mu_s == pair[0]) & (mu_r == pair[1])
+        fit = fit_form(form, mu_s[~out], mu_r[~out], phi[~out])
+        err[out] = predict(fit, mu_s[out], mu_r[out]) - phi[out]
+    return {"errors_deg": err.tolist(), "rms_deg": float(np.sqrt(np.mean(err**2))),
+            "max_abs_deg": float(np.max(np.abs(err)))}
+
+
+def choose_form(keys, mu_s, mu_r, phi, seen=SEEN_BEFORE_SECOND_FORM) -> dict:
+    """The rule of the module docstring: both forms' leave-one-pair-out errors over the heaps given, the map's
+    form (the smaller rms), and the prospective test (both forms fitted to the ``seen`` heaps predict the
+    others; None while there are none)."""
+    import numpy as np
+    keys = list(keys)
+    mu_s, mu_r, phi = (np.asarray(v, dtype=float) for v in (mu_s, mu_r, phi))
+    scores = {}
+    for form in FORMS:
+        try:
+            lopo = leave_one_pair_out(form, mu_s, mu_r, phi)
+        except ValueError as exc:
+            scores[form] = {"error": str(exc)}
+            continue
+        scores[form] = {"rms_deg": lopo["rms_deg"], "max_abs_deg": lopo["max_abs_deg"],
+                        "errors_deg": dict(zip(keys, lopo["errors_deg"]))}
+    scored = [f for f in FORMS if "rms_deg" in scores[f]]
+    chosen = min(scored, key=lambda f: scores[f]["rms_deg"]) if scored else None
+    old = np.array([k in set(seen) for k in keys])
+    prospective = None
+    if old.sum() >= 5 and (~old).any():
+        prospective = {"seen": [k for k, o in zip(keys, old) if o]}
+        for form in FORMS:
+            fit = fit_form(form, mu_s[old], mu_r[old], phi[old])
+            err = predict(fit, mu_s[~old], mu_r[~old]) - phi[~old]
+            prospective[form] = {"rms_deg": float(np.sqrt(np.mean(err**2))), "max_abs_deg": float(np.max(np.abs(err))),
+                                 "errors_deg": dict(zip([k for k, o in zip(keys, old) if not o], err.tolist()))}
+    return {"rule": "the form with the smaller leave-one-pair-out rms error", "leave_one_pair_out": scores,
+            "chosen": chosen, "prospective": prospective}
+
+
 def load_fit(path: Path = OUT) -> dict:
     """The fit stored in the results file (ValueError if there is none yet)."""
     data = json.loads(Path(path).read_text()) if Path(path).exists() else {}
@@ -370,10 +493,12 @@ def material_for_phi(phi: float, fit: dict | None = None, *, path: str = "ratio"
     range, when ``phi`` lies outside.
     """
     fit = load_fit() if fit is None else fit
-    A, b = float(fit["A"]), float(fit["mu_r_star"])
     phi = float(phi)
     if not math.isfinite(phi) or phi < 0.0:
         raise ValueError(f"phi must be a finite angle >= 0 [deg], got {phi!r}")
+    if fit.get("form_name") == "saturating" or path == "ratio_then_mu_r":
+        return _invert_on_path(phi, fit, path=path, k=k, mu_s=mu_s, mu_s_range=mu_s_range, mu_r_range=mu_r_range)
+    A, b = float(fit["A"]), float(fit["mu_r_star"])
     if path == "ratio":
         lo, hi = mu_s_range
         phi_lo, phi_hi = float(model(lo, k * lo, A, b)), float(model(hi, k * hi, A, b))
@@ -393,7 +518,49 @@ def material_for_phi(phi: float, fit: dict | None = None, *, path: str = "ratio"
             raise ValueError(f"phi = {phi:g} deg is outside the map's range at mu_s = {mu_s:g} with mu_r in "
                              f"[{mu_r_range[0]:g}, {top:g}]: [{phi_lo:.2f}, {phi_hi:.2f}] deg")
         return float(mu_s), phi**2 / (A * mu_s)
-    raise ValueError(f"path must be 'ratio' or 'fixed_mu_s', got {path!r}")
+    raise ValueError(f"path must be one of {', '.join(PATHS)}, got {path!r}")
+
+
+def path_point(t: float, path: str, *, k: float = RATIO, mu_s: float | None = None, mu_s_range=(0.2, 1.0),
+               mu_r_range=(0.0, 0.2)) -> tuple[float, float]:
+    """(μ_s, μ_r) at the position t in [0, 1] along a path of :data:`PATHS`: "ratio", μ_s from the bottom to the
+    top of ``mu_s_range`` with μ_r = k μ_s; "fixed_mu_s", μ_r over ``mu_r_range`` at the given μ_s;
+    "ratio_then_mu_r", the ratio line over its first half (t ≤ 0.5) and then, at the top of ``mu_s_range``,
+    μ_r from k μ_s up to the top of ``mu_r_range``."""
+    lo, hi = mu_s_range
+    if path == "ratio":
+        m = lo + t * (hi - lo)
+        return m, k * m
+    if path == "fixed_mu_s":
+        if mu_s is None or not mu_s > 0.0:
+            raise ValueError("path 'fixed_mu_s' needs mu_s > 0")
+        return float(mu_s), mu_r_range[0] + t * (mu_r_range[1] - mu_r_range[0])
+    if path == "ratio_then_mu_r":
+        if k * hi > mu_r_range[1]:
+            raise ValueError(f"the ratio line leaves mu_r_range before mu_s = {hi:g}")
+        if t <= 0.5:
+            m = lo + 2.0 * t * (hi - lo)
+            return m, k * m
+        return hi, k * hi + (2.0 * t - 1.0) * (mu_r_range[1] - k * hi)
+    raise ValueError(f"path must be one of {', '.join(PATHS)}, got {path!r}")
+
+
+def _invert_on_path(phi: float, fit: dict, **path_args) -> tuple[float, float]:
+    """(μ_s, μ_r) on the path where the map's φ equals ``phi``, by bisection (φ grows along every path for maps
+    that grow with μ_s and μ_r, as both forms do); ValueError with the path's φ range outside it."""
+    from scipy.optimize import brentq
+
+    def phi_at(t):
+        return float(predict(fit, *path_point(t, **path_args)))
+
+    lo, hi = phi_at(0.0), phi_at(1.0)
+    if not lo <= phi <= hi:
+        raise ValueError(f"phi = {phi:g} deg is outside the map's range on the path {path_args['path']!r}: "
+                         f"[{lo:.2f}, {hi:.2f}] deg")
+    if phi == lo:
+        return path_point(0.0, **path_args)
+    t = brentq(lambda t: phi_at(t) - phi, 0.0, 1.0, xtol=1e-14, rtol=1e-14)
+    return path_point(t, **path_args)
 
 
 def analyse(rows: dict) -> dict:
@@ -414,6 +581,22 @@ def analyse(rows: dict) -> dict:
             out["article_forms"][name] = {**{k: (v if math.isfinite(v) else None) for k, v in coef.items()},
                                           "rms_residual_deg": float(np.sqrt(np.mean(res**2))),
                                           "residuals_deg": dict(zip([r["key"] for r in used], res.tolist()))}
+        keys = [r["key"] for r in used]
+        try:
+            out["form_choice"] = choose_form(keys, ms, mr, ph)
+            second = fit_form("saturating", ms, mr, ph)
+            second["residuals_deg"] = dict(zip(keys, second["residuals_deg"]))
+            out["fit_saturating"] = second
+            chosen = second if out["form_choice"]["chosen"] == "saturating" else fit_form("eq4_5", ms, mr, ph)
+            out["inverse_of_chosen_form"] = {"form": out["form_choice"]["chosen"], "path": "ratio_then_mu_r"}
+            for target in (20.0, 30.0, 45.0):
+                try:
+                    m_s, m_r = material_for_phi(target, chosen, path="ratio_then_mu_r")
+                    out["inverse_of_chosen_form"][f"{target:g}"] = {"mu_s": m_s, "mu_r": m_r}
+                except ValueError as exc:
+                    out["inverse_of_chosen_form"][f"{target:g}"] = {"error": str(exc)}
+        except ValueError as exc:
+            out["form_choice_error"] = str(exc)
         try:
             fit = fit_map(ms, mr, ph)
         except ValueError as exc:

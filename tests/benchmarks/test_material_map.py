@@ -89,6 +89,83 @@ def test_inverse_at_fixed_mu_s_and_outside_the_range():
         mm.material_for_phi(30.0, TRUE, path="eq6")
 
 
+SATURATING = {"phi_inf": 42.0, "C": 60.0, "a": 0.7, "b": 1.0, "form_name": "saturating"}
+
+
+def _grid_data_saturating(coef, noise=0.0, seed=0):
+    ms = np.array([p[0] for p in mm.GRID for _ in mm.SEEDS])
+    mr = np.array([p[1] for p in mm.GRID for _ in mm.SEEDS])
+    phi = mm.predict(coef, ms, mr)
+    return ms, mr, phi + np.random.default_rng(seed).normal(0.0, noise, phi.size)
+
+
+def test_saturating_fit_recovers_known_coefficients_and_is_zero_without_rolling_resistance():
+    fit = mm.fit_saturating(*_grid_data_saturating(SATURATING))
+    for name in ("phi_inf", "C", "a", "b"):
+        assert fit[name] == pytest.approx(SATURATING[name], rel=1e-4), name
+    assert fit["rms_residual_deg"] < 1e-3
+    noisy = mm.fit_saturating(*_grid_data_saturating(SATURATING, noise=0.5, seed=4))
+    assert noisy["phi_inf"] == pytest.approx(42.0, rel=0.08) and noisy["b"] == pytest.approx(1.0, rel=0.15)
+    assert 0.3 < noisy["rms_residual_deg"] < 0.7
+    assert float(mm.saturating_model(0.58, 0.0, 42.0, 60.0, 0.7, 1.0)) == 0.0
+    assert float(mm.saturating_model(0.0, 0.1, 42.0, 60.0, 0.7, 1.0)) == 0.0
+    with pytest.raises(ValueError, match="at least 5"):
+        mm.fit_saturating([0.5, 0.6, 0.7, 0.8], [0.1] * 4, [30.0, 31.0, 32.0, 33.0])
+
+
+@pytest.mark.parametrize("truth", ["eq4_5", "saturating"])
+def test_the_rule_chooses_the_form_the_heaps_were_made_with(truth):
+    """Leave-one-pair-out picks the form that made the data (0.7 deg of noise, two seeds per pair)."""
+    data = _grid_data(TRUE, noise=0.7, seed=5) if truth == "eq4_5" else _grid_data_saturating(SATURATING, 0.7, 5)
+    keys = [mm.run_key(m, r, seed) for m, r in mm.GRID for seed in mm.SEEDS]
+    choice = mm.choose_form(keys, *data)
+    assert choice["chosen"] == truth
+    other = "saturating" if truth == "eq4_5" else "eq4_5"
+    lopo = choice["leave_one_pair_out"]
+    assert lopo[truth]["rms_deg"] < lopo[other]["rms_deg"] and set(lopo[truth]["errors_deg"]) == set(keys)
+    # the prospective test: fitted to the heaps seen when the second form was written, scored on the others
+    seen = set(mm.SEEN_BEFORE_SECOND_FORM)
+    assert seen < set(keys) and len(seen) == 14
+    pro = choice["prospective"]
+    assert set(pro["seen"]) == seen and set(pro[truth]["errors_deg"]) == set(keys) - seen
+    assert pro[truth]["rms_deg"] < 2.0
+    # with every heap seen there is nothing to predict
+    assert mm.choose_form(keys, *data, seen=keys)["prospective"] is None
+
+
+def test_leave_one_pair_out_leaves_both_seeds_of_a_pair_out():
+    ms, mr, phi = _grid_data_saturating(SATURATING)
+    phi = phi.copy()
+    phi[0] += 10.0  # one seed of the first pair far off: the other seed's prediction is unaffected by it
+    lopo = mm.leave_one_pair_out("saturating", ms, mr, phi)
+    assert lopo["errors_deg"][0] == pytest.approx(-10.0, abs=1e-3) and abs(lopo["errors_deg"][1]) < 1e-3
+
+
+@pytest.mark.parametrize("phi", [15.0, 30.0, 37.0, 39.5])
+def test_inverse_along_the_ratio_line_then_up_in_mu_r_round_trips_for_both_forms(phi):
+    for fit in (SATURATING, {**TRUE, "mu_r_star": 0.2}):
+        hi = float(mm.predict(fit, 1.0, 0.2))
+        if phi > hi:
+            with pytest.raises(ValueError, match=r"outside the map's range on the path 'ratio_then_mu_r'"):
+                mm.material_for_phi(phi, fit, path="ratio_then_mu_r")
+            continue
+        m_s, m_r = mm.material_for_phi(phi, fit, path="ratio_then_mu_r")
+        assert float(mm.predict(fit, m_s, m_r)) == pytest.approx(phi, abs=1e-8)
+        on_line = m_r == pytest.approx(mm.RATIO * m_s, rel=1e-9)
+        beyond = float(mm.predict(fit, 1.0, mm.RATIO)) < phi
+        assert (m_s == 1.0 and m_r > mm.RATIO) if beyond else (on_line and 0.2 <= m_s <= 1.0)
+
+
+def test_path_points_join_at_the_corner_and_bad_paths_are_refused():
+    assert mm.path_point(0.5, "ratio_then_mu_r") == pytest.approx((1.0, mm.RATIO))
+    assert mm.path_point(1.0, "ratio_then_mu_r") == pytest.approx((1.0, 0.2))
+    assert mm.path_point(0.0, "ratio_then_mu_r") == pytest.approx((0.2, 0.2 * mm.RATIO))
+    with pytest.raises(ValueError, match="path must be one of ratio, fixed_mu_s, ratio_then_mu_r"):
+        mm.path_point(0.3, "straight")
+    with pytest.raises(ValueError, match="form must be one of"):
+        mm.fit_form("eq7", [0.5] * 5, [0.1] * 5, [30.0] * 5)
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # the study's runs, with a fake heap
 # ---------------------------------------------------------------------------------------------------------------
