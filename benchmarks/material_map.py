@@ -60,8 +60,8 @@ at fixed μ_s, inside the span of the grid on that path (μ_s 0.2-1.0 on the rat
 stating the φ range). The ratio line ends at φ ≈ 36° (μ_s = 1.0); the path that reaches the grid's largest φ,
 stated with the second form, is "ratio_then_mu_r": the ratio line up to μ_s = 1.0, then μ_r from 0.117 up
 to 0.2 at μ_s = 1.0 (both forms grow with μ_s and μ_r, so φ grows along it and the answer is unique); the
-grid's corner (1.0, 0.2) bounds what the map may answer. :func:`phi_of` and :func:`material_for_phi` live here until the map is adopted; they move
-to the toolkit then.
+grid's corner (1.0, 0.2) bounds what the map may answer. :func:`phi_of` and :func:`material_for_phi` live here
+until the map is adopted; they move to the toolkit then.
 
 Checks at the article's pair, seed 1 (SPEC §2a; planned with the grid, run with ``--checks``):
 
