@@ -63,6 +63,13 @@ to 0.2 at μ_s = 1.0 (both forms grow with μ_s and μ_r, so φ grows along it a
 grid's corner (1.0, 0.2) bounds what the map may answer. :func:`phi_of` and :func:`material_for_phi` live here
 until the map is adopted; they move to the toolkit then.
 
+Beyond the grid (:data:`EXTENSION`, stated with the second form, before any heap at μ_s = 1.0 above μ_r =
+0.117 had finished): both forms fitted to the first 14 heaps put the grid's corner (1.0, 0.2) near 38°, short of
+the 45° the map must reach. If the grid's largest φ (a pair's mean over its seeds) is below 45°, the heaps
+(1.0, 0.3) and (1.0, 0.5), seeds 1 and 2 (``--pairs extension``), continue the path's last leg; they enter the
+fits and the choice of form as grid heaps do, and the path's μ_r then runs up to the largest μ_r of the heaps
+at μ_s = 1.0. If φ still stays below 45° there, the map says so and answers up to its largest φ.
+
 Checks at the article's pair, seed 1 (SPEC §2a; planned with the grid, run with ``--checks``):
 
 * stiffness: k_n = 1e5 and 1e7 N/m against 1e6 (dt = t_c/50 of each). Zhou et al. (2001) found φ insensitive
@@ -141,6 +148,10 @@ GRID: tuple[tuple[float, float], ...] = (
     # fill
     (0.2, 0.1), (1.0, 0.04), (0.8, 0.15),
 )
+#: beyond the grid, on the path's last leg at μ_s = 1.0 (module docstring); run only when asked for
+EXTENSION: tuple[tuple[float, float], ...] = ((1.0, 0.3), (1.0, 0.5))
+#: every pair of the map: the grid's, then the extension's (``--pairs`` indexes into this)
+MAP_PAIRS = (*GRID, *EXTENSION)
 SEEDS = (1, 2)
 #: the checks at the article's pair, seed 1: name -> HeapParameters overrides
 CHECKS: dict[str, dict[str, dict]] = {
@@ -195,14 +206,15 @@ def step_overrides(step: str) -> dict:
 
 
 def plan_runs(pairs=None, seeds=SEEDS, checks=()) -> list[dict]:
-    """The runs asked for: grid pairs (indices into GRID, default all) × seeds at the grid's time step, then the
-    named checks (the time-step check: the ratio line at the time step that is not the grid's)."""
+    """The runs asked for: map pairs (indices into MAP_PAIRS, default the grid's) × seeds at the grid's time step,
+    then the named checks (the time-step check: the ratio line at the time step that is not the grid's)."""
     pairs = range(len(GRID)) if pairs is None else pairs
     runs = []
     for i in pairs:
-        mu_s, mu_r = GRID[i]
+        mu_s, mu_r = MAP_PAIRS[i]
+        kind = "grid" if i < len(GRID) else "extension"
         for seed in seeds:
-            runs.append({"key": run_key(mu_s, mu_r, seed, step=GRID_STEP), "kind": "grid", "pair": i, "mu_s": mu_s,
+            runs.append({"key": run_key(mu_s, mu_r, seed, step=GRID_STEP), "kind": kind, "pair": i, "mu_s": mu_s,
                          "mu_r": mu_r, "seed": int(seed), "overrides": step_overrides(GRID_STEP)})
     for name in checks:
         if name == "time_step":
@@ -568,8 +580,8 @@ def analyse(rows: dict) -> dict:
     checks, from the rows by key."""
     import numpy as np
 
-    grid = [rows[key] for key in (run_key(mu_s, mu_r, seed, step=GRID_STEP) for mu_s, mu_r in GRID for seed in SEEDS)
-            if key in rows]
+    grid = [rows[key] for key in (run_key(mu_s, mu_r, seed, step=GRID_STEP) for mu_s, mu_r in MAP_PAIRS
+                                  for seed in SEEDS) if key in rows]
     used = [r for r in grid if r["status"] == "ok" and r["ended_by"] in FIT_ENDINGS
             and math.isfinite(r["phi_ridge_deg"])]
     left_out = {r["key"]: f"{r['status']}, ended by {r['ended_by']}" for r in grid if r not in used}
@@ -588,10 +600,12 @@ def analyse(rows: dict) -> dict:
             second["residuals_deg"] = dict(zip(keys, second["residuals_deg"]))
             out["fit_saturating"] = second
             chosen = second if out["form_choice"]["chosen"] == "saturating" else fit_form("eq4_5", ms, mr, ph)
-            out["inverse_of_chosen_form"] = {"form": out["form_choice"]["chosen"], "path": "ratio_then_mu_r"}
+            top = max([0.2, *(float(v) for v in mr[ms == 1.0])])
+            out["inverse_of_chosen_form"] = {"form": out["form_choice"]["chosen"], "path": "ratio_then_mu_r",
+                                             "mu_r_top": top}
             for target in (20.0, 30.0, 45.0):
                 try:
-                    m_s, m_r = material_for_phi(target, chosen, path="ratio_then_mu_r")
+                    m_s, m_r = material_for_phi(target, chosen, path="ratio_then_mu_r", mu_r_range=(0.0, top))
                     out["inverse_of_chosen_form"][f"{target:g}"] = {"mu_s": m_s, "mu_r": m_r}
                 except ValueError as exc:
                     out["inverse_of_chosen_form"][f"{target:g}"] = {"error": str(exc)}
@@ -686,7 +700,8 @@ def write_results(rows: dict, path: Path) -> dict:
         dirty_paths = [line[3:] for line in status.splitlines() if line.strip()]
     except (OSError, subprocess.SubprocessError):
         dirty_paths = None
-    data = {"study": "material_map", "grid": [list(p) for p in GRID], "seeds": list(SEEDS), "ratio": RATIO,
+    data = {"study": "material_map", "grid": [list(p) for p in GRID], "extension": [list(p) for p in EXTENSION],
+            "seeds": list(SEEDS), "ratio": RATIO,
             "grid_step": GRID_STEP, "grid_time_step_fraction": STEP_FRACTIONS[GRID_STEP],
             "fit_form": "phi = sqrt(A mu_s min(mu_r, mu_r_star)) [deg] (Eq. 4-5 made continuous)",
             "phi_measure": "dem.measurements.ridge_repose_angles on heap_final.csv (20 segments across the plate)",
@@ -714,8 +729,9 @@ def load_rows(path: Path) -> dict:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--pairs", default="all", help=f"comma-separated indices into the grid (0-{len(GRID) - 1}), "
-                                                       "'all' or 'none'")
+    parser.add_argument("--pairs", default="all",
+                        help=f"comma-separated indices into the map's pairs (grid 0-{len(GRID) - 1}, extension "
+                             f"{len(GRID)}-{len(MAP_PAIRS) - 1}), 'all' (the grid), 'extension' or 'none'")
     parser.add_argument("--seeds", default=",".join(map(str, SEEDS)))
     parser.add_argument("--checks", default="", help=f"comma-separated, from {', '.join(CHECK_NAMES)}")
     parser.add_argument("--only", default="", help="comma-separated run keys: of the runs selected, only these, "
@@ -728,13 +744,13 @@ def main(argv=None) -> int:
     parser.add_argument("--fit-only", action="store_true", help="refit from the stored rows, run nothing")
     args = parser.parse_args(argv)
     try:
-        pairs = (list(range(len(GRID))) if args.pairs == "all" else [] if args.pairs == "none"
-                 else [int(p) for p in args.pairs.split(",")])
+        named = {"all": list(range(len(GRID))), "none": [], "extension": list(range(len(GRID), len(MAP_PAIRS)))}
+        pairs = named[args.pairs] if args.pairs in named else [int(p) for p in args.pairs.split(",")]
         seeds = [int(s) for s in args.seeds.split(",")]
     except ValueError:
         parser.error("--pairs and --seeds take comma-separated integers")
-    if any(not 0 <= p < len(GRID) for p in pairs):
-        parser.error(f"--pairs: indices run from 0 to {len(GRID) - 1}")
+    if any(not 0 <= p < len(MAP_PAIRS) for p in pairs):
+        parser.error(f"--pairs: indices run from 0 to {len(MAP_PAIRS) - 1}")
     checks = [c for c in args.checks.split(",") if c]
     for c in checks:
         if c not in CHECK_NAMES:

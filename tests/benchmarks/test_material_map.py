@@ -263,6 +263,27 @@ def test_plan_runs_nothing_and_lists_the_checks(tmp_path, monkeypatch, capsys):
     assert p.thickness_in_D == 24.0 and p.n_grains == 15280  # the column keeps its height
 
 
+def test_the_extension_runs_only_when_asked_and_its_heaps_enter_the_fit_and_the_path(tmp_path, monkeypatch, capsys):
+    assert mm.MAP_PAIRS[: len(mm.GRID)] == mm.GRID and set(mm.EXTENSION) == {(1.0, 0.3), (1.0, 0.5)}
+    assert all(r["kind"] == "grid" for r in mm.plan_runs())  # the default plan is the grid's
+    ext = mm.plan_runs(range(len(mm.GRID), len(mm.MAP_PAIRS)))
+    assert [(r["mu_s"], r["mu_r"], r["seed"]) for r in ext] == [(1.0, 0.3, 1), (1.0, 0.3, 2), (1.0, 0.5, 1),
+                                                                  (1.0, 0.5, 2)]
+    assert {r["kind"] for r in ext} == {"extension"}
+    fake = FakeRunHeap()
+    monkeypatch.setattr("dem.scenes.heap.run_heap", fake)
+    out = tmp_path / "m.json"
+    with pytest.raises(SystemExit):
+        mm.main(["--pairs", str(len(mm.MAP_PAIRS)), "--work", str(tmp_path), "--out", str(out)])
+    assert "indices run from 0 to 18" in capsys.readouterr().err
+    assert mm.main(["--pairs", "4,8", "--work", str(tmp_path), "--out", str(out)]) == 0
+    assert mm.main(["--pairs", "extension", "--work", str(tmp_path), "--out", str(out)]) == 0
+    stored = json.loads(out.read_text())
+    assert stored["extension"] == [[1.0, 0.3], [1.0, 0.5]]
+    assert stored["fit"]["n_heaps"] == 4 + 4 and stored["fit_saturating"]["n_heaps"] == 8
+    assert stored["inverse_of_chosen_form"]["mu_r_top"] == 0.5
+
+
 def test_only_restricts_and_orders_the_runs(tmp_path, monkeypatch):
     fake = FakeRunHeap()
     monkeypatch.setattr("dem.scenes.heap.run_heap", fake)
