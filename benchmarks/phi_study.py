@@ -4,9 +4,9 @@ The design card describes the debris by its angle of repose φ alone, and the ar
 θ/φ. Both are claims about this engine that the material map (``benchmarks/material_map.py``) makes testable:
 many pairs (μ_s, μ_r) give one φ, and the same θ/φ can be reached at different φ.
 
-Materials (``MATERIALS``), their (μ_s, μ_r) from the engine's map of heaps (``benchmarks/material_map.py``'s fit,
-once its grid is complete) and frozen in ``<work>/plan.json`` at the first run, so that a later refit of the map
-cannot change a study under way:
+Materials (``MATERIALS``), their (μ_s, μ_r) from the engine's map of heaps (``benchmarks/material_map.py``'s fit
+of the form its rule chooses, once its grid is complete) and frozen in ``<work>/plan.json`` at the first run, so
+that a later refit of the map cannot change a study under way:
 
 * ``phi30_ratio``: φ = 30° on the article's ratio line μ_r = (0.068/0.58) μ_s;
 * ``phi30_alt``: φ = 30° at μ_s = 1.0 (the grid's largest), μ_r from the map: much more sliding friction and
@@ -91,7 +91,7 @@ CONFIDENCE = 0.90
 # ---------------------------------------------------------------------------------------------------------------
 
 def materials_from_map(fit: dict, names=tuple(MATERIALS)) -> dict:
-    """(μ_s, μ_r) of each named material on the map ``fit`` (coefficients ``A``, ``mu_r_star``)."""
+    """(μ_s, μ_r) of each named material on the map ``fit`` (either form of ``benchmarks/material_map.py``)."""
     from benchmarks.material_map import material_for_phi
     out = {}
     for name in names:
@@ -99,6 +99,16 @@ def materials_from_map(fit: dict, names=tuple(MATERIALS)) -> dict:
         mu_s, mu_r = material_for_phi(spec["phi"], fit, path=spec["path"], mu_s=spec.get("mu_s"))
         out[name] = {**spec, "mu_s": float(mu_s), "mu_r": float(mu_r)}
     return out
+
+
+def chosen_fit(results: dict) -> dict:
+    """The fit of the form the material map's rule chose (``form_choice``; the first form when the results
+    predate the choice), with ``form_name`` set."""
+    chosen = (results.get("form_choice") or {}).get("chosen") or "eq4_5"
+    fit = results.get("fit_saturating") if chosen == "saturating" else results.get("fit")
+    if not fit:
+        raise RuntimeError(f"the material map's results hold no fit of its chosen form {chosen!r}")
+    return {**fit, "form_name": chosen}
 
 
 def map_is_complete(results: dict) -> tuple[bool, str]:
@@ -125,9 +135,10 @@ def load_plan(work: Path, map_path: Path | None = None) -> dict:
     if not complete:
         raise RuntimeError(f"the material map is not complete ({why}): finish benchmarks/material_map.py first; "
                            "the study's materials come from the whole grid's fit")
-    fit = results["fit"]
+    fit = chosen_fit(results)
+    coefficients = ("phi_inf", "C", "a", "b") if fit["form_name"] == "saturating" else ("A", "mu_r_star")
     plan = {"materials": materials_from_map(fit),
-            "map": {"A": fit["A"], "mu_r_star": fit["mu_r_star"], "n_heaps": fit.get("n_heaps"),
+            "map": {"form": fit["form_name"], **{k: fit[k] for k in coefficients}, "n_heaps": fit.get("n_heaps"),
                     "rms_residual_deg": fit.get("rms_residual_deg"), "source": str(map_path.name),
                     "written_by": results.get("written_by")}}
     from dem.scenes.runner import write_json_atomic

@@ -6,13 +6,15 @@ Two maps, by name (:data:`MATERIAL_MAPS`):
   (Eqs. 4-5), and simplifies it to φ = 150 sqrt(μ_s μ_r) for μ_r ≤ 0.12, μ_s ≤ 0.7 (Eq. 6), φ in degrees. The
   pair must stay inside Eq. 6's domain, which caps φ at about 35.9°.
 * ``"heaps"``: this engine's, fitted to heaps of the slit-dam scene's grains (``benchmarks/material_map.py``)
-  in the continuous form of Eq. 4-5, φ = sqrt(A μ_s min(μ_r, μ_r*)), with the coefficients of
-  :data:`HEAP_MAP`, inside the span of the heaps on the ratio line (μ_s 0.2-1.0).
+  in the form that study's rule chooses, today the saturating product φ = φ_∞ x / (1 + x), x = C μ_s^a μ_r^b,
+  with the coefficients of :data:`HEAP_MAP`, inside the span of the heaps along its path: the ratio line over
+  μ_s 0.2-1.0, then μ_r up to ``mu_r_top`` at μ_s = 1.0.
 
 Many pairs give the same φ; the inverse used here keeps the ratio μ_r/μ_s of the article's own choice for
 φ = 30° (μ_s = 0.58, μ_r = 0.068, Table 3), so that with Eq. 6 φ = 30° maps to (0.584, 0.0685), within 1 % of the
-article's pair. The default map is :data:`DEFAULT_MATERIAL_MAP` (Eq. 6 until the heap grid is complete; changing
-it changes every run's friction for a given φ, a new physics version).
+article's pair; on the heaps' map an angle above the ratio line's reach leaves it at μ_s = 1.0 for more μ_r.
+The default map is :data:`DEFAULT_MATERIAL_MAP` (Eq. 6 until the heap grid is complete; changing it changes
+every run's friction for a given φ, a new physics version).
 """
 from __future__ import annotations
 
@@ -26,17 +28,27 @@ MU_R_MAX = 0.12
 
 MATERIAL_MAPS = ("eq6", "heaps")
 DEFAULT_MATERIAL_MAP = "eq6"
-#: the engine's map of heaps, φ = sqrt(A μ_s min(μ_r, μ_r*)) [deg]: the fit of ``benchmarks/material_map.py``
-#: (``fit_map``) to the heaps named in ``heaps`` (their rows in ``benchmarks/results/material_map.json``;
-#: ``tests/dem/test_constitutive.py`` refits them), valid for μ_s in ``mu_s_range`` on the ratio line.
-#: Provisional: fitted to the grid heaps finished so far (``complete`` False), not the default.
+#: the engine's map of heaps, φ = φ_∞ x / (1 + x), x = C μ_s^a μ_r^b [deg]: the fit of
+#: ``benchmarks/material_map.py`` (``fit_saturating``) to the heaps named in ``heaps`` (their rows in
+#: ``benchmarks/results/material_map.json``; ``tests/dem/test_constitutive.py`` refits them), valid along the
+#: path in ``mu_s_range`` and up to ``mu_r_top``; ``lopo_rms_deg`` is the form's leave-one-pair-out error over
+#: those heaps, the map's uncertainty in φ. Provisional: fitted to the grid heaps finished so far
+#: (``complete`` False), not the default.
 HEAP_MAP = {
-    "A": 36487.7629871919,            # [deg²]
-    "mu_r_star": 0.04523059728487667,  # [-]
+    "form": "saturating",
+    "phi_inf": 41.0559957675982,  # [deg]
+    "C": 71.54754579499,          # [-]
+    "a": 0.7084015900892782,      # [-]
+    "b": 1.0296609321718186,      # [-]
     "mu_s_range": (0.2, 1.0),
+    "mu_r_top": 0.2,
+    "lopo_rms_deg": 3.69,
     "complete": False,
     "heaps": ("mu_s0.2_mu_r0.0234_seed1", "mu_s0.2_mu_r0.0234_seed2", "mu_s0.4_mu_r0.0469_seed1",
-              "mu_s0.4_mu_r0.0469_seed2", "mu_s0.58_mu_r0.068_seed1", "mu_s0.58_mu_r0.068_seed2"),
+              "mu_s0.4_mu_r0.0469_seed2", "mu_s0.58_mu_r0.068_seed1", "mu_s0.58_mu_r0.068_seed2",
+              "mu_s0.8_mu_r0.0938_seed1", "mu_s0.8_mu_r0.0938_seed2", "mu_s1_mu_r0.1172_seed1",
+              "mu_s1_mu_r0.1172_seed2", "mu_s0.2_mu_r0.2_seed1", "mu_s0.2_mu_r0.2_seed2",
+              "mu_s0.58_mu_r0.15_seed1", "mu_s0.58_mu_r0.15_seed2"),
 }
 
 
@@ -62,16 +74,19 @@ def repose_angle(mu_s: float, mu_r: float, material_map: str | None = None) -> f
         return repose_angle_eq6(mu_s, mu_r)
     if not (math.isfinite(mu_s) and math.isfinite(mu_r) and mu_s >= 0 and mu_r >= 0):
         raise ValueError(f"mu_s and mu_r must be finite and >= 0, got mu_s={mu_s}, mu_r={mu_r}")
-    return math.sqrt(HEAP_MAP["A"] * mu_s * min(mu_r, HEAP_MAP["mu_r_star"]))
+    if mu_s == 0.0 or mu_r == 0.0:
+        return 0.0
+    x = HEAP_MAP["C"] * mu_s ** HEAP_MAP["a"] * mu_r ** HEAP_MAP["b"]
+    return HEAP_MAP["phi_inf"] * x / (1.0 + x)
 
 
 def repose_angle_range(material_map: str | None = None) -> tuple[float, float]:
-    """(lowest, highest) φ [deg] the named map reaches on the ratio line μ_r = RATIO μ_s: (0, 35.95) for Eq. 6
-    (0 excluded), the span of the heaps for the heaps' map."""
+    """(lowest, highest) φ [deg] the named map reaches: (0, 35.95) for Eq. 6 on the ratio line μ_r = RATIO μ_s
+    (0 excluded); for the heaps' map, from the bottom of the ratio line to its path's end at (1.0, mu_r_top)."""
     if _check_map(material_map) == "eq6":
         return 0.0, max_repose_angle()
     lo, hi = HEAP_MAP["mu_s_range"]
-    return repose_angle(lo, RATIO * lo, "heaps"), repose_angle(hi, RATIO * hi, "heaps")
+    return repose_angle(lo, RATIO * lo, "heaps"), repose_angle(hi, HEAP_MAP["mu_r_top"], "heaps")
 
 
 def max_repose_angle(material_map: str | None = "eq6") -> float:
@@ -96,11 +111,16 @@ def friction_from_repose_angle(phi: float, material_map: str | None = None) -> t
         mu_s = math.sqrt(product / RATIO)
         return mu_s, RATIO * mu_s
     lo, hi = repose_angle_range("heaps")
+    m_lo, m_hi = HEAP_MAP["mu_s_range"]
     if not (finite and lo <= phi <= hi):
         raise ValueError(f"phi must lie in [{lo:.2f}, {hi:.2f}] degrees (the heaps' map on the ratio line, mu_s "
-                         f"{HEAP_MAP['mu_s_range'][0]:g}-{HEAP_MAP['mu_s_range'][1]:g}), got {phi!r}")
-    A, b = HEAP_MAP["A"], HEAP_MAP["mu_r_star"]
-    mu_s = phi / math.sqrt(A * RATIO)      # below the saturation: φ = μ_s sqrt(A k)
-    if RATIO * mu_s > b:
-        mu_s = phi**2 / (A * b)            # saturated: φ = sqrt(A μ_r* μ_s)
-    return mu_s, RATIO * mu_s
+                         f"{m_lo:g}-{m_hi:g}, then mu_r up to {HEAP_MAP['mu_r_top']:g} at mu_s {m_hi:g}), "
+                         f"got {phi!r}")
+    x = phi / (HEAP_MAP["phi_inf"] - phi)   # φ = φ_∞ x / (1 + x)
+    C, a, b = HEAP_MAP["C"], HEAP_MAP["a"], HEAP_MAP["b"]
+    mu_s = (x / (C * RATIO**b)) ** (1.0 / (a + b))   # on the ratio line: x = C k^b μ_s^(a+b)
+    if mu_s <= m_hi:
+        mu_s = max(mu_s, m_lo)   # the bottom of the range, where rounding may put it a hair below
+        return mu_s, RATIO * mu_s
+    mu_r = (x / (C * m_hi**a)) ** (1.0 / b)           # at μ_s = m_hi: x = C m_hi^a μ_r^b
+    return m_hi, min(max(mu_r, RATIO * m_hi), HEAP_MAP["mu_r_top"])

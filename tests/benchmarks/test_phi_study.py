@@ -104,6 +104,26 @@ def test_the_plan_refuses_an_incomplete_map_and_freezes_the_materials(tmp_path):
     assert ps.load_plan(tmp_path / "work", tmp_path / "map.json") == plan
 
 
+def test_the_plan_takes_the_form_the_maps_rule_chose(tmp_path):
+    from benchmarks.material_map import GRID, SEEDS, RATIO, predict
+    first = {"A": 30000.0, "mu_r_star": 0.08, "n_heaps": 34}
+    second = {"phi_inf": 41.0, "C": 70.0, "a": 0.7, "b": 1.0, "n_heaps": 34}
+    runs = {f"k{i}": {"kind": "grid", "ended_by": "rest"} for i in range(len(GRID) * len(SEEDS))}
+    (tmp_path / "map.json").write_text(json.dumps({"fit": first, "fit_saturating": second, "runs": runs,
+                                                   "form_choice": {"chosen": "saturating"}}))
+    plan = ps.load_plan(tmp_path / "work", tmp_path / "map.json")
+    assert plan["map"]["form"] == "saturating" and plan["map"]["phi_inf"] == 41.0
+    fit = {**second, "form_name": "saturating"}
+    for name, m in plan["materials"].items():
+        assert float(predict(fit, m["mu_s"], m["mu_r"])) == pytest.approx(m["phi"], abs=1e-8), name
+    assert plan["materials"]["phi30_ratio"]["mu_r"] == pytest.approx(RATIO * plan["materials"]["phi30_ratio"]["mu_s"])
+    assert plan["materials"]["phi30_alt"]["mu_s"] == 1.0
+    # results written before the choice existed take the first form
+    assert ps.chosen_fit({"fit": first})["form_name"] == "eq4_5"
+    with pytest.raises(RuntimeError, match="no fit of its chosen form 'saturating'"):
+        ps.chosen_fit({"fit": first, "form_choice": {"chosen": "saturating"}})
+
+
 def test_runs_of_a_material_carry_its_friction_and_phi_label():
     material = {"phi": 25.0, "mu_s": 0.5, "mu_r": 0.05}
     p = ps.parameters(material, ps.theta_of(material, 2 / 3), 4.0, 1, "quick")

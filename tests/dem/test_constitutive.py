@@ -19,14 +19,29 @@ def test_the_default_map_is_eq6_and_maps_30_degrees_to_the_article_pair():
     assert c.repose_angle_range("eq6") == (0.0, c.max_repose_angle())
 
 
-@pytest.mark.parametrize("phi", [12.0, 20.0, 27.5, 30.0, 33.0])
-def test_the_heaps_map_inverts_to_the_ratio_line(phi):
+@pytest.mark.parametrize("phi", [12.0, 20.0, 27.5, 30.0, 33.0, 36.0, 37.5, 40.0])
+def test_the_heaps_map_inverts_along_the_ratio_line_then_up_in_mu_r(phi):
     lo, hi = c.repose_angle_range("heaps")
     if not lo <= phi <= hi:
         pytest.skip(f"phi = {phi} outside the provisional map's range [{lo:.1f}, {hi:.1f}]")
     mu_s, mu_r = c.friction_from_repose_angle(phi, "heaps")
-    assert mu_r == pytest.approx(c.RATIO * mu_s, rel=1e-12)
     assert c.repose_angle(mu_s, mu_r, "heaps") == pytest.approx(phi, rel=1e-12)
+    m_lo, m_hi = c.HEAP_MAP["mu_s_range"]
+    if phi <= c.repose_angle(m_hi, c.RATIO * m_hi, "heaps"):
+        assert mu_r == pytest.approx(c.RATIO * mu_s, rel=1e-12) and m_lo <= mu_s <= m_hi
+    else:  # beyond the ratio line's reach: more rolling resistance at the top of the mu_s range
+        assert mu_s == m_hi and c.RATIO * m_hi < mu_r <= c.HEAP_MAP["mu_r_top"]
+
+
+def test_the_heaps_map_reaches_the_ends_of_its_path_and_grows_along_it():
+    lo, hi = c.repose_angle_range("heaps")
+    m_lo, m_hi = c.HEAP_MAP["mu_s_range"]
+    assert c.friction_from_repose_angle(lo, "heaps") == pytest.approx((m_lo, c.RATIO * m_lo), rel=1e-9)
+    assert c.friction_from_repose_angle(hi, "heaps") == pytest.approx((m_hi, c.HEAP_MAP["mu_r_top"]), rel=1e-9)
+    phis = np.linspace(lo, hi, 60)
+    pairs = np.array([c.friction_from_repose_angle(float(p), "heaps") for p in phis])
+    assert np.all(np.diff(pairs[:, 0]) >= 0) and np.all(np.diff(pairs[:, 1]) >= 0)
+    assert c.repose_angle(0.58, 0.0, "heaps") == 0.0 and c.repose_angle(0.0, 0.1, "heaps") == 0.0
 
 
 def test_the_heaps_map_refuses_angles_outside_its_range_by_name():
@@ -41,12 +56,17 @@ def test_the_heaps_map_refuses_angles_outside_its_range_by_name():
 
 
 def test_the_heaps_map_is_the_fit_of_the_heaps_it_names():
-    """HEAP_MAP's coefficients come back when benchmarks/material_map.py's fit is rerun on the heaps it names,
-    read from the committed results (so a refit with more heaps must update HEAP_MAP, or this fails)."""
-    from benchmarks.material_map import fit_map
+    """HEAP_MAP's coefficients come back when benchmarks/material_map.py's fit of its form is rerun on the heaps
+    it names, read from the committed results (so a refit with more heaps must update HEAP_MAP, or this fails),
+    and its stated uncertainty is that form's leave-one-pair-out error over them."""
+    from benchmarks.material_map import fit_form, leave_one_pair_out
     rows = json.loads(RESULTS.read_text())["runs"]
     used = [rows[k] for k in c.HEAP_MAP["heaps"]]
-    assert all(r["kind"] == "grid" and r["ended_by"] in ("rest", "drained") for r in used)
-    fit = fit_map(*(np.array([r[k] for r in used]) for k in ("mu_s", "mu_r", "phi_ridge_deg")))
-    assert fit["A"] == pytest.approx(c.HEAP_MAP["A"], rel=1e-9)
-    assert fit["mu_r_star"] == pytest.approx(c.HEAP_MAP["mu_r_star"], rel=1e-9)
+    assert all(r["kind"] in ("grid", "extension") and r["ended_by"] in ("rest", "drained") for r in used)
+    data = [np.array([r[k] for r in used]) for k in ("mu_s", "mu_r", "phi_ridge_deg")]
+    fit = fit_form(c.HEAP_MAP["form"], *data)
+    for name in ("phi_inf", "C", "a", "b"):
+        assert fit[name] == pytest.approx(c.HEAP_MAP[name], rel=1e-6), name
+    assert leave_one_pair_out(c.HEAP_MAP["form"], *data)["rms_deg"] == pytest.approx(c.HEAP_MAP["lopo_rms_deg"],
+                                                                                      abs=0.005)
+    assert c.HEAP_MAP["mu_r_top"] == max(0.2, max(r["mu_r"] for r in used if r["mu_s"] == 1.0))
