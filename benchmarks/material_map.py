@@ -437,7 +437,8 @@ def predict(fit: dict, mu_s, mu_r):
 
 def leave_one_pair_out(form: str, mu_s, mu_r, phi) -> dict:
     """Each (μ_s, μ_r) pair's heaps predicted by the form fitted to the other pairs' heaps: the errors
-    f − φ per heap [deg] (in the input order), their rms and maximum."""
+    f − φ per heap [deg] (predicted minus measured, in the input order; the fits' residuals are the other way
+    round, φ − f), their rms and maximum."""
     import numpy as np
     mu_s, mu_r, phi = (np.asarray(v, dtype=float) for v in (mu_s, mu_r, phi))
     err = np.full(phi.size, np.nan)
@@ -465,34 +466,50 @@ def choose_form(keys, mu_s, mu_r, phi, seen=SEEN_BEFORE_SECOND_FORM) -> dict:
             continue
         scores[form] = {"rms_deg": lopo["rms_deg"], "max_abs_deg": lopo["max_abs_deg"],
                         "errors_deg": dict(zip(keys, lopo["errors_deg"]))}
-    scored = [f for f in FORMS if "rms_deg" in scores[f]]
-    chosen = min(scored, key=lambda f: scores[f]["rms_deg"]) if scored else None
+    # a form is chosen only when both were scored: one that cannot be fitted leaves the choice open
+    chosen = (min(FORMS, key=lambda f: scores[f]["rms_deg"]) if all("rms_deg" in scores[f] for f in FORMS)
+              else None)
     old = np.array([k in set(seen) for k in keys])
     prospective = None
-    if old.sum() >= 5 and (~old).any():
+    if old.any() and (~old).any():
         prospective = {"seen": [k for k, o in zip(keys, old) if o]}
         for form in FORMS:
-            fit = fit_form(form, mu_s[old], mu_r[old], phi[old])
+            try:
+                fit = fit_form(form, mu_s[old], mu_r[old], phi[old])
+            except ValueError as exc:
+                prospective[form] = {"error": str(exc)}
+                continue
             err = predict(fit, mu_s[~old], mu_r[~old]) - phi[~old]
             prospective[form] = {"rms_deg": float(np.sqrt(np.mean(err**2))), "max_abs_deg": float(np.max(np.abs(err))),
                                  "errors_deg": dict(zip([k for k, o in zip(keys, old) if not o], err.tolist()))}
     return {"rule": "the form with the smaller leave-one-pair-out rms error", "leave_one_pair_out": scores,
-            "chosen": chosen, "prospective": prospective}
+            "chosen": chosen, "prospective": prospective, "error_sign": "predicted minus measured [deg]"}
+
+
+def chosen_fit(results: dict) -> dict:
+    """The fit of the form the rule chose, from a results file's content (``form_choice``; the first form when
+    the results predate the choice), with ``form_name`` set; ValueError if there is none."""
+    chosen = (results.get("form_choice") or {}).get("chosen") or "eq4_5"
+    fit = results.get("fit_saturating") if chosen == "saturating" else results.get("fit")
+    if not fit:
+        raise ValueError(f"the material map's results hold no fit of its chosen form {chosen!r}")
+    return {**fit, "form_name": chosen}
 
 
 def load_fit(path: Path = OUT) -> dict:
-    """The fit stored in the results file (ValueError if there is none yet)."""
+    """The fit of the chosen form stored in the results file (:func:`chosen_fit`; ValueError if there is none)."""
     data = json.loads(Path(path).read_text()) if Path(path).exists() else {}
-    fit = data.get("fit")
-    if not fit or "A" not in fit:
-        raise ValueError(f"no fitted map in {path} yet: run benchmarks/material_map.py")
-    return fit
+    try:
+        return chosen_fit(data)
+    except ValueError:
+        raise ValueError(f"no fitted map in {path} yet: run benchmarks/material_map.py") from None
 
 
 def phi_of(mu_s, mu_r, fit: dict | None = None):
-    """φ [deg] of the map at (μ_s, μ_r); ``fit``: coefficients (``A``, ``mu_r_star``), default the stored fit."""
+    """φ [deg] of the map at (μ_s, μ_r); ``fit``: a fit of either form, default the stored fit of the chosen
+    form."""
     fit = load_fit() if fit is None else fit
-    return model(mu_s, mu_r, fit["A"], fit["mu_r_star"])
+    return predict(fit, mu_s, mu_r)
 
 
 def material_for_phi(phi: float, fit: dict | None = None, *, path: str = "ratio", k: float = RATIO,
@@ -501,14 +518,21 @@ def material_for_phi(phi: float, fit: dict | None = None, *, path: str = "ratio"
 
     path "ratio": μ_r = k μ_s (default k = 0.068/0.58, the article's material), μ_s inside ``mu_s_range``
     (the grid's span on that line); φ grows with μ_s there, so the answer is unique. path "fixed_mu_s": μ_s
-    as given, μ_r inside ``mu_r_range`` and below the saturation μ_r*. ValueError, with the reachable φ
-    range, when ``phi`` lies outside.
+    as given, μ_r inside ``mu_r_range`` (for the first form, below the saturation μ_r*). path
+    "ratio_then_mu_r": the ratio line, then μ_r up to the top of ``mu_r_range`` at the top of ``mu_s_range``
+    (:func:`path_point`). The first form is inverted in closed form on the first two paths; the second form,
+    and the third path, by bisection along the path. ValueError, with the reachable φ range, when ``phi``
+    lies outside.
     """
     fit = load_fit() if fit is None else fit
     phi = float(phi)
     if not math.isfinite(phi) or phi < 0.0:
         raise ValueError(f"phi must be a finite angle >= 0 [deg], got {phi!r}")
     if fit.get("form_name") == "saturating" or path == "ratio_then_mu_r":
+        if fit.get("form_name", "eq4_5") == "eq4_5" and path == "ratio_then_mu_r":
+            # φ of the first form stops growing at μ_r*: the path's last leg ends there, so the answer is unique
+            top = max(k * mu_s_range[1], min(mu_r_range[1], float(fit["mu_r_star"])))
+            mu_r_range = (mu_r_range[0], top)
         return _invert_on_path(phi, fit, path=path, k=k, mu_s=mu_s, mu_s_range=mu_s_range, mu_r_range=mu_r_range)
     A, b = float(fit["A"]), float(fit["mu_r_star"])
     if path == "ratio":
@@ -584,7 +608,9 @@ def analyse(rows: dict) -> dict:
                                   for seed in SEEDS) if key in rows]
     used = [r for r in grid if r["status"] == "ok" and r["ended_by"] in FIT_ENDINGS
             and math.isfinite(r["phi_ridge_deg"])]
-    left_out = {r["key"]: f"{r['status']}, ended by {r['ended_by']}" for r in grid if r not in used}
+    left_out = {r["key"]: (f"{r['status']}, ended by {r['ended_by']}" if r["status"] != "ok" or
+                           r["ended_by"] not in FIT_ENDINGS else "phi could not be measured (NaN)")
+                for r in grid if r not in used}
     out = {"fit": None, "left_out": left_out, "article_forms": {}, "checks": {}, "inverse": {}}
     if used:
         ms, mr, ph = (np.array([r[k] for r in used]) for k in ("mu_s", "mu_r", "phi_ridge_deg"))
@@ -594,23 +620,25 @@ def analyse(rows: dict) -> dict:
                                           "rms_residual_deg": float(np.sqrt(np.mean(res**2))),
                                           "residuals_deg": dict(zip([r["key"] for r in used], res.tolist()))}
         keys = [r["key"] for r in used]
+        out["form_choice"] = choose_form(keys, ms, mr, ph)
         try:
-            out["form_choice"] = choose_form(keys, ms, mr, ph)
             second = fit_form("saturating", ms, mr, ph)
+        except ValueError as exc:
+            out["fit_saturating_error"] = str(exc)
+        else:
             second["residuals_deg"] = dict(zip(keys, second["residuals_deg"]))
             out["fit_saturating"] = second
-            chosen = second if out["form_choice"]["chosen"] == "saturating" else fit_form("eq4_5", ms, mr, ph)
+        name = out["form_choice"]["chosen"]
+        if name is not None:  # both forms were fitted, so the chosen one fits the whole set too
+            chosen = fit_form(name, ms, mr, ph)
             top = max([0.2, *(float(v) for v in mr[ms == 1.0])])
-            out["inverse_of_chosen_form"] = {"form": out["form_choice"]["chosen"], "path": "ratio_then_mu_r",
-                                             "mu_r_top": top}
+            out["inverse_of_chosen_form"] = {"form": name, "path": "ratio_then_mu_r", "mu_r_top": top}
             for target in (20.0, 30.0, 45.0):
                 try:
                     m_s, m_r = material_for_phi(target, chosen, path="ratio_then_mu_r", mu_r_range=(0.0, top))
                     out["inverse_of_chosen_form"][f"{target:g}"] = {"mu_s": m_s, "mu_r": m_r}
                 except ValueError as exc:
                     out["inverse_of_chosen_form"][f"{target:g}"] = {"error": str(exc)}
-        except ValueError as exc:
-            out["form_choice_error"] = str(exc)
         try:
             fit = fit_map(ms, mr, ph)
         except ValueError as exc:

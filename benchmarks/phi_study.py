@@ -101,16 +101,6 @@ def materials_from_map(fit: dict, names=tuple(MATERIALS)) -> dict:
     return out
 
 
-def chosen_fit(results: dict) -> dict:
-    """The fit of the form the material map's rule chose (``form_choice``; the first form when the results
-    predate the choice), with ``form_name`` set."""
-    chosen = (results.get("form_choice") or {}).get("chosen") or "eq4_5"
-    fit = results.get("fit_saturating") if chosen == "saturating" else results.get("fit")
-    if not fit:
-        raise RuntimeError(f"the material map's results hold no fit of its chosen form {chosen!r}")
-    return {**fit, "form_name": chosen}
-
-
 def map_is_complete(results: dict) -> tuple[bool, str]:
     """Whether the material map's results hold a fit of the whole grid (every grid heap finished)."""
     from benchmarks.material_map import GRID, SEEDS as MAP_SEEDS
@@ -135,6 +125,7 @@ def load_plan(work: Path, map_path: Path | None = None) -> dict:
     if not complete:
         raise RuntimeError(f"the material map is not complete ({why}): finish benchmarks/material_map.py first; "
                            "the study's materials come from the whole grid's fit")
+    from benchmarks.material_map import chosen_fit
     fit = chosen_fit(results)
     coefficients = ("phi_inf", "C", "a", "b") if fit["form_name"] == "saturating" else ("A", "mu_r_star")
     plan = {"materials": materials_from_map(fit),

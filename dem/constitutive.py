@@ -99,8 +99,8 @@ def max_repose_angle(material_map: str | None = "eq6") -> float:
 
 def friction_from_repose_angle(phi: float, material_map: str | None = None) -> tuple[float, float]:
     """(μ_s, μ_r) [-] for an angle of repose ``phi`` [deg] on the named map (default
-    :data:`DEFAULT_MATERIAL_MAP`), at the article's ratio μ_r/μ_s; ValueError naming ``phi`` and the range the
-    map reaches."""
+    :data:`DEFAULT_MATERIAL_MAP`), at the article's ratio μ_r/μ_s (on the heaps' map, beyond the ratio line's
+    reach: μ_s at the top of its range and more μ_r); ValueError naming ``phi`` and the range the map reaches."""
     name = _check_map(material_map)
     finite = isinstance(phi, (int, float)) and not isinstance(phi, bool) and math.isfinite(phi)
     if name == "eq6":

@@ -156,6 +156,30 @@ def test_inverse_along_the_ratio_line_then_up_in_mu_r_round_trips_for_both_forms
         assert (m_s == 1.0 and m_r > mm.RATIO) if beyond else (on_line and 0.2 <= m_s <= 1.0)
 
 
+def test_the_first_forms_last_leg_ends_at_its_saturation_and_the_bottom_of_a_path_is_its_start():
+    fit = {"A": 10000.0, "mu_r_star": 0.15}  # the ratio line ends at 34.2 deg, the leg at mu_s 1.0 is flat past 0.15
+    corner, top = float(mm.phi_of(1.0, mm.RATIO, fit)), float(mm.phi_of(1.0, 0.15, fit))
+    m_s, m_r = mm.material_for_phi(0.5 * (corner + top), fit, path="ratio_then_mu_r")
+    assert m_s == 1.0 and mm.RATIO < m_r < 0.15
+    assert mm.material_for_phi(top, fit, path="ratio_then_mu_r") == pytest.approx((1.0, 0.15), rel=1e-9)
+    with pytest.raises(ValueError, match="outside"):
+        mm.material_for_phi(top + 0.01, fit, path="ratio_then_mu_r")
+    lo = float(mm.phi_of(0.2, 0.2 * mm.RATIO, SATURATING))
+    assert mm.material_for_phi(lo, SATURATING, path="ratio_then_mu_r") == (0.2, 0.2 * mm.RATIO)
+
+
+def test_no_form_is_chosen_when_one_of_them_cannot_be_scored():
+    """Six heaps at three pairs: leaving a pair out leaves four, too few for the saturating form's four
+    parameters, so the rule compares nothing and chooses nothing (rather than the other form by forfeit)."""
+    ms, mr = np.array([0.2, 0.2, 0.58, 0.58, 1.0, 1.0]), np.array([0.0234, 0.0234, 0.068, 0.068, 0.1172, 0.1172])
+    phi = mm.predict(SATURATING, ms, mr)
+    keys = [f"k{i}" for i in range(6)]
+    choice = mm.choose_form(keys, ms, mr, phi, seen=keys[:4])
+    assert choice["chosen"] is None and "at least 5" in choice["leave_one_pair_out"]["saturating"]["error"]
+    assert "rms_deg" in choice["leave_one_pair_out"]["eq4_5"]
+    assert "at least 5" in choice["prospective"]["saturating"]["error"] and "rms_deg" in choice["prospective"]["eq4_5"]
+
+
 def test_path_points_join_at_the_corner_and_bad_paths_are_refused():
     assert mm.path_point(0.5, "ratio_then_mu_r") == pytest.approx((1.0, mm.RATIO))
     assert mm.path_point(1.0, "ratio_then_mu_r") == pytest.approx((1.0, 0.2))

@@ -119,9 +119,10 @@ def test_the_plan_takes_the_form_the_maps_rule_chose(tmp_path):
     assert plan["materials"]["phi30_ratio"]["mu_r"] == pytest.approx(RATIO * plan["materials"]["phi30_ratio"]["mu_s"])
     assert plan["materials"]["phi30_alt"]["mu_s"] == 1.0
     # results written before the choice existed take the first form
-    assert ps.chosen_fit({"fit": first})["form_name"] == "eq4_5"
-    with pytest.raises(RuntimeError, match="no fit of its chosen form 'saturating'"):
-        ps.chosen_fit({"fit": first, "form_choice": {"chosen": "saturating"}})
+    from benchmarks.material_map import chosen_fit
+    assert chosen_fit({"fit": first})["form_name"] == "eq4_5"
+    with pytest.raises(ValueError, match="no fit of its chosen form 'saturating'"):
+        chosen_fit({"fit": first, "form_choice": {"chosen": "saturating"}})
 
 
 def test_runs_of_a_material_carry_its_friction_and_phi_label():

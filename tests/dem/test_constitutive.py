@@ -19,11 +19,10 @@ def test_the_default_map_is_eq6_and_maps_30_degrees_to_the_article_pair():
     assert c.repose_angle_range("eq6") == (0.0, c.max_repose_angle())
 
 
-@pytest.mark.parametrize("phi", [12.0, 20.0, 27.5, 30.0, 33.0, 36.0, 37.5, 40.0])
-def test_the_heaps_map_inverts_along_the_ratio_line_then_up_in_mu_r(phi):
+@pytest.mark.parametrize("fraction", [0.0, 0.1, 0.3, 0.5, 0.7, 0.85, 0.95, 1.0])
+def test_the_heaps_map_inverts_along_the_ratio_line_then_up_in_mu_r(fraction):
     lo, hi = c.repose_angle_range("heaps")
-    if not lo <= phi <= hi:
-        pytest.skip(f"phi = {phi} outside the provisional map's range [{lo:.1f}, {hi:.1f}]")
+    phi = lo + fraction * (hi - lo)
     mu_s, mu_r = c.friction_from_repose_angle(phi, "heaps")
     assert c.repose_angle(mu_s, mu_r, "heaps") == pytest.approx(phi, rel=1e-12)
     m_lo, m_hi = c.HEAP_MAP["mu_s_range"]
@@ -57,7 +56,7 @@ def test_the_heaps_map_refuses_angles_outside_its_range_by_name():
 
 def test_the_heaps_map_is_the_fit_of_the_heaps_it_names():
     """HEAP_MAP's coefficients come back when benchmarks/material_map.py's fit of its form is rerun on the heaps
-    it names, read from the committed results (so a refit with more heaps must update HEAP_MAP, or this fails),
+    it names, read from the committed results (HEAP_MAP is refitted by hand when the heaps it names change),
     and its stated uncertainty is that form's leave-one-pair-out error over them."""
     from benchmarks.material_map import fit_form, leave_one_pair_out
     rows = json.loads(RESULTS.read_text())["runs"]
@@ -70,3 +69,16 @@ def test_the_heaps_map_is_the_fit_of_the_heaps_it_names():
     assert leave_one_pair_out(c.HEAP_MAP["form"], *data)["rms_deg"] == pytest.approx(c.HEAP_MAP["lopo_rms_deg"],
                                                                                       abs=0.005)
     assert c.HEAP_MAP["mu_r_top"] == max(0.2, max(r["mu_r"] for r in used if r["mu_s"] == 1.0))
+
+
+def test_the_closed_form_inverse_is_the_studys_inverse_along_the_same_path():
+    """dem.constitutive inverts the heaps' map in closed form; benchmarks/material_map.py by bisection along the
+    path: the two agree over the whole range."""
+    from benchmarks.material_map import material_for_phi
+    fit = {k: c.HEAP_MAP[k] for k in ("phi_inf", "C", "a", "b")} | {"form_name": "saturating"}
+    lo, hi = c.repose_angle_range("heaps")
+    for phi in np.linspace(lo, hi, 41):
+        ours = c.friction_from_repose_angle(float(phi), "heaps")
+        theirs = material_for_phi(float(phi), fit, path="ratio_then_mu_r", mu_s_range=c.HEAP_MAP["mu_s_range"],
+                                  mu_r_range=(0.0, c.HEAP_MAP["mu_r_top"]))
+        assert ours == pytest.approx(theirs, rel=1e-9, abs=1e-12)
