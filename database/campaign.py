@@ -151,8 +151,16 @@ def plan_runs(sweep: Sweep, parameters_cls=None, provenance: dict | None = None)
     def planned(point, no_barrier, reference, of=None):
         kwargs = dict(point, fidelity=sweep.fidelity, no_barrier=no_barrier)
         if sweep.physics_version is not None:
-            from dem.scenes.slit_dam import MEASUREMENTS_OF_PHYSICS
+            from dem.scenes.slit_dam import MEASUREMENTS_OF_PHYSICS, friction_of_physics
             kwargs.update(MEASUREMENTS_OF_PHYSICS[sweep.physics_version])
+            if "phi" in point:  # that version's friction for φ, unless the point sets its own (a frictionless check)
+                try:
+                    friction = friction_of_physics(sweep.physics_version, point["phi"])
+                except ValueError as exc:
+                    raise SweepError(f"{sweep.source}: point {point} has no friction of physics version "
+                                     f"{sweep.physics_version}: {exc}") from exc
+                for name, value in friction.items():
+                    kwargs.setdefault(name, value)
         try:
             params = parameters_cls(**kwargs)
         except (TypeError, ValueError) as exc:

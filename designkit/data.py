@@ -72,17 +72,21 @@ def training_table(release: str | None = None, *, root=None, runs: pd.DataFrame 
 
 
 def _friction_is_the_materials(run: dict) -> bool:
-    """Whether a stored run's friction is the one the slit-dam scene derives from its φ (True where the store
-    does not say)."""
-    from dem.scenes.slit_dam import SlitDamParameters
+    """Whether a stored run's friction is the one the slit-dam scene derives from its φ for the run's physics
+    version (its material map: :data:`dem.scenes.slit_dam.MATERIAL_MAP_OF_PHYSICS`; True where the store does
+    not say)."""
+    from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS, SlitDamParameters, friction_of_physics
 
     names = ("mu_s", "mu_r", "wall_mu_s", "wall_mu_r")
     stored = {name: run.get(name) for name in names}
     if any(v is None or not np.isfinite(v) for v in stored.values()):
         return True
+    version = run.get("physics_version")
+    known = version is not None and not pd.isna(version) and int(version) in MATERIAL_MAP_OF_PHYSICS
     try:
-        derived = SlitDamParameters(phi=float(run["phi"]))
-    except ValueError:  # a phi beyond Eq. 6's domain: its friction can only have been set by hand
+        phi = float(run["phi"])
+        derived = SlitDamParameters(phi=phi, **(friction_of_physics(int(version), phi) if known else {}))
+    except ValueError:  # a phi beyond its map's domain: its friction can only have been set by hand
         return False
     return all(np.isclose(stored[k], getattr(derived, k), rtol=1e-9, atol=0.0) for k in names)
 

@@ -61,7 +61,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import Simulation, SimulationError, measurements
+from .. import Simulation, SimulationError, constitutive, measurements
 from ..constitutive import friction_from_repose_angle
 from ..contact import pair_contact_duration, pair_time_step_bound
 from ..provenance import provenance, utc_now
@@ -84,6 +84,10 @@ PHYSICS2_MEASUREMENTS = {"t0_from": "observation", "front_velocity": "mean", "fr
                          "mechanism_rule": "v1"}
 #: the measurement settings of each physics version a run of this engine can make (SlitDamParameters.physics_version)
 MEASUREMENTS_OF_PHYSICS = {2: PHYSICS2_MEASUREMENTS, 3: {}}
+#: the material map (dem.constitutive.MATERIAL_MAPS) from which each physics version's runs take their friction
+#: for their φ; a run of a version whose map is not the default one is given that friction explicitly
+#: (:func:`friction_of_physics`)
+MATERIAL_MAP_OF_PHYSICS = {2: "eq6", 3: "eq6"}
 #: the endings of a run whose outcomes are final: at rest, nothing left upstream, or no more outflow through
 #: the slit (settled); "max_time" and "max_steps" cut a run still moving, "error" is a failed run
 FINAL_ENDINGS = ("rest", "drained", "settled")
@@ -92,6 +96,22 @@ FINAL_ENDINGS = ("rest", "drained", "settled")
 #: 1.09 times the particle-step rate over a whole run (θ = 35°, S/r 4) with outcomes equivalent at S/r 4 and 10,
 #: and its rule made it the default
 SORT_INTERVAL: int | None = 1000
+
+
+def friction_of_physics(version: int, phi: float) -> dict:
+    """The friction settings ``{"mu_s", "mu_r"}`` [-] a run of physics version ``version`` takes for its angle of
+    repose ``phi`` [deg] when that version's material map (:data:`MATERIAL_MAP_OF_PHYSICS`) is not the default
+    one (``dem.constitutive.DEFAULT_MATERIAL_MAP``); empty when it is, for the scene then derives the same friction
+    itself, so the settings (and the run ids) are those of a run given nothing. ValueError for a version this
+    engine cannot make, or a ``phi`` outside that version's map."""
+    if version not in MATERIAL_MAP_OF_PHYSICS:
+        raise ValueError(f"physics version must be one of {', '.join(map(str, sorted(MATERIAL_MAP_OF_PHYSICS)))} "
+                         f"(the versions this engine's runs can be made as), got {version!r}")
+    name = MATERIAL_MAP_OF_PHYSICS[version]
+    if name == constitutive.DEFAULT_MATERIAL_MAP:
+        return {}
+    mu_s, mu_r = friction_from_repose_angle(phi, name)
+    return {"mu_s": mu_s, "mu_r": mu_r}
 
 
 @dataclass(frozen=True)
@@ -279,17 +299,40 @@ class SlitDamParameters:
 
     @property
     def physics_version(self) -> int:
-        """The physics version whose measurements these settings make [-]: 2 when every setting of
-        :data:`PHYSICS2_MEASUREMENTS` has its version-2 value, else ``dem.PHYSICS_VERSION``.
+        """The physics version whose measurements and friction these settings make [-]: 2 when every setting of
+        :data:`PHYSICS2_MEASUREMENTS` has its version-2 value and the friction is version 2's for φ; an earlier
+        version with today's measurements (:data:`MEASUREMENTS_OF_PHYSICS` empty) when its material map is not
+        the default one and the friction is that map's for φ; else ``dem.PHYSICS_VERSION``.
 
         Versions 2 and 3 step the same flow and differ only in how it is read, so a run made now with version
         2's readings is a version-2 run: it can join a release of version 2 (a fresh run that answers a query
-        outside such a release's region, :func:`designkit.recommend_slit`). Its result and run id say so.
+        outside such a release's region, :func:`designkit.recommend_slit`). Its result and run id say so. A
+        version whose material map differs from today's is made by giving its friction
+        (:func:`friction_of_physics`), which the campaign runner does for a sweep of that version.
         """
         from .. import PHYSICS_VERSION
-        if all(getattr(self, name) == value for name, value in PHYSICS2_MEASUREMENTS.items()):
+        if (all(getattr(self, name) == value for name, value in PHYSICS2_MEASUREMENTS.items())
+                and self._takes_friction_of(2)):
             return 2
+        # an earlier version with today's measurements but another material map: known by its friction
+        for version in sorted(MEASUREMENTS_OF_PHYSICS, reverse=True):
+            if version in (2, PHYSICS_VERSION) or MEASUREMENTS_OF_PHYSICS[version]:
+                continue
+            if (MATERIAL_MAP_OF_PHYSICS[version] != constitutive.DEFAULT_MATERIAL_MAP
+                    and self._takes_friction_of(version)):
+                return version
         return PHYSICS_VERSION
+
+    def _takes_friction_of(self, version: int) -> bool:
+        """Whether the friction is what a run of physics ``version`` takes for its φ: always, when that version's
+        map is the default one (the scene derived it, or it was set by hand as in a frictionless check); else
+        when it is that map's friction for φ (:func:`friction_of_physics`)."""
+        try:
+            given = friction_of_physics(version, self.phi)
+        except ValueError:
+            return False
+        return all(math.isclose(getattr(self, name), value, rel_tol=1e-12, abs_tol=0.0)
+                   for name, value in given.items())
 
     @property
     def lightest_mass(self) -> float:

@@ -37,3 +37,59 @@ def test_a_version_the_engine_cannot_make_is_refused_naming_the_key(value):
     with pytest.raises(SweepError, match="physics_version.*allowed values: 2, 3"):
         Sweep(name="s", fidelity="quick", points=[{"theta": 35.0, "phi": 30.0, "s_over_r": 6.0, "seed": 1}],
               physics_version=value)
+
+
+@pytest.fixture
+def a_version_with_the_heaps_map(monkeypatch):
+    """The world after a material map is adopted: version 4 is today's, with the heaps' map as the default;
+    versions 2 and 3 took Eq. 6's friction."""
+    from dem import constitutive
+    from dem.scenes import slit_dam
+    monkeypatch.setattr(dem, "PHYSICS_VERSION", 4)
+    monkeypatch.setattr(constitutive, "DEFAULT_MATERIAL_MAP", "heaps")
+    monkeypatch.setitem(slit_dam.MEASUREMENTS_OF_PHYSICS, 4, {})
+    monkeypatch.setitem(slit_dam.MATERIAL_MAP_OF_PHYSICS, 4, "heaps")
+    return constitutive
+
+
+def test_today_every_version_takes_the_default_maps_friction_so_nothing_is_given():
+    from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS, friction_of_physics
+    assert set(MATERIAL_MAP_OF_PHYSICS) == {2, 3} and dem.PHYSICS_VERSION == 3
+    assert friction_of_physics(2, 30.0) == friction_of_physics(3, 30.0) == {}
+    with pytest.raises(ValueError, match="physics version must be one of 2, 3"):
+        friction_of_physics(5, 30.0)
+
+
+def test_after_a_map_change_a_sweep_of_an_earlier_version_gets_that_versions_friction(a_version_with_the_heaps_map):
+    constitutive = a_version_with_the_heaps_map
+    eq6 = constitutive.friction_from_repose_angle(30.0, "eq6")
+    heaps = constitutive.friction_from_repose_angle(30.0, "heaps")
+    assert abs(eq6[0] - heaps[0]) > 1e-3  # the two maps differ at 30 deg
+    prov = current_provenance()
+    for version, friction, readings in ((2, eq6, "v1"), (3, eq6, "v2"), (None, heaps, "v2")):
+        text = 'fidelity = "quick"\n' + (f"physics_version = {version}\n" if version else "") + POINT
+        for run in plan_runs(parse_sweep(text)):
+            p = run.params
+            assert (p.mu_s, p.mu_r) == pytest.approx(friction, rel=1e-12) and p.mechanism_rule == readings
+            assert (p.wall_mu_s, p.wall_mu_r) == pytest.approx((friction[0], 2.0 * friction[1]), rel=1e-12)
+            assert p.physics_version == (version or 4)
+            assert run.run_id == compute_run_id(run.settings, prov["engine_version"], version or 4,
+                                                prov["git_commit"], prov["git_dirty"])
+    # a point that sets its own friction keeps it (a frictionless check), and is a run of the current version
+    point = {"theta": 35.0, "phi": 30.0, "s_over_r": 6.0, "seed": 1, "mu_s": 0.0, "mu_r": 0.0}
+    for run in plan_runs(Sweep(name="s", fidelity="quick", points=[point], physics_version=3)):
+        assert (run.params.mu_s, run.params.mu_r) == (0.0, 0.0) and run.params.physics_version == 4
+
+
+def test_after_a_map_change_designkit_keeps_an_earlier_versions_runs_as_material_runs(a_version_with_the_heaps_map):
+    from dem.scenes.slit_dam import SlitDamParameters, friction_of_physics
+    from designkit.data import _friction_is_the_materials
+    old = SlitDamParameters(theta=35.0, phi=30.0, **friction_of_physics(3, 30.0))
+    new = SlitDamParameters(theta=35.0, phi=30.0)
+    assert old.physics_version == 3 and new.physics_version == 4
+
+    def row(p, version):
+        return {"phi": 30.0, "physics_version": version, "mu_s": p.mu_s, "mu_r": p.mu_r, "wall_mu_s": p.wall_mu_s,
+                "wall_mu_r": p.wall_mu_r}
+    assert _friction_is_the_materials(row(old, 3)) and _friction_is_the_materials(row(new, 4))
+    assert not _friction_is_the_materials(row(old, 4)) and not _friction_is_the_materials(row(new, 3))
