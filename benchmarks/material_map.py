@@ -714,8 +714,36 @@ def time_step_check(rows: dict) -> dict:
 # the study
 # ---------------------------------------------------------------------------------------------------------------
 
-def write_results(rows: dict, path: Path) -> dict:
-    """Rewrite the results file from the rows (plan, rows, fit, checks, provenance of the writing)."""
+def interior_ridge_angles(rows: dict, work) -> dict:
+    """A diagnostic, reported beside the fit and not used by it: by heap key, φ [deg] of the ridge fit over the
+    grains that touch neither the front nor the back wall of the container (|y| + r below half its thickness),
+    and how many of the grains on the plate touch one: whether the walls (μ_s,w = 1.5 μ_s, μ_r,w = 2 μ_r), which
+    can hold grains above the flank, move the measured φ."""
+    import numpy as np
+    from dem.scenes.heap import heap_repose_angle, on_plate
+
+    out = {}
+    for key, row in rows.items():
+        final = Path(work) / key / "heap_final.csv"
+        result = Path(work) / key / "result.json"
+        if row.get("status") != "ok" or row.get("ended_by") != "rest" or not (final.exists() and result.exists()):
+            continue
+        geometry = json.loads(result.read_text()).get("geometry", {})
+        if "half_thickness" not in geometry:
+            continue
+        x, r = read_final(final)
+        half_t, half_w = geometry["half_thickness"], geometry["half_width"]
+        touching = np.abs(x[:, 1]) + r >= half_t * (1.0 - 1e-6) - 0.01 * r
+        plate = on_plate(x, r, half_w, geometry.get("plate_top", 0.0))
+        angles = heap_repose_angle(x[~touching], r[~touching], half_width=half_w)
+        out[key] = {"phi_ridge_interior_deg": float(angles["phi_ridge_deg"]),
+                    "n_on_plate_touching_walls": int((touching & plate).sum()), "n_on_plate": int(plate.sum())}
+    return out
+
+
+def write_results(rows: dict, path: Path, work=DEFAULT_WORK) -> dict:
+    """Rewrite the results file from the rows (plan, rows, fit, checks, provenance of the writing; the
+    diagnostic :func:`interior_ridge_angles` from the run folders under ``work``)."""
     from dem.provenance import provenance
     from dem.scenes.runner import write_json_atomic
 
@@ -735,7 +763,7 @@ def write_results(rows: dict, path: Path) -> dict:
             "phi_measure": "dem.measurements.ridge_repose_angles on heap_final.csv (20 segments across the plate)",
             "pilot_wall_seconds": pilot["wall_seconds"] if pilot else None,
             "written_by": {**provenance(), "dirty_paths": dirty_paths}, "runs": dict(sorted(rows.items())),
-            **analyse(rows)}
+            **analyse(rows), "interior_ridge": interior_ridge_angles(rows, work)}
     write_json_atomic(path, data)
     return data
 
@@ -795,7 +823,7 @@ def main(argv=None) -> int:
             parser.error(f"--only: not among the selected runs: {', '.join(missing)}")
         runs = [known[k] for k in args.only.split(",")]
     if args.fit_only:
-        write_results(rows, out)
+        write_results(rows, out, args.work)
         print(f"refitted {len(rows)} stored run(s) into {out}")
         return 0
     if args.plan:
@@ -818,7 +846,7 @@ def main(argv=None) -> int:
 
     def finished(run, result):
         rows[run["key"]] = row_of(run, result, args.work)
-        write_results(rows, out)
+        write_results(rows, out, args.work)
         r = rows[run["key"]]
         print(f"{run['key']}: phi = {r['phi_ridge_deg']:.2f} deg (ten segments {r['phi_ten_segment_deg']:.2f}), "
               f"{r['ended_by']}, {r['n_left']} grains left, {r['wall_seconds']:.0f} s", flush=True)

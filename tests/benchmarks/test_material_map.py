@@ -261,6 +261,35 @@ def test_study_writes_after_every_run_reads_finished_runs_and_resumes_interrupte
     assert mm.main(args) == 0 and fake.calls == []
 
 
+def test_the_interior_ridge_leaves_out_grains_on_the_front_and_back_walls(tmp_path):
+    """A packed ridge of 35 deg flanks in the container's interior plus grains held on the back wall above its
+    right flank: the diagnostic's φ is the interior ridge's, the study's φ is pulled down by the held grains."""
+    r, half_w, half_t = 0.05, 1.0, 0.6
+    rows = []
+    for x in np.arange(-half_w + r, half_w, 2 * r):
+        top = np.tan(np.radians(35.0)) * (half_w - abs(x))
+        for z in np.arange(r, top + 1e-9, 2 * r):
+            rows.append([len(rows), x, 0.0, z, r, 1])
+    for x in (0.8, 0.85, 0.9, 0.95):  # held on the back wall, well above the flank
+        rows.append([len(rows), x, -(half_t - r), 0.5, r, 1])
+    folder = tmp_path / "mu_s0.58_mu_r0.2_seed1"
+    folder.mkdir()
+    with open(folder / "heap_final.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", "x", "y", "z", "radius", "on_plate"])
+        w.writerows(rows)
+    (folder / "result.json").write_text(json.dumps({"geometry": {"half_width": half_w, "half_thickness": half_t}}))
+    from dem.scenes.heap import heap_repose_angle
+    x, radii = mm.read_final(folder / "heap_final.csv")
+    full = heap_repose_angle(x, radii, half_width=half_w)["phi_ridge_deg"]
+    out = mm.interior_ridge_angles({folder.name: {"status": "ok", "ended_by": "rest"}}, tmp_path)[folder.name]
+    assert out["n_on_plate_touching_walls"] == 4 and out["n_on_plate"] == len(rows)
+    assert out["phi_ridge_interior_deg"] == pytest.approx(35.0, abs=1.5)
+    assert full < out["phi_ridge_interior_deg"] - 1.0
+    # heaps that did not come to rest, or whose folder lacks the container's geometry, are not measured
+    assert mm.interior_ridge_angles({folder.name: {"status": "ok", "ended_by": "max_time"}}, tmp_path) == {}
+
+
 def test_study_refuses_a_finished_run_made_with_other_settings(tmp_path, monkeypatch):
     work = tmp_path / "work"
     run = mm.plan_runs([2], [1])[0]
