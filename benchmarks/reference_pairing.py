@@ -32,7 +32,7 @@ import numpy as np
 import pandas as pd
 
 import database
-from dem import PHYSICS_VERSION
+import dem
 from dem.scenes.slit_dam import G, energy_breaking_against
 
 ROOT = Path(__file__).resolve().parent
@@ -43,8 +43,8 @@ SAME_RUN = ["theta", "phi", "seed", "dt", "k_n", "fidelity", "n_grains", "channe
 
 def load(root: Path) -> tuple[pd.DataFrame, dict[str, tuple[np.ndarray, np.ndarray]]]:
     """The store's successful runs at this physics version and their K(t) series (t [s], K [J]) by run id."""
-    runs = database.load("working", root=root, physics_version=PHYSICS_VERSION)
-    k = database.load_series("kinetic_energy", "working", root=root, physics_version=PHYSICS_VERSION)
+    runs = database.load("working", root=root, physics_version=dem.PHYSICS_VERSION)
+    k = database.load_series("kinetic_energy", "working", root=root, physics_version=dem.PHYSICS_VERSION)
     series = {run_id: (g["t"].to_numpy(), g["K"].to_numpy()) for run_id, g in k.groupby("run_id")}
     return runs, series
 

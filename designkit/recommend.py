@@ -71,7 +71,7 @@ import numpy as np
 import database
 from database.release import list_releases
 from database.sweep import INT64_MAX
-from dem.constitutive import friction_from_repose_angle, max_repose_angle
+from dem.constitutive import friction_from_repose_angle, max_repose_angle, repose_angle_range
 
 from .common import MECHANISMS, Z90
 from .stores import (FRESH_RUN_NOTE, WORK_DIR, Located, check_release_name, check_root, copy_release_parts,
@@ -219,6 +219,30 @@ def _check_number(name: str, value, low: float, high: float, *, low_open: bool =
     return v
 
 
+def _material_maps() -> tuple[str, ...]:
+    """The material maps of the physics versions this engine's runs can be made as, sorted
+    (:data:`dem.scenes.slit_dam.MATERIAL_MAP_OF_PHYSICS`)."""
+    from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS
+    return tuple(sorted(set(MATERIAL_MAP_OF_PHYSICS.values())))
+
+
+def check_phi_for_release(phi: float, located: Located) -> None:
+    """ValueError naming ``phi`` when it lies outside the material map of the release's physics version (its
+    runs' friction for φ came from that map; :data:`dem.scenes.slit_dam.MATERIAL_MAP_OF_PHYSICS`); nothing for a
+    version this engine cannot make, whose region alone then bounds the answer."""
+    from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS
+    version = int(located.manifest["physics_version"])
+    name = MATERIAL_MAP_OF_PHYSICS.get(version)
+    if name is None:
+        return
+    lo, hi = repose_angle_range(name)
+    low_open = name == "eq6"  # Eq. 6 reaches every angle above 0; the heaps' map starts at its lowest heap
+    if phi > hi or phi < lo or (low_open and phi == lo):
+        raise ValueError(f"phi must lie in {'(' if low_open else '['}{lo:.2f}, {hi:.2f}] degrees for release "
+                         f"{located.release!r} (physics version {version}, whose runs take the {name} material "
+                         f"map's friction), got {phi!r}")
+
+
 def _check_inputs(r_star, theta, phi, objective, on_outside, parameters, fidelity, s_over_r_values, seeds, workers,
                   progress, release, root) -> tuple[tuple | None, tuple, dict]:
     """Raise ValueError naming the first invalid argument; return ``s_over_r_values`` (None or a tuple),
@@ -226,9 +250,11 @@ def _check_inputs(r_star, theta, phi, objective, on_outside, parameters, fidelit
     _check_number("r_star", r_star, *R_STAR_RANGE, unit="m",
                   why=" (the radius of the smallest boulder to control: gravel to a boulder 20 m across)")
     theta_value = _check_number("theta", theta, 0.0, 90.0, high_open=True, unit="degrees")
-    phi_max = max_repose_angle()
-    phi_value = _check_number("phi", phi, 0.0, phi_max, low_open=True, unit="degrees",
-                              why=" (the angles of repose the contact law's friction reaches, article Eq. 6)")
+    maps = _material_maps()
+    phi_max = max(max_repose_angle(name) for name in maps)
+    why = (" (the angles of repose the contact law's friction reaches, article Eq. 6)" if maps == ("eq6",) else
+           f" (the angles of repose the material maps of the releases reach: {', '.join(maps)})")
+    phi_value = _check_number("phi", phi, 0.0, phi_max, low_open=True, unit="degrees", why=why)
     if not math.isfinite(theta_value / phi_value):
         raise ValueError(f"phi = {phi_value!r} degrees is too small for theta = {theta_value:g} degrees: theta/phi, "
                          f"the coordinate the surrogates answer in, overflows to infinity")
@@ -768,6 +794,7 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
                          f"{band_uncertainty!r:.40}")
     r_star, theta, phi = float(r_star), float(theta), float(phi)
     located = locate(release, root)
+    check_phi_for_release(phi, located)
     surrogate = load_surrogate(located.release, root=located.root)
     theta_over_phi = theta / phi
     check = surrogate.region.check(theta_over_phi, phi)

@@ -15,7 +15,8 @@ import json
 import math
 import sys
 
-from ..constitutive import DEFAULT_MATERIAL_MAP, MATERIAL_MAPS, friction_from_repose_angle
+from .. import constitutive
+from ..constitutive import MATERIAL_MAPS, friction_from_repose_angle
 
 
 def _positive_int(text: str) -> int:
@@ -102,7 +103,7 @@ def _slit_dam(args) -> int:
 
     def params():
         friction = {}
-        if args.material_map is not None and args.material_map != DEFAULT_MATERIAL_MAP:
+        if args.material_map is not None and args.material_map != constitutive.DEFAULT_MATERIAL_MAP:
             # another map than the scene's own: its friction for this phi, given explicitly
             friction["mu_s"], friction["mu_r"] = friction_from_repose_angle(args.phi, args.material_map)
         return SlitDamParameters(theta=args.theta, phi=args.phi, s_over_r=args.s_over_r, seed=args.seed,
@@ -256,7 +257,7 @@ def main(argv=None) -> int:
                                               "n_grains"))
     sd.add_argument("--material-map", choices=MATERIAL_MAPS, default=None,
                     help=f"how --phi becomes (mu_s, mu_r): 'eq6' (the article's Eq. 6) or 'heaps' (this engine's "
-                         f"map of heaps); default {DEFAULT_MATERIAL_MAP} (dem.constitutive)")
+                         f"map of heaps); default {constitutive.DEFAULT_MATERIAL_MAP} (dem.constitutive)")
     sd.add_argument("--no-barrier", action="store_true", help="the undisturbed reference run")
     sd.add_argument("--max-steps", type=_positive_int, help="stop after this many steps")
     sd.add_argument("--threads", type=_threads, default=None, help="numba threads (default: all cores)")

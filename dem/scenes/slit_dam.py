@@ -241,7 +241,9 @@ class SlitDamParameters:
             if getattr(self, name) is None:
                 object.__setattr__(self, name, value)
         if self.mu_s is None or self.mu_r is None:
-            mu_s, mu_r = friction_from_repose_angle(self.phi)
+            # version 2's readings make a run of version 2, whose friction is its own map's; else the default map
+            version2 = all(getattr(self, name) == value for name, value in PHYSICS2_MEASUREMENTS.items())
+            mu_s, mu_r = friction_from_repose_angle(self.phi, MATERIAL_MAP_OF_PHYSICS[2] if version2 else None)
             object.__setattr__(self, "mu_s", mu_s if self.mu_s is None else self.mu_s)
             object.__setattr__(self, "mu_r", mu_r if self.mu_r is None else self.mu_r)
         # overrides (a frictionless check, say) are contact parameters, not a material: phi then only labels
@@ -251,6 +253,13 @@ class SlitDamParameters:
         if self.wall_mu_r is None:
             object.__setattr__(self, "wall_mu_r", 2.0 * self.mu_r)
         validate(self, ("mu_s", "mu_r", "wall_mu_s", "wall_mu_r", "n_grains"))
+        if all(getattr(self, name) == value for name, value in PHYSICS2_MEASUREMENTS.items()):
+            maps = self.material_maps_of_friction()
+            if maps and MATERIAL_MAP_OF_PHYSICS[2] not in maps:
+                raise ValueError(f"mu_s, mu_r = {self.mu_s!r}, {self.mu_r!r} are the {maps[0]} map's friction for "
+                                 f"phi = {self.phi!r}, but the measurement settings are physics version 2's, whose "
+                                 f"runs take the {MATERIAL_MAP_OF_PHYSICS[2]} map's: give that friction "
+                                 f"(friction_of_physics(2, phi)) or none")
         # the lattice's 18 columns must fit between the side walls: 18 spacings of 2 r within W
         check_range("lattice_spacing", self.lattice_spacing, 1.0 + self.radius_dispersion,
                     min(3.0, self.W / (18 * 2.0 * self.r)))
@@ -300,9 +309,10 @@ class SlitDamParameters:
     @property
     def physics_version(self) -> int:
         """The physics version whose measurements and friction these settings make [-]: 2 when every setting of
-        :data:`PHYSICS2_MEASUREMENTS` has its version-2 value and the friction is version 2's for φ; an earlier
-        version with today's measurements (:data:`MEASUREMENTS_OF_PHYSICS` empty) when its material map is not
-        the default one and the friction is that map's for φ; else ``dem.PHYSICS_VERSION``.
+        :data:`PHYSICS2_MEASUREMENTS` has its version-2 value (the friction is then version 2's map's, or set by
+        hand: any other map's is refused); ``dem.PHYSICS_VERSION`` when the friction is the default map's for φ
+        or set by hand (:meth:`material_maps_of_friction` empty); else the newest earlier version with today's
+        measurements (:data:`MEASUREMENTS_OF_PHYSICS` empty) whose material map gives this friction.
 
         Versions 2 and 3 step the same flow and differ only in how it is read, so a run made now with version
         2's readings is a version-2 run: it can join a release of version 2 (a fresh run that answers a query
@@ -311,28 +321,30 @@ class SlitDamParameters:
         (:func:`friction_of_physics`), which the campaign runner does for a sweep of that version.
         """
         from .. import PHYSICS_VERSION
-        if (all(getattr(self, name) == value for name, value in PHYSICS2_MEASUREMENTS.items())
-                and self._takes_friction_of(2)):
+        maps = self.material_maps_of_friction()
+        if all(getattr(self, name) == value for name, value in PHYSICS2_MEASUREMENTS.items()):
             return 2
+        if not maps or constitutive.DEFAULT_MATERIAL_MAP in maps:  # set by hand, or today's map
+            return PHYSICS_VERSION
         # an earlier version with today's measurements but another material map: known by its friction
         for version in sorted(MEASUREMENTS_OF_PHYSICS, reverse=True):
-            if version in (2, PHYSICS_VERSION) or MEASUREMENTS_OF_PHYSICS[version]:
-                continue
-            if (MATERIAL_MAP_OF_PHYSICS[version] != constitutive.DEFAULT_MATERIAL_MAP
-                    and self._takes_friction_of(version)):
+            if version != PHYSICS_VERSION and not MEASUREMENTS_OF_PHYSICS[version] and \
+                    MATERIAL_MAP_OF_PHYSICS[version] in maps:
                 return version
         return PHYSICS_VERSION
 
-    def _takes_friction_of(self, version: int) -> bool:
-        """Whether the friction is what a run of physics ``version`` takes for its φ: always, when that version's
-        map is the default one (the scene derived it, or it was set by hand as in a frictionless check); else
-        when it is that map's friction for φ (:func:`friction_of_physics`)."""
-        try:
-            given = friction_of_physics(version, self.phi)
-        except ValueError:
-            return False
-        return all(math.isclose(getattr(self, name), value, rel_tol=1e-12, abs_tol=0.0)
-                   for name, value in given.items())
+    def material_maps_of_friction(self) -> tuple[str, ...]:
+        """The material maps (``dem.constitutive.MATERIAL_MAPS``) whose friction for φ is this run's (μ_s, μ_r)
+        (relative 1e-12); empty for friction set by hand, as in a frictionless check."""
+        out = []
+        for name in constitutive.MATERIAL_MAPS:
+            try:
+                mu_s, mu_r = friction_from_repose_angle(self.phi, name)
+            except ValueError:  # φ outside that map
+                continue
+            if math.isclose(self.mu_s, mu_s, rel_tol=1e-12) and math.isclose(self.mu_r, mu_r, rel_tol=1e-12):
+                out.append(name)
+        return tuple(out)
 
     @property
     def lightest_mass(self) -> float:

@@ -93,3 +93,59 @@ def test_after_a_map_change_designkit_keeps_an_earlier_versions_runs_as_material
                 "wall_mu_r": p.wall_mu_r}
     assert _friction_is_the_materials(row(old, 3)) and _friction_is_the_materials(row(new, 4))
     assert not _friction_is_the_materials(row(old, 4)) and not _friction_is_the_materials(row(new, 3))
+
+
+def test_after_a_map_change_version_2_readings_take_version_2_friction_and_refuse_another_maps(
+        a_version_with_the_heaps_map):
+    from dem.scenes.slit_dam import PHYSICS2_MEASUREMENTS, SlitDamParameters
+    constitutive = a_version_with_the_heaps_map
+    old = SlitDamParameters(theta=35.0, phi=30.0, **PHYSICS2_MEASUREMENTS)  # no friction given: version 2's map
+    assert (old.mu_s, old.mu_r) == constitutive.friction_from_repose_angle(30.0, "eq6") and old.physics_version == 2
+    by_hand = SlitDamParameters(theta=35.0, phi=30.0, mu_s=0.0, mu_r=0.0, **PHYSICS2_MEASUREMENTS)
+    assert by_hand.physics_version == 2 and by_hand.material_maps_of_friction() == ()
+    mu_s, mu_r = constitutive.friction_from_repose_angle(30.0, "heaps")
+    with pytest.raises(ValueError, match="heaps map's friction for phi = 30.0, but the measurement settings are "
+                                         "physics version 2's"):
+        SlitDamParameters(theta=35.0, phi=30.0, mu_s=mu_s, mu_r=mu_r, **PHYSICS2_MEASUREMENTS)
+    # today's readings: set by hand is a run of today's version, as before
+    assert SlitDamParameters(theta=35.0, phi=30.0, mu_s=0.0, mu_r=0.0).physics_version == 4
+
+
+def test_where_the_two_maps_give_the_same_friction_a_run_is_of_todays_version(a_version_with_the_heaps_map):
+    from scipy.optimize import brentq
+    from dem.scenes.slit_dam import SlitDamParameters
+    constitutive = a_version_with_the_heaps_map
+
+    def gap(phi):
+        return constitutive.friction_from_repose_angle(phi, "heaps")[0] - constitutive.friction_from_repose_angle(
+            phi, "eq6")[0]
+    tie = brentq(gap, 20.0, 35.9, xtol=1e-14)
+    p = SlitDamParameters(theta=35.0, phi=tie)
+    assert set(p.material_maps_of_friction()) == {"eq6", "heaps"}  # both on the ratio line: mu_r ties too
+    assert p.physics_version == 4
+
+
+def test_designkit_checks_phi_against_the_releases_own_map(a_version_with_the_heaps_map):
+    from designkit.recommend import check_phi_for_release
+    from designkit.stores import Located
+    constitutive = a_version_with_the_heaps_map
+    lo, hi = constitutive.repose_angle_range("heaps")
+    v3 = Located(root=None, manifest={"name": "v0", "physics_version": 3}, origin="shipped")
+    v4 = Located(root=None, manifest={"name": "v1", "physics_version": 4}, origin="shipped")
+    check_phi_for_release(lo - 1.0, v3)  # Eq. 6 reaches it
+    with pytest.raises(ValueError, match=r"phi must lie in \(0.00, 35.95\] degrees for release 'v0' \(physics "
+                                         r"version 3, whose runs take the eq6"):
+        check_phi_for_release(35.96, v3)
+    check_phi_for_release(hi, v4)
+    with pytest.raises(ValueError, match=r"phi must lie in \[%.2f, %.2f\] degrees for release 'v1'" % (lo, hi)):
+        check_phi_for_release(lo - 1.0, v4)
+    check_phi_for_release(80.0, Located(root=None, manifest={"name": "old", "physics_version": 1}, origin="user"))
+
+
+def test_designkits_first_check_of_phi_is_today_eq6s_domain():
+    import designkit.recommend as rec
+    from dem.constitutive import max_repose_angle
+    assert rec._material_maps() == ("eq6",)
+    with pytest.raises(ValueError, match=r"phi must lie in \(0, 35.95\].*article Eq. 6"):
+        rec._check_inputs(0.5, 20.0, max_repose_angle() + 0.01, "progressive", "simulate", {}, "quick", None, (1,),
+                          None, False, None, None)
