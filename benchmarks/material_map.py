@@ -150,6 +150,8 @@ GRID: tuple[tuple[float, float], ...] = (
 )
 #: beyond the grid, on the path's last leg at μ_s = 1.0 (module docstring); run only when asked for
 EXTENSION: tuple[tuple[float, float], ...] = ((1.0, 0.3), (1.0, 0.5))
+#: the extension runs when the grid's largest pair-mean φ is below this [deg] (:func:`extension_due`)
+EXTENSION_BELOW_DEG = 45.0
 #: every pair of the map: the grid's, then the extension's (``--pairs`` indexes into this)
 MAP_PAIRS = (*GRID, *EXTENSION)
 SEEDS = (1, 2)
@@ -670,7 +672,28 @@ def analyse(rows: dict) -> dict:
             check["variants"][variant] = entry
         out["checks"][name] = check
     out["checks"]["time_step"] = time_step_check(rows)
+    out["extension_due"] = extension_due(rows)
     return out
+
+
+def extension_due(rows: dict) -> dict:
+    """The rule for the heaps beyond the grid (module docstring): the grid's largest pair-mean φ [deg] over its
+    finished heaps, and ``due`` — True when every grid heap has finished and that largest φ is below 45°, False
+    when it is not below, None while the grid is running."""
+    import numpy as np
+    keys = {pair: [run_key(*pair, seed, step=GRID_STEP) for seed in SEEDS] for pair in GRID}
+    means = {}
+    for pair, ks in keys.items():
+        phis = [rows[k]["phi_ridge_deg"] for k in ks if k in rows and rows[k]["status"] == "ok"
+                and rows[k]["ended_by"] in FIT_ENDINGS and math.isfinite(rows[k]["phi_ridge_deg"])]
+        if phis:
+            means[pair] = float(np.mean(phis))
+    complete = all(k in rows and rows[k].get("ended_by") is not None for ks in keys.values() for k in ks)
+    top = max(means, key=means.get) if means else None
+    largest = means[top] if top else None
+    due = None if not complete else bool(largest is not None and largest < EXTENSION_BELOW_DEG)
+    return {"largest_pair_mean_deg": largest, "at": list(top) if top else None, "threshold_deg": EXTENSION_BELOW_DEG,
+            "grid_complete": complete, "due": due}
 
 
 def time_step_check(rows: dict) -> dict:

@@ -337,6 +337,22 @@ def test_the_extension_runs_only_when_asked_and_its_heaps_enter_the_fit_and_the_
     assert stored["inverse_of_chosen_form"]["mu_r_top"] == 0.5
 
 
+def test_the_extension_is_due_once_the_grid_is_complete_and_its_largest_phi_is_below_45_degrees():
+    def rows(phi_of_pair, upto=None):
+        out = {}
+        for pair in mm.GRID[:upto]:
+            for seed in mm.SEEDS:
+                key = mm.run_key(*pair, seed)
+                out[key] = {"status": "ok", "ended_by": "rest", "phi_ridge_deg": phi_of_pair(pair) + seed - 1.5}
+        return out
+    partial = mm.extension_due(rows(lambda p: 30.0, upto=5))
+    assert partial["due"] is None and not partial["grid_complete"] and partial["largest_pair_mean_deg"] == 30.0
+    low = mm.extension_due(rows(lambda p: 20.0 + 20.0 * p[1]))  # largest at mu_r 0.2: 24 deg
+    assert low["due"] is True and low["largest_pair_mean_deg"] == pytest.approx(24.0) and low["at"][1] == 0.2
+    high = mm.extension_due(rows(lambda p: 46.0 if p == (1.0, 0.2) else 30.0))
+    assert high["due"] is False and high["at"] == [1.0, 0.2]
+
+
 def test_only_restricts_and_orders_the_runs(tmp_path, monkeypatch):
     fake = FakeRunHeap()
     monkeypatch.setattr("dem.scenes.heap.run_heap", fake)
