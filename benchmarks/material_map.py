@@ -325,19 +325,26 @@ def model(mu_s, mu_r, A: float, mu_r_star: float):
     return np.sqrt(A * np.asarray(mu_s, dtype=float) * np.minimum(np.asarray(mu_r, dtype=float), mu_r_star))
 
 
+def _heaps(mu_s, mu_r, phi, *, least: int, fit: str):
+    """The heaps (μ_s, μ_r, φ) as float arrays, checked: 1-D of one length, at least ``least``, φ finite."""
+    import numpy as np
+    mu_s, mu_r, phi = (np.asarray(v, dtype=float) for v in (mu_s, mu_r, phi))
+    if not (mu_s.shape == mu_r.shape == phi.shape and mu_s.ndim == 1):
+        raise ValueError("mu_s, mu_r and phi must be 1-D arrays of one length")
+    if mu_s.size < least:
+        raise ValueError(f"{fit} needs at least {least} heaps, got {mu_s.size}")
+    if not np.all(np.isfinite(phi)):
+        raise ValueError("phi must be finite")
+    return mu_s, mu_r, phi
+
+
 def fit_map(mu_s, mu_r, phi) -> dict:
     """Least-squares fit of :func:`model` to heaps (μ_s, μ_r, φ [deg]); returns the coefficients, the residuals
     φ − f per heap [deg], their rms and maximum, and whether μ_r* is resolved by the data."""
     import numpy as np
     from scipy.optimize import least_squares
 
-    mu_s, mu_r, phi = (np.asarray(v, dtype=float) for v in (mu_s, mu_r, phi))
-    if not (mu_s.shape == mu_r.shape == phi.shape and mu_s.ndim == 1):
-        raise ValueError("mu_s, mu_r and phi must be 1-D arrays of one length")
-    if mu_s.size < 3:
-        raise ValueError(f"the fit needs at least 3 heaps, got {mu_s.size}")
-    if not np.all(np.isfinite(phi)):
-        raise ValueError("phi must be finite")
+    mu_s, mu_r, phi = _heaps(mu_s, mu_r, phi, least=3, fit="the fit")
     top = float(mu_r.max())
     if not top > 0.0:
         raise ValueError("the fit needs heaps with mu_r > 0")
@@ -388,13 +395,7 @@ def fit_saturating(mu_s, mu_r, phi) -> dict:
     import numpy as np
     from scipy.optimize import least_squares
 
-    mu_s, mu_r, phi = (np.asarray(v, dtype=float) for v in (mu_s, mu_r, phi))
-    if not (mu_s.shape == mu_r.shape == phi.shape and mu_s.ndim == 1):
-        raise ValueError("mu_s, mu_r and phi must be 1-D arrays of one length")
-    if mu_s.size < 5:
-        raise ValueError(f"the saturating fit needs at least 5 heaps, got {mu_s.size}")
-    if not np.all(np.isfinite(phi)):
-        raise ValueError("phi must be finite")
+    mu_s, mu_r, phi = _heaps(mu_s, mu_r, phi, least=5, fit="the saturating fit")
     if not np.any((mu_s > 0.0) & (mu_r > 0.0) & (phi > 0.0)):
         raise ValueError("the saturating fit needs heaps with mu_s > 0, mu_r > 0 and phi > 0")
 
