@@ -258,7 +258,7 @@ def _check_inputs(r_star, theta, phi, objective, on_outside, parameters, fidelit
     if not math.isfinite(theta_value / phi_value):
         raise ValueError(f"phi = {phi_value!r} degrees is too small for theta = {theta_value:g} degrees: theta/phi, "
                          f"the coordinate the surrogates answer in, overflows to infinity")
-    if min(friction_from_repose_angle(phi_value)) == 0.0:
+    if "eq6" in maps and min(friction_from_repose_angle(phi_value, "eq6")) == 0.0:  # Eq. 6 reaches down to 0
         raise ValueError(f"phi = {phi_value!r} degrees is too small: the friction Eq. 6 derives from it underflows to "
                          f"0, a frictionless material rather than one of this angle of repose")
     if not isinstance(objective, str) or objective not in OBJECTIVES:

@@ -321,9 +321,9 @@ class SlitDamParameters:
         (:func:`friction_of_physics`), which the campaign runner does for a sweep of that version.
         """
         from .. import PHYSICS_VERSION
-        maps = self.material_maps_of_friction()
         if all(getattr(self, name) == value for name, value in PHYSICS2_MEASUREMENTS.items()):
             return 2
+        maps = self.material_maps_of_friction()
         if not maps or constitutive.DEFAULT_MATERIAL_MAP in maps:  # set by hand, or today's map
             return PHYSICS_VERSION
         # an earlier version with today's measurements but another material map: known by its friction

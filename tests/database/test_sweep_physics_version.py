@@ -149,3 +149,16 @@ def test_designkits_first_check_of_phi_is_today_eq6s_domain():
     with pytest.raises(ValueError, match=r"phi must lie in \(0, 35.95\].*article Eq. 6"):
         rec._check_inputs(0.5, 20.0, max_repose_angle() + 0.01, "progressive", "simulate", {}, "quick", None, (1,),
                           None, False, None, None)
+
+
+def test_after_a_map_change_designkits_first_check_spans_both_maps(a_version_with_the_heaps_map):
+    import designkit.recommend as rec
+    constitutive = a_version_with_the_heaps_map
+    assert rec._material_maps() == ("eq6", "heaps")
+    top = max(constitutive.max_repose_angle("eq6"), constitutive.max_repose_angle("heaps"))
+    args = ("progressive", "simulate", {}, "quick", None, (1,), None, False, None, None)
+    rec._check_inputs(0.5, 20.0, 5.0, *args)  # below the heaps' map, inside Eq. 6: left to the release's own check
+    with pytest.raises(ValueError, match=r"phi must lie in \(0, %.2f\].*material maps of the releases" % top):
+        rec._check_inputs(0.5, 20.0, top + 0.01, *args)
+    with pytest.raises(ValueError, match="too small: the friction Eq. 6 derives from it underflows"):
+        rec._check_inputs(0.5, 1e-300, 1e-300, *args)
