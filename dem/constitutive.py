@@ -32,23 +32,27 @@ DEFAULT_MATERIAL_MAP = "eq6"
 #: ``benchmarks/material_map.py`` (``fit_saturating``) to the heaps named in ``heaps`` (their rows in
 #: ``benchmarks/results/material_map.json``; ``tests/dem/test_constitutive.py`` refits them), valid along the
 #: path in ``mu_s_range`` and up to ``mu_r_top``; ``lopo_rms_deg`` is the form's leave-one-pair-out error over
-#: those heaps, the map's uncertainty in φ. Provisional: fitted to the grid heaps finished so far
-#: (``complete`` False), not the default.
+#: those heaps, the map's uncertainty in φ. Provisional (``complete`` False), not the default: fitted to the
+#: 30 grid heaps that came to rest (the four without rolling resistance did not), before the heaps beyond the grid.
 HEAP_MAP = {
     "form": "saturating",
-    "phi_inf": 41.0559957675982,  # [deg]
-    "C": 71.54754579499,          # [-]
-    "a": 0.7084015900892782,      # [-]
-    "b": 1.0296609321718186,      # [-]
+    "phi_inf": 39.59921640202442,  # [deg]
+    "C": 94.66752685720691,  # [-]
+    "a": 0.45419102286007373,  # [-]
+    "b": 1.1867635574040118,  # [-]
     "mu_s_range": (0.2, 1.0),
     "mu_r_top": 0.2,
-    "lopo_rms_deg": 3.69,
+    "lopo_rms_deg": 2.43,
     "complete": False,
     "heaps": ("mu_s0.2_mu_r0.0234_seed1", "mu_s0.2_mu_r0.0234_seed2", "mu_s0.4_mu_r0.0469_seed1",
               "mu_s0.4_mu_r0.0469_seed2", "mu_s0.58_mu_r0.068_seed1", "mu_s0.58_mu_r0.068_seed2",
               "mu_s0.8_mu_r0.0938_seed1", "mu_s0.8_mu_r0.0938_seed2", "mu_s1_mu_r0.1172_seed1",
-              "mu_s1_mu_r0.1172_seed2", "mu_s0.2_mu_r0.2_seed1", "mu_s0.2_mu_r0.2_seed2",
-              "mu_s0.58_mu_r0.15_seed1", "mu_s0.58_mu_r0.15_seed2"),
+              "mu_s1_mu_r0.1172_seed2", "mu_s0.4_mu_r0.02_seed1", "mu_s0.4_mu_r0.02_seed2", "mu_s0.4_mu_r0.04_seed1",
+              "mu_s0.4_mu_r0.04_seed2", "mu_s0.4_mu_r0.05_seed1", "mu_s0.4_mu_r0.05_seed2", "mu_s0.2_mu_r0.2_seed1",
+              "mu_s0.2_mu_r0.2_seed2", "mu_s0.58_mu_r0.15_seed1", "mu_s0.58_mu_r0.15_seed2", "mu_s0.58_mu_r0.2_seed1",
+              "mu_s0.58_mu_r0.2_seed2", "mu_s1_mu_r0.2_seed1", "mu_s1_mu_r0.2_seed2", "mu_s0.2_mu_r0.1_seed1",
+              "mu_s0.2_mu_r0.1_seed2", "mu_s1_mu_r0.04_seed1", "mu_s1_mu_r0.04_seed2", "mu_s0.8_mu_r0.15_seed1",
+              "mu_s0.8_mu_r0.15_seed2"),
 }
 
 
