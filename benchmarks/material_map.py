@@ -105,7 +105,7 @@ to the time limit, 42 s, with few grains left: perhaps 1.5 times the cost of one
 ``--plan`` prints the runs and their estimate.
 
     python benchmarks/material_map.py --plan [--checks stiffness,thickness]
-    python benchmarks/material_map.py [--pairs 2,5 | all | none] [--seeds 1,2] [--checks ...] [--only KEYS]
+    python benchmarks/material_map.py [--pairs 2,5 | all | extension | none] [--seeds 1,2] [--checks ...] [--only KEYS]
                                       [--workers 1] [--work benchmarks/results/material_map_runs]
     python benchmarks/material_map.py --fit-only      # refit from the finished runs, run nothing
 """
