@@ -157,7 +157,8 @@ def plan_runs(sweep: Sweep, parameters_cls=None, provenance: dict | None = None)
                 try:
                     friction = friction_of_physics(sweep.physics_version, point["phi"])
                 except ValueError as exc:
-                    raise SweepError(f"{sweep.source}: point {point} has no friction of physics version "
+                    what = f"point {point}" if of is None else f"the undisturbed reference run of point {of}"
+                    raise SweepError(f"{sweep.source}: {what} has no friction of physics version "
                                      f"{sweep.physics_version}: {exc}") from exc
                 for name, value in friction.items():
                     kwargs.setdefault(name, value)
