@@ -162,3 +162,13 @@ def test_after_a_map_change_designkits_first_check_spans_both_maps(a_version_wit
         rec._check_inputs(0.5, 20.0, top + 0.01, *args)
     with pytest.raises(ValueError, match="too small: the friction Eq. 6 derives from it underflows"):
         rec._check_inputs(0.5, 1e-300, 1e-300, *args)
+
+
+def test_after_a_map_change_a_phi_outside_an_earlier_versions_map_is_refused_before_any_run(
+        a_version_with_the_heaps_map):
+    top = a_version_with_the_heaps_map.max_repose_angle("eq6")
+    point = {"theta": 35.0, "phi": top + 0.5, "s_over_r": 6.0, "seed": 1}  # inside the heaps' map, beyond Eq. 6
+    with pytest.raises(SweepError, match=r"the undisturbed reference run of point .*has no friction of physics "
+                                         r"version 3: phi must lie in \(0, 35.95\]"):
+        plan_runs(Sweep(name="s", fidelity="quick", points=[point], physics_version=3))
+    assert len(plan_runs(Sweep(name="s", fidelity="quick", points=[point]))) == 2  # today's version takes it
