@@ -624,34 +624,30 @@ def analyse(rows: dict) -> dict:
                                           "residuals_deg": dict(zip([r["key"] for r in used], res.tolist()))}
         keys = [r["key"] for r in used]
         out["form_choice"] = choose_form(keys, ms, mr, ph)
-        try:
-            second = fit_form("saturating", ms, mr, ph)
-        except ValueError as exc:
-            out["fit_saturating_error"] = str(exc)
-        else:
-            second["residuals_deg"] = dict(zip(keys, second["residuals_deg"]))
-            out["fit_saturating"] = second
+        fits = {}  # each form fitted once to every heap: stored, inverted, and the chosen one's inverse
+        for form, stored in (("eq4_5", "fit"), ("saturating", "fit_saturating")):
+            try:
+                fit = fit_form(form, ms, mr, ph)
+            except ValueError as exc:
+                out[f"{stored}_error"] = str(exc)
+                continue
+            fit["residuals_deg"] = dict(zip(keys, fit["residuals_deg"]))
+            fits[form] = fit
+            out[stored] = {k: v for k, v in fit.items() if k != "form_name"} if form == "eq4_5" else fit
         name = out["form_choice"]["chosen"]
-        if name is not None:  # both forms were fitted, so the chosen one fits the whole set too
-            chosen = fit_form(name, ms, mr, ph)
+        if name is not None and name in fits:
             top = max([0.2, *(float(v) for v in mr[ms == 1.0])])
             out["inverse_of_chosen_form"] = {"form": name, "path": "ratio_then_mu_r", "mu_r_top": top}
             for target in (20.0, 30.0, 45.0):
                 try:
-                    m_s, m_r = material_for_phi(target, chosen, path="ratio_then_mu_r", mu_r_range=(0.0, top))
+                    m_s, m_r = material_for_phi(target, fits[name], path="ratio_then_mu_r", mu_r_range=(0.0, top))
                     out["inverse_of_chosen_form"][f"{target:g}"] = {"mu_s": m_s, "mu_r": m_r}
                 except ValueError as exc:
                     out["inverse_of_chosen_form"][f"{target:g}"] = {"error": str(exc)}
-        try:
-            fit = fit_map(ms, mr, ph)
-        except ValueError as exc:
-            out["fit_error"] = str(exc)
-        else:
-            fit["residuals_deg"] = dict(zip([r["key"] for r in used], fit["residuals_deg"]))
-            out["fit"] = fit
+        if "eq4_5" in fits:
             for target in (20.0, 30.0, 45.0):
                 try:
-                    m_s, m_r = material_for_phi(target, fit)
+                    m_s, m_r = material_for_phi(target, out["fit"])
                     out["inverse"][f"{target:g}"] = {"mu_s": m_s, "mu_r": m_r, "path": f"mu_r = {RATIO:.5f} mu_s"}
                 except ValueError as exc:
                     out["inverse"][f"{target:g}"] = {"error": str(exc)}

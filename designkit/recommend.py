@@ -71,7 +71,7 @@ import numpy as np
 import database
 from database.release import list_releases
 from database.sweep import INT64_MAX
-from dem.constitutive import friction_from_repose_angle, max_repose_angle, repose_angle_range
+from dem.constitutive import friction_from_repose_angle, max_repose_angle
 
 from .common import MECHANISMS, Z90
 from .stores import (FRESH_RUN_NOTE, WORK_DIR, Located, check_release_name, check_root, copy_release_parts,
@@ -228,19 +228,19 @@ def _material_maps() -> tuple[str, ...]:
 
 def check_phi_for_release(phi: float, located: Located) -> None:
     """ValueError naming ``phi`` when it lies outside the material map of the release's physics version (its
-    runs' friction for φ came from that map; :data:`dem.scenes.slit_dam.MATERIAL_MAP_OF_PHYSICS`); nothing for a
-    version this engine cannot make, whose region alone then bounds the answer."""
+    runs' friction for φ came from that map; :data:`dem.scenes.slit_dam.MATERIAL_MAP_OF_PHYSICS`): that map's
+    own refusal (:func:`dem.constitutive.friction_from_repose_angle`, with the range it reaches), naming the
+    release; nothing for a version this engine cannot make, whose region alone then bounds the answer."""
     from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS
     version = int(located.manifest["physics_version"])
     name = MATERIAL_MAP_OF_PHYSICS.get(version)
     if name is None:
         return
-    lo, hi = repose_angle_range(name)
-    low_open = name == "eq6"  # Eq. 6 reaches every angle above 0; the heaps' map starts at its lowest heap
-    if phi > hi or phi < lo or (low_open and phi == lo):
-        raise ValueError(f"phi must lie in {'(' if low_open else '['}{lo:.2f}, {hi:.2f}] degrees for release "
-                         f"{located.release!r} (physics version {version}, whose runs take the {name} material "
-                         f"map's friction), got {phi!r}")
+    try:
+        friction_from_repose_angle(phi, name)
+    except ValueError as exc:
+        raise ValueError(f"{exc}, for release {located.release!r} (physics version {version}, whose runs take the "
+                         f"{name} material map's friction)") from None
 
 
 def _check_inputs(r_star, theta, phi, objective, on_outside, parameters, fidelity, s_over_r_values, seeds, workers,

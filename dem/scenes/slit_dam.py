@@ -242,7 +242,7 @@ class SlitDamParameters:
                 object.__setattr__(self, name, value)
         if self.mu_s is None or self.mu_r is None:
             # version 2's readings make a run of version 2, whose friction is its own map's; else the default map
-            version2 = all(getattr(self, name) == value for name, value in PHYSICS2_MEASUREMENTS.items())
+            version2 = self.reads_as_version_2()
             mu_s, mu_r = friction_from_repose_angle(self.phi, MATERIAL_MAP_OF_PHYSICS[2] if version2 else None)
             object.__setattr__(self, "mu_s", mu_s if self.mu_s is None else self.mu_s)
             object.__setattr__(self, "mu_r", mu_r if self.mu_r is None else self.mu_r)
@@ -253,7 +253,7 @@ class SlitDamParameters:
         if self.wall_mu_r is None:
             object.__setattr__(self, "wall_mu_r", 2.0 * self.mu_r)
         validate(self, ("mu_s", "mu_r", "wall_mu_s", "wall_mu_r", "n_grains"))
-        if all(getattr(self, name) == value for name, value in PHYSICS2_MEASUREMENTS.items()):
+        if self.reads_as_version_2():
             maps = self.material_maps_of_friction()
             if maps and MATERIAL_MAP_OF_PHYSICS[2] not in maps:
                 raise ValueError(f"mu_s, mu_r = {self.mu_s!r}, {self.mu_r!r} are the {maps[0]} map's friction for "
@@ -321,7 +321,7 @@ class SlitDamParameters:
         (:func:`friction_of_physics`), which the campaign runner does for a sweep of that version.
         """
         from .. import PHYSICS_VERSION
-        if all(getattr(self, name) == value for name, value in PHYSICS2_MEASUREMENTS.items()):
+        if self.reads_as_version_2():
             return 2
         maps = self.material_maps_of_friction()
         if not maps or constitutive.DEFAULT_MATERIAL_MAP in maps:  # set by hand, or today's map
@@ -332,6 +332,10 @@ class SlitDamParameters:
                     MATERIAL_MAP_OF_PHYSICS[version] in maps:
                 return version
         return PHYSICS_VERSION
+
+    def reads_as_version_2(self) -> bool:
+        """Whether every setting of :data:`PHYSICS2_MEASUREMENTS` has its version-2 value."""
+        return all(getattr(self, name) == value for name, value in PHYSICS2_MEASUREMENTS.items())
 
     def material_maps_of_friction(self) -> tuple[str, ...]:
         """The material maps (``dem.constitutive.MATERIAL_MAPS``) whose friction for φ is this run's (μ_s, μ_r)

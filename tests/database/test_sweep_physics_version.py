@@ -133,11 +133,11 @@ def test_designkit_checks_phi_against_the_releases_own_map(a_version_with_the_he
     v3 = Located(root=None, manifest={"name": "v0", "physics_version": 3}, origin="shipped")
     v4 = Located(root=None, manifest={"name": "v1", "physics_version": 4}, origin="shipped")
     check_phi_for_release(lo - 1.0, v3)  # Eq. 6 reaches it
-    with pytest.raises(ValueError, match=r"phi must lie in \(0.00, 35.95\] degrees for release 'v0' \(physics "
+    with pytest.raises(ValueError, match=r"phi must lie in \(0, 35.95\] degrees .*, for release 'v0' \(physics "
                                          r"version 3, whose runs take the eq6"):
         check_phi_for_release(35.96, v3)
     check_phi_for_release(hi, v4)
-    with pytest.raises(ValueError, match=r"phi must lie in \[%.2f, %.2f\] degrees for release 'v1'" % (lo, hi)):
+    with pytest.raises(ValueError, match=r"phi must lie in \[%.2f, %.2f\] degrees .*, for release 'v1'" % (lo, hi)):
         check_phi_for_release(lo - 1.0, v4)
     check_phi_for_release(80.0, Located(root=None, manifest={"name": "old", "physics_version": 1}, origin="user"))
 
