@@ -70,6 +70,16 @@ the 45° the map must reach. If the grid's largest φ (a pair's mean over its se
 fits and the choice of form as grid heaps do, and the path's μ_r then runs up to the largest μ_r of the heaps
 at μ_s = 1.0. If φ still stays below 45° there, the map says so and answers up to its largest φ.
 
+What is a heap (:func:`heap_test`; rule stated after every grid heap and the heaps at (1.0, 0.3) were seen, before
+either heap at (1.0, 0.5) had finished). A pile on the plate is measured as a heap only if both flanks fall
+freely to the plate's edges: the ridge fit's two flank lines, extended from the crest to x = ±L_x/2, must meet
+the edges below the gate's top z = L_g (5 D). Above L_g the reservoir's side walls stand at the edges
+(μ_s,w = 1.5 μ_s, μ_r,w = 2 μ_r); a flank whose line meets an edge higher leans on the side wall, so its slope is
+that of grains the walls kept, not of a free flank (at (1.0, 0.3) the piles stand 11-14 D high at the edges,
+a block held between the walls with no flank at all). Heaps that came to rest and fail the test, and any whose
+run folder lacks what the test reads, are listed with the tent's edge heights and left out of the fits, like
+those stopped by the time limit; a drained run (no grain left) has no flank to lean and enters with φ = 0.
+
 Checks at the article's pair, seed 1 (SPEC §2a; planned with the grid, run with ``--checks``):
 
 * stiffness: k_n = 1e5 and 1e7 N/m against 1e6 (dt = t_c/50 of each). Zhou et al. (2001) found φ insensitive
@@ -602,17 +612,56 @@ def _invert_on_path(phi: float, fit: dict, **path_args) -> tuple[float, float]:
     return path_point(t, **path_args)
 
 
-def analyse(rows: dict) -> dict:
+def heap_test(rows: dict, work) -> dict:
+    """The test of what is a heap (module docstring), by key for every row that came to rest: the heights [m]
+    at which the ridge fit's left and right flank lines meet the plate's edges, the gate's top L_g [m], and
+    ``passes`` (both below L_g); ``passes`` False with a ``reason`` when the run folder lacks the final heap
+    or the geometry, or the ridge could not be fitted."""
+    from dem.scenes.heap import heap_repose_angle
+
+    out = {}
+    for key, row in rows.items():
+        if row.get("status") != "ok" or row.get("ended_by") != "rest":
+            continue
+        final, result = Path(work) / key / "heap_final.csv", Path(work) / key / "result.json"
+        geometry = json.loads(result.read_text()).get("geometry", {}) if result.exists() else {}
+        if not final.exists() or "gate_height" not in geometry or "half_width" not in geometry:
+            out[key] = {"passes": False, "reason": "the run folder lacks heap_final.csv or the gate's geometry"}
+            continue
+        x, r = read_final(final)
+        half_w, plate_top = geometry["half_width"], geometry.get("plate_top", 0.0)
+        ridge = heap_repose_angle(x, r, half_width=half_w, plate_top=plate_top)["ridge"]
+        if "error" in ridge or not ridge:
+            out[key] = {"passes": False, "reason": f"no ridge could be fitted: {ridge.get('error')}"}
+            continue
+        c, h = ridge["crest_x"], ridge["crest_height"]
+        left, right = h - ridge["slope_left"] * (c + half_w), h - ridge["slope_right"] * (half_w - c)
+        gate = geometry["gate_height"]
+        out[key] = {"edge_left_m": float(left), "edge_right_m": float(right), "gate_height_m": float(gate),
+                    "passes": bool(left < gate and right < gate)}
+        if not out[key]["passes"]:
+            out[key]["reason"] = (f"a flank meets the plate's edge above the gate's top ({left:.2f} m left, "
+                                  f"{right:.2f} m right, gate {gate:.2f} m): it leans on the side wall")
+    return out
+
+
+def analyse(rows: dict, heaps: dict | None = None) -> dict:
     """The fit of the grid heaps that came to rest (or drained), the article's forms against them, and the
-    checks, from the rows by key."""
+    checks, from the rows by key. ``heaps``: the :func:`heap_test` by key; a heap at rest enters the fits only
+    if it passes (None: the test is not applied, for studies of the fits alone)."""
     import numpy as np
+
+    def fails_heap_test(r):
+        return heaps is not None and r["ended_by"] == "rest" and not heaps.get(r["key"], {}).get("passes", False)
 
     grid = [rows[key] for key in (run_key(mu_s, mu_r, seed, step=GRID_STEP) for mu_s, mu_r in MAP_PAIRS
                                   for seed in SEEDS) if key in rows]
     used = [r for r in grid if r["status"] == "ok" and r["ended_by"] in FIT_ENDINGS
-            and math.isfinite(r["phi_ridge_deg"])]
+            and math.isfinite(r["phi_ridge_deg"]) and not fails_heap_test(r)]
     left_out = {r["key"]: (f"{r['status']}, ended by {r['ended_by']}" if r["status"] != "ok" or
-                           r["ended_by"] not in FIT_ENDINGS else "phi could not be measured (NaN)")
+                           r["ended_by"] not in FIT_ENDINGS else
+                           "not a heap: " + heaps.get(r["key"], {}).get("reason", "not tested") if fails_heap_test(r)
+                           else "phi could not be measured (NaN)")
                 for r in grid if r not in used}
     out = {"fit": None, "left_out": left_out, "article_forms": {}, "checks": {}, "inverse": {}}
     if used:
@@ -636,7 +685,8 @@ def analyse(rows: dict) -> dict:
             out[stored] = {k: v for k, v in fit.items() if k != "form_name"} if form == "eq4_5" else fit
         name = out["form_choice"]["chosen"]
         if name is not None and name in fits:
-            top = max([0.2, *(float(v) for v in mr[ms == 1.0])])
+            at_one = mr[ms == 1.0]  # the path's last leg runs up to the largest μ_r of a heap at μ_s = 1.0
+            top = float(at_one.max()) if at_one.size else RATIO
             out["inverse_of_chosen_form"] = {"form": name, "path": "ratio_then_mu_r", "mu_r_top": top}
             for target in (20.0, 30.0, 45.0):
                 try:
@@ -776,6 +826,7 @@ def write_results(rows: dict, path: Path, work=DEFAULT_WORK) -> dict:
         dirty_paths = [line[3:] for line in status.splitlines() if line.strip()]
     except (OSError, subprocess.SubprocessError):
         dirty_paths = None
+    tests = heap_test(rows, work)
     data = {"study": "material_map", "grid": [list(p) for p in GRID], "extension": [list(p) for p in EXTENSION],
             "seeds": list(SEEDS), "ratio": RATIO,
             "grid_step": GRID_STEP, "grid_time_step_fraction": STEP_FRACTIONS[GRID_STEP],
@@ -783,7 +834,7 @@ def write_results(rows: dict, path: Path, work=DEFAULT_WORK) -> dict:
             "phi_measure": "dem.measurements.ridge_repose_angles on heap_final.csv (20 segments across the plate)",
             "pilot_wall_seconds": pilot["wall_seconds"] if pilot else None,
             "written_by": {**provenance(), "dirty_paths": dirty_paths}, "runs": dict(sorted(rows.items())),
-            **analyse(rows), "interior_ridge": interior_ridge_angles(rows, work)}
+            "heap_test": tests, **analyse(rows, tests), "interior_ridge": interior_ridge_angles(rows, work)}
     write_json_atomic(path, data)
     return data
 

@@ -207,7 +207,8 @@ def _write_fake_heap(params, out, phi):
         w = csv.writer(fh)
         w.writerow(["id", "x", "y", "z", "radius", "on_plate"])
         w.writerows(rows)
-    result = {"settings": jsonable_settings(params), "geometry": {"half_width": half}, "status": "ok",
+    result = {"settings": jsonable_settings(params),
+              "geometry": {"half_width": half, "gate_height": params.gate_in_D * params.D}, "status": "ok",
               "ended_by": "rest", "n_grains": params.n_grains, "wall_seconds": 10.0, "particle_steps": 1,
               "dt": params.dt, "t_end": 1.0, "warnings": [], "error": None, "engine_version": "x",
               "physics_version": 0, "git_commit": "c", "git_dirty": False, "host": "h"}
@@ -288,6 +289,60 @@ def test_the_interior_ridge_leaves_out_grains_on_the_front_and_back_walls(tmp_pa
     assert full < out["phi_ridge_interior_deg"] - 1.0
     # heaps that did not come to rest, or whose folder lacks the container's geometry, are not measured
     assert mm.interior_ridge_angles({folder.name: {"status": "ok", "ended_by": "max_time"}}, tmp_path) == {}
+
+
+def _write_pile(folder, profile, r=0.05, half_w=1.0, gate=0.5):
+    """Grains packed under the surface ``profile(x)`` [m] over a plate of half-width ``half_w``, as a run folder
+    that came to rest."""
+    rows = []
+    for x in np.arange(-half_w + r, half_w, 2 * r):
+        for z in np.arange(r, profile(x) + 1e-9, 2 * r):
+            rows.append([len(rows), x, 0.0, z, r, 1])
+    folder.mkdir(parents=True)
+    with open(folder / "heap_final.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", "x", "y", "z", "radius", "on_plate"])
+        w.writerows(rows)
+    (folder / "result.json").write_text(json.dumps({"geometry": {"half_width": half_w, "gate_height": gate}}))
+
+
+def test_the_heap_test_passes_free_flanks_and_fails_piles_that_lean_on_the_side_walls(tmp_path):
+    """A 35 deg ridge whose flanks reach the plate's edges one grain high passes; a block standing 12-14 D at
+    the edges and a heap whose right flank stops on a 6 D shoulder at the edge fail, with their edge heights."""
+    t = np.tan(np.radians(35.0))
+    piles = {"ridge": lambda x: 0.05 + t * (1.0 - abs(x)),
+             "block": lambda x: 1.4 - 0.1 * (x + 1.0),
+             "shoulder": lambda x: max(0.05 + t * (1.0 - abs(x)), 0.6) if x > 0 else 0.05 + t * (1.0 - abs(x))}
+    rows = {}
+    for name, profile in piles.items():
+        _write_pile(tmp_path / name, profile)
+        rows[name] = {"key": name, "status": "ok", "ended_by": "rest"}
+    rows["cut"] = {"key": "cut", "status": "ok", "ended_by": "max_time"}
+    rows["lost"] = {"key": "lost", "status": "ok", "ended_by": "rest"}  # no run folder
+    out = mm.heap_test(rows, tmp_path)
+    assert set(out) == {"ridge", "block", "shoulder", "lost"}  # only heaps at rest are tested
+    assert out["ridge"]["passes"] and max(out["ridge"]["edge_left_m"], out["ridge"]["edge_right_m"]) < 0.25
+    assert not out["block"]["passes"] and min(out["block"]["edge_left_m"], out["block"]["edge_right_m"]) > 1.0
+    assert not out["shoulder"]["passes"] and out["shoulder"]["edge_left_m"] < 0.5 < out["shoulder"]["edge_right_m"]
+    assert "side wall" in out["block"]["reason"] and not out["lost"]["passes"] and "lacks" in out["lost"]["reason"]
+
+
+def test_heaps_that_fail_the_heap_test_are_left_out_of_the_fits_and_listed():
+    rows = {}
+    for (mu_s, mu_r) in mm.GRID:
+        for seed in mm.SEEDS:
+            key = mm.run_key(mu_s, mu_r, seed)
+            rows[key] = {"key": key, "mu_s": mu_s, "mu_r": mu_r, "seed": seed, "status": "ok", "ended_by": "rest",
+                         "phi_ridge_deg": float(mm.saturating_model(mu_s, mu_r, 40.0, 90.0, 0.5, 1.2))}
+    held = mm.run_key(1.0, 0.2, 2)
+    tests = {key: {"passes": key != held, **({} if key != held else {"reason": "it leans on the side wall"})}
+             for key in rows}
+    applied, alone = mm.analyse(rows, tests), mm.analyse(rows)
+    assert alone["fit_saturating"]["n_heaps"] == len(rows) and held not in alone["left_out"]
+    assert applied["fit_saturating"]["n_heaps"] == len(rows) - 1
+    assert applied["left_out"][held] == "not a heap: it leans on the side wall"
+    del tests[mm.run_key(0.2, 0.2, 1)]  # a heap the test has no word on does not enter either
+    assert mm.analyse(rows, tests)["left_out"][mm.run_key(0.2, 0.2, 1)] == "not a heap: not tested"
 
 
 def test_study_refuses_a_finished_run_made_with_other_settings(tmp_path, monkeypatch):
