@@ -64,7 +64,25 @@ __version__ = "0.1.0"
 # first barrier contact, not the first observation that sees one; v_f is the fastest grain of the section and
 # h_f the 90 % quantile of its grain tops (benchmarks/flow_front_study.py), not the slab mean and 95 %; the
 # mechanism is rule v2's (dem.measurements.classify_mechanism_v2), rule v1's recorded beside it. The engine
-# and the flow are those of version 2: only what is read off them changed.
-PHYSICS_VERSION = 3
+# and the flow are those of version 2: only what is read off them changed. 4: an angle of repose φ becomes
+# (μ_s, μ_r) by this engine's map of heaps (dem.constitutive.DEFAULT_MATERIAL_MAP "heaps"), not the article's
+# Eq. 6: a slit-dam run of a given φ has other friction (φ = 30°: 0.590 and 0.0691, not 0.584 and 0.0685). The
+# contact law, the integration, every scene given its friction and every measurement are those of version 3.
+PHYSICS_VERSION = 4
+#: the parts of the model each physics version changed (the notes above): "engine", the contact law or the
+#: integration (none since version 1); "slit_dam", the slit-dam scene's set-up or readings; "material_map", how φ
+#: becomes friction; "heap", the heap scene's set-up or readings. A record of a scene none of whose parts changed after
+#: the version it was made at is a record of the current physics (:func:`unchanged_since`).
+PHYSICS_CHANGES = {2: frozenset({"slit_dam"}), 3: frozenset({"slit_dam"}), 4: frozenset({"material_map"})}
 
-__all__ = ["Simulation", "SimulationState", "ContactParameters", "SimulationError", "__version__", "PHYSICS_VERSION"]
+
+def unchanged_since(version: int, parts) -> bool:
+    """True when no physics version after ``version`` up to :data:`PHYSICS_VERSION` changed any of ``parts``
+    (names of :data:`PHYSICS_CHANGES`); False for a version after the current one."""
+    parts = frozenset(parts)
+    if not isinstance(version, int) or version > PHYSICS_VERSION:
+        return False
+    return all(not (changed & parts) for v, changed in PHYSICS_CHANGES.items() if version < v <= PHYSICS_VERSION)
+
+__all__ = ["Simulation", "SimulationState", "ContactParameters", "SimulationError", "__version__", "PHYSICS_VERSION",
+           "PHYSICS_CHANGES", "unchanged_since"]

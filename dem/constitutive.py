@@ -13,8 +13,8 @@ Two maps, by name (:data:`MATERIAL_MAPS`):
 Many pairs give the same φ; the inverse used here keeps the ratio μ_r/μ_s of the article's own choice for
 φ = 30° (μ_s = 0.58, μ_r = 0.068, Table 3), so that with Eq. 6 φ = 30° maps to (0.584, 0.0685), within 1 % of the
 article's pair; on the heaps' map an angle above the ratio line's reach leaves it at μ_s = 1.0 for more μ_r.
-The default map is :data:`DEFAULT_MATERIAL_MAP` (Eq. 6 until the heap grid is complete; changing it changes
-every run's friction for a given φ, a new physics version).
+The default map is :data:`DEFAULT_MATERIAL_MAP`, the heaps' since physics version 4 (Eq. 6 before: changing it
+changes every run's friction for a given φ, a new physics version); the article's Eq. 6 stays selectable by name.
 """
 from __future__ import annotations
 
@@ -27,13 +27,14 @@ MU_S_MAX = 0.7
 MU_R_MAX = 0.12
 
 MATERIAL_MAPS = ("eq6", "heaps")
-DEFAULT_MATERIAL_MAP = "eq6"
+DEFAULT_MATERIAL_MAP = "heaps"
 #: the engine's map of heaps, φ = φ_∞ x / (1 + x), x = C μ_s^a μ_r^b [deg]: the fit of
 #: ``benchmarks/material_map.py`` (``fit_saturating``) to the heaps named in ``heaps`` (their rows in
 #: ``benchmarks/results/material_map.json``; ``tests/dem/test_constitutive.py`` refits them), valid along the
 #: path in ``mu_s_range`` and up to ``mu_r_top``; ``lopo_rms_deg`` is the form's leave-one-pair-out error over
-#: those heaps, the map's uncertainty in φ. Provisional (``complete`` False), not the default: fitted to the
-#: 30 grid heaps that came to rest (the four without rolling resistance did not), before the heaps beyond the grid.
+#: those heaps, the map's uncertainty in φ. Fitted to the 30 grid heaps that came to rest and pass the study's
+#: test of what is a heap (the four without rolling resistance did not come to rest; beyond the grid, (1.0, 0.3)
+#: formed none), the map of physics version 4.
 HEAP_MAP = {
     "form": "saturating",
     "phi_inf": 39.59921640202442,  # [deg]
@@ -43,7 +44,7 @@ HEAP_MAP = {
     "mu_s_range": (0.2, 1.0),
     "mu_r_top": 0.2,
     "lopo_rms_deg": 2.43,
-    "complete": False,
+    "complete": True,
     "heaps": ("mu_s0.2_mu_r0.0234_seed1", "mu_s0.2_mu_r0.0234_seed2", "mu_s0.4_mu_r0.0469_seed1",
               "mu_s0.4_mu_r0.0469_seed2", "mu_s0.58_mu_r0.068_seed1", "mu_s0.58_mu_r0.068_seed2",
               "mu_s0.8_mu_r0.0938_seed1", "mu_s0.8_mu_r0.0938_seed2", "mu_s1_mu_r0.1172_seed1",

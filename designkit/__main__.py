@@ -94,14 +94,19 @@ def _path(text: str) -> str:
 
 
 def _query_arguments(p) -> None:
+    from dem.constitutive import max_repose_angle, repose_angle_range
+
     from .recommend import FRESH_RUN_FIDELITIES, OBJECTIVE_DEFAULTS, OBJECTIVES, ON_OUTSIDE
 
     d = OBJECTIVE_DEFAULTS
+    heaps_lo, heaps_hi = repose_angle_range("heaps")
     p.add_argument("--r-star", type=float, required=True,
                    help="radius of the smallest boulder to stop [m], 0.01 to 10 (required)")
     p.add_argument("--theta", type=float, required=True, help="channel slope [deg], 0 <= theta < 90 (required)")
     p.add_argument("--phi", type=float, required=True,
-                   help="angle of repose of the material [deg], 0 < phi <= 35.95, article Eq. 6 (required)")
+                   help=f"angle of repose of the material [deg] (required), inside the range of the material map "
+                        f"of the release answering: this engine's heaps for physics 4, {heaps_lo:.2f}-{heaps_hi:.2f}; "
+                        f"the article's Eq. 6 for physics 2 and 3, up to {max_repose_angle('eq6'):.2f}")
     p.add_argument("--objective", default="progressive", choices=OBJECTIVES,
                    help="design objective, each a rule with the parameters below (default progressive)")
     p.add_argument("--probability", type=float, default=None,

@@ -4,8 +4,8 @@ Columns: the design coordinates of :data:`designkit.models.FEATURES` (θ/φ [-],
 outcomes ``mechanism`` (R, P, B, I), ``E_m`` [-], ``E_K`` [-], and ``theta`` [deg], ``seed``, ``fidelity``,
 ``run_id`` for grouping and provenance, and ``final`` (bool). Undisturbed runs and runs without a mechanism or
 efficiency are left out (they describe no barrier), and so are runs whose friction was set by hand rather than
-from their φ as the slit-dam scene derives it (``dem.scenes.slit_dam.SlitDamParameters``: Eq. 6, walls at μ_s
-and 2 μ_r): their φ does not describe their material.
+from their φ as the slit-dam scene derives it (``dem.scenes.slit_dam.SlitDamParameters``: the material map of
+the run's physics version, walls at μ_s and 2 μ_r): their φ does not describe their material.
 
 Not-final runs (``final`` false: cut by the time limit while the slit still drained, :mod:`database.schema`)
 are kept, by this rule: their E_m and mechanism are what the barrier did within the run's ``max_time``, the

@@ -258,7 +258,8 @@ def _check_inputs(r_star, theta, phi, objective, on_outside, parameters, fidelit
     if not math.isfinite(theta_value / phi_value):
         raise ValueError(f"phi = {phi_value!r} degrees is too small for theta = {theta_value:g} degrees: theta/phi, "
                          f"the coordinate the surrogates answer in, overflows to infinity")
-    if "eq6" in maps and min(friction_from_repose_angle(phi_value, "eq6")) == 0.0:  # Eq. 6 reaches down to 0
+    if ("eq6" in maps and phi_value <= max_repose_angle("eq6")  # Eq. 6 reaches down to 0 (not up to the heaps' top)
+            and min(friction_from_repose_angle(phi_value, "eq6")) == 0.0):
         raise ValueError(f"phi = {phi_value!r} degrees is too small: the friction Eq. 6 derives from it underflows to "
                          f"0, a frictionless material rather than one of this angle of repose")
     if not isinstance(objective, str) or objective not in OBJECTIVES:
@@ -761,8 +762,10 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     """Recommended band of slit widths S [m] for boulders of radius ``r_star`` and larger.
 
     r_star (float): radius of the smallest boulder to control [m], in [0.01, 10] (:data:`R_STAR_RANGE`).
-    theta (float): channel slope [deg], in [0, 90); phi (float): angle of repose of the material [deg], in
-        (0, 35.95] (:func:`dem.constitutive.max_repose_angle`, the largest the contact law's friction reaches).
+    theta (float): channel slope [deg], in [0, 90); phi (float): angle of repose of the material [deg], inside
+        the range of the material map of the answering release's physics version
+        (:data:`dem.scenes.slit_dam.MATERIAL_MAP_OF_PHYSICS`, :func:`dem.constitutive.repose_angle_range`): Eq. 6's
+        (0, 35.95] for versions 2 and 3, the heaps' map for version 4.
     objective (str): one of :data:`OBJECTIVES` (module docstring), with its rule's parameters (None: the
         default of :data:`OBJECTIVE_DEFAULTS`; a parameter of another objective is refused):
         probability (float, (0, 1], full_retention: the least probability of stopping the boulders, 0.9),

@@ -77,6 +77,10 @@ from pathlib import Path
 import numpy as np
 
 from .. import Simulation, measurements
+
+#: the parts of the model (``dem.PHYSICS_CHANGES``) a heap run depends on: it is given its friction, so the
+#: material map is not among them
+PHYSICS_PARTS = frozenset({"engine", "heap"})
 from ..contact import pair_contact_duration, pair_time_step_bound
 from ..provenance import provenance, utc_now
 from .parameters import check_range, jsonable_settings, setting, validate

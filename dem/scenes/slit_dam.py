@@ -83,11 +83,11 @@ MECHANISM_RULES = ("v1", "v2")  # the mechanism rules (SlitDamParameters.mechani
 PHYSICS2_MEASUREMENTS = {"t0_from": "observation", "front_velocity": "mean", "front_height_quantile": 0.95,
                          "mechanism_rule": "v1"}
 #: the measurement settings of each physics version a run of this engine can make (SlitDamParameters.physics_version)
-MEASUREMENTS_OF_PHYSICS = {2: PHYSICS2_MEASUREMENTS, 3: {}}
+MEASUREMENTS_OF_PHYSICS = {2: PHYSICS2_MEASUREMENTS, 3: {}, 4: {}}
 #: the material map (dem.constitutive.MATERIAL_MAPS) from which each physics version's runs take their friction
 #: for their φ; a run of a version whose map is not the default one is given that friction explicitly
 #: (:func:`friction_of_physics`)
-MATERIAL_MAP_OF_PHYSICS = {2: "eq6", 3: "eq6"}
+MATERIAL_MAP_OF_PHYSICS = {2: "eq6", 3: "eq6", 4: "heaps"}
 #: the endings of a run whose outcomes are final: at rest, nothing left upstream, or no more outflow through
 #: the slit (settled); "max_time" and "max_steps" cut a run still moving, "error" is a failed run
 FINAL_ENDINGS = ("rest", "drained", "settled")

@@ -32,31 +32,30 @@ def test_without_physics_version_the_runs_are_of_the_engines_own():
                                             prov["git_commit"], prov["git_dirty"])
 
 
-@pytest.mark.parametrize("value", [1, 4, "2", 2.5, True])
+@pytest.mark.parametrize("value", [1, 5, "2", 2.5, True])
 def test_a_version_the_engine_cannot_make_is_refused_naming_the_key(value):
-    with pytest.raises(SweepError, match="physics_version.*allowed values: 2, 3"):
+    with pytest.raises(SweepError, match="physics_version.*allowed values: 2, 3, 4"):
         Sweep(name="s", fidelity="quick", points=[{"theta": 35.0, "phi": 30.0, "s_over_r": 6.0, "seed": 1}],
               physics_version=value)
 
 
 @pytest.fixture
-def a_version_with_the_heaps_map(monkeypatch):
-    """The world after a material map is adopted: version 4 is today's, with the heaps' map as the default;
+def a_version_with_the_heaps_map():
+    """The world since the heaps' map was adopted: version 4 is today's, with the heaps' map as the default;
     versions 2 and 3 took Eq. 6's friction."""
     from dem import constitutive
-    from dem.scenes import slit_dam
-    monkeypatch.setattr(dem, "PHYSICS_VERSION", 4)
-    monkeypatch.setattr(constitutive, "DEFAULT_MATERIAL_MAP", "heaps")
-    monkeypatch.setitem(slit_dam.MEASUREMENTS_OF_PHYSICS, 4, {})
-    monkeypatch.setitem(slit_dam.MATERIAL_MAP_OF_PHYSICS, 4, "heaps")
+    from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS, MEASUREMENTS_OF_PHYSICS
+    assert dem.PHYSICS_VERSION == 4 and constitutive.DEFAULT_MATERIAL_MAP == "heaps"
+    assert MATERIAL_MAP_OF_PHYSICS == {2: "eq6", 3: "eq6", 4: "heaps"} and MEASUREMENTS_OF_PHYSICS[4] == {}
     return constitutive
 
 
-def test_today_every_version_takes_the_default_maps_friction_so_nothing_is_given():
-    from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS, friction_of_physics
-    assert set(MATERIAL_MAP_OF_PHYSICS) == {2, 3} and dem.PHYSICS_VERSION == 3
-    assert friction_of_physics(2, 30.0) == friction_of_physics(3, 30.0) == {}
-    with pytest.raises(ValueError, match="physics version must be one of 2, 3"):
+def test_only_the_earlier_versions_are_given_their_maps_friction(a_version_with_the_heaps_map):
+    from dem.scenes.slit_dam import friction_of_physics
+    eq6 = a_version_with_the_heaps_map.friction_from_repose_angle(30.0, "eq6")
+    assert friction_of_physics(4, 30.0) == {}
+    assert friction_of_physics(2, 30.0) == friction_of_physics(3, 30.0) == {"mu_s": eq6[0], "mu_r": eq6[1]}
+    with pytest.raises(ValueError, match="physics version must be one of 2, 3, 4"):
         friction_of_physics(5, 30.0)
 
 
@@ -140,15 +139,6 @@ def test_designkit_checks_phi_against_the_releases_own_map(a_version_with_the_he
     with pytest.raises(ValueError, match=r"phi must lie in \[%.2f, %.2f\] degrees .*, for release 'v1'" % (lo, hi)):
         check_phi_for_release(lo - 1.0, v4)
     check_phi_for_release(80.0, Located(root=None, manifest={"name": "old", "physics_version": 1}, origin="user"))
-
-
-def test_designkits_first_check_of_phi_is_today_eq6s_domain():
-    import designkit.recommend as rec
-    from dem.constitutive import max_repose_angle
-    assert rec._material_maps() == ("eq6",)
-    with pytest.raises(ValueError, match=r"phi must lie in \(0, 35.95\].*article Eq. 6"):
-        rec._check_inputs(0.5, 20.0, max_repose_angle() + 0.01, "progressive", "simulate", {}, "quick", None, (1,),
-                          None, False, None, None)
 
 
 def test_after_a_map_change_designkits_first_check_spans_both_maps(a_version_with_the_heaps_map):

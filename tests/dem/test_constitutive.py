@@ -11,11 +11,13 @@ from dem import constitutive as c
 RESULTS = Path(__file__).resolve().parents[2] / "benchmarks" / "results" / "material_map.json"
 
 
-def test_the_default_map_is_eq6_and_maps_30_degrees_to_the_article_pair():
-    assert c.DEFAULT_MATERIAL_MAP == "eq6"
-    assert c.friction_from_repose_angle(30.0) == c.friction_from_repose_angle(30.0, "eq6")
-    mu_s, mu_r = c.friction_from_repose_angle(30.0)
+def test_the_default_map_is_the_heaps_and_eq6_still_maps_30_degrees_to_the_article_pair_by_name():
+    assert c.DEFAULT_MATERIAL_MAP == "heaps" and c.HEAP_MAP["complete"]
+    assert c.friction_from_repose_angle(30.0) == c.friction_from_repose_angle(30.0, "heaps")
+    mu_s, mu_r = c.friction_from_repose_angle(30.0, "eq6")
     assert mu_s == pytest.approx(0.584, abs=1e-3) and mu_r / mu_s == pytest.approx(0.068 / 0.58, rel=1e-12)
+    mu_s, mu_r = c.friction_from_repose_angle(30.0)  # the heaps' answer lies beside it, on the same ratio line
+    assert mu_s == pytest.approx(0.590, abs=2e-3) and mu_r / mu_s == pytest.approx(0.068 / 0.58, rel=1e-12)
     assert c.repose_angle_range("eq6") == (0.0, c.max_repose_angle())
 
 
@@ -68,7 +70,16 @@ def test_the_heaps_map_is_the_fit_of_the_heaps_it_names():
         assert fit[name] == pytest.approx(c.HEAP_MAP[name], rel=1e-6), name
     assert leave_one_pair_out(c.HEAP_MAP["form"], *data)["rms_deg"] == pytest.approx(c.HEAP_MAP["lopo_rms_deg"],
                                                                                       abs=0.005)
-    assert c.HEAP_MAP["mu_r_top"] == max(0.2, max(r["mu_r"] for r in used if r["mu_s"] == 1.0))
+    assert c.HEAP_MAP["mu_r_top"] == max(r["mu_r"] for r in used if r["mu_s"] == 1.0)
+
+
+def test_the_adopted_map_holds_every_heap_the_study_fitted_and_its_chosen_form():
+    """The complete map is the study's: the heaps it names are those the study's analysis entered into its
+    fit (at rest or drained, and passing its test of what is a heap), and its form the one the rule chose."""
+    stored = json.loads(RESULTS.read_text())
+    assert c.HEAP_MAP["complete"] and stored["form_choice"]["chosen"] == c.HEAP_MAP["form"]
+    assert set(c.HEAP_MAP["heaps"]) == set(stored["fit_saturating"]["residuals_deg"])
+    assert not set(c.HEAP_MAP["heaps"]) & set(stored["left_out"])
 
 
 def test_the_closed_form_inverse_is_the_studys_inverse_along_the_same_path():
@@ -82,3 +93,24 @@ def test_the_closed_form_inverse_is_the_studys_inverse_along_the_same_path():
         theirs = material_for_phi(float(phi), fit, path="ratio_then_mu_r", mu_s_range=c.HEAP_MAP["mu_s_range"],
                                   mu_r_range=(0.0, c.HEAP_MAP["mu_r_top"]))
         assert ours == pytest.approx(theirs, rel=1e-9, abs=1e-12)
+
+
+def test_unchanged_since_names_the_versions_that_changed_a_part():
+    import dem
+    assert dem.PHYSICS_VERSION == max(dem.PHYSICS_CHANGES)
+    assert dem.unchanged_since(dem.PHYSICS_VERSION, {"slit_dam", "material_map", "engine", "heap"})
+    assert dem.unchanged_since(3, {"engine", "heap"}) and dem.unchanged_since(2, {"heap"})
+    assert not dem.unchanged_since(3, {"material_map"}) and not dem.unchanged_since(2, {"slit_dam"})
+    assert not dem.unchanged_since(dem.PHYSICS_VERSION + 1, {"heap"})  # a version after the current one
+
+
+def test_a_heap_run_does_not_depend_on_the_default_material_map(monkeypatch):
+    """The heap scene is given its friction: its settings are the same whichever map is the default, which is
+    why physics 4 (the map) leaves heap records of version 3 standing."""
+    from dem.scenes.heap import PHYSICS_PARTS, production_heap_parameters
+    from dem.scenes.parameters import jsonable_settings
+    settings = {}
+    for name in c.MATERIAL_MAPS:
+        monkeypatch.setattr(c, "DEFAULT_MATERIAL_MAP", name)
+        settings[name] = jsonable_settings(production_heap_parameters(0.58, 0.068, seed=1))
+    assert settings["eq6"] == settings["heaps"] and "material_map" not in PHYSICS_PARTS

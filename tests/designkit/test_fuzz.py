@@ -21,10 +21,12 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import database
+import dem
 import designkit
 from designkit.__main__ import main as designkit_main
 from designkit.recommend import FRESH_RUN_FIDELITIES, OBJECTIVES, ON_OUTSIDE, R_STAR_RANGE
-from dem.constitutive import max_repose_angle
+from dem.constitutive import repose_angle_range
+from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS
 from tests.designkit.conftest import make_store, tree_digest
 
 ODD = st.one_of(
@@ -35,6 +37,7 @@ ODD = st.one_of(
     st.text(max_size=5))
 FUZZ = settings(derandomize=True, max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 CLI_FUZZ = settings(derandomize=True, max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+RELEASE_MAP = MATERIAL_MAP_OF_PHYSICS[dem.PHYSICS_VERSION]  # the synthetic store's runs are of today's physics
 INSIDE = dict(r_star=0.5, theta=35.0, phi=30.0)  # sampled by the synthetic store
 OUTSIDE = dict(r_star=0.3, theta=20.0, phi=25.0)  # a material it did not sample
 W_OVER_R = 1.9 / 0.05  # the widest slit of the scene's channel, over the grain radius
@@ -88,7 +91,8 @@ def number_in(value, low, high, *, low_open=False, high_open=False) -> bool:
 VALID = {
     "r_star": lambda v: number_in(v, *R_STAR_RANGE),
     "theta": lambda v: number_in(v, 0.0, 90.0, high_open=True),
-    "phi": lambda v: number_in(v, 1e-150, max_repose_angle()),  # below 1e-150 deg its friction underflows
+    # the release's map (below 1e-150 deg Eq. 6's friction underflows)
+    "phi": lambda v: number_in(v, max(1e-150, repose_angle_range(RELEASE_MAP)[0]), repose_angle_range(RELEASE_MAP)[1]),
     "probability": lambda v: v is None or number_in(v, 0.0, 1.0, low_open=True),
     "objective": lambda v: isinstance(v, str) and v in OBJECTIVES,
     "on_outside": lambda v: isinstance(v, str) and v in ON_OUTSIDE,
@@ -209,7 +213,7 @@ def test_the_fresh_runs(store, name, value):
 
 
 @settings(derandomize=True, max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(theta=st.floats(0.0, 90.0, exclude_max=True), phi=st.floats(1e-3, max_repose_angle()))
+@given(theta=st.floats(0.0, 90.0, exclude_max=True), phi=st.floats(*repose_angle_range(RELEASE_MAP)))
 def test_every_valid_slope_is_answered_or_refused_as_unsampled(store, theta, phi):
     outcome, what = ask(store, "theta", theta, {**INSIDE, "phi": phi}, on_outside="raise")
     assert outcome in ("answer", "outside"), what

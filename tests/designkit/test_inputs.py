@@ -10,8 +10,13 @@ import pytest
 
 import designkit
 from designkit.__main__ import main as designkit_main
+from dem.constitutive import MATERIAL_MAPS, max_repose_angle, repose_angle_range
 from tests.designkit.conftest import tree_digest
 
+#: the first check of phi: inside any release's material map; the synthetic release is of today's physics (4),
+#: whose runs take the heaps' map, so it refuses what lies below that map
+PHI_TOP = max(max_repose_angle(name) for name in MATERIAL_MAPS)
+HEAPS_LO, HEAPS_HI = repose_angle_range("heaps")
 GOOD = dict(r_star=0.5, theta=35.0, phi=30.0)
 
 CASES = [
@@ -32,10 +37,11 @@ CASES = [
     ("theta", -math.inf, "theta must lie in"),
     ("theta", math.nan, "theta must be a number in"),
     ("theta", "20", "theta must be a number in"),
-    ("phi", 0.0, r"phi must lie in \(0, 35\.95\] degrees"),
-    ("phi", -3.0, r"phi must lie in \(0, 35\.95\]"),
-    ("phi", 36.0, r"phi must lie in \(0, 35\.95\]"),
-    ("phi", 40.0, r"phi must lie in \(0, 35\.95\]"),
+    ("phi", 0.0, rf"phi must lie in \(0, {PHI_TOP:.2f}\] degrees"),
+    ("phi", -3.0, rf"phi must lie in \(0, {PHI_TOP:.2f}\]"),
+    ("phi", PHI_TOP + 0.01, rf"phi must lie in \(0, {PHI_TOP:.2f}\]"),
+    ("phi", 40.0, rf"phi must lie in \(0, {PHI_TOP:.2f}\]"),
+    ("phi", 5.0, rf"phi must lie in \[{HEAPS_LO:.2f}, {HEAPS_HI:.2f}\] degrees .*for release 'v0' \(physics version 4"),
     ("phi", math.nan, "phi must be a number in"),
     ("phi", "30", "phi must be a number in"),
     ("retained", "0.5", r"retained must be a pair \(low, high\)"),
@@ -80,14 +86,12 @@ def test_invalid_input_names_the_argument_and_its_range(synthetic_store, name, v
 
 
 def test_the_borders_of_the_ranges_are_answered(synthetic_store):
-    # r* at both ends of its range, phi exactly at the top of Eq. 6's domain: answers or an unsampled point,
-    # never an input error
+    # r* at both ends of its range, phi exactly at both ends of the release's material map (the heaps') and at
+    # the top of Eq. 6's domain inside it: answers or an unsampled point, never an input error
     for r_star in (0.01, 10.0):
         rec = designkit.recommend_slit(r_star, 35.0, 30.0, root=synthetic_store)
         assert rec.s_min == pytest.approx(r_star * rec.s_over_r_min)
-    from dem.constitutive import max_repose_angle
-
-    for theta, phi in ((0.0, 30.0), (35.0, max_repose_angle()), (89.9, 30.0)):
+    for theta, phi in ((0.0, 30.0), (35.0, max_repose_angle()), (35.0, HEAPS_LO), (35.0, HEAPS_HI), (89.9, 30.0)):
         with pytest.raises(designkit.OutsideSampledRegion):
             designkit.recommend_slit(0.5, theta, phi, root=synthetic_store, on_outside="raise")
     assert designkit.recommend_slit(0.5, 35.0, 30.0, objective="full_retention", probability=1e-9,

@@ -14,6 +14,7 @@ import pytest
 
 import dem
 from benchmarks import validation_tier as tier
+from dem.scenes.heap import PHYSICS_PARTS
 
 pytestmark = pytest.mark.validation
 
@@ -36,10 +37,12 @@ EQ3_CASES = [
 
 @pytest.mark.parametrize("case", [c.values[0] for c in EQ3_CASES])
 def test_heap_record_is_of_the_current_physics_and_at_rest(case):
+    # a record made before a version that changed nothing a heap depends on (physics 4 changed only how phi
+    # becomes friction, and a heap is given its friction) is one of the current physics
     rec = tier.heap_record(case)
-    assert rec["physics_version"] == dem.PHYSICS_VERSION, (
-        f"{case} was made at physics version {rec['physics_version']}: run python benchmarks/heap_validation.py "
-        f"--cases {case} again")
+    assert dem.unchanged_since(rec["physics_version"], PHYSICS_PARTS), (
+        f"{case} was made at physics version {rec['physics_version']}, and a later version changed a part a heap "
+        f"depends on: run python benchmarks/heap_validation.py --cases {case} again")
     assert rec["status"] == "ok" and rec["ended_by"] == "rest", rec["warnings"]
     assert rec["n_grains"] == 10640   # Table 1
 

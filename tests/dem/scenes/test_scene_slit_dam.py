@@ -13,13 +13,20 @@ from dem.scenes.slit_dam import SlitDamParameters, build, lattice, run_slit_dam
 from tests.dem.conftest import interrupt_after
 
 
-def test_constitutive_rule_returns_the_article_pair_for_30_degrees():
-    mu_s, mu_r = friction_from_repose_angle(30.0)
+def test_constitutive_rule_returns_the_article_pair_for_30_degrees_by_eq6_and_the_heaps_answer_by_default():
+    mu_s, mu_r = friction_from_repose_angle(30.0, "eq6")
     assert mu_s == pytest.approx(0.58, rel=0.01)   # Table 3: mu_s = 0.58, mu_r = 0.068 (Eq. 6)
     assert mu_r == pytest.approx(0.068, rel=0.01)
     assert repose_angle_eq6(mu_s, mu_r) == pytest.approx(30.0, abs=1e-9)
     with pytest.raises(ValueError, match="phi"):
-        friction_from_repose_angle(max_repose_angle() + 0.1)
+        friction_from_repose_angle(max_repose_angle() + 0.1, "eq6")
+    # the default (physics 4): this engine's heaps, whose 30 deg lies 1.6 % up the same ratio line
+    mu_s, mu_r = friction_from_repose_angle(30.0)
+    assert mu_s == pytest.approx(0.590, abs=2e-3) and mu_r == pytest.approx(0.068 / 0.58 * mu_s, rel=1e-12)
+    params = SlitDamParameters(theta=35.0, phi=30.0)
+    assert (params.mu_s, params.mu_r) == (mu_s, mu_r)
+    with pytest.raises(ValueError, match="phi"):
+        friction_from_repose_angle(max_repose_angle("heaps") + 0.1)
 
 
 def test_lattice_matches_the_peer_layout():

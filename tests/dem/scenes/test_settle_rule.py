@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from dem.constitutive import friction_from_repose_angle
 from dem.measurements import retention_settled
 from dem.scenes.runner import Interrupted
 from dem.scenes.slit_dam import FINAL_ENDINGS, SlitDamParameters, is_final, run_slit_dam
@@ -90,14 +91,17 @@ def test_final_endings_are_rest_drained_and_settled():
 # max_time = 4.5 s; with 1e-3 of m_tot per second over 0.2 s (0.079 kg of 392.6 kg, less than one grain of
 # 1.1-1.5 kg) it ends at the first observation 0.2 s after the window, which opens within one observation
 # (0.02 s) of its end. These are properties of one realization, read with the scene's grains unsorted: the runs
-# here keep the sort off (dem.scenes.slit_dam.SORT_INTERVAL), which changes the realization, not the rule.
+# here keep the sort off (dem.scenes.slit_dam.SORT_INTERVAL), which changes the realization, not the rule; and
+# with the friction they were read with, Eq. 6's for phi = 30 deg, given explicitly (the default map's friction,
+# since physics 4, is another realization, in which the run at the preset's rest level is cut by max_time).
+FRICTION = dict(zip(("mu_s", "mu_r"), friction_from_repose_angle(30.0, "eq6")))
 SETTLE = {"settle_fraction": 1e-3, "settle_duration": 0.2}
 NEVER_AT_REST = {"rest_energy_per_grain": 1e-12}
 WINDOW = 10.0 * math.sqrt(1.35 / 9.81)  # [s]
 
 
 def tiny(**kw):
-    return SlitDamParameters(fidelity="tiny", theta=35.0, s_over_r=10.0, **kw)
+    return SlitDamParameters(fidelity="tiny", theta=35.0, s_over_r=10.0, **FRICTION, **kw)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -109,7 +113,7 @@ def unsorted_realization():
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    return run_slit_dam(SlitDamParameters(fidelity="tiny", theta=35.0, no_barrier=True),
+    return run_slit_dam(SlitDamParameters(fidelity="tiny", theta=35.0, no_barrier=True, **FRICTION),
                         tmp_path_factory.mktemp("reference"))
 
 
