@@ -8,10 +8,15 @@ Materials (``MATERIALS``), their (μ_s, μ_r) from the engine's map of heaps (``
 of the form its rule chooses, once its grid is complete) and frozen in ``<work>/plan.json`` at the first run, so
 that a later refit of the map cannot change a study under way:
 
-* ``phi30_ratio``: φ = 30° on the article's ratio line μ_r = (0.068/0.58) μ_s;
+* ``phi30``: φ = 30° on the toolkit's path (``dem.constitutive``, the map's inverse since physics 4): the
+  article's ratio line μ_r = (0.068/0.58) μ_s up to μ_s = 1.0, then μ_r up at μ_s = 1.0 (path
+  "ratio_then_mu_r" of ``benchmarks/material_map.py``, its last leg up to the map's ``mu_r_top``);
 * ``phi30_alt``: φ = 30° at μ_s = 1.0 (the grid's largest), μ_r from the map: much more sliding friction and
-  much less rolling resistance than ``phi30_ratio``;
-* ``phi25_ratio`` and ``phi35_ratio``: φ = 25° and 35° on the ratio line.
+  much less rolling resistance than ``phi30``;
+* ``phi25`` and ``phi35``: φ = 25° and 35° on the same path. 25° and 30° lie on the ratio line; 35° lies just
+  past its end (the complete map puts the line's end, μ_s = 1.0, at 34.9°), at μ_s = 1.0 with a little more μ_r.
+  (Stated before any run of the study: when it was written the materials were "on the ratio line", which the
+  complete map does not reach at 35°; the toolkit's own path is the material a practitioner's φ becomes.)
 
 Points: θ/φ = 2/3 and 7/6 (θ = 20° and 35° at φ = 30°, the article's 0.67 and 1.17), S/r = 4 and 6; seeds 1, 2,
 3; the ``--fidelity`` preset (default ``quick``) with the default barrier; one undisturbed run per material, θ and
@@ -19,8 +24,8 @@ seed, shared by that material's barrier runs at that θ and seed (E_K needs it).
 undisturbed runs.
 
 Decision rule (written before any run of this study). At each point a comparison sets a material B against a
-material A (``COMPARISONS``): ``phi30_alt`` against ``phi30_ratio`` (is φ enough?), ``phi25_ratio`` and
-``phi35_ratio`` against ``phi30_ratio`` (θ/φ scaling). For E_m and for E_K, Δ = mean(B) − mean(A) over the seeds,
+material A (``COMPARISONS``): ``phi30_alt`` against ``phi30`` (is φ enough?), ``phi25`` and
+``phi35`` against ``phi30`` (θ/φ scaling). For E_m and for E_K, Δ = mean(B) − mean(A) over the seeds,
 with the two-sided 90 % Welch interval of the difference of means (two one-sided tests at 5 %):
 
 * *equivalent* when the interval lies inside (−m, m), margins m = 0.10 for E_m (a tenth of the released mass) and
@@ -43,12 +48,12 @@ material differs). If the θ/φ scaling holds, v1 samples few φ values and read
 refuted, φ is sampled as its own axis at three values or more.
 
 Runs (``--work``, default ``benchmarks/results/phi_study_runs``): one folder per run
-(``phi30_ratio_theta20_sr4_seed1``, ``phi30_ratio_theta20_seed1_undisturbed``); a finished run with the same
+(``phi30_theta20_sr4_seed1``, ``phi30_theta20_seed1_undisturbed``); a finished run with the same
 settings is read, not rerun; a checkpoint is resumed. The summary (``<work>/summary.json``) is rewritten after
 every run.
 
     python -m benchmarks.phi_study --plan                     # the materials from the map, the runs, nothing run
-    python -m benchmarks.phi_study [--workers 2] [--materials phi30_ratio,phi30_alt] [--seeds 1,2,3]
+    python -m benchmarks.phi_study [--workers 2] [--materials phi30,phi30_alt] [--seeds 1,2,3]
                                    [--fidelity quick] [--threads 1] [--work DIR] [--summary-only]
 """
 from __future__ import annotations
@@ -70,18 +75,18 @@ from benchmarks.barrier_comparison import FINISHED, finished_result  # noqa: E40
 DEFAULT_WORK = HERE / "results" / "phi_study_runs"
 #: the materials, by name: φ [deg] and the path through (μ_s, μ_r) on which the map is inverted
 MATERIALS = {
-    "phi30_ratio": {"phi": 30.0, "path": "ratio"},
+    "phi30": {"phi": 30.0, "path": "ratio_then_mu_r"},
     "phi30_alt": {"phi": 30.0, "path": "fixed_mu_s", "mu_s": 1.0},
-    "phi25_ratio": {"phi": 25.0, "path": "ratio"},
-    "phi35_ratio": {"phi": 35.0, "path": "ratio"},
+    "phi25": {"phi": 25.0, "path": "ratio_then_mu_r"},
+    "phi35": {"phi": 35.0, "path": "ratio_then_mu_r"},
 }
 THETA_OVER_PHI = (2.0 / 3.0, 7.0 / 6.0)
 S_OVER_R = (4.0, 6.0)
 SEEDS = (1, 2, 3)
 #: (claim, material B, material A)
-COMPARISONS = (("phi_enough", "phi30_alt", "phi30_ratio"),
-               ("theta_over_phi_scaling", "phi25_ratio", "phi30_ratio"),
-               ("theta_over_phi_scaling", "phi35_ratio", "phi30_ratio"))
+COMPARISONS = (("phi_enough", "phi30_alt", "phi30"),
+               ("theta_over_phi_scaling", "phi25", "phi30"),
+               ("theta_over_phi_scaling", "phi35", "phi30"))
 MARGINS = {"E_m": 0.10, "E_K": 0.05}
 CONFIDENCE = 0.90
 
@@ -90,13 +95,15 @@ CONFIDENCE = 0.90
 # the materials and the runs
 # ---------------------------------------------------------------------------------------------------------------
 
-def materials_from_map(fit: dict, names=tuple(MATERIALS)) -> dict:
-    """(μ_s, μ_r) of each named material on the map ``fit`` (either form of ``benchmarks/material_map.py``)."""
+def materials_from_map(fit: dict, names=tuple(MATERIALS), mu_r_top: float = 0.2) -> dict:
+    """(μ_s, μ_r) of each named material on the map ``fit`` (either form of ``benchmarks/material_map.py``), the
+    path "ratio_then_mu_r" ending at ``mu_r_top`` [-] (the map's, at μ_s = 1.0)."""
     from benchmarks.material_map import material_for_phi
     out = {}
     for name in names:
         spec = MATERIALS[name]
-        mu_s, mu_r = material_for_phi(spec["phi"], fit, path=spec["path"], mu_s=spec.get("mu_s"))
+        mu_s, mu_r = material_for_phi(spec["phi"], fit, path=spec["path"], mu_s=spec.get("mu_s"),
+                                      mu_r_range=(0.0, mu_r_top))
         out[name] = {**spec, "mu_s": float(mu_s), "mu_r": float(mu_r)}
     return out
 
@@ -128,9 +135,10 @@ def load_plan(work: Path, map_path: Path | None = None) -> dict:
     from benchmarks.material_map import chosen_fit
     fit = chosen_fit(results)
     coefficients = ("phi_inf", "C", "a", "b") if fit["form_name"] == "saturating" else ("A", "mu_r_star")
-    plan = {"materials": materials_from_map(fit),
+    mu_r_top = float((results.get("inverse_of_chosen_form") or {}).get("mu_r_top", 0.2))
+    plan = {"materials": materials_from_map(fit, mu_r_top=mu_r_top),
             "map": {"form": fit["form_name"], **{k: fit[k] for k in coefficients}, "n_heaps": fit.get("n_heaps"),
-                    "rms_residual_deg": fit.get("rms_residual_deg"), "source": str(map_path.name),
+                    "rms_residual_deg": fit.get("rms_residual_deg"), "mu_r_top": mu_r_top, "source": str(map_path.name),
                     "written_by": results.get("written_by")}}
     from dem.scenes.runner import write_json_atomic
     work.mkdir(parents=True, exist_ok=True)

@@ -81,7 +81,7 @@ def test_claims_hold_are_refuted_or_pending():
         return SAME
     summary = ps.summarize(every_run(alt_differs_at_one_point))
     assert summary["claims"] == {"phi_enough": "refuted", "theta_over_phi_scaling": "holds"}
-    rows = [r for r in every_run(lambda m, t, s: SAME) if not (r["material"] == "phi35_ratio" and r["seed"] == 3)]
+    rows = [r for r in every_run(lambda m, t, s: SAME) if not (r["material"] == "phi35" and r["seed"] == 3)]
     assert ps.summarize(rows)["claims"] == {"phi_enough": "holds", "theta_over_phi_scaling": "pending"}
 
 
@@ -97,7 +97,7 @@ def test_the_plan_refuses_an_incomplete_map_and_freezes_the_materials(tmp_path):
     plan = ps.load_plan(tmp_path / "work", tmp_path / "map.json")
     for name, m in plan["materials"].items():
         assert float(model(m["mu_s"], m["mu_r"], fit["A"], fit["mu_r_star"])) == pytest.approx(m["phi"])
-    assert plan["materials"]["phi30_ratio"]["mu_r"] == pytest.approx(RATIO * plan["materials"]["phi30_ratio"]["mu_s"])
+    assert plan["materials"]["phi30"]["mu_r"] == pytest.approx(RATIO * plan["materials"]["phi30"]["mu_s"])
     assert plan["materials"]["phi30_alt"]["mu_s"] == 1.0
     # the plan is frozen: a refitted map does not change a study under way
     (tmp_path / "map.json").write_text(json.dumps({**full, "fit": {**fit, "A": 40000.0}}))
@@ -116,7 +116,7 @@ def test_the_plan_takes_the_form_the_maps_rule_chose(tmp_path):
     fit = {**second, "form_name": "saturating"}
     for name, m in plan["materials"].items():
         assert float(predict(fit, m["mu_s"], m["mu_r"])) == pytest.approx(m["phi"], abs=1e-8), name
-    assert plan["materials"]["phi30_ratio"]["mu_r"] == pytest.approx(RATIO * plan["materials"]["phi30_ratio"]["mu_s"])
+    assert plan["materials"]["phi30"]["mu_r"] == pytest.approx(RATIO * plan["materials"]["phi30"]["mu_s"])
     assert plan["materials"]["phi30_alt"]["mu_s"] == 1.0
     # results written before the choice existed take the first form
     from benchmarks.material_map import chosen_fit
@@ -132,3 +132,15 @@ def test_runs_of_a_material_carry_its_friction_and_phi_label():
     assert p.theta == pytest.approx(16.666667) and p.wall_mu_r == pytest.approx(0.1)
     ref = ps.parameters(material, p.theta, None, 1, "quick")
     assert ref.no_barrier and ref.mu_s == 0.5
+
+
+def test_the_plan_from_the_committed_map_gives_the_toolkits_friction(tmp_path):
+    """The study's materials of one φ are the friction dem.constitutive gives that φ by default (physics 4): the
+    committed map's chosen fit is the toolkit's HEAP_MAP, and the study walks the toolkit's path."""
+    from benchmarks.material_map import OUT
+    from dem.constitutive import friction_from_repose_angle
+    plan = ps.load_plan(tmp_path / "work", OUT)
+    for name in ("phi25", "phi30", "phi35"):
+        m = plan["materials"][name]
+        assert (m["mu_s"], m["mu_r"]) == pytest.approx(friction_from_repose_angle(m["phi"]), rel=1e-9), name
+    assert plan["materials"]["phi35"]["mu_s"] == 1.0  # past the ratio line's end
