@@ -49,6 +49,9 @@ if str(HERE.parent) not in sys.path:
 from benchmarks.process_pool import run_tasks  # noqa: E402
 
 PHI = 30.0  # [deg]
+#: the physics version of the study's runs: its committed runs are of physics 3, whose friction for φ is Eq. 6's;
+#: pinned (``dem.scenes.slit_dam.friction_of_physics``) so that they stay its runs under a later default map
+STUDY_PHYSICS_VERSION = 3
 POINTS = ((35.0, 4.0), (35.0, 5.0), (35.0, 6.0), (35.0, 10.0), (20.0, 6.0), (20.0, 10.0))  # (θ [deg], S/r)
 SEEDS = (1, 2, 3)
 BARRIERS = ("boxes", "spheres")
@@ -67,21 +70,26 @@ def run_name(theta: float, s_over_r: float | None, seed: int, barrier: str | Non
 
 def parameters(theta, s_over_r, seed, barrier, fidelity):
     """The scene's settings of a run (undisturbed when ``s_over_r`` is None)."""
-    from dem.scenes.slit_dam import SlitDamParameters
+    from dem.scenes.slit_dam import SlitDamParameters, friction_of_physics
+    friction = friction_of_physics(STUDY_PHYSICS_VERSION, PHI)
     if s_over_r is None:
-        return SlitDamParameters(theta=theta, phi=PHI, seed=seed, fidelity=fidelity, no_barrier=True)
-    return SlitDamParameters(theta=theta, phi=PHI, s_over_r=s_over_r, seed=seed, fidelity=fidelity, barrier=barrier)
+        return SlitDamParameters(theta=theta, phi=PHI, seed=seed, fidelity=fidelity, no_barrier=True, **friction)
+    return SlitDamParameters(theta=theta, phi=PHI, s_over_r=s_over_r, seed=seed, fidelity=fidelity, barrier=barrier,
+                             **friction)
 
 
 def finished_result(folder: Path, params) -> dict | None:
-    """The run's result if ``folder`` holds a finished run of these settings, else None."""
+    """The run's result if ``folder`` holds a finished run of these settings, else None. A setting the stored run
+    does not have matches when it is None here: a setting added to the scene after the run, off (sleep)."""
     from dem.scenes.parameters import jsonable_settings
     path = folder / "result.json"
     if not path.exists():
         return None
     with open(path) as fh:
         result = json.load(fh)
-    if result.get("settings") != jsonable_settings(params) or result.get("ended_by") not in FINISHED:
+    stored = result.get("settings") or {}
+    settings = {k: v for k, v in jsonable_settings(params).items() if k in stored or v is not None}
+    if stored != settings or result.get("ended_by") not in FINISHED:
         return None
     return result
 

@@ -60,6 +60,10 @@ OPENINGS = (6.0, 10.0, 14.0, 18.0, 23.0)  # S/r [-]
 SEED = 1
 FIDELITY = "quick"
 OVERRIDES = {"keep_downstream": None, "max_time": 12.0}  # [m], [s]: whole channel; past every reading's window
+#: the physics version of the study's runs: its committed runs are of physics 3, whose friction for φ is Eq. 6's;
+#: pinned (``dem.scenes.slit_dam.friction_of_physics``) so that they stay its runs under a later default map
+STUDY_PHYSICS_VERSION = 3
+PHI = 30.0  # [deg]: the scene's default material
 VERY_HIGH = 0.8  # [-] "always very high", as read here
 WEAK_SLOPE = 0.1  # [-] "a weak function of the channel inclination", as read here
 FINISHED = ("rest", "drained", "settled", "max_time")
@@ -73,9 +77,9 @@ def plan() -> list[dict]:
 
 
 def parameters(theta: float, s_over_r: float | None):
-    from dem.scenes.slit_dam import SlitDamParameters
-    return SlitDamParameters(theta=theta, s_over_r=s_over_r, no_barrier=s_over_r is None, seed=SEED,
-                             fidelity=FIDELITY, **OVERRIDES)
+    from dem.scenes.slit_dam import SlitDamParameters, friction_of_physics
+    return SlitDamParameters(theta=theta, phi=PHI, s_over_r=s_over_r, no_barrier=s_over_r is None, seed=SEED,
+                             fidelity=FIDELITY, **OVERRIDES, **friction_of_physics(STUDY_PHYSICS_VERSION, PHI))
 
 
 def finished(folder: Path, params) -> dict | None:

@@ -47,6 +47,9 @@ from benchmarks.process_pool import run_tasks  # noqa: E402
 from benchmarks.barrier_comparison import finished_result, parse_points  # noqa: E402  (same run folders)
 
 PHI = 30.0  # [deg]
+#: the physics version of the study's runs: its committed runs are of physics 3, whose friction for φ is Eq. 6's;
+#: pinned (``dem.scenes.slit_dam.friction_of_physics``) so that they stay its runs under a later default map
+STUDY_PHYSICS_VERSION = 3
 POINTS = ((20.0, 4.0), (20.0, 6.0), (20.0, 10.0), (35.0, 4.0), (35.0, 6.0), (35.0, 10.0))  # (θ [deg], S/r)
 SEEDS = (1, 2, 3)
 # variant -> (sleep_speed [m/s], sleep_duration [s]); "none" runs without sleep
@@ -63,12 +66,14 @@ def run_name(theta, s_over_r, seed, variant) -> str:
 
 def parameters(theta, s_over_r, seed, variant, fidelity):
     """The scene's settings of a run (undisturbed, without sleep, when ``s_over_r`` is None)."""
-    from dem.scenes.slit_dam import SlitDamParameters
+    from dem.scenes.slit_dam import SlitDamParameters, friction_of_physics
+    friction = friction_of_physics(STUDY_PHYSICS_VERSION, PHI)
     if s_over_r is None:
-        return SlitDamParameters(theta=theta, phi=PHI, seed=seed, fidelity=fidelity, no_barrier=True)
+        return SlitDamParameters(theta=theta, phi=PHI, seed=seed, fidelity=fidelity, no_barrier=True, **friction)
     sleep = THRESHOLDS[variant]
     extra = {} if sleep is None else {"sleep_speed": sleep[0], "sleep_duration": sleep[1]}
-    return SlitDamParameters(theta=theta, phi=PHI, s_over_r=s_over_r, seed=seed, fidelity=fidelity, **extra)
+    return SlitDamParameters(theta=theta, phi=PHI, s_over_r=s_over_r, seed=seed, fidelity=fidelity, **extra,
+                             **friction)
 
 
 def run_one(task: dict) -> dict:

@@ -48,6 +48,9 @@ DEFAULT_WORK = HERE / "results" / "sort_study_runs"
 OFF_RUNS = HERE / "results" / "barrier_comparison_runs"
 INTERVAL = 1000  # [steps]
 PHI = 30.0  # [deg]
+#: the physics version of the study's runs: its committed runs are of physics 3, whose friction for φ is Eq. 6's;
+#: pinned (``dem.scenes.slit_dam.friction_of_physics``) so that they stay its runs under a later default map
+STUDY_PHYSICS_VERSION = 3
 THETA = 35.0  # [deg]
 POINTS = (4.0, 10.0)  # S/r
 SEEDS = (1, 2, 3)
@@ -62,13 +65,13 @@ import dem.scenes.slit_dam as sd
 theta, s_over_r, seed, fidelity, interval, out, undisturbed = json.loads(sys.argv[1])
 sd.SORT_INTERVAL = interval
 params = sd.SlitDamParameters(theta=theta, phi=%(phi)r, s_over_r=s_over_r, seed=seed, fidelity=fidelity,
-                              no_barrier=s_over_r is None)
+                              no_barrier=s_over_r is None, **sd.friction_of_physics(%(version)r, %(phi)r))
 ref = None if undisturbed is None else json.loads(Path(undisturbed).read_text())
 resume = (Path(out) / "checkpoint.npz").exists()
 result = sd.run_slit_dam(params, Path(out), threads=1, undisturbed=ref, resume=resume)
 print(json.dumps({k: result.get(k) for k in ("ended_by", "status", "wall_seconds", "particle_steps", "t_end",
                                              "E_m", "E_K", "mechanism", "sort_interval")}))
-""" % {"phi": PHI}
+""" % {"phi": PHI, "version": STUDY_PHYSICS_VERSION}
 
 
 def run_name(s_over_r, seed: int) -> str:
