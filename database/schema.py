@@ -108,7 +108,8 @@ OUTCOME_COLUMNS: tuple[Column, ...] = (
 PROVENANCE_COLUMNS: tuple[Column, ...] = (
     Column("engine_version", _STR, "-", "version of the dem package", "provenance"),
     Column("physics_version", _I64, "-",
-           "dem.PHYSICS_VERSION: changes whenever the contact law or a measurement changes", "provenance"),
+           "dem.PHYSICS_VERSION: changes whenever the contact law, a scene's set-up, a measurement or "
+           "the material map (phi to friction) changes", "provenance"),
     Column("git_commit", _STR, "-", "commit of the code that ran", "provenance"),
     Column("git_dirty", _BOOL, "-", "true if tracked files differed from that commit", "provenance"),
     Column("host", _STR, "-", "host name of the machine that ran it, with the CPU the kernels were compiled "

@@ -8,6 +8,7 @@ an engineering decision the article leaves open.
 >>> sim = dem.Simulation(gravity=(0.0, 0.0, -9.81))
 """
 import hashlib as _hashlib
+import numbers as _numbers
 import os as _os
 from pathlib import Path as _Path
 
@@ -74,15 +75,21 @@ PHYSICS_VERSION = 4
 #: becomes friction; "heap", the heap scene's set-up or readings. A record of a scene none of whose parts changed after
 #: the version it was made at is a record of the current physics (:func:`unchanged_since`).
 PHYSICS_CHANGES = {2: frozenset({"slit_dam"}), 3: frozenset({"slit_dam"}), 4: frozenset({"material_map"})}
+PHYSICS_PARTS = frozenset({"engine", "slit_dam", "material_map", "heap"})
 
 
-def unchanged_since(version: int, parts) -> bool:
-    """True when no physics version after ``version`` up to :data:`PHYSICS_VERSION` changed any of ``parts``
-    (names of :data:`PHYSICS_CHANGES`); False for a version after the current one."""
+def unchanged_since(version, parts) -> bool:
+    """True when no physics version after ``version`` (an integer from 1 to :data:`PHYSICS_VERSION`) changed any
+    of ``parts`` (a collection of names from :data:`PHYSICS_PARTS`); False for any other ``version``. ValueError
+    for ``parts`` that is a string or names an unknown part."""
+    if isinstance(parts, str):
+        raise ValueError(f"parts must be a collection of part names, not the string {parts!r}")
     parts = frozenset(parts)
-    if not isinstance(version, int) or version > PHYSICS_VERSION:
+    if parts - PHYSICS_PARTS:
+        raise ValueError(f"unknown physics parts {sorted(parts - PHYSICS_PARTS)}; known: {sorted(PHYSICS_PARTS)}")
+    if isinstance(version, bool) or not isinstance(version, _numbers.Integral) or not 1 <= version <= PHYSICS_VERSION:
         return False
-    return all(not (changed & parts) for v, changed in PHYSICS_CHANGES.items() if version < v <= PHYSICS_VERSION)
+    return all(not (PHYSICS_CHANGES[v] & parts) for v in range(int(version) + 1, PHYSICS_VERSION + 1))
 
 __all__ = ["Simulation", "SimulationState", "ContactParameters", "SimulationError", "__version__", "PHYSICS_VERSION",
-           "PHYSICS_CHANGES", "unchanged_since"]
+           "PHYSICS_CHANGES", "PHYSICS_PARTS", "unchanged_since"]

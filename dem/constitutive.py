@@ -89,13 +89,14 @@ def repose_angle_range(material_map: str | None = None) -> tuple[float, float]:
     """(lowest, highest) φ [deg] the named map reaches: (0, 35.95) for Eq. 6 on the ratio line μ_r = RATIO μ_s
     (0 excluded); for the heaps' map, from the bottom of the ratio line to its path's end at (1.0, mu_r_top)."""
     if _check_map(material_map) == "eq6":
-        return 0.0, max_repose_angle()
+        return 0.0, max_repose_angle("eq6")
     lo, hi = HEAP_MAP["mu_s_range"]
     return repose_angle(lo, RATIO * lo, "heaps"), repose_angle(hi, HEAP_MAP["mu_r_top"], "heaps")
 
 
-def max_repose_angle(material_map: str | None = "eq6") -> float:
-    """Largest φ [deg] the rule reaches: inside Eq. 6's domain (default), or on the named map."""
+def max_repose_angle(material_map: str | None = None) -> float:
+    """Largest φ [deg] the named map reaches (default :data:`DEFAULT_MATERIAL_MAP`): inside Eq. 6's domain for
+    ``"eq6"``."""
     if _check_map(material_map) == "heaps":
         return repose_angle_range("heaps")[1]
     mu_s = min(MU_S_MAX, MU_R_MAX / RATIO)
@@ -109,7 +110,7 @@ def friction_from_repose_angle(phi: float, material_map: str | None = None) -> t
     name = _check_map(material_map)
     finite = isinstance(phi, (int, float)) and not isinstance(phi, bool) and math.isfinite(phi)
     if name == "eq6":
-        phi_max = max_repose_angle()
+        phi_max = max_repose_angle("eq6")
         if not (finite and 0.0 < phi <= phi_max):
             raise ValueError(f"phi must lie in (0, {phi_max:.2f}] degrees (Eq. 6 domain), got {phi!r}")
         product = (phi / 150.0) ** 2

@@ -18,7 +18,8 @@ def test_the_default_map_is_the_heaps_and_eq6_still_maps_30_degrees_to_the_artic
     assert mu_s == pytest.approx(0.584, abs=1e-3) and mu_r / mu_s == pytest.approx(0.068 / 0.58, rel=1e-12)
     mu_s, mu_r = c.friction_from_repose_angle(30.0)  # the heaps' answer lies beside it, on the same ratio line
     assert mu_s == pytest.approx(0.590, abs=2e-3) and mu_r / mu_s == pytest.approx(0.068 / 0.58, rel=1e-12)
-    assert c.repose_angle_range("eq6") == (0.0, c.max_repose_angle())
+    assert c.repose_angle_range("eq6") == (0.0, c.max_repose_angle("eq6"))
+    assert c.max_repose_angle() == c.max_repose_angle(c.DEFAULT_MATERIAL_MAP)
 
 
 @pytest.mark.parametrize("fraction", [0.0, 0.1, 0.3, 0.5, 0.7, 0.85, 0.95, 1.0])
@@ -97,20 +98,25 @@ def test_the_closed_form_inverse_is_the_studys_inverse_along_the_same_path():
 
 def test_unchanged_since_names_the_versions_that_changed_a_part():
     import dem
-    assert dem.PHYSICS_VERSION == max(dem.PHYSICS_CHANGES)
-    assert dem.unchanged_since(dem.PHYSICS_VERSION, {"slit_dam", "material_map", "engine", "heap"})
-    assert dem.unchanged_since(3, {"engine", "heap"}) and dem.unchanged_since(2, {"heap"})
-    assert not dem.unchanged_since(3, {"material_map"}) and not dem.unchanged_since(2, {"slit_dam"})
-    assert not dem.unchanged_since(dem.PHYSICS_VERSION + 1, {"heap"})  # a version after the current one
+    assert set(dem.PHYSICS_CHANGES) == set(range(2, dem.PHYSICS_VERSION + 1))  # every version says what it changed
+    assert all(changed <= dem.PHYSICS_PARTS for changed in dem.PHYSICS_CHANGES.values())
+    assert dem.unchanged_since(3, {"engine", "heap"}) and dem.unchanged_since(1, ["heap"])
+    assert dem.unchanged_since(np.int64(3), {"heap"})
+    assert not dem.unchanged_since(3, {"material_map"}) and not dem.unchanged_since(2, {"heap", "slit_dam"})
+    assert dem.unchanged_since(3, set())  # nothing depended on: nothing changed
+    for version in (dem.PHYSICS_VERSION + 1, 0, -7, True, 3.0, "3", None):  # not a version of this engine
+        assert not dem.unchanged_since(version, {"heap"}), version
+    with pytest.raises(ValueError, match="not the string 'material_map'"):
+        dem.unchanged_since(3, "material_map")
+    with pytest.raises(ValueError, match=r"unknown physics parts \['heaps'\]"):
+        dem.unchanged_since(3, {"heaps"})
 
 
-def test_a_heap_run_does_not_depend_on_the_default_material_map(monkeypatch):
-    """The heap scene is given its friction: its settings are the same whichever map is the default, which is
-    why physics 4 (the map) leaves heap records of version 3 standing."""
-    from dem.scenes.heap import PHYSICS_PARTS, production_heap_parameters
-    from dem.scenes.parameters import jsonable_settings
-    settings = {}
-    for name in c.MATERIAL_MAPS:
-        monkeypatch.setattr(c, "DEFAULT_MATERIAL_MAP", name)
-        settings[name] = jsonable_settings(production_heap_parameters(0.58, 0.068, seed=1))
-    assert settings["eq6"] == settings["heaps"] and "material_map" not in PHYSICS_PARTS
+def test_a_heap_is_given_its_friction_so_no_material_map_reaches_it():
+    """The heap scene's settings hold (μ_s, μ_r) and no angle of repose: the material map, which physics 4
+    changed, cannot change a heap, which is why heap records of version 3 stand (tests/validation/test_heap.py)."""
+    import dataclasses
+    from dem.scenes.heap import PHYSICS_PARTS, HeapParameters
+    names = {f.name for f in dataclasses.fields(HeapParameters)}
+    assert {"mu_s", "mu_r"} <= names and "phi" not in names and "material_map" not in names
+    assert "material_map" not in PHYSICS_PARTS

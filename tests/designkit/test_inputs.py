@@ -91,7 +91,7 @@ def test_the_borders_of_the_ranges_are_answered(synthetic_store):
     for r_star in (0.01, 10.0):
         rec = designkit.recommend_slit(r_star, 35.0, 30.0, root=synthetic_store)
         assert rec.s_min == pytest.approx(r_star * rec.s_over_r_min)
-    for theta, phi in ((0.0, 30.0), (35.0, max_repose_angle()), (35.0, HEAPS_LO), (35.0, HEAPS_HI), (89.9, 30.0)):
+    for theta, phi in ((0.0, 30.0), (35.0, max_repose_angle("eq6")), (35.0, HEAPS_LO), (35.0, HEAPS_HI), (89.9, 30.0)):
         with pytest.raises(designkit.OutsideSampledRegion):
             designkit.recommend_slit(0.5, theta, phi, root=synthetic_store, on_outside="raise")
     assert designkit.recommend_slit(0.5, 35.0, 30.0, objective="full_retention", probability=1e-9,

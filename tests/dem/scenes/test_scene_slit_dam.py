@@ -19,7 +19,7 @@ def test_constitutive_rule_returns_the_article_pair_for_30_degrees_by_eq6_and_th
     assert mu_r == pytest.approx(0.068, rel=0.01)
     assert repose_angle_eq6(mu_s, mu_r) == pytest.approx(30.0, abs=1e-9)
     with pytest.raises(ValueError, match="phi"):
-        friction_from_repose_angle(max_repose_angle() + 0.1, "eq6")
+        friction_from_repose_angle(max_repose_angle("eq6") + 0.1, "eq6")
     # the default (physics 4): this engine's heaps, whose 30 deg lies 1.6 % up the same ratio line
     mu_s, mu_r = friction_from_repose_angle(30.0)
     assert mu_s == pytest.approx(0.590, abs=2e-3) and mu_r == pytest.approx(0.068 / 0.58 * mu_s, rel=1e-12)
