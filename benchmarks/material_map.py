@@ -27,8 +27,8 @@ segments across the plate, one continuous two-flank line fitted with its crest; 
 known slope no bias beyond 0.2° and 0.4-1° of scatter per flank, ``tests/dem/test_measurements_flank.py``),
 recomputed here from each run's ``heap_final.csv``; the article's ten segments per half-plate
 (``phi_ten_segment_deg``, :func:`dem.scenes.heap.heap_repose_angle`) are reported beside it. A heap enters the
-fit if its run ended at rest; one that drained (no grain left on the plate) enters with φ = 0; one stopped by
-the time limit or failed is listed and left out.
+fit if its run ended at rest and it passes the test of what is a heap (below); one that drained (no grain left
+on the plate) enters with φ = 0; one stopped by the time limit or failed is listed and left out.
 
 The fit (:func:`fit_map`, form fixed before any run): Eq. 4-5 made continuous,
 
@@ -616,8 +616,11 @@ def heap_test(rows: dict, work) -> dict:
     """The test of what is a heap (module docstring), by key for every row that came to rest: the heights [m]
     at which the ridge fit's left and right flank lines meet the plate's edges, the gate's top L_g [m], and
     ``passes`` (both below L_g); ``passes`` False with a ``reason`` when the run folder lacks the final heap
-    or the geometry, or the ridge could not be fitted."""
-    from dem.scenes.heap import heap_repose_angle
+    or the geometry, or the ridge could not be fitted. Reported beside it, not used by it: the highest grain top
+    [m] within 1 D of each edge and whether both lie below L_g (``grain_tops_below_gate``), a stricter reading
+    whose effect on the map :func:`analyse` states."""
+    import numpy as np
+    from dem.scenes.heap import heap_repose_angle, on_plate
 
     out = {}
     for key, row in rows.items():
@@ -637,12 +640,37 @@ def heap_test(rows: dict, work) -> dict:
         c, h = ridge["crest_x"], ridge["crest_height"]
         left, right = h - ridge["slope_left"] * (c + half_w), h - ridge["slope_right"] * (half_w - c)
         gate = geometry["gate_height"]
+        # reported beside the test, not part of it: the highest grain top within 1 D of each edge
+        plate = on_plate(x, r, half_w, plate_top)
+        xs, tops, D = x[plate, 0], x[plate, 2] - plate_top + r[plate], 2.0 * float(np.mean(r))
+        top_left = float(tops[xs <= -half_w + D].max(initial=0.0))
+        top_right = float(tops[xs >= half_w - D].max(initial=0.0))
         out[key] = {"edge_left_m": float(left), "edge_right_m": float(right), "gate_height_m": float(gate),
-                    "passes": bool(left < gate and right < gate)}
+                    "passes": bool(left < gate and right < gate), "edge_top_left_m": top_left,
+                    "edge_top_right_m": top_right, "grain_tops_below_gate": bool(max(top_left, top_right) < gate)}
         if not out[key]["passes"]:
             out[key]["reason"] = (f"a flank meets the plate's edge above the gate's top ({left:.2f} m left, "
                                   f"{right:.2f} m right, gate {gate:.2f} m): it leans on the side wall")
     return out
+
+
+def stricter_reading(form: str, keys, mu_s, mu_r, phi, heaps: dict) -> dict:
+    """What the stricter reading of the heap test (a grain's top, not the flank line, against the gate's top;
+    reported, not the rule) would change: the heaps it would leave out, the chosen form refitted without them,
+    and φ [deg] at the end of the path (μ_s = 1.0, the largest μ_r of a heap kept there)."""
+    import numpy as np
+    out_keys = [k for k in keys if heaps.get(k, {}).get("grain_tops_below_gate") is False]
+    keep = np.array([k not in out_keys for k in keys])
+    entry = {"would_leave_out": out_keys, "form": form}
+    try:
+        fit = fit_form(form, mu_s[keep], mu_r[keep], phi[keep])
+    except ValueError as exc:
+        return {**entry, "error": str(exc)}
+    at_one = mu_r[keep][mu_s[keep] == 1.0]
+    top = max(RATIO, float(at_one.max())) if at_one.size else RATIO
+    return {**entry, "n_heaps": int(keep.sum()), "rms_residual_deg": fit["rms_residual_deg"], "mu_r_top": top,
+            "phi_at_ratio_line_end_deg": float(predict(fit, 1.0, RATIO)),
+            "phi_at_path_end_deg": float(predict(fit, 1.0, top))}
 
 
 def analyse(rows: dict, heaps: dict | None = None) -> dict:
@@ -686,7 +714,7 @@ def analyse(rows: dict, heaps: dict | None = None) -> dict:
         name = out["form_choice"]["chosen"]
         if name is not None and name in fits:
             at_one = mr[ms == 1.0]  # the path's last leg runs up to the largest μ_r of a heap at μ_s = 1.0
-            top = float(at_one.max()) if at_one.size else RATIO
+            top = max(RATIO, float(at_one.max())) if at_one.size else RATIO  # never below the ratio line's end
             out["inverse_of_chosen_form"] = {"form": name, "path": "ratio_then_mu_r", "mu_r_top": top}
             for target in (20.0, 30.0, 45.0):
                 try:
@@ -694,6 +722,9 @@ def analyse(rows: dict, heaps: dict | None = None) -> dict:
                     out["inverse_of_chosen_form"][f"{target:g}"] = {"mu_s": m_s, "mu_r": m_r}
                 except ValueError as exc:
                     out["inverse_of_chosen_form"][f"{target:g}"] = {"error": str(exc)}
+            out["inverse_of_chosen_form"]["phi_at_path_end_deg"] = float(predict(fits[name], 1.0, top))
+            if heaps is not None:
+                out["stricter_heap_reading"] = stricter_reading(name, keys, ms, mr, ph, heaps)
         if "eq4_5" in fits:
             for target in (20.0, 30.0, 45.0):
                 try:

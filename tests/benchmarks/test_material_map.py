@@ -325,6 +325,9 @@ def test_the_heap_test_passes_free_flanks_and_fails_piles_that_lean_on_the_side_
     assert not out["block"]["passes"] and min(out["block"]["edge_left_m"], out["block"]["edge_right_m"]) > 1.0
     assert not out["shoulder"]["passes"] and out["shoulder"]["edge_left_m"] < 0.5 < out["shoulder"]["edge_right_m"]
     assert "side wall" in out["block"]["reason"] and not out["lost"]["passes"] and "lacks" in out["lost"]["reason"]
+    # the stricter reading beside it: the highest grain top within 1 D of each edge against the gate
+    assert out["ridge"]["grain_tops_below_gate"] and out["ridge"]["edge_top_left_m"] < 0.25
+    assert not out["shoulder"]["grain_tops_below_gate"] and out["shoulder"]["edge_top_right_m"] > 0.6
 
 
 def test_heaps_that_fail_the_heap_test_are_left_out_of_the_fits_and_listed():
@@ -341,6 +344,15 @@ def test_heaps_that_fail_the_heap_test_are_left_out_of_the_fits_and_listed():
     assert alone["fit_saturating"]["n_heaps"] == len(rows) and held not in alone["left_out"]
     assert applied["fit_saturating"]["n_heaps"] == len(rows) - 1
     assert applied["left_out"][held] == "not a heap: it leans on the side wall"
+    # the stricter reading is reported: the heaps it would leave out and the path's end without them
+    strict = mm.run_key(1.0, 0.2, 1)
+    tests[strict]["grain_tops_below_gate"] = False
+    reading = mm.analyse(rows, tests)["stricter_heap_reading"]
+    assert reading["would_leave_out"] == [strict] and reading["n_heaps"] == len(rows) - 2
+    # both seeds at (1.0, 0.2) out (seed 2 is not a heap, seed 1 fails the stricter reading): the path ends at the
+    # ratio line's (1.0, 0.117), below the adopted path's end
+    assert reading["mu_r_top"] == pytest.approx(mm.RATIO)
+    assert reading["phi_at_path_end_deg"] == pytest.approx(reading["phi_at_ratio_line_end_deg"])
     del tests[mm.run_key(0.2, 0.2, 1)]  # a heap the test has no word on does not enter either
     assert mm.analyse(rows, tests)["left_out"][mm.run_key(0.2, 0.2, 1)] == "not a heap: not tested"
 
