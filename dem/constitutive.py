@@ -34,7 +34,7 @@ DEFAULT_MATERIAL_MAP = "heaps"
 #: path in ``mu_s_range`` and up to ``mu_r_top``; ``lopo_rms_deg`` is the form's leave-one-pair-out error over
 #: those heaps, the map's uncertainty in φ. Fitted to the 30 grid heaps that came to rest and pass the study's
 #: test of what is a heap (the four without rolling resistance did not come to rest; beyond the grid, (1.0, 0.3)
-#: formed none), the map of physics version 4.
+#: and (1.0, 0.5) formed none), the map of physics version 4. It reaches φ from 13.7° to 37.0°, not 45°.
 HEAP_MAP = {
     "form": "saturating",
     "phi_inf": 39.59921640202442,  # [deg]
