@@ -72,8 +72,8 @@ __version__ = "0.1.0"
 PHYSICS_VERSION = 4
 #: the parts of the model each physics version changed (the notes above): "engine", the contact law or the
 #: integration (none since version 1); "slit_dam", the slit-dam scene's set-up or readings; "material_map", how φ
-#: becomes friction; "heap", the heap scene's set-up or readings. A record of a scene none of whose parts changed after
-#: the version it was made at is a record of the current physics (:func:`unchanged_since`).
+#: becomes friction; "heap", the heap scene's set-up or readings. A record of a scene none of whose parts
+#: changed after the version it was made at is a record of the current physics (:func:`unchanged_since`).
 PHYSICS_CHANGES = {2: frozenset({"slit_dam"}), 3: frozenset({"slit_dam"}), 4: frozenset({"material_map"})}
 PHYSICS_PARTS = frozenset({"engine", "slit_dam", "material_map", "heap"})
 
@@ -90,6 +90,7 @@ def unchanged_since(version, parts) -> bool:
     if isinstance(version, bool) or not isinstance(version, _numbers.Integral) or not 1 <= version <= PHYSICS_VERSION:
         return False
     return all(not (PHYSICS_CHANGES[v] & parts) for v in range(int(version) + 1, PHYSICS_VERSION + 1))
+
 
 __all__ = ["Simulation", "SimulationState", "ContactParameters", "SimulationError", "__version__", "PHYSICS_VERSION",
            "PHYSICS_CHANGES", "PHYSICS_PARTS", "unchanged_since"]

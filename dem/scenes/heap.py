@@ -77,15 +77,15 @@ from pathlib import Path
 import numpy as np
 
 from .. import Simulation, measurements
-
-#: the parts of the model (``dem.PHYSICS_CHANGES``) a heap run depends on: it is given its friction, so the
-#: material map is not among them
-PHYSICS_PARTS = frozenset({"engine", "heap"})
 from ..contact import pair_contact_duration, pair_time_step_bound
 from ..provenance import provenance, utc_now
 from .parameters import check_range, jsonable_settings, setting, validate
 from .presets import HEAP_PRESETS, HEAP_PRODUCTION_GRAINS
 from .runner import Observer, at_rest, run_scene, track_rest
+
+#: the parts of the model (``dem.PHYSICS_CHANGES``) a heap run depends on: it is given its friction, so the
+#: material map is not among them
+PHYSICS_PARTS = frozenset({"engine", "heap"})
 
 G = 9.81
 #: Table 1 of the article: particle-particle rolling coefficient for each grain diameter D [m].
