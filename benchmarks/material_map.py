@@ -682,15 +682,18 @@ def analyse(rows: dict, heaps: dict | None = None) -> dict:
     def fails_heap_test(r):
         return heaps is not None and r["ended_by"] == "rest" and not heaps.get(r["key"], {}).get("passes", False)
 
+    def why_left_out(r):
+        if r["status"] != "ok" or r["ended_by"] not in FIT_ENDINGS:
+            return f"{r['status']}, ended by {r['ended_by']}"
+        if fails_heap_test(r):
+            return "not a heap: " + heaps.get(r["key"], {}).get("reason", "not tested")
+        return "phi could not be measured (NaN)"
+
     grid = [rows[key] for key in (run_key(mu_s, mu_r, seed, step=GRID_STEP) for mu_s, mu_r in MAP_PAIRS
                                   for seed in SEEDS) if key in rows]
     used = [r for r in grid if r["status"] == "ok" and r["ended_by"] in FIT_ENDINGS
             and math.isfinite(r["phi_ridge_deg"]) and not fails_heap_test(r)]
-    left_out = {r["key"]: (f"{r['status']}, ended by {r['ended_by']}" if r["status"] != "ok" or
-                           r["ended_by"] not in FIT_ENDINGS else
-                           "not a heap: " + heaps.get(r["key"], {}).get("reason", "not tested") if fails_heap_test(r)
-                           else "phi could not be measured (NaN)")
-                for r in grid if r not in used}
+    left_out = {r["key"]: why_left_out(r) for r in grid if r not in used}
     out = {"fit": None, "left_out": left_out, "article_forms": {}, "checks": {}, "inverse": {}}
     if used:
         ms, mr, ph = (np.array([r[k] for r in used]) for k in ("mu_s", "mu_r", "phi_ridge_deg"))
