@@ -34,6 +34,7 @@ import pyarrow.parquet as pq
 import pytest
 
 import database
+import dem
 from database import MixedPhysicsError, ReleaseError, SchemaVersionError, Store, create_release, verify
 from database.__main__ import main as cli_main
 from database.campaign import plan_runs, run_campaign
@@ -780,11 +781,16 @@ def test_a_sweep_built_in_python_equals_the_parsed_one():
 
 
 def test_shipped_sweep_files_are_valid():
+    # planned with the scene's own parameters (planning builds them, it runs nothing): a sweep of an earlier
+    # physics version (the v0 block's files state physics_version = 2) takes that version's readings and friction
+    from dem.scenes.slit_dam import SlitDamParameters
     shipped = sorted((Path(database.__file__).parent / "sweeps").glob("*.toml"))
     assert shipped
     for path in shipped:
         sweep = load_sweep(path)
-        assert sweep.points and plan_runs(sweep, FakeParameters, PROV)
+        runs = plan_runs(sweep, SlitDamParameters, PROV)
+        assert sweep.points and runs
+        assert {run.params.physics_version for run in runs} == {sweep.physics_version or dem.PHYSICS_VERSION}, path
 
 
 def test_cli_rejects_a_bad_sweep_file_and_lists_the_store(tmp_path, capsys):
