@@ -9,17 +9,18 @@ from benchmarks import barrier_comparison, energy_breaking_study, sleep_study
 from dem.constitutive import friction_from_repose_angle
 
 RESULTS = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
-EQ6_30 = friction_from_repose_angle(30.0, "eq6")
 
 
-@pytest.mark.parametrize("name, args", [
-    ("theta20_seed1_undisturbed", (20.0, None, 1, None, "quick")),
-    ("theta20_sr10_seed1_boxes", (20.0, 10.0, 1, "boxes", "quick")),
-])
-def test_the_barrier_comparison_recognises_its_committed_runs(name, args):
-    params = barrier_comparison.parameters(*args)
-    assert (params.mu_s, params.mu_r) == EQ6_30 and params.physics_version == 3
-    assert barrier_comparison.finished_result(RESULTS / "barrier_comparison_runs" / name, params) is not None
+@pytest.mark.parametrize("study, folder, name, args", [
+    (barrier_comparison, "barrier_comparison_runs", "theta20_seed1_undisturbed", (20.0, None, 1, None, "quick")),
+    (barrier_comparison, "barrier_comparison_runs", "theta20_sr10_seed1_boxes", (20.0, 10.0, 1, "boxes", "quick")),
+    (sleep_study, "sleep_study_runs", "theta35_seed1_undisturbed", (35.0, None, 1, None, "quick")),
+    (sleep_study, "sleep_study_runs", "theta35_sr4_seed1_sleep5mm", (35.0, 4.0, 1, "sleep5mm", "quick")),
+], ids=lambda v: v if isinstance(v, str) else None)
+def test_a_study_of_physics_3_recognises_its_committed_runs(study, folder, name, args):
+    params = study.parameters(*args)
+    assert (params.mu_s, params.mu_r) == friction_from_repose_angle(30.0, "eq6") and params.physics_version == 3
+    assert barrier_comparison.finished_result(RESULTS / folder / name, params) is not None
 
 
 def test_the_energy_breaking_study_recognises_every_committed_run():
@@ -29,13 +30,3 @@ def test_the_energy_breaking_study_recognises_every_committed_run():
              if energy_breaking_study.finished(work / task["key"],
                                                energy_breaking_study.parameters(task["theta"], task["s_over_r"]))}
     assert folders and found == folders
-
-
-@pytest.mark.parametrize("name, args", [
-    ("theta35_seed1_undisturbed", (35.0, None, 1, None, "quick")),
-    ("theta35_sr4_seed1_sleep5mm", (35.0, 4.0, 1, "sleep5mm", "quick")),
-])
-def test_the_sleep_study_recognises_its_committed_runs(name, args):
-    params = sleep_study.parameters(*args)
-    assert (params.mu_s, params.mu_r) == EQ6_30 and params.physics_version == 3
-    assert barrier_comparison.finished_result(RESULTS / "sleep_study_runs" / name, params) is not None
