@@ -155,7 +155,9 @@ class SlitDamParameters:
 
     theta: float = setting(35.0, "deg", 0.0, 90.0, high_open=True, doc="channel inclination θ", sweep=True)
     phi: float = setting(30.0, "deg", 0.0, 90.0, low_open=True, high_open=True,
-                         doc="friction angle φ of the granular material", sweep=True)
+                         doc="angle of repose φ of the granular material, turned into (mu_s, mu_r) by the "
+                             "material map unless both are given (the default map, this engine's heaps, reaches "
+                             "13.7-37.0; Eq. 6 up to 35.95)", sweep=True)
     s_over_r: float | None = setting(6.0, "-", 0.0, 1e6, doc="slit opening S over mean grain radius r (0: closed; "
                                      "None without barrier)", sweep=True)
     seed: int = setting(1, "-", 0, None, kind=int, doc="seed of the lattice radii and jitter", sweep=True)
