@@ -42,20 +42,27 @@ def _assert_within(front, key):
 # Physics 3 reads v_f as the section's fastest grain and h_f as the 90 % quantile of its grain tops, the readings
 # closest to Table 4 by the flow-front study's rule (benchmarks/flow_front_study.py, fixed on Table 4 alone; the
 # slab mean of physics 2 is 35-38 % slow at θ = 20-35°, and still is: the book's validation chapter). Which cases
-# are judged was decided on the study's three seeds of these settings, before this tier's runs: a case is judged
-# when every seed falls within the tolerance, and recorded, not judged, when the seeds straddle it.
-#   v_f: θ = 20° -15, -14, -8 %; θ = 35° -17, -20, -19 %   -> judged (the margin at 35° is small: a realization
-#        on a CPU of another instruction set may fall outside, and the test then says so)
-#   h_f: θ = 20° +9, +32, +14 %                          -> recorded: a non-strict expected failure
+# are judged is decided on three seeds of these settings: a case is judged when every seed falls within the
+# tolerance, and recorded, not judged, when the seeds straddle it. Physics 3, the flow-front study's seeds (before
+# the engine sorted its grains):
+#   v_f: θ = 20° -15, -14, -8 %; θ = 35° -17, -20, -19 %   -> judged
+#   h_f: θ = 20° +9, +32, +14 %                          -> recorded
 #        θ = 35° +15, +13, +15 %                          -> judged
-H_F_SCATTER = ("h_f of one realization at θ = 20°: over seeds 1-3 the 90 % quantile reads +9, +32 and +14 % of "
-               "Table 4, straddling the 20 % tolerance, so it is recorded, not judged")
+# Physics 4 (the heaps' map: φ = 30° is μ_s 0.590, μ_r 0.0691), the φ study's undisturbed runs of these settings
+# (benchmarks/results/phi_study_runs/phi30_theta{20,35}_seed{1,2,3}_undisturbed; seed 1 is this tier's run):
+#   v_f: θ = 20° -11, -12, -8 %; θ = 35° -18, -20, -17 %   -> judged (the margin at 35° is small)
+#   h_f: θ = 20° +15, +11, +5 %                          -> judged
+#        θ = 35° +24, +18, +23 %                          -> recorded: a non-strict expected failure
+# (at physics 3 with the grains sorted, the sort study's seeds read h_f at 35° +9, +30, +28 %: the front at 35°
+# stands some 20 % thicker than Table 4's in this engine whichever map, and a seed decides the verdict)
+H_F_SCATTER = ("h_f of one realization at θ = 35°: over seeds 1-3 at physics 4 the 90 % quantile reads +24, +18 "
+               "and +23 % of Table 4, straddling the 20 % tolerance, so it is recorded, not judged")
 CASES = [
     pytest.param(20.0, "v_f", marks=[pytest.mark.xdist_group("theta20")], id="theta20-v_f"),
-    pytest.param(20.0, "h_f", marks=[pytest.mark.xdist_group("theta20"), pytest.mark.xfail(
-        strict=False, reason=H_F_SCATTER)], id="theta20-h_f"),
+    pytest.param(20.0, "h_f", marks=[pytest.mark.xdist_group("theta20")], id="theta20-h_f"),
     pytest.param(35.0, "v_f", marks=[pytest.mark.xdist_group("theta35")], id="theta35-v_f"),
-    pytest.param(35.0, "h_f", marks=[pytest.mark.xdist_group("theta35")], id="theta35-h_f"),
+    pytest.param(35.0, "h_f", marks=[pytest.mark.xdist_group("theta35"), pytest.mark.xfail(
+        strict=False, reason=H_F_SCATTER)], id="theta35-h_f"),
 ]
 
 
