@@ -14,7 +14,7 @@ validation saw ψ_peak move 0.5° and ψ_res 0.3° per halving around I = 4e-4, 
 expected; each halving doubles a test's cost, 500 s at I = 5e-4 on one core.)
 
 Runs (``--work``, default ``benchmarks/results/material_psi_runs``, one folder per pair and rate): a finished
-test is read, not rerun; the summary ``benchmarks/results/material_psi.json`` is rewritten after every test.
+test is read, not rerun, and an interrupted one resumes from its checkpoint; the summary ``benchmarks/results/material_psi.json`` is rewritten after every test.
 
     python -m benchmarks.material_psi [--pairs 0,1,2,3,4] [--workers 1] [--work DIR]
 """
@@ -52,7 +52,9 @@ def test_name(mu_s: float, mu_r: float, inertial_number: float) -> str:
 
 
 def run_test(task: tuple) -> dict:
-    """Run (or read) one triaxial test; ``task`` = (μ_s, μ_r, I, work)."""
+    """Run (or read, or resume) one triaxial test; ``task`` = (μ_s, μ_r, I, work). A test interrupted after its
+    first checkpoint (written every 5 minutes and on Ctrl-C) resumes from it."""
+    from dem.scenes.runner import CHECKPOINT
     from dem.scenes.triaxial import TriaxialParameters, run_triaxial
     mu_s, mu_r, inertial_number, work = task
     out = Path(work) / test_name(mu_s, mu_r, inertial_number)
@@ -60,7 +62,7 @@ def run_test(task: tuple) -> dict:
     if done.exists():
         return json.loads(done.read_text())
     return run_triaxial(TriaxialParameters(mu_s=mu_s, mu_r=mu_r, inertial_number=inertial_number), out, threads=1,
-                        progress=False)
+                        progress=False, resume=(out / CHECKPOINT).exists())
 
 
 def converged(sequence: list[dict]) -> dict:

@@ -36,3 +36,21 @@ def test_a_pair_that_does_not_converge_stops_at_the_slowest_rate_and_a_failure_e
     assert mp._next_tasks(seq, [b], "w") == []
     p = mp.summarize(seq)["pairs"]["0.4,0.0469"]
     assert p["failed"] and not p["next_due"] and p["psi_peak_deg"] is None
+
+
+def test_a_test_is_read_when_finished_and_resumed_when_interrupted(tmp_path, monkeypatch):
+    calls = []
+
+    def fake_run_triaxial(params, out, *, threads=1, progress=False, resume=False, **kw):
+        calls.append((out.name, resume))
+        return {"settings": {"mu_s": params.mu_s}, "status": "ok"}
+    monkeypatch.setattr("dem.scenes.triaxial.run_triaxial", fake_run_triaxial)
+    a = mp.PAIRS[2]
+    folder = tmp_path / mp.test_name(*a, 5e-4)
+    folder.mkdir()
+    mp.run_test((*a, 5e-4, tmp_path))                     # fresh
+    (folder / "checkpoint.npz").write_bytes(b"")
+    mp.run_test((*a, 5e-4, tmp_path))                     # interrupted: resumed
+    (folder / "result.json").write_text('{"status": "ok", "psi_peak": 34.0}')
+    assert mp.run_test((*a, 5e-4, tmp_path)) == {"status": "ok", "psi_peak": 34.0}  # finished: read
+    assert calls == [(folder.name, False), (folder.name, True)]
