@@ -654,6 +654,13 @@ def heap_test(rows: dict, work) -> dict:
     return out
 
 
+def path_top(mu_s, mu_r) -> float:
+    """The μ_r [-] at which the path's last leg ends: the largest μ_r of a fitted heap at μ_s = 1.0, never below
+    the ratio line's end (RATIO)."""
+    at_one = mu_r[mu_s == 1.0]
+    return max(RATIO, float(at_one.max())) if at_one.size else RATIO
+
+
 def stricter_reading(form: str, keys, mu_s, mu_r, phi, heaps: dict) -> dict:
     """What the stricter reading of the heap test (a grain's top, not the flank line, against the gate's top;
     reported, not the rule) would change: the heaps it would leave out, the chosen form refitted without them,
@@ -666,8 +673,7 @@ def stricter_reading(form: str, keys, mu_s, mu_r, phi, heaps: dict) -> dict:
         fit = fit_form(form, mu_s[keep], mu_r[keep], phi[keep])
     except ValueError as exc:
         return {**entry, "error": str(exc)}
-    at_one = mu_r[keep][mu_s[keep] == 1.0]
-    top = max(RATIO, float(at_one.max())) if at_one.size else RATIO
+    top = path_top(mu_s[keep], mu_r[keep])
     return {**entry, "n_heaps": int(keep.sum()), "rms_residual_deg": fit["rms_residual_deg"], "mu_r_top": top,
             "phi_at_ratio_line_end_deg": float(predict(fit, 1.0, RATIO)),
             "phi_at_path_end_deg": float(predict(fit, 1.0, top))}
@@ -716,8 +722,7 @@ def analyse(rows: dict, heaps: dict | None = None) -> dict:
             out[stored] = {k: v for k, v in fit.items() if k != "form_name"} if form == "eq4_5" else fit
         name = out["form_choice"]["chosen"]
         if name is not None and name in fits:
-            at_one = mr[ms == 1.0]  # the path's last leg runs up to the largest μ_r of a heap at μ_s = 1.0
-            top = max(RATIO, float(at_one.max())) if at_one.size else RATIO  # never below the ratio line's end
+            top = path_top(ms, mr)
             out["inverse_of_chosen_form"] = {"form": name, "path": "ratio_then_mu_r", "mu_r_top": top}
             for target in (20.0, 30.0, 45.0):
                 try:

@@ -252,8 +252,7 @@ def _check_inputs(r_star, theta, phi, objective, on_outside, parameters, fidelit
     theta_value = _check_number("theta", theta, 0.0, 90.0, high_open=True, unit="degrees")
     maps = _material_maps()
     phi_max = max(max_repose_angle(name) for name in maps)
-    why = (" (the angles of repose the contact law's friction reaches, article Eq. 6)" if maps == ("eq6",) else
-           f" (the angles of repose the material maps of the releases reach: {', '.join(maps)})")
+    why = f" (the angles of repose the material maps of the releases reach: {', '.join(maps)})"
     phi_value = _check_number("phi", phi, 0.0, phi_max, low_open=True, unit="degrees", why=why)
     if not math.isfinite(theta_value / phi_value):
         raise ValueError(f"phi = {phi_value!r} degrees is too small for theta = {theta_value:g} degrees: theta/phi, "
