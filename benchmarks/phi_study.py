@@ -45,7 +45,10 @@ What the answers decide (stated with the rule): if φ is enough, release v1 samp
 line only and a recommendation for φ holds for any debris of that φ; if it is refuted, v1 still samples the
 ratio line, and every answer states that it is for that line's materials (the book shows by how much the other
 material differs). If the θ/φ scaling holds, v1 samples few φ values and reads its results in θ/φ; if it is
-refuted, φ is sampled as its own axis at three values or more.
+refuted, φ is sampled as its own axis at three values or more. A claim *not shown* (added while the study ran,
+before either claim had left *pending*): it is read as the issue reads it, "where the study does not show that
+θ/φ collapses the outcomes, sample φ as densely as θ/φ", so v1 samples the other φ on the full grid, as if
+refuted; and a recommendation states that φ alone was not shown to be enough, as if that claim were refuted.
 
 Runs (``--work``, default ``benchmarks/results/phi_study_runs``): one folder per run
 (``phi30_theta20_sr4_seed1``, ``phi30_theta20_seed1_undisturbed``); a finished run with the same
