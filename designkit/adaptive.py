@@ -21,6 +21,8 @@ only once the last written batch is complete is the next one proposed.
 from __future__ import annotations
 
 import math
+import os
+import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,7 +30,7 @@ import pandas as pd
 
 from .acquisition import AcquisitionRule, proposals_as_points, propose_batch
 
-__all__ = ["AdaptiveReport", "adaptive_campaign", "campaign_table", "sweep_text", "initial_design",
+__all__ = ["AdaptiveReport", "adaptive_campaign", "campaign_table", "sweep_text", "initial_design", "progress_line",
            "V1_THETA_OVER_PHI", "V1_S_OVER_R", "V1_SPARSE_THETA_OVER_PHI", "V1_SPARSE_S_OVER_R"]
 
 #: release v1's initial design (the book's design chapter, "The next release"): the full grid at the main φ
@@ -82,7 +84,7 @@ def _line(theta_over_phi, phi) -> tuple:
 def campaign_table(runs: pd.DataFrame, initial, commit: str | None) -> pd.DataFrame:
     """The campaign's barrier runs among ``runs`` (a store frame): the initial sweep's fidelity, the commit
     (None: any) and the lines (θ/φ, φ) of its points, with a mechanism and an E_m; columns theta_over_phi, phi,
-    s_over_r, mechanism, E_m, E_K, seed, final, run_id."""
+    s_over_r, mechanism, E_m, E_K, seed, final, wall_seconds [s], run_id."""
     lines = {_line(p["theta"] / p["phi"], p["phi"]) for p in initial.points}
     sel = runs[~runs["no_barrier"].astype(bool) & (runs["fidelity"] == initial.fidelity)]
     if commit is not None:
@@ -93,9 +95,12 @@ def campaign_table(runs: pd.DataFrame, initial, commit: str | None) -> pd.DataFr
                           "mechanism": sel["mechanism"].astype(str).to_numpy(), "E_m": sel["E_m"].to_numpy(float),
                           "E_K": sel["E_K"].to_numpy(float), "seed": sel["seed"].to_numpy(int),
                           "final": sel["final"].astype(bool).to_numpy() if "final" in sel else True,
+                          "wall_seconds": (sel["wall_seconds"].to_numpy(float) if "wall_seconds" in sel
+                                           else float("nan")),
                           "run_id": sel["run_id"].astype(str).to_numpy()})
     keep = [_line(t, p) in lines for t, p in zip(table["theta_over_phi"], table["phi"])]
-    return table[keep].reset_index(drop=True)
+    # a mask, not a bare list: an empty list would select no columns instead of no rows
+    return table[pd.Series(keep, index=table.index, dtype=bool)].reset_index(drop=True)
 
 
 def _value(v) -> str:
@@ -179,9 +184,22 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
         try:
             runs = database.load(database.WORKING, root=root, physics_version=_physics(sweep, campaign))
         except database.ReleaseError:
-            return pd.DataFrame(columns=["theta_over_phi", "phi", "s_over_r", "mechanism", "E_m", "seed"])
+            return pd.DataFrame(columns=["theta_over_phi", "phi", "s_over_r", "mechanism", "E_m", "seed",
+                                         "wall_seconds"])
         return campaign_table(runs, sweep, commit)
 
+    show = campaign.get("progress", True)
+    if campaign.get("client") is not None or campaign.get("scheduler") is not None:
+        parallel = None
+    else:
+        workers = campaign.get("workers")
+        parallel = 1 if workers == 0 else (workers or os.cpu_count() or 1)  # 0: in this process
+
+    def say(current):
+        if show:
+            print(progress_line(sweep.name, len(current), budget, current["wall_seconds"], parallel), flush=True)
+
+    say(table())
     run_campaign(sweep, root=root, **campaign)
     report.batches.append(str(getattr(sweep, "source", sweep.name)))
     tried = set()  # the points of the batch files run so far
@@ -197,6 +215,7 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
             continue
         current = table()
         report.barrier_runs = len(current)
+        say(current)
         left = budget - len(current)
         if left <= 0:
             report.ended_by = "budget"
@@ -236,6 +255,26 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
             # would loop; its runs are retried only on purpose (python -m database campaign FILE --retry-failed)
             report.ended_by = "stalled"
             return report
+
+
+def progress_line(name: str, done: int, budget: int, wall_seconds, parallel: int | None) -> str:
+    """One line of the campaign's progress: barrier runs ``done`` of the ``budget``, runs left, and the time left
+    if every run left costs the median of ``wall_seconds`` (the campaign's finished barrier runs [s]) with
+    ``parallel`` runs at once (None, on a Dask cluster: the median cost only); "unknown" before any run has
+    finished."""
+    left = max(int(budget) - int(done), 0)
+    walls = [float(t) for t in wall_seconds if t is not None and math.isfinite(float(t)) and float(t) > 0]
+    if not walls:
+        eta = "time left unknown until a run has finished"
+    else:
+        median = statistics.median(walls)
+        if parallel is None:
+            eta = f"{median:.0f} s a run (median of {len(walls)})"
+        else:
+            hours = left * median / max(int(parallel), 1) / 3600.0
+            eta = (f"about {hours:.1f} h left at {median:.0f} s a run (median of {len(walls)}), "
+                   f"{max(int(parallel), 1)} at once")
+    return f"campaign {name}: {done} of {budget} barrier runs done, {left} left; {eta}"
 
 
 def _physics(sweep, campaign) -> int | None:

@@ -20,6 +20,7 @@ class StepScene:
     calls: str
     fail_at: float | None = None  # S/r at which every barrier run raises
     outcomes: bool = True         # False: runs that end before the front reaches the barrier (no E_m, no letter)
+    wall: float = 0.0             # wall seconds each run reports
 
     def __call__(self, params, out_dir, *, threads=1, progress=False, undisturbed=None):
         settings = dataclasses.asdict(params)
@@ -31,7 +32,7 @@ class StepScene:
         retains = barrier and params.s_over_r <= EDGE
         measured = barrier and self.outcomes
         result = {"settings": settings, **PROV, "host": "fake", "start_utc": "2025-01-01T00:00:00Z",
-                  "end_utc": "2025-01-01T00:00:01Z", "wall_seconds": 0.0, "particle_steps": 1, "ended_by": "rest",
+                  "end_utc": "2025-01-01T00:00:01Z", "wall_seconds": self.wall, "particle_steps": 1, "ended_by": "rest",
                   "mechanism": ("R" if retains else "I") if measured else None, "v_f": 1.0, "h_f": 0.2, "Fr": 0.7,
                   "t0": 0.3, "m_tot": 100.0, "m_stop": 90.0 if retains else 5.0, "m_base": 0.0 if barrier else None,
                   "E_m": (0.9 if retains else 0.05) if measured else math.nan, "E_K": 0.5 if barrier else math.nan,
@@ -53,11 +54,11 @@ max_time = 7.0
 """
 
 
-def campaign(tmp_path, fail_at=None, outcomes=True, **kwargs):
+def campaign(tmp_path, fail_at=None, outcomes=True, wall=0.0, progress=False, **kwargs):
     calls = tmp_path / "calls.jsonl"
     return adaptive_campaign(parse_sweep(INITIAL), root=tmp_path / "store", batch_dir=tmp_path / "batches",
-                             scene_fn=StepScene(str(calls), fail_at, outcomes), parameters_cls=FakeParameters,
-                             provenance=PROV, workers=0, progress=False, **kwargs), calls
+                             scene_fn=StepScene(str(calls), fail_at, outcomes, wall), parameters_cls=FakeParameters,
+                             provenance=PROV, workers=0, progress=progress, **kwargs), calls
 
 
 def test_the_campaign_closes_in_on_the_step_and_stops_when_done(tmp_path):
@@ -74,6 +75,28 @@ def test_the_campaign_closes_in_on_the_step_and_stops_when_done(tmp_path):
     n_calls = len(calls.read_text().splitlines())
     again, _ = campaign(tmp_path, budget=100)  # resumed: the batch files are run again, nothing is rerun
     assert again.ended_by == "done" and len(calls.read_text().splitlines()) == n_calls
+
+
+def test_the_campaign_prints_runs_done_runs_left_and_the_time_left(tmp_path, capsys):
+    report, _ = campaign(tmp_path, budget=100, wall=120.0, progress=True)
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("campaign step:")]
+    # before the initial sweep (nothing stored yet), then before each proposal: after the 9 initial runs,
+    # after batch 1 (S/r 6) and after batch 2 (S/r 5)
+    assert lines[0] == "campaign step: 0 of 100 barrier runs done, 100 left; time left unknown until a run has finished"
+    assert lines[1] == ("campaign step: 9 of 100 barrier runs done, 91 left; "
+                        "about 3.0 h left at 120 s a run (median of 9), 1 at once")
+    assert lines[-1].startswith(f"campaign step: {report.barrier_runs} of 100 barrier runs done, "
+                                f"{100 - report.barrier_runs} left;")
+    assert len(lines) == 4
+
+
+def test_progress_line_spreads_the_runs_left_over_the_runs_at_once():
+    from designkit.adaptive import progress_line
+    assert progress_line("v1", 10, 20, [100.0, 300.0, 200.0], 2) == (
+        "campaign v1: 10 of 20 barrier runs done, 10 left; about 0.3 h left at 200 s a run (median of 3), 2 at once")
+    assert progress_line("v1", 25, 20, [100.0], 2).startswith("campaign v1: 25 of 20 barrier runs done, 0 left;")
+    assert progress_line("v1", 1, 20, [float("nan"), 50.0], None) == (
+        "campaign v1: 1 of 20 barrier runs done, 19 left; 50 s a run (median of 1)")
 
 
 def test_the_budget_and_max_batches_end_the_campaign(tmp_path):
