@@ -94,7 +94,8 @@ def _key(theta_over_phi, phi, s_over_r) -> tuple:
 
 def point_statistics(table: pd.DataFrame, rule: AcquisitionRule = AcquisitionRule()) -> pd.DataFrame:
     """Per design point: runs n, the letters' counts, the modal letter (None on a tie), its frequency's
-    interval and width, whether the point is settled, E_m's mean and standard deviation, the largest seed."""
+    interval and width, whether the point is settled, E_m's mean and standard deviation (and E_K's, when the
+    table has an E_K column; NaN values left out), the largest seed."""
     needed = {"theta_over_phi", "phi", "s_over_r", "mechanism", "E_m", "seed"}
     missing = needed - set(table.columns)
     if missing:
@@ -110,11 +111,18 @@ def point_statistics(table: pd.DataFrame, rule: AcquisitionRule = AcquisitionRul
         modal = counts.index[0] if (len(counts) == 1 or counts.iloc[1] < top) else None
         lo, hi = jeffreys_interval(int(top), len(runs), rule.confidence)
         e_m = np.array([float(r.E_m) for r in runs])
-        rows.append({"theta_over_phi": t, "phi": p, "s_over_r": s, "n": len(runs),
-                     "counts": dict(sorted(counts.items())), "modal": modal, "modal_frequency": top / len(runs),
-                     "interval": (lo, hi), "width": hi - lo, "settled": hi - lo <= rule.width,
-                     "E_m_mean": float(e_m.mean()), "E_m_sd": float(e_m.std(ddof=1)) if len(e_m) > 1 else math.nan,
-                     "max_seed": int(max(int(r.seed) for r in runs))})
+        row = {"theta_over_phi": t, "phi": p, "s_over_r": s, "n": len(runs),
+               "counts": dict(sorted(counts.items())), "modal": modal, "modal_frequency": top / len(runs),
+               "interval": (lo, hi), "width": hi - lo, "settled": hi - lo <= rule.width,
+               "E_m_mean": float(e_m.mean()), "E_m_sd": float(e_m.std(ddof=1)) if len(e_m) > 1 else math.nan,
+               "max_seed": int(max(int(r.seed) for r in runs))}
+        if "E_K" in table.columns:
+            e_k = np.array([float(r.E_K) for r in runs])
+            e_k = e_k[np.isfinite(e_k)]
+            row["E_K_n"] = len(e_k)
+            row["E_K_mean"] = float(e_k.mean()) if len(e_k) else math.nan
+            row["E_K_sd"] = float(e_k.std(ddof=1)) if len(e_k) > 1 else math.nan
+        rows.append(row)
     return pd.DataFrame(rows)
 
 

@@ -3,6 +3,8 @@
 - :func:`state_diagram`: mechanism regions in (S/r, θ/φ) with the sampled runs on top (article Fig. 16).
 - :func:`efficiency_curves`: E_m and E_K against S/r at one slope, with 90 % bands and the runs.
 - :func:`recommended_band`: the recommended S/r band of an objective against θ/φ.
+- :func:`replicate_state_diagram`: every sampled point of one φ as a bar split by its mechanism frequencies over
+  the seeds, with its seed count (a release with replicates).
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import numpy as np
 
 from .common import MECHANISMS
 
-__all__ = ["MECHANISM_COLOURS", "state_diagram", "efficiency_curves", "recommended_band"]
+__all__ = ["MECHANISM_COLOURS", "state_diagram", "efficiency_curves", "recommended_band", "replicate_state_diagram"]
 
 MECHANISM_COLOURS = {"R": "#b2182b", "P": "#ef8a62", "B": "#67a9cf", "I": "#999999"}
 MECHANISM_NAMES = {"R": "rapid", "P": "progressive", "B": "bidimensional", "I": "ineffective"}
@@ -85,4 +87,42 @@ def recommended_band(ax, surrogate, *, objective: str = "progressive", phi: floa
     ax.set_ylabel(r"$\theta/\phi$ [-]")
     ax.set_title(f"Recommended openings, {objective}, phi = {phi:g} deg")
     ax.legend(fontsize="small")
+    return ax
+
+
+def replicate_state_diagram(ax, stats, *, phi: float, title: str | None = None):
+    """Every point of ``stats`` (:func:`designkit.acquisition.point_statistics`) at ``phi`` [deg]: at (S/r, θ/φ)
+    a bar whose segments are the frequencies of R, P, B and I over the point's runs, in that order, and its run
+    count above it. Bars are 0.8 of the closest spacing of the sampled S/r wide and 0.5 of that of θ/φ high.
+    Raises ValueError when ``stats`` has no point at ``phi``."""
+    from matplotlib.patches import Patch, Rectangle
+
+    rows = stats[np.isclose(stats["phi"].to_numpy(float), phi)]
+    if rows.empty:
+        raise ValueError(f"phi: no sampled point at phi = {phi!r} deg (sampled: {sorted(set(stats['phi']))})")
+
+    def spacing(values):
+        gaps = np.diff(np.unique(np.round(values, 9)))
+        return float(gaps.min()) if len(gaps) else 1.0
+
+    width = 0.8 * spacing(rows["s_over_r"].to_numpy(float))
+    height = 0.5 * spacing(rows["theta_over_phi"].to_numpy(float))
+    for r in rows.itertuples(index=False):
+        x = r.s_over_r - width / 2
+        y = r.theta_over_phi - height / 2
+        for m in MECHANISMS:
+            share = r.counts.get(m, 0) / r.n
+            if share > 0:
+                ax.add_patch(Rectangle((x, y), width * share, height, facecolor=MECHANISM_COLOURS[m],
+                                       edgecolor="none"))
+                x += width * share
+        ax.add_patch(Rectangle((r.s_over_r - width / 2, y), width, height, fill=False, edgecolor="k", lw=0.6))
+        ax.text(r.s_over_r, y + height * 1.08, str(r.n), ha="center", va="bottom", fontsize="x-small")
+    ax.set_xlim(rows["s_over_r"].min() - width, rows["s_over_r"].max() + width)
+    ax.set_ylim(rows["theta_over_phi"].min() - 1.5 * height, rows["theta_over_phi"].max() + 1.5 * height)
+    ax.legend(handles=[Patch(color=MECHANISM_COLOURS[m], label=f"{m}: {MECHANISM_NAMES[m]}") for m in MECHANISMS],
+              loc="upper right", fontsize="small")
+    ax.set_xlabel("S/r [-]")
+    ax.set_ylabel(r"$\theta/\phi$ [-]")
+    ax.set_title(title if title is not None else f"Mechanism frequencies over the seeds, phi = {phi:g} deg")
     return ax

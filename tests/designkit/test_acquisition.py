@@ -76,3 +76,13 @@ def test_bad_thresholds_and_tables_are_refused_by_name():
         point_statistics(pd.DataFrame({"theta_over_phi": [1.0]}))
     with pytest.raises(ValueError, match="budget_left must be an integer >= 0"):
         propose_batch(runs({(1.0, 30.0, 4.0): [("R", 0.9)]}), budget_left=-1)
+
+
+def test_point_statistics_give_E_K_mean_and_scatter_leaving_out_missing_values():
+    table = runs({(1.0, 30.0, 4.0): [("R", 0.9)] * 3, (1.0, 30.0, 6.0): [("B", 0.5)] * 3})
+    table.loc[table["s_over_r"] == 4.0, "E_K"] = [0.4, 0.6, 0.8]
+    table.loc[(table["s_over_r"] == 6.0) & (table["seed"] == 3), "E_K"] = float("nan")
+    stats = point_statistics(table).set_index("s_over_r")
+    assert stats.loc[4.0, "E_K_mean"] == pytest.approx(0.6) and stats.loc[4.0, "E_K_sd"] == pytest.approx(0.2)
+    assert stats.loc[6.0, "E_K_n"] == 2 and stats.loc[6.0, "E_K_mean"] == pytest.approx(0.5)
+    assert "E_K_mean" not in point_statistics(table.drop(columns="E_K")).columns
