@@ -15,6 +15,10 @@ A release is a JSON manifest ``<root>/releases/<name>.json``::
       "superseded": [{"run_id": "...", "by": ["..."]}, ...],
       "left_out": [{"run_id": "...", "part": "..."}, ...],
       "not_final": ["...", ...],        # listed runs whose outcomes are not final
+      "fidelities": {"quick": 120},     # runs per fidelity preset
+      "git_commits": {"<sha>": 120},    # runs per commit of the code that made them
+      "points": [{"theta": 35.0, "phi": 30.0, "s_over_r": 4.0, "fidelity": "quick", "n_runs": 3,
+                  "n_final": 3, "seeds": [1, 2, 3]}, ...],   # s_over_r null: undisturbed runs
       "files": {"parts/<part>/runs.parquet": "<sha256>", ...}
     }
 
@@ -47,6 +51,7 @@ and :mod:`database.verify`.
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import warnings
@@ -242,6 +247,11 @@ def manifest_problems(manifest: dict, path: str | Path | None = None) -> list[st
     runs = manifest["runs"]
     if manifest["n_runs"] != len(runs):
         problems.append(f"n_runs is {manifest['n_runs']} but {len(runs)} runs are listed")
+    points = manifest.get("points")
+    if isinstance(points, list) and points:
+        n_points = sum(int(e.get("n_runs", 0)) for e in points if isinstance(e, dict))
+        if n_points != len(runs):
+            problems.append(f"its points count {n_points} runs but {len(runs)} runs are listed")
     counts = Counter(entry["run_id"] for entry in runs)
     twice = sorted(r for r, n in counts.items() if n > 1)
     if twice:
@@ -466,11 +476,37 @@ def create_release(store, name: str, *, physics_version: int | None = None, note
         "superseded": superseded,
         "left_out": [{"run_id": r, "part": p} for r, p in left_out],
         "not_final": sorted(selection.loc[~selection["final"].astype(bool), "run_id"].astype(str)),
+        "fidelities": _counts(selection["fidelity"]),
+        "git_commits": _counts(selection["git_commit"]),
+        "points": release_points(selection),
         "files": files,
     }
     folder.mkdir(parents=True, exist_ok=True)
     _write_new_file(folder / f"{name}.json", json.dumps(manifest, indent=1, sort_keys=False) + "\n")
     return manifest
+
+
+def _counts(values) -> dict:
+    """{value: number of runs}, sorted by value (missing values as "unknown")."""
+    counted = Counter("unknown" if v is None or (isinstance(v, float) and math.isnan(v)) else str(v) for v in values)
+    return dict(sorted(counted.items()))
+
+
+def release_points(runs) -> list[dict]:
+    """The design points of ``runs`` (store rows): per (theta, phi, s_over_r, fidelity; s_over_r None for an
+    undisturbed run) the number of runs, of final runs and the seeds, sorted."""
+    points = {}
+    for r in runs.itertuples(index=False):
+        s_over_r = None if bool(r.no_barrier) else float(r.s_over_r)
+        key = (float(r.theta), float(r.phi), s_over_r, str(r.fidelity))
+        entry = points.setdefault(key, {"theta": key[0], "phi": key[1], "s_over_r": s_over_r, "fidelity": key[3],
+                                        "n_runs": 0, "n_final": 0, "seeds": []})
+        entry["n_runs"] += 1
+        entry["n_final"] += int(bool(r.final))
+        entry["seeds"].append(int(r.seed))
+    for entry in points.values():
+        entry["seeds"].sort()
+    return [points[k] for k in sorted(points, key=lambda k: (k[0], k[1], -1.0 if k[2] is None else k[2], k[3]))]
 
 
 def drop_superseded(runs):

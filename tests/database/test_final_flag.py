@@ -139,3 +139,24 @@ def test_the_command_line_shows_the_not_final_runs_of_each_release(tmp_path, cap
     assert "5 runs" in line and "2 not final" in line
     header = next(s for s in out.splitlines() if "run_id" in s.split())
     assert "final" in header.split()
+
+
+def test_a_release_records_its_presets_commits_and_the_runs_of_each_point(tmp_path):
+    store = Store(tmp_path)
+    replicate = result(0)
+    replicate["settings"] = {**replicate["settings"], "seed": 7}  # a second seed of run 0's point
+    reference = result(2)
+    reference["settings"] = {**reference["settings"], "no_barrier": True, "seed": 9}
+    store.append_many([result(0), replicate, result(1), reference])
+    manifest = create_release(store, "v0")
+    assert manifest["fidelities"] == {"quick": 4}
+    assert list(manifest["git_commits"].values()) == [4]
+    by_point = {(p["theta"], p["s_over_r"]): p for p in manifest["points"]}
+    assert by_point[(10.0, 4.0)] == {"theta": 10.0, "phi": 30.0, "s_over_r": 4.0, "fidelity": "quick",
+                                     "n_runs": 2, "n_final": 2, "seeds": [0, 7]}
+    assert by_point[(11.0, 4.5)]["n_runs"] == 1 and by_point[(11.0, 4.5)]["n_final"] == 0  # cut by max_time
+    assert by_point[(12.0, None)]["seeds"] == [9]  # the undisturbed run, without a slit
+    assert [p["theta"] for p in manifest["points"]] == [10.0, 11.0, 12.0]
+    assert database.verify(tmp_path).ok
+    assert manifest_problems({**manifest, "points": manifest["points"][:1]}) == [
+        "its points count 2 runs but 4 runs are listed"]
