@@ -53,6 +53,18 @@ if "NUMBA_CACHE_DIR" not in _os.environ:
     except OSError:  # no writable home: numba's default (beside the sources) is used
         pass
 
+
+def kernel_cache_warm() -> bool:
+    """Whether numba's cache folder (this engine version's, the user's NUMBA_CACHE_DIR, or numba's default
+    beside the sources) holds compiled kernels (index files ``*.nbi``): a first run then loads them in seconds
+    instead of compiling them for about 40 s."""
+    folder = _numba.config.CACHE_DIR or _Path(__file__).resolve().parent
+    try:
+        return any(_Path(folder).rglob("*.nbi"))
+    except OSError:
+        return False
+
+
 from .errors import SimulationError  # noqa: E402
 from .contact import ContactParameters  # noqa: E402
 from .simulation import Simulation  # noqa: E402
@@ -93,4 +105,4 @@ def unchanged_since(version, parts) -> bool:
 
 
 __all__ = ["Simulation", "SimulationState", "ContactParameters", "SimulationError", "__version__", "PHYSICS_VERSION",
-           "PHYSICS_CHANGES", "PHYSICS_PARTS", "unchanged_since"]
+           "PHYSICS_CHANGES", "PHYSICS_PARTS", "unchanged_since", "kernel_cache_warm"]

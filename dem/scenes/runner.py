@@ -21,7 +21,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from .. import Simulation, SimulationError
+from .. import Simulation, SimulationError, kernel_cache_warm
 from ..simulation import check_threads
 from .parameters import jsonable_settings
 
@@ -62,6 +62,33 @@ def track_rest(state: dict, time: float, kinetic: float, level: float) -> None:
             state["below_since"] = time
     else:
         state["below_since"] = None
+
+
+def rest_rule_end(t, K, level: float, below_since: float | None, rest_duration: float, *, earliest: float = 0.0,
+                  latest: float = math.inf, fit_span: float = 2.0, min_samples: int = 5) -> float | None:
+    """When the rest rule is expected to end a run [s of simulated time], for the progress bar's time left.
+
+    t, K: the observation times [s] and kinetic energies [J] so far; level: the rest level [J] now;
+    below_since: since when K has stayed below it (None: it is above). Below the level, the end is
+    ``below_since + rest_duration``; above it, if ln K fell over the last ``fit_span`` [s] of observations (at
+    least ``min_samples``; a least-squares line), the time K reaches ``level`` at that rate plus
+    ``rest_duration``. Clipped to [``earliest``, ``latest``] (the stop rule's window, the time limit); None while
+    K does not fall or has too few samples: the end cannot be foreseen yet.
+    """
+    if below_since is not None:
+        return min(max(below_since + rest_duration, earliest), latest)
+    t = np.asarray(t, dtype=float)
+    K = np.asarray(K, dtype=float)
+    if t.size < min_samples or not (level > 0.0):
+        return None
+    keep = (t >= t[-1] - fit_span) & np.isfinite(K) & (K > 0.0)
+    if keep.sum() < min_samples:
+        return None
+    slope = np.polyfit(t[keep], np.log(K[keep]), 1)[0]
+    if not (slope < 0.0):
+        return None
+    t_below = t[-1] + math.log(K[-1] / level) / -slope if K[-1] > level else t[-1]
+    return min(max(t_below + rest_duration, earliest), latest)
 
 
 def at_rest(state: dict, time: float, duration: float) -> bool:
@@ -168,13 +195,22 @@ def load_state(out_dir: Path) -> tuple[Simulation, dict] | None:
     return sim, state
 
 
+_STEPPED_IN_THIS_PROCESS = False  # whether observe() has stepped a chunk in this process (the kernels are loaded)
+
+
 def observe(sim: Simulation, *, interval: float, max_time: float, record: Callable[[Simulation], None],
             should_stop: Callable[[Simulation], str | None], dt: float, max_steps: int | None = None,
             progress: bool = False, describe: Callable[[Simulation], dict] | None = None,
             checkpoint: Callable[[float, int], None] | None = None, checkpoint_every: float = 300.0,
-            vtk: Callable[[Simulation], None] | None = None, vtk_every: float | None = None) -> dict:
+            vtk: Callable[[Simulation], None] | None = None, vtk_every: float | None = None,
+            estimate_end: Callable[[Simulation], float | None] | None = None) -> dict:
     """Step ``sim`` in chunks of ``interval`` [s] until ``should_stop`` says why, ``max_time`` [s] of simulated
     time or ``max_steps`` steps; returns ``{"ended_by", "wall_seconds", "particle_steps", "steps"}``.
+
+    The progress bar (``progress``) runs to the end ``estimate_end(sim)`` foresees [s of simulated time], or to
+    ``max_time`` while it foresees none, and says which ("end ~" or "to the time limit"); its time left is
+    tqdm's, at the wall rate so far. Until the first chunk has been stepped in this process it says that the
+    numba kernels are being loaded, or compiled when this engine version's cache holds none (about 40 s).
 
     ``wall_seconds`` is the time spent stepping (measurements excluded); ``particle_steps`` is the sum over
     steps of the grains present. ``checkpoint(wall_seconds, particle_steps)``, given the cost of this call's
@@ -185,9 +221,17 @@ def observe(sim: Simulation, *, interval: float, max_time: float, record: Callab
     """
     steps_per_chunk = max(1, int(round(interval / dt)))
     bar = None
+    global _STEPPED_IN_THIS_PROCESS
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=round(max_time, 3), unit="s", desc="simulated", dynamic_ncols=True,
+
+        if _STEPPED_IN_THIS_PROCESS:
+            desc = "simulated"
+        elif kernel_cache_warm():
+            desc = "loading the numba kernels"
+        else:
+            desc = "compiling the numba kernels (once per engine version, about 40 s)"
+        bar = tqdm(total=round(max_time, 3), unit="s", desc=desc, dynamic_ncols=True,
                    bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}{postfix}]")
         bar.update(round(sim.time, 3))
     wall = 0.0
@@ -227,10 +271,19 @@ def observe(sim: Simulation, *, interval: float, max_time: float, record: Callab
             particle_steps += done * n_before
             steps += done
             record(sim)
+            _STEPPED_IN_THIS_PROCESS = True
             if bar is not None:
+                bar.set_description_str("simulated", refresh=False)
+                fields = dict(describe(sim)) if describe is not None else {}
+                end = estimate_end(sim) if estimate_end is not None else None
+                if end is not None and math.isfinite(end):
+                    bar.total = round(max(min(end, max_time), sim.time), 3)
+                    fields["end"] = f"~{end:.1f} s"
+                else:
+                    bar.total = round(max_time, 3)
+                    fields["end"] = "to the time limit"
+                bar.set_postfix(fields, refresh=False)
                 bar.update(round(sim.time - t_start, 3))
-                if describe is not None:
-                    bar.set_postfix(describe(sim), refresh=False)
             if checkpoint is not None and time.monotonic() - last_checkpoint > checkpoint_every:
                 checkpoint(wall, particle_steps)
                 last_checkpoint = time.monotonic()
@@ -262,6 +315,7 @@ class Observer:
     dt: float
     describe: Callable[[Simulation], dict] | None = None
     record_at_start: bool = True
+    estimate_end: Callable[[Simulation], float | None] | None = None  # the stop rule's foreseen end [s], or None
 
 
 class Scene(Protocol):
@@ -333,7 +387,7 @@ def run_scene(scene: Scene, params, out_dir, *, threads: int | None = 1, progres
         loop = observe(sim, interval=obs.interval, max_time=obs.max_time, record=obs.record,
                        should_stop=obs.should_stop, dt=obs.dt, max_steps=max_steps, progress=progress,
                        describe=obs.describe, checkpoint=checkpoint, checkpoint_every=checkpoint_every,
-                       vtk=write_vtk if vtk_every else None, vtk_every=vtk_every)
+                       vtk=write_vtk if vtk_every else None, vtk_every=vtk_every, estimate_end=obs.estimate_end)
     except SimulationError as exc:
         error = exc
         loop = {"ended_by": "error", "wall_seconds": 0.0, "particle_steps": 0, "steps": 0}

@@ -68,7 +68,7 @@ from ..provenance import provenance, utc_now
 from .parameters import check_range, jsonable_settings, setting, validate
 from .presets import SLIT_DAM_PRESETS, fidelity_settings
 from .runner import (CHECKPOINT, RESULT, CheckpointExists, Observer, at_rest, check_out_dir, check_run_options,
-                     run_scene, track_rest, write_outputs)
+                     rest_rule_end, run_scene, track_rest, write_outputs)
 
 G = 9.81
 N_LAYERS = 10
@@ -657,7 +657,18 @@ class SlitDamScene:
             return {"upstream": state["n_upstream"][-1] if state["n_upstream"] else s.n_particles,
                     "K": f"{state['K'][-1]:.3g} J" if state["K"] else "-"}
 
-        return Observer(record=record, should_stop=should_stop, describe=describe,
+        def estimate_end(s: Simulation):
+            # the rest rule's foreseen end (dem.scenes.runner.rest_rule_end), not before the stop rule's window
+            # closes; none before the front has reached the barrier (or the barrier's place)
+            reference = state["t0"] if not params.no_barrier else state["t_front"]
+            if reference is None or not state["K"]:
+                return None
+            level = params.rest_energy_per_grain * max(int(state["n_upstream"][-1]), 1)
+            earliest = reference + window + (1.0 if params.no_barrier else 0.0)
+            return rest_rule_end(state["t"], state["K"], level, state["below_since"], params.rest_duration,
+                                 earliest=earliest, latest=params.max_time)
+
+        return Observer(record=record, should_stop=should_stop, describe=describe, estimate_end=estimate_end,
                         interval=params.observe_interval, max_time=params.max_time, dt=params.dt)
 
     def result(self, params, sim, state, ended_by, error) -> dict:

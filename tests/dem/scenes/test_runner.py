@@ -132,3 +132,41 @@ def test_a_barrier_run_interrupted_after_the_impact_resumes_to_the_same_outcome(
         # JSON text: exact numbers, and NaN (a layer that never clogged) equal to NaN
         assert json.dumps(straight[key]) == json.dumps(resumed[key]), key
     assert (tmp_path / "resumed" / "clogging.csv").read_text() == (tmp_path / "straight" / "clogging.csv").read_text()
+
+
+def test_the_rest_rule_end_follows_an_exponential_decay_of_K_to_its_level():
+    from dem.scenes.runner import rest_rule_end
+    t = np.arange(0.0, 3.0, 0.02)
+    K = 1000.0 * np.exp(-2.0 * t)  # falls to 1 J at ln(1000)/2 = 3.454 s
+    end = rest_rule_end(t, K, 1.0, None, 1.0)
+    assert end == pytest.approx(math.log(1000.0) / 2.0 + 1.0, rel=1e-9)
+    assert rest_rule_end(t, K, 1.0, None, 1.0, earliest=10.0) == 10.0  # not before the stop rule's window
+    assert rest_rule_end(t, K, 1.0, None, 1.0, latest=4.0) == 4.0  # not after the time limit
+    assert rest_rule_end(t, K, 1.0, 2.5, 1.0) == 3.5  # below the level since 2.5 s: its rest ends at 3.5 s
+    assert rest_rule_end(t, 1000.0 * np.exp(2.0 * t), 1.0, None, 1.0) is None  # K rises: not foreseeable
+    assert rest_rule_end(t[:3], K[:3], 1.0, None, 1.0) is None  # too few observations
+
+
+def test_the_progress_bar_names_the_kernels_first_and_runs_to_the_stop_rules_end(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(runner, "_STEPPED_IN_THIS_PROCESS", False)
+    monkeypatch.setattr(runner, "kernel_cache_warm", lambda: False)
+    params = SlitDamParameters(fidelity="tiny", theta=35.0, no_barrier=True, max_time=1.0)
+    run_slit_dam(params, tmp_path / "a", progress=True)
+    first = capsys.readouterr().err
+    assert "compiling the numba kernels" in first and "to the time limit" in first
+    # the tiny front reaches the barrier's place within the first second: from then on the end is foreseen
+    run_slit_dam(SlitDamParameters(fidelity="tiny", theta=35.0, no_barrier=True), tmp_path / "b", progress=True)
+    second = capsys.readouterr().err
+    assert "compiling" not in second and "loading" not in second
+    assert "end=~" in second
+
+
+def test_the_kernel_cache_is_warm_once_it_holds_an_index_file(tmp_path, monkeypatch):
+    import numba
+
+    import dem
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path))
+    assert dem.kernel_cache_warm() is False
+    (tmp_path / "dem" / "kernels").mkdir(parents=True)
+    (tmp_path / "dem" / "kernels" / "forces.pair_contacts-25.py311.nbi").write_bytes(b"")
+    assert dem.kernel_cache_warm() is True
