@@ -7,3 +7,4 @@ chapters:
   - file: fidelity
   - file: performance
   - file: design
+  - file: release_v1

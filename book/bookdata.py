@@ -45,3 +45,40 @@ def reference_csv(name: str) -> list[dict]:
     """Rows of a reference table of benchmarks/reference (comment lines starting with '#' skipped)."""
     with open(REFERENCE / name, encoding="utf-8") as handle:
         return list(csv.DictReader(line for line in handle if not line.startswith("#")))
+
+
+# release v1 (book chapter release_v1): its name, and the campaign's initial sweep whose lines it samples
+V1 = os.environ.get("SLITDAM_BOOK_V1", "v1")
+V1_SWEEP = Path(os.environ.get("SLITDAM_BOOK_V1_SWEEP", ROOT / "database" / "sweeps" / "v1.toml"))
+
+
+def v1_table() -> dict:
+    """The barrier runs of release v1 on the lines of its initial sweep (designkit.adaptive.campaign_table), or,
+    before the release is made, the campaign's runs stored so far: {"status": a sentence, "table": frame or
+    None, "runs": the store rows read or None}."""
+    import database
+    from database.sweep import load_sweep
+    from designkit.adaptive import campaign_table
+
+    names = {m["name"] for m in database.list_releases(STORE)}
+    if not V1_SWEEP.exists():
+        return {"status": f"the campaign of release {V1} has not started ({V1_SWEEP.name} is not written yet)",
+                "table": None, "runs": None}
+    sweep = load_sweep(V1_SWEEP)
+    if V1 in names:
+        runs = database.load(V1, root=STORE)
+        where = f"release {V1}"
+    else:
+        try:
+            runs = database.load(database.WORKING, root=STORE, physics_version=sweep.physics_version)
+        except database.ReleaseError:
+            runs = None
+        where = f"release {V1} is not made yet; the campaign's runs stored so far"
+    if runs is None or runs.empty:
+        return {"status": f"{where}: none", "table": None, "runs": runs}
+    table = campaign_table(runs, sweep, None)
+    mine = runs[runs["run_id"].isin(set(table["run_id"]))]
+    commits = ", ".join(f"{c[:7]} ({n})" for c, n in mine["git_commit"].value_counts().items())
+    return {"status": f"{where}: {len(table)} barrier runs with an outcome on the {sweep.name} sweep's lines"
+                      f" (physics {sweep.physics_version}, preset {sweep.fidelity}; commits: {commits or '-'})",
+            "table": table, "runs": runs}

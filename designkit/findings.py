@@ -7,8 +7,9 @@ near one half, the book's "Why E_K sits near one half"). They read the points' s
 (:func:`designkit.acquisition.point_statistics`) only, no surrogate; a point's letter counts where the rule
 says *settled* (its modal letter's 90 % Jeffreys interval no wider than 0.5: three of three seeds agree, five of
 six), or *modal* (the letter most of its seeds give, no tie). Slopes: *steep* θ/φ > 1, as in the article.
-Each finding is judged per φ; the verdict over all φ is the worst of them (fails > shifted > holds), "not shown"
-where no φ has the points a rule needs.
+Only points with at least three runs count (:data:`MIN_RUNS`; the design's seeds per point). Each finding is
+judged per φ; the verdict over all φ is the worst of them (fails > shifted > holds), "not shown" where no φ has
+the points a rule needs.
 
 * ``order``, "with increasing S/r the mechanism goes from R through P and B to I" (article Fig. 15 at
   θ/φ = 1.17: S/r 4 R, 5 P, 6 B, 10 I): on every steep line (θ/φ, φ) no *inversion*, a settled point whose letter
@@ -47,6 +48,7 @@ from .common import MECHANISMS
 __all__ = ["Finding", "FINDINGS", "check_findings", "MAIN_PHI"]
 
 MAIN_PHI = 30.0  # [deg] the article's φ, against which the other φ are compared
+MIN_RUNS = 3  # runs a point needs to count
 P_BAND = (5.0, 8.0)  # [S/r] where the progressive band is expected
 SMALL_S_OVER_R = 4.0  # openings below this are "small"
 WIDE_S_OVER_R = 10.0  # openings at or above this are "wide" (the design card's S/r > 9, sampled at 10)
@@ -234,9 +236,12 @@ def check_findings(table: pd.DataFrame, rule: AcquisitionRule = AcquisitionRule(
     """Each of :data:`FINDINGS` judged on ``table`` (barrier runs with columns theta_over_phi, phi, s_over_r,
     mechanism, E_m, E_K, seed; e.g. :func:`designkit.adaptive.campaign_table`) by the module's rules."""
     stats = point_statistics(table, rule)
+    if not stats.empty:
+        stats = stats[stats["n"] >= MIN_RUNS]
     out = []
     for name in FINDINGS:
         statement, judge = _RULES[name]
-        verdict, evidence = judge(stats) if not stats.empty else ("not shown", ["no runs"])
+        verdict, evidence = (judge(stats) if not stats.empty
+                             else ("not shown", [f"no point has {MIN_RUNS} runs or more"]))
         out.append(Finding(name, statement, verdict, evidence))
     return out

@@ -121,7 +121,7 @@ def replicate_state_diagram(ax, stats, *, phi: float, title: str | None = None):
     ax.set_xlim(rows["s_over_r"].min() - width, rows["s_over_r"].max() + width)
     ax.set_ylim(rows["theta_over_phi"].min() - 1.5 * height, rows["theta_over_phi"].max() + 1.5 * height)
     ax.legend(handles=[Patch(color=MECHANISM_COLOURS[m], label=f"{m}: {MECHANISM_NAMES[m]}") for m in MECHANISMS],
-              loc="upper right", fontsize="small")
+              loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")  # beside the points, not on them
     ax.set_xlabel("S/r [-]")
     ax.set_ylabel(r"$\theta/\phi$ [-]")
     ax.set_title(title if title is not None else f"Mechanism frequencies over the seeds, phi = {phi:g} deg")

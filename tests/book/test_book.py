@@ -18,7 +18,8 @@ pytestmark = pytest.mark.book
 
 HTML = Path(__file__).resolve().parents[2] / "book" / "_build" / "html"
 # chart pages and the least number of figures each must show
-CHART_PAGES = {"verification.html": 2, "validation.html": 6, "performance.html": 2, "design.html": 3}
+CHART_PAGES = {"verification.html": 2, "validation.html": 6, "performance.html": 2, "design.html": 3,
+               "release_v1.html": 0}  # figures once the campaign has runs; no traceback before
 
 
 def chromium() -> str:
@@ -50,7 +51,7 @@ def figures(dom: str) -> list[Path]:
 def test_index_renders_with_its_chapters():
     dom = rendered_dom("index.html")
     assert "Slit-check dams" in dom
-    for page in ("model", "verification", "validation", "fidelity", "performance", "design"):
+    for page in ("model", "verification", "validation", "fidelity", "performance", "design", "release_v1"):
         assert f'href="{page}.html"' in dom, f"the index does not link {page}.html"
 
 

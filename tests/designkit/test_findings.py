@@ -89,3 +89,8 @@ def test_energy_breaking_at_half_is_shifted_and_a_strong_slope_dependence_fails(
 def test_an_empty_table_shows_nothing():
     empty = pd.DataFrame(columns=["theta_over_phi", "phi", "s_over_r", "mechanism", "E_m", "E_K", "seed"])
     assert {f.verdict for f in check_findings(empty)} == {"not shown"}
+
+
+def test_points_of_fewer_than_three_runs_do_not_count():
+    single = {k: (v[0][:1], v[1], v[2]) for k, v in article_like().items()}  # one seed per point, as in v0
+    assert set(verdicts(single).values()) == {"not shown"}
