@@ -1,6 +1,7 @@
 """Command line: ``python -m designkit recommend ...``, ``python -m designkit report ... --out FILE``,
 ``python -m designkit select`` and ``python -m designkit adaptive SWEEP --budget N --batch-dir DIR`` (an
-initial sweep, then the acquisition rule's batches: :mod:`designkit.adaptive`).
+initial sweep, then the acquisition rule's batches: :mod:`designkit.adaptive`); ``python -m designkit
+initial-design --other-phis 20,25,35 --scaling holds --out FILE`` writes release v1's initial sweep.
 
 Exit status: 0 on success (and after a ``--dry-run`` plan), 2 on invalid input (an argument out of range, a
 release or store that cannot be read), 3 when ``--on-outside raise`` refuses a query outside the sampled region,
@@ -165,7 +166,62 @@ def _parser():
     where.add_argument("--scheduler", default=None, help="address of a Dask scheduler, e.g. tcp://host:8786")
     ada.add_argument("--work-dir", type=_path, default=None,
                      help="keep each run's folder (and its checkpoints) here (default: temporary folders)")
+    ini = sub.add_parser("initial-design",
+                         help="write release v1's initial design (designkit.adaptive.initial_design) as a sweep file")
+    ini.add_argument("--other-phis", required=True,
+                     help="the angles of repose [deg] sampled beside --main-phi, comma-separated (required)")
+    ini.add_argument("--scaling", required=True, choices=("holds", "refuted", "not-shown"),
+                     help="the phi study's theta/phi claim: holds samples the other phi on the sparse grid, "
+                          "refuted or not-shown on the full one (required)")
+    ini.add_argument("--main-phi", type=float, default=30.0, help="the fully sampled angle of repose [deg] (default 30)")
+    ini.add_argument("--fidelity", default="quick", help="the DEM preset of the campaign (default quick)")
+    ini.add_argument("--physics-version", type=int, default=None,
+                     help="physics version of the runs (default: this engine's)")
+    ini.add_argument("--name", default="v1", help="the sweep's name (default v1)")
+    ini.add_argument("--out", type=_path, required=True, help="the sweep file to write; never overwritten (required)")
     return parser
+
+
+def _initial_design(args) -> int:
+    import dem
+    from database.sweep import parse_sweep
+    from dem.constitutive import repose_angle_range
+    from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS
+
+    from .adaptive import initial_design, sweep_text
+
+    try:
+        others = [float(v) for v in args.other_phis.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"--other-phis: comma-separated angles [deg], got {args.other_phis!r}") from None
+    out = Path(args.out)
+    if out.exists():
+        raise ValueError(f"--out: {out} exists; a campaign's initial design is never overwritten")
+    physics = dem.PHYSICS_VERSION if args.physics_version is None else args.physics_version
+    if physics not in MATERIAL_MAP_OF_PHYSICS:
+        raise ValueError(f"--physics-version: one of {sorted(MATERIAL_MAP_OF_PHYSICS)}, got {physics}")
+    lo, hi = repose_angle_range(MATERIAL_MAP_OF_PHYSICS[physics])
+    outside = [p for p in [args.main_phi] + others if not lo < p <= hi]
+    if outside:
+        raise ValueError(f"--other-phis/--main-phi: {', '.join(f'{p:g}' for p in outside)} deg outside the range of "
+                         f"physics {physics}'s material map ({MATERIAL_MAP_OF_PHYSICS[physics]}), "
+                         f"{lo:.2f} < phi <= {hi:.2f} deg")
+    design = initial_design(others, scaling_holds=args.scaling == "holds", main_phi=args.main_phi,
+                            fidelity=args.fidelity, name=args.name)
+    command = (f"python -m designkit initial-design --other-phis {args.other_phis} --scaling {args.scaling} "
+               f"--main-phi {args.main_phi:g} --fidelity {args.fidelity} --physics-version {physics} "
+               f"--name {args.name} --out {out.as_posix()}")
+    comment = (f"Initial design of release {args.name} (designkit.adaptive.initial_design), written by\n  {command}\n"
+               f"phi study's theta/phi claim: {args.scaling}; {len(design.points)} barrier runs, each (theta, phi) "
+               f"with its undisturbed runs.")
+    text = sweep_text(args.name, args.fidelity, design.points, physics, comment=comment)
+    parse_sweep(text, source=str(out))  # refuse before writing what the runner would refuse
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open(out, "x", encoding="utf-8") as fh:
+        fh.write(text)
+    print(f"wrote {out}: {len(design.points)} barrier runs at phi = "
+          f"{', '.join(f'{p:g}' for p in [args.main_phi] + others)} deg, physics {physics}, preset {args.fidelity}")
+    return 0
 
 
 def _adaptive(args) -> int:
@@ -187,7 +243,7 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     try:
         return {"recommend": _recommend, "report": _report, "select": _select,
-                "adaptive": _adaptive}[args.command](args)
+                "adaptive": _adaptive, "initial-design": _initial_design}[args.command](args)
     except DryRun as exc:
         print(f"{exc}", file=sys.stderr)
         return 0

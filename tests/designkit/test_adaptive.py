@@ -178,3 +178,25 @@ def test_the_initial_design_of_v1_is_the_books_plan():
         initial_design((30.0,), scaling_holds=True)
     with pytest.raises(ValueError, match="scaling_holds must be True or False"):
         initial_design((25.0,), scaling_holds="yes")
+
+
+def test_the_command_line_writes_the_initial_design_once_and_refuses_a_phi_outside_the_map(tmp_path, capsys):
+    from database.sweep import load_sweep
+    from designkit.__main__ import main
+
+    out = tmp_path / "v1.toml"
+    assert main(["initial-design", "--other-phis", "20,25,35", "--scaling", "not-shown", "--physics-version", "4",
+                 "--out", str(out)]) == 0
+    sweep = load_sweep(out)
+    assert len(sweep.points) == 4 * 147 and sweep.physics_version == 4 and sweep.fidelity == "quick"
+    assert "--scaling not-shown" in out.read_text().splitlines()[1]  # the command that wrote it, in its header
+    sparse = tmp_path / "sparse.toml"
+    assert main(["initial-design", "--other-phis", "20,25,35", "--scaling", "holds", "--out", str(sparse)]) == 0
+    assert len(load_sweep(sparse).points) == 147 + 3 * 60
+    capsys.readouterr()
+    assert main(["initial-design", "--other-phis", "20", "--scaling", "holds", "--out", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err  # never overwritten
+    assert main(["initial-design", "--other-phis", "20,45", "--scaling", "holds", "--physics-version", "4",
+                 "--out", str(tmp_path / "x.toml")]) == 2
+    err = capsys.readouterr().err
+    assert "--other-phis" in err and "45" in err and "36.96" in err and not (tmp_path / "x.toml").exists()
