@@ -173,7 +173,8 @@ def _parser():
     ini.add_argument("--scaling", required=True, choices=("holds", "refuted", "not-shown"),
                      help="the phi study's theta/phi claim: holds samples the other phi on the sparse grid, "
                           "refuted or not-shown on the full one (required)")
-    ini.add_argument("--main-phi", type=float, default=30.0, help="the fully sampled angle of repose [deg] (default 30)")
+    ini.add_argument("--main-phi", type=float, default=30.0,
+                     help="the fully sampled angle of repose [deg] (default 30)")
     ini.add_argument("--fidelity", default="quick", help="the DEM preset of the campaign (default quick)")
     ini.add_argument("--physics-version", type=int, default=None,
                      help="physics version of the runs (default: this engine's)")
