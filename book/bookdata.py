@@ -62,8 +62,9 @@ def v1_table() -> dict:
 
     names = {m["name"] for m in database.list_releases(STORE)}
     if not V1_SWEEP.exists():
-        return {"status": f"the campaign of release {V1} has not started ({V1_SWEEP.name} is not written yet)",
-                "table": None, "runs": None}
+        state = (f"release {V1} exists, but its initial sweep {V1_SWEEP.name} is missing" if V1 in names
+                 else f"the campaign of release {V1} has not started ({V1_SWEEP.name} is not written yet)")
+        return {"status": state, "table": None, "runs": None}
     sweep = load_sweep(V1_SWEEP)
     if V1 in names:
         runs = database.load(V1, root=STORE)

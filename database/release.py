@@ -233,6 +233,16 @@ def read_manifest_file(path: str | Path) -> dict:
     not_final = manifest.get("not_final", [])
     if not (isinstance(not_final, list) and all(isinstance(e, str) for e in not_final)):
         raise IntegrityError(f"release manifest {path} is damaged: its 'not_final' is not a list of run ids; {repair}")
+    for key in ("fidelities", "git_commits"):
+        counts = manifest.get(key, {})
+        if not (isinstance(counts, dict) and all(isinstance(k, str) and _is_int(v) for k, v in counts.items())):
+            raise IntegrityError(f"release manifest {path} is damaged: its {key!r} is not an object of run counts; "
+                                 f"{repair}")
+    points = manifest.get("points", [])
+    if not (isinstance(points, list) and all(isinstance(e, dict) and _is_int(e.get("n_runs"))
+                                             and _is_int(e.get("n_final")) for e in points)):
+        raise IntegrityError(f"release manifest {path} is damaged: its 'points' is not a list of points with run "
+                             f"counts n_runs and n_final; {repair}")
     return manifest
 
 
@@ -247,11 +257,19 @@ def manifest_problems(manifest: dict, path: str | Path | None = None) -> list[st
     runs = manifest["runs"]
     if manifest["n_runs"] != len(runs):
         problems.append(f"n_runs is {manifest['n_runs']} but {len(runs)} runs are listed")
-    points = manifest.get("points")
-    if isinstance(points, list) and points:
-        n_points = sum(int(e.get("n_runs", 0)) for e in points if isinstance(e, dict))
+    # the per-preset, per-commit and per-point counts (manifests made before them lack them)
+    for key in ("fidelities", "git_commits"):
+        if key in manifest and sum(manifest[key].values()) != len(runs):
+            problems.append(f"its {key} count {sum(manifest[key].values())} runs but {len(runs)} runs are listed")
+    if "points" in manifest:
+        n_points = sum(e["n_runs"] for e in manifest["points"])
         if n_points != len(runs):
             problems.append(f"its points count {n_points} runs but {len(runs)} runs are listed")
+        n_final = sum(e["n_final"] for e in manifest["points"])
+        listed_not_final = set(manifest.get("not_final", [])) & {entry["run_id"] for entry in runs}
+        if "not_final" in manifest and n_final != len(runs) - len(listed_not_final):
+            problems.append(f"its points count {n_final} final runs but {len(runs)} runs are listed, "
+                            f"{len(listed_not_final)} of them not final")
     counts = Counter(entry["run_id"] for entry in runs)
     twice = sorted(r for r, n in counts.items() if n > 1)
     if twice:

@@ -184,8 +184,8 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
         try:
             runs = database.load(database.WORKING, root=root, physics_version=_physics(sweep, campaign))
         except database.ReleaseError:
-            return pd.DataFrame(columns=["theta_over_phi", "phi", "s_over_r", "mechanism", "E_m", "seed",
-                                         "wall_seconds"])
+            return pd.DataFrame(columns=["theta_over_phi", "phi", "s_over_r", "mechanism", "E_m", "E_K", "seed",
+                                         "final", "wall_seconds", "run_id"])
         return campaign_table(runs, sweep, commit)
 
     show = campaign.get("progress", True)
@@ -195,11 +195,12 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
         workers = campaign.get("workers")
         parallel = 1 if workers == 0 else (workers or os.cpu_count() or 1)  # 0: in this process
 
-    def say(current):
+    def say(current=None):
         if show:
+            current = table() if current is None else current
             print(progress_line(sweep.name, len(current), budget, current["wall_seconds"], parallel), flush=True)
 
-    say(table())
+    say()
     run_campaign(sweep, root=root, **campaign)
     report.batches.append(str(getattr(sweep, "source", sweep.name)))
     tried = set()  # the points of the batch files run so far
@@ -208,6 +209,7 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
         k += 1
         path = batch_dir / f"{sweep.name}-batch{k}.toml"
         if path.exists():  # written before an interruption: run it again, stored runs are skipped
+            say()
             earlier = load_sweep(path)
             run_campaign(earlier, root=root, **campaign)
             report.batches.append(str(path))
@@ -260,8 +262,8 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
 def progress_line(name: str, done: int, budget: int, wall_seconds, parallel: int | None) -> str:
     """One line of the campaign's progress: barrier runs ``done`` of the ``budget``, runs left, and the time left
     if every run left costs the median of ``wall_seconds`` (the campaign's finished barrier runs [s]) with
-    ``parallel`` runs at once (None, on a Dask cluster: the median cost only); "unknown" before any run has
-    finished."""
+    ``parallel`` runs at once, in rounds of that many (ceil(left / parallel) medians); None, on a Dask cluster:
+    the median cost only; "unknown" before any run has finished."""
     left = max(int(budget) - int(done), 0)
     walls = [float(t) for t in wall_seconds if t is not None and math.isfinite(float(t)) and float(t) > 0]
     if not walls:
@@ -271,7 +273,7 @@ def progress_line(name: str, done: int, budget: int, wall_seconds, parallel: int
         if parallel is None:
             eta = f"{median:.0f} s a run (median of {len(walls)})"
         else:
-            hours = left * median / max(int(parallel), 1) / 3600.0
+            hours = math.ceil(left / max(int(parallel), 1)) * median / 3600.0
             eta = (f"about {hours:.1f} h left at {median:.0f} s a run (median of {len(walls)}), "
                    f"{max(int(parallel), 1)} at once")
     return f"campaign {name}: {done} of {budget} barrier runs done, {left} left; {eta}"

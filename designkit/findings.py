@@ -16,15 +16,17 @@ the points a rule needs.
   comes earlier in R, P, B, I than that of a settled point at a smaller S/r on the same line. Holds with at least
   one steep line of three settled points and no inversion; fails with any inversion.
 * ``progressive_band``, "around S/r ≈ 6-7 progressive clogging dominates" (SPEC §3; the article's P is at S/r 5):
-  holds when every steep line has a point whose modal letter is P at 5 <= S/r <= 8; fails when no steep line has
-  a P-modal point at all; shifted otherwise (P dominates somewhere, not in that band on every steep line).
+  read from modal letters, settled or not (P is a border state, rarely unanimous; a tie gives no letter). Over the
+  steep lines that sample an opening in 5 <= S/r <= 8: holds when each has a P-modal point there; fails when no
+  steep line has a P-modal point at any opening; shifted otherwise (P dominates somewhere, not in that band on
+  every such line). Not shown for a φ without such a line.
 * ``small_openings``, "S/r < 4 gives rapid clogging and full retention" (SPEC §3): every settled point with
   S/r < 4 is R with mean E_m >= 0.9: holds; shifted when all are R but some mean E_m is below 0.9; fails when
   a settled point there is not R.
-* ``wide_openings``, "S/r > 9 is ineffective" (SPEC §3; Fig. 15's S/r 10 is I): on steep lines, every settled
-  point with S/r >= 10 is I: holds; shifted when some are not but every steep line reaches a settled I at a
-  larger opening (the threshold moved up); fails when a steep line has settled points at S/r >= 10 and no
-  settled I.
+* ``wide_openings``, "S/r > 9 is ineffective" (SPEC §3; Fig. 15's S/r 10 is I): per steep line with settled
+  points at S/r >= 10: holds when all of them are I; shifted when those that are not I all lie below the line's
+  first settled I (the threshold moved up); fails otherwise: no settled I there, or a settled point that is not I
+  at a wider opening than a settled I.
 * ``theta_over_phi``, "the interplay of gravity and friction is best represented by θ/φ" (article, after
   Fig. 10): at each (θ/φ, S/r) settled at the main φ (30°) and at another φ, the two *agree* when their letters
   are equal and their mean E_m differ by at most 0.10. Holds when at least 90 % of at least five such
@@ -113,14 +115,15 @@ def _progressive_band(stats):
     verdicts, evidence = [], []
     lo, hi = P_BAND
     for phi, at_phi in stats.groupby("phi"):
-        where = []
+        where, testable = [], []
         for t, p, line in _steep_lines(at_phi):
             p_points = line[line["modal"] == "P"]["s_over_r"].tolist()
             where.append((t, p_points))
-        if not where:
+            if ((line["s_over_r"] >= lo) & (line["s_over_r"] <= hi)).any():
+                testable.append(any(lo <= s <= hi for s in p_points))
+        if not testable:
             continue
-        in_band = [any(lo <= s <= hi for s in pts) for _, pts in where]
-        if all(in_band):
+        if all(testable):
             verdicts.append("holds")
         elif not any(pts for _, pts in where):
             verdicts.append("fails")
@@ -163,17 +166,20 @@ def _wide_openings(stats):
                 continue
             not_i = wide[wide["modal"] != "I"]
             first_i = wide[wide["modal"] == "I"]["s_over_r"]
+            others = ", ".join(f"{r.modal} at S/r {r.s_over_r:g}" for r in not_i.itertuples())
             if not_i.empty:
                 verdicts.append("holds")
                 evidence.append(f"φ {phi:g} θ/φ {t:.2f}: I at every settled S/r >= {WIDE_S_OVER_R:g}")
-            elif len(first_i) and first_i.min() > not_i["s_over_r"].max():
+            elif first_i.empty:
+                verdicts.append("fails")
+                evidence.append(f"φ {phi:g} θ/φ {t:.2f}: {others}, no settled I")
+            elif first_i.min() > not_i["s_over_r"].max():
                 verdicts.append("shifted")
-                evidence.append(f"φ {phi:g} θ/φ {t:.2f}: " + ", ".join(
-                    f"{r.modal} at S/r {r.s_over_r:g}" for r in not_i.itertuples()) + f", I from S/r {first_i.min():g}")
+                evidence.append(f"φ {phi:g} θ/φ {t:.2f}: {others}, I from S/r {first_i.min():g}")
             else:
                 verdicts.append("fails")
-                evidence.append(f"φ {phi:g} θ/φ {t:.2f}: " + ", ".join(
-                    f"{r.modal} at S/r {r.s_over_r:g}" for r in not_i.itertuples()) + " and no settled I beyond")
+                evidence.append(f"φ {phi:g} θ/φ {t:.2f}: {others}, not I beyond the first settled I "
+                                f"(S/r {first_i.min():g})")
     return _worst(verdicts), evidence
 
 

@@ -159,4 +159,12 @@ def test_a_release_records_its_presets_commits_and_the_runs_of_each_point(tmp_pa
     assert [p["theta"] for p in manifest["points"]] == [10.0, 11.0, 12.0]
     assert database.verify(tmp_path).ok
     assert manifest_problems({**manifest, "points": manifest["points"][:1]}) == [
-        "its points count 2 runs but 4 runs are listed"]
+        "its points count 2 runs but 4 runs are listed",
+        "its points count 2 final runs but 4 runs are listed, 1 of them not final"]
+    assert manifest_problems({**manifest, "fidelities": {"quick": 3}}) == [
+        "its fidelities count 3 runs but 4 runs are listed"]
+    path = tmp_path / "releases" / "v0.json"
+    for damaged in ({"points": [{"n_runs": None, "n_final": 1}]}, {"git_commits": {"abc": "x"}}):
+        path.write_text(json.dumps({**manifest, **damaged}))
+        with pytest.raises(IntegrityError, match=list(damaged)[0]):
+            read_manifest_file(path)

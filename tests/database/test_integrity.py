@@ -123,8 +123,9 @@ def test_an_intact_release_loads_and_its_hashes_are_cached(tmp_path, monkeypatch
 
 
 def _drop_run(root: Path, release: str, index: int) -> str:
-    """Remove one run from a manifest and adjust n_runs, as a careful edit would (dropping the per-point counts,
-    which a manifest may lack, so that it still agrees with itself); return the run id."""
+    """Remove one run from a manifest and adjust n_runs, as a careful edit would (dropping the per-preset,
+    per-commit and per-point counts, which a manifest may lack, so that it still agrees with itself); return the
+    run id."""
     path = root / "releases" / f"{release}.json"
     manifest = json.loads(path.read_text())
     dropped = manifest["runs"].pop(index)["run_id"]

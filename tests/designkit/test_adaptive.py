@@ -88,12 +88,17 @@ def test_the_campaign_prints_runs_done_runs_left_and_the_time_left(tmp_path, cap
     assert lines[-1].startswith(f"campaign step: {report.barrier_runs} of 100 barrier runs done, "
                                 f"{100 - report.barrier_runs} left;")
     assert len(lines) == 4
+    again, _ = campaign(tmp_path, budget=100, wall=120.0, progress=True)  # resumed: a line before each batch file
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("campaign step:")]
+    assert len(lines) == 4 and all(f"{report.barrier_runs} of 100" in line for line in lines[1:])
 
 
 def test_progress_line_spreads_the_runs_left_over_the_runs_at_once():
     from designkit.adaptive import progress_line
     assert progress_line("v1", 10, 20, [100.0, 300.0, 200.0], 2) == (
         "campaign v1: 10 of 20 barrier runs done, 10 left; about 0.3 h left at 200 s a run (median of 3), 2 at once")
+    # one run left on two workers still takes a whole run
+    assert "about 0.1 h left at 360 s" in progress_line("v1", 19, 20, [360.0], 2)
     assert progress_line("v1", 25, 20, [100.0], 2).startswith("campaign v1: 25 of 20 barrier runs done, 0 left;")
     assert progress_line("v1", 1, 20, [float("nan"), 50.0], None) == (
         "campaign v1: 1 of 20 barrier runs done, 19 left; 50 s a run (median of 1)")

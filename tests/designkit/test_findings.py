@@ -44,7 +44,9 @@ def test_an_inversion_between_settled_points_fails_the_order_and_a_split_point_d
 
 
 def test_a_progressive_band_outside_6_7_is_shifted_and_none_at_all_fails():
-    assert verdicts(article_like(shift=4.0))["progressive_band"] == "shifted"  # P at S/r 10 only
+    later = article_like(shift=4.0)
+    later[(7 / 6, 30.0, 6.0)] = ["R"] * 3  # the band sampled, and R there: P at S/r 10 only
+    assert verdicts(later)["progressive_band"] == "shifted"
     no_p = {k: (["B"] * 3 if v[0][0] == "P" else v[0], v[1], v[2]) for k, v in article_like().items()}
     assert verdicts(no_p)["progressive_band"] == "fails"
 
@@ -67,7 +69,8 @@ def test_wide_openings_clogging_beyond_10_shift_the_threshold_or_fail_it():
 
 def test_theta_over_phi_collapse_is_judged_by_the_share_of_agreeing_comparisons():
     assert verdicts({**article_like(30.0), **article_like(25.0)})["theta_over_phi"] == "holds"
-    # P from S/r 8 at 25 deg: S/r 2, 4 and 14 agree, 8 and 10 do not (3 of 5 per slope): shifted
+    # P from S/r 8 at 25 deg: matched openings 2, 4, 8, 10 (12 and 16 are not sampled at 30 deg); 2 and 4 agree,
+    # 8 (P against B) and 10 (B against I) do not: 4 of 8 comparisons, 50 %, which is not below one half
     assert verdicts({**article_like(30.0), **article_like(25.0, shift=2.0)})["theta_over_phi"] == "shifted"
     later = {(t, 25.0, s): ["R" if s < 14 else "B"] * 3  # R up to S/r 10
              for t in (2 / 3, 7 / 6) for s in (2.0, 4.0, 6.0, 8.0, 10.0, 14.0)}
@@ -94,3 +97,17 @@ def test_an_empty_table_shows_nothing():
 def test_points_of_fewer_than_three_runs_do_not_count():
     single = {k: (v[0][:1], v[1], v[2]) for k, v in article_like().items()}  # one seed per point, as in v0
     assert set(verdicts(single).values()) == {"not shown"}
+
+
+def test_a_wide_opening_that_clogs_beyond_an_ineffective_one_fails_and_a_line_without_the_band_is_not_judged():
+    pts = article_like()
+    pts[(7 / 6, 30.0, 14.0)] = ["B"] * 3  # I at 10, B at 14: not I beyond the first settled I
+    found = {f.name: f for f in check_findings(table(pts))}
+    assert found["wide_openings"].verdict == "fails"
+    assert "not I beyond the first settled I" in " ".join(found["wide_openings"].evidence)
+    # a steep line sampling no opening in [5, 8] says nothing about the band; the other lines decide
+    pts = article_like()
+    pts.update({(4 / 3, 30.0, s): ["R" if s < 10 else "I"] * 3 for s in (2.0, 4.0, 10.0)})
+    assert verdicts(pts)["progressive_band"] == "holds"
+    only = {k: v for k, v in pts.items() if k[0] == 4 / 3}
+    assert verdicts(only)["progressive_band"] == "not shown"
