@@ -152,6 +152,10 @@ class Recommendation:
     s_over_r_min_interval, s_over_r_max_interval: 90 % intervals of the band's edges [-] over bootstrap refits
         of the models (None when the release is too small to resample); ``band_met_fraction``: the fraction of
         refits in which the objective is met.
+    material (dict | None): the friction the release's runs take for ``phi``: ``mu_s``, ``mu_r`` [-], the
+        material ``map`` of its ``physics_version`` (None for a version this engine cannot make). φ alone does
+        not fix the outcome in this engine (the book's φ study: another material of the same φ broke less
+        energy), so the answer is for debris of this friction.
     """
 
     r_star: float
@@ -180,6 +184,7 @@ class Recommendation:
     s_over_r_min_interval: tuple[float, float] | None = None
     s_over_r_max_interval: tuple[float, float] | None = None
     band_met_fraction: float | None = None
+    material: dict | None = None
 
     def to_dict(self) -> dict:
         """Plain dict (tuples as lists), for JSON."""
@@ -224,6 +229,18 @@ def _material_maps() -> tuple[str, ...]:
     (:data:`dem.scenes.slit_dam.MATERIAL_MAP_OF_PHYSICS`)."""
     from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS
     return tuple(sorted(set(MATERIAL_MAP_OF_PHYSICS.values())))
+
+
+def material_of_release(phi: float, located: Located) -> dict | None:
+    """The friction (μ_s, μ_r) [-] the runs of ``located``'s release take for ``phi`` [deg], with the material map
+    of its physics version; None for a version this engine cannot make."""
+    from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS
+    version = int(located.manifest["physics_version"])
+    name = MATERIAL_MAP_OF_PHYSICS.get(version)
+    if name is None:
+        return None
+    mu_s, mu_r = friction_from_repose_angle(phi, name)
+    return {"mu_s": float(mu_s), "mu_r": float(mu_r), "map": name, "physics_version": version}
 
 
 def check_phi_for_release(phi: float, located: Located) -> None:
@@ -850,7 +867,7 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
         source=source, release=surrogate.release, warnings=tuple(warn), origin=located.origin,
         store=str(located.root), band_rule=band.rule, meets_objective=band.met, why=band.why, parameters=params,
         s_over_r_min_interval=edges.get("min"), s_over_r_max_interval=edges.get("max"),
-        band_met_fraction=edges.get("met_fraction"))
+        band_met_fraction=edges.get("met_fraction"), material=material_of_release(phi, located))
 
 
 def scan_grid(surrogate, theta_over_phi: float, phi: float) -> np.ndarray:

@@ -47,6 +47,11 @@ def answer_text(rec) -> list[str]:
     lines.append(f"  mechanism {rec.mechanism} with probability {rec.probability:.2f} (mean over the band)")
     lines.append(f"  E_m = {rec.E_m:.2f} (90 % interval {lo:.2f} to {hi:.2f}), "
                  f"E_K = {rec.E_K:.2f} (90 % interval {klo:.2f} to {khi:.2f}), at the band centre")
+    if rec.material is not None:
+        m = rec.material
+        lines.append(f"  material: mu_s = {m['mu_s']:.3f}, mu_r = {m['mu_r']:.4f}, the friction of phi = {rec.phi:g} "
+                     f"deg in this release ({m['map']} map, physics {m['physics_version']}); phi alone does not fix "
+                     f"the outcome (book: the phi study), so the answer is for debris of this friction")
     data = "the shipped database" if rec.origin == "shipped" else "your own runs"
     how = "fresh DEM runs made now and " if rec.source == "dem" else ""
     lines.append(f"  source: {how}{data}, release {rec.release} of store {rec.store}")

@@ -311,3 +311,19 @@ def test_release_of_named_runs(tmp_path):
         database.create_release(store, "mixed", run_ids=ids)
     with pytest.raises(database.ReleaseError, match="not successful runs"):
         database.create_release(store, "absent", run_ids=[current[0], "no-such-run"])
+
+
+def test_the_answer_names_the_friction_its_release_takes_for_phi(synthetic_store):
+    from dem.constitutive import friction_from_repose_angle
+    from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS
+    from designkit.report import answer_text
+    from designkit.stores import locate
+
+    rec = designkit.recommend_slit(0.5, 30.0, 30.0, root=synthetic_store)
+    version = int(locate(None, synthetic_store).manifest["physics_version"])
+    name = MATERIAL_MAP_OF_PHYSICS[version]
+    mu_s, mu_r = friction_from_repose_angle(30.0, name)
+    assert rec.material == {"mu_s": mu_s, "mu_r": mu_r, "map": name, "physics_version": version}
+    line = next(line for line in answer_text(rec) if line.strip().startswith("material:"))
+    assert f"mu_s = {mu_s:.3f}" in line and f"{name} map, physics {version}" in line
+    assert rec.to_dict()["material"]["mu_r"] == mu_r
