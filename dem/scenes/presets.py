@@ -3,9 +3,10 @@
 Slit dam (:data:`SLIT_DAM_PRESETS`). Each field can be overridden one by one in
 :class:`dem.scenes.slit_dam.SlitDamParameters`. The presets are
 judged by the speed-versus-accuracy study (``benchmarks/fidelity_study.py``, book chapter "Speed versus
-accuracy"): ``quick`` passed its decision rule at all six points and so builds the design database (since the
-variant ``quick_dt6`` joined the study's pooled scatter, its bound at θ/φ = 1.17, S/r = 10 is 0.054, just over
-the margin: undecided there by the letter of the rule until a fourth seed; see the chapter). Its removal
+accuracy"): ``quick`` passed its decision rule at all six points and so builds the design database (the variant
+``quick_dt6``'s seeds widened the study's pooled scatter at θ/φ = 1.17, S/r = 10 and left ``quick`` undecided
+there, bound 0.054; ``quick_dt8``'s narrowed it again, bound 0.0497: equivalent by the letter of the rule, at a
+thin margin; see the chapter). Neither coarser step stood in, so release v1 is run at ``quick`` too. Its removal
 of the grains 2 m past the barrier could act on the flow upstream only through a grain coming back against the
 slope, and none was seen to: in checkpoints of the study's runs that keep them, no grain beyond 2 m moved back
 or lay at rest, the slowest moving away at 0.7 m/s (``benchmarks/downstream_grains.py``). The time limit is the
