@@ -14,7 +14,8 @@ validation saw ψ_peak move 0.5° and ψ_res 0.3° per halving around I = 4e-4, 
 expected; each halving doubles a test's cost, 500 s at I = 5e-4 on one core.)
 
 Runs (``--work``, default ``benchmarks/results/material_psi_runs``, one folder per pair and rate): a finished
-test is read, not rerun, and an interrupted one resumes from its checkpoint; the summary ``benchmarks/results/material_psi.json`` is rewritten after every test.
+test is read, not rerun, and an interrupted one resumes from its checkpoint; the summary
+``benchmarks/results/material_psi.json`` is rewritten after every test.
 
     python -m benchmarks.material_psi [--pairs 0,1,2,3,4] [--workers 1] [--work DIR]
 """

@@ -19,10 +19,16 @@ MECHANISM_COLOURS = {"R": "#b2182b", "P": "#ef8a62", "B": "#67a9cf", "I": "#9999
 MECHANISM_NAMES = {"R": "rapid", "P": "progressive", "B": "bidimensional", "I": "ineffective"}
 
 
+def _mechanism_legend(ax, **where):
+    """The four mechanisms' colours and names as the legend of ``ax``, placed by ``where`` (loc, bbox_to_anchor)."""
+    from matplotlib.patches import Patch
+    ax.legend(handles=[Patch(color=MECHANISM_COLOURS[m], label=f"{m}: {MECHANISM_NAMES[m]}") for m in MECHANISMS],
+              fontsize="small", **where)
+
+
 def state_diagram(ax, surrogate, *, phi: float | None = None, resolution: int = 120):
     """Most probable mechanism over the sampled S/r and θ/φ ranges at ``phi`` (default the most sampled)."""
     from matplotlib.colors import ListedColormap
-    from matplotlib.patches import Patch
 
     table = surrogate.table
     phi = float(table["phi"].mode()[0]) if phi is None else phi
@@ -39,8 +45,7 @@ def state_diagram(ax, surrogate, *, phi: float | None = None, resolution: int = 
     for m in MECHANISMS:
         pts = rows[rows["mechanism"] == m]
         ax.scatter(pts["s_over_r"], pts["theta_over_phi"], c=MECHANISM_COLOURS[m], edgecolors="k", s=40, zorder=3)
-    ax.legend(handles=[Patch(color=MECHANISM_COLOURS[m], label=f"{m}: {MECHANISM_NAMES[m]}") for m in MECHANISMS],
-              loc="upper right", fontsize="small")
+    _mechanism_legend(ax, loc="upper right")
     ax.set_xlabel("S/r [-]")
     ax.set_ylabel(r"$\theta/\phi$ [-]")
     ax.set_title(f"Clogging mechanism, phi = {phi:g} deg (release {surrogate.release})")
@@ -95,7 +100,7 @@ def replicate_state_diagram(ax, stats, *, phi: float, title: str | None = None):
     a bar whose segments are the frequencies of R, P, B and I over the point's runs, in that order, and its run
     count above it. Bars are 0.8 of the closest spacing of the sampled S/r wide and 0.5 of that of θ/φ high.
     Raises ValueError when ``stats`` has no point at ``phi``."""
-    from matplotlib.patches import Patch, Rectangle
+    from matplotlib.patches import Rectangle
 
     rows = stats[np.isclose(stats["phi"].to_numpy(float), phi)]
     if rows.empty:
@@ -120,8 +125,7 @@ def replicate_state_diagram(ax, stats, *, phi: float, title: str | None = None):
         ax.text(r.s_over_r, y + height * 1.08, str(r.n), ha="center", va="bottom", fontsize="x-small")
     ax.set_xlim(rows["s_over_r"].min() - width, rows["s_over_r"].max() + width)
     ax.set_ylim(rows["theta_over_phi"].min() - 1.5 * height, rows["theta_over_phi"].max() + 1.5 * height)
-    ax.legend(handles=[Patch(color=MECHANISM_COLOURS[m], label=f"{m}: {MECHANISM_NAMES[m]}") for m in MECHANISMS],
-              loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")  # beside the points, not on them
+    _mechanism_legend(ax, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the points, not on them
     ax.set_xlabel("S/r [-]")
     ax.set_ylabel(r"$\theta/\phi$ [-]")
     ax.set_title(title if title is not None else f"Mechanism frequencies over the seeds, phi = {phi:g} deg")

@@ -231,12 +231,18 @@ def _material_maps() -> tuple[str, ...]:
     return tuple(sorted(set(MATERIAL_MAP_OF_PHYSICS.values())))
 
 
+def _map_of_release(located: Located) -> tuple[int, str | None]:
+    """The release's physics version and the material map its runs took φ through (None: a version this engine
+    cannot make; :data:`dem.scenes.slit_dam.MATERIAL_MAP_OF_PHYSICS`)."""
+    from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS
+    version = int(located.manifest["physics_version"])
+    return version, MATERIAL_MAP_OF_PHYSICS.get(version)
+
+
 def material_of_release(phi: float, located: Located) -> dict | None:
     """The friction (μ_s, μ_r) [-] the runs of ``located``'s release take for ``phi`` [deg], with the material map
     of its physics version; None for a version this engine cannot make."""
-    from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS
-    version = int(located.manifest["physics_version"])
-    name = MATERIAL_MAP_OF_PHYSICS.get(version)
+    version, name = _map_of_release(located)
     if name is None:
         return None
     mu_s, mu_r = friction_from_repose_angle(phi, name)
@@ -248,9 +254,7 @@ def check_phi_for_release(phi: float, located: Located) -> None:
     runs' friction for φ came from that map; :data:`dem.scenes.slit_dam.MATERIAL_MAP_OF_PHYSICS`): that map's
     own refusal (:func:`dem.constitutive.friction_from_repose_angle`, with the range it reaches), naming the
     release; nothing for a version this engine cannot make, whose region alone then bounds the answer."""
-    from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS
-    version = int(located.manifest["physics_version"])
-    name = MATERIAL_MAP_OF_PHYSICS.get(version)
+    version, name = _map_of_release(located)
     if name is None:
         return
     try:

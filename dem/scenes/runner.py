@@ -9,6 +9,7 @@ result, and writing ``result.json`` — so adding a scene is one module.
 """
 from __future__ import annotations
 
+import bisect
 import json
 import math
 import os
@@ -68,7 +69,7 @@ def rest_rule_end(t, K, level: float, below_since: float | None, rest_duration: 
                   latest: float = math.inf, fit_span: float = 2.0, min_samples: int = 5) -> float | None:
     """When the rest rule is expected to end a run [s of simulated time], for the progress bar's time left.
 
-    t, K: the observation times [s] and kinetic energies [J] so far; level: the rest level [J] now;
+    t, K: the observation times [s] (rising) and kinetic energies [J] so far; level: the rest level [J] now;
     below_since: since when K has stayed below it (None: it is above). Below the level, the end is
     ``below_since + rest_duration``; above it, if ln K fell over the last ``fit_span`` [s] of observations (at
     least ``min_samples``; a least-squares line), the time K reaches ``level`` at that rate plus
@@ -77,11 +78,12 @@ def rest_rule_end(t, K, level: float, below_since: float | None, rest_duration: 
     """
     if below_since is not None:
         return min(max(below_since + rest_duration, earliest), latest)
-    t = np.asarray(t, dtype=float)
-    K = np.asarray(K, dtype=float)
-    if t.size < min_samples or not (level > 0.0):
+    if len(t) < min_samples or not (level > 0.0):
         return None
-    keep = (t >= t[-1] - fit_span) & np.isfinite(K) & (K > 0.0)
+    first = bisect.bisect_left(t, t[-1] - fit_span)  # t rises: only the fit's window is read
+    t = np.asarray(t[first:], dtype=float)
+    K = np.asarray(K[first:], dtype=float)
+    keep = np.isfinite(K) & (K > 0.0)
     if keep.sum() < min_samples:
         return None
     slope = np.polyfit(t[keep], np.log(K[keep]), 1)[0]

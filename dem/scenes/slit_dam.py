@@ -587,6 +587,16 @@ class SlitDamScene:
         barrier_walls = np.asarray(geometry["barrier_walls"], dtype=np.int64)
         front_reading = {"velocity": params.front_velocity, "height_quantile": params.front_height_quantile}
 
+        def rest_level(n_upstream: int) -> float:
+            # the rest rule's level [J]: the negligible energy per grain times the grains upstream
+            return params.rest_energy_per_grain * max(int(n_upstream), 1)
+
+        def window_end():
+            # when the stop rule may first end the run [s]: the E_K window after the impact (after the front's
+            # arrival at the barrier's place, plus 1 s, for the undisturbed run); None before it
+            reference = state["t0"] if not params.no_barrier else state["t_front"]
+            return None if reference is None else reference + window + (1.0 if params.no_barrier else 0.0)
+
         def record(s: Simulation):
             # every measurement is of the free grains: the barrier's fixed spheres (if any) are left out
             if s.n_particles:
@@ -626,22 +636,20 @@ class SlitDamScene:
                     n_layers=N_LAYERS)
                 state["clog_t"].append(s.time)
                 state["clogged"].append([bool(c) for c in clogged])
-            rest_level = params.rest_energy_per_grain * max(int(upstream.sum()), 1)
-            track_rest(state, s.time, K, rest_level)
+            track_rest(state, s.time, K, rest_level(upstream.sum()))
             if x.shape[0]:
                 worst, mean = s.overlap_ratios()
                 state["overlap_max"] = max(state.get("overlap_max", 0.0), worst)
                 state["overlap_mean_max"] = max(state.get("overlap_mean_max", 0.0), mean)
 
         def should_stop(s: Simulation):
-            reference = state["t0"] if not params.no_barrier else state["t_front"]
-            if reference is None:
+            start = window_end()
+            if start is None:
                 # the front has not reached the barrier: stop only when everything is at rest upstream
                 if at_rest(state, s.time, params.rest_duration):
                     return "rest"
                 return None
-            window_end = reference + window + (1.0 if params.no_barrier else 0.0)
-            if s.time < window_end:
+            if s.time < start:
                 return None
             if state["n_upstream"] and state["n_upstream"][-1] == 0:
                 return "drained"
@@ -649,7 +657,7 @@ class SlitDamScene:
                 return "rest"
             if params.settle_fraction is not None and measurements.retention_settled(
                     state["t"], state["m_upstream"], state["m_tot"], params.settle_fraction, params.settle_duration,
-                    t_start=window_end):
+                    t_start=start):
                 return "settled"
             return None
 
@@ -660,13 +668,11 @@ class SlitDamScene:
         def estimate_end(s: Simulation):
             # the rest rule's foreseen end (dem.scenes.runner.rest_rule_end), not before the stop rule's window
             # closes; none before the front has reached the barrier (or the barrier's place)
-            reference = state["t0"] if not params.no_barrier else state["t_front"]
-            if reference is None or not state["K"]:
+            start = window_end()
+            if start is None or not state["K"]:
                 return None
-            level = params.rest_energy_per_grain * max(int(state["n_upstream"][-1]), 1)
-            earliest = reference + window + (1.0 if params.no_barrier else 0.0)
-            return rest_rule_end(state["t"], state["K"], level, state["below_since"], params.rest_duration,
-                                 earliest=earliest, latest=params.max_time)
+            return rest_rule_end(state["t"], state["K"], rest_level(state["n_upstream"][-1]), state["below_since"],
+                                 params.rest_duration, earliest=start, latest=params.max_time)
 
         return Observer(record=record, should_stop=should_stop, describe=describe, estimate_end=estimate_end,
                         interval=params.observe_interval, max_time=params.max_time, dt=params.dt)
