@@ -18,8 +18,15 @@ thread each and once with two threads, and prints runs per hour for both ways of
 
 Times depend on the machine and on what else runs on it: run it on a quiet machine and quote the machine.
 
+Every timed run is written as it finishes (``--work``, default ``benchmarks/results/time_to_answer_runs``, one JSON
+per run, named by preset, point, engine and repeat) with the machine and the engine's commit (the last commit that
+touched ``dem/`` or this script); a later invocation reads the runs of the same engine commit instead of repeating
+them, so a benchmark stopped part-way resumes with the next run, and the summary (``--out``) is rewritten after
+every run. Runs of another engine commit, or made while ``dem/`` had uncommitted changes, are never reused.
+
     python -m benchmarks.time_to_answer_vs_liggghts [--points 35:4,35:6,20:10] [--repeats 1] [--fidelity quick]
                                                     [--sleep 0.001,0.5] [--throughput] [--no-liggghts]
+                                                    [--work benchmarks/results/time_to_answer_runs]
                                                     [--out benchmarks/results/time_to_answer_vs_liggghts.json]
 
 LIGGGHTS: ``apt-get install liggghts``.
@@ -40,6 +47,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 DEFAULT_PEER = ROOT.parent / "shared" / "peers" / "liggghts_slit_dam.py"
 DEFAULT_OUT = HERE / "results" / "time_to_answer_vs_liggghts.json"
+DEFAULT_WORK = HERE / "results" / "time_to_answer_runs"
 POINTS = ((35.0, 4.0), (35.0, 6.0), (20.0, 10.0))  # (θ [deg], S/r)
 PHI = 30.0  # [deg]
 SEED = 1
@@ -117,6 +125,37 @@ def throughput(theta, s_over_r, fidelity, sleep) -> dict:
             "runs_per_hour_two_one_thread": 2 * 3600.0 / pair, "runs_per_hour_one_two_thread": 3600.0 / single}
 
 
+def engine_commit() -> str | None:
+    """The engine's commit: the last commit that touched ``dem/`` or this script, or None when either has
+    uncommitted changes (such runs are timed but never reused)."""
+    paths = ["dem", str(Path(__file__).relative_to(ROOT))]
+    try:
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", *paths], cwd=ROOT, capture_output=True,
+                               text=True, check=True).stdout.strip()
+        commit = subprocess.run(["git", "log", "-1", "--format=%H", "--", *paths], cwd=ROOT, capture_output=True,
+                                text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return None if dirty or not commit else commit
+
+
+def recorded(work: Path, name: str, commit: str | None, cpu: str, make) -> dict:
+    """The run ``name`` read from ``work`` if it was timed at this engine commit on this CPU, else ``make()``
+    timed now and written there (atomically) before it is returned."""
+    path = work / f"{name}.json"
+    if commit is not None and path.exists():
+        old = json.loads(path.read_text())
+        if old.get("engine_commit") == commit and old.get("cpu") == cpu:
+            return old["result"]
+    result = make()
+    work.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"engine_commit": commit, "cpu": cpu, "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                               "result": result}, indent=1) + "\n")
+    tmp.replace(path)
+    return result
+
+
 def parse_points(text: str) -> tuple:
     return tuple((float(a), float(b)) for a, b in (item.split(":") for item in text.split(",")))
 
@@ -135,7 +174,9 @@ def main(argv=None) -> int:
     ap.add_argument("--throughput", action="store_true", help="also measure runs per hour at the first point")
     ap.add_argument("--no-liggghts", action="store_true", help="run this engine only")
     ap.add_argument("--peer", type=Path, default=DEFAULT_PEER, help="the LIGGGHTS scene script")
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="result JSON")
+    ap.add_argument("--work", type=Path, default=DEFAULT_WORK,
+                    help="folder of the timed runs, read back at the same engine commit (default %(default)s)")
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="summary JSON (default %(default)s)")
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error("--repeats must be >= 1")
@@ -144,34 +185,54 @@ def main(argv=None) -> int:
         ap.error(f"--fidelity {args.fidelity} releases {SLIT_DAM_PRESETS[args.fidelity]['n_grains']} grains; the "
                  f"LIGGGHTS scene releases 7,640: compare a full preset (quick, standard, paper) or give --no-liggghts")
     cpu = [line for line in Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("model name")]
+    commit = engine_commit()
     report = {"cpu": cpu[0].split(":", 1)[1].strip() if cpu else platform.machine(),
               "python": platform.python_version(), "date": time.strftime("%Y-%m-%d"), "fidelity": args.fidelity,
-              "sleep": args.sleep, "points": []}
-    engine_run(*args.points[0], args.fidelity, args.sleep)  # compile once, outside every timing
+              "sleep": args.sleep, "engine_commit": commit, "points": []}
+    tag = args.fidelity + ("" if args.sleep is None else f"_sleep{args.sleep[0]:g}_{args.sleep[1]:g}")
+    warm = []
+
+    def timed_engine(theta, s_over_r):
+        if not warm:  # compile once, outside every timing, and only when a run is due
+            engine_run(*args.points[0], args.fidelity, args.sleep)
+            warm.append(True)
+        return engine_run(theta, s_over_r, args.fidelity, args.sleep)
+
+    def write():
+        args.out.write_text(json.dumps(report, indent=1) + "\n")
+
     for theta, s_over_r in args.points:
         engine, peer = [], []
-        for _ in range(args.repeats):  # interleaved, so that a drift in load affects both alike
-            engine.append(engine_run(theta, s_over_r, args.fidelity, args.sleep))
-            if not args.no_liggghts:
-                peer.append(liggghts_run(args.peer, theta, s_over_r, engine[-1]["t_end"]))
-        row = {"theta": theta, "s_over_r": s_over_r, "engine": engine, "liggghts": peer,
-               "engine_wall_median": statistics.median(r["wall_seconds"] for r in engine)}
-        if peer:
-            row["liggghts_wall_median"] = statistics.median(peer_seconds(r) for r in peer)
-            row["ratio"] = row["liggghts_wall_median"] / row["engine_wall_median"]
+        row = {"theta": theta, "s_over_r": s_over_r, "engine": engine, "liggghts": peer}
         report["points"].append(row)
+        point = f"{tag}_theta{theta:g}_sr{s_over_r:g}"
+        for k in range(1, args.repeats + 1):  # interleaved, so that a drift in load affects both alike
+            engine.append(recorded(args.work, f"{point}_engine_{k}", commit, report["cpu"],
+                                   lambda: timed_engine(theta, s_over_r)))
+            if not args.no_liggghts:
+                t_end = engine[-1]["t_end"]
+                peer.append(recorded(args.work, f"{point}_liggghts_{k}", commit, report["cpu"],
+                                     lambda: liggghts_run(args.peer, theta, s_over_r, t_end)))
+            row["engine_wall_median"] = statistics.median(r["wall_seconds"] for r in engine)
+            if peer:
+                row["liggghts_wall_median"] = statistics.median(peer_seconds(r) for r in peer)
+                row["ratio"] = row["liggghts_wall_median"] / row["engine_wall_median"]
+            write()
         print(f"theta {theta:g}, S/r {s_over_r:g}: engine {row['engine_wall_median']:.0f} s to its end at "
               f"t = {engine[-1]['t_end']:.1f} s ({engine[-1]['ended_by']}; undisturbed run "
               f"{engine[-1]['undisturbed_wall_seconds']:.0f} s apart)"
               + (f"; LIGGGHTS {row['liggghts_wall_median']:.0f} s for the same duration; ratio {row['ratio']:.2f} "
-                 f"(target {TARGET_RATIO:g})" if peer else ""), flush=True)
+                 f"(target {TARGET_RATIO:g})" if peer else "")
+              + f"; medians of {args.repeats}", flush=True)
     if args.throughput:
-        report["throughput"] = throughput(*args.points[0], args.fidelity, args.sleep)
+        report["throughput"] = recorded(args.work, f"{tag}_throughput_theta{args.points[0][0]:g}_"
+                                        f"sr{args.points[0][1]:g}", commit, report["cpu"],
+                                        lambda: throughput(*args.points[0], args.fidelity, args.sleep))
         t = report["throughput"]
         print(f"throughput at theta {args.points[0][0]:g}, S/r {args.points[0][1]:g}: two one-thread runs side by "
               f"side {t['runs_per_hour_two_one_thread']:.1f} runs/h, one two-thread run "
               f"{t['runs_per_hour_one_two_thread']:.1f} runs/h")
-    args.out.write_text(json.dumps(report, indent=1) + "\n")
+    write()
     print(f"machine: {report['cpu']}; written {args.out}")
     return 0
 
