@@ -19,12 +19,14 @@ thread each and once with two threads, and prints runs per hour for both ways of
 Times depend on the machine and on what else runs on it: run it on a quiet machine and quote the machine.
 
 Every timed run is written as it finishes (``--work``, default ``benchmarks/results/time_to_answer_runs``, one JSON
-per run, named by preset, point, engine and repeat) with the machine and the engine's commit (the last commit that
-touched ``dem/`` or this script); a later invocation reads the runs of the same engine commit instead of repeating
-them, so a benchmark stopped part-way resumes with the next run, and the summary (``--out``) is rewritten after
-every run. Runs of another engine commit, or made while ``dem/`` had uncommitted changes, are never reused.
+per run, named by preset, point, engine and repeat) with the machine and the commit; a later invocation reads the
+runs whose commit has the same timed code (the tree of ``dem/``, the engine run's script and the LIGGGHTS call:
+:func:`timed_code_key`) instead of repeating them, and also reads a point's further recorded runs beyond
+``--repeats``, so a benchmark stopped part-way resumes with the next run and a point measured more often keeps
+all its runs. The summary (``--out``) is rewritten after every run. Runs made while ``dem/`` or this script had
+uncommitted changes are never reused.
 
-    python -m benchmarks.time_to_answer_vs_liggghts [--points 35:4,35:6,20:10] [--repeats 1] [--fidelity quick]
+    python -m benchmarks.time_to_answer_vs_liggghts [--points 35:4,35:6,20:10] [--repeats 1|3,1,1] [--fidelity quick]
                                                     [--sleep 0.001,0.5] [--throughput] [--no-liggghts]
                                                     [--work benchmarks/results/time_to_answer_runs]
                                                     [--out benchmarks/results/time_to_answer_vs_liggghts.json]
@@ -34,8 +36,11 @@ LIGGGHTS: ``apt-get install liggghts``.
 from __future__ import annotations
 
 import argparse
+import functools
+import hashlib
 import json
 import platform
+import re
 import statistics
 import subprocess
 import sys
@@ -125,30 +130,58 @@ def throughput(theta, s_over_r, fidelity, sleep) -> dict:
             "runs_per_hour_two_one_thread": 2 * 3600.0 / pair, "runs_per_hour_one_two_thread": 3600.0 / single}
 
 
+SCRIPT = "benchmarks/time_to_answer_vs_liggghts.py"
+TIMED_CODE = re.compile(r'^(?:PHI|SEED|PEER_DT) = [^\n]*|^ENGINE_RUN = """.*?"""|^def liggghts_run\(.*?(?=^def )',
+                        re.S | re.M)
+
+
+def _git(*args: str) -> str:
+    return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
+
+
 def engine_commit() -> str | None:
-    """The engine's commit: the last commit that touched ``dem/`` or this script, or None when either has
-    uncommitted changes (such runs are timed but never reused)."""
-    paths = ["dem", str(Path(__file__).relative_to(ROOT))]
+    """The commit the runs are timed at (HEAD), or None when ``dem/`` or this script has uncommitted changes
+    (such runs are timed but never reused)."""
     try:
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", *paths], cwd=ROOT, capture_output=True,
-                               text=True, check=True).stdout.strip()
-        commit = subprocess.run(["git", "log", "-1", "--format=%H", "--", *paths], cwd=ROOT, capture_output=True,
-                                text=True, check=True).stdout.strip()
+        return None if _git("status", "--porcelain", "--", "dem", SCRIPT) else _git("rev-parse", "HEAD")
     except (OSError, subprocess.CalledProcessError):
         return None
-    return None if dirty or not commit else commit
+
+
+@functools.lru_cache(maxsize=None)
+def timed_code_key(commit: str) -> str | None:
+    """What a timed run depends on at ``commit``, as one hash: the tree of ``dem/`` and this script's timed code
+    (the engine run's script and the LIGGGHTS call); None if git cannot tell. Runs of two commits with the same
+    key timed the same code."""
+    try:
+        tree, text = _git("rev-parse", f"{commit}:dem"), _git("show", f"{commit}:{SCRIPT}")
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    code = "\n".join(m.group(0) for m in TIMED_CODE.finditer(text))
+    return hashlib.sha256(f"{tree}\n{code}".encode()).hexdigest()
+
+
+def reusable(work: Path, name: str, commit: str | None, cpu: str) -> dict | None:
+    """The recorded run ``name`` if it was timed on this CPU at a commit whose timed code is this commit's."""
+    path = work / f"{name}.json"
+    if commit is None or not path.exists():
+        return None
+    old = json.loads(path.read_text())
+    key = timed_code_key(commit)
+    if key is None or old.get("cpu") != cpu or timed_code_key(old.get("engine_commit") or "") != key:
+        return None
+    return old["result"]
 
 
 def recorded(work: Path, name: str, commit: str | None, cpu: str, make) -> dict:
-    """The run ``name`` read from ``work`` if it was timed at this engine commit on this CPU, else ``make()``
-    timed now and written there (atomically) before it is returned."""
-    path = work / f"{name}.json"
-    if commit is not None and path.exists():
-        old = json.loads(path.read_text())
-        if old.get("engine_commit") == commit and old.get("cpu") == cpu:
-            return old["result"]
+    """The run ``name`` read from ``work`` if :func:`reusable`, else ``make()`` timed now and written there
+    (atomically) before it is returned."""
+    old = reusable(work, name, commit, cpu)
+    if old is not None:
+        return old
     result = make()
     work.mkdir(parents=True, exist_ok=True)
+    path = work / f"{name}.json"
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps({"engine_commit": commit, "cpu": cpu, "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
                                "result": result}, indent=1) + "\n")
@@ -160,6 +193,13 @@ def parse_points(text: str) -> tuple:
     return tuple((float(a), float(b)) for a, b in (item.split(":") for item in text.split(",")))
 
 
+def parse_repeats(text: str) -> list[int]:
+    counts = [int(item) for item in text.split(",")]
+    if min(counts) < 1:
+        raise argparse.ArgumentTypeError(f"every count must be at least 1, not {text}")
+    return counts
+
+
 def parse_sleep(text: str):
     speed, duration = (float(x) for x in text.split(","))
     return [speed, duration]
@@ -168,7 +208,8 @@ def parse_sleep(text: str):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=parse_points, default=POINTS, help="theta:S/r pairs (default 35:4,35:6,20:10)")
-    ap.add_argument("--repeats", type=int, default=1, help="runs of each engine per point (default 1)")
+    ap.add_argument("--repeats", type=parse_repeats, default=[1],
+                    help="runs of each engine per point: one count, or one per point (default 1)")
     ap.add_argument("--fidelity", default="quick", help="this engine's design preset (default quick)")
     ap.add_argument("--sleep", type=parse_sleep, default=None, help="SPEED,DURATION [m/s, s]: sleeping grains")
     ap.add_argument("--throughput", action="store_true", help="also measure runs per hour at the first point")
@@ -178,8 +219,6 @@ def main(argv=None) -> int:
                     help="folder of the timed runs, read back at the same engine commit (default %(default)s)")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="summary JSON (default %(default)s)")
     args = ap.parse_args(argv)
-    if args.repeats < 1:
-        ap.error("--repeats must be >= 1")
     from dem.scenes.presets import SLIT_DAM_PRESETS
     if not args.no_liggghts and SLIT_DAM_PRESETS[args.fidelity]["n_grains"] != 7640:
         ap.error(f"--fidelity {args.fidelity} releases {SLIT_DAM_PRESETS[args.fidelity]['n_grains']} grains; the "
@@ -201,17 +240,25 @@ def main(argv=None) -> int:
     def write():
         args.out.write_text(json.dumps(report, indent=1) + "\n")
 
-    for theta, s_over_r in args.points:
+    if len(args.repeats) not in (1, len(args.points)):
+        ap.error(f"--repeats gives {len(args.repeats)} counts for {len(args.points)} points: give one or one each")
+    repeats = args.repeats * len(args.points) if len(args.repeats) == 1 else args.repeats
+    for (theta, s_over_r), n_runs in zip(args.points, repeats):
         engine, peer = [], []
         row = {"theta": theta, "s_over_r": s_over_r, "engine": engine, "liggghts": peer}
         report["points"].append(row)
         point = f"{tag}_theta{theta:g}_sr{s_over_r:g}"
-        for k in range(1, args.repeats + 1):  # interleaved, so that a drift in load affects both alike
-            engine.append(recorded(args.work, f"{point}_engine_{k}", commit, report["cpu"],
-                                   lambda: timed_engine(theta, s_over_r)))
+        k = 0
+        while True:  # interleaved, so that a drift in load affects both alike
+            k += 1
+            names = (f"{point}_engine_{k}", f"{point}_liggghts_{k}")
+            if k > n_runs and not (reusable(args.work, names[0], commit, report["cpu"])
+                                   and (args.no_liggghts or reusable(args.work, names[1], commit, report["cpu"]))):
+                break  # beyond the runs asked for, further runs already recorded are read too
+            engine.append(recorded(args.work, names[0], commit, report["cpu"], lambda: timed_engine(theta, s_over_r)))
             if not args.no_liggghts:
                 t_end = engine[-1]["t_end"]
-                peer.append(recorded(args.work, f"{point}_liggghts_{k}", commit, report["cpu"],
+                peer.append(recorded(args.work, names[1], commit, report["cpu"],
                                      lambda: liggghts_run(args.peer, theta, s_over_r, t_end)))
             row["engine_wall_median"] = statistics.median(r["wall_seconds"] for r in engine)
             if peer:
@@ -223,7 +270,7 @@ def main(argv=None) -> int:
               f"{engine[-1]['undisturbed_wall_seconds']:.0f} s apart)"
               + (f"; LIGGGHTS {row['liggghts_wall_median']:.0f} s for the same duration; ratio {row['ratio']:.2f} "
                  f"(target {TARGET_RATIO:g})" if peer else "")
-              + f"; medians of {args.repeats}", flush=True)
+              + f"; medians of {len(engine)}", flush=True)
     if args.throughput:
         report["throughput"] = recorded(args.work, f"{tag}_throughput_theta{args.points[0][0]:g}_"
                                         f"sr{args.points[0][1]:g}", commit, report["cpu"],
