@@ -20,10 +20,10 @@ Times depend on the machine and on what else runs on it: run it on a quiet machi
 
 Every timed run is written as it finishes (``--work``, default ``benchmarks/results/time_to_answer_runs``, one JSON
 per run, named by preset, point, engine and repeat) with the machine and the commit; a later invocation reads the
-runs whose commit has the same timed code (the tree of ``dem/``, the engine run's script and the LIGGGHTS call:
-:func:`timed_code_key`) instead of repeating them, and also reads a point's further recorded runs beyond
-``--repeats``, so a benchmark stopped part-way resumes with the next run and a point measured more often keeps
-all its runs. The summary (``--out``) is rewritten after every run. Runs made while ``dem/`` or this script had
+runs whose commit has the same timed code (the tree of ``dem/``, the engine run's script, the LIGGGHTS call and
+the throughput pair: :func:`timed_code_key`) instead of repeating them, and also reads a point's further recorded
+runs beyond ``--repeats``, so a benchmark stopped part-way resumes with the next run and a point measured more
+often keeps all its runs. The summary (``--out``) is rewritten after every run. Runs made while ``dem/`` or this script had
 uncommitted changes are never reused.
 
     python -m benchmarks.time_to_answer_vs_liggghts [--points 35:4,35:6,20:10] [--repeats 1|3,1,1] [--fidelity quick]
@@ -131,8 +131,9 @@ def throughput(theta, s_over_r, fidelity, sleep) -> dict:
 
 
 SCRIPT = "benchmarks/time_to_answer_vs_liggghts.py"
-TIMED_CODE = re.compile(r'^(?:PHI|SEED|PEER_DT) = [^\n]*|^ENGINE_RUN = """.*?"""|^def liggghts_run\(.*?(?=^def )',
-                        re.S | re.M)
+# the timed code: three constants, the engine run's script, and four functions (each to the next unindented line)
+TIMED_CODE = re.compile(r'^(?:PHI|SEED|PEER_DT) = [^\n]*|^ENGINE_RUN = """.*?"""[^\n]*'
+                        r'|^def (?:engine_run|start_engine|liggghts_run|throughput)\(.*?(?=^\S)', re.S | re.M)
 
 
 def _git(*args: str) -> str:
@@ -151,8 +152,8 @@ def engine_commit() -> str | None:
 @functools.lru_cache(maxsize=None)
 def timed_code_key(commit: str) -> str | None:
     """What a timed run depends on at ``commit``, as one hash: the tree of ``dem/`` and this script's timed code
-    (the engine run's script and the LIGGGHTS call); None if git cannot tell. Runs of two commits with the same
-    key timed the same code."""
+    (φ, seed and the peer's step; the engine run's script and the functions that start it, the LIGGGHTS call and
+    the throughput pair); None if git cannot tell. Runs of two commits with the same key timed the same code."""
     try:
         tree, text = _git("rev-parse", f"{commit}:dem"), _git("show", f"{commit}:{SCRIPT}")
     except (OSError, subprocess.CalledProcessError):

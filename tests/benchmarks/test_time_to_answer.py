@@ -36,8 +36,12 @@ def test_the_timed_code_key_follows_the_engine_and_the_timed_script():
     assert tta.timed_code_key("HEAD") == key and len(key) == 64
     source = (tta.ROOT / tta.SCRIPT).read_text()
     pieces = [m.group(0) for m in tta.TIMED_CODE.finditer(source)]
-    assert [p.split()[0] for p in pieces] == ["PHI", "SEED", "PEER_DT", "ENGINE_RUN", "def"]
-    assert "run_slit_dam" in pieces[3] and "--steps" in pieces[4]
+    firsts = [p.split("\n")[0] for p in pieces]
+    assert [f.split(" = ")[0] for f in firsts[:4]] == ["PHI", "SEED", "PEER_DT", "ENGINE_RUN"]
+    assert [f.split("(")[0] for f in firsts[4:]] == ["def engine_run", "def start_engine", "def liggghts_run",
+                                                     "def throughput"]
+    assert "run_slit_dam" in pieces[3] and '"phi": PHI' in pieces[3] and "--steps" in pieces[6]
+    assert all("TIMED_CODE" not in p and "def _git" not in p for p in pieces)  # each stops where it ends
 
 
 def test_repeats_are_one_count_or_one_per_point():
