@@ -23,8 +23,8 @@ per run, named by preset, point, engine and repeat) with the machine and the com
 runs whose commit has the same timed code (the tree of ``dem/``, the engine run's script, the LIGGGHTS call and
 the throughput pair: :func:`timed_code_key`) instead of repeating them, and also reads a point's further recorded
 runs beyond ``--repeats``, so a benchmark stopped part-way resumes with the next run and a point measured more
-often keeps all its runs. The summary (``--out``) is rewritten after every run. Runs made while ``dem/`` or this script had
-uncommitted changes are never reused.
+often keeps all its runs. The summary (``--out``) is rewritten after every run. Runs made while ``dem/`` or this
+script had uncommitted changes are never reused.
 
     python -m benchmarks.time_to_answer_vs_liggghts [--points 35:4,35:6,20:10] [--repeats 1|3,1,1] [--fidelity quick]
                                                     [--sleep 0.001,0.5] [--throughput] [--no-liggghts]
