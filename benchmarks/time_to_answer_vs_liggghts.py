@@ -90,6 +90,7 @@ def engine_run(theta, s_over_r, fidelity, sleep, threads=1) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+# engine_run started in the background (the throughput pair): its JSON line comes on its stdout
 def start_engine(theta, s_over_r, fidelity, sleep, threads, tmp) -> subprocess.Popen:
     args = json.dumps([theta, s_over_r, fidelity, sleep, threads, tmp])
     return subprocess.Popen([sys.executable, "-c", ENGINE_RUN, args], stdout=subprocess.PIPE, text=True,
@@ -149,21 +150,30 @@ def engine_commit() -> str | None:
         return None
 
 
+def key_of(dem_tree: str, script_text: str) -> str:
+    """The hash of the timed code: ``dem_tree`` (a git tree id) and the :data:`TIMED_CODE` pieces of
+    ``script_text``; the rest of the script does not enter it."""
+    code = "\n".join(m.group(0) for m in TIMED_CODE.finditer(script_text))
+    return hashlib.sha256(f"{dem_tree}\n{code}".encode()).hexdigest()
+
+
 @functools.lru_cache(maxsize=None)
 def timed_code_key(commit: str) -> str | None:
-    """What a timed run depends on at ``commit``, as one hash: the tree of ``dem/`` and this script's timed code
-    (φ, seed and the peer's step; the engine run's script and the functions that start it, the LIGGGHTS call and
-    the throughput pair); None if git cannot tell. Runs of two commits with the same key timed the same code."""
+    """What a timed run depends on at ``commit``, as one hash (:func:`key_of`): the tree of ``dem/`` and this
+    script's timed code (φ, seed and the peer's step; the engine run's script and the functions that start it,
+    the LIGGGHTS call and the throughput pair); None if git cannot tell. Runs of two commits with the same key
+    timed the same code. Not in it: the peer script (outside the repository) and the versions of LIGGGHTS,
+    numba and Python, which each record's machine fields do not pin either."""
     try:
         tree, text = _git("rev-parse", f"{commit}:dem"), _git("show", f"{commit}:{SCRIPT}")
     except (OSError, subprocess.CalledProcessError):
         return None
-    code = "\n".join(m.group(0) for m in TIMED_CODE.finditer(text))
-    return hashlib.sha256(f"{tree}\n{code}".encode()).hexdigest()
+    return key_of(tree, text)
 
 
-def reusable(work: Path, name: str, commit: str | None, cpu: str) -> dict | None:
-    """The recorded run ``name`` if it was timed on this CPU at a commit whose timed code is this commit's."""
+def reusable(work: Path, name: str, commit: str | None, cpu: str, accept=None) -> dict | None:
+    """The record of run ``name`` (its ``result``, ``engine_commit`` and ``date``) if it was timed on this CPU at
+    a commit whose timed code is this commit's, and ``accept(result)`` holds when given; else None."""
     path = work / f"{name}.json"
     if commit is None or not path.exists():
         return None
@@ -171,23 +181,26 @@ def reusable(work: Path, name: str, commit: str | None, cpu: str) -> dict | None
     key = timed_code_key(commit)
     if key is None or old.get("cpu") != cpu or timed_code_key(old.get("engine_commit") or "") != key:
         return None
-    return old["result"]
+    if accept is not None and not accept(old["result"]):
+        return None
+    return old
 
 
-def recorded(work: Path, name: str, commit: str | None, cpu: str, make) -> dict:
-    """The run ``name`` read from ``work`` if :func:`reusable`, else ``make()`` timed now and written there
-    (atomically) before it is returned."""
-    old = reusable(work, name, commit, cpu)
-    if old is not None:
-        return old
-    result = make()
-    work.mkdir(parents=True, exist_ok=True)
-    path = work / f"{name}.json"
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"engine_commit": commit, "cpu": cpu, "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
-                               "result": result}, indent=1) + "\n")
-    tmp.replace(path)
-    return result
+def recorded(work: Path, name: str, commit: str | None, cpu: str, make, accept=None) -> dict:
+    """The result of run ``name``: read from ``work`` if :func:`reusable`, else ``make()`` timed now and written
+    there (atomically; not written when ``commit`` is None, so that a record of committed code is never replaced
+    by one that can never be reused). The result carries the commit and time it was timed at
+    (``timed_at_commit``, ``timed_at``)."""
+    old = reusable(work, name, commit, cpu, accept)
+    if old is None:
+        old = {"engine_commit": commit, "cpu": cpu, "date": time.strftime("%Y-%m-%dT%H:%M:%S"), "result": make()}
+        if commit is not None:
+            work.mkdir(parents=True, exist_ok=True)
+            path = work / f"{name}.json"
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(old, indent=1) + "\n")
+            tmp.replace(path)
+    return {**old["result"], "timed_at_commit": old["engine_commit"], "timed_at": old["date"]}
 
 
 def parse_points(text: str) -> tuple:
@@ -217,7 +230,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-liggghts", action="store_true", help="run this engine only")
     ap.add_argument("--peer", type=Path, default=DEFAULT_PEER, help="the LIGGGHTS scene script")
     ap.add_argument("--work", type=Path, default=DEFAULT_WORK,
-                    help="folder of the timed runs, read back at the same engine commit (default %(default)s)")
+                    help="folder of the timed runs, read back while the timed code is the same (default %(default)s)")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="summary JSON (default %(default)s)")
     args = ap.parse_args(argv)
     from dem.scenes.presets import SLIT_DAM_PRESETS
@@ -228,15 +241,22 @@ def main(argv=None) -> int:
     commit = engine_commit()
     report = {"cpu": cpu[0].split(":", 1)[1].strip() if cpu else platform.machine(),
               "python": platform.python_version(), "date": time.strftime("%Y-%m-%d"), "fidelity": args.fidelity,
-              "sleep": args.sleep, "engine_commit": commit, "points": []}
+              "sleep": args.sleep, "commit": commit, "points": []}  # this invocation's; each run has its own
     tag = args.fidelity + ("" if args.sleep is None else f"_sleep{args.sleep[0]:g}_{args.sleep[1]:g}")
     warm = []
 
-    def timed_engine(theta, s_over_r):
+    def warm_up():
         if not warm:  # compile once, outside every timing, and only when a run is due
             engine_run(*args.points[0], args.fidelity, args.sleep)
             warm.append(True)
+
+    def timed_engine(theta, s_over_r):
+        warm_up()
         return engine_run(theta, s_over_r, args.fidelity, args.sleep)
+
+    def same_duration(t_end):
+        # a recorded LIGGGHTS run counts only if it simulated this engine run's duration
+        return lambda result: result.get("steps") == int(round(t_end / PEER_DT))
 
     def write():
         args.out.write_text(json.dumps(report, indent=1) + "\n")
@@ -253,14 +273,16 @@ def main(argv=None) -> int:
         while True:  # interleaved, so that a drift in load affects both alike
             k += 1
             names = (f"{point}_engine_{k}", f"{point}_liggghts_{k}")
-            if k > n_runs and not (reusable(args.work, names[0], commit, report["cpu"])
-                                   and (args.no_liggghts or reusable(args.work, names[1], commit, report["cpu"]))):
-                break  # beyond the runs asked for, further runs already recorded are read too
+            if k > n_runs:  # beyond the runs asked for, further runs already recorded are read too
+                old = reusable(args.work, names[0], commit, report["cpu"])
+                if old is None or not (args.no_liggghts or reusable(args.work, names[1], commit, report["cpu"],
+                                                                    same_duration(old["result"]["t_end"]))):
+                    break
             engine.append(recorded(args.work, names[0], commit, report["cpu"], lambda: timed_engine(theta, s_over_r)))
             if not args.no_liggghts:
                 t_end = engine[-1]["t_end"]
                 peer.append(recorded(args.work, names[1], commit, report["cpu"],
-                                     lambda: liggghts_run(args.peer, theta, s_over_r, t_end)))
+                                     lambda: liggghts_run(args.peer, theta, s_over_r, t_end), same_duration(t_end)))
             row["engine_wall_median"] = statistics.median(r["wall_seconds"] for r in engine)
             if peer:
                 row["liggghts_wall_median"] = statistics.median(peer_seconds(r) for r in peer)
@@ -275,7 +297,7 @@ def main(argv=None) -> int:
     if args.throughput:
         report["throughput"] = recorded(args.work, f"{tag}_throughput_theta{args.points[0][0]:g}_"
                                         f"sr{args.points[0][1]:g}", commit, report["cpu"],
-                                        lambda: throughput(*args.points[0], args.fidelity, args.sleep))
+                                        lambda: warm_up() or throughput(*args.points[0], args.fidelity, args.sleep))
         t = report["throughput"]
         print(f"throughput at theta {args.points[0][0]:g}, S/r {args.points[0][1]:g}: two one-thread runs side by "
               f"side {t['runs_per_hour_two_one_thread']:.1f} runs/h, one two-thread run "
