@@ -162,8 +162,8 @@ def timed_code_key(commit: str) -> str | None:
     """What a timed run depends on at ``commit``, as one hash (:func:`key_of`): the tree of ``dem/`` and this
     script's timed code (φ, seed and the peer's step; the engine run's script and the functions that start it,
     the LIGGGHTS call and the throughput pair); None if git cannot tell. Runs of two commits with the same key
-    timed the same code. Not in it: the peer script (outside the repository) and the versions of LIGGGHTS,
-    numba and Python, which each record's machine fields do not pin either."""
+    timed the same code. Neither in it nor in the records: the peer script (outside the repository) and the
+    versions of LIGGGHTS, numba and Python."""
     try:
         tree, text = _git("rev-parse", f"{commit}:dem"), _git("show", f"{commit}:{SCRIPT}")
     except (OSError, subprocess.CalledProcessError):
