@@ -25,8 +25,19 @@ __all__ = ["answer_text", "report_figure", "write_report", "REPORT_SUFFIXES"]
 REPORT_SUFFIXES = (".png", ".html")
 
 
-def answer_text(rec) -> list[str]:
-    """The answer as lines of text (what ``python -m designkit recommend`` prints)."""
+def figure_caption(rec, width: int = 95) -> str:
+    """The text answer as the figure prints it beside its panels: every line at most ``width`` characters, a
+    long line continued under its own indent plus four spaces, the explanation wrapped once (not cut again)."""
+    out = []
+    for line in answer_text(rec, width):
+        indent = " " * (len(line) - len(line.lstrip()))
+        out.append(textwrap.fill(line, width, subsequent_indent=indent + "    ", break_on_hyphens=False))
+    return "\n".join(out)
+
+
+def answer_text(rec, width: int = 110) -> list[str]:
+    """The answer as lines of text (what ``python -m designkit recommend`` prints); the explanation of a missed
+    objective is wrapped at ``width`` characters, its continuation lines indented under it."""
     lo, hi = rec.E_m_interval
     klo, khi = rec.E_K_interval
     params = ", ".join(f"{k} {v}" for k, v in (rec.parameters or {}).items())
@@ -39,7 +50,7 @@ def answer_text(rec) -> list[str]:
     else:
         lines.append("  no sampled opening meets this objective here.")
         lines.append(f"  nearest alternative: {band} (rule {rec.band_rule})")
-        lines += textwrap.wrap(rec.why, 110, initial_indent="  why: ", subsequent_indent="       ")
+        lines += textwrap.wrap(rec.why, width, initial_indent="  why: ", subsequent_indent="       ")
     if rec.s_over_r_min_interval is not None:
         (a, b), (c, d) = rec.s_over_r_min_interval, rec.s_over_r_max_interval
         lines.append(f"  band edges over bootstrap refits (90 %): S/r* from {a:.3g}-{b:.3g} to {c:.3g}-{d:.3g}; "
@@ -114,7 +125,7 @@ def report_figure(rec, surrogate):
         secondary.set_xlabel(f"S [m] for r* = {rec.r_star:g} m")
         ax.legend(fontsize="x-small", loc="best")
     axes[1, 1].axis("off")
-    caption = "\n".join(textwrap.fill(line.strip(), 95, subsequent_indent="    ") for line in answer_text(rec))
+    caption = figure_caption(rec)
     axes[1, 1].text(0.0, 1.0, caption, va="top", ha="left", family="monospace", fontsize=6.6,
                     transform=axes[1, 1].transAxes)
     fig.suptitle(f"designkit report: {rec.objective}, r* = {rec.r_star:g} m, theta = {rec.theta:g} deg, "

@@ -327,3 +327,28 @@ def test_the_answer_names_the_friction_its_release_takes_for_phi(synthetic_store
     line = next(line for line in answer_text(rec) if line.strip().startswith("material:"))
     assert f"mu_s = {mu_s:.3f}" in line and f"{name} map, physics {version}" in line
     assert rec.to_dict()["material"]["mu_r"] == mu_r
+
+
+def test_the_figure_caption_keeps_the_answer_whole_and_its_lines_short(synthetic_store):
+    import dataclasses
+
+    from designkit.report import answer_text, figure_caption
+
+    rec = designkit.recommend_slit(0.5, 30.0, 30.0, root=synthetic_store)
+    why = ("no sampled opening has P the most probable mechanism with E_m in [0.3, 0.9]; P is the most probable "
+           "mechanism at S/r = 2 to 3.3, but E_m there is 0.98, above 0.9: the barrier retains almost everything "
+           "rather than filtering")
+    missed = dataclasses.replace(rec, meets_objective=False, why=why, band_rule="some_rule")
+    caption = figure_caption(missed, width=95).split("\n")
+    assert max(len(line) for line in caption) <= 95
+    # every word of the text answer is in the caption, in order, and the explanation is wrapped once: each of
+    # its continuation lines is indented under "why:" and none is cut again into a short piece
+    assert " ".join(caption).split() == " ".join(answer_text(missed, width=95)).split()
+    text = answer_text(missed, width=95)
+
+    def why_block(lines):
+        first = next(k for k, line in enumerate(lines) if line.startswith("  why: "))
+        last = next((k for k in range(first + 1, len(lines)) if not lines[k].startswith("       ")), len(lines))
+        return lines[first:last]
+
+    assert why_block(caption) == why_block(text) and len(why_block(text)) >= 2
