@@ -20,7 +20,7 @@ import numpy as np
 from .common import MECHANISMS
 from .plots import MECHANISM_COLOURS, MECHANISM_NAMES, state_diagram
 
-__all__ = ["answer_text", "report_figure", "write_report", "REPORT_SUFFIXES"]
+__all__ = ["answer_text", "figure_caption", "report_figure", "write_report", "REPORT_SUFFIXES"]
 
 REPORT_SUFFIXES = (".png", ".html")
 
