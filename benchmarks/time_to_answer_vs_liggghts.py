@@ -38,6 +38,7 @@ from __future__ import annotations
 import argparse
 import functools
 import hashlib
+import itertools
 import json
 import platform
 import re
@@ -186,13 +187,15 @@ def reusable(work: Path, name: str, commit: str | None, cpu: str, accept=None) -
     return old
 
 
-def recorded(work: Path, name: str, commit: str | None, cpu: str, make, accept=None) -> dict:
+def recorded(work: Path, name: str, commit: str | None, cpu: str, make, accept=None) -> dict | None:
     """The result of run ``name``: read from ``work`` if :func:`reusable`, else ``make()`` timed now and written
     there (atomically; not written when ``commit`` is None, so that a record of committed code is never replaced
-    by one that can never be reused). The result carries the commit and time it was timed at
-    (``timed_at_commit``, ``timed_at``)."""
+    by one that can never be reused); with ``make`` None, only read (None when not reusable). The result carries
+    the commit and time it was timed at (``timed_at_commit``, ``timed_at``)."""
     old = reusable(work, name, commit, cpu, accept)
     if old is None:
+        if make is None:
+            return None
         old = {"engine_commit": commit, "cpu": cpu, "date": time.strftime("%Y-%m-%dT%H:%M:%S"), "result": make()}
         if commit is not None:
             work.mkdir(parents=True, exist_ok=True)
@@ -254,6 +257,10 @@ def main(argv=None) -> int:
         warm_up()
         return engine_run(theta, s_over_r, args.fidelity, args.sleep)
 
+    def timed_throughput():
+        warm_up()
+        return throughput(*args.points[0], args.fidelity, args.sleep)
+
     def same_duration(t_end):
         # a recorded LIGGGHTS run counts only if it simulated this engine run's duration
         return lambda result: result.get("steps") == int(round(t_end / PEER_DT))
@@ -269,20 +276,21 @@ def main(argv=None) -> int:
         row = {"theta": theta, "s_over_r": s_over_r, "engine": engine, "liggghts": peer}
         report["points"].append(row)
         point = f"{tag}_theta{theta:g}_sr{s_over_r:g}"
-        k = 0
-        while True:  # interleaved, so that a drift in load affects both alike
-            k += 1
-            names = (f"{point}_engine_{k}", f"{point}_liggghts_{k}")
-            if k > n_runs:  # beyond the runs asked for, further runs already recorded are read too
-                old = reusable(args.work, names[0], commit, report["cpu"])
-                if old is None or not (args.no_liggghts or reusable(args.work, names[1], commit, report["cpu"],
-                                                                    same_duration(old["result"]["t_end"]))):
-                    break
-            engine.append(recorded(args.work, names[0], commit, report["cpu"], lambda: timed_engine(theta, s_over_r)))
+        for k in itertools.count(1):  # interleaved, so that a drift in load affects both alike
+            due = k <= n_runs  # beyond the runs asked for, further runs already recorded are read, not timed
+            ours = recorded(args.work, f"{point}_engine_{k}", commit, report["cpu"],
+                            (lambda: timed_engine(theta, s_over_r)) if due else None)
+            if ours is None:
+                break
             if not args.no_liggghts:
-                t_end = engine[-1]["t_end"]
-                peer.append(recorded(args.work, names[1], commit, report["cpu"],
-                                     lambda: liggghts_run(args.peer, theta, s_over_r, t_end), same_duration(t_end)))
+                t_end = ours["t_end"]
+                theirs = recorded(args.work, f"{point}_liggghts_{k}", commit, report["cpu"],
+                                  (lambda: liggghts_run(args.peer, theta, s_over_r, t_end)) if due else None,
+                                  same_duration(t_end))
+                if theirs is None:
+                    break
+                peer.append(theirs)
+            engine.append(ours)
             row["engine_wall_median"] = statistics.median(r["wall_seconds"] for r in engine)
             if peer:
                 row["liggghts_wall_median"] = statistics.median(peer_seconds(r) for r in peer)
@@ -297,7 +305,7 @@ def main(argv=None) -> int:
     if args.throughput:
         report["throughput"] = recorded(args.work, f"{tag}_throughput_theta{args.points[0][0]:g}_"
                                         f"sr{args.points[0][1]:g}", commit, report["cpu"],
-                                        lambda: warm_up() or throughput(*args.points[0], args.fidelity, args.sleep))
+                                        timed_throughput)
         t = report["throughput"]
         print(f"throughput at theta {args.points[0][0]:g}, S/r {args.points[0][1]:g}: two one-thread runs side by "
               f"side {t['runs_per_hour_two_one_thread']:.1f} runs/h, one two-thread run "
