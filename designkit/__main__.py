@@ -62,7 +62,7 @@ def _select(args) -> int:
     import pandas as pd
 
     from .data import training_table
-    from .selection import compare_families
+    from .selection import choice_lines, choose_families, compare_families
     from .stores import locate
 
     if args.out is not None:  # refused before the cross-validation, which takes a while
@@ -78,6 +78,8 @@ def _select(args) -> int:
         print(f"release {located.release} of store {located.root} ({located.origin}): {len(table)} barrier runs, "
               f"{table['theta_over_phi'].round(6).nunique()} slopes; leave-one-theta/phi-out cross-validation")
         print(scores.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    for line in choice_lines(choose_families(scores)):
+        print(line)
     if args.out:
         try:
             scores.to_csv(args.out, index=False)

@@ -11,11 +11,26 @@ out-of-fold probabilities, and the expected calibration error (ECE) of the top-c
 (latent mean ± 1.645 σ, mapped back through the link), which a calibrated regressor keeps near 0.90. The
 regressors are scored in the link the surrogates use (``link``, default "logit": :mod:`designkit.models`).
 
-``python -m designkit select [--release NAME]`` prints the table.
+Calibrated out of fold. A surrogate's probabilities and intervals may be recalibrated from these same
+out-of-fold predictions, so the scores say how each recalibration does on a slope it did not see: the
+mechanism probabilities by a temperature (:func:`fit_temperature`, p_T ∝ p^(1/T), one number fitted by log
+loss), the regressors' σ by the factor of :func:`designkit.surrogate.factor_holding_ninety_percent`; for each
+left-out slope the temperature or the factor is fitted to the other slopes' out-of-fold predictions only
+(:func:`out_of_fold_temperatures`, :func:`out_of_fold_interval_coverage`). Those predictions come from models
+that saw the left-out slope, so one number per fold is all that slope lends its own scaling.
+
+Replicates: all runs of one design point have the same coordinates, hence the same out-of-fold probabilities,
+so the top-class reliability of the runs (:func:`calibration_table`) is that of each point's probability
+against the frequency of its letter over the point's replicate runs, each point weighted by its runs.
+
+The rule that picks the families from the table is :func:`choose_families`.
+
+``python -m designkit select [--release NAME]`` prints the table and the choice.
 """
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
@@ -27,7 +42,13 @@ from .data import design_matrix
 from .models import (CLASSIFIER_FAMILIES, MECHANISMS, REGRESSOR_FAMILIES, Z90, EfficiencyRegressor,
                      MechanismClassifier, link_forward, link_inverse)
 
-__all__ = ["out_of_fold_probabilities", "out_of_fold_regression", "calibration_table", "compare_families"]
+__all__ = ["out_of_fold_probabilities", "out_of_fold_regression", "calibration_table", "compare_families",
+           "fit_temperature", "apply_temperature", "out_of_fold_temperatures", "out_of_fold_interval_coverage",
+           "choose_families", "choice_lines", "ECE_MAX", "COVERAGE_BAND"]
+
+ECE_MAX = 0.05  # largest leave-one-slope-out ECE of the mechanism probabilities that qualifies a classifier
+COVERAGE_BAND = (0.85, 0.95)  # leave-one-slope-out coverage of the 90 % interval that qualifies a regressor
+TEMPERATURE_RANGE = (0.05, 20.0)  # searched by fit_temperature
 
 
 def _groups(table: pd.DataFrame) -> np.ndarray:
@@ -76,6 +97,65 @@ def calibration_table(labels, proba: np.ndarray, bins: int = 5) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def fit_temperature(labels, proba: np.ndarray) -> float:
+    """The temperature T (in :data:`TEMPERATURE_RANGE`) whose probabilities p_T ∝ p^(1/T) have the least mean log
+    loss on ``labels`` (letters of :data:`MECHANISMS`; ``proba`` (n, 4) in that order). T > 1 softens probabilities
+    that are too sure of themselves, T < 1 sharpens timid ones; T = 1 leaves them as they are."""
+    from scipy.optimize import minimize_scalar
+
+    logp = np.log(np.clip(np.asarray(proba, float), 1e-12, 1.0))
+    true = np.array([MECHANISMS.index(label) for label in labels])
+    rows = np.arange(len(true))
+
+    def loss(log_t: float) -> float:
+        z = logp / math.exp(log_t)
+        z = z - z.max(axis=1, keepdims=True)
+        return float(np.mean(np.log(np.exp(z).sum(axis=1)) - z[rows, true]))
+
+    low, high = (math.log(v) for v in TEMPERATURE_RANGE)
+    found = minimize_scalar(loss, bounds=(low, high), method="bounded", options={"xatol": 1e-6})
+    return float(math.exp(found.x))
+
+
+def apply_temperature(proba: np.ndarray, temperature: float) -> np.ndarray:
+    """Probabilities p_T ∝ p^(1/T), each row summing to 1 (a zero probability stays nearly zero: p is floored at
+    1e-12 first)."""
+    if not (isinstance(temperature, (int, float, np.floating)) and math.isfinite(temperature) and temperature > 0):
+        raise ValueError(f"temperature must be a finite number > 0, got {temperature!r}")
+    z = np.log(np.clip(np.asarray(proba, float), 1e-12, 1.0)) / float(temperature)
+    z = np.exp(z - z.max(axis=1, keepdims=True))
+    return z / z.sum(axis=1, keepdims=True)
+
+
+def out_of_fold_temperatures(table: pd.DataFrame, proba: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Temperature-scaled out-of-fold probabilities: the runs of each slope (θ/φ) scaled by the temperature
+    fitted to the other slopes' runs, so that a slope's own letters never set its scaling; and each run's
+    temperature. ``proba``: :func:`out_of_fold_probabilities` of ``table``."""
+    groups, labels = _groups(table), table["mechanism"].to_numpy()
+    scaled, temperatures = np.empty_like(np.asarray(proba, float)), np.empty(len(labels))
+    for group in np.unique(groups):
+        held = groups == group
+        temperature = fit_temperature(labels[~held], proba[~held])
+        scaled[held] = apply_temperature(proba[held], temperature)
+        temperatures[held] = temperature
+    return scaled, temperatures
+
+
+def out_of_fold_interval_coverage(y, mean, std, groups) -> float:
+    """Share of the values ``y`` inside mean ± 1.645 c σ where, for each group's values, c is the factor that the
+    other groups' values would have given (:func:`designkit.surrogate.factor_holding_ninety_percent`): the
+    coverage of the widened 90 % interval on a slope whose runs did not set its width."""
+    from .surrogate import factor_holding_ninety_percent
+
+    y, mean, std, groups = (np.asarray(a, float) for a in (y, mean, std, groups))
+    covered = np.zeros(len(y), dtype=bool)
+    for group in np.unique(groups):
+        held = groups == group
+        factor = factor_holding_ninety_percent(y[~held], mean[~held], std[~held])
+        covered[held] = np.abs(y[held] - mean[held]) <= Z90 * factor * np.maximum(std[held], 1e-12)
+    return float(covered.mean())
+
+
 def _classifier_scores(labels, proba: np.ndarray, bins: int) -> dict:
     onehot = np.array([[label == m for m in MECHANISMS] for label in labels], dtype=float)
     p_true = np.clip((proba * onehot).sum(axis=1), 1e-15, 1.0)
@@ -88,16 +168,29 @@ def _classifier_scores(labels, proba: np.ndarray, bins: int) -> dict:
 
 
 def compare_families(table: pd.DataFrame, *, bins: int = 5, link: str = "logit") -> pd.DataFrame:
-    """Leave-one-θ/φ-out scores of every family: one row per (target, family); regressors in ``link``."""
-    if len(np.unique(_groups(table))) < 2:
+    """Leave-one-θ/φ-out scores of every family: one row per (target, family); regressors in ``link``.
+
+    Classifiers: log loss, Brier score, accuracy and ECE of the out-of-fold probabilities as they are, and
+    ``log_loss_temperature``, ``ece_temperature`` of the same probabilities temperature-scaled out of fold
+    (:func:`out_of_fold_temperatures`), with ``temperature`` fitted to all runs. Regressors: RMSE, the coverage of
+    the regressor's own 90 % interval (``coverage_90``), and of the interval widened by the factor fitted to the
+    other slopes (``coverage_90_calibrated``, :func:`out_of_fold_interval_coverage`)."""
+    from .surrogate import factor_holding_ninety_percent
+
+    groups = _groups(table)
+    if len(np.unique(groups)) < 2:
         raise ValueError("cross-validation by slope needs runs at two theta/phi values at least")
+    labels = table["mechanism"].to_numpy()
     rows = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         for family in CLASSIFIER_FAMILIES:
             proba = out_of_fold_probabilities(table, family)
-            rows.append({"target": "mechanism", "family": family,
-                         **_classifier_scores(table["mechanism"].to_numpy(), proba, bins)})
+            scaled, _ = out_of_fold_temperatures(table, proba)
+            tempered = _classifier_scores(labels, scaled, bins)
+            rows.append({"target": "mechanism", "family": family, **_classifier_scores(labels, proba, bins),
+                         "log_loss_temperature": tempered["log_loss"], "ece_temperature": tempered["ece"],
+                         "temperature": fit_temperature(labels, proba)})
         for target in ("E_m", "E_K"):
             y = table[target].to_numpy(float)
             z = link_forward(y, link)
@@ -107,5 +200,72 @@ def compare_families(table: pd.DataFrame, *, bins: int = 5, link: str = "logit")
                 centre = link_inverse(mean, link)
                 rows.append({"target": target, "family": family,
                              "rmse": float(np.sqrt(np.mean((y - centre) ** 2))),
-                             "coverage_90": float(covered.mean())})
+                             "coverage_90": float(covered.mean()),
+                             "coverage_90_calibrated": out_of_fold_interval_coverage(z, mean, std, groups),
+                             "factor": factor_holding_ninety_percent(z, mean, std)})
     return pd.DataFrame(rows)
+
+
+def choose_families(scores: pd.DataFrame, *, ece_max: float = ECE_MAX,
+                    coverage_band: tuple[float, float] = COVERAGE_BAND) -> dict:
+    """The model families by a rule on the scores of :func:`compare_families` (all leave-one-slope-out).
+
+    Mechanism: each family's probabilities as they are and temperature-scaled are candidates; those whose ECE
+    is at most ``ece_max`` qualify, and of them the one of least log loss is chosen. E_m and E_K, each apart:
+    the families whose widened interval's coverage lies in ``coverage_band`` qualify, and of them the one of
+    least RMSE is chosen. When no candidate qualifies, the choice is made as if all did (the least log loss,
+    a proper score of calibration and sharpness together; the least RMSE, since an interval can still be widened
+    where a central value cannot be mended), and ``meets`` says so. Returns, per target, a dict
+    with ``family``, ``meets`` and the scores that decided (for the mechanism also ``temperature``: False for the
+    probabilities as they are, else the temperature fitted to all runs), and under ``rule`` the rule's
+    parameters."""
+    low, high = coverage_band
+    if not (0.0 <= low <= 0.9 <= high <= 1.0):
+        raise ValueError(f"coverage_band must hold 0.9 within [0, 1], got {coverage_band!r}")
+    if not (isinstance(ece_max, (int, float)) and 0.0 <= ece_max <= 1.0):
+        raise ValueError(f"ece_max must be a number in [0, 1], got {ece_max!r}")
+    choice = {}
+    mech = scores[scores["target"] == "mechanism"]
+    candidates = []  # a target without rows in ``scores`` is left out of the choice
+    for _, row in mech.iterrows():
+        candidates.append({"family": row["family"], "temperature": False, "ece": row["ece"],
+                           "log_loss": row["log_loss"]})
+        candidates.append({"family": row["family"], "temperature": float(row["temperature"]),
+                           "ece": row["ece_temperature"], "log_loss": row["log_loss_temperature"]})
+    qualified = [c for c in candidates if c["ece"] <= ece_max]
+    if candidates:
+        best = min(qualified or candidates, key=lambda c: c["log_loss"])
+        choice["mechanism"] = {**best, "meets": bool(qualified)}
+    for target in ("E_m", "E_K"):
+        reg = scores[scores["target"] == target]
+        rows = [{"family": r["family"], "rmse": r["rmse"], "coverage": r["coverage_90_calibrated"]}
+                for _, r in reg.iterrows()]
+        if not rows:
+            continue
+        qualified = [r for r in rows if low <= r["coverage"] <= high]
+        best = min(qualified or rows, key=lambda r: r["rmse"])
+        choice[target] = {**best, "meets": bool(qualified)}
+    choice["rule"] = {"ece_max": ece_max, "coverage_band": (low, high)}
+    return choice
+
+
+def choice_lines(choice: dict) -> list[str]:
+    """The families :func:`choose_families` picked, a line per target, saying whether each meets its rule."""
+    ece_max, (low, high) = choice["rule"]["ece_max"], choice["rule"]["coverage_band"]
+    lines = []
+    if "mechanism" in choice:
+        mech = choice["mechanism"]
+        scaled = ("as they are" if mech["temperature"] is False
+                  else f"temperature-scaled (T = {mech['temperature']:.2f})")
+        missed = ("" if mech["meets"]
+                  else f" (no candidate reaches ECE <= {ece_max}: the least log loss of all is taken)")
+        lines.append(f"chosen for the mechanism: {mech['family']}, probabilities {scaled}: ECE {mech['ece']:.4f}, "
+                     f"log loss {mech['log_loss']:.3f}{missed}")
+    for target in ("E_m", "E_K"):
+        if target not in choice:
+            continue
+        c = choice[target]
+        missed = "" if c["meets"] else f" (none in {low}-{high}: the least RMSE of all is taken)"
+        lines.append(f"chosen for {target}: {c['family']}: RMSE {c['rmse']:.3f}, widened 90 % interval covers "
+                     f"{c['coverage']:.2f} out of fold{missed}")
+    return lines

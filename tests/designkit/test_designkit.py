@@ -20,7 +20,7 @@ import designkit
 from designkit.data import training_table
 from designkit.models import EfficiencyRegressor, MechanismClassifier
 from designkit.region import SampledRegion
-from designkit.selection import calibration_table, compare_families
+from designkit.selection import calibration_table, choose_families, compare_families
 from tests.designkit.conftest import THETAS, synthetic_result
 
 # ---------------------------------------------------------------------------------------------------
@@ -160,6 +160,13 @@ def test_compare_families_scores_every_family(synthetic_store):
     assert mech.loc["gaussian_process", "accuracy"] > 0.8   # the rule depends on S/r only: slopes transfer
     reg = scores[scores["target"] == "E_m"].set_index("family")
     assert reg.loc["gaussian_process", "rmse"] < 0.06
+    # the recalibrated scores are there for every family and are scores: an ECE and a coverage are fractions
+    assert np.all((mech[["ece_temperature"]].to_numpy() >= 0) & (mech[["ece_temperature"]].to_numpy() <= 1))
+    assert np.all(mech["temperature"].to_numpy() > 0)
+    assert np.all((reg["coverage_90_calibrated"] >= 0) & (reg["coverage_90_calibrated"] <= 1))
+    assert np.all(reg["factor"] >= 1.0)
+    choice = choose_families(scores)
+    assert choice["mechanism"]["family"] in set(mech.index) and choice["E_m"]["family"] in set(reg.index)
 
 
 def test_calibration_table_counts_every_run():

@@ -155,7 +155,8 @@ def test_select_names_an_output_it_cannot_write(synthetic_store, tmp_path, capsy
     import designkit.selection
 
     monkeypatch.setattr(designkit.selection, "compare_families",
-                        lambda table: pd.DataFrame({"target": ["E_m"], "family": ["x"], "rmse": [0.1]}))
+                        lambda table: pd.DataFrame({"target": ["E_m"], "family": ["x"], "rmse": [0.1],
+                                                      "coverage_90_calibrated": [0.9]}))
     out = tmp_path / "missing-folder" / "scores.csv"
     assert designkit_main(["select", "--root", str(synthetic_store), "--out", str(out)]) == 2
     assert f"--out {out}" in capsys.readouterr().err
