@@ -14,7 +14,8 @@ validation saw ψ_peak move 0.5° and ψ_res 0.3° per halving around I = 4e-4, 
 expected; each halving doubles a test's cost, 500 s at I = 5e-4 on one core.)
 
 Runs (``--work``, default ``benchmarks/results/material_psi_runs``, one folder per pair and rate): a finished
-test is read, not rerun, and an interrupted one resumes from its checkpoint; the summary
+test is read, not rerun, and an interrupted one resumes from its checkpoint; each pair's next test starts as soon
+as its last one is in (``--workers`` pairs at a time); the summary
 ``benchmarks/results/material_psi.json`` is rewritten after every test.
 
     python -m benchmarks.material_psi [--pairs 0,1,2,3,4] [--workers 1] [--work DIR]
@@ -23,8 +24,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import sys
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -112,6 +114,14 @@ def _next_tasks(results: dict, pairs, work: str) -> list[tuple]:
     return tasks
 
 
+def _due_now(results: dict, pairs, work: str, running: list[tuple], workers: int) -> list[tuple]:
+    """The tests to start now: the next test of each pair that has none running, while fewer than ``workers`` run
+    (never more, so that a Ctrl-C, which checkpoints the running tests, leaves none queued)."""
+    busy = {task[:2] for task in running}
+    free = workers - len(running)
+    return [task for task in _next_tasks(results, pairs, work) if task[:2] not in busy][:max(free, 0)]
+
+
 def main(argv=None) -> int:
     from dem.scenes.runner import write_json_atomic
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -134,16 +144,25 @@ def main(argv=None) -> int:
             if path.exists():
                 results[test_name(mu_s, mu_r, i)] = json.loads(path.read_text())
     write_json_atomic(OUT, summarize(results))
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        while True:
-            tasks = _next_tasks(results, chosen, str(work))
-            if not tasks:
-                break
-            for task, result in zip(tasks, pool.map(run_test, tasks)):
+    # each pair's next test is submitted as soon as its last one is in, so no worker waits for another pair
+    with ProcessPoolExecutor(max_workers=args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        running = {}
+
+        def submit_due():
+            for task in _due_now(results, chosen, str(work), list(running.values()), args.workers):
+                running[pool.submit(run_test, task)] = task
+
+        submit_due()
+        while running:
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in finished:
+                task = running.pop(future)
+                result = future.result()
                 results[test_name(*task[:3])] = result
                 write_json_atomic(OUT, summarize(results))
                 print(f"{test_name(*task[:3])}: psi_peak {result.get('psi_peak')}, psi_res {result.get('psi_res')}, "
                       f"{result.get('status')}, {result.get('wall_seconds', 0):.0f} s", flush=True)
+            submit_due()
     summary = summarize(results)
     for key, p in summary["pairs"].items():
         print(f"({key}): psi_peak {p['psi_peak_deg']}, psi_res {p['psi_res_deg']} at I = {p['at_inertial_number']}, "

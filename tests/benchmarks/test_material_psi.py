@@ -54,3 +54,14 @@ def test_a_test_is_read_when_finished_and_resumed_when_interrupted(tmp_path, mon
     (folder / "result.json").write_text('{"status": "ok", "psi_peak": 34.0}')
     assert mp.run_test((*a, 5e-4, tmp_path)) == {"status": "ok", "psi_peak": 34.0}  # finished: read
     assert calls == [(folder.name, False), (folder.name, True)]
+
+
+def test_each_pair_starts_its_next_test_when_its_last_is_in_and_never_more_than_the_workers():
+    a, b, c = mp.PAIRS[0], mp.PAIRS[1], mp.PAIRS[2]
+    seq = {mp.test_name(*a, 5e-4): result(*a, 5e-4, 25.3, 18.0)}
+    running = [(*b, 5e-4, "w")]
+    # a is due at 2.5e-4, b is running, c is due at 5e-4: with two workers one slot is free, a takes it
+    assert mp._due_now(seq, [a, b, c], "w", running, 2) == [(*a, 2.5e-4, "w")]
+    assert mp._due_now(seq, [a, b, c], "w", running, 3) == [(*a, 2.5e-4, "w"), (*c, 5e-4, "w")]
+    assert mp._due_now(seq, [a, b, c], "w", running, 1) == []
+    assert mp._due_now(seq, [b], "w", [], 2) == [(*b, 5e-4, "w")]  # b's own test is not running any more
