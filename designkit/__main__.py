@@ -63,6 +63,7 @@ def _select(args) -> int:
 
     from .data import training_table
     from .selection import choice_lines, choose_families, compare_families
+    from .surrogate import DEFAULT_CLASSIFIER, DEFAULT_REGRESSOR
     from .stores import locate
 
     if args.out is not None:  # refused before the cross-validation, which takes a while
@@ -78,14 +79,16 @@ def _select(args) -> int:
         print(f"release {located.release} of store {located.root} ({located.origin}): {len(table)} barrier runs, "
               f"{table['theta_over_phi'].round(6).nunique()} slopes; leave-one-theta/phi-out cross-validation")
         print(scores.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
-    for line in choice_lines(choose_families(scores)):
-        print(line)
-    if args.out:
+    if args.out:  # written before the choice, so that nothing computed is lost to it
         try:
             scores.to_csv(args.out, index=False)
         except OSError as exc:
             print(f"error: --out {args.out}: cannot write the table ({exc.strerror or exc})", file=sys.stderr)
             return 2
+    for line in choice_lines(choose_families(scores)):
+        print(line)
+    print(f"in use by designkit: {DEFAULT_CLASSIFIER} for the mechanism (probabilities as they are), "
+          f"{DEFAULT_REGRESSOR} for E_m and E_K (designkit.surrogate)")
     return 0
 
 

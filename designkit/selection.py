@@ -16,12 +16,14 @@ out-of-fold predictions, so the scores say how each recalibration does on a slop
 mechanism probabilities by a temperature (:func:`fit_temperature`, p_T ∝ p^(1/T), one number fitted by log
 loss), the regressors' σ by the factor of :func:`designkit.surrogate.factor_holding_ninety_percent`; for each
 left-out slope the temperature or the factor is fitted to the other slopes' out-of-fold predictions only
-(:func:`out_of_fold_temperatures`, :func:`out_of_fold_interval_coverage`). Those predictions come from models
-that saw the left-out slope, so one number per fold is all that slope lends its own scaling.
+(:func:`out_of_fold_temperatures`, :func:`out_of_fold_interval_coverage`). This is not a nested
+cross-validation: those predictions come from models that were trained on the left-out slope, so the slope
+still enters its own scaling through them; fitting one number per fold keeps what that can flatter small.
 
-Replicates: all runs of one design point have the same coordinates, hence the same out-of-fold probabilities,
-so the top-class reliability of the runs (:func:`calibration_table`) is that of each point's probability
-against the frequency of its letter over the point's replicate runs, each point weighted by its runs.
+Replicates: all runs of one design point have the same coordinates, hence identical out-of-fold probabilities,
+so in the top-class reliability table (:func:`calibration_table`) a point's runs fall in one confidence bin,
+and each bin compares its mean probability with the frequency of the predicted letter over the replicate runs
+of its points.
 
 The rule that picks the families from the table is :func:`choose_families`.
 
@@ -97,20 +99,41 @@ def calibration_table(labels, proba: np.ndarray, bins: int = 5) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+LOG_FLOOR = 1e-15  # the probability a log loss gives a letter predicted impossible
+
+
+def _check_probabilities(proba) -> np.ndarray:
+    proba = np.asarray(proba, float)
+    if proba.ndim != 2 or proba.shape[1] != len(MECHANISMS) or not np.all(np.isfinite(proba)) or np.any(proba < 0):
+        raise ValueError(f"proba must be an (n, {len(MECHANISMS)}) array of finite probabilities >= 0 "
+                         f"(columns {', '.join(MECHANISMS)}), got shape {proba.shape}")
+    return proba
+
+
+def _groups_at_least_two(groups) -> np.ndarray:
+    unique = np.unique(groups)
+    if len(unique) < 2:
+        raise ValueError(f"recalibration out of fold needs runs at two theta/phi values at least, got {len(unique)}")
+    return unique
+
+
 def fit_temperature(labels, proba: np.ndarray) -> float:
-    """The temperature T (in :data:`TEMPERATURE_RANGE`) whose probabilities p_T ∝ p^(1/T) have the least mean log
-    loss on ``labels`` (letters of :data:`MECHANISMS`; ``proba`` (n, 4) in that order). T > 1 softens probabilities
-    that are too sure of themselves, T < 1 sharpens timid ones; T = 1 leaves them as they are."""
+    """The temperature T (in :data:`TEMPERATURE_RANGE`) whose probabilities p_T (:func:`apply_temperature`)
+    have the least mean log loss on ``labels`` (letters of :data:`MECHANISMS`; ``proba`` (n, 4) in that order;
+    a true letter of probability 0 counts as :data:`LOG_FLOOR`, as in the scores). T > 1 softens probabilities
+    that are too sure of themselves, T < 1 sharpens timid ones; T = 1 leaves them as they are. A T at an end
+    of the range means the best lies beyond it."""
     from scipy.optimize import minimize_scalar
 
-    logp = np.log(np.clip(np.asarray(proba, float), 1e-12, 1.0))
+    proba = _check_probabilities(proba)
     true = np.array([MECHANISMS.index(label) for label in labels])
+    if len(true) != len(proba) or len(true) == 0:
+        raise ValueError(f"labels and proba must hold the same runs, at least one: {len(true)} and {len(proba)}")
     rows = np.arange(len(true))
 
     def loss(log_t: float) -> float:
-        z = logp / math.exp(log_t)
-        z = z - z.max(axis=1, keepdims=True)
-        return float(np.mean(np.log(np.exp(z).sum(axis=1)) - z[rows, true]))
+        p_true = apply_temperature(proba, math.exp(log_t))[rows, true]
+        return float(-np.log(np.maximum(p_true, LOG_FLOOR)).mean())
 
     low, high = (math.log(v) for v in TEMPERATURE_RANGE)
     found = minimize_scalar(loss, bounds=(low, high), method="bounded", options={"xatol": 1e-6})
@@ -118,22 +141,29 @@ def fit_temperature(labels, proba: np.ndarray) -> float:
 
 
 def apply_temperature(proba: np.ndarray, temperature: float) -> np.ndarray:
-    """Probabilities p_T ∝ p^(1/T), each row summing to 1 (a zero probability stays nearly zero: p is floored at
-    1e-12 first)."""
-    if not (isinstance(temperature, (int, float, np.floating)) and math.isfinite(temperature) and temperature > 0):
+    """Probabilities p_T ∝ p^(1/T) over the letters of non-zero probability, each row summing to 1: a letter of
+    probability 0 (one its model never saw) stays at 0 at any temperature."""
+    if isinstance(temperature, bool) or not (isinstance(temperature, (int, float, np.floating))
+                                             and math.isfinite(temperature) and temperature > 0):
         raise ValueError(f"temperature must be a finite number > 0, got {temperature!r}")
-    z = np.log(np.clip(np.asarray(proba, float), 1e-12, 1.0)) / float(temperature)
-    z = np.exp(z - z.max(axis=1, keepdims=True))
-    return z / z.sum(axis=1, keepdims=True)
+    proba = _check_probabilities(proba)
+    with np.errstate(divide="ignore"):
+        z = np.log(proba) / float(temperature)  # -inf where p = 0
+    top = z.max(axis=1, keepdims=True)
+    z = np.exp(z - np.where(np.isfinite(top), top, 0.0))
+    total = z.sum(axis=1, keepdims=True)
+    return np.where(total > 0, z / np.where(total > 0, total, 1.0), 1.0 / len(MECHANISMS))
 
 
 def out_of_fold_temperatures(table: pd.DataFrame, proba: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Temperature-scaled out-of-fold probabilities: the runs of each slope (θ/φ) scaled by the temperature
-    fitted to the other slopes' runs, so that a slope's own letters never set its scaling; and each run's
-    temperature. ``proba``: :func:`out_of_fold_probabilities` of ``table``."""
+    fitted to the other slopes' runs and probabilities (the fit itself never reads the left-out slope's letters;
+    the slope enters only through the models that predicted the other slopes, which were trained on it); and
+    each run's temperature. ``proba``: :func:`out_of_fold_probabilities` of ``table``."""
     groups, labels = _groups(table), table["mechanism"].to_numpy()
-    scaled, temperatures = np.empty_like(np.asarray(proba, float)), np.empty(len(labels))
-    for group in np.unique(groups):
+    proba = _check_probabilities(proba)
+    scaled, temperatures = np.empty_like(proba), np.empty(len(labels))
+    for group in _groups_at_least_two(groups):
         held = groups == group
         temperature = fit_temperature(labels[~held], proba[~held])
         scaled[held] = apply_temperature(proba[held], temperature)
@@ -144,12 +174,15 @@ def out_of_fold_temperatures(table: pd.DataFrame, proba: np.ndarray) -> tuple[np
 def out_of_fold_interval_coverage(y, mean, std, groups) -> float:
     """Share of the values ``y`` inside mean ± 1.645 c σ where, for each group's values, c is the factor that the
     other groups' values would have given (:func:`designkit.surrogate.factor_holding_ninety_percent`): the
-    coverage of the widened 90 % interval on a slope whose runs did not set its width."""
+    coverage of the widened 90 % interval on a slope whose runs did not enter its factor (they enter, as
+    above, only through the models that predicted the other slopes)."""
     from .surrogate import factor_holding_ninety_percent
 
     y, mean, std, groups = (np.asarray(a, float) for a in (y, mean, std, groups))
+    if not (len(y) == len(mean) == len(std) == len(groups)) or not np.all(np.isfinite(np.r_[y, mean, std])):
+        raise ValueError("y, mean and std must be finite and of one length with groups")
     covered = np.zeros(len(y), dtype=bool)
-    for group in np.unique(groups):
+    for group in _groups_at_least_two(groups):
         held = groups == group
         factor = factor_holding_ninety_percent(y[~held], mean[~held], std[~held])
         covered[held] = np.abs(y[held] - mean[held]) <= Z90 * factor * np.maximum(std[held], 1e-12)
@@ -158,7 +191,7 @@ def out_of_fold_interval_coverage(y, mean, std, groups) -> float:
 
 def _classifier_scores(labels, proba: np.ndarray, bins: int) -> dict:
     onehot = np.array([[label == m for m in MECHANISMS] for label in labels], dtype=float)
-    p_true = np.clip((proba * onehot).sum(axis=1), 1e-15, 1.0)
+    p_true = np.clip((proba * onehot).sum(axis=1), LOG_FLOOR, 1.0)
     cal = calibration_table(labels, proba, bins)
     filled = cal.dropna()
     ece = float((filled["count"] * (filled["confidence"] - filled["accuracy"]).abs()).sum() / cal["count"].sum())
@@ -206,45 +239,63 @@ def compare_families(table: pd.DataFrame, *, bins: int = 5, link: str = "logit")
     return pd.DataFrame(rows)
 
 
+_NEEDED = {"mechanism": ("ece", "log_loss", "ece_temperature", "log_loss_temperature", "temperature"),
+           "E_m": ("rmse", "coverage_90_calibrated"), "E_K": ("rmse", "coverage_90_calibrated")}
+
+
+def _finite(*values) -> bool:
+    return all(isinstance(v, (int, float, np.floating)) and math.isfinite(v) for v in values)
+
+
 def choose_families(scores: pd.DataFrame, *, ece_max: float = ECE_MAX,
                     coverage_band: tuple[float, float] = COVERAGE_BAND) -> dict:
     """The model families by a rule on the scores of :func:`compare_families` (all leave-one-slope-out).
 
     Mechanism: each family's probabilities as they are and temperature-scaled are candidates; those whose ECE
     is at most ``ece_max`` qualify, and of them the one of least log loss is chosen. E_m and E_K, each apart:
-    the families whose widened interval's coverage lies in ``coverage_band`` qualify, and of them the one of
-    least RMSE is chosen. When no candidate qualifies, the choice is made as if all did (the least log loss,
-    a proper score of calibration and sharpness together; the least RMSE, since an interval can still be widened
-    where a central value cannot be mended), and ``meets`` says so. Returns, per target, a dict
-    with ``family``, ``meets`` and the scores that decided (for the mechanism also ``temperature``: False for the
-    probabilities as they are, else the temperature fitted to all runs), and under ``rule`` the rule's
-    parameters."""
+    the families whose widened interval's coverage lies in ``coverage_band`` (ends included) qualify, and of
+    them the one of least RMSE is chosen. When no candidate qualifies, the choice is made as if all did (the
+    least log loss, a proper score of calibration and sharpness together; the least RMSE, since an interval can
+    still be widened where a central value cannot be mended), and ``meets`` says so. A candidate whose scores
+    are not finite numbers is never chosen; a target without rows in ``scores``, or without one finite
+    candidate, is left out of the choice.
+
+    Returns, per target, a dict with ``family``, ``meets`` and the scores that decided (for the mechanism also
+    ``temperature``: None for the probabilities as they are, else the temperature fitted to all runs), and under
+    ``rule`` the rule's parameters."""
     low, high = coverage_band
-    if not (0.0 <= low <= 0.9 <= high <= 1.0):
+    if not (_finite(low, high) and 0.0 <= low <= 0.9 <= high <= 1.0):
         raise ValueError(f"coverage_band must hold 0.9 within [0, 1], got {coverage_band!r}")
-    if not (isinstance(ece_max, (int, float)) and 0.0 <= ece_max <= 1.0):
+    if isinstance(ece_max, bool) or not (_finite(ece_max) and 0.0 <= ece_max <= 1.0):
         raise ValueError(f"ece_max must be a number in [0, 1], got {ece_max!r}")
+    if "target" not in scores or "family" not in scores:
+        raise ValueError("scores must be a table of compare_families, with columns target and family")
     choice = {}
-    mech = scores[scores["target"] == "mechanism"]
-    candidates = []  # a target without rows in ``scores`` is left out of the choice
-    for _, row in mech.iterrows():
-        candidates.append({"family": row["family"], "temperature": False, "ece": row["ece"],
-                           "log_loss": row["log_loss"]})
-        candidates.append({"family": row["family"], "temperature": float(row["temperature"]),
-                           "ece": row["ece_temperature"], "log_loss": row["log_loss_temperature"]})
-    qualified = [c for c in candidates if c["ece"] <= ece_max]
-    if candidates:
-        best = min(qualified or candidates, key=lambda c: c["log_loss"])
-        choice["mechanism"] = {**best, "meets": bool(qualified)}
-    for target in ("E_m", "E_K"):
-        reg = scores[scores["target"] == target]
-        rows = [{"family": r["family"], "rmse": r["rmse"], "coverage": r["coverage_90_calibrated"]}
-                for _, r in reg.iterrows()]
-        if not rows:
-            continue
-        qualified = [r for r in rows if low <= r["coverage"] <= high]
-        best = min(qualified or rows, key=lambda r: r["rmse"])
-        choice[target] = {**best, "meets": bool(qualified)}
+    for target, columns in _NEEDED.items():
+        rows = scores[scores["target"] == target]
+        missing = [c for c in columns if c not in rows]
+        if len(rows) and missing:
+            raise ValueError(f"scores of {target} lack the columns {', '.join(missing)} (a table of an older "
+                             f"compare_families?)")
+        if target == "mechanism":
+            candidates = []
+            for _, row in rows.iterrows():
+                candidates.append({"family": row["family"], "temperature": None, "ece": row["ece"],
+                                   "log_loss": row["log_loss"]})
+                candidates.append({"family": row["family"], "temperature": float(row["temperature"]),
+                                   "ece": row["ece_temperature"], "log_loss": row["log_loss_temperature"]})
+            candidates = [c for c in candidates if _finite(c["ece"], c["log_loss"])
+                          and (c["temperature"] is None or _finite(c["temperature"]))]
+            qualified = [c for c in candidates if c["ece"] <= ece_max]
+            key = "log_loss"
+        else:
+            candidates = [{"family": r["family"], "rmse": r["rmse"], "coverage": r["coverage_90_calibrated"]}
+                          for _, r in rows.iterrows() if _finite(r["rmse"], r["coverage_90_calibrated"])]
+            qualified = [c for c in candidates if low <= c["coverage"] <= high]
+            key = "rmse"
+        if candidates:
+            best = min(qualified or candidates, key=lambda c: c[key])
+            choice[target] = {**best, "meets": bool(qualified)}
     choice["rule"] = {"ece_max": ece_max, "coverage_band": (low, high)}
     return choice
 
@@ -255,7 +306,7 @@ def choice_lines(choice: dict) -> list[str]:
     lines = []
     if "mechanism" in choice:
         mech = choice["mechanism"]
-        scaled = ("as they are" if mech["temperature"] is False
+        scaled = ("as they are" if mech["temperature"] is None
                   else f"temperature-scaled (T = {mech['temperature']:.2f})")
         missed = ("" if mech["meets"]
                   else f" (no candidate reaches ECE <= {ece_max}: the least log loss of all is taken)")

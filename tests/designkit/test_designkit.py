@@ -18,9 +18,10 @@ import database
 import dem
 import designkit
 from designkit.data import training_table
-from designkit.models import EfficiencyRegressor, MechanismClassifier
+from designkit.models import MECHANISMS, EfficiencyRegressor, MechanismClassifier
 from designkit.region import SampledRegion
-from designkit.selection import calibration_table, choose_families, compare_families
+from designkit.selection import (apply_temperature, calibration_table, choose_families, compare_families,
+                                 out_of_fold_probabilities)
 from tests.designkit.conftest import THETAS, synthetic_result
 
 # ---------------------------------------------------------------------------------------------------
@@ -160,13 +161,22 @@ def test_compare_families_scores_every_family(synthetic_store):
     assert mech.loc["gaussian_process", "accuracy"] > 0.8   # the rule depends on S/r only: slopes transfer
     reg = scores[scores["target"] == "E_m"].set_index("family")
     assert reg.loc["gaussian_process", "rmse"] < 0.06
-    # the recalibrated scores are there for every family and are scores: an ECE and a coverage are fractions
-    assert np.all((mech[["ece_temperature"]].to_numpy() >= 0) & (mech[["ece_temperature"]].to_numpy() <= 1))
-    assert np.all(mech["temperature"].to_numpy() > 0)
-    assert np.all((reg["coverage_90_calibrated"] >= 0) & (reg["coverage_90_calibrated"] <= 1))
-    assert np.all(reg["factor"] >= 1.0)
-    choice = choose_families(scores)
-    assert choice["mechanism"]["family"] in set(mech.index) and choice["E_m"]["family"] in set(reg.index)
+    # the factor only widens, so the widened interval covers at least what the regressor's own one does, and
+    # (a check of the fit, in sample) the fitted temperature's log loss is at most that of the raw probabilities
+    for target in ("E_m", "E_K"):
+        rows = scores[scores["target"] == target]
+        assert np.all(rows["coverage_90_calibrated"] >= rows["coverage_90"]), target
+    for family in mech.index:
+        proba = out_of_fold_probabilities(table, family)
+        labels = table["mechanism"].to_numpy()
+        assert log_loss_of(labels, apply_temperature(proba, mech.loc[family, "temperature"])) <= (
+            log_loss_of(labels, proba) + 1e-9)
+    assert choose_families(scores)["mechanism"]["family"] in set(mech.index)
+
+
+def log_loss_of(labels, proba):
+    p_true = proba[np.arange(len(labels)), [MECHANISMS.index(label) for label in labels]]
+    return float(-np.log(np.maximum(p_true, 1e-15)).mean())
 
 
 def test_calibration_table_counts_every_run():

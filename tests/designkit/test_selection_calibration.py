@@ -49,11 +49,26 @@ def test_apply_temperature_keeps_rows_normalised_and_order_of_letters():
     np.testing.assert_allclose(apply_temperature(proba, 1.0)[0, :3], [0.7, 0.2, 0.1], atol=1e-11)
     # T = 2 takes square roots before normalising: 0.7, 0.2, 0.1 -> sqrt's over their sum
     root = np.sqrt([0.7, 0.2, 0.1])
-    np.testing.assert_allclose(apply_temperature(proba, 2.0)[0, :3], root / (root.sum() + 1e-6), rtol=1e-5)
+    np.testing.assert_allclose(apply_temperature(proba, 2.0)[0, :3], root / root.sum(), rtol=1e-12)
     np.testing.assert_allclose(apply_temperature(proba, 3.0)[1], 0.25)
-    for bad in (0.0, -1.0, float("nan"), float("inf"), "2"):
+    # a letter of probability 0 (never seen by its model) stays at 0 at any temperature
+    assert apply_temperature(proba, 20.0)[0, 3] == 0.0
+    np.testing.assert_allclose(apply_temperature(np.array([[1.0, 0.0, 0.0, 0.0]]), 20.0), [[1.0, 0.0, 0.0, 0.0]])
+    for bad in (0.0, -1.0, float("nan"), float("inf"), "2", True):
         with pytest.raises(ValueError, match="temperature must be a finite number > 0"):
             apply_temperature(proba, bad)
+    with pytest.raises(ValueError, match="proba must be an"):
+        fit_temperature(["R", "B"], np.array([[np.nan, 0.5, 0.5, 0.0], [0.25] * 4]))
+    with pytest.raises(ValueError, match="labels and proba must hold the same runs"):
+        fit_temperature(["R"], proba)
+
+
+def test_recalibration_out_of_fold_needs_two_slopes():
+    one_slope = pd.DataFrame({"theta_over_phi": [0.5, 0.5], "mechanism": ["R", "P"]})
+    with pytest.raises(ValueError, match="two theta/phi values at least, got 1"):
+        out_of_fold_temperatures(one_slope, np.full((2, 4), 0.25))
+    with pytest.raises(ValueError, match="two theta/phi values at least, got 1"):
+        out_of_fold_interval_coverage([0.1, 0.2], [0.0, 0.0], [1.0, 1.0], [0.5, 0.5])
 
 
 def slopes_table(rng, n_per_slope=600, slopes=(0.33, 0.67, 1.0, 1.33)):
@@ -63,7 +78,7 @@ def slopes_table(rng, n_per_slope=600, slopes=(0.33, 0.67, 1.0, 1.33)):
     return table, q
 
 
-def test_out_of_fold_temperature_never_reads_the_left_out_slopes_letters():
+def test_the_out_of_fold_temperature_fit_never_reads_the_left_out_slopes_letters():
     rng = np.random.default_rng(3)
     table, q = slopes_table(rng)
     over_sure = apply_temperature(q, 1.0 / 3.0)
@@ -124,7 +139,7 @@ def test_choose_families_says_when_nothing_meets_the_rule():
     choice = choose_families(scores)
     # no ECE <= 0.05: the least log loss of all six candidates, random forest as it is (0.80); no coverage in
     # 0.85-0.95: the least RMSE of the three, random forest (0.05)
-    assert choice["mechanism"] == {"family": "random_forest", "temperature": False, "ece": 0.12, "log_loss": 0.80,
+    assert choice["mechanism"] == {"family": "random_forest", "temperature": None, "ece": 0.12, "log_loss": 0.80,
                                    "meets": False}
     assert (choice["E_K"]["family"], choice["E_K"]["meets"]) == ("random_forest", False)
     lines = choice_lines(choice)
@@ -133,3 +148,21 @@ def test_choose_families_says_when_nothing_meets_the_rule():
         choose_families(scores, coverage_band=(0.92, 0.95))
     with pytest.raises(ValueError, match="ece_max must be a number in"):
         choose_families(scores, ece_max=2.0)
+
+
+def test_choose_families_counts_the_rule_s_ends_as_inside_and_never_takes_a_score_that_is_not_a_number():
+    # ECE exactly 0.05 and coverage exactly 0.85 and 0.95 qualify; a NaN log loss or RMSE never wins
+    scores = scores_table(ece=(float("nan"), 0.05, 0.12), ece_t=(0.01, 0.30, 0.30), log_loss=(0.5, 0.95, 0.80),
+                          log_loss_t=(float("nan"), 0.90, 0.85), rmse=(float("nan"), 0.08, 0.09),
+                          coverage=(0.90, 0.95, 0.85))
+    choice = choose_families(scores)
+    assert (choice["mechanism"]["family"], choice["mechanism"]["temperature"]) == ("logistic", None)
+    assert choice["mechanism"]["meets"]
+    assert choice["E_m"] == {"family": "bayesian_polynomial", "rmse": 0.08, "coverage": 0.95, "meets": True}
+    bare = pd.DataFrame({"target": ["E_m"], "family": ["x"], "rmse": [0.1]})
+    with pytest.raises(ValueError, match="scores of E_m lack the columns coverage_90_calibrated"):
+        choose_families(bare)
+    with pytest.raises(ValueError, match="columns target and family"):
+        choose_families(pd.DataFrame())
+    with pytest.raises(ValueError, match="ece_max must be a number in"):
+        choose_families(scores, ece_max=True)
