@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
+import signal
 import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
@@ -114,9 +115,17 @@ def _next_tasks(results: dict, pairs, work: str) -> list[tuple]:
     return tasks
 
 
+def _ignore_ctrl_c() -> None:
+    """Worker initializer: an idle worker ignores Ctrl-C (a worker that died of it would break the pool, which
+    then ends the running tests before they write their checkpoint); a running test holds it until its chunk
+    is done and then checkpoints (:func:`dem.scenes.runner.observe`)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _due_now(results: dict, pairs, work: str, running: list[tuple], workers: int) -> list[tuple]:
-    """The tests to start now: the next test of each pair that has none running, while fewer than ``workers`` run
-    (never more, so that a Ctrl-C, which checkpoints the running tests, leaves none queued)."""
+    """The tests to start now: the next test of each pair that has none running, in the order of the pairs (so a
+    free worker goes to the first pair that is due, whose tests at slow rates are the longest), while fewer than
+    ``workers`` run (never more, so that a Ctrl-C, which checkpoints the running tests, leaves none queued)."""
     busy = {task[:2] for task in running}
     free = workers - len(running)
     return [task for task in _next_tasks(results, pairs, work) if task[:2] not in busy][:max(free, 0)]
@@ -145,24 +154,41 @@ def main(argv=None) -> int:
                 results[test_name(mu_s, mu_r, i)] = json.loads(path.read_text())
     write_json_atomic(OUT, summarize(results))
     # each pair's next test is submitted as soon as its last one is in, so no worker waits for another pair
-    with ProcessPoolExecutor(max_workers=args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        running = {}
+    stopped = []  # tests that raised: no test is started after the first, the running ones are let finish
+    try:
+        with ProcessPoolExecutor(max_workers=args.workers, mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=_ignore_ctrl_c) as pool:
+            running = {}
 
-        def submit_due():
-            for task in _due_now(results, chosen, str(work), list(running.values()), args.workers):
-                running[pool.submit(run_test, task)] = task
+            def submit_due():
+                for task in _due_now(results, chosen, str(work), list(running.values()), args.workers):
+                    running[pool.submit(run_test, task)] = task
 
-        submit_due()
-        while running:
-            finished, _ = wait(running, return_when=FIRST_COMPLETED)
-            for future in finished:
-                task = running.pop(future)
-                result = future.result()
-                results[test_name(*task[:3])] = result
-                write_json_atomic(OUT, summarize(results))
-                print(f"{test_name(*task[:3])}: psi_peak {result.get('psi_peak')}, psi_res {result.get('psi_res')}, "
-                      f"{result.get('status')}, {result.get('wall_seconds', 0):.0f} s", flush=True)
             submit_due()
+            while running:
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    task = running.pop(future)
+                    name = test_name(*task[:3])
+                    try:
+                        result = future.result()
+                    except Exception as exc:  # reported; what finished is kept, and the same command goes on
+                        stopped.append(name)
+                        print(f"{name}: stopped by {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+                        continue
+                    results[name] = result
+                    write_json_atomic(OUT, summarize(results))
+                    print(f"{name}: psi_peak {result.get('psi_peak')}, psi_res {result.get('psi_res')}, "
+                          f"{result.get('status')}, {result.get('wall_seconds', 0):.0f} s", flush=True)
+                if not stopped:
+                    submit_due()
+    except KeyboardInterrupt:
+        print("interrupted: the running tests wrote their checkpoints; the same command resumes them",
+              file=sys.stderr)
+        return 130
+    if stopped:
+        print(f"stopped after {', '.join(stopped)}; the same command resumes", file=sys.stderr)
+        return 1
     summary = summarize(results)
     for key, p in summary["pairs"].items():
         print(f"({key}): psi_peak {p['psi_peak_deg']}, psi_res {p['psi_res_deg']} at I = {p['at_inertial_number']}, "

@@ -1,4 +1,6 @@
 """The rate rule of the material ψ study (its docstring), on synthetic triaxial results."""
+import json
+
 from benchmarks import material_psi as mp
 
 
@@ -65,3 +67,71 @@ def test_each_pair_starts_its_next_test_when_its_last_is_in_and_never_more_than_
     assert mp._due_now(seq, [a, b, c], "w", running, 3) == [(*a, 2.5e-4, "w"), (*c, 5e-4, "w")]
     assert mp._due_now(seq, [a, b, c], "w", running, 1) == []
     assert mp._due_now(seq, [b], "w", [], 2) == [(*b, 5e-4, "w")]  # b's own test is not running any more
+
+
+class ThreadPool:
+    """Stands in for the process pool in the study's loop: the same calls, threads instead of spawned processes
+    (a worker initializer that sets a signal handler cannot run in a thread, so it is left out)."""
+
+    def __init__(self, max_workers, mp_context=None, initializer=None):
+        import concurrent.futures
+        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=max_workers)
+
+    def submit(self, fn, *args):
+        return self._pool.submit(fn, *args)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self._pool.shutdown(wait=True)
+
+
+def fake_study(monkeypatch, tmp_path, peaks, fail=()):
+    """The study's loop on fake tests: ``peaks[(mu_s, I)]`` is ψ_peak (ψ_res = 20°); tests named in ``fail`` raise.
+    Returns the tests run and the most that ran at once."""
+    import threading
+    import time
+    lock, state = threading.Lock(), {"now": 0, "most": 0, "ran": []}
+
+    def fake_run_test(task):
+        mu_s, mu_r, i, _ = task
+        with lock:
+            state["now"] += 1
+            state["most"] = max(state["most"], state["now"])
+            state["ran"].append((mu_s, i))
+        time.sleep(0.02)
+        with lock:
+            state["now"] -= 1
+        if (mu_s, i) in fail:
+            raise RuntimeError("a test that could not be set up")
+        return result(mu_s, mu_r, i, peaks[(mu_s, i)], 20.0)
+
+    monkeypatch.setattr(mp, "ProcessPoolExecutor", ThreadPool)
+    monkeypatch.setattr(mp, "run_test", fake_run_test)
+    monkeypatch.setattr(mp, "OUT", tmp_path / "summary.json")
+    return state
+
+
+def test_the_study_runs_every_pair_to_its_end_and_never_more_tests_than_workers(monkeypatch, tmp_path, capsys):
+    # pair 0 converges at its second rate (moves 0.1), pair 1 at its third (0.5 then 0.2), pair 2 at its second
+    peaks = {(0.2, 5e-4): 25.0, (0.2, 2.5e-4): 25.1, (0.4, 5e-4): 31.0, (0.4, 2.5e-4): 31.5, (0.4, 1.25e-4): 31.7,
+             (0.58, 5e-4): 34.0, (0.58, 2.5e-4): 34.2}
+    state = fake_study(monkeypatch, tmp_path, peaks)
+    assert mp.main(["--pairs", "0,1,2", "--workers", "2", "--work", str(tmp_path)]) == 0
+    assert sorted(state["ran"]) == sorted(peaks) and state["most"] == 2
+    summary = json.loads((tmp_path / "summary.json").read_text())["pairs"]
+    assert summary["0.4,0.0469"]["converged"] and summary["0.4,0.0469"]["at_inertial_number"] == 1.25e-4
+    assert all(summary[k]["converged"] for k in ("0.2,0.0234", "0.58,0.068"))
+
+
+def test_a_test_that_raises_stops_the_study_keeping_what_finished(monkeypatch, tmp_path, capsys):
+    peaks = {(0.2, 5e-4): 25.0, (0.2, 2.5e-4): 25.1}
+    state = fake_study(monkeypatch, tmp_path, peaks, fail={(0.4, 5e-4)})
+    assert mp.main(["--pairs", "0,1,2", "--workers", "1", "--work", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert "mu_s0.4_mu_r0.0469_I0.0005: stopped by RuntimeError: a test that could not be set up" in err
+    # one worker, pairs in order: pair 0 to its end, then pair 1's first test raised and pair 2 was never started
+    assert state["ran"] == [(0.2, 5e-4), (0.2, 2.5e-4), (0.4, 5e-4)]
+    summary = json.loads((tmp_path / "summary.json").read_text())["pairs"]
+    assert summary["0.2,0.0234"]["tests"][0]["psi_peak_deg"] == 25.0
