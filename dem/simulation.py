@@ -218,7 +218,11 @@ class Simulation:
             bad = int(np.argmax(~np.isfinite(rho) | (rho <= 0.0)))
             raise ValueError(f"density must be finite and > 0 [kg/m³], got {rho[bad]!r} at sphere {bad}")
         with np.errstate(over="ignore", under="ignore"):
-            mass = rho * 4.0 / 3.0 * math.pi * r**3
+            # r³ by the C library's pow, one radius at a time, as numpy's own loop computes it on most CPUs: on a
+            # CPU with AVX-512 numpy takes a vectorised pow that can differ in the last bit, and a mass one bit
+            # off makes a chaotic flow another realization, so the same run would differ between machines
+            cubes = np.fromiter((radius**3 for radius in r.tolist()), dtype=float, count=len(r))
+            mass = rho * 4.0 / 3.0 * math.pi * cubes
         # below 1e-100 kg the contact's frequencies overflow double precision: no grain is that light
         ok = np.isfinite(mass) & (mass >= MIN_MASS)
         if not np.all(ok):
