@@ -45,6 +45,14 @@ def _vector3(value) -> np.ndarray | None:
     return v if v.shape == (3,) and np.all(np.isfinite(v)) else None
 
 
+def _cube(radius: float) -> float:
+    """radius³ by the C library's pow (Python's float power), inf where it overflows, as numpy's would be."""
+    try:
+        return radius**3
+    except OverflowError:
+        return math.inf
+
+
 def check_threads(threads) -> None:
     """Refuse a thread count that numba cannot run: None (numba's setting) or an integer in [1, cores]."""
     if threads is None:
@@ -221,7 +229,7 @@ class Simulation:
             # r³ by the C library's pow, one radius at a time, as numpy's own loop computes it on most CPUs: on a
             # CPU with AVX-512 numpy takes a vectorised pow that can differ in the last bit, and a mass one bit
             # off makes a chaotic flow another realization, so the same run would differ between machines
-            cubes = np.fromiter((radius**3 for radius in r.tolist()), dtype=float, count=len(r))
+            cubes = np.fromiter((_cube(radius) for radius in r.tolist()), dtype=float, count=len(r))
             mass = rho * 4.0 / 3.0 * math.pi * cubes
         # below 1e-100 kg the contact's frequencies overflow double precision: no grain is that light
         ok = np.isfinite(mass) & (mass >= MIN_MASS)

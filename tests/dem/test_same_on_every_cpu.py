@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import dem
 
@@ -38,3 +39,11 @@ def test_mass_is_the_sphere_of_the_c_library_s_cube():
     expected = np.array([2650.0 * 4.0 / 3.0 * math.pi * radius**3 for radius in r.tolist()])
     np.testing.assert_array_equal(sim.masses, expected)
     assert hashlib.sha256(sim.masses.tobytes()).hexdigest() == hashlib.sha256(expected.tobytes()).hexdigest()
+
+
+def test_a_radius_whose_cube_overflows_is_refused_by_name():
+    # the C library's cube of 1e103 m overflows (Python raises where numpy gave inf): refused as before, by name
+    sim = dem.Simulation()
+    with pytest.raises(ValueError, match="radii and density must give a finite mass"):
+        sim.add_spheres([[0.0, 0.0, 0.0]], radii=1e103, density=2500.0)
+    assert sim.n_particles == 0
