@@ -51,6 +51,7 @@ __all__ = ["out_of_fold_probabilities", "out_of_fold_regression", "calibration_t
 ECE_MAX = 0.05  # largest leave-one-slope-out ECE of the mechanism probabilities that qualifies a classifier
 COVERAGE_BAND = (0.85, 0.95)  # leave-one-slope-out coverage of the 90 % interval that qualifies a regressor
 TEMPERATURE_RANGE = (0.05, 20.0)  # searched by fit_temperature
+LOG_FLOOR = 1e-15  # the probability a log loss gives a letter predicted impossible
 
 
 def _groups(table: pd.DataFrame) -> np.ndarray:
@@ -97,9 +98,6 @@ def calibration_table(labels, proba: np.ndarray, bins: int = 5) -> pd.DataFrame:
                      "confidence": float(confidence[mask].mean()) if mask.any() else np.nan,
                      "accuracy": float(correct[mask].mean()) if mask.any() else np.nan})
     return pd.DataFrame(rows)
-
-
-LOG_FLOOR = 1e-15  # the probability a log loss gives a letter predicted impossible
 
 
 def _check_probabilities(proba) -> np.ndarray:
