@@ -226,9 +226,10 @@ class Simulation:
             bad = int(np.argmax(~np.isfinite(rho) | (rho <= 0.0)))
             raise ValueError(f"density must be finite and > 0 [kg/m³], got {rho[bad]!r} at sphere {bad}")
         with np.errstate(over="ignore", under="ignore"):
-            # r³ by the C library's pow, one radius at a time, as numpy's own loop computes it on most CPUs: on a
-            # CPU with AVX-512 numpy takes a vectorised pow that can differ in the last bit, and a mass one bit
-            # off makes a chaotic flow another realization, so the same run would differ between machines
+            # r³ by the C library's pow, one radius at a time, as numpy's own loop computes it on CPUs without
+            # AVX-512: with AVX-512 numpy takes a vectorised pow that can differ in the last bit, and a mass one
+            # bit off makes a chaotic flow another realization. glibc's pow has CPU variants of its own (another
+            # on CPUs without FMA and AVX2), so masses agree across CPUs with FMA and AVX2 and one glibc
             cubes = np.fromiter((_cube(radius) for radius in r.tolist()), dtype=float, count=len(r))
             mass = rho * 4.0 / 3.0 * math.pi * cubes
         # below 1e-100 kg the contact's frequencies overflow double precision: no grain is that light
