@@ -63,8 +63,8 @@ def _select(args) -> int:
 
     from .data import training_table
     from .selection import choice_lines, choose_families, compare_families
-    from .surrogate import DEFAULT_CLASSIFIER, DEFAULT_REGRESSOR
     from .stores import locate
+    from .surrogate import DEFAULT_CLASSIFIER, DEFAULT_REGRESSOR
 
     if args.out is not None:  # refused before the cross-validation, which takes a while
         out = Path(args.out)
