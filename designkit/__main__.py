@@ -62,9 +62,8 @@ def _select(args) -> int:
     import pandas as pd
 
     from .data import training_table
-    from .selection import choice_lines, choose_families, compare_families
+    from .selection import choice_lines, choose_families, compare_families, families_in_use
     from .stores import locate
-    from .surrogate import DEFAULT_CLASSIFIER, DEFAULT_REGRESSOR
 
     if args.out is not None:  # refused before the cross-validation, which takes a while
         out = Path(args.out)
@@ -87,8 +86,7 @@ def _select(args) -> int:
             return 2
     for line in choice_lines(choose_families(scores)):
         print(line)
-    print(f"in use by designkit: {DEFAULT_CLASSIFIER} for the mechanism (probabilities as they are), "
-          f"{DEFAULT_REGRESSOR} for E_m and E_K (designkit.surrogate)")
+    print(families_in_use())
     return 0
 
 

@@ -46,7 +46,7 @@ from .models import (CLASSIFIER_FAMILIES, MECHANISMS, REGRESSOR_FAMILIES, Z90, E
 
 __all__ = ["out_of_fold_probabilities", "out_of_fold_regression", "calibration_table", "compare_families",
            "fit_temperature", "apply_temperature", "out_of_fold_temperatures", "out_of_fold_interval_coverage",
-           "choose_families", "choice_lines", "ECE_MAX", "COVERAGE_BAND"]
+           "choose_families", "choice_lines", "families_in_use", "ECE_MAX", "COVERAGE_BAND"]
 
 ECE_MAX = 0.05  # largest leave-one-slope-out ECE of the mechanism probabilities that qualifies a classifier
 COVERAGE_BAND = (0.85, 0.95)  # leave-one-slope-out coverage of the 90 % interval that qualifies a regressor
@@ -318,3 +318,11 @@ def choice_lines(choice: dict) -> list[str]:
         lines.append(f"chosen for {target}: {c['family']}: RMSE {c['rmse']:.3f}, widened 90 % interval covers "
                      f"{c['coverage']:.2f} out of fold{missed}")
     return lines
+
+
+def families_in_use() -> str:
+    """The line saying which families designkit answers with today (:mod:`designkit.surrogate`'s defaults)."""
+    from .surrogate import DEFAULT_CLASSIFIER, DEFAULT_REGRESSOR
+
+    return (f"in use by designkit: {DEFAULT_CLASSIFIER} for the mechanism (probabilities as they are), "
+            f"{DEFAULT_REGRESSOR} for E_m and E_K (designkit.surrogate)")

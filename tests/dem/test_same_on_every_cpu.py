@@ -4,7 +4,6 @@ and one bit of mass makes a chaotic run another realization). Skipped on a CPU w
 where both subprocesses would take the same path. The C library's own pow has CPU variants too (glibc takes
 another on CPUs without FMA and AVX2), which this does not remove: the masses are the same on CPUs with FMA and
 AVX2 and one glibc."""
-import hashlib
 import math
 import os
 import subprocess
