@@ -2,7 +2,8 @@
 
 ``run_campaign("sweep.toml")`` plans the runs of a sweep (database.sweep), skips those whose run_id is
 already stored, runs the undisturbed reference of each barrier point first and each barrier run as soon as
-its reference is stored, and writes each run to the store the moment it ends. Interrupting it at any time
+its reference is stored (ahead of the references still queued, so that the sweep's lines are completed in
+its order), and writes each run to the store the moment it ends. Interrupting it at any time
 loses at most the runs in flight; running it again resumes. A run that raises, or that the scene reports
 as failed, is stored with status "failed" and its error text; later campaigns skip it unless asked to
 retry failed runs (``retry_failed=True``, ``--retry-failed``). A barrier run whose reference failed is
@@ -465,7 +466,9 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
         else:
             failed_refs.add(run_id)
             report.failed[run_id] = summary["error"]
-        ready.extend(blocked.pop(run_id, ()))
+        # its barrier runs go next, ahead of the references still queued: a campaign cut part-way holds whole
+        # (θ, φ, seed) lines, in the sweep's order, rather than every reference and few barrier runs
+        ready.extendleft(reversed(blocked.pop(run_id, [])))
         bar.set_postfix(ok=len(report.succeeded), failed=len(report.failed), refresh=False)
         bar.update(1)
 

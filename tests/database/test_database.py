@@ -660,6 +660,30 @@ def test_failed_reference_fails_its_barrier_runs_without_running_them(tmp_path):
     _check_campaign_store(root, SWEEP)
 
 
+def test_campaign_completes_each_line_before_the_next_reference(tmp_path):
+    # one run at a time: each reference is followed by its own barrier runs before the next reference starts,
+    # so a campaign cut part-way holds whole (theta, phi, seed) lines in the sweep's order
+    order = []
+    scene = FakeScene(PROV)
+
+    def recording(params, out_dir, **kwargs):
+        order.append((params.theta, params.seed, params.no_barrier, params.s_over_r))
+        return scene(params, out_dir, **kwargs)
+
+    sweep = SWEEP.replace("seed = [1]", "seed = [1, 2]")
+    report = _campaign(tmp_path / "store", tmp_path, sweep=sweep, scene=recording, workers=0)
+    assert len(report.succeeded) == 12 and len(order) == 12
+    plan = plan_runs(parse_sweep(sweep), FakeParameters, PROV)
+    lines = [(p.settings["theta"], p.settings["seed"]) for p in plan if p.settings["no_barrier"]]
+    assert len(lines) == 4
+    expected = []
+    for theta, seed in lines:
+        expected.append((theta, seed, True))
+        expected += [(theta, seed, False)] * 2
+    assert [(theta, seed, no_barrier) for theta, seed, no_barrier, _ in order] == expected
+    _check_campaign_store(tmp_path / "store", sweep)
+
+
 def test_references_are_planned_once_per_theta_phi_seed():
     sweep = parse_sweep(SWEEP.replace("seed = [1]", "seed = [1, 2]"))
     plan = plan_runs(sweep, FakeParameters, PROV)
