@@ -1,9 +1,9 @@
 """Campaign runner: run every point of a sweep that the store lacks, with its undisturbed reference.
 
 ``run_campaign("sweep.toml")`` plans the runs of a sweep (database.sweep), skips those whose run_id is
-already stored, runs the undisturbed reference of each barrier point first and each barrier run as soon as
-its reference is stored (ahead of the references still queued, so that the sweep's lines are completed in
-its order), and writes each run to the store the moment it ends. Interrupting it at any time
+already stored, runs the undisturbed reference of each barrier point first and each barrier run once its
+reference is stored, line by line in the sweep's order (:class:`RunQueue`), and writes each run to the store
+the moment it ends. Interrupting it at any time
 loses at most the runs in flight; running it again resumes. A run that raises, or that the scene reports
 as failed, is stored with status "failed" and its error text; later campaigns skip it unless asked to
 retry failed runs (``retry_failed=True``, ``--retry-failed``). A barrier run whose reference failed is
@@ -37,7 +37,8 @@ import time
 import traceback
 import uuid
 import warnings
-from collections import defaultdict, deque
+import heapq
+from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,7 +46,8 @@ from .provenance import compute_run_id, current_provenance, host_name, utc_now_d
 from .store import Store
 from .sweep import Sweep, SweepError, load_sweep
 
-__all__ = ["PlannedRun", "RunTask", "CampaignReport", "plan_runs", "run_task", "run_campaign", "failed_result"]
+__all__ = ["PlannedRun", "RunQueue", "RunTask", "CampaignReport", "plan_runs", "run_task", "run_campaign",
+           "failed_result"]
 
 
 @dataclass(frozen=True)
@@ -125,6 +127,30 @@ def reference_s_over_r(sweep: Sweep, parameters_cls) -> float:
         if f.name == "s_over_r" and f.default is not dataclasses.MISSING:
             return float(f.default)
     return min(p["s_over_r"] for p in sweep.points)
+
+
+class RunQueue:
+    """The runs ready to start, in the order a campaign starts them: line by line in the order of ``plan``
+    (:func:`plan_runs`), a line being one undisturbed reference and the barrier runs that take it, the
+    reference first. A barrier run of an earlier line starts before anything of a later one, so with several
+    workers the lines still finish in order, at most one per worker open at a time, and a campaign resumed
+    after a cut finishes the lines it cut before it starts new ones. A campaign cut part-way therefore holds
+    whole lines in the sweep's order rather than every reference and few barrier runs."""
+
+    def __init__(self, plan: list[PlannedRun]):
+        line = {p.run_id: k for k, p in enumerate(plan) if p.reference is None}
+        self._key = {p.run_id: (line.get(p.reference if p.reference is not None else p.run_id, -1), k)
+                     for k, p in enumerate(plan)}
+        self._heap: list = []
+
+    def push(self, planned_run: PlannedRun) -> None:
+        heapq.heappush(self._heap, (self._key[planned_run.run_id], planned_run.run_id, planned_run))
+
+    def pop(self) -> PlannedRun:
+        return heapq.heappop(self._heap)[2]
+
+    def __len__(self) -> int:
+        return len(self._heap)
 
 
 def run_provenance(provenance: dict, params) -> dict:
@@ -446,12 +472,12 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
     planned_ids = {p.run_id for p in to_run}
     failed_refs = {run_id for run_id, status in stored.items() if status == "failed"} - planned_ids
     # A barrier run waits for its reference only while that reference is still to be run.
-    ready, blocked = deque(), defaultdict(list)
+    ready, blocked = RunQueue(plan), defaultdict(list)
     for planned_run in to_run:
         if planned_run.reference in planned_ids:
             blocked[planned_run.reference].append(planned_run)
         else:
-            ready.append(planned_run)
+            ready.push(planned_run)
     stored_as = {}  # planned run_id -> id the store gave it (they differ only if the scene's provenance did)
     in_flight = {}
 
@@ -466,9 +492,8 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
         else:
             failed_refs.add(run_id)
             report.failed[run_id] = summary["error"]
-        # its barrier runs go next, ahead of the references still queued: a campaign cut part-way holds whole
-        # (θ, φ, seed) lines, in the sweep's order, rather than every reference and few barrier runs
-        ready.extendleft(reversed(blocked.pop(run_id, [])))
+        for waiting in blocked.pop(run_id, ()):
+            ready.push(waiting)
         bar.set_postfix(ok=len(report.succeeded), failed=len(report.failed), refresh=False)
         bar.update(1)
 
@@ -483,7 +508,7 @@ def run_campaign(sweep: Sweep | str | Path, *, root: str | Path | None = None, w
     try:
         while ready or in_flight:
             while ready and len(in_flight) < executor.capacity:
-                planned_run = ready.popleft()
+                planned_run = ready.pop()
                 ref = planned_run.reference
                 if ref is not None and ref in failed_refs:
                     record_failure_here(planned_run, f"undisturbed reference run {ref} failed; "

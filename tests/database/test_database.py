@@ -37,7 +37,7 @@ import database
 import dem
 from database import MixedPhysicsError, ReleaseError, SchemaVersionError, Store, create_release, verify
 from database.__main__ import main as cli_main
-from database.campaign import plan_runs, run_campaign
+from database.campaign import RunQueue, plan_runs, run_campaign
 from database.provenance import compute_run_id, run_id_of_result
 from database.sweep import FIDELITIES, Sweep, SweepError, load_sweep, parse_sweep
 from tests.conftest import synthetic_provenance
@@ -660,28 +660,77 @@ def test_failed_reference_fails_its_barrier_runs_without_running_them(tmp_path):
     _check_campaign_store(root, SWEEP)
 
 
-def test_campaign_completes_each_line_before_the_next_reference(tmp_path):
-    # one run at a time: each reference is followed by its own barrier runs before the next reference starts,
-    # so a campaign cut part-way holds whole (theta, phi, seed) lines in the sweep's order
-    order = []
+def _recording_scene(order):
+    """A FakeScene that appends (theta, seed, no_barrier, s_over_r) of each run it is asked for to ``order``."""
     scene = FakeScene(PROV)
 
     def recording(params, out_dir, **kwargs):
         order.append((params.theta, params.seed, params.no_barrier, params.s_over_r))
         return scene(params, out_dir, **kwargs)
+    return recording
 
-    sweep = SWEEP.replace("seed = [1]", "seed = [1, 2]")
-    report = _campaign(tmp_path / "store", tmp_path, sweep=sweep, scene=recording, workers=0)
-    assert len(report.succeeded) == 12 and len(order) == 12
-    plan = plan_runs(parse_sweep(sweep), FakeParameters, PROV)
+
+def _lines(sweep_text):
+    """The (theta, seed) of the sweep's lines in plan order, and each line's barrier openings in plan order."""
+    plan = plan_runs(parse_sweep(sweep_text), FakeParameters, PROV)
     lines = [(p.settings["theta"], p.settings["seed"]) for p in plan if p.settings["no_barrier"]]
+    openings = {line: [p.settings["s_over_r"] for p in plan if not p.settings["no_barrier"]
+                       and (p.settings["theta"], p.settings["seed"]) == line] for line in lines}
+    return lines, openings
+
+
+def test_campaign_completes_each_line_before_the_next_reference(tmp_path):
+    # one run at a time: each reference is followed by its own barrier runs before the next reference starts
+    order = []
+    sweep = SWEEP.replace("seed = [1]", "seed = [1, 2]")
+    report = _campaign(tmp_path / "store", tmp_path, sweep=sweep, scene=_recording_scene(order), workers=0)
+    assert len(report.succeeded) == 12 and len(order) == 12
+    lines, openings = _lines(sweep)
     assert len(lines) == 4
     expected = []
     for theta, seed in lines:
-        expected.append((theta, seed, True))
-        expected += [(theta, seed, False)] * 2
-    assert [(theta, seed, no_barrier) for theta, seed, no_barrier, _ in order] == expected
+        expected.append((theta, seed, True, 4.0))
+        expected += [(theta, seed, False, s) for s in openings[(theta, seed)]]
+    assert order == expected
     _check_campaign_store(tmp_path / "store", sweep)
+
+
+def test_a_resumed_campaign_finishes_the_line_it_cut_first(tmp_path):
+    # a first campaign stored the first line's reference and one of its two barrier runs (a sub-sweep of the
+    # same points gives the same run ids); the full campaign then starts with that line's other barrier run
+    sweep = SWEEP.replace("seed = [1]", "seed = [1, 2]")
+    lines, openings = _lines(sweep)
+    (theta, seed), done = lines[0], openings[lines[0]][0]
+    first = _campaign(tmp_path / "store", tmp_path, workers=0, scene=_recording_scene([]),
+                      sweep=SWEEP.replace("theta = [20.0, 30.0]", f"theta = [{theta}]")
+                      .replace("s_over_r = [4.0, 6.0]", f"s_over_r = [{done}]")
+                      .replace("seed = [1]", f"seed = [{seed}]"))
+    assert len(first.succeeded) == 2
+    order = []
+    report = _campaign(tmp_path / "store", tmp_path, sweep=sweep, scene=_recording_scene(order), workers=0)
+    assert report.skipped == 2 and len(order) == 10
+    rest = [s for s in openings[lines[0]] if s != done]
+    assert order[:len(rest)] == [(theta, seed, False, s) for s in rest]
+    assert [(th, se) for th, se, no_barrier, _ in order if no_barrier] == lines[1:]
+    _check_campaign_store(tmp_path / "store", sweep)
+
+
+def test_run_queue_keeps_lines_in_order_with_several_workers():
+    # two workers: both first references start; the second line's reference finishes first, then the first's.
+    # The first line's barrier runs still all start before the second line's, and the third reference only
+    # when no barrier run of an earlier line is waiting.
+    sweep = parse_sweep(SWEEP.replace("theta = [20.0, 30.0]", "theta = [20.0, 30.0, 40.0]"))
+    plan = plan_runs(sweep, FakeParameters, PROV)
+    refs = [p for p in plan if p.reference is None]
+    of = {r.run_id: [p for p in plan if p.reference == r.run_id] for r in refs}
+    queue = RunQueue(plan)
+    for ref in reversed(refs):  # pushed in any order, popped in the plan's
+        queue.push(ref)
+    assert [queue.pop(), queue.pop()] == refs[:2]
+    for p in of[refs[1].run_id] + of[refs[0].run_id]:  # the second line's reference finished first
+        queue.push(p)
+    started = [queue.pop() for _ in range(len(queue))]
+    assert started == of[refs[0].run_id] + of[refs[1].run_id] + [refs[2]]
 
 
 def test_references_are_planned_once_per_theta_phi_seed():
