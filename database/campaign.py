@@ -1,13 +1,12 @@
 """Campaign runner: run every point of a sweep that the store lacks, with its undisturbed reference.
 
-``run_campaign("sweep.toml")`` plans the runs of a sweep (database.sweep), skips those whose run_id is
-already stored, runs the undisturbed reference of each barrier point first and each barrier run once its
-reference is stored, line by line in the sweep's order (:class:`RunQueue`), and writes each run to the store
-the moment it ends. Interrupting it at any time
-loses at most the runs in flight; running it again resumes. A run that raises, or that the scene reports
-as failed, is stored with status "failed" and its error text; later campaigns skip it unless asked to
-retry failed runs (``retry_failed=True``, ``--retry-failed``). A barrier run whose reference failed is
-stored as failed too, naming the reference.
+``run_campaign("sweep.toml")`` plans the runs of a sweep (database.sweep), skips those whose run_id is already
+stored, runs the undisturbed reference of each barrier point first and each barrier run once its reference is
+stored, line by line in the sweep's order (:class:`RunQueue`), and writes each run to the store the moment it
+ends. Interrupting it at any time loses at most the runs in flight; running it again resumes. A run that
+raises, or that the scene reports as failed, is stored with status "failed" and its error text; later
+campaigns skip it unless asked to retry failed runs (``retry_failed=True``, ``--retry-failed``). A barrier run
+whose reference failed is stored as failed too, naming the reference.
 
 Executors
 ---------
@@ -27,6 +26,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
+import heapq
 import multiprocessing
 import os
 import signal
@@ -37,7 +37,6 @@ import time
 import traceback
 import uuid
 import warnings
-import heapq
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path

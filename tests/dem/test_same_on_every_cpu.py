@@ -4,6 +4,7 @@ and one bit of mass makes a chaotic run another realization). Skipped on a CPU w
 where both subprocesses would take the same path. The C library's own pow has CPU variants too (glibc takes
 another on CPUs without FMA and AVX2), which this does not remove: the masses are the same on CPUs with FMA and
 AVX2 and one glibc."""
+import json
 import math
 import os
 import subprocess
@@ -35,7 +36,6 @@ def avx512_dispatch() -> list[str]:
 
 
 def masses_in_subprocess(disable: str | None) -> dict:
-    import json
     env = {k: v for k, v in os.environ.items() if k not in ("NPY_DISABLE_CPU_FEATURES", "NPY_ENABLE_CPU_FEATURES")}
     if disable:
         env["NPY_DISABLE_CPU_FEATURES"] = disable
