@@ -236,6 +236,7 @@ def observe(sim: Simulation, *, interval: float, max_time: float, record: Callab
         bar = tqdm(total=round(max_time, 3), unit="s", desc=desc, dynamic_ncols=True,
                    bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}{postfix}]")
         bar.update(round(sim.time, 3))
+    foreseen = None  # whether the bar runs to a foreseen end; None until the first chunk
     wall = 0.0
     particle_steps = 0
     steps = 0
@@ -278,7 +279,8 @@ def observe(sim: Simulation, *, interval: float, max_time: float, record: Callab
                 bar.set_description_str("simulated", refresh=False)
                 fields = dict(describe(sim)) if describe is not None else {}
                 end = estimate_end(sim) if estimate_end is not None else None
-                if end is not None and math.isfinite(end):
+                foreseen_now = end is not None and math.isfinite(end)
+                if foreseen_now:
                     bar.total = round(max(min(end, max_time), sim.time), 3)
                     fields["end"] = f"~{end:.1f} s"
                 else:
@@ -286,6 +288,10 @@ def observe(sim: Simulation, *, interval: float, max_time: float, record: Callab
                     fields["end"] = "to the time limit"
                 bar.set_postfix(fields, refresh=False)
                 bar.update(round(sim.time - t_start, 3))
+                if foreseen_now != foreseen:
+                    # what the bar runs to has changed: drawn now, not at tqdm's next refresh
+                    foreseen = foreseen_now
+                    bar.refresh()
             if checkpoint is not None and time.monotonic() - last_checkpoint > checkpoint_every:
                 checkpoint(wall, particle_steps)
                 last_checkpoint = time.monotonic()

@@ -148,6 +148,12 @@ def test_the_rest_rule_end_follows_an_exponential_decay_of_K_to_its_level():
 
 
 def test_the_progress_bar_names_the_kernels_first_and_runs_to_the_stop_rules_end(tmp_path, capsys, monkeypatch):
+    import functools
+
+    import tqdm
+    # tqdm draws at most every 0.1 s of wall time: with that made endless, what is drawn is only what the
+    # runner draws on purpose (a change of what the bar runs to) and the closing line, on any machine's speed
+    monkeypatch.setattr(tqdm.tqdm, "__init__", functools.partialmethod(tqdm.tqdm.__init__, mininterval=1e9))
     monkeypatch.setattr(runner, "_STEPPED_IN_THIS_PROCESS", False)
     monkeypatch.setattr(runner, "kernel_cache_warm", lambda: False)
     params = SlitDamParameters(fidelity="tiny", theta=35.0, no_barrier=True, max_time=1.0)
