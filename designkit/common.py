@@ -1,22 +1,27 @@
 """What the estimators of :mod:`designkit.models` and their fitted form (:mod:`designkit.fitted`) share, without
-scikit-learn: the design coordinates, the mechanism labels, the links of the efficiency regressors and the
-one-BLAS-thread context.
+scikit-learn: the design coordinates, the mechanism labels, the names of the model families, the links of the
+efficiency regressors, the temperature scaling of mechanism probabilities and the one-BLAS-thread context.
 
 Kept apart from :mod:`designkit.models`, which imports scikit-learn (about 1.5 s of a cold start on two cores),
 so that the modules that need only these names do not import it. :mod:`designkit.models` re-exports every name
-here; its module docstring describes the links.
+here but the temperature scaling (:mod:`designkit.selection` exports it, with its fit); its module docstring
+describes the links.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from dem.measurements import MECHANISMS  # R, P, B, I (Fig. 15): the labels the engine gives the runs
 
-__all__ = ["FEATURES", "MECHANISMS", "Z90", "LINKS", "FRACTION_CLIP", "link_forward", "link_inverse",
-           "one_blas_thread"]
+__all__ = ["FEATURES", "MECHANISMS", "CLASSIFIER_FAMILIES", "REGRESSOR_FAMILIES", "Z90", "LINKS", "FRACTION_CLIP",
+           "link_forward", "link_inverse", "apply_temperature", "check_temperature", "one_blas_thread"]
 
 FEATURES = ("theta_over_phi", "s_over_r", "phi")
+CLASSIFIER_FAMILIES = ("gaussian_process", "logistic", "random_forest")  # of designkit.models
+REGRESSOR_FAMILIES = ("gaussian_process", "bayesian_polynomial", "random_forest")
 Z90 = 1.6448536269514722  # a 90 % interval is mean ± Z90 σ (normal quantile 0.95)
 LINKS = ("identity", "logit")
 # a fraction is clipped to [ε, 1 − ε] before its logit: logit(0.98) = 3.9, so a run that kept everything does not
@@ -45,6 +50,35 @@ def link_inverse(z, link: str) -> np.ndarray:
     if link == "logit":
         return 0.5 * (1.0 + np.tanh(0.5 * z))  # expit, without overflow warnings
     raise ValueError(f"link must be one of {LINKS}, got {link!r}")
+
+
+def _check_probabilities(proba) -> np.ndarray:
+    proba = np.asarray(proba, float)
+    if proba.ndim != 2 or proba.shape[1] != len(MECHANISMS) or not np.all(np.isfinite(proba)) or np.any(proba < 0):
+        raise ValueError(f"proba must be an (n, {len(MECHANISMS)}) array of finite probabilities >= 0 "
+                         f"(columns {', '.join(MECHANISMS)}), got shape {proba.shape}")
+    return proba
+
+
+def check_temperature(temperature) -> float:
+    """``temperature`` when it is a finite number > 0, else ValueError naming it."""
+    if isinstance(temperature, bool) or not (isinstance(temperature, (int, float, np.floating))
+                                             and math.isfinite(temperature) and temperature > 0):
+        raise ValueError(f"temperature must be a finite number > 0, got {temperature!r}")
+    return temperature
+
+
+def apply_temperature(proba: np.ndarray, temperature: float) -> np.ndarray:
+    """Probabilities p_T ∝ p^(1/T) over the letters of non-zero probability, each row summing to 1: a letter of
+    probability 0 (one its model never saw) stays at 0 at any temperature."""
+    check_temperature(temperature)
+    proba = _check_probabilities(proba)
+    with np.errstate(divide="ignore"):
+        z = np.log(proba) / float(temperature)  # -inf where p = 0
+    top = z.max(axis=1, keepdims=True)
+    z = np.exp(z - np.where(np.isfinite(top), top, 0.0))
+    total = z.sum(axis=1, keepdims=True)
+    return np.where(total > 0, z / np.where(total > 0, total, 1.0), 1.0 / len(MECHANISMS))
 
 
 _CONTROLLER = None

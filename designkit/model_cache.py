@@ -19,8 +19,8 @@ and scikit-learn, and the BLAS libraries and the processor kernels they chose (a
 differ in its last bits). An entry is used only when its header names this key and format, its sha256 matches
 its content, and every array the fits need is there with its dtype, shape and finite values in range
 (:func:`designkit.fitted.fits_from_arrays`); otherwise the models are refitted and the entry rewritten, with a
-:class:`ModelCacheWarning` naming the file. The cache holds the default Gaussian-process families; the others
-are fitted at each load, as before.
+:class:`ModelCacheWarning` naming the file. The cache holds surrogates whose three models are all of the
+Gaussian-process family (the defaults); others are fitted at each load.
 
 The interval calibration has its own cache (:mod:`designkit.surrogate`), read at each load.
 """
@@ -76,9 +76,10 @@ def _blas() -> list[str]:
                   for i in blas_controller().info() if i.get("user_api") == "blas")
 
 
-def model_cache_key(table, classifier_family: str, regressor_family: str, *, link: str, n_bootstrap: int,
+def model_cache_key(table, classifier_family: str, regressor_family, *, link: str, n_bootstrap: int,
                     bootstrap_seed: int) -> str:
-    """sha256 (hex) of everything the fits of a surrogate are computed from (module docstring)."""
+    """sha256 (hex) of everything the fits of a surrogate are computed from (module docstring);
+    ``regressor_family``: one family name, or a mapping of E_m and E_K to theirs."""
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256(f"designkit models {MODEL_FORMAT}\n".encode())
     digest.update(table[list(FEATURES) + ["mechanism", "E_m", "E_K"]].to_csv(index=False).encode())

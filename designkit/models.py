@@ -49,15 +49,13 @@ from sklearn.preprocessing import PolynomialFeatures, StandardScaler
 from sklearn.utils.multiclass import unique_labels
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from .common import (FEATURES, FRACTION_CLIP, LINKS, MECHANISMS, Z90, link_forward, link_inverse,  # noqa: F401
-                     one_blas_thread)
+from .common import (CLASSIFIER_FAMILIES, FEATURES, FRACTION_CLIP, LINKS, MECHANISMS,  # noqa: F401
+                     REGRESSOR_FAMILIES, Z90, link_forward, link_inverse, one_blas_thread)
 
 __all__ = ["FEATURES", "MECHANISMS", "Z90", "CLASSIFIER_FAMILIES", "REGRESSOR_FAMILIES", "LINKS", "FRACTION_CLIP",
            "MechanismClassifier", "EfficiencyRegressor", "one_blas_thread", "link_forward", "link_inverse",
            "classifier_kernel", "regressor_kernel"]
 
-CLASSIFIER_FAMILIES = ("gaussian_process", "logistic", "random_forest")
-REGRESSOR_FAMILIES = ("gaussian_process", "bayesian_polynomial", "random_forest")
 
 
 def _rbf(n_features: int, length_scale=None):

@@ -37,7 +37,7 @@ def state_diagram(ax, surrogate, *, phi: float | None = None, resolution: int = 
     t = np.linspace(rows["theta_over_phi"].min(), rows["theta_over_phi"].max(), resolution)
     S, T = np.meshgrid(s, t)
     X = np.column_stack([T.ravel(), S.ravel(), np.full(S.size, phi)])
-    raw = surrogate.classifier.predict_proba(X)
+    raw = surrogate.classifier.predict_proba(X)  # the most probable letter is the same at any temperature
     labels = surrogate.classifier.classes_[np.argmax(raw, axis=1)]
     index = np.array([MECHANISMS.index(m) for m in labels]).reshape(S.shape)
     cmap = ListedColormap([MECHANISM_COLOURS[m] for m in MECHANISMS])

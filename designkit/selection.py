@@ -25,7 +25,9 @@ so in the top-class reliability table (:func:`calibration_table`) a point's runs
 and each bin compares its mean probability with the frequency of the predicted letter over the replicate runs
 of its points.
 
-The rule that picks the families from the table is :func:`choose_families`.
+The rule that picks the families from the table is :func:`choose_families`; :func:`families_of_choice` turns
+its choice into the surrogate's arguments, which fit the chosen temperature to the whole release and apply it
+to every probability they answer with (:class:`designkit.surrogate.Surrogate`).
 
 ``python -m designkit select [--release NAME]`` prints the table and the choice.
 """
@@ -41,12 +43,13 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.model_selection import LeaveOneGroupOut
 
 from .data import design_matrix
+from .common import _check_probabilities, apply_temperature
 from .models import (CLASSIFIER_FAMILIES, MECHANISMS, REGRESSOR_FAMILIES, Z90, EfficiencyRegressor,
                      MechanismClassifier, link_forward, link_inverse)
 
 __all__ = ["out_of_fold_probabilities", "out_of_fold_regression", "calibration_table", "compare_families",
            "fit_temperature", "apply_temperature", "out_of_fold_temperatures", "out_of_fold_interval_coverage",
-           "choose_families", "choice_lines", "families_in_use", "ECE_MAX", "COVERAGE_BAND"]
+           "choose_families", "choice_lines", "families_of_choice", "families_in_use", "ECE_MAX", "COVERAGE_BAND"]
 
 ECE_MAX = 0.05  # largest leave-one-slope-out ECE of the mechanism probabilities that qualifies a classifier
 COVERAGE_BAND = (0.85, 0.95)  # leave-one-slope-out coverage of the 90 % interval that qualifies a regressor
@@ -100,14 +103,6 @@ def calibration_table(labels, proba: np.ndarray, bins: int = 5) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _check_probabilities(proba) -> np.ndarray:
-    proba = np.asarray(proba, float)
-    if proba.ndim != 2 or proba.shape[1] != len(MECHANISMS) or not np.all(np.isfinite(proba)) or np.any(proba < 0):
-        raise ValueError(f"proba must be an (n, {len(MECHANISMS)}) array of finite probabilities >= 0 "
-                         f"(columns {', '.join(MECHANISMS)}), got shape {proba.shape}")
-    return proba
-
-
 def _groups_at_least_two(groups) -> np.ndarray:
     unique = np.unique(groups)
     if len(unique) < 2:
@@ -136,21 +131,6 @@ def fit_temperature(labels, proba: np.ndarray) -> float:
     low, high = (math.log(v) for v in TEMPERATURE_RANGE)
     found = minimize_scalar(loss, bounds=(low, high), method="bounded", options={"xatol": 1e-6})
     return float(math.exp(found.x))
-
-
-def apply_temperature(proba: np.ndarray, temperature: float) -> np.ndarray:
-    """Probabilities p_T ∝ p^(1/T) over the letters of non-zero probability, each row summing to 1: a letter of
-    probability 0 (one its model never saw) stays at 0 at any temperature."""
-    if isinstance(temperature, bool) or not (isinstance(temperature, (int, float, np.floating))
-                                             and math.isfinite(temperature) and temperature > 0):
-        raise ValueError(f"temperature must be a finite number > 0, got {temperature!r}")
-    proba = _check_probabilities(proba)
-    with np.errstate(divide="ignore"):
-        z = np.log(proba) / float(temperature)  # -inf where p = 0
-    top = z.max(axis=1, keepdims=True)
-    z = np.exp(z - np.where(np.isfinite(top), top, 0.0))
-    total = z.sum(axis=1, keepdims=True)
-    return np.where(total > 0, z / np.where(total > 0, total, 1.0), 1.0 / len(MECHANISMS))
 
 
 def out_of_fold_temperatures(table: pd.DataFrame, proba: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -320,9 +300,27 @@ def choice_lines(choice: dict) -> list[str]:
     return lines
 
 
+def families_of_choice(choice: dict) -> dict:
+    """The keyword arguments of :class:`designkit.surrogate.Surrogate` (and of ``from_release``,
+    ``load_surrogate``) that answer with the families :func:`choose_families` picked: ``classifier_family``,
+    ``temperature_scaled`` and ``regressor_family`` (one name when E_m and E_K share it, else one per target).
+    The temperature itself is fitted again by the surrogate to its release (the same fit as the table's)."""
+    missing = [target for target in ("mechanism", "E_m", "E_K") if target not in choice]
+    if missing:
+        raise ValueError(f"the choice has no family for {', '.join(missing)} (too few finite scores?)")
+    regressors = {target: choice[target]["family"] for target in ("E_m", "E_K")}
+    return {"classifier_family": choice["mechanism"]["family"],
+            "temperature_scaled": choice["mechanism"]["temperature"] is not None,
+            "regressor_family": regressors["E_m"] if regressors["E_m"] == regressors["E_K"] else regressors}
+
+
 def families_in_use() -> str:
     """The line saying which families designkit answers with today (:mod:`designkit.surrogate`'s defaults)."""
-    from .surrogate import DEFAULT_CLASSIFIER, DEFAULT_REGRESSOR
+    from .surrogate import DEFAULT_CLASSIFIER, DEFAULT_REGRESSOR, DEFAULT_TEMPERATURE_SCALED, regressor_families
 
-    return (f"in use by designkit: {DEFAULT_CLASSIFIER} for the mechanism (probabilities as they are), "
-            f"{DEFAULT_REGRESSOR} for E_m and E_K (designkit.surrogate)")
+    scaled = "temperature-scaled" if DEFAULT_TEMPERATURE_SCALED else "as they are"
+    families = regressor_families(DEFAULT_REGRESSOR)
+    regressors = (f"{families['E_m']} for E_m and E_K" if families["E_m"] == families["E_K"]
+                  else f"{families['E_m']} for E_m, {families['E_K']} for E_K")
+    return f"in use by designkit: {DEFAULT_CLASSIFIER} for the mechanism (probabilities {scaled}), {regressors} " \
+           f"(designkit.surrogate)"

@@ -2,17 +2,23 @@
 
 Models are fitted from the release's runs when a :class:`Surrogate` is built (seconds for a few hundred runs,
 with scikit-learn); the Gaussian-process fits are kept as plain arrays (:mod:`designkit.fitted`), and
-:meth:`Surrogate.from_release` keeps those of the default families in the model cache
+:meth:`Surrogate.from_release` keeps those of Gaussian-process families (the defaults) in the model cache
 (:mod:`designkit.model_cache`), from which later loads take them without fitting or importing scikit-learn;
 nothing is read back from a pickle. :func:`load_surrogate` keeps one surrogate per (store, release, manifest
 content, families) in memory.
 
 The interval calibration (:func:`calibration_factor`, some seconds of cross-validation fits) is cached on disk
 in :func:`calibration_cache_dir` (``~/.cache/slitdam/designkit``), one JSON file per :func:`calibration_key`, the
-sha256 of what the factors are computed from (the training table's content, the regressor family, the library
-versions and designkit's code). Each file holds its key and a checksum of its content; an entry that cannot be
-read or parsed, or fails the check (another key, a checksum that does not match, a factor that is not a finite
-number >= 1), is recomputed and rewritten with a :class:`CalibrationCacheWarning`, never used.
+sha256 of what the factors are computed from (the training table's content, the regressor families, the library
+versions and designkit's code); so is the temperature of temperature-scaled mechanism probabilities
+(:func:`classifier_temperature`, as long again), in ``temperature-<key>.json`` (:func:`temperature_key`). Each
+file holds its key and a checksum of its content; an entry that cannot be read or parsed, or fails the check
+(another key, a checksum that does not match, a factor that is not a finite number >= 1, a temperature that is
+not a finite number > 0), is recomputed and rewritten with a :class:`CalibrationCacheWarning`, never used.
+
+Which families and whether the probabilities are temperature-scaled: :data:`DEFAULT_CLASSIFIER`,
+:data:`DEFAULT_REGRESSOR` (one name, or one per target) and :data:`DEFAULT_TEMPERATURE_SCALED`, set from the rule
+of :func:`designkit.selection.choose_families` (:func:`designkit.selection.families_in_use` says them).
 """
 
 from __future__ import annotations
@@ -28,14 +34,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .common import FEATURES, MECHANISMS, Z90, link_forward, link_inverse, one_blas_thread
+from .common import (FEATURES, MECHANISMS, REGRESSOR_FAMILIES, Z90, apply_temperature, check_temperature,
+                     link_forward, link_inverse, one_blas_thread)
 from .data import design_matrix, training_table
 from .fitted import BinaryLaplaceGP, FittedClassifier, FittedRegressor, SurrogateFits, fitted_form
 from .region import SampledRegion
 
 __all__ = ["Surrogate", "load_surrogate", "calibration_factor", "factor_holding_ninety_percent", "calibration_key",
            "read_calibration", "write_calibration", "calibration_cache_dir", "CalibrationCacheWarning",
-           "DEFAULT_CLASSIFIER", "DEFAULT_REGRESSOR"]
+           "regressor_families", "classifier_temperature", "temperature_key", "read_temperature", "write_temperature",
+           "DEFAULT_CLASSIFIER", "DEFAULT_REGRESSOR", "DEFAULT_TEMPERATURE_SCALED"]
 
 # chosen by leave-one-theta/phi-out cross-validation on release v0 (designkit.selection, book chapter
 # "Design: choosing the slit"): the classifier's log loss ties with the logistic one's (1.064 against
@@ -44,6 +52,8 @@ __all__ = ["Surrogate", "load_surrogate", "calibration_factor", "factor_holding_
 # when a release changes
 DEFAULT_CLASSIFIER = "gaussian_process"
 DEFAULT_REGRESSOR = "gaussian_process"
+# whether the mechanism probabilities are temperature-scaled (designkit.selection.choose_families may choose it)
+DEFAULT_TEMPERATURE_SCALED = False
 # E_m and E_K are fractions: their regressors are fitted to the logit of the (clipped) value, so predictions and
 # intervals stay inside (0, 1) (designkit.models, Links)
 EFFICIENCY_LINK = "logit"
@@ -61,7 +71,14 @@ class Surrogate:
     release (str): the release's name; note (str): its manifest note; root: the store it came from; origin
         (str | None): "shipped" (the repository's store) or "user" (another store), None when not read from a
         store.
-    classifier_family, regressor_family (str): model families (:mod:`designkit.models`).
+    classifier_family (str): the classifier's family; regressor_family (str | Mapping): the family of both
+        regressors, or ``{"E_m": family, "E_K": family}`` (:func:`regressor_families`); families of
+        :mod:`designkit.models`.
+    temperature_scaled (bool): whether the mechanism probabilities are temperature-scaled, p_T ∝ p^(1/T)
+        (:func:`designkit.selection.apply_temperature`), by the temperature T fitted by log loss to the classifier's
+        leave-one-slope-out probabilities of the release's runs (:func:`classifier_temperature`); ``temperature``
+        may give T (:meth:`from_release` reads it from its cache). :meth:`predict` and :meth:`bootstrap_predict`
+        return the scaled probabilities, ``temperature`` holds T (None when not scaled).
 
     The regressors are fitted in the logit of the fraction (:data:`EFFICIENCY_LINK`), and their latent σ is
     calibrated: ``interval_scale[target]`` is the factor (never below 1) by which σ must grow for the latent
@@ -81,11 +98,19 @@ class Surrogate:
     """
 
     def __init__(self, table: pd.DataFrame, release: str, *, note: str = "", root=None,
-                 classifier_family: str = DEFAULT_CLASSIFIER, regressor_family: str = DEFAULT_REGRESSOR,
+                 classifier_family: str = DEFAULT_CLASSIFIER, regressor_family=DEFAULT_REGRESSOR,
+                 temperature_scaled: bool = DEFAULT_TEMPERATURE_SCALED, temperature: float | None = None,
                  interval_scale: dict | None = None, origin: str | None = None, fits: SurrogateFits | None = None):
         if len(table) < 3:
             raise ValueError(f"release {release!r} holds {len(table)} usable barrier runs; the surrogates need "
                              f"at least 3")
+        families = regressor_families(regressor_family)
+        if not isinstance(temperature_scaled, bool):
+            raise ValueError(f"temperature_scaled must be True or False, got {temperature_scaled!r}")
+        if temperature is not None:
+            if not temperature_scaled:
+                raise ValueError("a temperature is given but temperature_scaled is False")
+            check_temperature(temperature)
         self.table = table
         self.release = release
         self.note = note
@@ -93,20 +118,25 @@ class Surrogate:
         self.origin = origin
         X = design_matrix(table)
         if fits is not None and (fits.classifier.family, fits.E_m.family, fits.E_K.family) != (
-                classifier_family, regressor_family, regressor_family):
+                classifier_family, families["E_m"], families["E_K"]):
             raise ValueError(f"the fits given are of the families {fits.classifier.family!r}, {fits.E_m.family!r}, "
-                             f"not {classifier_family!r}, {regressor_family!r}")
-        if fits is None or interval_scale is None:
+                             f"{fits.E_K.family!r}, not {classifier_family!r}, {families['E_m']!r}, "
+                             f"{families['E_K']!r}")
+        if fits is None or interval_scale is None or (temperature_scaled and temperature is None):
             from sklearn.exceptions import ConvergenceWarning
 
             with warnings.catch_warnings():
                 # GP hyper-parameters at a bound (phi constant in a one-material release) are expected
                 warnings.simplefilter("ignore", ConvergenceWarning)
                 if fits is None:
-                    fits = _fit(X, table, classifier_family, regressor_family)
+                    fits = _fit(X, table, classifier_family, families)
                 if interval_scale is None:
-                    interval_scale = {target: calibration_factor(table, target, regressor_family, EFFICIENCY_LINK)
+                    interval_scale = {target: calibration_factor(table, target, families[target], EFFICIENCY_LINK)
                                       for target in ("E_m", "E_K")}
+                if temperature_scaled and temperature is None:
+                    temperature = classifier_temperature(table, classifier_family)
+        self.classifier_family, self.regressor_families = classifier_family, families
+        self.temperature = None if temperature is None else float(temperature)
         self.classifier, self.E_m_model, self.E_K_model = fits.classifier, fits.E_m, fits.E_K
         self.interval_scale = {target: float(interval_scale[target]) for target in ("E_m", "E_K")}
         pairs = table[["theta_over_phi", "phi"]].to_numpy(float)
@@ -123,9 +153,11 @@ class Surrogate:
         says which release None means and where an explicit release is looked for).
 
         The interval calibration is read from its cache (:func:`read_calibration`) when an entry for this
-        training table, regressor family and code passes its check, else computed and written there. The fits of
-        the default (Gaussian-process) families, the bootstrap refits included, are read likewise from the model
-        cache (:func:`designkit.model_cache.read_fits`), else fitted and written there.
+        training table, regressor families and code passes its check, else computed and written there; so is the
+        temperature of temperature-scaled probabilities (:func:`read_temperature`). The fits of Gaussian-process
+        families (the defaults), the bootstrap refits included, are read likewise from the model cache
+        (:func:`designkit.model_cache.read_fits`), else fitted and written there. ``families``: the keyword
+        arguments ``classifier_family``, ``regressor_family`` and ``temperature_scaled`` of the class.
         """
         from .model_cache import model_cache_key, read_fits, write_fits
         from .stores import locate
@@ -133,21 +165,32 @@ class Surrogate:
         located = locate(release, root)
         manifest = located.manifest
         table = training_table(manifest["name"], root=located.root)
+        unknown = sorted(set(families) - {"classifier_family", "regressor_family", "temperature_scaled"})
+        if unknown:
+            raise TypeError(f"unexpected keyword arguments {', '.join(unknown)} (classifier_family, "
+                            f"regressor_family and temperature_scaled are taken)")
         classifier = families.get("classifier_family", DEFAULT_CLASSIFIER)
-        regressor = families.get("regressor_family", DEFAULT_REGRESSOR)
+        regressor = regressor_families(families.get("regressor_family", DEFAULT_REGRESSOR))
         key = calibration_key(table, regressor)
         scale = read_calibration(key)
-        cacheable = classifier == regressor == "gaussian_process"
+        regressor_key = _canonical(regressor)
+        temperature = None
+        if families.get("temperature_scaled", DEFAULT_TEMPERATURE_SCALED) is True:
+            t_key = temperature_key(table, classifier)
+            temperature = read_temperature(t_key)
+        cacheable = classifier == regressor["E_m"] == regressor["E_K"] == "gaussian_process"
         fits = None
         if cacheable:
-            fits_key = model_cache_key(table, classifier, regressor, link=EFFICIENCY_LINK, n_bootstrap=N_BOOTSTRAP,
+            fits_key = model_cache_key(table, classifier, regressor_key, link=EFFICIENCY_LINK, n_bootstrap=N_BOOTSTRAP,
                                        bootstrap_seed=BOOTSTRAP_SEED)
             n_refits = N_BOOTSTRAP if len(table) >= N_BOOTSTRAP_MIN_RUNS else 0  # as _fit_bootstrap makes them
             fits = read_fits(fits_key, len(table), n_refits)
         surrogate = cls(table, manifest["name"], note=manifest.get("note", ""), root=located.root,
-                        interval_scale=scale, origin=located.origin, fits=fits, **families)
+                        interval_scale=scale, temperature=temperature, origin=located.origin, fits=fits, **families)
         if scale is None:
             write_calibration(key, surrogate.interval_scale)
+        if surrogate.temperature is not None and temperature is None:
+            write_temperature(t_key, surrogate.temperature)
         if cacheable and fits is None:
             write_fits(fits_key, SurrogateFits(surrogate.classifier, surrogate.E_m_model, surrogate.E_K_model,
                                                surrogate.bootstrap()))
@@ -160,7 +203,7 @@ class Surrogate:
         :data:`designkit.models.MECHANISMS` (R, P, B, I; a class absent from the release has probability 0);
         ``E_m``, ``E_K`` [-] (central values, inside (0, 1)); ``E_m_low``, ``E_m_high``, ``E_K_low``,
         ``E_K_high`` [-] (calibrated 90 % intervals, inside (0, 1)); ``E_m_std``, ``E_K_std`` (calibrated σ of
-        the logit, see the class docstring).
+        the logit, see the class docstring). ``proba`` is temperature-scaled when the surrogate is.
         """
         s = np.atleast_1d(np.asarray(s_over_r, dtype=float))
         X = np.column_stack([np.full_like(s, theta_over_phi), s, np.full_like(s, phi)])
@@ -168,6 +211,8 @@ class Surrogate:
         proba = np.zeros((len(s), len(MECHANISMS)))
         for k, label in enumerate(self.classifier.classes_):
             proba[:, MECHANISMS.index(label)] = raw[:, k]
+        if self.temperature is not None:
+            proba = apply_temperature(proba, self.temperature)
         out = {"s_over_r": s, "proba": proba}
         for target, model in (("E_m", self.E_m_model), ("E_K", self.E_K_model)):
             mean, std = model.predict_latent(X)
@@ -238,7 +283,8 @@ class Surrogate:
 
     def bootstrap_predict(self, theta_over_phi: float, phi: float, s_over_r, n: int = N_BOOTSTRAP) -> list[dict]:
         """For each refit of :meth:`bootstrap`: ``proba`` (m, 4) over MECHANISMS and the central ``E_m``,
-        ``E_K`` along ``s_over_r`` at one slope and material.
+        ``E_K`` along ``s_over_r`` at one slope and material; ``proba`` temperature-scaled as :meth:`predict`'s
+        (by the full fit's temperature).
 
         Gaussian-process refits are evaluated together: a resample holds runs of the table, so each kernel is
         evaluated once between the query points and every run, and a refit takes its columns."""
@@ -277,6 +323,8 @@ class Surrogate:
                     raw = models.predict_proba(X)
                     for k, label in enumerate(models.classes_):
                         proba[:, MECHANISMS.index(label)] = raw[:, k]
+                if self.temperature is not None:
+                    proba = apply_temperature(proba, self.temperature)
                 pred = {"proba": proba}
                 for target in ("E_m", "E_K"):
                     model = refit[target]
@@ -299,14 +347,38 @@ def _scaled(scaler, X: np.ndarray) -> np.ndarray:
     return (X - scaler.mean_) / scaler.scale_
 
 
-def _fit(X: np.ndarray, table: pd.DataFrame, classifier_family: str, regressor_family: str) -> SurrogateFits:
-    """The classifier and the two regressors fitted to the design matrix ``X`` of ``table`` (scikit-learn),
-    Gaussian processes in their fitted form (:func:`designkit.fitted.fitted_form`); no bootstrap refits yet."""
+def regressor_families(regressor_family) -> dict:
+    """``{"E_m": family, "E_K": family}`` from one family name for both regressors, or from a mapping with a
+    family name for each of E_m and E_K (names of :data:`designkit.models.REGRESSOR_FAMILIES`)."""
+    from collections.abc import Mapping
+
+    if isinstance(regressor_family, str):
+        families = {"E_m": regressor_family, "E_K": regressor_family}
+    elif isinstance(regressor_family, Mapping) and set(regressor_family) == set(_TARGETS):
+        families = {target: regressor_family[target] for target in _TARGETS}
+    else:
+        raise ValueError(f"regressor_family must be a family name or a mapping of E_m and E_K to family names, "
+                         f"got {regressor_family!r}")
+    for target, family in families.items():
+        if family not in REGRESSOR_FAMILIES:
+            raise ValueError(f"regressor_family of {target} must be one of {REGRESSOR_FAMILIES}, got {family!r}")
+    return families
+
+
+def _canonical(families: dict):
+    """One family name when both regressors share it, else the mapping (how the caches' keys name them)."""
+    return families["E_m"] if families["E_m"] == families["E_K"] else families
+
+
+def _fit(X: np.ndarray, table: pd.DataFrame, classifier_family: str, families: dict) -> SurrogateFits:
+    """The classifier and the two regressors (``families``: of :func:`regressor_families`) fitted to the design
+    matrix ``X`` of ``table`` (scikit-learn), Gaussian processes in their fitted form
+    (:func:`designkit.fitted.fitted_form`); no bootstrap refits yet."""
     from .models import EfficiencyRegressor, MechanismClassifier
 
     classifier = MechanismClassifier(classifier_family).fit(X, table["mechanism"].to_numpy())
-    E_m = EfficiencyRegressor(regressor_family, link=EFFICIENCY_LINK).fit(X, table["E_m"].to_numpy())
-    E_K = EfficiencyRegressor(regressor_family, link=EFFICIENCY_LINK).fit(X, table["E_K"].to_numpy())
+    E_m = EfficiencyRegressor(families["E_m"], link=EFFICIENCY_LINK).fit(X, table["E_m"].to_numpy())
+    E_K = EfficiencyRegressor(families["E_K"], link=EFFICIENCY_LINK).fit(X, table["E_K"].to_numpy())
     return SurrogateFits(fitted_form(classifier), fitted_form(E_m), fitted_form(E_K))
 
 
@@ -327,23 +399,41 @@ def calibration_cache_dir() -> Path:
     return Path(cache) / "slitdam" / "designkit"
 
 
-def calibration_key(table: pd.DataFrame, regressor_family: str) -> str:
-    """sha256 (hex) of everything a calibration factor is computed from: the training table's design
-    coordinates, outcomes and slopes (its content, whichever release or store it came from), the regressor
-    family, the versions of scikit-learn, numpy and scipy (scikit-learn's from its installed metadata: the key is
-    computed without importing it), and designkit's model, table and calibration code."""
+def _digest_of(what: str, table: pd.DataFrame, columns: list, families: str) -> str:
+    """sha256 (hex) of ``what`` (the kind of entry and its format), the ``columns`` of ``table``, ``families``,
+    the library versions and designkit's model, table and calibration code."""
     from .model_cache import library_versions
 
     versions = library_versions()
     here = Path(__file__).resolve().parent
-    digest = hashlib.sha256(f"designkit calibration {CALIBRATION_FORMAT}\n".encode())
-    columns = list(dict.fromkeys(list(FEATURES) + list(_TARGETS)))
+    digest = hashlib.sha256(f"{what}\n".encode())
     digest.update(table[columns].to_csv(index=False).encode())
-    digest.update(f"{regressor_family} link {EFFICIENCY_LINK} sklearn {versions['sklearn']} numpy "
+    digest.update(f"{families} link {EFFICIENCY_LINK} sklearn {versions['sklearn']} numpy "
                   f"{versions['numpy']} scipy {versions['scipy']}".encode())
     for name in ("common.py", "data.py", "models.py", "selection.py", "surrogate.py"):
         digest.update((here / name).read_bytes())
     return digest.hexdigest()
+
+
+def calibration_key(table: pd.DataFrame, regressor_family) -> str:
+    """sha256 (hex) of everything the calibration factors are computed from: the training table's design
+    coordinates, outcomes and slopes (its content, whichever release or store it came from), the regressor
+    families (one name or a mapping, :func:`regressor_families`), the versions of scikit-learn, numpy and scipy
+    (scikit-learn's from its installed metadata: the key is computed without importing it), and designkit's
+    model, table and calibration code."""
+    families = _canonical(regressor_families(regressor_family))
+    if not isinstance(families, str):
+        families = json.dumps(families, sort_keys=True)
+    return _digest_of(f"designkit calibration {CALIBRATION_FORMAT}", table,
+                      list(dict.fromkeys(list(FEATURES) + list(_TARGETS))), families)
+
+
+def temperature_key(table: pd.DataFrame, classifier_family: str) -> str:
+    """sha256 (hex) of everything :func:`classifier_temperature` is computed from: the training table's design
+    coordinates and mechanisms, the classifier family, the library versions and designkit's code (as
+    :func:`calibration_key`)."""
+    return _digest_of(f"designkit temperature {CALIBRATION_FORMAT}", table, list(FEATURES) + ["mechanism"],
+                      classifier_family)
 
 
 def _entry_checksum(key: str, interval_scale: dict) -> str:
@@ -351,14 +441,22 @@ def _entry_checksum(key: str, interval_scale: dict) -> str:
     return hashlib.sha256(body.encode()).hexdigest()
 
 
-def _problem_of_entry(entry, key: str) -> str | None:
-    """Why a parsed cache entry cannot be used for ``key``, or None when it can."""
+def _problem_of_header(entry, key: str) -> str | None:
+    """Why a parsed cache entry is not one of this format written for ``key``, or None when it is."""
     if not isinstance(entry, dict):
         return "it is not a JSON object"
     if entry.get("format") != CALIBRATION_FORMAT:
         return f"its format is {entry.get('format')!r}, not {CALIBRATION_FORMAT}"
     if entry.get("key") != key:
         return "it was written for other inputs"
+    return None
+
+
+def _problem_of_entry(entry, key: str) -> str | None:
+    """Why a parsed cache entry cannot be used for ``key``, or None when it can."""
+    problem = _problem_of_header(entry, key)
+    if problem is not None:
+        return problem
     scale = entry.get("interval_scale")
     if not isinstance(scale, dict) or set(scale) != set(_TARGETS):
         return f"it does not hold one factor for each of {', '.join(_TARGETS)}"
@@ -371,38 +469,32 @@ def _problem_of_entry(entry, key: str) -> str | None:
     return None
 
 
-def read_calibration(key: str) -> dict | None:
-    """The cached factors for ``key``, or None when there is no entry or the entry fails its check (then
-    with a :class:`CalibrationCacheWarning` naming the file; the caller recomputes and rewrites it)."""
-    path = calibration_cache_dir() / f"{key}.json"
+def _read_entry(path: Path, problem_of) -> dict | None:
+    """The parsed cache entry at ``path`` when ``problem_of(entry)`` finds none, else None (with a
+    :class:`CalibrationCacheWarning` naming the file and the problem, unless there is no file)."""
     try:
         data = path.read_bytes()
     except FileNotFoundError:
         return None
     except OSError as exc:
         warnings.warn(f"calibration cache {path} cannot be read ({exc}); recomputing the calibration",
-                      CalibrationCacheWarning, stacklevel=3)
+                      CalibrationCacheWarning, stacklevel=4)
         return None
     try:
         entry = json.loads(data.decode("utf-8"))
     except ValueError as exc:  # not UTF-8, or not JSON
         problem = f"it is not valid JSON text ({exc})"
     else:
-        problem = _problem_of_entry(entry, key)
+        problem = problem_of(entry)
     if problem is not None:
         warnings.warn(f"calibration cache {path} failed its check: {problem}; recomputing the calibration and "
-                      f"rewriting the file", CalibrationCacheWarning, stacklevel=3)
+                      f"rewriting the file", CalibrationCacheWarning, stacklevel=4)
         return None
-    return {target: float(entry["interval_scale"][target]) for target in _TARGETS}
+    return entry
 
 
-def write_calibration(key: str, interval_scale: dict) -> None:
-    """Write the factors for ``key`` with their checksum, atomically. A cache only: a folder that cannot be
-    written costs the next load the fits, nothing else."""
-    scale = {target: float(interval_scale[target]) for target in _TARGETS}
-    entry = {"format": CALIBRATION_FORMAT, "key": key, "interval_scale": scale,
-             "sha256": _entry_checksum(key, scale)}
-    path = calibration_cache_dir() / f"{key}.json"
+def _write_entry(path: Path, entry: dict) -> None:
+    """Write ``entry`` at ``path`` atomically; a folder that cannot be written is passed over (a cache only)."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         partial = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
@@ -410,6 +502,72 @@ def write_calibration(key: str, interval_scale: dict) -> None:
         os.replace(partial, path)
     except OSError:
         pass
+
+
+def read_calibration(key: str) -> dict | None:
+    """The cached factors for ``key``, or None when there is no entry or the entry fails its check (then
+    with a :class:`CalibrationCacheWarning` naming the file; the caller recomputes and rewrites it)."""
+    entry = _read_entry(calibration_cache_dir() / f"{key}.json", lambda e: _problem_of_entry(e, key))
+    return None if entry is None else {target: float(entry["interval_scale"][target]) for target in _TARGETS}
+
+
+def write_calibration(key: str, interval_scale: dict) -> None:
+    """Write the factors for ``key`` with their checksum, atomically. A cache only: a folder that cannot be
+    written costs the next load the fits, nothing else."""
+    scale = {target: float(interval_scale[target]) for target in _TARGETS}
+    _write_entry(calibration_cache_dir() / f"{key}.json",
+                 {"format": CALIBRATION_FORMAT, "key": key, "interval_scale": scale,
+                  "sha256": _entry_checksum(key, scale)})
+
+
+def _temperature_checksum(key: str, temperature: float) -> str:
+    body = json.dumps({"format": CALIBRATION_FORMAT, "key": key, "temperature": temperature}, sort_keys=True)
+    return hashlib.sha256(body.encode()).hexdigest()
+
+
+def _problem_of_temperature_entry(entry, key: str) -> str | None:
+    problem = _problem_of_header(entry, key)
+    if problem is not None:
+        return problem
+    try:
+        check_temperature(entry.get("temperature"))
+    except ValueError as exc:
+        return f"its {exc}"
+    if entry.get("sha256") != _temperature_checksum(key, entry["temperature"]):
+        return "its checksum does not match its content"
+    return None
+
+
+def read_temperature(key: str) -> float | None:
+    """The cached temperature for ``key`` (:func:`temperature_key`), or None as :func:`read_calibration`."""
+    entry = _read_entry(calibration_cache_dir() / f"temperature-{key}.json",
+                        lambda e: _problem_of_temperature_entry(e, key))
+    return None if entry is None else float(entry["temperature"])
+
+
+def write_temperature(key: str, temperature: float) -> None:
+    """Write the temperature for ``key`` with its checksum, atomically (a cache only, as
+    :func:`write_calibration`)."""
+    temperature = float(check_temperature(temperature))
+    _write_entry(calibration_cache_dir() / f"temperature-{key}.json",
+                 {"format": CALIBRATION_FORMAT, "key": key, "temperature": temperature,
+                  "sha256": _temperature_checksum(key, temperature)})
+
+
+def classifier_temperature(table: pd.DataFrame, family: str = DEFAULT_CLASSIFIER) -> float:
+    """The temperature of :func:`designkit.selection.fit_temperature` fitted to the leave-one-slope-out
+    probabilities of the ``family`` classifier on the runs of ``table`` (those that
+    :func:`designkit.selection.compare_families` scores): one number for the whole release. 1 (the probabilities
+    as they are) with fewer than three slopes, as for the interval factors."""
+    from .selection import _groups, fit_temperature, out_of_fold_probabilities
+
+    from sklearn.exceptions import ConvergenceWarning
+
+    if len(np.unique(_groups(table))) < 3:
+        return 1.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)  # as in the scores and the fits
+        return fit_temperature(table["mechanism"].to_numpy(), out_of_fold_probabilities(table, family))
 
 
 def calibration_factor(table: pd.DataFrame, target: str, family: str = DEFAULT_REGRESSOR,
@@ -443,7 +601,8 @@ def load_surrogate(release: str | None = None, *, root=None, **families) -> Surr
 
     located = locate(release, root)
     manifest_digest = hashlib.sha256(json.dumps(located.manifest, sort_keys=True).encode()).hexdigest()
-    key = (str(located.root), located.release, manifest_digest, tuple(sorted(families.items())))
+    chosen = {name: tuple(sorted(v.items())) if isinstance(v, dict) else v for name, v in families.items()}
+    key = (str(located.root), located.release, manifest_digest, tuple(sorted(chosen.items())))
     if key not in _CACHE:
         _CACHE[key] = Surrogate.from_release(located.release, root=located.root, **families)
     return _CACHE[key]
