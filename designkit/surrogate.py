@@ -174,8 +174,9 @@ class Surrogate:
         key = calibration_key(table, regressor)
         scale = read_calibration(key)
         regressor_key = _canonical(regressor)
+        scaled = families.get("temperature_scaled", DEFAULT_TEMPERATURE_SCALED)
         temperature = None
-        if families.get("temperature_scaled", DEFAULT_TEMPERATURE_SCALED) is True:
+        if scaled is True:
             t_key = temperature_key(table, classifier)
             temperature = read_temperature(t_key)
         cacheable = classifier == regressor["E_m"] == regressor["E_K"] == "gaussian_process"
@@ -186,7 +187,8 @@ class Surrogate:
             n_refits = N_BOOTSTRAP if len(table) >= N_BOOTSTRAP_MIN_RUNS else 0  # as _fit_bootstrap makes them
             fits = read_fits(fits_key, len(table), n_refits)
         surrogate = cls(table, manifest["name"], note=manifest.get("note", ""), root=located.root,
-                        interval_scale=scale, temperature=temperature, origin=located.origin, fits=fits, **families)
+                        classifier_family=classifier, regressor_family=regressor, temperature_scaled=scaled,
+                        interval_scale=scale, temperature=temperature, origin=located.origin, fits=fits)
         if scale is None:
             write_calibration(key, surrogate.interval_scale)
         if surrogate.temperature is not None and temperature is None:

@@ -25,7 +25,7 @@ import designkit.surrogate as surrogate_module
 from designkit.data import training_table
 from designkit.fitted import FittedClassifier, FittedRegressor, SurrogateFits
 from designkit.model_cache import ModelCacheWarning, model_cache_key, read_fits, write_fits
-from designkit.surrogate import BOOTSTRAP_SEED, EFFICIENCY_LINK, N_BOOTSTRAP, Surrogate
+from designkit.surrogate import BOOTSTRAP_SEED, EFFICIENCY_LINK, N_BOOTSTRAP, Surrogate, temperature_key
 from tests.designkit.conftest import make_store
 
 REPOSITORY = Path(__file__).resolve().parents[2]
@@ -340,19 +340,27 @@ CHILD = """
 import json, sys
 import designkit
 assert "sklearn" not in sys.modules, "import designkit imported scikit-learn"
+designkit.surrogate.DEFAULT_TEMPERATURE_SCALED = sys.argv[2] == "scaled"
 rec = designkit.recommend_slit(0.4, 28.0, 30.0, root=sys.argv[1], on_outside="raise")
 print(json.dumps({"answer": rec.to_dict(), "sklearn": sorted(m for m in sys.modules if m.split(".")[0] == "sklearn"),
                   "matplotlib": "matplotlib" in sys.modules}))
 """
 
 
+@pytest.mark.parametrize("probabilities", ["as they are", "scaled"])
 def test_an_answer_from_the_cache_imports_no_scikit_learn_and_is_the_refit_answer(synthetic_store, private_cache,
-                                                                                  monkeypatch):
+                                                                                  monkeypatch, probabilities):
+    # with temperature-scaled probabilities, the temperature comes from its cache as the factors do
     monkeypatch.setattr(surrogate_module, "_CACHE", {})
+    monkeypatch.setattr(surrogate_module, "DEFAULT_TEMPERATURE_SCALED", probabilities == "scaled")
     here = designkit.recommend_slit(0.4, 28.0, 30.0, root=synthetic_store, on_outside="raise").to_dict()
-    assert list(model_cache.model_cache_dir().glob(f"{key_of(training_table(root=synthetic_store))}.npz"))
+    table = training_table(root=synthetic_store)
+    assert list(model_cache.model_cache_dir().glob(f"{key_of(table)}.npz"))
+    temperature_entry = surrogate_module.calibration_cache_dir() / (
+        f"temperature-{temperature_key(table, 'gaussian_process')}.json")
+    assert temperature_entry.exists() == (probabilities == "scaled")
     env = dict(os.environ, PYTHONPATH=str(REPOSITORY), XDG_CACHE_HOME=str(private_cache))
-    done = subprocess.run([sys.executable, "-c", CHILD, str(synthetic_store)], env=env, capture_output=True,
+    done = subprocess.run([sys.executable, "-c", CHILD, str(synthetic_store), probabilities], env=env, capture_output=True,
                           text=True, check=True)
     child = json.loads(done.stdout.strip().splitlines()[-1])
     assert child["sklearn"] == [] and not child["matplotlib"]
