@@ -62,8 +62,8 @@ def _check_probabilities(proba) -> np.ndarray:
 
 def check_temperature(temperature) -> float:
     """``temperature`` when it is a finite number > 0, else ValueError naming it."""
-    if isinstance(temperature, bool) or not (isinstance(temperature, (int, float, np.floating))
-                                             and math.isfinite(temperature) and temperature > 0):
+    if isinstance(temperature, (bool, np.bool_)) or not (isinstance(temperature, (int, float, np.integer, np.floating))
+                                                         and math.isfinite(temperature) and temperature > 0):
         raise ValueError(f"temperature must be a finite number > 0, got {temperature!r}")
     return temperature
 

@@ -57,7 +57,6 @@ __all__ = ["FEATURES", "MECHANISMS", "Z90", "CLASSIFIER_FAMILIES", "REGRESSOR_FA
            "classifier_kernel", "regressor_kernel"]
 
 
-
 def _rbf(n_features: int, length_scale=None):
     # inputs are standardised; a length scale under 0.5 standard deviations would let the model fall back
     # to its prior between neighbouring sampled openings (S/r is sampled every ~0.3 standard deviations)

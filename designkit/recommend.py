@@ -156,6 +156,9 @@ class Recommendation:
         material ``map`` of its ``physics_version`` (None for a version this engine cannot make). φ alone does
         not fix the outcome in this engine (the book's φ study: another material of the same φ broke less
         energy), so the answer is for debris of this friction.
+    models (dict | None): the model families that answered (:attr:`designkit.surrogate.Surrogate.models`):
+        ``classifier``, ``temperature`` (of the mechanism probabilities; None when they are as the classifier
+        gives them), ``E_m``, ``E_K``.
     """
 
     r_star: float
@@ -185,6 +188,7 @@ class Recommendation:
     s_over_r_max_interval: tuple[float, float] | None = None
     band_met_fraction: float | None = None
     material: dict | None = None
+    models: dict | None = None
 
     def to_dict(self) -> dict:
         """Plain dict (tuples as lists), for JSON."""
@@ -871,7 +875,8 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
         source=source, release=surrogate.release, warnings=tuple(warn), origin=located.origin,
         store=str(located.root), band_rule=band.rule, meets_objective=band.met, why=band.why, parameters=params,
         s_over_r_min_interval=edges.get("min"), s_over_r_max_interval=edges.get("max"),
-        band_met_fraction=edges.get("met_fraction"), material=material_of_release(phi, located))
+        band_met_fraction=edges.get("met_fraction"), material=material_of_release(phi, located),
+        models=surrogate.models)
 
 
 def scan_grid(surrogate, theta_over_phi: float, phi: float) -> np.ndarray:

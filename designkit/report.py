@@ -20,7 +20,7 @@ import numpy as np
 from .common import MECHANISMS
 from .plots import MECHANISM_COLOURS, MECHANISM_NAMES, state_diagram
 
-__all__ = ["answer_text", "figure_caption", "report_figure", "write_report", "REPORT_SUFFIXES"]
+__all__ = ["answer_text", "figure_caption", "models_text", "report_figure", "write_report", "REPORT_SUFFIXES"]
 
 REPORT_SUFFIXES = (".png", ".html")
 
@@ -33,6 +33,15 @@ def figure_caption(rec, width: int = 95) -> str:
         indent = " " * (len(line) - len(line.lstrip()))
         out.append(textwrap.fill(line, width, subsequent_indent=indent + "    ", break_on_hyphens=False))
     return "\n".join(out)
+
+
+def models_text(models: dict) -> str:
+    """The families of :attr:`designkit.recommend.Recommendation.models` in words."""
+    scaled = ("as the classifier gives them" if models["temperature"] is None
+              else f"temperature-scaled, T = {models['temperature']:.2f}")
+    regressors = (f"{models['E_m']} for E_m and E_K" if models["E_m"] == models["E_K"]
+                  else f"{models['E_m']} for E_m, {models['E_K']} for E_K")
+    return f"{models['classifier']} for the mechanism (probabilities {scaled}), {regressors}"
 
 
 def answer_text(rec, width: int = 110) -> list[str]:
@@ -66,6 +75,8 @@ def answer_text(rec, width: int = 110) -> list[str]:
     data = "the shipped database" if rec.origin == "shipped" else "your own runs"
     how = "fresh DEM runs made now and " if rec.source == "dem" else ""
     lines.append(f"  source: {how}{data}, release {rec.release} of store {rec.store}")
+    if rec.models is not None:
+        lines.append(f"  models: {models_text(rec.models)}")
     lines += [f"  warning: {w}" for w in rec.warnings]
     return lines
 

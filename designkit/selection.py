@@ -42,8 +42,8 @@ import pandas as pd
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.model_selection import LeaveOneGroupOut
 
-from .data import design_matrix
 from .common import _check_probabilities, apply_temperature
+from .data import design_matrix
 from .models import (CLASSIFIER_FAMILIES, MECHANISMS, REGRESSOR_FAMILIES, Z90, EfficiencyRegressor,
                      MechanismClassifier, link_forward, link_inverse)
 

@@ -2,7 +2,8 @@
 
 Models are fitted from the release's runs when a :class:`Surrogate` is built (seconds for a few hundred runs,
 with scikit-learn); the Gaussian-process fits are kept as plain arrays (:mod:`designkit.fitted`), and
-:meth:`Surrogate.from_release` keeps those of Gaussian-process families (the defaults) in the model cache
+:meth:`Surrogate.from_release` keeps them in the model cache when all three models are Gaussian processes (the
+default)
 (:mod:`designkit.model_cache`), from which later loads take them without fitting or importing scikit-learn;
 nothing is read back from a pickle. :func:`load_surrogate` keeps one surrogate per (store, release, manifest
 content, families) in memory.
@@ -52,7 +53,9 @@ __all__ = ["Surrogate", "load_surrogate", "calibration_factor", "factor_holding_
 # when a release changes
 DEFAULT_CLASSIFIER = "gaussian_process"
 DEFAULT_REGRESSOR = "gaussian_process"
-# whether the mechanism probabilities are temperature-scaled (designkit.selection.choose_families may choose it)
+# whether the mechanism probabilities are temperature-scaled (designkit.selection.choose_families may choose it);
+# DEFAULT_REGRESSOR may be one name or {"E_m": name, "E_K": name}; the model cache (the cold start without
+# scikit-learn) holds surrogates whose three models are Gaussian processes only
 DEFAULT_TEMPERATURE_SCALED = False
 # E_m and E_K are fractions: their regressors are fitted to the logit of the (clipped) value, so predictions and
 # intervals stay inside (0, 1) (designkit.models, Links)
@@ -73,7 +76,8 @@ class Surrogate:
         store.
     classifier_family (str): the classifier's family; regressor_family (str | Mapping): the family of both
         regressors, or ``{"E_m": family, "E_K": family}`` (:func:`regressor_families`); families of
-        :mod:`designkit.models`.
+        :mod:`designkit.models`. None (for these and ``temperature_scaled``): the module's defaults
+        (:data:`DEFAULT_CLASSIFIER`, :data:`DEFAULT_REGRESSOR`, :data:`DEFAULT_TEMPERATURE_SCALED`).
     temperature_scaled (bool): whether the mechanism probabilities are temperature-scaled, p_T ∝ p^(1/T)
         (:func:`designkit.selection.apply_temperature`), by the temperature T fitted by log loss to the classifier's
         leave-one-slope-out probabilities of the release's runs (:func:`classifier_temperature`); ``temperature``
@@ -98,15 +102,14 @@ class Surrogate:
     """
 
     def __init__(self, table: pd.DataFrame, release: str, *, note: str = "", root=None,
-                 classifier_family: str = DEFAULT_CLASSIFIER, regressor_family=DEFAULT_REGRESSOR,
-                 temperature_scaled: bool = DEFAULT_TEMPERATURE_SCALED, temperature: float | None = None,
-                 interval_scale: dict | None = None, origin: str | None = None, fits: SurrogateFits | None = None):
+                 classifier_family: str | None = None, regressor_family=None, temperature_scaled: bool | None = None,
+                 temperature: float | None = None, interval_scale: dict | None = None, origin: str | None = None,
+                 fits: SurrogateFits | None = None):
         if len(table) < 3:
             raise ValueError(f"release {release!r} holds {len(table)} usable barrier runs; the surrogates need "
                              f"at least 3")
-        families = regressor_families(regressor_family)
-        if not isinstance(temperature_scaled, bool):
-            raise ValueError(f"temperature_scaled must be True or False, got {temperature_scaled!r}")
+        classifier_family, families, temperature_scaled = resolve_families(classifier_family, regressor_family,
+                                                                           temperature_scaled)
         if temperature is not None:
             if not temperature_scaled:
                 raise ValueError("a temperature is given but temperature_scaled is False")
@@ -154,10 +157,12 @@ class Surrogate:
 
         The interval calibration is read from its cache (:func:`read_calibration`) when an entry for this
         training table, regressor families and code passes its check, else computed and written there; so is the
-        temperature of temperature-scaled probabilities (:func:`read_temperature`). The fits of Gaussian-process
-        families (the defaults), the bootstrap refits included, are read likewise from the model cache
-        (:func:`designkit.model_cache.read_fits`), else fitted and written there. ``families``: the keyword
-        arguments ``classifier_family``, ``regressor_family`` and ``temperature_scaled`` of the class.
+        temperature of temperature-scaled probabilities (:func:`read_temperature`). The fits of the
+        Gaussian-process family (the default), the bootstrap refits included, are read likewise from the model cache
+        (:func:`designkit.model_cache.read_fits`), else fitted and written there, when all three models are of
+        that family (a surrogate of another family is fitted at each load, and its cold start imports
+        scikit-learn). ``families``: the keyword arguments ``classifier_family``, ``regressor_family`` and
+        ``temperature_scaled`` of the class.
         """
         from .model_cache import model_cache_key, read_fits, write_fits
         from .stores import locate
@@ -165,18 +170,12 @@ class Surrogate:
         located = locate(release, root)
         manifest = located.manifest
         table = training_table(manifest["name"], root=located.root)
-        unknown = sorted(set(families) - {"classifier_family", "regressor_family", "temperature_scaled"})
-        if unknown:
-            raise TypeError(f"unexpected keyword arguments {', '.join(unknown)} (classifier_family, "
-                            f"regressor_family and temperature_scaled are taken)")
-        classifier = families.get("classifier_family", DEFAULT_CLASSIFIER)
-        regressor = regressor_families(families.get("regressor_family", DEFAULT_REGRESSOR))
+        classifier, regressor, scaled = resolve_families(**families)
         key = calibration_key(table, regressor)
         scale = read_calibration(key)
         regressor_key = _canonical(regressor)
-        scaled = families.get("temperature_scaled", DEFAULT_TEMPERATURE_SCALED)
         temperature = None
-        if scaled is True:
+        if scaled:
             t_key = temperature_key(table, classifier)
             temperature = read_temperature(t_key)
         cacheable = classifier == regressor["E_m"] == regressor["E_K"] == "gaussian_process"
@@ -225,6 +224,12 @@ class Surrogate:
             out[f"{target}_std"] = std
         return out
 
+
+    @property
+    def models(self) -> dict:
+        """The families that answer: ``{"classifier", "temperature", "E_m", "E_K"}`` (temperature None when the
+        probabilities are as the classifier gives them)."""
+        return {"classifier": self.classifier_family, "temperature": self.temperature, **self.regressor_families}
 
     # -- bootstrap refits: the band's own uncertainty ----------------------------------------------------------
 
@@ -349,6 +354,22 @@ def _scaled(scaler, X: np.ndarray) -> np.ndarray:
     return (X - scaler.mean_) / scaler.scale_
 
 
+def resolve_families(classifier_family: str | None = None, regressor_family=None,
+                     temperature_scaled: bool | None = None) -> tuple[str, dict, bool]:
+    """(classifier family, :func:`regressor_families`, temperature scaling), None taking the module's defaults
+    as they are at the call; ValueError naming an argument that is not one of the allowed values."""
+    from .common import CLASSIFIER_FAMILIES
+
+    classifier_family = DEFAULT_CLASSIFIER if classifier_family is None else classifier_family
+    if classifier_family not in CLASSIFIER_FAMILIES:
+        raise ValueError(f"classifier_family must be one of {CLASSIFIER_FAMILIES}, got {classifier_family!r}")
+    families = regressor_families(DEFAULT_REGRESSOR if regressor_family is None else regressor_family)
+    temperature_scaled = DEFAULT_TEMPERATURE_SCALED if temperature_scaled is None else temperature_scaled
+    if not isinstance(temperature_scaled, bool):
+        raise ValueError(f"temperature_scaled must be True or False, got {temperature_scaled!r}")
+    return classifier_family, families, temperature_scaled
+
+
 def regressor_families(regressor_family) -> dict:
     """``{"E_m": family, "E_K": family}`` from one family name for both regressors, or from a mapping with a
     family name for each of E_m and E_K (names of :data:`designkit.models.REGRESSOR_FAMILIES`)."""
@@ -471,15 +492,16 @@ def _problem_of_entry(entry, key: str) -> str | None:
     return None
 
 
-def _read_entry(path: Path, problem_of) -> dict | None:
+def _read_entry(path: Path, problem_of, what: str) -> dict | None:
     """The parsed cache entry at ``path`` when ``problem_of(entry)`` finds none, else None (with a
-    :class:`CalibrationCacheWarning` naming the file and the problem, unless there is no file)."""
+    :class:`CalibrationCacheWarning` naming the file, the problem and ``what`` is recomputed, unless there is no
+    file)."""
     try:
         data = path.read_bytes()
     except FileNotFoundError:
         return None
     except OSError as exc:
-        warnings.warn(f"calibration cache {path} cannot be read ({exc}); recomputing the calibration",
+        warnings.warn(f"calibration cache {path} cannot be read ({exc}); recomputing {what}",
                       CalibrationCacheWarning, stacklevel=4)
         return None
     try:
@@ -489,7 +511,7 @@ def _read_entry(path: Path, problem_of) -> dict | None:
     else:
         problem = problem_of(entry)
     if problem is not None:
-        warnings.warn(f"calibration cache {path} failed its check: {problem}; recomputing the calibration and "
+        warnings.warn(f"calibration cache {path} failed its check: {problem}; recomputing {what} and "
                       f"rewriting the file", CalibrationCacheWarning, stacklevel=4)
         return None
     return entry
@@ -509,7 +531,8 @@ def _write_entry(path: Path, entry: dict) -> None:
 def read_calibration(key: str) -> dict | None:
     """The cached factors for ``key``, or None when there is no entry or the entry fails its check (then
     with a :class:`CalibrationCacheWarning` naming the file; the caller recomputes and rewrites it)."""
-    entry = _read_entry(calibration_cache_dir() / f"{key}.json", lambda e: _problem_of_entry(e, key))
+    entry = _read_entry(calibration_cache_dir() / f"{key}.json", lambda e: _problem_of_entry(e, key),
+                        "the calibration")
     return None if entry is None else {target: float(entry["interval_scale"][target]) for target in _TARGETS}
 
 
@@ -543,7 +566,7 @@ def _problem_of_temperature_entry(entry, key: str) -> str | None:
 def read_temperature(key: str) -> float | None:
     """The cached temperature for ``key`` (:func:`temperature_key`), or None as :func:`read_calibration`."""
     entry = _read_entry(calibration_cache_dir() / f"temperature-{key}.json",
-                        lambda e: _problem_of_temperature_entry(e, key))
+                        lambda e: _problem_of_temperature_entry(e, key), "the temperature")
     return None if entry is None else float(entry["temperature"])
 
 
@@ -559,20 +582,20 @@ def write_temperature(key: str, temperature: float) -> None:
 def classifier_temperature(table: pd.DataFrame, family: str = DEFAULT_CLASSIFIER) -> float:
     """The temperature of :func:`designkit.selection.fit_temperature` fitted to the leave-one-slope-out
     probabilities of the ``family`` classifier on the runs of ``table`` (those that
-    :func:`designkit.selection.compare_families` scores): one number for the whole release. 1 (the probabilities
-    as they are) with fewer than three slopes, as for the interval factors."""
-    from .selection import _groups, fit_temperature, out_of_fold_probabilities
-
+    :func:`designkit.selection.compare_families` scores, the table's ``temperature``): one number for the whole
+    release. 1 (the probabilities as they are) with a single slope, which leaves no slope out."""
     from sklearn.exceptions import ConvergenceWarning
 
-    if len(np.unique(_groups(table))) < 3:
+    from .selection import _groups, fit_temperature, out_of_fold_probabilities
+
+    if len(np.unique(_groups(table))) < 2:
         return 1.0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)  # as in the scores and the fits
         return fit_temperature(table["mechanism"].to_numpy(), out_of_fold_probabilities(table, family))
 
 
-def calibration_factor(table: pd.DataFrame, target: str, family: str = DEFAULT_REGRESSOR,
+def calibration_factor(table: pd.DataFrame, target: str, family: str | None = None,
                        link: str = "identity") -> float:
     """Factor (>= 1) on the regressor's σ that makes mean ± 1.645 σ hold 90 % of the runs of ``table`` in
     leave-one-slope-out cross-validation, in the space of ``link`` (y there is ``link_forward(target, link)``,
@@ -581,6 +604,7 @@ def calibration_factor(table: pd.DataFrame, target: str, family: str = DEFAULT_R
     that holds at least 90 % of the n runs. 1 with fewer than three slopes (too few folds to say)."""
     from .selection import _groups, out_of_fold_regression
 
+    family = regressor_families(DEFAULT_REGRESSOR)[target] if family is None else family
     if len(np.unique(_groups(table))) < 3:
         return 1.0
     mean, std = out_of_fold_regression(table, target, family, link)
@@ -597,14 +621,16 @@ def factor_holding_ninety_percent(y, mean, std) -> float:
 
 def load_surrogate(release: str | None = None, *, root=None, **families) -> Surrogate:
     """The surrogate of ``release`` (see :meth:`Surrogate.from_release`), fitted once per process and kept,
-    keyed by the store, the release and the content of its manifest (which lists its runs and the sha256 of
-    their files)."""
+    keyed by the store, the release, the content of its manifest (which lists its runs and the sha256 of
+    their files) and the families as resolved (:func:`resolve_families`: a default given by name is the default)."""
     from .stores import locate
 
     located = locate(release, root)
     manifest_digest = hashlib.sha256(json.dumps(located.manifest, sort_keys=True).encode()).hexdigest()
-    chosen = {name: tuple(sorted(v.items())) if isinstance(v, dict) else v for name, v in families.items()}
-    key = (str(located.root), located.release, manifest_digest, tuple(sorted(chosen.items())))
+    classifier, regressor, scaled = resolve_families(**families)
+    key = (str(located.root), located.release, manifest_digest, classifier, json.dumps(regressor, sort_keys=True),
+           scaled)
     if key not in _CACHE:
-        _CACHE[key] = Surrogate.from_release(located.release, root=located.root, **families)
+        _CACHE[key] = Surrogate.from_release(located.release, root=located.root, classifier_family=classifier,
+                                             regressor_family=regressor, temperature_scaled=scaled)
     return _CACHE[key]

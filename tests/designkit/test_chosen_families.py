@@ -14,9 +14,11 @@ import designkit.surrogate as surrogate_module
 from designkit.common import apply_temperature
 from designkit.data import training_table
 from designkit.fitted import SurrogateFits
-from designkit.selection import choose_families, families_in_use, families_of_choice
-from designkit.surrogate import (CalibrationCacheWarning, Surrogate, calibration_key, classifier_temperature,
-                                 load_surrogate, regressor_families, temperature_key)
+from designkit.selection import (choose_families, families_in_use, families_of_choice, fit_temperature,
+                                 out_of_fold_probabilities)
+from designkit.surrogate import (N_BOOTSTRAP, CalibrationCacheWarning, Surrogate, calibration_key,
+                                 classifier_temperature, load_surrogate, read_temperature, regressor_families,
+                                 resolve_families, temperature_key, write_temperature)
 from tests.designkit.test_selection_calibration import scores_table
 
 S = [2.0, 4.0, 6.0, 9.0, 12.0]
@@ -86,17 +88,23 @@ def test_probabilities_are_scaled_by_the_temperature_everywhere_they_are_answere
     assert not np.allclose(a["proba"], b["proba"])
     for target in ("E_m", "E_K", "E_m_low", "E_K_high"):
         np.testing.assert_array_equal(a[target], b[target])          # the regressors are not touched
-    for pa, pb in zip(plain.bootstrap_predict(28.0 / 30.0, 30.0, S), scaled.bootstrap_predict(28.0 / 30.0, 30.0, S)):
+    refits = plain.bootstrap_predict(28.0 / 30.0, 30.0, S), scaled.bootstrap_predict(28.0 / 30.0, 30.0, S)
+    assert len(refits[0]) == len(refits[1]) == N_BOOTSTRAP
+    for pa, pb in zip(*refits):
         np.testing.assert_allclose(pb["proba"], apply_temperature(pa["proba"], temperature), rtol=0, atol=1e-15)
         np.testing.assert_array_equal(pa["E_m"], pb["E_m"])
 
 
 def test_a_scaled_surrogate_fits_its_temperature_out_of_fold_to_its_release(synthetic_store, monkeypatch):
     table = training_table(root=synthetic_store)
-    assert 0.05 <= classifier_temperature(table, "gaussian_process") <= 20.0
-    # fewer than three slopes: too few folds to say, the probabilities stay as they are
+    # the temperature the selection table reports and the rule chooses by, down to two slopes
     slopes = sorted(table["theta_over_phi"].round(6).unique())
-    assert classifier_temperature(table[table["theta_over_phi"].round(6).isin(slopes[:2])], "gaussian_process") == 1.0
+    for part in (table, table[table["theta_over_phi"].round(6).isin(slopes[:2])]):
+        labels = part["mechanism"].to_numpy()
+        assert classifier_temperature(part, "logistic") == fit_temperature(
+            labels, out_of_fold_probabilities(part, "logistic"))
+    # one slope leaves no slope out: the probabilities stay as they are
+    assert classifier_temperature(table[table["theta_over_phi"].round(6) == slopes[0]], "logistic") == 1.0
     asked = []
     monkeypatch.setattr(surrogate_module, "classifier_temperature",
                         lambda table, family: asked.append(family) or 2.5)
@@ -114,7 +122,7 @@ def test_bad_temperature_arguments_are_refused_by_name(synthetic_store):
     for bad in (0.0, -1.0, float("nan"), True):
         with pytest.raises(ValueError, match="temperature must be a finite number > 0"):
             Surrogate(table, "v0", temperature_scaled=True, temperature=bad)
-    with pytest.raises(TypeError, match="unexpected keyword arguments temperature"):
+    with pytest.raises(TypeError, match="unexpected keyword argument 'temperature'"):
         Surrogate.from_release(root=synthetic_store, temperature=2.0)
 
 
@@ -163,3 +171,79 @@ def test_the_rule_s_choice_becomes_the_surrogate_s_families(synthetic_store, mon
     assert families_in_use() == ("in use by designkit: gaussian_process for the mechanism (probabilities "
                                  "temperature-scaled), bayesian_polynomial for E_m, random_forest for E_K "
                                  "(designkit.surrogate)")
+
+
+def test_the_defaults_are_read_when_a_surrogate_is_made_and_name_the_same_surrogate_as_their_names(
+        synthetic_store, tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))          # no temperature cached by other tests
+    monkeypatch.setattr(surrogate_module, "_CACHE", {})
+    table = training_table(root=synthetic_store)
+    monkeypatch.setattr(surrogate_module, "classifier_temperature", lambda table, family: 1.7)
+    monkeypatch.setattr(surrogate_module, "DEFAULT_TEMPERATURE_SCALED", True)
+    assert Surrogate(table, "v0").temperature == 1.7 == load_surrogate(root=synthetic_store).temperature
+    monkeypatch.setattr(surrogate_module, "DEFAULT_TEMPERATURE_SCALED", False)
+    plain = load_surrogate(root=synthetic_store)
+    assert plain.temperature is None                                          # not served the scaled one
+    same = {"E_m": "gaussian_process", "E_K": "gaussian_process"}
+    assert load_surrogate(root=synthetic_store, regressor_family="gaussian_process") is plain
+    assert load_surrogate(root=synthetic_store, regressor_family=same, classifier_family="gaussian_process") is plain
+    assert resolve_families() == ("gaussian_process", same, False)
+
+
+def test_a_default_per_target_family_reaches_the_interval_factors(synthetic_store, monkeypatch):
+    asked = []
+    monkeypatch.setattr("designkit.selection.out_of_fold_regression",
+                        lambda table, target, family, link: asked.append((target, family)) or (
+                            np.zeros(len(table)), np.ones(len(table))))
+    monkeypatch.setattr(surrogate_module, "DEFAULT_REGRESSOR", {"E_m": "random_forest", "E_K": "gaussian_process"})
+    table = training_table(root=synthetic_store)
+    for target in ("E_m", "E_K"):
+        surrogate_module.calibration_factor(table, target, link="logit")
+    assert asked == [("E_m", "random_forest"), ("E_K", "gaussian_process")]
+
+
+@pytest.mark.parametrize("arguments, named", [
+    ({"regressor_family": ["gaussian_process"]}, "regressor_family must be a family name or a mapping"),
+    ({"regressor_family": {"E_m": "gaussian_process", 1: "gaussian_process"}}, "regressor_family must be"),
+    ({"classifier_family": "svm"}, "classifier_family must be one of"),
+    ({"temperature_scaled": 1}, "temperature_scaled must be True or False"),
+])
+def test_load_surrogate_names_the_argument_it_refuses(synthetic_store, arguments, named):
+    with pytest.raises(ValueError, match=named):
+        load_surrogate(root=synthetic_store, **arguments)
+
+
+def test_a_damaged_temperature_entry_says_the_temperature_is_recomputed(synthetic_store, tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    key = temperature_key(training_table(root=synthetic_store), "gaussian_process")
+    write_temperature(key, 2.0)
+    assert read_temperature(key) == 2.0
+    path = tmp_path / "xdg" / "slitdam" / "designkit" / f"temperature-{key}.json"
+    path.write_text("{")
+    with pytest.warns(CalibrationCacheWarning, match="recomputing the temperature and rewriting the file"):
+        assert read_temperature(key) is None
+    with pytest.raises(ValueError, match="temperature must be a finite number > 0"):
+        write_temperature(key, float("inf"))
+
+
+def test_the_answer_says_which_models_answered(synthetic_store, tmp_path, monkeypatch):
+    import designkit
+    from designkit.report import answer_text
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    monkeypatch.setattr(surrogate_module, "_CACHE", {})
+    plain = designkit.recommend_slit(0.4, 28.0, 30.0, root=synthetic_store, on_outside="raise")
+    assert plain.models == {"classifier": "gaussian_process", "temperature": None, "E_m": "gaussian_process",
+                            "E_K": "gaussian_process"}
+    assert ("  models: gaussian_process for the mechanism (probabilities as the classifier gives them), "
+            "gaussian_process for E_m and E_K") in answer_text(plain)
+    monkeypatch.setattr(surrogate_module, "classifier_temperature", lambda table, family: 0.5)
+    monkeypatch.setattr(surrogate_module, "DEFAULT_TEMPERATURE_SCALED", True)
+    monkeypatch.setattr(surrogate_module, "DEFAULT_REGRESSOR", {"E_m": "gaussian_process", "E_K": "random_forest"})
+    scaled = designkit.recommend_slit(0.4, 28.0, 30.0, root=synthetic_store, on_outside="raise")
+    assert scaled.to_dict()["models"] == {"classifier": "gaussian_process", "temperature": 0.5,
+                                          "E_m": "gaussian_process", "E_K": "random_forest"}
+    assert ("  models: gaussian_process for the mechanism (probabilities temperature-scaled, T = 0.50), "
+            "gaussian_process for E_m, random_forest for E_K") in answer_text(scaled)
+    # T = 0.5 squares the probabilities before normalising: the band's most probable letter is more probable
+    assert scaled.probability > plain.probability

@@ -348,9 +348,12 @@ print(json.dumps({"answer": rec.to_dict(), "sklearn": sorted(m for m in sys.modu
 
 
 @pytest.mark.parametrize("probabilities", ["as they are", "scaled"])
-def test_an_answer_from_the_cache_imports_no_scikit_learn_and_is_the_refit_answer(synthetic_store, private_cache,
+def test_an_answer_from_the_cache_imports_no_scikit_learn_and_is_the_refit_answer(synthetic_store, tmp_path,
                                                                                   monkeypatch, probabilities):
-    # with temperature-scaled probabilities, the temperature comes from its cache as the factors do
+    # with temperature-scaled probabilities, the temperature comes from its cache as the factors do; the caches
+    # are this test's own, so that what they hold is what this test wrote
+    private_cache = tmp_path / "xdg"
+    monkeypatch.setenv("XDG_CACHE_HOME", str(private_cache))
     monkeypatch.setattr(surrogate_module, "_CACHE", {})
     monkeypatch.setattr(surrogate_module, "DEFAULT_TEMPERATURE_SCALED", probabilities == "scaled")
     here = designkit.recommend_slit(0.4, 28.0, 30.0, root=synthetic_store, on_outside="raise").to_dict()
@@ -359,9 +362,11 @@ def test_an_answer_from_the_cache_imports_no_scikit_learn_and_is_the_refit_answe
     temperature_entry = surrogate_module.calibration_cache_dir() / (
         f"temperature-{temperature_key(table, 'gaussian_process')}.json")
     assert temperature_entry.exists() == (probabilities == "scaled")
+    if probabilities == "scaled":                                       # a temperature that changes the answer
+        assert abs(json.loads(temperature_entry.read_text())["temperature"] - 1.0) > 0.05
     env = dict(os.environ, PYTHONPATH=str(REPOSITORY), XDG_CACHE_HOME=str(private_cache))
-    done = subprocess.run([sys.executable, "-c", CHILD, str(synthetic_store), probabilities], env=env, capture_output=True,
-                          text=True, check=True)
+    done = subprocess.run([sys.executable, "-c", CHILD, str(synthetic_store), probabilities], env=env,
+                          capture_output=True, text=True, check=True)
     child = json.loads(done.stdout.strip().splitlines()[-1])
     assert child["sklearn"] == [] and not child["matplotlib"]
     assert child["answer"] == json.loads(json.dumps(here))
