@@ -721,8 +721,8 @@ def _simulate(theta, phi, s_over_r_values, *, fidelity, seeds, base: Located, wo
 
     The fresh runs use the measurement settings of ``base``'s physics version
     (:data:`dem.scenes.slit_dam.MEASUREMENTS_OF_PHYSICS`), so that they are runs of that version. Raises
-    ReleaseError, before any run, if ``base`` is of a physics version this engine cannot make, SweepError (a ValueError naming the key) if the scene
-    refuses a point, and :class:`FreshRunsInterrupted` on Ctrl-C.
+    ReleaseError, before any run, if ``base`` is of a physics version this engine cannot make, SweepError (a
+    ValueError naming the key) if the scene refuses a point, and :class:`FreshRunsInterrupted` on Ctrl-C.
     """
     from database.campaign import plan_runs, run_campaign
     from database.sweep import Sweep
