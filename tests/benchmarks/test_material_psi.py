@@ -87,12 +87,14 @@ class ThreadPool:
         self._pool.shutdown(wait=True)
 
 
-def fake_study(monkeypatch, tmp_path, peaks, fail=()):
+def fake_study(monkeypatch, tmp_path, peaks, fail=(), first_together=False):
     """The study's loop on fake tests: ``peaks[(mu_s, I)]`` is ψ_peak (ψ_res = 20°); tests named in ``fail`` raise.
-    Returns the tests run and the most that ran at once."""
+    Returns the tests run and the most that ran at once. ``first_together``: the first two tests wait for each
+    other (at most 30 s) before they end, so that a loop which runs two at once is seen to, on any machine's speed
+    (a loop that ran one at a time would leave the first waiting, and fail it)."""
     import threading
-    import time
     lock, state = threading.Lock(), {"now": 0, "most": 0, "ran": []}
+    together = threading.Barrier(2, timeout=30)
 
     def fake_run_test(task):
         mu_s, mu_r, i, _ = task
@@ -100,7 +102,9 @@ def fake_study(monkeypatch, tmp_path, peaks, fail=()):
             state["now"] += 1
             state["most"] = max(state["most"], state["now"])
             state["ran"].append((mu_s, i))
-        time.sleep(0.02)
+            waits = first_together and len(state["ran"]) <= 2
+        if waits:
+            together.wait()
         with lock:
             state["now"] -= 1
         if (mu_s, i) in fail:
@@ -117,7 +121,7 @@ def test_the_study_runs_every_pair_to_its_end_and_never_more_tests_than_workers(
     # pair 0 converges at its second rate (moves 0.1), pair 1 at its third (0.5 then 0.2), pair 2 at its second
     peaks = {(0.2, 5e-4): 25.0, (0.2, 2.5e-4): 25.1, (0.4, 5e-4): 31.0, (0.4, 2.5e-4): 31.5, (0.4, 1.25e-4): 31.7,
              (0.58, 5e-4): 34.0, (0.58, 2.5e-4): 34.2}
-    state = fake_study(monkeypatch, tmp_path, peaks)
+    state = fake_study(monkeypatch, tmp_path, peaks, first_together=True)
     assert mp.main(["--pairs", "0,1,2", "--workers", "2", "--work", str(tmp_path)]) == 0
     assert sorted(state["ran"]) == sorted(peaks) and state["most"] == 2
     summary = json.loads((tmp_path / "summary.json").read_text())["pairs"]

@@ -31,15 +31,26 @@ from tests.database.test_database import REPO, _campaign, make_result
 VERIFY = "python -m database verify --root"
 
 
+def _later(path: Path, before: os.stat_result) -> None:
+    """Give ``path`` a modification time 1 s after ``before``'s, as any later edit has: a file rewritten within
+    one tick of the file system's clock (milliseconds) would otherwise keep its stamp, and the digests cached
+    by stamp would not see the damage, on a machine fast enough to write it within that tick."""
+    os.utime(path, ns=(before.st_atime_ns, before.st_mtime_ns + 10**9))
+
+
 def _flip_byte(path: Path) -> None:
     """Flip one byte in the middle of ``path``, keeping its size."""
+    before = path.stat()
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0xFF
     path.write_bytes(bytes(data))
+    _later(path, before)
 
 
 def _truncate(path: Path) -> None:
-    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    before = path.stat()
+    path.write_bytes(path.read_bytes()[: before.st_size // 2])
+    _later(path, before)
 
 
 def _released_store(root: Path, n: int = 3) -> tuple[Store, list[str]]:
@@ -61,11 +72,15 @@ def test_a_rewritten_released_part_is_refused_naming_the_file(tmp_path, keep_par
     path = tmp_path / "parts" / parts[1] / "runs.parquet"
     table = pq.read_table(path)
     column = table.schema.get_field_index("E_m")
+    before = path.stat()
     pq.write_table(table.set_column(column, "E_m", pa.array([0.987], pa.float64())), path)
+    _later(path, before)
     if keep_part_json_consistent:  # an edit that also fixed the part's own checksum: only the release knows
-        meta = json.loads((path.parent / "part.json").read_text())
+        part_json = path.parent / "part.json"
+        meta, before = json.loads(part_json.read_text()), part_json.stat()
         meta["files"]["runs.parquet"] = database.release.sha256_file(path)
-        (path.parent / "part.json").write_text(json.dumps(meta))
+        part_json.write_text(json.dumps(meta))
+        _later(part_json, before)
 
     for read in (lambda: database.load(root=tmp_path), lambda: database.load("v0", root=tmp_path),
                  lambda: database.load_series("kinetic_energy", root=tmp_path)):
@@ -386,7 +401,9 @@ def test_without_prctl_the_watchdog_ends_a_worker_whose_parent_died(tmp_path):
         assert _running(worker)
         os.kill(parent.pid, signal.SIGKILL)
         parent.wait(30)
-        deadline = time.monotonic() + 3.0
+        # the watchdog looks every 0.5 s; the wait ends when the worker does, and a loaded machine gets 30 s
+        # (the worker would otherwise sleep its 120 s)
+        deadline = time.monotonic() + 30.0
         while _running(worker) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert not _running(worker), "the worker outlived its parent"
@@ -440,7 +457,7 @@ def test_campaign_workers_die_with_their_parent_and_store_nothing(tmp_path):
         if runner.poll() is None:
             runner.kill()
     try:
-        deadline = time.monotonic() + 5.0
+        deadline = time.monotonic() + 30.0  # ends when they do; a worker that outlived its run would store it
         while any(_running(pid) for pid in family) and time.monotonic() < deadline:
             time.sleep(0.1)
         survivors = [pid for pid in family if _running(pid)]

@@ -5,7 +5,9 @@ are packages, so this is the module pytest loaded as the folder's conftest, not 
 """
 import math
 
+import numba
 import numpy as np
+import pytest
 
 import dem
 
@@ -65,3 +67,14 @@ def interrupt_after(monkeypatch, n_observations):
 
     monkeypatch.setattr(runner, "observe", interrupting_observe)
     return lambda: monkeypatch.setattr(runner, "observe", original)
+
+
+@pytest.fixture
+def numba_threads():
+    """For a test that runs ``Simulation(threads=2)``: skipped when numba allows fewer than 2 threads (a
+    one-core machine, or NUMBA_NUM_THREADS=1), and numba's thread count restored after it."""
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs numba to allow at least 2 threads")
+    before = numba.get_num_threads()
+    yield
+    numba.set_num_threads(before)

@@ -91,16 +91,6 @@ def settled_heap(_settled_heap):
     return copy.deepcopy(_settled_heap)
 
 
-@pytest.fixture
-def numba_threads():
-    """Restore numba's thread count after a test that sets it through ``Simulation(threads=...)``."""
-    if numba.config.NUMBA_NUM_THREADS < 2:
-        pytest.skip("needs numba to allow at least 2 threads")
-    before = numba.get_num_threads()
-    yield
-    numba.set_num_threads(before)
-
-
 # ---------------------------------------------------------------------------------------------------- 1. restart
 def test_restart_from_a_checkpoint_is_bitwise(tmp_path):
     sim = settling_box()

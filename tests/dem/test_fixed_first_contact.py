@@ -98,7 +98,7 @@ def test_first_contacts_survive_a_checkpoint_and_a_resumed_run_is_bitwise_the_sa
     np.testing.assert_array_equal(loaded.state.fixed_first_contact, whole.fixed_first_contacts)
 
 
-def test_fixed_first_contacts_are_the_same_serial_and_threaded():
+def test_fixed_first_contacts_are_the_same_serial_and_threaded(numba_threads):
     # grains rained on a bed of fixed spheres: many spheres first touched at many steps, in several threads
     def poured(threads):
         rng = np.random.default_rng(5)

@@ -131,7 +131,7 @@ def test_fixed_spheres_meet_neither_each_other_nor_walls():
     np.testing.assert_array_equal(sim.positions[:10], np.array(row))
 
 
-def test_fixed_spheres_serial_and_threaded_agree_bitwise():
+def test_fixed_spheres_serial_and_threaded_agree_bitwise(numba_threads):
     def poured(threads):
         rng = np.random.default_rng(4)
         sim = dem.Simulation(gravity=(0.0, 0.0, -G), threads=threads, parallel_threshold=1)

@@ -67,7 +67,7 @@ def test_first_contact_is_kept_and_new_walls_start_untouched():
     assert sim.wall_first_contacts[0] == first and math.isinf(sim.wall_first_contacts[new])
 
 
-def test_first_contacts_are_the_same_serial_and_threaded():
+def test_first_contacts_are_the_same_serial_and_threaded(numba_threads):
     # a box of grains poured on a floor: many walls touched at many steps, by grains in several threads
     def poured(threads):
         rng = np.random.default_rng(3)

@@ -53,7 +53,9 @@ class FreshRunsRequested(Exception):
 
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
-    """The synthetic store; its surrogates with interval factors of 1; campaigns and the scene that raise."""
+    """The synthetic store; its surrogates with interval factors of 1 (never written to the calibration cache
+    the worker's other tests read, and kept in a memory of this module's own); campaigns and the scene that
+    raise."""
     import database.campaign
     import dem.scenes.slit_dam
     import designkit.surrogate
@@ -66,6 +68,8 @@ def store(tmp_path_factory):
 
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(designkit.surrogate, "calibration_factor", lambda table, target, family=None, link=None: 1.0)
+        patch.setattr(designkit.surrogate, "write_calibration", lambda key, interval_scale: None)
+        patch.setattr(designkit.surrogate, "_CACHE", {})
         patch.setattr(database.campaign, "run_campaign", campaign)
         patch.setattr(dem.scenes.slit_dam, "run_slit_dam", scene)
         root = make_store(tmp_path_factory.mktemp("store"))
