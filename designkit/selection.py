@@ -82,9 +82,8 @@ def out_of_fold_regression(table: pd.DataFrame, target: str, family: str,
     A Gaussian-process fold optimises its own hyper-parameters, starting from those of the fit to all runs and
     without random restarts (``EfficiencyRegressor(initial_kernel=)``): a fold holds all runs but one slope's, so
     its optimum lies near the full fit's. On release v0 and on a synthetic table of v1's initial design (588 runs,
-    seven slopes θ/φ at four φ each) the interval factors are the same to four decimals as with each fold started
-    afresh with two restarts, in a third of the time on the larger (``benchmarks/first_load.py`` times the
-    phases)."""
+    28 slopes) the interval factors are the same to four decimals as with each fold started afresh with two
+    restarts, in a third of the time on the larger (``benchmarks/first_load.py`` times the phases)."""
     X, y = design_matrix(table), link_forward(table[target].to_numpy(float), link)
     mean, std = np.zeros(len(y)), np.zeros(len(y))
     start = {}
