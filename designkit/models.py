@@ -39,7 +39,7 @@ arrays (:mod:`designkit.fitted`).
 from __future__ import annotations
 
 import numpy as np
-from sklearn.base import BaseEstimator, ClassifierMixin, RegressorMixin, clone
+from sklearn.base import BaseEstimator, ClassifierMixin, RegressorMixin
 from sklearn.ensemble import RandomForestClassifier, RandomForestRegressor
 from sklearn.gaussian_process import GaussianProcessClassifier, GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
@@ -158,10 +158,6 @@ class EfficiencyRegressor(RegressorMixin, BaseEstimator):
     link (str): "identity" or "logit" (module docstring, Links): the space the family is fitted in.
     kernel (sklearn kernel | None): ``gaussian_process`` only: a fitted kernel to use as is (no optimiser), as
         the bootstrap refits of :mod:`designkit.surrogate` do; None fits the hyper-parameters.
-    initial_kernel (sklearn kernel | None): ``gaussian_process`` only: a kernel whose hyper-parameters the
-        optimiser starts from, without random restarts (the fits of cross-validation folds start from the fit to
-        all runs, :func:`designkit.selection.out_of_fold_regression`); None starts from :func:`regressor_kernel`'s
-        defaults with ``n_restarts`` restarts.
 
     Learned: ``scaler_``, ``model_``, ``n_features_in_``. ``predict(X)`` is the central value (the inverse link
     of the latent mean); ``predict(X, return_std=True)`` returns ``(centre, std)`` with std the predictive
@@ -170,14 +166,13 @@ class EfficiencyRegressor(RegressorMixin, BaseEstimator):
     """
 
     def __init__(self, family: str = "gaussian_process", random_state: int | None = 0, n_estimators: int = 200,
-                 n_restarts: int = 2, link: str = "identity", kernel=None, initial_kernel=None):
+                 n_restarts: int = 2, link: str = "identity", kernel=None):
         self.family = family
         self.random_state = random_state
         self.n_estimators = n_estimators
         self.n_restarts = n_restarts
         self.link = link
         self.kernel = kernel
-        self.initial_kernel = initial_kernel
 
     def fit(self, X, y):
         X, y = validate_data(self, X, y, dtype=np.float64, y_numeric=True)
@@ -187,8 +182,6 @@ class EfficiencyRegressor(RegressorMixin, BaseEstimator):
             model = _regressor_of(self.family, X.shape[1], self.random_state, self.n_estimators, self.n_restarts)
             if self.kernel is not None and self.family == "gaussian_process":
                 model.set_params(kernel=self.kernel, optimizer=None, n_restarts_optimizer=0)
-            elif self.initial_kernel is not None and self.family == "gaussian_process":
-                model.set_params(kernel=clone(self.initial_kernel), n_restarts_optimizer=0)
             self.model_ = model.fit(self.scaler_.transform(X), z)
         return self
 

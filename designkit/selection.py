@@ -77,20 +77,11 @@ def out_of_fold_regression(table: pd.DataFrame, target: str, family: str,
                            link: str = "identity") -> tuple[np.ndarray, np.ndarray]:
     """Out-of-fold latent mean and standard deviation of ``target`` ("E_m" or "E_K") for each run: of the
     target itself for the identity link, of ``link_forward(target, link)`` otherwise (the regressor is fitted
-    to the transformed target, as an :class:`EfficiencyRegressor` of that link is).
-
-    A Gaussian-process fold optimises its own hyper-parameters, starting from those of the fit to all runs and
-    without random restarts (``EfficiencyRegressor(initial_kernel=)``): a fold holds all runs but one slope's, so
-    its optimum lies near the full fit's. On release v0 and on a synthetic table of v1's initial design (588 runs,
-    28 slopes) the interval factors are the same to four decimals as with each fold started afresh with two
-    restarts, in a third of the time on the larger (``benchmarks/first_load.py`` times the phases)."""
+    to the transformed target, as an :class:`EfficiencyRegressor` of that link is)."""
     X, y = design_matrix(table), link_forward(table[target].to_numpy(float), link)
     mean, std = np.zeros(len(y)), np.zeros(len(y))
-    start = {}
-    if family == "gaussian_process":
-        start = {"initial_kernel": EfficiencyRegressor(family).fit(X, y).model_.kernel_}
     for train, test in LeaveOneGroupOut().split(X, y, _groups(table)):
-        model = EfficiencyRegressor(family, **start).fit(X[train], y[train])
+        model = EfficiencyRegressor(family).fit(X[train], y[train])
         mean[test], std[test] = model.predict(X[test], return_std=True)
     return mean, std
 

@@ -247,37 +247,3 @@ def test_the_answer_says_which_models_answered(synthetic_store, tmp_path, monkey
             "gaussian_process for E_m, random_forest for E_K") in answer_text(scaled)
     # T = 0.5 squares the probabilities before normalising: the band's most probable letter is more probable
     assert scaled.probability > plain.probability
-
-
-def test_gaussian_process_folds_start_from_the_fit_to_all_runs_and_end_where_fresh_folds_do(synthetic_store,
-                                                                                           monkeypatch):
-    from sklearn.model_selection import LeaveOneGroupOut
-
-    from designkit.common import link_forward
-    from designkit.data import design_matrix
-    from designkit.models import EfficiencyRegressor
-    from designkit.selection import _groups, out_of_fold_regression
-
-    table = training_table(root=synthetic_store)
-    X, z = design_matrix(table), link_forward(table["E_m"].to_numpy(float), "logit")
-    starts = []
-    fit = EfficiencyRegressor.fit
-
-    def spied(self, X_, y_):
-        starts.append(self.initial_kernel)
-        return fit(self, X_, y_)
-
-    monkeypatch.setattr(EfficiencyRegressor, "fit", spied)
-    mean, std = out_of_fold_regression(table, "E_m", "gaussian_process", "logit")
-    monkeypatch.undo()
-    full = EfficiencyRegressor("gaussian_process").fit(X, z).model_.kernel_
-    folds = len(np.unique(_groups(table)))
-    assert starts[0] is None and len(starts) == 1 + folds                # the fit to all runs, then one per fold
-    assert all(s is not None and np.allclose(s.theta, full.theta) for s in starts[1:])
-    # each fold started afresh, with the optimiser's two restarts, ends at the same predictions
-    fresh_mean, fresh_std = np.zeros(len(z)), np.zeros(len(z))
-    for train, test in LeaveOneGroupOut().split(X, z, _groups(table)):
-        model = EfficiencyRegressor("gaussian_process").fit(X[train], z[train])
-        fresh_mean[test], fresh_std[test] = model.predict(X[test], return_std=True)
-    np.testing.assert_allclose(mean, fresh_mean, rtol=0.02, atol=0.02)
-    np.testing.assert_allclose(std, fresh_std, rtol=0.05)
