@@ -9,15 +9,16 @@ outcomes drawn from a stated synthetic truth (the mechanism R, P, B, I by bands 
 noise; E_m and E_K falling linearly with S/r, with noise), so that the fits meet replicates that disagree as a
 campaign's do. The times are wall clock on one BLAS thread, as designkit fits.
 
-    python -m benchmarks.first_load [--sweep database/sweeps/v1.toml] [--classifier gaussian_process]
-                                    [--regressor gaussian_process]
+    python -m benchmarks.first_load [--sweep database/sweeps/v1.toml] [--classifier NAME] [--regressor NAME]
+
+The families default to designkit's (:mod:`designkit.surrogate`); the temperature is timed whatever the default
+says, as it is paid only when the probabilities are scaled.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
-import tomllib
 import warnings
 from pathlib import Path
 
@@ -49,31 +50,34 @@ def main(argv=None) -> int:
     from sklearn.exceptions import ConvergenceWarning
 
     import designkit.surrogate as surrogate
+    from database.sweep import load_sweep
     from designkit.data import design_matrix
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sweep", type=Path, default=SWEEP,
                         help=f"sweep file (default {SWEEP.relative_to(REPOSITORY)})")
-    parser.add_argument("--classifier", default="gaussian_process", help="classifier family (default gaussian_process)")
-    parser.add_argument("--regressor", default="gaussian_process", help="regressor family (default gaussian_process)")
+    parser.add_argument("--classifier", default=None,
+                        help=f"classifier family (default designkit's, {surrogate.DEFAULT_CLASSIFIER})")
+    parser.add_argument("--regressor", default=None,
+                        help=f"regressor family for E_m and E_K (default designkit's, {surrogate.DEFAULT_REGRESSOR})")
     args = parser.parse_args(argv)
-    points = tomllib.loads(args.sweep.read_text())["points"]
+    points = list(load_sweep(args.sweep).points)
     table = synthetic_table(points)
-    families = surrogate.regressor_families(args.regressor)
+    classifier, families, _ = surrogate.resolve_families(args.classifier, args.regressor)
     print(f"{len(table)} runs at {table['theta_over_phi'].round(6).nunique()} slopes "
           f"({table['phi'].nunique()} phi) from {args.sweep}")
     warnings.simplefilter("ignore", ConvergenceWarning)
     tic = time.perf_counter()
-    fits = surrogate._fit(design_matrix(table), table, args.classifier, families)
+    fits = surrogate._fit(design_matrix(table), table, classifier, families)
     print(f"  fits of the classifier and the regressors: {time.perf_counter() - tic:.1f} s", flush=True)
     tic = time.perf_counter()
     factors = {t: surrogate.calibration_factor(table, t, families[t], surrogate.EFFICIENCY_LINK) for t in families}
     print(f"  interval factors {factors}: {time.perf_counter() - tic:.1f} s", flush=True)
     tic = time.perf_counter()
-    temperature = surrogate.classifier_temperature(table, args.classifier)
+    temperature = surrogate.classifier_temperature(table, classifier)
     print(f"  temperature {temperature:.3f} (scaled probabilities only): {time.perf_counter() - tic:.1f} s", flush=True)
-    built = surrogate.Surrogate(table, "synthetic", fits=fits, interval_scale=factors,
-                                classifier_family=args.classifier, regressor_family=families)
+    built = surrogate.Surrogate(table, "synthetic", fits=fits, interval_scale=factors, classifier_family=classifier,
+                                regressor_family=families, temperature_scaled=False)
     tic = time.perf_counter()
     built.bootstrap()
     print(f"  {surrogate.N_BOOTSTRAP} bootstrap refits: {time.perf_counter() - tic:.1f} s", flush=True)

@@ -14,9 +14,9 @@ def test_the_synthetic_table_has_a_run_per_point_in_the_training_table_s_form(tm
     assert set(table["mechanism"]) <= set(MECHANISMS) and table[["E_m", "E_K"]].stack().between(0, 1).all()
     assert first_load.synthetic_table(points).equals(table)              # the same table each time
     sweep = tmp_path / "small.toml"
-    sweep.write_text('name = "small"\n' + "".join(
+    sweep.write_text('name = "small"\nfidelity = "quick"\n' + "".join(
         f"[[points]]\ntheta = {p['theta']}\nphi = {p['phi']}\ns_over_r = {p['s_over_r']}\nseed = {p['seed']}\n"
         for p in points))
-    assert first_load.main(["--sweep", str(sweep), "--regressor", "bayesian_polynomial"]) == 0
+    assert first_load.main(["--sweep", str(sweep)]) == 0                 # designkit's default families
     out = capsys.readouterr().out
     assert "18 runs at 3 slopes (1 phi)" in out and "bootstrap refits" in out and "temperature" in out

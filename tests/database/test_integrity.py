@@ -436,7 +436,7 @@ def _running(pid: int) -> bool:
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the process tree from /proc")
 def test_campaign_workers_die_with_their_parent_and_store_nothing(tmp_path):
-    root, log, delay = tmp_path / "store", tmp_path / "log", 6.0
+    root, log, delay = tmp_path / "store", tmp_path / "log", 12.0
     log.mkdir()
     runner = subprocess.Popen([sys.executable, "-c", _ORPHANED_CAMPAIGN, str(REPO), str(root), str(log),
                                str(delay)])
@@ -457,11 +457,14 @@ def test_campaign_workers_die_with_their_parent_and_store_nothing(tmp_path):
         if runner.poll() is None:
             runner.kill()
     try:
-        deadline = time.monotonic() + 30.0  # ends when they do; a worker that outlived its run would store it
+        deadline = time.monotonic() + 30.0  # ends when they do
         while any(_running(pid) for pid in family) and time.monotonic() < deadline:
             time.sleep(0.1)
         survivors = [pid for pid in family if _running(pid)]
         assert not survivors, f"processes of the killed campaign still run: {survivors}"
+        # ended by their parent's death (prctl or the watchdog), not by finishing their run: a worker that
+        # outlived its parent would end by itself after its run, refusing to store it
+        assert time.monotonic() < started + delay, "the workers ended only when their run did"
         time.sleep(max(0.0, started + delay + 2.0 - time.monotonic()))  # past the end of the run in flight
         assert Store(root).part_names() == parts_before  # the orphaned run was never stored
         assert len(list(log.glob("*.call"))) == 1

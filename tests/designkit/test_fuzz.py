@@ -53,9 +53,9 @@ class FreshRunsRequested(Exception):
 
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
-    """The synthetic store; its surrogates with interval factors of 1 (never written to the calibration cache
-    the worker's other tests read, and kept in a memory of this module's own); campaigns and the scene that
-    raise."""
+    """The synthetic store; its surrogates with interval factors of 1 (neither read from nor written to the
+    calibration cache the worker's other tests use, and kept in a memory of this module's own); campaigns and the
+    scene that raise."""
     import database.campaign
     import dem.scenes.slit_dam
     import designkit.surrogate
@@ -68,6 +68,7 @@ def store(tmp_path_factory):
 
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(designkit.surrogate, "calibration_factor", lambda table, target, family=None, link=None: 1.0)
+        patch.setattr(designkit.surrogate, "read_calibration", lambda key: None)
         patch.setattr(designkit.surrogate, "write_calibration", lambda key, interval_scale: None)
         patch.setattr(designkit.surrogate, "_CACHE", {})
         patch.setattr(database.campaign, "run_campaign", campaign)
