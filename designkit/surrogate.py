@@ -18,8 +18,10 @@ file holds its key and a checksum of its content; an entry that cannot be read o
 not a finite number > 0), is recomputed and rewritten with a :class:`CalibrationCacheWarning`, never used.
 
 Which families and whether the probabilities are temperature-scaled: :data:`DEFAULT_CLASSIFIER`,
-:data:`DEFAULT_REGRESSOR` (one name, or one per target) and :data:`DEFAULT_TEMPERATURE_SCALED`, set from the rule
-of :func:`designkit.selection.choose_families` (:func:`designkit.selection.families_in_use` says them).
+:data:`DEFAULT_REGRESSOR` (one name, or one per target) and :data:`DEFAULT_TEMPERATURE_SCALED`; chosen on release v0
+by its family table (the comment at them), to be set on release v1 from the rule of
+:func:`designkit.selection.choose_families` (:func:`designkit.selection.families_of_choice`);
+:func:`designkit.selection.families_in_use` says them.
 """
 
 from __future__ import annotations
