@@ -54,6 +54,7 @@ import json
 import math
 import os
 import re
+import time
 import warnings
 from collections import Counter
 from pathlib import Path
@@ -163,22 +164,34 @@ def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
 
 
 _DIGESTS: dict[tuple, str] = {}
+# a file changed less than this long before it was read is not cached by its stamps: a rewrite within one tick of
+# the file system's clock (milliseconds) keeps them, so only a file whose stamps are older than a tick or two can
+# be known unchanged by them (as git treats "racily clean" files) [ns]
+RACY_NS = 2_000_000_000
+
+
+def stamps_settled(*stats: os.stat_result) -> bool:
+    """Whether every file of ``stats`` last changed (content or metadata) more than :data:`RACY_NS` ago, so that
+    its stamps may stand for its content in a cache."""
+    now = time.time_ns()
+    return all(now - max(st.st_mtime_ns, st.st_ctime_ns) > RACY_NS for st in stats)
 
 
 def file_digest(path: str | Path) -> str:
     """:func:`sha256_file` of ``path``, computed once per process while the file keeps its size, modification
-    and change times and inode (a rewritten or replaced file is hashed again)."""
+    and change times and inode (a rewritten or replaced file is hashed again); a file changed in the last
+    :data:`RACY_NS` is hashed at every call."""
     path = os.path.abspath(path)
 
     def key():
         st = os.stat(path)
-        return path, st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino
+        return (path, st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino), st
 
-    before = key()
+    before, st = key()
     digest = _DIGESTS.get(before)
     if digest is None:
         digest = sha256_file(path)
-        if key() == before:  # not changed while it was read
+        if key()[0] == before and stamps_settled(st):  # not changed while it was read, nor just before
             _DIGESTS[before] = digest
     return digest
 

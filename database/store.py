@@ -194,12 +194,14 @@ class Store:
     def part_problem(self, name: str) -> str | None:
         """What is wrong with committed part ``name``: its ``part.json`` unreadable, or one of its files missing
         or without the sha256 ``part.json`` recorded; None when it is sound. Cached while the files keep their
-        size and times (:func:`database.release.file_digest`)."""
+        size and times, once those are older than a clock tick or two (:func:`database.release.file_digest`)."""
         folder = self.parts_dir / name
         paths = [folder / "part.json"] + [folder / f for f in PART_FILES]
         try:
-            key = tuple((str(p), st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino)
-                        for p, st in ((p, os.stat(p)) for p in paths))
+            stats = [os.stat(p) for p in paths]
+            key = tuple((str(p), st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino) for p, st in zip(paths, stats))
+            if not _release.stamps_settled(*stats):
+                key = None
         except OSError:
             key = None
         if key is not None and key in _PART_VERDICTS:

@@ -118,6 +118,8 @@ def test_a_missing_released_file_is_refused_naming_it(tmp_path):
 
 
 def test_an_intact_release_loads_and_its_hashes_are_cached(tmp_path, monkeypatch):
+    # the files were written a moment ago: their stamps count as settled here (the rule itself is tested below)
+    monkeypatch.setattr(database.release, "RACY_NS", 0)
     store, parts = _released_store(tmp_path)
     first = database.load(root=tmp_path)
     calls = []
@@ -130,6 +132,34 @@ def test_an_intact_release_loads_and_its_hashes_are_cached(tmp_path, monkeypatch
     with pytest.raises(IntegrityError):
         database.load(root=tmp_path)
     assert len(calls) == 1
+
+
+def test_a_file_changed_within_a_clock_tick_or_two_is_hashed_at_every_read(tmp_path, monkeypatch):
+    # a rewrite of the same size within one tick of the file system's clock keeps the stamps a cache would be
+    # keyed by; so a file changed less than RACY_NS ago is never cached by them, here whatever the clock's tick
+    store, parts = _released_store(tmp_path)
+    path = tmp_path / "parts" / parts[0] / "runs.parquet"
+    calls = []
+    original = database.release.sha256_file
+    monkeypatch.setattr(database.release, "sha256_file", lambda p, *a: calls.append(p) or original(p, *a))
+    os.utime(path)                                                   # changed now: not settled
+    for _ in range(2):
+        database.release.file_digest(path)
+    assert len(calls) == 2
+    monkeypatch.setattr(database.release, "RACY_NS", -10**18)        # every stamp settled: cached
+    for _ in range(2):
+        database.release.file_digest(path)
+    assert len(calls) == 3
+    monkeypatch.setattr(database.release, "RACY_NS", 10**18)         # none settled: the part's verdict neither
+    verdicts = []
+    monkeypatch.setattr(database.store, "_part_problem", lambda folder: verdicts.append(folder))
+    for _ in range(2):
+        store.part_problem(parts[1])
+    assert len(verdicts) == 2
+    monkeypatch.setattr(database.release, "RACY_NS", -10**18)
+    for _ in range(2):
+        store.part_problem(parts[1])
+    assert len(verdicts) == 3                                        # settled: judged once, then cached
 
 
 # ---------------------------------------------------------------------------------------------------
