@@ -999,7 +999,9 @@ def test_host_names_the_cpu_the_kernels_are_compiled_for(monkeypatch):
 
     import llvmlite.binding as llvm
     import numba
-    assert numba.config.CPU_NAME == "generic"  # the engine's default (dem/__init__.py), the test runs with it
+    # the engine's default (dem/__init__.py, checked in a fresh interpreter by the next test), set here so that a
+    # NUMBA_CPU_NAME of the environment running the tests does not decide this test
+    monkeypatch.setattr(numba.config, "CPU_NAME", "generic")
     assert cpu_name() == "generic" and host_name() == f"{socket.gethostname()} (generic)"
     monkeypatch.setattr(numba.config, "CPU_NAME", None)  # as under NUMBA_CPU_NAME=host or an older default
     monkeypatch.delenv("NUMBA_CPU_NAME", raising=False)
