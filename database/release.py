@@ -165,8 +165,10 @@ def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
 
 _DIGESTS: dict[tuple, str] = {}
 # a file changed less than this long before it was read is not cached by its stamps: a rewrite within one tick of
-# the file system's clock (milliseconds) keeps them, so only a file whose stamps are older than a tick or two can
-# be known unchanged by them (as git treats "racily clean" files) [ns]
+# the file system's clock (milliseconds on ext4 and most local file systems) keeps them, so only a file whose stamps
+# are older than a tick or two can be known unchanged by them (as git treats "racily clean" files) [ns]. The stamps
+# are compared with this machine's clock: on a shared file system whose server's clock runs more than this behind
+# the reader's, fresh files would count as settled
 RACY_NS = 2_000_000_000
 
 
@@ -190,8 +192,9 @@ def file_digest(path: str | Path) -> str:
     before, st = key()
     digest = _DIGESTS.get(before)
     if digest is None:
+        settled = stamps_settled(st)  # judged before the read: a long read must not make fresh stamps look old
         digest = sha256_file(path)
-        if key()[0] == before and stamps_settled(st):  # not changed while it was read, nor just before
+        if key()[0] == before and settled:  # not changed while it was read, nor just before
             _DIGESTS[before] = digest
     return digest
 

@@ -31,8 +31,8 @@ manifest recorded, and the parts it names hold exactly the runs it lists (:meth:
 run (``release="working"``, :meth:`Store.effective_runs`, :meth:`Store.run_status`, campaigns) check each part
 against the checksums of its own ``part.json``: a damaged part that no release names is left out with a
 :class:`DamagedPartWarning` naming it, so it blocks nothing else; a damaged part that a release names raises
-IntegrityError. Each file is hashed once per process while its size and times stay the same
-(:func:`database.release.file_digest`).
+IntegrityError. Each file is hashed once per process while its size and times stay the same, once they are more
+than 2 s old (:func:`database.release.file_digest`).
 """
 
 from __future__ import annotations

@@ -146,11 +146,17 @@ def test_a_file_changed_within_a_clock_tick_or_two_is_hashed_at_every_read(tmp_p
     for _ in range(2):
         database.release.file_digest(path)
     assert len(calls) == 2
+    old = path.stat()
+    os.utime(path, ns=(old.st_atime_ns, old.st_mtime_ns - 10**10))  # an old mtime, a new ctime (as cp -p leaves)
+    for _ in range(2):
+        database.release.file_digest(path)
+    assert len(calls) == 4
     monkeypatch.setattr(database.release, "RACY_NS", -10**18)        # every stamp settled: cached
     for _ in range(2):
         database.release.file_digest(path)
-    assert len(calls) == 3
+    assert len(calls) == 5
     monkeypatch.setattr(database.release, "RACY_NS", 10**18)         # none settled: the part's verdict neither
+    monkeypatch.setattr(database.store, "_PART_VERDICTS", {})        # nothing judged before in this process
     verdicts = []
     monkeypatch.setattr(database.store, "_part_problem", lambda folder: verdicts.append(folder))
     for _ in range(2):
