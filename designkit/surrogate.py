@@ -37,8 +37,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .common import (FEATURES, MECHANISMS, REGRESSOR_FAMILIES, Z90, apply_temperature, check_temperature,
-                     link_forward, link_inverse, one_blas_thread)
+from .common import (CLASSIFIER_FAMILIES, FEATURES, MECHANISMS, REGRESSOR_FAMILIES, Z90, apply_temperature,
+                     check_temperature, link_forward, link_inverse, one_blas_thread)
 from .data import design_matrix, training_table
 from .fitted import BinaryLaplaceGP, FittedClassifier, FittedRegressor, SurrogateFits, fitted_form
 from .region import SampledRegion
@@ -360,8 +360,6 @@ def resolve_families(classifier_family: str | None = None, regressor_family=None
                      temperature_scaled: bool | None = None) -> tuple[str, dict, bool]:
     """(classifier family, :func:`regressor_families`, temperature scaling), None taking the module's defaults
     as they are at the call; ValueError naming an argument that is not one of the allowed values."""
-    from .common import CLASSIFIER_FAMILIES
-
     classifier_family = DEFAULT_CLASSIFIER if classifier_family is None else classifier_family
     if classifier_family not in CLASSIFIER_FAMILIES:
         raise ValueError(f"classifier_family must be one of {CLASSIFIER_FAMILIES}, got {classifier_family!r}")

@@ -14,8 +14,7 @@ import designkit.surrogate as surrogate_module
 from designkit.common import apply_temperature
 from designkit.data import training_table
 from designkit.fitted import SurrogateFits
-from designkit.selection import (choose_families, families_in_use, families_of_choice, fit_temperature,
-                                 out_of_fold_probabilities)
+from designkit.selection import choose_families, compare_families, families_in_use, families_of_choice
 from designkit.surrogate import (N_BOOTSTRAP, CalibrationCacheWarning, Surrogate, calibration_key,
                                  classifier_temperature, load_surrogate, read_temperature, regressor_families,
                                  resolve_families, temperature_key, write_temperature)
@@ -100,9 +99,8 @@ def test_a_scaled_surrogate_fits_its_temperature_out_of_fold_to_its_release(synt
     # the temperature the selection table reports and the rule chooses by, down to two slopes
     slopes = sorted(table["theta_over_phi"].round(6).unique())
     for part in (table, table[table["theta_over_phi"].round(6).isin(slopes[:2])]):
-        labels = part["mechanism"].to_numpy()
-        assert classifier_temperature(part, "logistic") == fit_temperature(
-            labels, out_of_fold_probabilities(part, "logistic"))
+        scores = compare_families(part).set_index(["target", "family"])
+        assert classifier_temperature(part, "logistic") == scores.loc[("mechanism", "logistic"), "temperature"]
     # one slope leaves no slope out: the probabilities stay as they are
     assert classifier_temperature(table[table["theta_over_phi"].round(6) == slopes[0]], "logistic") == 1.0
     asked = []
