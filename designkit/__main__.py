@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from pathlib import Path
 
@@ -245,6 +246,12 @@ def main(argv=None) -> int:
     from .recommend import DryRun, FreshRunsInterrupted, OutsideSampledRegion
 
     args = _parser().parse_args(argv)
+    said = logging.StreamHandler(sys.stderr)  # what a load fits instead of reading it from the caches
+    said.setFormatter(logging.Formatter("designkit: %(message)s"))
+    log = logging.getLogger("designkit")
+    level = log.level
+    log.addHandler(said)
+    log.setLevel(logging.INFO)
     try:
         return {"recommend": _recommend, "report": _report, "select": _select,
                 "adaptive": _adaptive, "initial-design": _initial_design}[args.command](args)
@@ -266,6 +273,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("\ninterrupted", file=sys.stderr)
         return 130
+    finally:
+        log.removeHandler(said)
+        log.setLevel(level)
 
 
 def _argv(argv) -> list[str]:

@@ -28,8 +28,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import os
+import time
 import uuid
 import warnings
 from pathlib import Path
@@ -64,6 +66,7 @@ DEFAULT_TEMPERATURE_SCALED = False
 EFFICIENCY_LINK = "logit"
 
 _CACHE: dict[tuple, "Surrogate"] = {}
+_LOG = logging.getLogger("designkit")  # says when a load fits instead of reading the caches (the CLI shows it)
 N_BOOTSTRAP = 20  # refits behind the band's edge intervals
 BOOTSTRAP_SEED = 0  # seed of their resampling
 N_BOOTSTRAP_MIN_RUNS = 10  # fewer runs than this: no refits (a resample would hold too few distinct runs)
@@ -164,7 +167,8 @@ class Surrogate:
         (:func:`designkit.model_cache.read_fits`), else fitted and written there, when all three models are of
         that family (a surrogate of another family is fitted at each load, and its cold start imports
         scikit-learn). ``families``: the keyword arguments ``classifier_family``, ``regressor_family`` and
-        ``temperature_scaled`` of the class.
+        ``temperature_scaled`` of the class. What a load fits instead of reading it from a cache, and how long
+        it took, is said on the logger ``designkit`` at level INFO (the command line shows it on stderr).
         """
         from .model_cache import model_cache_key, read_fits, write_fits
         from .stores import locate
@@ -187,6 +191,14 @@ class Surrogate:
                                        bootstrap_seed=BOOTSTRAP_SEED)
             n_refits = N_BOOTSTRAP if len(table) >= N_BOOTSTRAP_MIN_RUNS else 0  # as _fit_bootstrap makes them
             fits = read_fits(fits_key, len(table), n_refits)
+        work = ([] if fits is not None else ["the models" + (" and their bootstrap refits" if cacheable else "")])
+        work += ["the interval calibration (leave-one-slope-out)"] if scale is None else []
+        work += ["the temperature of the probabilities (leave-one-slope-out)"] if scaled and temperature is None else []
+        if work:
+            once = ("once per machine and release: later loads read them from the caches" if cacheable else
+                    "at each load for these families (the model cache keeps the Gaussian-process family only)")
+            _LOG.info(f"fitting {', '.join(work)} to release {manifest['name']} ({len(table)} runs), {once}")
+        started = time.perf_counter()
         surrogate = cls(table, manifest["name"], note=manifest.get("note", ""), root=located.root,
                         classifier_family=classifier, regressor_family=regressor, temperature_scaled=scaled,
                         interval_scale=scale, temperature=temperature, origin=located.origin, fits=fits)
@@ -197,6 +209,8 @@ class Surrogate:
         if cacheable and fits is None:
             write_fits(fits_key, SurrogateFits(surrogate.classifier, surrogate.E_m_model, surrogate.E_K_model,
                                                surrogate.bootstrap()))
+        if work:
+            _LOG.info(f"fitted in {time.perf_counter() - started:.1f} s")
         return surrogate
 
     def predict(self, theta_over_phi: float, phi: float, s_over_r) -> dict:

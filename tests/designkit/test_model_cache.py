@@ -9,6 +9,7 @@ as the scikit-learn estimators is tested in test_fitted.py.
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
 import subprocess
@@ -22,6 +23,7 @@ import pytest
 import designkit
 import designkit.model_cache as model_cache
 import designkit.surrogate as surrogate_module
+from designkit.__main__ import main as designkit_main
 from designkit.data import training_table
 from designkit.fitted import FittedClassifier, FittedRegressor, SurrogateFits
 from designkit.model_cache import ModelCacheWarning, model_cache_key, read_fits, write_fits
@@ -370,3 +372,50 @@ def test_an_answer_from_the_cache_imports_no_scikit_learn_and_is_the_refit_answe
     child = json.loads(done.stdout.strip().splitlines()[-1])
     assert child["sklearn"] == [] and not child["matplotlib"]
     assert child["answer"] == json.loads(json.dumps(here))
+
+
+# -- a load says what it fits, so that a first load of a large release is not taken for a hang -----------------------
+
+def _said(caplog) -> list[str]:
+    return [r.getMessage() for r in caplog.records if r.name == "designkit"]
+
+
+def test_a_load_says_what_it_fits_and_a_load_from_the_caches_says_nothing(tmp_path, monkeypatch, caplog):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))  # both caches empty
+    monkeypatch.setattr(surrogate_module, "_CACHE", {})
+    store = make_store(tmp_path / "store")
+    n_runs = len(training_table("v0", root=store))
+    with caplog.at_level(logging.INFO, logger="designkit"):
+        Surrogate.from_release(root=store)
+        first = _said(caplog)
+        caplog.clear()
+        Surrogate.from_release(root=store)
+        again = _said(caplog)
+        caplog.clear()
+        Surrogate.from_release(root=store, regressor_family="bayesian_polynomial")
+        other = _said(caplog)
+        caplog.clear()
+        Surrogate.from_release(root=store, regressor_family="bayesian_polynomial")
+        other_again = _said(caplog)
+    assert len(first) == 2 and re.fullmatch(r"fitted in \d+\.\d s", first[1])
+    assert first[0].startswith("fitting the models and their bootstrap refits, the interval calibration")
+    assert f"to release v0 ({n_runs} runs), once per machine and release" in first[0]
+    assert again == []                                            # read back from both caches
+    assert "the interval calibration" in other[0] and "at each load for these families" in other[0]
+    assert len(other_again) == 2 and "the interval calibration" not in other_again[0]   # its calibration is cached
+
+
+def test_the_command_line_shows_what_a_load_fits_and_leaves_the_logger_as_it_was(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    monkeypatch.setattr(surrogate_module, "_CACHE", {})
+    store = make_store(tmp_path / "store")
+    log = logging.getLogger("designkit")
+    handlers, level = list(log.handlers), log.level
+    query = ["recommend", "--r-star", "0.5", "--theta", "20", "--phi", "30", "--root", str(store)]
+    assert designkit_main(query) == 0
+    err = capsys.readouterr().err
+    assert "designkit: fitting the models" in err and re.search(r"designkit: fitted in \d+\.\d s", err)
+    monkeypatch.setattr(surrogate_module, "_CACHE", {})          # a new process: the caches on disk answer
+    assert designkit_main(query) == 0
+    assert "designkit: fitt" not in capsys.readouterr().err
+    assert (log.handlers, log.level) == (handlers, level)
