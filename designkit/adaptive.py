@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import os
 import statistics
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -188,9 +189,20 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
                                          "final", "wall_seconds", "run_id"])
         return campaign_table(runs, sweep, commit)
 
+    def table_of_any_commit():
+        try:
+            runs = database.load(database.WORKING, root=root, physics_version=_physics(sweep, campaign))
+        except database.ReleaseError:
+            return runs_of_commits(pd.DataFrame(columns=["git_commit"]))
+        return runs_of_commits(runs[runs["run_id"].isin(set(campaign_table(runs, sweep, None)["run_id"]))])
+
+    if commit is not None:
+        _warn_of_other_commits(table_of_any_commit(), commit)
     show = campaign.get("progress", True)
-    if campaign.get("client") is not None or campaign.get("scheduler") is not None:
-        parallel = None
+    if campaign.get("client") is not None:
+        parallel = sum(campaign["client"].nthreads().values()) or None  # the cluster's worker threads
+    elif campaign.get("scheduler") is not None:
+        parallel = None  # a scheduler's address: its workers are not known before the campaign connects
     else:
         workers = campaign.get("workers")
         parallel = 1 if workers == 0 else (workers or os.cpu_count() or 1)  # 0: in this process
@@ -259,23 +271,42 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
             return report
 
 
+def runs_of_commits(runs: pd.DataFrame) -> dict[str, int]:
+    """Runs per git commit of a store frame."""
+    return {str(c): int(n) for c, n in runs["git_commit"].value_counts().items()}
+
+
+def _warn_of_other_commits(by_commit: dict[str, int], commit: str) -> None:
+    """Warn when the store holds barrier runs of the campaign's lines at commits other than ``commit``: the run
+    ids hash the commit, so they do not count here and the campaign runs their points again."""
+    others = {c: n for c, n in by_commit.items() if c != commit}
+    if others:
+        listed = ", ".join(f"{c[:7]} ({n})" for c, n in sorted(others.items(), key=lambda cn: -cn[1]))
+        warnings.warn(f"the store holds {sum(others.values())} barrier runs of this campaign's lines at other "
+                      f"commits ({listed}), which do not count at this commit ({commit[:7]}): their points are run "
+                      f"again here. To continue a campaign, run it from a clean work tree at its commit (git "
+                      f"worktree add --detach DIR COMMIT)", RuntimeWarning, stacklevel=3)
+
+
 def progress_line(name: str, done: int, budget: int, wall_seconds, parallel: int | None) -> str:
     """One line of the campaign's progress: barrier runs ``done`` of the ``budget``, runs left, and the time left
-    if every run left costs the median of ``wall_seconds`` (the campaign's finished barrier runs [s]) with
-    ``parallel`` runs at once, in rounds of that many (ceil(left / parallel) medians); None, on a Dask cluster:
-    the median cost only; "unknown" before any run has finished."""
+    if every run left costs the mean of ``wall_seconds`` (the campaign's finished barrier runs [s]) with
+    ``parallel`` runs at once, in rounds of that many (ceil(left / parallel) means; the mean, not the median,
+    since the time left is a sum and the costs are heavy-tailed: the slow runs at the time limit are the ones the
+    median leaves out); None, for a cluster whose workers are not known: the mean cost only; "unknown" before any
+    run has finished. The undisturbed runs left are not counted (they are outside the budget)."""
     left = max(int(budget) - int(done), 0)
     walls = [float(t) for t in wall_seconds if t is not None and math.isfinite(float(t)) and float(t) > 0]
     if not walls:
         eta = "time left unknown until a run has finished"
     else:
-        median = statistics.median(walls)
+        mean, median = statistics.fmean(walls), statistics.median(walls)
+        cost = f"{mean:.0f} s a run (mean of {len(walls)}, median {median:.0f} s)"
         if parallel is None:
-            eta = f"{median:.0f} s a run (median of {len(walls)})"
+            eta = cost
         else:
-            hours = math.ceil(left / max(int(parallel), 1)) * median / 3600.0
-            eta = (f"about {hours:.1f} h left at {median:.0f} s a run (median of {len(walls)}), "
-                   f"{max(int(parallel), 1)} at once")
+            hours = math.ceil(left / max(int(parallel), 1)) * mean / 3600.0
+            eta = f"about {hours:.1f} h left at {cost}, {max(int(parallel), 1)} at once"
     return f"campaign {name}: {done} of {budget} barrier runs done, {left} left; {eta}"
 
 

@@ -4,6 +4,7 @@ import json
 import math
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from database.sweep import parse_sweep
@@ -56,9 +57,11 @@ max_time = 7.0
 
 def campaign(tmp_path, fail_at=None, outcomes=True, wall=0.0, progress=False, **kwargs):
     calls = tmp_path / "calls.jsonl"
+    kwargs.setdefault("workers", 0)
+    kwargs.setdefault("provenance", PROV)
     return adaptive_campaign(parse_sweep(INITIAL), root=tmp_path / "store", batch_dir=tmp_path / "batches",
                              scene_fn=StepScene(str(calls), fail_at, outcomes, wall), parameters_cls=FakeParameters,
-                             provenance=PROV, workers=0, progress=progress, **kwargs), calls
+                             progress=progress, **kwargs), calls
 
 
 def test_the_campaign_closes_in_on_the_step_and_stops_when_done(tmp_path):
@@ -84,7 +87,7 @@ def test_the_campaign_prints_runs_done_runs_left_and_the_time_left(tmp_path, cap
     # after batch 1 (S/r 6) and after batch 2 (S/r 5)
     assert lines[0] == "campaign step: 0 of 100 barrier runs done, 100 left; time left unknown until a run has finished"
     assert lines[1] == ("campaign step: 9 of 100 barrier runs done, 91 left; "
-                        "about 3.0 h left at 120 s a run (median of 9), 1 at once")
+                        "about 3.0 h left at 120 s a run (mean of 9, median 120 s), 1 at once")
     assert lines[-1].startswith(f"campaign step: {report.barrier_runs} of 100 barrier runs done, "
                                 f"{100 - report.barrier_runs} left;")
     assert len(lines) == 4
@@ -96,12 +99,21 @@ def test_the_campaign_prints_runs_done_runs_left_and_the_time_left(tmp_path, cap
 def test_progress_line_spreads_the_runs_left_over_the_runs_at_once():
     from designkit.adaptive import progress_line
     assert progress_line("v1", 10, 20, [100.0, 300.0, 200.0], 2) == (
-        "campaign v1: 10 of 20 barrier runs done, 10 left; about 0.3 h left at 200 s a run (median of 3), 2 at once")
+        "campaign v1: 10 of 20 barrier runs done, 10 left; about 0.3 h left at 200 s a run (mean of 3, median "
+        "200 s), 2 at once")
     # one run left on two workers still takes a whole run
     assert "about 0.1 h left at 360 s" in progress_line("v1", 19, 20, [360.0], 2)
     assert progress_line("v1", 25, 20, [100.0], 2).startswith("campaign v1: 25 of 20 barrier runs done, 0 left;")
     assert progress_line("v1", 1, 20, [float("nan"), 50.0], None) == (
-        "campaign v1: 1 of 20 barrier runs done, 19 left; 50 s a run (median of 1)")
+        "campaign v1: 1 of 20 barrier runs done, 19 left; 50 s a run (mean of 1, median 50 s)")
+
+
+def test_the_time_left_is_priced_at_the_mean_run_so_that_the_slow_tail_counts():
+    from designkit.adaptive import progress_line
+    # nine quick runs and one at its time limit: the median (100 s) would say 0.6 h for the 40 left on two cores,
+    # the sum of 40 such runs is 40 * 370 s on two cores, 2.1 h
+    line = progress_line("v1", 10, 50, [100.0] * 9 + [2800.0], 2)
+    assert "about 2.1 h left at 370 s a run (mean of 10, median 100 s), 2 at once" in line
 
 
 def test_the_budget_and_max_batches_end_the_campaign(tmp_path):
@@ -151,22 +163,30 @@ def test_the_command_line_refuses_a_bad_budget_with_its_name(tmp_path, capsys):
     assert code == 2 and "budget must be an integer >= 1" in capsys.readouterr().err
 
 
-def test_the_same_campaign_on_a_dask_local_cluster_stores_the_same_runs(tmp_path):
+def test_the_same_campaign_on_a_dask_local_cluster_stores_the_same_runs(tmp_path, capsys):
+    # two worker processes of a LocalCluster against the process pool of two workers: the scene and its
+    # parameters cross to other processes both ways, and the two stores hold the same runs with the same outcomes
     import database
     distributed = pytest.importorskip("distributed")
-    pool, _ = campaign(tmp_path / "pool", budget=100)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+    pool, _ = campaign(tmp_path / "pool", budget=100, workers=2)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster, distributed.Client(cluster) as client:
         calls = tmp_path / "dask_calls.jsonl"
         report = adaptive_campaign(parse_sweep(INITIAL), root=tmp_path / "dask" / "store",
-                                   batch_dir=tmp_path / "dask" / "batches", scene_fn=StepScene(str(calls)),
-                                   parameters_cls=FakeParameters, provenance=PROV, client=client, progress=False,
+                                   batch_dir=tmp_path / "dask" / "batches", scene_fn=StepScene(str(calls), wall=60.0),
+                                   parameters_cls=FakeParameters, provenance=PROV, client=client, progress=True,
                                    budget=100)
     assert report.ended_by == pool.ended_by == "done"
-    ids = [set(database.load(database.WORKING, root=root, physics_version=1)["run_id"])
-           for root in (tmp_path / "pool" / "store", tmp_path / "dask" / "store")]
-    assert ids[0] == ids[1]
-    assert len(ids[0]) == 15 + 3, len(ids[0])  # the barrier runs and one undisturbed run per seed
+    columns = ["run_id", "status", "no_barrier", "s_over_r", "seed", "mechanism", "E_m", "E_K"]
+    rows = [database.load(database.WORKING, root=root, physics_version=1)[columns].sort_values("run_id")
+            .reset_index(drop=True) for root in (tmp_path / "pool" / "store", tmp_path / "dask" / "store")]
+    pd.testing.assert_frame_equal(rows[0], rows[1])
+    assert len(rows[0]) == 15 + 3, len(rows[0])  # the barrier runs and one undisturbed run per seed
+    # the cluster's two worker threads are the runs at once of the time left (85 runs left after the last batch:
+    # 43 rounds of 60 s)
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("campaign step:")]
+    assert len(lines) == 4 and all(line.endswith("2 at once") for line in lines[1:])
+    assert lines[-1].endswith("85 left; about 0.7 h left at 60 s a run (mean of 15, median 60 s), 2 at once")
 
 
 def test_the_initial_design_of_v1_is_the_books_plan():
@@ -205,3 +225,19 @@ def test_the_command_line_writes_the_initial_design_once_and_refuses_a_phi_outsi
                  "--out", str(tmp_path / "x.toml")]) == 2
     err = capsys.readouterr().err
     assert "--other-phis" in err and "45" in err and "36.96" in err and not (tmp_path / "x.toml").exists()
+
+
+# the fake scene reports the provenance it was given, which the campaign's plan does not foresee here
+@pytest.mark.filterwarnings("ignore:.*stored under another run_id than planned")
+def test_a_campaign_at_another_commit_warns_that_the_stored_runs_do_not_count(tmp_path):
+    import warnings
+    first, _ = campaign(tmp_path, budget=9, max_batches=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                      # the same commit again: nothing to warn of
+        campaign(tmp_path, budget=9, max_batches=0)
+    later = {**PROV, "git_commit": "1" * 40}
+    with pytest.warns(RuntimeWarning, match=r"the store holds 9 barrier runs of this campaign's lines at other "
+                                            r"commits \(0000000 \(9\)\), which do not count at this commit "
+                                            r"\(1111111\)"):
+        campaign(tmp_path, budget=9, max_batches=0, provenance=later)
+    assert first.barrier_runs == 9
