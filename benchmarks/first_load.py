@@ -3,7 +3,7 @@
 A release's first load on a machine fits everything the caches later hold (:mod:`designkit.surrogate`): the
 classifier and the two regressors, the two interval factors (a leave-one-slope-out fit per slope and target),
 the temperature when the probabilities are scaled (a leave-one-slope-out fit of the classifier per slope), and
-the bootstrap refits. Its cost grows with the release's runs much faster than linearly (Gaussian processes), so it
+the bootstrap refits; then the size of its model cache entry and the time of an answer once loaded. Its cost grows with the release's runs much faster than linearly (Gaussian processes), so it
 is measured before a release of a new size ships, on a table of that size: one run per point of the sweep file,
 outcomes drawn from a stated synthetic truth (the mechanism R, P, B, I by bands of S/r that move with θ/φ, with
 noise; E_m and E_K falling linearly with S/r, with noise), so that the fits meet replicates that disagree as a
@@ -52,6 +52,8 @@ def main(argv=None) -> int:
     import designkit.surrogate as surrogate
     from database.sweep import load_sweep
     from designkit.data import design_matrix
+    from designkit.fitted import SurrogateFits, fits_to_arrays
+    from designkit.recommend import band_edge_intervals, objective_parameters, scan_grid
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sweep", type=Path, default=SWEEP,
@@ -81,6 +83,23 @@ def main(argv=None) -> int:
     tic = time.perf_counter()
     built.bootstrap()
     print(f"  {surrogate.N_BOOTSTRAP} bootstrap refits: {time.perf_counter() - tic:.1f} s", flush=True)
+    if all(f == "gaussian_process" for f in (classifier, families["E_m"], families["E_K"])):
+        _, arrays = fits_to_arrays(SurrogateFits(built.classifier, built.E_m_model, built.E_K_model, built.bootstrap()))
+        print(f"  model cache entry: {sum(a.nbytes for a in arrays.values()) / 1e6:.1f} MB of arrays")
+    # then every answer: the predictions along the scanned openings and the band's edges over the refits, at
+    # three sampled slopes of the middle material, each the median of five
+    lines = table[["theta_over_phi", "phi"]].drop_duplicates()
+    phi = float(np.sort(lines["phi"].unique())[len(lines["phi"].unique()) // 2])
+    slopes = np.sort(lines.loc[lines["phi"] == phi, "theta_over_phi"].unique())
+    for top in slopes[[len(slopes) // 4, len(slopes) // 2, (3 * len(slopes)) // 4]]:
+        times = []
+        for _ in range(5):
+            tic = time.perf_counter()
+            built.predict(top, phi, scan_grid(built, top, phi))
+            band_edge_intervals(built, top, phi, "progressive", objective_parameters("progressive"))
+            times.append(time.perf_counter() - tic)
+        print(f"  an answer at theta/phi {top:.3g}, phi {phi:g}: {1e3 * float(np.median(times)):.0f} ms "
+              f"(predictions and the band's edges over the refits, median of 5)", flush=True)
     return 0
 
 

@@ -37,7 +37,7 @@ from scipy.special import erf
 from .common import FEATURES, LINKS, Z90, link_inverse, one_blas_thread
 
 __all__ = ["GPKernel", "Standardisation", "BinaryLaplaceGP", "FittedClassifier", "FittedRegressor",
-           "SurrogateFits", "fitted_form", "fits_to_arrays", "fits_from_arrays"]
+           "SurrogateFits", "fitted_form", "fits_to_arrays", "fits_from_arrays", "laplace_probability"]
 
 GAUSSIAN_PROCESS = "gaussian_process"
 
@@ -112,6 +112,17 @@ def _checked_inputs(X, n_features: int) -> np.ndarray:
     return X
 
 
+def laplace_probability(latent_mean: np.ndarray, latent_var: np.ndarray, coefs: np.ndarray,
+                        lambdas: np.ndarray) -> np.ndarray:
+    """P(class) from the latent mean and variance (GPML Algorithm 3.2, line 7): the logistic integral as the sum
+    of five error functions of coefficients ``coefs`` and scales ``lambdas`` (5, 1)."""
+    alpha = 1 / (2 * latent_var)
+    gamma = lambdas * latent_mean
+    integrals = (np.sqrt(np.pi / alpha) * erf(gamma * np.sqrt(alpha / (alpha + lambdas ** 2)))
+                 / (2 * np.sqrt(latent_var * 2 * np.pi)))
+    return (coefs * integrals).sum(axis=0) + 0.5 * coefs.sum()
+
+
 class BinaryLaplaceGP:
     """A fitted binary Laplace Gaussian-process classifier (see the module docstring); inputs standardised.
 
@@ -134,11 +145,7 @@ class BinaryLaplaceGP:
 
     def _integral(self, latent_mean: np.ndarray, latent_var: np.ndarray) -> np.ndarray:
         """P(class) from the latent mean and variance (GPML Algorithm 3.2, line 7)."""
-        alpha = 1 / (2 * latent_var)
-        gamma = self.lambdas * latent_mean
-        integrals = (np.sqrt(np.pi / alpha) * erf(gamma * np.sqrt(alpha / (alpha + self.lambdas ** 2)))
-                     / (2 * np.sqrt(latent_var * 2 * np.pi)))
-        return (self.coefs * integrals).sum(axis=0) + 0.5 * self.coefs.sum()
+        return laplace_probability(latent_mean, latent_var, self.coefs, self.lambdas)
 
     def proba(self, Z: np.ndarray) -> np.ndarray:
         """P(class) at standardised inputs Z (m, d), as scikit-learn's predict_proba(Z)[:, 1]."""
@@ -147,15 +154,6 @@ class BinaryLaplaceGP:
         v = solve(self.L, self.W_sr[:, np.newaxis] * K_star)
         latent_var = self.kernel.diag(Z) - np.einsum("ij,ij->j", v, v)
         return self._integral(latent_mean, latent_var)
-
-    def proba_from_kernel(self, K_star: np.ndarray, Z: np.ndarray) -> np.ndarray:
-        """P(class) at Z (m, d) from the kernel between Z and the training inputs, ``K_star`` (m, n), given (the
-        bootstrap refits, which share their query kernels): lines 4-7 of GPML Algorithm 3.2 with a triangular
-        solve and the variance kept above 1e-12."""
-        f_star = K_star @ (self.y_train - self.pi)
-        v = solve_triangular(self.L, self.W_sr[:, None] * K_star.T, lower=True)
-        var = np.maximum(self.kernel.diag(Z) - np.einsum("ij,ij->j", v, v), 1e-12)
-        return self._integral(f_star, var)
 
 
 class FittedClassifier:
@@ -334,6 +332,8 @@ def _put_regressor(out: dict, name: str, r: FittedRegressor) -> dict:
 def fits_to_arrays(fits: SurrogateFits) -> tuple[dict, dict]:
     """(layout, arrays): a JSON-able description of ``fits`` and its named arrays. Only fits of the
     Gaussian-process families with their bootstrap refits can be written (ValueError otherwise)."""
+    from .points import PointForm
+
     if fits.bootstrap is None:
         raise ValueError("the bootstrap refits must be fitted before the fits are written")
     models = (fits.classifier, fits.E_m, fits.E_K)
@@ -351,22 +351,22 @@ def fits_to_arrays(fits: SurrogateFits) -> tuple[dict, dict]:
         models = refit["classifiers"]
         if isinstance(models, FittedClassifier):                     # a release of a single mechanism
             entry["classifiers"] = {"single": _put_classifier(arrays, f"{name}.classifier", models)}
-        elif isinstance(models, list):
+        elif isinstance(models, list) and all(isinstance(m, (float, PointForm)) for m in models):
             kinds = []
             for k, m in enumerate(models):
                 if isinstance(m, float):                             # the class always or never, in this resample
                     arrays[f"{name}.classifier{k}.constant"] = np.asarray(m, dtype=float)
                     kinds.append("constant")
                 else:
-                    _put_binary(arrays, f"{name}.classifier{k}", m)
-                    kinds.append("binary")
+                    _put_point_form(arrays, f"{name}.classifier{k}", m)
+                    kinds.append("points")
             entry["classifiers"] = {"binaries": kinds}
         else:
             raise ValueError(f"only Gaussian-process refits can be written, got {type(models).__name__}")
         for target in ("E_m", "E_K"):
-            if not isinstance(refit[target], FittedRegressor):
+            if not isinstance(refit[target], PointForm):
                 raise ValueError(f"only Gaussian-process refits can be written, got {type(refit[target]).__name__}")
-            entry[target] = _put_regressor(arrays, f"{name}.{target}", refit[target])
+            entry[target] = _put_point_form(arrays, f"{name}.{target}", refit[target])
         layout["bootstrap"].append(entry)
     return layout, arrays
 
@@ -436,6 +436,42 @@ def _get_classifier(r: _Reader, name: str, layout: dict, d: int) -> FittedClassi
     return FittedClassifier(classes, scaler, [_get_binary(r, f"{name}.binary{k}", d) for k in range(count)])
 
 
+def _put_point_form(out: dict, name: str, form) -> dict:
+    """A bootstrap refit's :class:`designkit.points.PointForm`: a classifier's binary process (weights, quadratic
+    form, the integral's coefficients) or a regressor's mean (input standardisation, weights, normalisation)."""
+    _put_kernel(out, f"{name}.kernel", form.kernel)
+    out[f"{name}.weights"] = np.asarray(form.weights, dtype=float)
+    if form.quadratic is not None:
+        out[f"{name}.quadratic"] = np.asarray(form.quadratic, dtype=float)
+    if form.coefs is not None:
+        out[f"{name}.coefs"], out[f"{name}.lambdas"] = np.asarray(form.coefs), np.asarray(form.lambdas)
+    if form.scaler is not None:
+        _put_scaler(out, f"{name}.scaler", form.scaler)
+        out[f"{name}.y_mean"] = np.asarray(form.y_mean, dtype=float)
+        out[f"{name}.y_std"] = np.asarray(form.y_std, dtype=float)
+    return {"link": form.link}
+
+
+def _get_point_form(r: _Reader, name: str, layout: dict, d: int, n_points: int, binary: bool):
+    """The :class:`designkit.points.PointForm` :func:`_put_point_form` wrote: a binary classifier's with its
+    quadratic form, or a regressor refit's mean alone."""
+    from .points import PointForm
+
+    weights = r.get(f"{name}.weights", (n_points,))
+    if binary:
+        return PointForm(_get_kernel(r, f"{name}.kernel", d, noise=False), weights,
+                         r.get(f"{name}.quadratic", (n_points, n_points)), coefs=r.get(f"{name}.coefs", (5, 1)),
+                         lambdas=r.get(f"{name}.lambdas", (5, 1)))
+    if layout.get("link") not in LINKS:
+        raise ValueError(f"regressor {name!r} has the link {layout.get('link')!r}, not one of {LINKS}")
+    y_std = r.get(f"{name}.y_std", ())
+    if y_std <= 0:
+        raise ValueError(f"regressor {name!r} has a normalisation that is not positive")
+    return PointForm(_get_kernel(r, f"{name}.kernel", d, noise=True), weights,
+                     scaler=_get_scaler(r, f"{name}.scaler", d), y_mean=float(r.get(f"{name}.y_mean", ())),
+                     y_std=float(y_std), link=layout["link"])
+
+
 def _get_regressor(r: _Reader, name: str, layout: dict, d: int) -> FittedRegressor:
     if layout.get("link") not in LINKS:
         raise ValueError(f"regressor {name!r} has the link {layout.get('link')!r}, not one of {LINKS}")
@@ -449,11 +485,11 @@ def _get_regressor(r: _Reader, name: str, layout: dict, d: int) -> FittedRegress
                            _get_kernel(r, f"{name}.kernel", d, noise=True))
 
 
-def fits_from_arrays(layout: dict, arrays: dict, n_runs: int, n_refits: int) -> SurrogateFits:
+def fits_from_arrays(layout: dict, arrays: dict, n_runs: int, n_refits: int, *, n_points: int) -> SurrogateFits:
     """The :class:`SurrogateFits` that :func:`fits_to_arrays` gave ``layout`` and ``arrays`` for, for a training
-    table of ``n_runs`` runs and ``n_refits`` bootstrap refits. Raises ValueError saying what does not fit: a
-    missing or extra array, a dtype or shape other than expected, a value that is not finite or out of its range,
-    a layout that does not add up."""
+    table of ``n_runs`` runs at ``n_points`` distinct design points and ``n_refits`` bootstrap refits. Raises
+    ValueError saying what does not fit: a missing or extra array, a dtype or shape other than expected, a value
+    that is not finite or out of its range, a layout that does not add up."""
     if not isinstance(layout, dict) or not isinstance(layout.get("bootstrap"), list):
         raise ValueError("the layout is not a description of fits")
     if len(layout["bootstrap"]) != n_refits:
@@ -482,13 +518,13 @@ def fits_from_arrays(layout: dict, arrays: dict, n_runs: int, n_refits: int) -> 
                         if value not in (0.0, 1.0):
                             raise ValueError(f"refit {name!r} has a constant probability {value!r}, not 0 or 1")
                         binaries.append(value)
-                    elif kind == "binary":
-                        binaries.append(_get_binary(r, f"{name}.classifier{k}", d))
+                    elif kind == "points":
+                        binaries.append(_get_point_form(r, f"{name}.classifier{k}", {}, d, n_points, binary=True))
                     else:
                         raise ValueError(f"refit {name!r} has a classifier of unknown kind {kind!r}")
                 refit["classifiers"] = binaries
             for target in ("E_m", "E_K"):
-                refit[target] = _get_regressor(r, f"{name}.{target}", entry[target], d)
+                refit[target] = _get_point_form(r, f"{name}.{target}", entry[target], d, n_points, binary=False)
             refits.append(refit)
     except (KeyError, TypeError, AttributeError) as exc:  # a layout of the wrong shape
         raise ValueError(f"the layout does not describe fits ({type(exc).__name__}: {exc})") from None

@@ -8,10 +8,12 @@ NumPy ``.npz`` file per :func:`model_cache_key`; a later load reads the arrays b
 scikit-learn) and predicts exactly as the refit would.
 
 Nothing in an entry is executed or unpickled: it holds a JSON header and numeric and text arrays only, read
-with ``allow_pickle=False``. The fits' arrays (about 1200 of them, 2.6 MB for v0) are stored end to end in one
+with ``allow_pickle=False``. The fits' arrays (about 900 of them, 1.7 MB for v0) are stored end to end in one
 array per dtype, the header saying where each lies (its offset, shape and memory order, kept so that the
 linear algebra sees the arrays as the fit left them); an archive of a few members reads in milliseconds where
-one of 1200 took half a second. The key is the sha256 of everything the fits are computed from: the
+one of 1200 took half a second. The bootstrap refits are kept over the table's design points
+(:mod:`designkit.points`), p² numbers a process instead of an n × n Cholesky factor: for a table of v1's
+initial design (588 runs at 196 points) an entry of 42 MB instead of 352 MB. The key is the sha256 of everything the fits are computed from: the
 training table's design coordinates and outcomes (its content and order, whichever store it came from), the
 model families and link, the bootstrap's size and seed, :data:`MODEL_FORMAT` (the version of the fitting and
 of the entry's layout, raised whenever either changes), designkit's model code, the versions of numpy, scipy
@@ -44,10 +46,10 @@ from .fitted import SurrogateFits, fits_from_arrays, fits_to_arrays
 __all__ = ["MODEL_FORMAT", "ModelCacheWarning", "model_cache_dir", "model_cache_key", "read_fits", "write_fits",
            "library_versions"]
 
-MODEL_FORMAT = 1
+MODEL_FORMAT = 2  # 2: the bootstrap refits kept over the design points (designkit.points)
 _HEADER = "header"
 # the files whose code the fits and their layout depend on (the table's content is hashed itself)
-_CODE = ("common.py", "data.py", "fitted.py", "model_cache.py", "models.py", "surrogate.py")
+_CODE = ("common.py", "data.py", "fitted.py", "model_cache.py", "models.py", "points.py", "surrogate.py")
 
 
 class ModelCacheWarning(UserWarning):
@@ -165,8 +167,9 @@ def _problem_of_entry(header, arrays: dict, key: str) -> str | None:
     return None
 
 
-def read_fits(key: str, n_runs: int, n_refits: int) -> SurrogateFits | None:
-    """The cached fits for ``key`` (a training table of ``n_runs`` runs, ``n_refits`` bootstrap refits), or None
+def read_fits(key: str, n_runs: int, n_refits: int, *, n_points: int) -> SurrogateFits | None:
+    """The cached fits for ``key`` (a training table of ``n_runs`` runs at ``n_points`` distinct design points,
+    ``n_refits`` bootstrap refits), or None
     when there is no entry or the entry fails its check (then with a :class:`ModelCacheWarning` naming the file;
     the caller refits and rewrites it)."""
     path = model_cache_dir() / f"{key}.npz"
@@ -189,7 +192,7 @@ def read_fits(key: str, n_runs: int, n_refits: int) -> SurrogateFits | None:
             problem = _problem_of_entry(header, blobs, key)
             if problem is None:
                 fits = fits_from_arrays(header["layout"], _unpack(header.get("index"), blobs), n_runs,
-                                        n_refits)
+                                        n_refits, n_points=n_points)
         except ValueError as exc:  # not JSON, or arrays that do not make the fits
             problem = str(exc)
         if problem is None:

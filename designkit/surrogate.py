@@ -43,6 +43,7 @@ from .common import (CLASSIFIER_FAMILIES, FEATURES, MECHANISMS, REGRESSOR_FAMILI
                      check_temperature, link_forward, link_inverse, one_blas_thread)
 from .data import design_matrix, training_table
 from .fitted import BinaryLaplaceGP, FittedClassifier, FittedRegressor, SurrogateFits, fitted_form
+from .points import DesignPoints, PointForm, QueryLine, binary_point_form, regressor_point_form
 from .region import SampledRegion
 
 __all__ = ["Surrogate", "load_surrogate", "calibration_factor", "factor_holding_ninety_percent", "calibration_key",
@@ -154,6 +155,8 @@ class Surrogate:
         self.region = SampledRegion(pairs, {k: sorted(v) for k, v in by_point.items()})
         self._bootstrap: dict = {} if fits.bootstrap is None else {(N_BOOTSTRAP, BOOTSTRAP_SEED): fits.bootstrap}
         self._design = X
+        self._points = DesignPoints(X)
+        self._forms: dict | None = None
 
     @classmethod
     def from_release(cls, release: str | None = None, *, root=None, **families) -> "Surrogate":
@@ -190,7 +193,7 @@ class Surrogate:
             fits_key = model_cache_key(table, classifier, regressor_key, link=EFFICIENCY_LINK, n_bootstrap=N_BOOTSTRAP,
                                        bootstrap_seed=BOOTSTRAP_SEED)
             n_refits = N_BOOTSTRAP if len(table) >= N_BOOTSTRAP_MIN_RUNS else 0  # as _fit_bootstrap makes them
-            fits = read_fits(fits_key, len(table), n_refits)
+            fits = read_fits(fits_key, len(table), n_refits, n_points=len(DesignPoints(design_matrix(table))))
         work = ([] if fits is not None else ["the models" + (" and their bootstrap refits" if cacheable else "")])
         work += ["the interval calibration (leave-one-slope-out)"] if scale is None else []
         work += ["the temperature of the probabilities (leave-one-slope-out)"] if scaled and temperature is None else []
@@ -224,7 +227,13 @@ class Surrogate:
         """
         s = np.atleast_1d(np.asarray(s_over_r, dtype=float))
         X = np.column_stack([np.full_like(s, theta_over_phi), s, np.full_like(s, phi)])
-        raw = self.classifier.predict_proba(X)
+        forms = self.line_forms()
+        line = QueryLine(X, self._points) if forms else None
+        with one_blas_thread():
+            if "classifier" in forms:
+                raw = _one_vs_rest(forms["classifier"], line, self.classifier.scaler_, len(s))
+            else:
+                raw = self.classifier.predict_proba(X)
         proba = np.zeros((len(s), len(MECHANISMS)))
         for k, label in enumerate(self.classifier.classes_):
             proba[:, MECHANISMS.index(label)] = raw[:, k]
@@ -232,7 +241,11 @@ class Surrogate:
             proba = apply_temperature(proba, self.temperature)
         out = {"s_over_r": s, "proba": proba}
         for target, model in (("E_m", self.E_m_model), ("E_K", self.E_K_model)):
-            mean, std = model.predict_latent(X)
+            if target in forms:
+                with one_blas_thread():
+                    mean, std = line.regression(forms[target])
+            else:
+                mean, std = model.predict_latent(X)
             std = std * self.interval_scale[target]
             out[target] = link_inverse(mean, model.link)
             out[f"{target}_low"] = link_inverse(mean - Z90 * std, model.link)
@@ -240,6 +253,23 @@ class Surrogate:
             out[f"{target}_std"] = std
         return out
 
+
+    def line_forms(self) -> dict:
+        """The Gaussian-process fits written over the release's design points (:mod:`designkit.points`), by which
+        :meth:`predict` answers along S/r: ``"classifier"`` (a form per binary process) when the classifier is a
+        Gaussian process of two mechanisms or more, ``"E_m"``, ``"E_K"`` for Gaussian-process regressors; made at
+        the first prediction and kept."""
+        if self._forms is None:
+            n, of_run = len(self._points), self._points.of_run
+            forms: dict = {}
+            with one_blas_thread():
+                if isinstance(self.classifier, FittedClassifier) and self.classifier.binaries is not None:
+                    forms["classifier"] = [binary_point_form(b, of_run, n) for b in self.classifier.binaries]
+                for target, model in (("E_m", self.E_m_model), ("E_K", self.E_K_model)):
+                    if isinstance(model, FittedRegressor):
+                        forms[target] = regressor_point_form(model, of_run, n)
+            self._forms = forms
+        return self._forms
 
     @property
     def models(self) -> dict:
@@ -253,7 +283,9 @@ class Surrogate:
         """``n`` refits of the classifier and the two regressors, each to a resample (with replacement, by run) of
         the training table, fitted once per surrogate and kept. A Gaussian-process refit keeps the kernel
         hyper-parameters of the full fit (the classifier's one per mechanism, one-vs-rest as the full fit) and
-        refits the rest (latent function, weights) to the resample, so a refit costs milliseconds; the other
+        refits the rest (latent function, weights) to the resample, so a refit costs milliseconds; it is kept over
+        the table's design points (:class:`designkit.points.PointForm`: a classifier's process with its variance,
+        a regressor's mean alone, which is all the band's edges use); the other
         families are refitted whole. The spread of the refits' answers is the models' uncertainty from the
         finite set of runs (the intervals of E_m and E_K already carry the run-to-run scatter). Empty below
         N_BOOTSTRAP_MIN_RUNS runs. Each refit: ``{"classes", "classifiers", "E_m", "E_K"}``."""
@@ -283,6 +315,7 @@ class Surrogate:
             for _ in range(n):
                 rows = rng.integers(0, len(X), len(X))
                 Xb, yb = X[rows], labels[rows]
+                of_run = self._points.of_run[rows]
                 refit = {"classes": classes, "rows": rows}
                 if gp:
                     Zb = self.classifier.scaler_.transform(Xb)
@@ -293,14 +326,18 @@ class Surrogate:
                             binaries.append(float(target[0]))       # a constant: the class always or never
                         else:
                             fitted = GaussianProcessClassifier(kernel=kernels[k], optimizer=None).fit(Zb, target)
-                            binaries.append(BinaryLaplaceGP.from_sklearn(fitted.base_estimator_))
+                            binaries.append(binary_point_form(BinaryLaplaceGP.from_sklearn(fitted.base_estimator_),
+                                                              of_run, len(self._points)))
                     refit["classifiers"] = binaries
                 else:
                     refit["classifiers"] = fitted_form(MechanismClassifier(self.classifier.family).fit(Xb, yb))
                 for target, model in (("E_m", self.E_m_model), ("E_K", self.E_K_model)):
                     kernel = model.kernel.to_sklearn() if isinstance(model, FittedRegressor) else None
-                    refit[target] = fitted_form(EfficiencyRegressor(model.family, link=model.link, kernel=kernel).fit(
+                    refitted = fitted_form(EfficiencyRegressor(model.family, link=model.link, kernel=kernel).fit(
                         Xb, self.table[target].to_numpy(float)[rows]))
+                    if isinstance(refitted, FittedRegressor):  # its mean is all the band's edges need
+                        refitted = regressor_point_form(refitted, of_run, len(self._points), variance=False)
+                    refit[target] = refitted
                 refits.append(refit)
         return refits
 
@@ -309,37 +346,21 @@ class Surrogate:
         ``E_K`` along ``s_over_r`` at one slope and material; ``proba`` temperature-scaled as :meth:`predict`'s
         (by the full fit's temperature).
 
-        Gaussian-process refits are evaluated together: a resample holds runs of the table, so each kernel is
-        evaluated once between the query points and every run, and a refit takes its columns."""
+        Gaussian-process refits are kept and evaluated over the table's design points along the query line
+        (:mod:`designkit.points`): a resample holds runs of the table, and the refits keep the full fit's kernels,
+        so the kernel factors of the line are computed once for all of them."""
         s = np.atleast_1d(np.asarray(s_over_r, dtype=float))
         X = np.column_stack([np.full_like(s, theta_over_phi), s, np.full_like(s, phi)])
         refits = self.bootstrap(n)
-        X_all = self._design
-        Z = _scaled(self.classifier.scaler_, X)
-        Z_all = _scaled(self.classifier.scaler_, X_all)
-        gram: dict = {}
-
-        def columns(kernel, which, rows):
-            if which not in gram:
-                gram[which] = kernel(Z, Z_all)
-            return gram[which][:, rows]
-
+        line = QueryLine(X, self._points)
         out = []
         with one_blas_thread():
             for refit in refits:
-                rows = refit["rows"]
                 proba = np.zeros((len(s), len(MECHANISMS)))
                 classes = refit["classes"]
                 models = refit["classifiers"]
                 if isinstance(models, list):
-                    cols = [np.full(len(s), m) if isinstance(m, float) else
-                            m.proba_from_kernel(columns(m.kernel, k, rows), Z) for k, m in enumerate(models)]
-                    if len(classes) == 2:
-                        raw = np.column_stack([1.0 - cols[0], cols[0]])
-                    else:
-                        raw = np.column_stack(cols)
-                        total = raw.sum(axis=1, keepdims=True)
-                        raw = np.where(total > 0, raw / np.where(total > 0, total, 1.0), 1.0 / len(classes))
+                    raw = _one_vs_rest(models, line, self.classifier.scaler_, len(s))
                     for k, label in enumerate(classes):
                         proba[:, MECHANISMS.index(label)] = raw[:, k]
                 else:
@@ -351,17 +372,27 @@ class Surrogate:
                 pred = {"proba": proba}
                 for target in ("E_m", "E_K"):
                     model = refit[target]
-                    if isinstance(model, FittedRegressor):
-                        key = (target, id(model))
-                        if key not in gram:
-                            gram[key] = model.kernel(_scaled(model.scaler_, X), _scaled(model.scaler_, X_all))
-                        latent = gram[key][:, rows] @ model.alpha
-                        latent = latent * model.y_std + model.y_mean
+                    if isinstance(model, PointForm):
+                        latent, _ = line.regression(model, with_std=False)
                         pred[target] = link_inverse(latent, model.link)
                     else:
                         pred[target] = model.predict(X)
                 out.append(pred)
         return out
+
+
+def _one_vs_rest(binaries: list, line: QueryLine, scaler, m: int) -> np.ndarray:
+    """(m, classes) probabilities of a Gaussian-process classifier from its binary processes along ``line``
+    (:class:`designkit.points.PointForm`, or a constant 0 or 1 for a class a resample always or never holds): one
+    process of two classes gives (1 − p, p); several, one-vs-rest, are normalised to sum to one, as
+    :meth:`designkit.fitted.FittedClassifier.predict_proba` normalises them (a row of zeros, which the logistic
+    integral never gives, is spread evenly over the classes)."""
+    cols = [np.full(m, b) if isinstance(b, float) else line.probability(b, scaler) for b in binaries]
+    if len(cols) == 1:
+        return np.column_stack([1.0 - cols[0], cols[0]])
+    raw = np.column_stack(cols)
+    total = raw.sum(axis=1, keepdims=True)
+    return np.where(total > 0, raw / np.where(total > 0, total, 1.0), 1.0 / raw.shape[1])
 
 
 def _scaled(scaler, X: np.ndarray) -> np.ndarray:

@@ -20,3 +20,4 @@ def test_the_synthetic_table_has_a_run_per_point_in_the_training_table_s_form(tm
     assert first_load.main(["--sweep", str(sweep)]) == 0                 # designkit's default families
     out = capsys.readouterr().out
     assert "18 runs at 3 slopes (1 phi)" in out and "bootstrap refits" in out and "temperature" in out
+    assert "model cache entry:" in out and out.count("an answer at theta/phi") == 3

@@ -24,13 +24,19 @@ import designkit
 import designkit.model_cache as model_cache
 import designkit.surrogate as surrogate_module
 from designkit.__main__ import main as designkit_main
-from designkit.data import training_table
+from designkit.data import design_matrix, training_table
 from designkit.fitted import FittedClassifier, FittedRegressor, SurrogateFits
 from designkit.model_cache import ModelCacheWarning, model_cache_key, read_fits, write_fits
+from designkit.points import DesignPoints
 from designkit.surrogate import BOOTSTRAP_SEED, EFFICIENCY_LINK, N_BOOTSTRAP, Surrogate, temperature_key
 from tests.designkit.conftest import make_store
 
 REPOSITORY = Path(__file__).resolve().parents[2]
+
+
+def points_of(table) -> int:
+    """The number of distinct design points of a training table."""
+    return len(DesignPoints(design_matrix(table)))
 
 
 def key_of(table, classifier="gaussian_process", regressor="gaussian_process", link=EFFICIENCY_LINK,
@@ -153,7 +159,7 @@ def test_a_new_model_version_refits(synthetic_store, models_dir, fits_counted, m
     new_key = key_of(table)
     old.replace(models_dir / f"{new_key}.npz")
     with pytest.warns(ModelCacheWarning, match="its format is"):
-        assert read_fits(new_key, len(table), N_BOOTSTRAP) is None
+        assert read_fits(new_key, len(table), N_BOOTSTRAP, n_points=points_of(table)) is None
 
 
 def test_other_families_are_not_cached(synthetic_store, models_dir, fits_counted):
@@ -256,7 +262,7 @@ DAMAGES = {
     "an array missing, resealed": lambda p: _rewrite(p, _without("classifier.binary2.L")),
     "an array of another shape, resealed": lambda p: _rewrite(p, _edited("E_K.L", lambda a: a[:-1, :-1])),
     "an array of another dtype, resealed": lambda p: _rewrite(p, _edited("E_K.alpha", lambda a: a.astype(np.float32))),
-    "a NaN weight, resealed": lambda p: _rewrite(p, _edited("bootstrap3.E_m.alpha", lambda a: a * np.nan)),
+    "a NaN weight, resealed": lambda p: _rewrite(p, _edited("bootstrap3.E_m.weights", lambda a: a * np.nan)),
     "a negative length scale, resealed": lambda p: _rewrite(p, _edited("E_m.kernel.length_scale", lambda a: -a)),
     "rows outside the table, resealed": lambda p: _rewrite(p, _edited("bootstrap0.rows", lambda a: a + 1000)),
     "an extra array, resealed": lambda p: _rewrite(p, lambda h, a: (h, {**a, "E_m.extra": np.zeros(2)})),
@@ -268,7 +274,7 @@ DAMAGES = {
 
 @pytest.fixture(scope="module")
 def written_entry(tmp_path_factory, synthetic_store):
-    """A valid entry of the synthetic release, its key and the number of runs of its table."""
+    """A valid entry of the synthetic release, its key and the numbers of runs and design points of its table."""
     folder = tmp_path_factory.mktemp("entry")
     surrogate = Surrogate(training_table(root=synthetic_store), "v0", interval_scale={"E_m": 1.0, "E_K": 1.0})
     fits = SurrogateFits(surrogate.classifier, surrogate.E_m_model, surrogate.E_K_model, surrogate.bootstrap())
@@ -276,39 +282,41 @@ def written_entry(tmp_path_factory, synthetic_store):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(model_cache, "model_cache_dir", lambda: folder)
         write_fits(key, fits)
-    return (folder / f"{key}.npz").read_bytes(), key, len(surrogate.table)
+    return (folder / f"{key}.npz").read_bytes(), key, len(surrogate.table), points_of(surrogate.table)
 
 
 def test_a_written_entry_reads_back(written_entry, models_dir):
-    data, key, n = written_entry
+    data, key, n, p = written_entry
     models_dir.mkdir()
     (models_dir / f"{key}.npz").write_bytes(data)
     with warnings.catch_warnings():
         warnings.simplefilter("error", ModelCacheWarning)
-        fits = read_fits(key, n, N_BOOTSTRAP)
-        assert read_fits("cd" * 32, n, N_BOOTSTRAP) is None                            # no entry: no warning either
+        fits = read_fits(key, n, N_BOOTSTRAP, n_points=p)
+        assert read_fits("cd" * 32, n, N_BOOTSTRAP, n_points=p) is None          # no entry: no warning either
     assert len(fits.bootstrap) == N_BOOTSTRAP and len(fits.classifier.binaries) == 4
 
 
 @pytest.mark.parametrize("how", DAMAGES)
 def test_a_damaged_entry_is_refused_with_a_warning_naming_its_file(written_entry, models_dir, how):
-    data, key, n = written_entry
+    data, key, n, p = written_entry
     models_dir.mkdir()
     path = models_dir / f"{key}.npz"
     path.write_bytes(data)
     DAMAGES[how](path)
     with pytest.warns(ModelCacheWarning, match=re.escape(f"model cache {path} failed its check")):
-        assert read_fits(key, n, N_BOOTSTRAP) is None
+        assert read_fits(key, n, N_BOOTSTRAP, n_points=p) is None
 
 
 def test_an_entry_of_other_sizes_is_refused(written_entry, models_dir):
-    data, key, n = written_entry
+    data, key, n, p = written_entry
     models_dir.mkdir()
     (models_dir / f"{key}.npz").write_bytes(data)
     with pytest.warns(ModelCacheWarning, match="rows"):
-        assert read_fits(key, n + 1, N_BOOTSTRAP) is None
+        assert read_fits(key, n + 1, N_BOOTSTRAP, n_points=p) is None
     with pytest.warns(ModelCacheWarning, match="bootstrap refits"):
-        assert read_fits(key, n, N_BOOTSTRAP - 1) is None
+        assert read_fits(key, n, N_BOOTSTRAP - 1, n_points=p) is None
+    with pytest.warns(ModelCacheWarning, match=r"bootstrap0\.classifier0\.weights.* has shape"):
+        assert read_fits(key, n, N_BOOTSTRAP, n_points=p + 1) is None
 
 
 def test_a_damaged_entry_is_refitted_and_rewritten_on_load(synthetic_store, models_dir, fits_counted):
