@@ -144,6 +144,14 @@ def _query_arguments(p) -> None:
 
 
 def _parser():
+    import dem
+    from dem.constitutive import repose_angle_range
+    from dem.scenes.presets import SLIT_DAM_PRESETS
+    from dem.scenes.slit_dam import MATERIAL_MAP_OF_PHYSICS
+
+    phi_range = "; ".join(f"physics {v}: {lo:.2f} < phi <= {hi:.2f}"
+                          for v, (lo, hi) in ((v, repose_angle_range(m)) for v, m in
+                                              sorted(MATERIAL_MAP_OF_PHYSICS.items())))
     parser = argparse.ArgumentParser(prog="python -m designkit", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -158,31 +166,37 @@ def _parser():
     sel.add_argument("--root", type=_path, default=None, help="store folder (default: the shipped store)")
     sel.add_argument("--out", type=_path, default=None, help="also write the table to this CSV file (default: none)")
     ada = sub.add_parser("adaptive", help="run an initial sweep, then batches placed by the acquisition rule")
-    ada.add_argument("sweep", type=_path, help="the initial design, a sweep file (database.sweep)")
+    ada.add_argument("sweep", type=_path, help="the initial design, a sweep file (database.sweep) (required)")
     ada.add_argument("--budget", type=int, required=True, help="barrier runs in all, >= 1 (required)")
     ada.add_argument("--batch-dir", type=_path, required=True,
                      help="folder of the batch files, the campaign's record (required)")
-    ada.add_argument("--max-batches", type=int, default=None, help="stop after this many batches (default: no limit)")
+    ada.add_argument("--max-batches", type=int, default=None,
+                     help="stop after this many batches, >= 0 (default: no limit: until done or the budget is spent)")
     ada.add_argument("--root", type=_path, default=None, help="store folder (default: the repository's store)")
     where = ada.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=None,
                        help="local processes, >= 0, 0 runs in this process (default: one per CPU)")
-    where.add_argument("--scheduler", default=None, help="address of a Dask scheduler, e.g. tcp://host:8786")
+    where.add_argument("--scheduler", default=None,
+                       help="address of a running Dask scheduler, e.g. tcp://host:8786 (default: none, local "
+                            "processes)")
     ada.add_argument("--work-dir", type=_path, default=None,
                      help="keep each run's folder (and its checkpoints) here (default: temporary folders)")
     ini = sub.add_parser("initial-design",
                          help="write release v1's initial design (designkit.adaptive.initial_design) as a sweep file")
     ini.add_argument("--other-phis", required=True,
-                     help="the angles of repose [deg] sampled beside --main-phi, comma-separated (required)")
+                     help=f"the angles of repose [deg] sampled beside --main-phi, comma-separated, each in the range "
+                          f"of the material map of the runs' physics ({phi_range}) (required)")
     ini.add_argument("--scaling", required=True, choices=("holds", "refuted", "not-shown"),
                      help="the phi study's theta/phi claim: holds samples the other phi on the sparse grid, "
                           "refuted or not-shown on the full one (required)")
     ini.add_argument("--main-phi", type=float, default=30.0,
-                     help="the fully sampled angle of repose [deg] (default 30)")
-    ini.add_argument("--fidelity", default="quick", help="the DEM preset of the campaign (default quick)")
-    ini.add_argument("--physics-version", type=int, default=None,
-                     help="physics version of the runs (default: this engine's)")
-    ini.add_argument("--name", default="v1", help="the sweep's name (default v1)")
+                     help="the fully sampled angle of repose [deg], in the same range (default 30)")
+    ini.add_argument("--fidelity", default="quick", choices=sorted(SLIT_DAM_PRESETS),
+                     help="the DEM preset of the campaign (default quick)")
+    ini.add_argument("--physics-version", type=int, default=None, choices=sorted(MATERIAL_MAP_OF_PHYSICS),
+                     help=f"physics version of the runs (default: this engine's, {dem.PHYSICS_VERSION})")
+    ini.add_argument("--name", default="v1",
+                     help="the sweep's name, a string, also the prefix of its batch files (default v1)")
     ini.add_argument("--out", type=_path, required=True, help="the sweep file to write; never overwritten (required)")
     return parser
 

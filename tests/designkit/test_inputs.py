@@ -215,8 +215,33 @@ def test_every_flag_says_its_default():
     from designkit.__main__ import _parser
 
     parser = _parser()
-    for name in ("recommend", "report"):
+    for name in ("recommend", "report", "select", "adaptive", "initial-design"):
         sub = parser._subparsers._group_actions[0].choices[name]
         for action in sub._actions:
             if action.dest != "help":
                 assert "default" in action.help or "required" in action.help, action.dest
+
+
+def test_the_readme_names_only_flags_the_commands_take():
+    import re
+    from pathlib import Path
+
+    from designkit.__main__ import _parser
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    section = readme.split("## Command line", 1)[1].split("\n## ", 1)[0]
+    commands = _parser()._subparsers._group_actions[0].choices
+    named, command = {}, None
+    for line in section.splitlines():
+        start = re.match(r"python -m designkit (\S+)", line)
+        if start:
+            command = start.group(1)
+        elif not line.startswith(" "):
+            command = None                        # a line of another program, or a comment
+        if command is not None:
+            flags = re.findall(r"(--[a-z][a-z-]*)", line.split("#", 1)[0])
+            named.setdefault(command, set()).update(flags)
+    assert set(named) == set(commands)            # every command is shown
+    for command, flags in named.items():
+        known = {o for action in commands[command]._actions for o in action.option_strings}
+        assert flags <= known, (command, flags - known)
