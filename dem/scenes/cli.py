@@ -168,6 +168,22 @@ TRIAXIAL_FLAGS = ("mu_s", "mu_r", "n_grains", "inertial_number", "max_axial_stra
                   "fidelity")
 
 
+def _add_run_flags(parser, max_steps: str) -> None:
+    """The flags every scene's run takes beside its settings: the step cap (``max_steps`` says what it caps),
+    threads, progress bar, output folder and resumption."""
+    import numba
+
+    parser.add_argument("--max-steps", type=_positive_int,
+                        help=f"{max_steps}, an integer >= 1 (default: no cap, the scene's stop rule or time limit)")
+    parser.add_argument("--threads", type=_threads, default=None,
+                        help=f"numba threads, 1 to {numba.config.NUMBA_NUM_THREADS} (this machine's cores) "
+                             f"(default: all cores)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr (default: a bar)")
+    parser.add_argument("--out", help="output folder, created if missing (required unless --resume)")
+    parser.add_argument("--resume", metavar="DIR",
+                        help="continue the interrupted run in DIR from its last checkpoint (default: a new run)")
+
+
 def _add_heap_parser(scenes) -> None:
     from .heap import HeapParameters
     hp = scenes.add_parser("heap", help="heap formation after Zhou et al. 2002 (SPEC 2a)")
@@ -175,23 +191,15 @@ def _add_heap_parser(scenes) -> None:
     hp.add_argument("--production", action="store_true",
                     help="a heap of the slit-dam scene's grains (D = 0.1 m ± 5 %%, k_n = 1e6 N/m, c = 0.8, 7,640 "
                          "grains, walls 1.5 mu_s and 2 mu_r; dem.scenes.heap.production_heap_parameters); needs "
-                         "--mu-s and --mu-r")
-    hp.add_argument("--max-steps", type=_positive_int, help="stop after this many steps")
-    hp.add_argument("--threads", type=_threads, default=None, help="numba threads (default: all cores)")
-    hp.add_argument("--no-progress", action="store_true")
-    hp.add_argument("--out", help="output folder")
-    hp.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR")
+                         "--mu-s and --mu-r (default: the heap of the settings above)")
+    _add_run_flags(hp, "stop after this many steps")
 
 
 def _add_triaxial_parser(scenes) -> None:
     from .triaxial import TriaxialParameters
     tp = scenes.add_parser("triaxial", help="triaxial test: internal friction angle (SPEC 2b)")
     add_setting_flags(tp, TriaxialParameters, TRIAXIAL_FLAGS)
-    tp.add_argument("--max-steps", type=_positive_int, help="cap on the steps of each phase")
-    tp.add_argument("--threads", type=_threads, default=None, help="numba threads (default: all cores)")
-    tp.add_argument("--no-progress", action="store_true")
-    tp.add_argument("--out", help="output folder")
-    tp.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR")
+    _add_run_flags(tp, "cap on the steps of each phase")
 
 
 def add_setting_flags(parser, params_cls, names, flags=None) -> None:
@@ -258,13 +266,11 @@ def main(argv=None) -> int:
     sd.add_argument("--material-map", choices=MATERIAL_MAPS, default=None,
                     help=f"how --phi becomes (mu_s, mu_r): 'eq6' (the article's Eq. 6) or 'heaps' (this engine's "
                          f"map of heaps); default {constitutive.DEFAULT_MATERIAL_MAP} (dem.constitutive)")
-    sd.add_argument("--no-barrier", action="store_true", help="the undisturbed reference run")
-    sd.add_argument("--max-steps", type=_positive_int, help="stop after this many steps")
-    sd.add_argument("--threads", type=_threads, default=None, help="numba threads (default: all cores)")
-    sd.add_argument("--vtk-every", type=_positive_time, help="write ParaView files every this many simulated seconds")
-    sd.add_argument("--no-progress", action="store_true")
-    sd.add_argument("--out", help="output folder")
-    sd.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR")
+    sd.add_argument("--no-barrier", action="store_true",
+                    help="the undisturbed reference run, without the barrier (default: with it)")
+    sd.add_argument("--vtk-every", type=_positive_time,
+                    help="write ParaView files every this many simulated seconds [s], > 0 (default: none)")
+    _add_run_flags(sd, "stop after this many steps")
     _add_heap_parser(scenes)
     _add_triaxial_parser(scenes)
     sub.add_parser("warmup", help="compile and cache every numba kernel (serial and threaded) with a tiny run")

@@ -345,3 +345,14 @@ def test_heap_smoke_angle_is_finite_and_the_mean_of_its_flanks(tmp_path):
         flank = result["flanks"][name]
         slope = np.polyfit(np.asarray(flank["points"])[:, 0], np.asarray(flank["points"])[:, 1], 1)[0]
         assert flank["phi_deg"] == pytest.approx(math.degrees(math.atan(abs(slope))), abs=1e-6)
+
+
+@pytest.mark.parametrize("scene", ["slit-dam", "heap", "triaxial"])
+def test_every_flag_of_a_scene_says_its_default(scene, capsys):
+    with pytest.raises(SystemExit):
+        main(["run", scene, "--help"])
+    entries = _help_entries(capsys.readouterr().out)
+    for flag, entry in entries.items():
+        if flag != "-h":
+            assert "default" in entry or "required" in entry, entry
+    assert "1 to" in entries["--threads"] and "this machine's cores" in entries["--threads"]
