@@ -32,7 +32,9 @@ energy-breaking band that reaches the widest sampled opening (a wider one may me
 an answer from the user's own runs, a development release or runs at another fidelity than the article's,
 and not-final runs next to the band (cut by the time limit while the slit still drained, so their E_m and
 mechanism may change with a longer run: :func:`not_final_near` says which runs count, :func:`not_final_caveat`
-what the warning says). The training table keeps not-final runs (:mod:`designkit.data` says why).
+what the warning says), and a verdict (met, or not met) that fewer than :data:`VERDICT_AGREEMENT` of the
+bootstrap refits reach (:func:`uncertain_verdict_caveat`). The training table keeps not-final runs
+(:mod:`designkit.data` says why).
 
 E_m and E_K are given at the centre of the band with a 90 % interval: the regressors are fitted in the logit
 of the fraction, so the central value and the interval stay in (0, 1), and the latent σ is calibrated so that
@@ -82,7 +84,7 @@ __all__ = ["Recommendation", "OutsideSampledRegion", "DryRun", "FreshRunPlan", "
            "FreshRunsInterrupted", "scan_openings", "band_edge_intervals", "recommend_slit", "select_band",
            "Band", "caveats", "OBJECTIVES", "OBJECTIVE_DEFAULTS", "BAND_RULES", "objective_parameters",
            "stop_probability", "S_OVER_R_STEP", "FRESH_RUN_FIDELITIES", "R_STAR_RANGE", "not_final_near",
-           "not_final_caveat"]
+           "not_final_caveat", "uncertain_verdict_caveat", "VERDICT_AGREEMENT"]
 
 OBJECTIVES = ("full_retention", "progressive", "energy_breaking")
 #: the parameters of each objective's rule and their defaults (module docstring)
@@ -94,6 +96,8 @@ BAND_RULES = ("as_asked", "highest_stop_probability", "p_most_probable_outside_r
               "highest_p", "highest_E_K")
 S_OVER_R_STEP = 0.1
 GENTLE_SLOPE = 0.5  # theta/phi below which the mass halts on the slope by itself (article, gentle slopes)
+# fraction of the bootstrap refits that must reach the answer's verdict (met, or not met) for it to stand unqualified
+VERDICT_AGREEMENT = 0.8
 # the slit-dam presets the speed-versus-accuracy study accepted for design data (dem/scenes/presets.py,
 # benchmarks/fidelity_study.py); "tiny" and "smoke" only check the pipeline and are meaningless as physics
 FRESH_RUN_FIDELITIES = ("quick", "standard", "paper")
@@ -581,6 +585,29 @@ def not_final_near(table, region, theta_over_phi: float, phi: float, s_over_r_mi
     return found.sort_values(["theta_over_phi", "s_over_r"])
 
 
+def uncertain_verdict_caveat(met: bool, met_fraction: float | None, *, theta: float, phi: float,
+                             s_over_r: float, objective: str) -> list[str]:
+    """The warning of an answer whose verdict (the objective met, or not) fewer than :data:`VERDICT_AGREEMENT`
+    of the bootstrap refits reach (``met_fraction``: the fraction of refits that meet it; None: no refits), saying
+    what to do; empty otherwise. ``s_over_r``: the band's upper edge, the opening the run to confirm is at."""
+    if met_fraction is None:
+        return []
+    agree = met_fraction if met else 1.0 - met_fraction
+    if agree >= VERDICT_AGREEMENT:
+        return []
+    refits = (f"{100 * met_fraction:.0f} % of the models refitted to resampled runs meet the {objective} objective "
+              f"here")
+    if met:
+        told = (f"the objective is met, but only {refits}: the verdict rests on few runs near this slope. Prefer "
+                f"the band's lower part")
+    else:
+        told = (f"no opening meets the objective, but {refits}: it may be within reach. Decide by the nearest "
+                f"alternative's reason below")
+    return [f"{told}, and confirm the chosen opening with a few seeds of `python -m dem run slit-dam --theta "
+            f"{theta:g} --phi {phi:g} --s-over-r {s_over_r:.3g} --seed N --out DIR` (and its undisturbed run, "
+            f"--no-barrier) before relying on it"]
+
+
 def not_final_caveat(near, release: str) -> list[str]:
     """The warning of an answer with not-final runs next to its band (:func:`not_final_near`), naming them and
     saying what to do; empty when there are none."""
@@ -865,6 +892,8 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
                     fidelities=surrogate.table["fidelity"], origin=located.origin, store=located.root)
     warn += not_final_caveat(not_final_near(surrogate.table, surrogate.region, theta_over_phi, phi, float(grid[i]),
                                             float(grid[j])), surrogate.release)
+    warn += uncertain_verdict_caveat(band.met, edges.get("met_fraction"), theta=theta, phi=phi,
+                                     s_over_r=float(grid[j]), objective=objective)
     return Recommendation(
         r_star=r_star, theta=theta, phi=phi, objective=objective,
         s_min=float(grid[i] * r_star), s_max=float(grid[j] * r_star),

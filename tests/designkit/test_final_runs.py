@@ -114,3 +114,31 @@ def test_an_answer_does_not_warn_of_cut_runs_far_from_its_band(cut_wide):
                          band_uncertainty=False, progress=False)
     assert rec.s_over_r_max == 12.0 and np.isfinite(rec.E_K)
     assert any("theta = 35 deg at S/r = 10, 12" in w for w in rec.warnings)
+
+
+# -- a verdict the bootstrap refits do not share ----------------------------------------------------------------
+
+def test_a_verdict_few_refits_reach_is_qualified_and_says_what_to_do():
+    from designkit.recommend import VERDICT_AGREEMENT, uncertain_verdict_caveat
+
+    where = dict(theta=20.0, phi=30.0, s_over_r=4.5, objective="full_retention")
+    assert uncertain_verdict_caveat(True, None, **where) == []                     # no refits: nothing to say
+    assert uncertain_verdict_caveat(True, VERDICT_AGREEMENT, **where) == []         # enough refits agree
+    assert uncertain_verdict_caveat(False, 1.0 - VERDICT_AGREEMENT, **where) == []
+    (met,) = uncertain_verdict_caveat(True, 0.55, **where)
+    assert "the objective is met, but only 55 % of the models refitted" in met and "lower part" in met
+    assert "python -m dem run slit-dam --theta 20 --phi 30 --s-over-r 4.5" in met
+    (unmet,) = uncertain_verdict_caveat(False, 0.35, **where)
+    assert "no opening meets the objective, but 35 % of the models refitted" in unmet and "within reach" in unmet
+
+
+def test_the_answer_carries_the_warning_of_an_uncertain_verdict(synthetic_store, monkeypatch):
+    import designkit.recommend as recommend
+
+    def edges(surrogate, theta_over_phi, phi, objective, params, level=0.9):
+        return {"min": (2.0, 2.0), "max": (3.0, 5.0), "met_fraction": 0.5}
+
+    monkeypatch.setattr(recommend, "band_edge_intervals", edges)
+    rec = recommend.recommend_slit(0.5, 20.0, 30.0, objective="full_retention", root=synthetic_store)
+    said = [w for w in rec.warnings if "refitted to resampled runs" in w]
+    assert len(said) == 1 and "50 %" in said[0] and rec.band_met_fraction == 0.5
