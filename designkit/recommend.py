@@ -21,11 +21,13 @@ the mechanism probabilities, E_m and E_K). Each objective is a rule with paramet
 
 Values exactly at a level meet it. "No opening meets this objective here" is a valid answer: the band is then
 the nearest alternative (``met`` False, ``band_rule`` naming its rule, one of :data:`BAND_RULES`, and ``why``
-saying why the objective fails and what the alternative is): for full retention the openings up to the one
-of highest P(stop) (``"highest_stop_probability"``); for progressive clogging the range where P is the most
-probable mechanism, whatever its E_m (``"p_most_probable_outside_range"``), else the opening of highest P(P)
-(``"highest_p"``); for energy breaking the opening of highest E_K (``"highest_E_K"``). When met, ``band_rule``
-is ``"as_asked"``.
+saying why the objective fails and what the alternative is): for full retention the openings up to the widest
+whose P(stop) is within :data:`NEAREST_TOLERANCE` of the highest (``"highest_stop_probability"``); for
+progressive clogging the range where P is the most probable mechanism, whatever its E_m
+(``"p_most_probable_outside_range"``), else the openings whose P(P) is within the tolerance of the highest (of
+several ranges the one of largest summed P(P); ``"highest_p"``); for energy breaking the openings whose E_K is
+within the tolerance of the highest (the longest range; ``"highest_E_K"``). The tolerance keeps an alternative
+from jumping along S/r with the slope where the curve is flat. When met, ``band_rule`` is ``"as_asked"``.
 
 Warnings are only those that may change the choice, each saying what to do: a full-retention or
 energy-breaking band that reaches the widest sampled opening (a wider one may meet it too), a gentle slope,
@@ -84,7 +86,7 @@ __all__ = ["Recommendation", "OutsideSampledRegion", "DryRun", "FreshRunPlan", "
            "FreshRunsInterrupted", "scan_openings", "band_edge_intervals", "recommend_slit", "select_band",
            "Band", "caveats", "OBJECTIVES", "OBJECTIVE_DEFAULTS", "BAND_RULES", "objective_parameters",
            "stop_probability", "S_OVER_R_STEP", "FRESH_RUN_FIDELITIES", "R_STAR_RANGE", "not_final_near",
-           "not_final_caveat", "uncertain_verdict_caveat", "VERDICT_AGREEMENT"]
+           "not_final_caveat", "uncertain_verdict_caveat", "VERDICT_AGREEMENT", "NEAREST_TOLERANCE"]
 
 OBJECTIVES = ("full_retention", "progressive", "energy_breaking")
 #: the parameters of each objective's rule and their defaults (module docstring)
@@ -98,6 +100,9 @@ S_OVER_R_STEP = 0.1
 GENTLE_SLOPE = 0.5  # theta/phi below which the mass halts on the slope by itself (article, gentle slopes)
 # fraction of the bootstrap refits that must reach the answer's verdict (met, or not met) for it to stand unqualified
 VERDICT_AGREEMENT = 0.8
+# a nearest alternative takes the openings whose P(stop), P(P) or E_K is this close to the highest [-]: differences
+# this small are far inside the models' uncertainty, and an argmax over a flat curve jumps with the slope
+NEAREST_TOLERANCE = 0.02
 # the slit-dam presets the speed-versus-accuracy study accepted for design data (dem/scenes/presets.py,
 # benchmarks/fidelity_study.py); "tiny" and "smoke" only check the pipeline and are meaningless as physics
 FRESH_RUN_FIDELITIES = ("quick", "standard", "paper")
@@ -409,11 +414,13 @@ def _full_retention(s, proba, E_m, E_K, *, probability, holding):
     if feasible.any():
         # a narrower opening stops whatever a wider one stops: the band runs to the widest that meets the rule
         return 0, int(np.flatnonzero(feasible)[-1]), "as_asked", ""
-    k = int(np.argmax(stop))
+    top = int(np.argmax(stop))
+    k = int(np.flatnonzero(stop >= stop[top] - NEAREST_TOLERANCE)[-1])  # the widest as high, within the tolerance
     kept = "" if E_m[k] >= holding else f"; a delayed clog there holds E_m = {E_m[k]:.2f} < {holding:g}"
+    reach = "" if k == top else f", and within {NEAREST_TOLERANCE:g} of it up to S/r = {s[k]:g}"
     return 0, k, "highest_stop_probability", (
         f"no sampled opening stops the boulders with probability >= {probability:g} (rapid clogging R, or P or B "
-        f"holding E_m >= {holding:g}): the highest is P(stop) = {stop[k]:.2f} at S/r = {s[k]:g} (P(R) = "
+        f"holding E_m >= {holding:g}): the highest is P(stop) = {stop[top]:.2f} at S/r = {s[top]:g}{reach} (P(R) = "
         f"{proba[k, 0]:.2f}{kept}); the nearest alternative is the openings up to that one. Lower the probability "
         f"level or the held fraction if the site allows, or choose by the progressive objective")
 
@@ -450,10 +457,12 @@ def _progressive(s, proba, E_m, E_K, *, retained):
             f"up to {P[i:j + 1].max():.2f}), the nearest alternative, but {what}. Widen the retained range if "
             f"that suits the site")
     k = int(np.argmax(P))
+    i, j = _best_run(P >= P[k] - NEAREST_TOLERANCE, P)  # the openings as high, within the tolerance
     rival = MECHANISMS[int(np.argmax(proba[k]))]
-    return k, k, "highest_p", (
+    where = f"S/r = {s[k]:g}" if i == j else f"S/r = {s[i]:g} to {s[j]:g} (P(P) within {NEAREST_TOLERANCE:g} of it)"
+    return i, j, "highest_p", (
         f"no sampled opening has {asked}: progressive clogging is nowhere the most probable mechanism. The nearest "
-        f"alternative is S/r = {s[k]:g}, of highest P(P) = {P[k]:.2f}, where {rival} is more probable "
+        f"alternative is {where}, of highest P(P) = {P[k]:.2f} at S/r = {s[k]:g}, where {rival} is more probable "
         f"({proba[k].max():.2f}, E_m = {E_m[k]:.2f}). Choose another objective for this slope")
 
 
@@ -465,9 +474,14 @@ def _energy_breaking(s, proba, E_m, E_K, *, E_K_level):
         i, j = runs[int(np.argmax(lengths))]
         return i, j, "as_asked", ""
     k = int(np.argmax(E_K))
-    return k, k, "highest_E_K", (
+    runs = _runs_of(E_K >= E_K[k] - NEAREST_TOLERANCE)  # the openings as high, within the tolerance: the longest
+    i, j = runs[int(np.argmax([b - a for a, b in runs]))]
+    where = (f"S/r = {s[k]:g}, the nearest alternative" if i == j else
+             f"S/r = {s[k]:g}; the nearest alternative is S/r = {s[i]:g} to {s[j]:g}, where E_K is within "
+             f"{NEAREST_TOLERANCE:g} of it")
+    return i, j, "highest_E_K", (
         f"no sampled opening breaks the flow's energy to E_K >= {E_K_level:g}: the highest is E_K = {E_K[k]:.2f} at "
-        f"S/r = {s[k]:g}, the nearest alternative. Lower the level or accept that opening's E_K")
+        f"{where}. Lower the level or accept that opening's E_K")
 
 
 _RULES = {"full_retention": _full_retention, "progressive": _progressive, "energy_breaking": _energy_breaking}

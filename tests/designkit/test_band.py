@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from designkit.recommend import (BAND_RULES, GENTLE_SLOPE, OBJECTIVE_DEFAULTS, caveats, select_band,
-                                 stop_probability)
+from designkit.recommend import (BAND_RULES, GENTLE_SLOPE, NEAREST_TOLERANCE, OBJECTIVE_DEFAULTS, caveats,
+                                 select_band, stop_probability)
 
 EPS = 1e-9
 S = np.array([2.0, 3.0, 4.0, 5.0, 6.0, 7.0])   # six scanned openings, S/r
@@ -73,6 +73,17 @@ def test_no_opening_stops_the_boulders_gives_the_nearest_alternative_and_why():
     assert "P(stop) = 0.95 at S/r = 3" in band.why and "Lower the probability level" in band.why
 
 
+def test_a_flat_stop_probability_gives_the_widest_opening_as_high_within_the_tolerance():
+    # P(stop) = P(R) + P(P) + P(B) (every clog holds E_m = 1): 0.88, 0.885, 0.87, 0.866, 0.5, 0.2; none reaches 0.9,
+    # the highest is 0.885 at S/r 3, and 0.87 (S/r 4) and 0.866 (S/r 5) are within 0.02 of it
+    p = proba((0.1, 0.4, 0.38), (0.1, 0.4, 0.385), (0.1, 0.4, 0.37), (0.1, 0.4, 0.366), (0.1, 0.2, 0.2),
+              (0.1, 0.05, 0.05))
+    band = select_band("full_retention", S, p, np.ones(6), FLAT)
+    assert (band.met, band.rule, band.i, band.j) == (False, "highest_stop_probability", 0, 3)
+    assert "P(stop) = 0.89 at S/r = 3, and within 0.02 of it up to S/r = 5" in band.why
+    assert NEAREST_TOLERANCE == 0.02
+
+
 # -- progressive ------------------------------------------------------------------------------------------------
 
 
@@ -109,6 +120,16 @@ def test_progressive_nowhere_most_probable_takes_the_opening_of_highest_p():
     assert "P(P) = 0.35" in band.why and "where R is more probable" in band.why
 
 
+def test_progressive_nowhere_most_probable_on_a_flat_p_takes_the_openings_as_high():
+    # P(P) 0.30, 0.31, 0.295, 0.1, 0.305, 0.0; R more probable everywhere: within 0.02 of 0.31 are S/r 2-4 and 6;
+    # of the two ranges the one of larger summed P(P) (S/r 2-4)
+    p = proba((0.6, 0.3, 0.0), (0.6, 0.31, 0.0), (0.6, 0.295, 0.0), (0.6, 0.1, 0.0), (0.6, 0.305, 0.0),
+              (0.6, 0.0, 0.0))
+    band = select_band("progressive", S, p, np.full(6, 0.5), FLAT)
+    assert (band.met, band.rule, band.i, band.j) == (False, "highest_p", 0, 2)
+    assert "S/r = 2 to 4 (P(P) within 0.02 of it), of highest P(P) = 0.31 at S/r = 3" in band.why
+
+
 # -- energy breaking --------------------------------------------------------------------------------------------
 
 
@@ -125,6 +146,14 @@ def test_energy_breaking_is_where_e_k_reaches_its_level():
 def test_energy_breaking_of_two_ranges_takes_the_longer():
     E_K = np.array([0.6, 0.2, 0.6, 0.6, 0.6, 0.2])
     assert (lambda b: (b.i, b.j))(select_band("energy_breaking", S, proba(*[(0.3, 0.3, 0.3)] * 6), FLAT, E_K)) == (2, 4)
+
+
+def test_energy_breaking_below_its_level_on_a_flat_e_k_takes_the_longest_range_as_high():
+    # E_K 0.45, 0.44, 0.46, 0.2, 0.45, 0.445; highest 0.46 at S/r 4; within 0.02: S/r 2-4 and 6-7; the longer
+    E_K = np.array([0.45, 0.44, 0.46, 0.2, 0.45, 0.445])
+    band = select_band("energy_breaking", S, proba(*[(0.3, 0.3, 0.3)] * 6), FLAT, E_K)
+    assert (band.met, band.rule, band.i, band.j) == (False, "highest_E_K", 0, 2)
+    assert "E_K = 0.46 at S/r = 4; the nearest alternative is S/r = 2 to 4" in band.why
 
 
 # -- every rule, the arguments ----------------------------------------------------------------------------------
