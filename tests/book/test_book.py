@@ -19,7 +19,7 @@ pytestmark = pytest.mark.book
 HTML = Path(__file__).resolve().parents[2] / "book" / "_build" / "html"
 # chart pages and the least number of figures each must show
 CHART_PAGES = {"verification.html": 2, "validation.html": 6, "performance.html": 2, "design.html": 3,
-               "release_v1.html": 0}  # no figure before the campaign has runs: only the traceback check applies
+               "release_v1.html": 1}  # the state diagram of the campaign's runs (the store holds them)
 
 
 def chromium() -> str:
