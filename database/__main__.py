@@ -74,9 +74,36 @@ def _parser() -> argparse.ArgumentParser:
     rel.add_argument("--physics-version", type=int, default=None,
                      help="physics version to release (required when the store holds several)")
     rel.add_argument("--note", default="", help="free text kept in the manifest, e.g. 'development release'")
+    rel.add_argument("--commit", default=None, metavar="SHA",
+                     help="release only the runs recorded at this git commit (a prefix of 4 to 40 hex digits) from a "
+                          "clean work tree, e.g. a campaign's (default: the runs of every commit)")
 
     commands.add_parser("schema", help="print the documented columns as Markdown")
     return parser
+
+
+def _runs_of_commit(store, commit: str, physics_version: int | None) -> list[str]:
+    """The successful runs of ``store`` recorded at git commit ``commit`` (a prefix of 4 to 40 lowercase hex
+    digits naming one commit among the store's) from a clean work tree, of ``physics_version`` when given.
+    Raises ValueError naming --commit for a malformed or ambiguous prefix, or one that names no clean run."""
+    import re
+
+    if not re.fullmatch(r"[0-9a-f]{4,40}", commit):
+        raise ValueError(f"--commit: a git commit, 4 to 40 lowercase hex digits, got {commit!r}")
+    runs = store.effective_runs()
+    runs = runs[runs["status"] == "ok"]
+    if physics_version is not None:
+        runs = runs[runs["physics_version"] == physics_version]
+    at = runs[runs["git_commit"].astype(str).str.startswith(commit)]
+    commits = sorted(set(at["git_commit"].astype(str)))
+    if len(commits) > 1:
+        raise ValueError(f"--commit: {commit!r} names {len(commits)} commits of the store's runs "
+                         f"({', '.join(c[:12] for c in commits)}); give more digits")
+    clean = at[~at["git_dirty"].astype(bool)]
+    if clean.empty:
+        dirty = f" ({len(at)} from a work tree with changes, never released by commit)" if len(at) else ""
+        raise ValueError(f"--commit: no successful run of {commit!r} from a clean work tree in the store{dirty}")
+    return list(clean["run_id"])
 
 
 def _list(args) -> int:
@@ -218,8 +245,10 @@ def _run(args) -> int:
         if args.command == "clean":
             return _clean(args)
         if args.command == "release":
-            manifest = _release.create_release(Store(args.root), args.name, physics_version=args.physics_version,
-                                               note=args.note)
+            store = Store(args.root)
+            run_ids = None if args.commit is None else _runs_of_commit(store, args.commit, args.physics_version)
+            manifest = _release.create_release(store, args.name, physics_version=args.physics_version,
+                                               note=args.note, run_ids=run_ids)
             print(f"release {manifest['name']}: {manifest['n_runs']} runs of physics version "
                   f"{manifest['physics_version']}, {len(manifest['files'])} files checksummed")
             return 0

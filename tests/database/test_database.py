@@ -1021,3 +1021,21 @@ def test_kernels_compile_for_generic_x86_64_unless_the_user_names_a_cpu():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env=dict(env, NUMBA_CPU_NAME="znver3"))
     assert out.stdout.split()[0] == "znver3"
+
+
+def test_a_release_can_be_limited_to_the_clean_runs_of_one_commit(tmp_path, capsys):
+    store = Store(tmp_path)
+    of = {}
+    for i, (commit, dirty) in enumerate((("abcd0" + "0" * 35, False), ("abcd0" + "0" * 35, False),
+                                         ("abcd1" + "1" * 35, False), ("abcd0" + "0" * 35, True))):
+        run = make_result(i)
+        run.update(git_commit=commit, git_dirty=dirty)
+        of.setdefault((commit[:5], dirty), set()).add(store.append(run).run_id)
+    assert cli_main(["release", "v1", "--root", str(tmp_path), "--commit", "abcd0"]) == 0
+    assert set(database.load("v1", root=tmp_path)["run_id"]) == of[("abcd0", False)]   # not the dirty one
+    for commit, said in (("abcd", "names 2 commits"), ("ABCD0", "lowercase hex digits"), ("ab", "4 to 40"),
+                         ("ffff", "no successful run of 'ffff'")):
+        assert cli_main(["release", f"r{commit}", "--root", str(tmp_path), "--commit", commit]) == 2
+        err = capsys.readouterr().err
+        assert "--commit" in err and said in err, err
+    assert [m["name"] for m in database.list_releases(tmp_path)] == ["v1"]             # nothing else made
