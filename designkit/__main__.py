@@ -63,7 +63,7 @@ def _select(args) -> int:
     import pandas as pd
 
     from .data import training_table
-    from .selection import choice_lines, choose_families, compare_families, families_in_use
+    from .selection import choice_lines, choose_families, compare_families, families_in_use, reliability_of_choice
     from .stores import locate
 
     if args.out is not None:  # refused before the cross-validation, which takes a while
@@ -74,7 +74,8 @@ def _select(args) -> int:
             return 2
     located = locate(args.release, args.root)
     table = training_table(located.release, root=located.root)
-    scores = compare_families(table)
+    kept: dict = {}
+    scores = compare_families(table, keep=kept)
     with pd.option_context("display.width", 160, "display.max_columns", 20):
         print(f"release {located.release} of store {located.root} ({located.origin}): {len(table)} barrier runs, "
               f"{table['theta_over_phi'].round(6).nunique()} slopes; leave-one-theta/phi-out cross-validation")
@@ -85,8 +86,13 @@ def _select(args) -> int:
         except OSError as exc:
             print(f"error: --out {args.out}: cannot write the table ({exc.strerror or exc})", file=sys.stderr)
             return 2
-    for line in choice_lines(choose_families(scores)):
+    choice = choose_families(scores)
+    for line in choice_lines(choice):
         print(line)
+    if "mechanism" in choice:
+        print("reliability of the chosen mechanism probabilities, leave-one-theta/phi-out (per confidence bin: "
+              "mean top-class probability and the frequency of that letter):")
+        print(reliability_of_choice(table, choice, kept).round(3).to_string(index=False))
     print(families_in_use())
     return 0
 

@@ -49,7 +49,8 @@ from .models import (CLASSIFIER_FAMILIES, MECHANISMS, REGRESSOR_FAMILIES, Z90, E
 
 __all__ = ["out_of_fold_probabilities", "out_of_fold_regression", "calibration_table", "compare_families",
            "fit_temperature", "apply_temperature", "out_of_fold_temperatures", "out_of_fold_interval_coverage",
-           "choose_families", "choice_lines", "families_of_choice", "families_in_use", "ECE_MAX", "COVERAGE_BAND"]
+           "choose_families", "choice_lines", "families_of_choice", "families_in_use", "reliability_of_choice", "ECE_MAX",
+           "COVERAGE_BAND"]
 
 ECE_MAX = 0.05  # largest leave-one-slope-out ECE of the mechanism probabilities that qualifies a classifier
 COVERAGE_BAND = (0.85, 0.95)  # leave-one-slope-out coverage of the 90 % interval that qualifies a regressor
@@ -178,14 +179,17 @@ def _classifier_scores(labels, proba: np.ndarray, bins: int) -> dict:
             "ece": ece}
 
 
-def compare_families(table: pd.DataFrame, *, bins: int = 5, link: str = "logit") -> pd.DataFrame:
+def compare_families(table: pd.DataFrame, *, bins: int = 5, link: str = "logit",
+                     keep: dict | None = None) -> pd.DataFrame:
     """Leave-one-θ/φ-out scores of every family: one row per (target, family); regressors in ``link``.
 
     Classifiers: log loss, Brier score, accuracy and ECE of the out-of-fold probabilities as they are, and
     ``log_loss_temperature``, ``ece_temperature`` of the same probabilities temperature-scaled out of fold
     (:func:`out_of_fold_temperatures`), with ``temperature`` fitted to all runs. Regressors: RMSE, the coverage of
     the regressor's own 90 % interval (``coverage_90``), and of the interval widened by the factor fitted to the
-    other slopes (``coverage_90_calibrated``, :func:`out_of_fold_interval_coverage`)."""
+    other slopes (``coverage_90_calibrated``, :func:`out_of_fold_interval_coverage`). ``keep`` (a dict), when
+    given, receives each classifier family's out-of-fold probabilities as ``{family: (as they are,
+    temperature-scaled out of fold)}``, for its reliability table (:func:`reliability_of_choice`)."""
     from .surrogate import factor_holding_ninety_percent
 
     groups = _groups(table)
@@ -198,6 +202,8 @@ def compare_families(table: pd.DataFrame, *, bins: int = 5, link: str = "logit")
         for family in CLASSIFIER_FAMILIES:
             proba = out_of_fold_probabilities(table, family)
             scaled, _ = out_of_fold_temperatures(table, proba)
+            if keep is not None:
+                keep[family] = (proba, scaled)
             tempered = _classifier_scores(labels, scaled, bins)
             rows.append({"target": "mechanism", "family": family, **_classifier_scores(labels, proba, bins),
                          "log_loss_temperature": tempered["log_loss"], "ece_temperature": tempered["ece"],
@@ -276,6 +282,14 @@ def choose_families(scores: pd.DataFrame, *, ece_max: float = ECE_MAX,
             choice[target] = {**best, "meets": bool(qualified)}
     choice["rule"] = {"ece_max": ece_max, "coverage_band": (low, high)}
     return choice
+
+
+def reliability_of_choice(table: pd.DataFrame, choice: dict, kept: dict, bins: int = 5) -> pd.DataFrame:
+    """The reliability table (:func:`calibration_table`) of the mechanism probabilities :func:`choose_families`
+    chose, out of fold: the chosen family's, temperature-scaled out of fold when the choice scales them; from
+    ``kept``, the probabilities :func:`compare_families` kept."""
+    proba, scaled = kept[choice["mechanism"]["family"]]
+    return calibration_table(table["mechanism"], proba if choice["mechanism"]["temperature"] is None else scaled, bins)
 
 
 def choice_lines(choice: dict) -> list[str]:

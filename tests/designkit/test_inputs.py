@@ -245,3 +245,14 @@ def test_the_readme_names_only_flags_the_commands_take():
     for command, flags in named.items():
         known = {o for action in commands[command]._actions for o in action.option_strings}
         assert flags <= known, (command, flags - known)
+
+
+def test_select_prints_the_reliability_table_of_its_choice(synthetic_store, capsys):
+    from designkit.data import training_table
+
+    assert designkit_main(["select", "--root", str(synthetic_store)]) == 0
+    out = capsys.readouterr().out
+    assert "reliability of the chosen mechanism probabilities, leave-one-theta/phi-out" in out
+    table = out.split("frequency of that letter):\n", 1)[1].split("\nin use by designkit")[0].splitlines()
+    assert table[0].split() == ["bin_low", "bin_high", "count", "confidence", "accuracy"] and len(table) == 6
+    assert sum(int(line.split()[2]) for line in table[1:]) == len(training_table(root=synthetic_store))

@@ -166,3 +166,22 @@ def test_choose_families_counts_the_rule_s_ends_as_inside_and_never_takes_a_scor
         choose_families(pd.DataFrame())
     with pytest.raises(ValueError, match="ece_max must be a number in"):
         choose_families(scores, ece_max=True)
+
+
+def test_the_reliability_of_the_choice_is_that_of_its_probabilities_as_chosen():
+    from designkit.selection import reliability_of_choice
+
+    table = pd.DataFrame({"mechanism": ["R", "R", "B", "I"]})
+    # as they are: top letters R (0.9), R (0.6), B (0.7), R (0.55, wrong); scaled: other confidences
+    plain = np.array([[0.9, 0.05, 0.03, 0.02], [0.6, 0.2, 0.1, 0.1], [0.1, 0.1, 0.7, 0.1], [0.55, 0.05, 0.1, 0.3]])
+    scaled = np.array([[0.7, 0.1, 0.1, 0.1], [0.45, 0.2, 0.2, 0.15], [0.2, 0.2, 0.5, 0.1], [0.2, 0.1, 0.1, 0.6]])
+    kept = {"gaussian_process": (plain, scaled)}
+    as_they_are = {"mechanism": {"family": "gaussian_process", "temperature": None}}
+    tempered = {"mechanism": {"family": "gaussian_process", "temperature": 1.8}}
+    a = reliability_of_choice(table, as_they_are, kept, bins=2).set_index("bin_low")
+    b = reliability_of_choice(table, tempered, kept, bins=2).set_index("bin_low")
+    # bins [0, 0.5) and [0.5, 1]: as they are all four in the upper bin, 3 of 4 right
+    assert (a.loc[0.0, "count"], a.loc[0.5, "count"]) == (0, 4) and a.loc[0.5, "accuracy"] == 0.75
+    # scaled: 0.45 in the lower bin (right), 0.7, 0.5, 0.6 in the upper (all right)
+    assert (b.loc[0.0, "count"], b.loc[0.5, "count"]) == (1, 3) and b.loc[0.5, "accuracy"] == 1.0
+    assert b.loc[0.5, "confidence"] == pytest.approx((0.7 + 0.5 + 0.6) / 3)
