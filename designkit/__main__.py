@@ -24,8 +24,7 @@ def _ask(args):
     return recommend_slit(args.r_star, args.theta, args.phi, objective=args.objective, probability=args.probability,
                           holding=args.holding, retained=retained, E_K_level=args.ek_level,
                           on_outside=args.on_outside, release=args.release, root=args.root, fidelity=args.fidelity,
-                          workers=args.workers, progress=not getattr(args, "json", False) or args.dry_run,
-                          dry_run=args.dry_run)
+                          workers=args.workers, progress=True, dry_run=args.dry_run)  # on stderr: stdout keeps --json's
 
 
 def _recommend(args) -> int:

@@ -276,5 +276,7 @@ def test_command_line_says_how_to_resume_after_ctrl_c(tmp_path, monkeypatch, cap
     assert "fresh runs are stored in" in err and "run the same command again" in err
     assert "Traceback" not in err
     assert designkit_main(argv + ["--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
+    said = capsys.readouterr()
+    out = json.loads(said.out)                                   # stdout holds the JSON alone ...
     assert (out["source"], out["origin"], out["release"]) == ("dem", "user", "v0-dem1")
+    assert "plan:" in said.err                                   # ... and stderr the plan of the runs it made
