@@ -106,6 +106,7 @@ def _path(text: str) -> str:
 def _query_arguments(p) -> None:
     from dem.constitutive import max_repose_angle, repose_angle_range
 
+    from .common import FRACTION_CLIP
     from .recommend import FRESH_RUN_FIDELITIES, OBJECTIVE_DEFAULTS, OBJECTIVES, ON_OUTSIDE
 
     d = OBJECTIVE_DEFAULTS
@@ -124,12 +125,14 @@ def _query_arguments(p) -> None:
                         f"(default {d['full_retention']['probability']})")
     p.add_argument("--holding", type=float, default=None,
                    help=f"full_retention: least E_m [-] of a delayed clog (P or B) that counts as stopping them, "
-                        f"0 to 1 (default {d['full_retention']['holding']})")
+                        f"0 to 1; the models predict at most {1 - FRACTION_CLIP:g} "
+                        f"(default {d['full_retention']['holding']})")
     p.add_argument("--retained", type=float, nargs=2, metavar=("LOW", "HIGH"), default=None,
                    help=f"progressive: range of E_m [-] of an opening that keeps filtering, 0 <= LOW < HIGH <= 1 "
                         f"(default {d['progressive']['retained'][0]} {d['progressive']['retained'][1]})")
     p.add_argument("--ek-level", type=float, default=None,
-                   help=f"energy_breaking: least E_K [-], 0 to 1 (default {d['energy_breaking']['E_K_level']})")
+                   help=f"energy_breaking: least E_K [-], 0 to 1; the models predict at most {1 - FRACTION_CLIP:g} "
+                        f"(default {d['energy_breaking']['E_K_level']})")
     p.add_argument("--on-outside", default="simulate", choices=ON_OUTSIDE,
                    help="outside the sampled region: simulate (print the plan, run the DEM in a user store, then "
                         "answer) or raise (refuse) (default simulate)")

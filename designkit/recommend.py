@@ -34,8 +34,9 @@ energy-breaking band that reaches the widest sampled opening (a wider one may me
 an answer from the user's own runs, a development release or runs at another fidelity than the article's,
 and not-final runs next to the band (cut by the time limit while the slit still drained, so their E_m and
 mechanism may change with a longer run: :func:`not_final_near` says which runs count, :func:`not_final_caveat`
-what the warning says), and a verdict (met, or not met) that fewer than :data:`VERDICT_AGREEMENT` of the
-bootstrap refits reach (:func:`uncertain_verdict_caveat`). The training table keeps not-final runs
+what the warning says), a verdict (met, or not met) that fewer than :data:`VERDICT_AGREEMENT` of the
+bootstrap refits reach (:func:`uncertain_verdict_caveat`), and a level of E_m or E_K above what the models can
+predict (:func:`unreachable_level_caveat`). The training table keeps not-final runs
 (:mod:`designkit.data` says why).
 
 E_m and E_K are given at the centre of the band with a 90 % interval: the regressors are fitted in the logit
@@ -77,7 +78,7 @@ from database.release import list_releases
 from database.sweep import INT64_MAX
 from dem.constitutive import friction_from_repose_angle, max_repose_angle
 
-from .common import MECHANISMS, Z90
+from .common import FRACTION_CLIP, MECHANISMS, Z90
 from .stores import (FRESH_RUN_NOTE, WORK_DIR, Located, check_release_name, check_root, copy_release_parts,
                      is_fresh_run_release, locate, shipped_root, user_store_root)
 from .surrogate import load_surrogate
@@ -86,7 +87,8 @@ __all__ = ["Recommendation", "OutsideSampledRegion", "DryRun", "FreshRunPlan", "
            "FreshRunsInterrupted", "scan_openings", "band_edge_intervals", "recommend_slit", "select_band",
            "Band", "caveats", "OBJECTIVES", "OBJECTIVE_DEFAULTS", "BAND_RULES", "objective_parameters",
            "stop_probability", "S_OVER_R_STEP", "FRESH_RUN_FIDELITIES", "R_STAR_RANGE", "not_final_near",
-           "not_final_caveat", "uncertain_verdict_caveat", "VERDICT_AGREEMENT", "NEAREST_TOLERANCE"]
+           "not_final_caveat", "uncertain_verdict_caveat", "unreachable_level_caveat", "VERDICT_AGREEMENT",
+           "NEAREST_TOLERANCE"]
 
 OBJECTIVES = ("full_retention", "progressive", "energy_breaking")
 #: the parameters of each objective's rule and their defaults (module docstring)
@@ -599,6 +601,21 @@ def not_final_near(table, region, theta_over_phi: float, phi: float, s_over_r_mi
     return found.sort_values(["theta_over_phi", "s_over_r"])
 
 
+def unreachable_level_caveat(objective: str, params: dict) -> list[str]:
+    """The warning of a level of E_m or E_K that the models' central values hardly pass: they are fitted on the
+    logit of the fraction clipped to [ε, 1 − ε] (ε = :data:`designkit.common.FRACTION_CLIP`), so a ``holding``
+    or ``E_K_level`` above 1 − ε is met by almost no opening; saying what to do. Empty otherwise."""
+    top = 1.0 - FRACTION_CLIP
+    name, value = {"full_retention": ("holding", params.get("holding")),
+                   "energy_breaking": ("E_K_level", params.get("E_K_level"))}.get(objective, (None, None))
+    if value is None or value <= top:
+        return []
+    what = ("no delayed clog (P or B) counts as stopping the boulders, only rapid clogging R"
+            if name == "holding" else "almost no opening can meet it")
+    return [f"{name} = {value:g} is above {top:g}, the highest fraction the models are fitted to (the logit of the "
+            f"runs' fractions clipped to [{FRACTION_CLIP:g}, {top:g}]): {what}. Ask for at most {top:g}"]
+
+
 def uncertain_verdict_caveat(met: bool, met_fraction: float | None, *, theta: float, phi: float,
                              s_over_r: float, objective: str) -> list[str]:
     """The warning of an answer whose verdict (the objective met, or not) fewer than :data:`VERDICT_AGREEMENT`
@@ -906,6 +923,7 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
                     fidelities=surrogate.table["fidelity"], origin=located.origin, store=located.root)
     warn += not_final_caveat(not_final_near(surrogate.table, surrogate.region, theta_over_phi, phi, float(grid[i]),
                                             float(grid[j])), surrogate.release)
+    warn += unreachable_level_caveat(objective, params)
     warn += uncertain_verdict_caveat(band.met, edges.get("met_fraction"), theta=theta, phi=phi,
                                      s_over_r=float(grid[j]), objective=objective)
     return Recommendation(

@@ -142,3 +142,16 @@ def test_the_answer_carries_the_warning_of_an_uncertain_verdict(synthetic_store,
     rec = recommend.recommend_slit(0.5, 20.0, 30.0, objective="full_retention", root=synthetic_store)
     said = [w for w in rec.warnings if "refitted to resampled runs" in w]
     assert len(said) == 1 and "50 %" in said[0] and rec.band_met_fraction == 0.5
+
+
+def test_a_level_above_what_the_models_predict_is_named_with_what_to_ask_for():
+    from designkit.common import FRACTION_CLIP
+    from designkit.recommend import unreachable_level_caveat
+
+    top = 1.0 - FRACTION_CLIP
+    assert unreachable_level_caveat("full_retention", {"probability": 0.9, "holding": top}) == []
+    assert unreachable_level_caveat("progressive", {"retained": (0.3, 0.99)}) == []
+    (held,) = unreachable_level_caveat("full_retention", {"probability": 0.9, "holding": 0.99})
+    assert held.startswith(f"holding = 0.99 is above {top:g}") and "only rapid clogging R" in held
+    (level,) = unreachable_level_caveat("energy_breaking", {"E_K_level": 0.995})
+    assert level.startswith("E_K_level = 0.995") and f"Ask for at most {top:g}" in level
