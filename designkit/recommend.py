@@ -534,8 +534,9 @@ def select_band(objective: str, s_over_r, proba, E_m, E_K, **parameters) -> Band
     notes = []
     if j == len(s) - 1 and objective in ("full_retention", "energy_breaking") and rule == "as_asked":
         notes.append(f"the band reaches the widest sampled opening S/r = {s[-1]:g}: a wider opening may meet the "
-                     f"objective too; to know, run wider openings (python -m designkit recommend with a release "
-                     f"that samples them) before choosing one wider than S/r = {s[-1]:g}")
+                     f"objective too; to know, run wider openings at this slope before choosing one wider than "
+                     f"S/r = {s[-1]:g}: a few seeds of `python -m dem run slit-dam --theta THETA --phi PHI "
+                     f"--s-over-r S_OVER_R --seed N --out DIR`, and the undisturbed run (--no-barrier)")
     return Band(int(i), int(j), float(s[i]), float(s[j]), rule, tuple(notes), rule == "as_asked", why)
 
 
@@ -563,7 +564,8 @@ def caveats(theta_over_phi: float, *, release: str, note: str, fidelities, origi
         if fidelities != ["paper"]:
             what.append(f"its runs are at fidelity {', '.join(fidelities)}, not the article's")
         warn.append(f"{' and '.join(what)}: treat the band as indicative, and confirm the chosen opening with a "
-                    f"reviewed release or runs at fidelity 'paper' (the book's fidelity chapter says what changes)")
+                    f"reviewed release or runs at fidelity 'paper' (`python -m dem run slit-dam --fidelity paper "
+                    f"...`; the book's fidelity chapter says what changes)")
     return warn
 
 
@@ -649,7 +651,8 @@ def not_final_caveat(near, release: str) -> list[str]:
     return [f"{len(near)} run(s) of release {release!r} next to this band were cut by the time limit while the slit "
             f"still drained (not final: {where}): their E_m and mechanism may change in a longer run (a late arch "
             f"reads as ineffective), and the band with them; before choosing an opening there, rerun those points "
-            f"with a longer max_time or the settled stop rule (settle_fraction, settle_duration) into a new release"]
+            f"with a longer time limit (`python -m dem run slit-dam --theta THETA --phi PHI --s-over-r S_OVER_R "
+            f"--max-time 300 --out DIR`, or a sweep of them with max_time = 300 into a new release)"]
 
 
 # -- fresh runs ---------------------------------------------------------------------------------------------------

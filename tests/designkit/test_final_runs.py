@@ -90,7 +90,7 @@ def test_the_caveat_names_the_runs_and_what_to_do():
     assert not_final_caveat(HAND.iloc[0:0], "v0") == []
     (text,) = not_final_caveat(HAND.iloc[[6, 7]], "v0")
     assert "2 run(s) of release 'v0'" in text and "theta = 30 deg at S/r = 6, 8" in text
-    assert "max_time" in text and "settle_fraction" in text
+    assert "--max-time 300" in text and "max_time = 300" in text    # a flag of dem run and a key of a sweep
 
 
 def test_an_answer_warns_of_cut_runs_inside_its_band(cut_narrow):
