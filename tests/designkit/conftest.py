@@ -44,9 +44,9 @@ def _outcomes(theta: float, s_over_r: float | None, seed: int) -> dict:
 
 
 def synthetic_result(theta: float, s_over_r: float | None, seed: int = 1, phi: float = 30.0, E_m_of=None,
-                     E_K_of=None) -> dict:
+                     E_K_of=None, mechanism_of=None) -> dict:
     """A stored-run result at (theta, phi, S/r, seed) following the synthetic truth (None: undisturbed run), or
-    with E_m = ``E_m_of(theta, s_over_r)`` (and likewise E_K) when given."""
+    with E_m = ``E_m_of(theta, s_over_r)`` (and likewise E_K and the mechanism) when given."""
     no_barrier = s_over_r is None
     outcomes = _outcomes(theta, s_over_r, seed)
     if not no_barrier:
@@ -54,6 +54,8 @@ def synthetic_result(theta: float, s_over_r: float | None, seed: int = 1, phi: f
             outcomes["E_m"] = float(E_m_of(theta, s_over_r))
         if E_K_of is not None:
             outcomes["E_K"] = float(E_K_of(theta, s_over_r))
+        if mechanism_of is not None:
+            outcomes["mechanism"] = mechanism_of(theta, s_over_r)
     settings = {"theta": theta, "phi": phi, "s_over_r": 4.0 if no_barrier else s_over_r, "seed": seed,
                 "fidelity": "quick", "no_barrier": no_barrier, "r": 0.05, "W": 1.9, "H": 1.35,
                 "barrier_thickness": 0.2, "dt": 2e-4, "max_time": 60.0, "n_grains": 7640}
@@ -61,16 +63,17 @@ def synthetic_result(theta: float, s_over_r: float | None, seed: int = 1, phi: f
 
 
 def make_store(root: Path, *, note: str = "development release: synthetic runs for the tests", replicates=True,
-               physics_version: int | None = None, E_m_of=None, E_K_of=None) -> Path:
-    """A store at ``root`` with release v0 of the synthetic grid (φ = 30°, THETAS × S_OVER_R, their undisturbed
-    runs, and with ``replicates`` a second seed at θ = 35°); ``E_m_of``, ``E_K_of``: other truths
-    (:func:`synthetic_result`)."""
+               physics_version: int | None = None, E_m_of=None, E_K_of=None, mechanism_of=None, thetas=THETAS,
+               openings=S_OVER_R) -> Path:
+    """A store at ``root`` with release v0 of the synthetic grid (φ = 30°, ``thetas`` × ``openings``, default
+    THETAS × S_OVER_R, their undisturbed runs, and with ``replicates`` a second seed at θ = 35°); ``E_m_of``,
+    ``E_K_of``, ``mechanism_of``: other truths (:func:`synthetic_result`)."""
     store = database.Store(root)
-    other = {"E_m_of": E_m_of, "E_K_of": E_K_of}
-    results = [synthetic_result(t, None) for t in THETAS]
-    results += [synthetic_result(t, s, **other) for t in THETAS for s in S_OVER_R]
+    other = {"E_m_of": E_m_of, "E_K_of": E_K_of, "mechanism_of": mechanism_of}
+    results = [synthetic_result(t, None) for t in thetas]
+    results += [synthetic_result(t, s, **other) for t in thetas for s in openings]
     if replicates:
-        results += [synthetic_result(35.0, s, seed=2, **other) for s in S_OVER_R]
+        results += [synthetic_result(35.0, s, seed=2, **other) for s in openings]
     if physics_version is not None:
         results = [{**r, "physics_version": physics_version} for r in results]
     store.append_many(results)
