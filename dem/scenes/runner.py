@@ -200,6 +200,22 @@ def load_state(out_dir: Path) -> tuple[Simulation, dict] | None:
 _STEPPED_IN_THIS_PROCESS = False  # whether observe() has stepped a chunk in this process (the kernels are loaded)
 
 
+# [s] compiling a run's kernels into an empty cache, measured on a 2-core AMD EPYC VM (Zen 5) with both cores busy:
+# a smoke run of 300 grains (serial kernels only) 32 s, one of 2,500 grains on two threads (the threaded ones too)
+# 56 s; a quiet machine takes less
+COMPILE_SECONDS = {"serial": 30, "threaded": 60}
+
+
+def _compile_seconds(sim) -> int:
+    """What compiling the kernels a run needs takes, about (:data:`COMPILE_SECONDS`): the threaded kernels are
+    compiled too when the run steps on several threads, with grains enough for them."""
+    import numba
+
+    threads = sim.threads if sim.threads is not None else numba.config.NUMBA_NUM_THREADS
+    threaded = threads > 1 and sim.n_particles >= sim.parallel_threshold
+    return COMPILE_SECONDS["threaded" if threaded else "serial"]
+
+
 def observe(sim: Simulation, *, interval: float, max_time: float, record: Callable[[Simulation], None],
             should_stop: Callable[[Simulation], str | None], dt: float, max_steps: int | None = None,
             progress: bool = False, describe: Callable[[Simulation], dict] | None = None,
@@ -212,7 +228,8 @@ def observe(sim: Simulation, *, interval: float, max_time: float, record: Callab
     The progress bar (``progress``) runs to the end ``estimate_end(sim)`` foresees [s of simulated time], or to
     ``max_time`` while it foresees none, and says which ("end ~" or "to the time limit"); its time left is
     tqdm's, at the wall rate so far. Until the first chunk has been stepped in this process it says that the
-    numba kernels are being loaded, or compiled when this engine version's cache holds none (about 40 s).
+    numba kernels are being loaded, or compiled when this engine version's cache holds none
+    (:func:`_compile_seconds`).
 
     ``wall_seconds`` is the time spent stepping (measurements excluded); ``particle_steps`` is the sum over
     steps of the grains present. ``checkpoint(wall_seconds, particle_steps)``, given the cost of this call's
@@ -232,7 +249,7 @@ def observe(sim: Simulation, *, interval: float, max_time: float, record: Callab
         elif kernel_cache_warm():
             desc = "loading the numba kernels"
         else:
-            desc = "compiling the numba kernels (once per engine version, about 40 s)"
+            desc = f"compiling the numba kernels (once per engine version, about {_compile_seconds(sim)} s)"
         bar = tqdm(total=round(max_time, 3), unit="s", desc=desc, dynamic_ncols=True,
                    bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}{postfix}]")
         bar.update(round(sim.time, 3))

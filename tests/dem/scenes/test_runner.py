@@ -159,12 +159,26 @@ def test_the_progress_bar_names_the_kernels_first_and_runs_to_the_stop_rules_end
     params = SlitDamParameters(fidelity="tiny", theta=35.0, no_barrier=True, max_time=1.0)
     run_slit_dam(params, tmp_path / "a", progress=True)
     first = capsys.readouterr().err
-    assert "compiling the numba kernels" in first and "to the time limit" in first
+    assert "compiling the numba kernels (once per engine version, about 30 s)" in first   # 300 grains: serial
+    assert "to the time limit" in first
     # the tiny front reaches the barrier's place within the first second: from then on the end is foreseen
     run_slit_dam(SlitDamParameters(fidelity="tiny", theta=35.0, no_barrier=True), tmp_path / "b", progress=True)
     second = capsys.readouterr().err
     assert "compiling" not in second and "loading" not in second
     assert "end=~" in second
+
+
+def test_the_compile_time_said_is_the_threaded_kernels_only_when_a_run_steps_on_them():
+    from types import SimpleNamespace
+
+    def sim(threads, n):
+        return SimpleNamespace(threads=threads, n_particles=n, parallel_threshold=2000)
+
+    serial, threaded = runner.COMPILE_SECONDS["serial"], runner.COMPILE_SECONDS["threaded"]
+    assert serial < threaded
+    assert runner._compile_seconds(sim(1, 7640)) == serial          # one thread: the serial kernels only
+    assert runner._compile_seconds(sim(2, 300)) == serial           # too few grains for the threaded ones
+    assert runner._compile_seconds(sim(2, 7640)) == threaded
 
 
 def test_the_kernel_cache_is_warm_once_it_holds_an_index_file(tmp_path, monkeypatch):
