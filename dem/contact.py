@@ -26,7 +26,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 from .kernels import contact_law as slots
 
@@ -89,6 +88,8 @@ def clamped_restitution(zeta: float) -> float:
         if t_hi > 1e4:
             raise RuntimeError(f"clamped contact does not end for zeta={zeta}")
     t_lo = t_hi / 1.5 if t_hi > 0.1 else 1e-12
+    from scipy.optimize import brentq  # here, not at the top: scipy.optimize costs about 1 s to import
+
     t_star = brentq(force, t_lo, t_hi, xtol=1e-15, rtol=1e-15)
     return -xdot(t_star)
 
@@ -98,6 +99,8 @@ def clamped_damping_ratio(restitution: float) -> float:
     _check_restitution(restitution)
     if restitution == 1.0:
         return 0.0
+    from scipy.optimize import brentq
+
     return brentq(lambda z: clamped_restitution(z) - restitution, 1e-9, 50.0, xtol=1e-14, rtol=1e-14)
 
 
