@@ -353,7 +353,7 @@ assert "sklearn" not in sys.modules, "import designkit imported scikit-learn"
 designkit.surrogate.DEFAULT_TEMPERATURE_SCALED = sys.argv[2] == "scaled"
 rec = designkit.recommend_slit(0.4, 28.0, 30.0, root=sys.argv[1], on_outside="raise")
 print(json.dumps({"answer": rec.to_dict(), "sklearn": sorted(m for m in sys.modules if m.split(".")[0] == "sklearn"),
-                  "matplotlib": "matplotlib" in sys.modules}))
+                  "matplotlib": "matplotlib" in sys.modules, "scipy.optimize": "scipy.optimize" in sys.modules}))
 """
 
 
@@ -378,7 +378,7 @@ def test_an_answer_from_the_cache_imports_no_scikit_learn_and_is_the_refit_answe
     done = subprocess.run([sys.executable, "-c", CHILD, str(synthetic_store), probabilities], env=env,
                           capture_output=True, text=True, check=True)
     child = json.loads(done.stdout.strip().splitlines()[-1])
-    assert child["sklearn"] == [] and not child["matplotlib"]
+    assert child["sklearn"] == [] and not child["matplotlib"] and not child["scipy.optimize"]   # slow imports
     assert child["answer"] == json.loads(json.dumps(here))
 
 
