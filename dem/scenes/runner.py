@@ -93,6 +93,30 @@ def rest_rule_end(t, K, level: float, below_since: float | None, rest_duration: 
     return min(max(t_below + rest_duration, earliest), latest)
 
 
+def drain_rule_end(t, n_upstream, *, earliest: float = 0.0, latest: float = math.inf, fit_span: float = 2.0,
+                   min_samples: int = 5) -> float | None:
+    """When the drained rule (no grain left upstream) is expected to end a run [s of simulated time], for the
+    progress bar's time left.
+
+    t, n_upstream: the observation times [s] (rising) and the grains upstream of the barrier so far. If they fell
+    over the last ``fit_span`` [s] of observations (at least ``min_samples``; a least-squares line), the time the
+    line reaches zero; clipped to [``earliest``, ``latest``]; ``t[-1]`` when none is left; None while they do not
+    fall or there are too few samples."""
+    if len(t) and n_upstream[-1] == 0:
+        return min(max(float(t[-1]), earliest), latest)
+    if len(t) < min_samples:
+        return None
+    first = bisect.bisect_left(t, t[-1] - fit_span)
+    t = np.asarray(t[first:], dtype=float)
+    n = np.asarray(n_upstream[first:], dtype=float)
+    if len(t) < min_samples:
+        return None
+    slope = np.polyfit(t, n, 1)[0]
+    if not (slope < 0.0):
+        return None
+    return min(max(t[-1] + n[-1] / -slope, earliest), latest)
+
+
 def at_rest(state: dict, time: float, duration: float) -> bool:
     """True once the kinetic energy has stayed below its rest level for ``duration`` [s]."""
     return state["below_since"] is not None and time - state["below_since"] >= duration

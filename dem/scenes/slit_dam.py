@@ -68,7 +68,7 @@ from ..provenance import provenance, utc_now
 from .parameters import check_range, jsonable_settings, setting, validate
 from .presets import SLIT_DAM_PRESETS, fidelity_settings
 from .runner import (CHECKPOINT, RESULT, CheckpointExists, Observer, at_rest, check_out_dir, check_run_options,
-                     rest_rule_end, run_scene, track_rest, write_outputs)
+                     drain_rule_end, rest_rule_end, run_scene, track_rest, write_outputs)
 
 G = 9.81
 N_LAYERS = 10
@@ -666,13 +666,17 @@ class SlitDamScene:
                     "K": f"{state['K'][-1]:.3g} J" if state["K"] else "-"}
 
         def estimate_end(s: Simulation):
-            # the rest rule's foreseen end (dem.scenes.runner.rest_rule_end), not before the stop rule's window
-            # closes; none before the front has reached the barrier (or the barrier's place)
+            # the earlier of the rest rule's and the drained rule's foreseen ends (dem.scenes.runner.rest_rule_end,
+            # drain_rule_end), not before the stop rule's window closes; none before the front has reached the
+            # barrier (or the barrier's place)
             start = window_end()
             if start is None or not state["K"]:
                 return None
-            return rest_rule_end(state["t"], state["K"], rest_level(state["n_upstream"][-1]), state["below_since"],
-                                 params.rest_duration, earliest=start, latest=params.max_time)
+            ends = [rest_rule_end(state["t"], state["K"], rest_level(state["n_upstream"][-1]), state["below_since"],
+                                  params.rest_duration, earliest=start, latest=params.max_time),
+                    drain_rule_end(state["t"], state["n_upstream"], earliest=start, latest=params.max_time)]
+            ends = [end for end in ends if end is not None]
+            return min(ends) if ends else None
 
         return Observer(record=record, should_stop=should_stop, describe=describe, estimate_end=estimate_end,
                         interval=params.observe_interval, max_time=params.max_time, dt=params.dt)

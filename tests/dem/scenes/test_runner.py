@@ -147,6 +147,18 @@ def test_the_rest_rule_end_follows_an_exponential_decay_of_K_to_its_level():
     assert rest_rule_end(t[:3], K[:3], 1.0, None, 1.0) is None  # too few observations
 
 
+def test_the_drained_rule_end_follows_the_grains_leaving_the_upstream_region():
+    from dem.scenes.runner import drain_rule_end
+
+    t = np.arange(0.0, 3.0 + 1e-9, 0.1)
+    n = 1000.0 - 100.0 * t                    # 100 grains a second: none left at 10 s
+    assert drain_rule_end(t, n) == pytest.approx(10.0, rel=1e-9)
+    assert drain_rule_end(t, n, earliest=12.0) == 12.0 and drain_rule_end(t, n, latest=8.0) == 8.0
+    assert drain_rule_end(t, np.r_[n[:-1], 0.0]) == pytest.approx(3.0)  # none left now: it ends now
+    assert drain_rule_end(t, np.full_like(t, 500.0)) is None            # not draining: not foreseeable
+    assert drain_rule_end(t[:3], n[:3]) is None                          # too few observations
+
+
 def test_the_progress_bar_names_the_kernels_first_and_runs_to_the_stop_rules_end(tmp_path, capsys, monkeypatch):
     import functools
 
