@@ -1,13 +1,14 @@
 """The first load of a release's surrogates, by phase, on a synthetic table of a sweep's size and shape.
 
 A release's first load on a machine fits everything the caches later hold (:mod:`designkit.surrogate`): the
-classifier and the two regressors, the two interval factors (a leave-one-slope-out fit per slope and target),
-the temperature when the probabilities are scaled (a leave-one-slope-out fit of the classifier per slope), and
-the bootstrap refits; then the size of its model cache entry and the time of an answer once loaded. Its cost grows with the release's runs much faster than linearly (Gaussian processes), so it
-is measured before a release of a new size ships, on a table of that size: one run per point of the sweep file,
-outcomes drawn from a stated synthetic truth (the mechanism R, P, B, I by bands of S/r that move with θ/φ, with
-noise; E_m and E_K falling linearly with S/r, with noise), so that the fits meet replicates that disagree as a
-campaign's do. The times are wall clock on one BLAS thread, as designkit fits.
+classifier and the two regressors, the two interval factors (a leave-one-slope-out fit per slope and target), the
+temperature when the probabilities are scaled (a leave-one-slope-out fit of the classifier per slope), and the
+bootstrap refits; then the size of its model cache entry and the time of an answer once loaded. Its cost grows with
+the release's runs much faster than linearly (Gaussian processes), so it is measured before a release of a new size
+ships, on a table of that size: one run per point of the sweep file, outcomes drawn from a stated synthetic truth
+(the mechanism R, P, B, I by bands of S/r that move with θ/φ, with noise; E_m and E_K falling linearly with S/r,
+with noise), so that the fits meet replicates that disagree as a campaign's do. The times are wall clock on one BLAS
+thread, as designkit fits.
 
     python -m benchmarks.first_load [--sweep database/sweeps/v1.toml] [--classifier NAME] [--regressor NAME]
 

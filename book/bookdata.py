@@ -86,30 +86,37 @@ def v1_table() -> dict:
 
 
 def v1_campaign(v1: dict) -> dict | None:
-    """What the campaign of release v1 has run so far, from :func:`v1_table`'s result: the runs of its commits
-    and preset on its sweep's lines (barrier and undisturbed, failed ones included), and their cost.
+    """What the campaign of release v1 has run so far, from :func:`v1_table`'s result: the runs at its preset
+    and physics on its sweep's lines (barrier and undisturbed, failed ones included), of every commit (the status
+    table counts them per commit), and their cost.
 
     Returns None before any run, else a dict: ``rows`` (the store rows), ``planned`` (barrier runs of the initial
     sweep per φ), ``stored`` (barrier runs stored per φ), and the numbers of the status table (``summary``)."""
     import database
     from database.sweep import load_sweep
 
-    if v1["table"] is None or v1["runs"] is None:
+    if v1["runs"] is None or not V1_SWEEP.exists():
         return None
     sweep = load_sweep(V1_SWEEP)
     lines = {(round(p["theta"] / p["phi"], 6), round(p["phi"], 6)) for p in sweep.points}
-    commits = set(v1["runs"].loc[v1["runs"]["run_id"].isin(set(v1["table"]["run_id"])), "git_commit"])
     every = database.load(database.WORKING, root=STORE, physics_version=sweep.physics_version, include_failed=True)
     on_lines = every.apply(lambda r: (round(r["theta"] / r["phi"], 6), round(r["phi"], 6)) in lines, axis=1)
-    rows = every[every["git_commit"].isin(commits) & (every["fidelity"] == sweep.fidelity) & on_lines]
+    rows = every[on_lines.astype(bool) & (every["fidelity"] == sweep.fidelity)]
+    if rows.empty:
+        return None
+    ok = rows["status"] == "ok"
     barrier = rows[~rows["no_barrier"].astype(bool)]
     walls = barrier["wall_seconds"].astype(float)
     start, end = rows["start_utc"].min(), rows["end_utc"].max()
     planned = {}
     for p in sweep.points:
         planned[float(p["phi"])] = planned.get(float(p["phi"]), 0) + 1
+    cut = ok & ~rows["final"].astype(bool)  # a failed run is not final either: counted as failed only
     summary = {"runs": len(rows), "barrier runs": len(barrier), "undisturbed runs": int(rows["no_barrier"].sum()),
-               "failed": int((rows["status"] != "ok").sum()), "not final": int((~rows["final"].astype(bool)).sum()),
+               "commits": ", ".join(f"{c[:7]} ({n})" for c, n in rows["git_commit"].value_counts().items()),
+               "failed": int((~ok).sum()),
+               "barrier runs not final": int((cut & ~rows["no_barrier"].astype(bool)).sum()),
+               "undisturbed runs not final": int((cut & rows["no_barrier"].astype(bool)).sum()),
                "core-hours": round(float(rows["wall_seconds"].sum()) / 3600.0, 1),
                "barrier run, mean [s]": round(float(walls.mean()), 0) if len(walls) else None,
                "barrier run, median [s]": round(float(walls.median()), 0) if len(walls) else None,

@@ -57,8 +57,9 @@ if "NUMBA_CACHE_DIR" not in _os.environ:
 def kernel_cache_warm() -> bool:
     """Whether numba's cache folder (this engine version's, the user's NUMBA_CACHE_DIR, or numba's default
     beside the sources) holds any compiled kernel (index files ``*.nbi``), the hint a progress bar gives: a first
-    run then loads its kernels in seconds instead of compiling them for about 40 s, unless the cache is shared
-    with other code or holds only some of the kernels (a first threaded run after serial ones, say)."""
+    run then loads its kernels in seconds instead of compiling them (30 to 60 s,
+    ``dem.scenes.runner.COMPILE_SECONDS``), unless the cache is shared with other code or holds only some of the
+    kernels (a first threaded run after serial ones, say)."""
     folder = _numba.config.CACHE_DIR or _Path(__file__).resolve().parent
     try:
         return any(_Path(folder).rglob("*.nbi"))

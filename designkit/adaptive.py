@@ -171,8 +171,10 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
     sweep = initial if isinstance(initial, Sweep) else load_sweep(initial)
     batch_dir = Path(batch_dir)
     batch_dir.mkdir(parents=True, exist_ok=True)
+    dirty = None  # the work tree's state of the runs that count (None: an explicit commit, any state)
     if commit == "current":
-        commit = (campaign.get("provenance") or current_provenance())["git_commit"]
+        provenance = campaign.get("provenance") or current_provenance()
+        commit, dirty = provenance["git_commit"], bool(provenance.get("git_dirty"))
     report = AdaptiveReport()
     # the batches share the initial sweep's undisturbed runs, whatever the parameters class makes of a sweep
     if campaign.get("parameters_cls") is None:
@@ -193,11 +195,11 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
         try:
             runs = database.load(database.WORKING, root=root, physics_version=_physics(sweep, campaign))
         except database.ReleaseError:
-            return runs_of_commits(pd.DataFrame(columns=["git_commit"]))
+            return runs_of_commits(pd.DataFrame(columns=["git_commit", "git_dirty"]))
         return runs_of_commits(runs[runs["run_id"].isin(set(campaign_table(runs, sweep, None)["run_id"]))])
 
     if commit is not None:
-        _warn_of_other_commits(table_of_any_commit(), commit)
+        _warn_of_other_commits(table_of_any_commit(), commit, dirty)
     show = campaign.get("progress", True)
     if campaign.get("client") is not None:
         parallel = sum(campaign["client"].nthreads().values()) or None  # the cluster's worker threads
@@ -271,21 +273,28 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
             return report
 
 
-def runs_of_commits(runs: pd.DataFrame) -> dict[str, int]:
-    """Runs per git commit of a store frame."""
-    return {str(c): int(n) for c, n in runs["git_commit"].value_counts().items()}
+def runs_of_commits(runs: pd.DataFrame) -> dict[tuple[str, bool], int]:
+    """Runs per (git commit, work tree with changes) of a store frame."""
+    dirty = runs["git_dirty"].astype(bool) if "git_dirty" in runs else pd.Series(False, index=runs.index)
+    counts = pd.DataFrame({"c": runs["git_commit"].astype(str), "d": dirty}).value_counts()
+    return {(str(c), bool(d)): int(n) for (c, d), n in counts.items()}
 
 
-def _warn_of_other_commits(by_commit: dict[str, int], commit: str) -> None:
-    """Warn when the store holds barrier runs of the campaign's lines at commits other than ``commit``: the run
-    ids hash the commit, so they do not count here and the campaign runs their points again."""
-    others = {c: n for c, n in by_commit.items() if c != commit}
+def _state(commit: str, dirty: bool | None) -> str:
+    return commit[:7] + (", with changes" if dirty else "")
+
+
+def _warn_of_other_commits(by_commit: dict[tuple[str, bool], int], commit: str, dirty: bool | None) -> None:
+    """Warn when the store holds barrier runs of the campaign's lines at commits other than ``commit``, or from a
+    work tree in another state than ``dirty`` (None: any): the run ids hash the commit and the dirty flag, so they
+    do not count here and the campaign runs their points again."""
+    others = {key: n for key, n in by_commit.items() if key[0] != commit or (dirty is not None and key[1] != dirty)}
     if others:
-        listed = ", ".join(f"{c[:7]} ({n})" for c, n in sorted(others.items(), key=lambda cn: -cn[1]))
-        warnings.warn(f"the store holds {sum(others.values())} barrier runs of this campaign's lines at other "
-                      f"commits ({listed}), which do not count at this commit ({commit[:7]}): their points are run "
-                      f"again here. To continue a campaign, run it from a clean work tree at its commit (git "
-                      f"worktree add --detach DIR COMMIT)", RuntimeWarning, stacklevel=3)
+        listed = ", ".join(f"{_state(c, d)} ({n})" for (c, d), n in sorted(others.items(), key=lambda kn: -kn[1]))
+        warnings.warn(f"the store holds {sum(others.values())} barrier runs of this campaign's lines at another "
+                      f"commit or work-tree state ({listed}), which do not count here ({_state(commit, dirty)}): "
+                      f"their points are run again. To continue a campaign, run it from a clean work tree at its "
+                      f"commit (git worktree add --detach DIR COMMIT)", RuntimeWarning, stacklevel=3)
 
 
 def progress_line(name: str, done: int, budget: int, wall_seconds, parallel: int | None) -> str:

@@ -31,7 +31,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from .fitted import (GAUSSIAN_PROCESS, BinaryLaplaceGP, FittedRegressor, GPKernel, Standardisation,
-                     laplace_probability)
+                     _checked_inputs, laplace_probability)
 
 __all__ = ["DesignPoints", "PointForm", "QueryLine", "binary_point_form", "regressor_point_form", "VARIANCE_FLOOR"]
 
@@ -109,14 +109,13 @@ def regressor_point_form(regressor: FittedRegressor, of_run: np.ndarray, n_point
 
 
 class QueryLine:
-    """A query along S/r at one θ/φ and φ, against the points of a release: X (m, 3) raw inputs whose θ/φ and φ
-    columns are constant (ValueError otherwise), ``points`` the release's :class:`DesignPoints`."""
+    """A query along S/r at one θ/φ and φ, against the points of a release: X (m, 3) raw inputs of finite
+    numbers whose θ/φ and φ columns are constant (ValueError otherwise; m = 0 gives empty answers), ``points``
+    the release's :class:`DesignPoints`."""
 
     def __init__(self, X: np.ndarray, points: DesignPoints):
-        X = np.asarray(X, dtype=float)
-        if X.ndim != 2 or X.shape[1] != 3 or len(X) == 0:
-            raise ValueError(f"a query line is an (m, 3) array of m >= 1 inputs, got shape {X.shape}")
-        if np.any(X[:, 0] != X[0, 0]) or np.any(X[:, 2] != X[0, 2]):
+        X = _checked_inputs(X, 3)  # (m, 3) of finite numbers, or ValueError saying which
+        if len(X) and (np.any(X[:, 0] != X[0, 0]) or np.any(X[:, 2] != X[0, 2])):
             raise ValueError("a query line has one theta/phi and one phi")
         self.X, self.points = X, points
         self._factors: dict = {}
@@ -126,7 +125,9 @@ class QueryLine:
 
     def factors(self, kernel: GPKernel, scaler: Standardisation) -> tuple[np.ndarray, np.ndarray]:
         """(a (p,), G (m, u)) of ``kernel`` over the inputs standardised by ``scaler`` (module docstring);
-        computed once per kernel and scaler."""
+        computed once per kernel and scaler. A line of no opening (m = 0) has a = 0 and an empty G."""
+        if len(self.X) == 0:
+            return np.zeros(len(self.points)), np.zeros((0, len(self.points.starts)))
         key = (float(kernel.constant), tuple(np.atleast_1d(kernel.length_scale)), tuple(scaler.mean_),
                tuple(scaler.scale_))
         if key not in self._factors:

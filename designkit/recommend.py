@@ -24,10 +24,10 @@ the nearest alternative (``met`` False, ``band_rule`` naming its rule, one of :d
 saying why the objective fails and what the alternative is): for full retention the openings up to the widest
 whose P(stop) is within :data:`NEAREST_TOLERANCE` of the highest (``"highest_stop_probability"``); for
 progressive clogging the range where P is the most probable mechanism, whatever its E_m
-(``"p_most_probable_outside_range"``), else the openings whose P(P) is within the tolerance of the highest (of
-several ranges the one of largest summed P(P); ``"highest_p"``); for energy breaking the openings whose E_K is
-within the tolerance of the highest (the longest range; ``"highest_E_K"``). The tolerance keeps an alternative
-from jumping along S/r with the slope where the curve is flat. When met, ``band_rule`` is ``"as_asked"``.
+(``"p_most_probable_outside_range"``), else the openings around the one of highest P(P) whose P(P) is within the
+tolerance of it (``"highest_p"``); for energy breaking the openings around the one of highest E_K whose E_K is
+within the tolerance of it (``"highest_E_K"``). The tolerance keeps an alternative from jumping along S/r with the
+slope where the curve is flat. When met, ``band_rule`` is ``"as_asked"``.
 
 Warnings are only those that may change the choice, each saying what to do: a full-retention or
 energy-breaking band that reaches the widest sampled opening (a wider one may meet it too), a gentle slope,
@@ -374,6 +374,16 @@ def _runs_of(mask: np.ndarray) -> list[tuple[int, int]]:
     return runs
 
 
+def _run_around(mask: np.ndarray, k: int) -> tuple[int, int]:
+    """The contiguous run [i, j] (inclusive) of ``mask`` that holds index ``k`` (``mask[k]`` must be True)."""
+    i, j = k, k
+    while i > 0 and mask[i - 1]:
+        i -= 1
+    while j < len(mask) - 1 and mask[j + 1]:
+        j += 1
+    return i, j
+
+
 def _best_run(feasible: np.ndarray, target: np.ndarray) -> tuple[int, int]:
     """The contiguous run of ``feasible`` of largest summed ``target`` (the first, i.e. narrower, on a tie)."""
     runs = _runs_of(feasible)
@@ -459,7 +469,7 @@ def _progressive(s, proba, E_m, E_K, *, retained):
             f"up to {P[i:j + 1].max():.2f}), the nearest alternative, but {what}. Widen the retained range if "
             f"that suits the site")
     k = int(np.argmax(P))
-    i, j = _best_run(P >= P[k] - NEAREST_TOLERANCE, P)  # the openings as high, within the tolerance
+    i, j = _run_around(P >= P[k] - NEAREST_TOLERANCE, k)  # the openings as high around it, within the tolerance
     rival = MECHANISMS[int(np.argmax(proba[k]))]
     where = f"S/r = {s[k]:g}" if i == j else f"S/r = {s[i]:g} to {s[j]:g} (P(P) within {NEAREST_TOLERANCE:g} of it)"
     return i, j, "highest_p", (
@@ -476,8 +486,7 @@ def _energy_breaking(s, proba, E_m, E_K, *, E_K_level):
         i, j = runs[int(np.argmax(lengths))]
         return i, j, "as_asked", ""
     k = int(np.argmax(E_K))
-    runs = _runs_of(E_K >= E_K[k] - NEAREST_TOLERANCE)  # the openings as high, within the tolerance: the longest
-    i, j = runs[int(np.argmax([b - a for a, b in runs]))]
+    i, j = _run_around(E_K >= E_K[k] - NEAREST_TOLERANCE, k)  # the openings as high around it, within the tolerance
     where = (f"S/r = {s[k]:g}, the nearest alternative" if i == j else
              f"S/r = {s[k]:g}; the nearest alternative is S/r = {s[i]:g} to {s[j]:g}, where E_K is within "
              f"{NEAREST_TOLERANCE:g} of it")
@@ -536,7 +545,8 @@ def select_band(objective: str, s_over_r, proba, E_m, E_K, **parameters) -> Band
         notes.append(f"the band reaches the widest sampled opening S/r = {s[-1]:g}: a wider opening may meet the "
                      f"objective too; to know, run wider openings at this slope before choosing one wider than "
                      f"S/r = {s[-1]:g}: a few seeds of `python -m dem run slit-dam --theta THETA --phi PHI "
-                     f"--s-over-r S_OVER_R --seed N --out DIR`, and the undisturbed run (--no-barrier)")
+                     f"--s-over-r S_OVER_R --fidelity FIDELITY --seed N --out DIR` at the release's fidelity, and "
+                     f"the undisturbed run (--no-barrier)")
     return Band(int(i), int(j), float(s[i]), float(s[j]), rule, tuple(notes), rule == "as_asked", why)
 
 
@@ -612,17 +622,18 @@ def unreachable_level_caveat(objective: str, params: dict) -> list[str]:
                    "energy_breaking": ("E_K_level", params.get("E_K_level"))}.get(objective, (None, None))
     if value is None or value <= top:
         return []
-    what = ("no delayed clog (P or B) counts as stopping the boulders, only rapid clogging R"
-            if name == "holding" else "almost no opening can meet it")
+    what = ("almost no delayed clog (P or B) can count as stopping the boulders, so the answer rests on rapid "
+            "clogging R" if name == "holding" else "almost no opening can meet it")
     return [f"{name} = {value:g} is above {top:g}, the highest fraction the models are fitted to (the logit of the "
-            f"runs' fractions clipped to [{FRACTION_CLIP:g}, {top:g}]): {what}. Ask for at most {top:g}"]
+            f"runs' fractions clipped to [{FRACTION_CLIP:g}, {top:g}]), which their central values hardly pass: "
+            f"{what}. Ask for a level below {top:g}"]
 
 
-def uncertain_verdict_caveat(met: bool, met_fraction: float | None, *, theta: float, phi: float,
-                             s_over_r: float, objective: str) -> list[str]:
+def uncertain_verdict_caveat(met: bool, met_fraction: float | None, *, theta: float, phi: float, fidelity: str,
+                             objective: str) -> list[str]:
     """The warning of an answer whose verdict (the objective met, or not) fewer than :data:`VERDICT_AGREEMENT`
     of the bootstrap refits reach (``met_fraction``: the fraction of refits that meet it; None: no refits), saying
-    what to do; empty otherwise. ``s_over_r``: the band's upper edge, the opening the run to confirm is at."""
+    what to do: confirm the opening chosen with runs at the release's ``fidelity``; empty otherwise."""
     if met_fraction is None:
         return []
     agree = met_fraction if met else 1.0 - met_fraction
@@ -631,14 +642,14 @@ def uncertain_verdict_caveat(met: bool, met_fraction: float | None, *, theta: fl
     refits = (f"{100 * met_fraction:.0f} % of the models refitted to resampled runs meet the {objective} objective "
               f"here")
     if met:
-        told = (f"the objective is met, but only {refits}: the verdict rests on few runs near this slope. Prefer "
-                f"the band's lower part")
+        told = (f"the objective is met, but only {refits}: the verdict rests on few runs near this slope; treat the "
+                f"band as tentative")
     else:
-        told = (f"no opening meets the objective, but {refits}: it may be within reach. Decide by the nearest "
+        told = (f"no opening meets the objective, but {refits}: it may be within reach; decide by the nearest "
                 f"alternative's reason below")
-    return [f"{told}, and confirm the chosen opening with a few seeds of `python -m dem run slit-dam --theta "
-            f"{theta:g} --phi {phi:g} --s-over-r {s_over_r:.3g} --seed N --out DIR` (and its undisturbed run, "
-            f"--no-barrier) before relying on it"]
+    return [f"{told}, and confirm the opening you choose with a few seeds of `python -m dem run slit-dam --theta "
+            f"{theta:g} --phi {phi:g} --s-over-r S_OVER_R --fidelity {fidelity} --seed N --out DIR` (and its "
+            f"undisturbed run, --no-barrier) before relying on it"]
 
 
 def not_final_caveat(near, release: str) -> list[str]:
@@ -648,11 +659,13 @@ def not_final_caveat(near, release: str) -> list[str]:
         return []
     where = "; ".join(f"theta = {theta:g} deg at S/r = {', '.join(f'{s:g}' for s in group['s_over_r'])}"
                       for theta, group in near.groupby("theta", sort=True))
+    fidelity = "/".join(sorted(set(map(str, near["fidelity"])))) if "fidelity" in near else "FIDELITY"
     return [f"{len(near)} run(s) of release {release!r} next to this band were cut by the time limit while the slit "
             f"still drained (not final: {where}): their E_m and mechanism may change in a longer run (a late arch "
             f"reads as ineffective), and the band with them; before choosing an opening there, rerun those points "
-            f"with a longer time limit (`python -m dem run slit-dam --theta THETA --phi PHI --s-over-r S_OVER_R "
-            f"--max-time 300 --out DIR`, or a sweep of them with max_time = 300 into a new release)"]
+            f"with a longer time limit, e.g. twice theirs (`python -m dem run slit-dam --theta THETA --phi PHI "
+            f"--s-over-r S_OVER_R --fidelity {fidelity} --max-time SECONDS --out DIR`, or a sweep of them with a "
+            f"longer max_time into a new release)"]
 
 
 # -- fresh runs ---------------------------------------------------------------------------------------------------
@@ -927,8 +940,9 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     warn += not_final_caveat(not_final_near(surrogate.table, surrogate.region, theta_over_phi, phi, float(grid[i]),
                                             float(grid[j])), surrogate.release)
     warn += unreachable_level_caveat(objective, params)
-    warn += uncertain_verdict_caveat(band.met, edges.get("met_fraction"), theta=theta, phi=phi,
-                                     s_over_r=float(grid[j]), objective=objective)
+    fidelity = "/".join(sorted(set(map(str, surrogate.table["fidelity"]))))
+    warn += uncertain_verdict_caveat(band.met, edges.get("met_fraction"), theta=theta, phi=phi, fidelity=fidelity,
+                                     objective=objective)
     return Recommendation(
         r_star=r_star, theta=theta, phi=phi, objective=objective,
         s_min=float(grid[i] * r_star), s_max=float(grid[j] * r_star),

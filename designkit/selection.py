@@ -49,8 +49,8 @@ from .models import (CLASSIFIER_FAMILIES, MECHANISMS, REGRESSOR_FAMILIES, Z90, E
 
 __all__ = ["out_of_fold_probabilities", "out_of_fold_regression", "calibration_table", "compare_families",
            "fit_temperature", "apply_temperature", "out_of_fold_temperatures", "out_of_fold_interval_coverage",
-           "choose_families", "choice_lines", "families_of_choice", "families_in_use", "reliability_of_choice", "ECE_MAX",
-           "COVERAGE_BAND"]
+           "choose_families", "choice_lines", "families_of_choice", "families_in_use", "reliability_of_choice",
+           "ECE_MAX", "COVERAGE_BAND"]
 
 ECE_MAX = 0.05  # largest leave-one-slope-out ECE of the mechanism probabilities that qualifies a classifier
 COVERAGE_BAND = (0.85, 0.95)  # leave-one-slope-out coverage of the 90 % interval that qualifies a regressor

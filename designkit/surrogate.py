@@ -347,8 +347,9 @@ class Surrogate:
         (by the full fit's temperature).
 
         Gaussian-process refits are kept and evaluated over the table's design points along the query line
-        (:mod:`designkit.points`): a resample holds runs of the table, and the refits keep the full fit's kernels,
-        so the kernel factors of the line are computed once for all of them."""
+        (:mod:`designkit.points`): a resample holds runs of the table, and the classifier's refits keep the full
+        fit's kernels and input standardisation, so its kernel factors along the line are computed once for all of
+        them (a regressor refit standardises its inputs anew, and has its own)."""
         s = np.atleast_1d(np.asarray(s_over_r, dtype=float))
         X = np.column_stack([np.full_like(s, theta_over_phi), s, np.full_like(s, phi)])
         refits = self.bootstrap(n)
@@ -393,12 +394,6 @@ def _one_vs_rest(binaries: list, line: QueryLine, scaler, m: int) -> np.ndarray:
     raw = np.column_stack(cols)
     total = raw.sum(axis=1, keepdims=True)
     return np.where(total > 0, raw / np.where(total > 0, total, 1.0), 1.0 / raw.shape[1])
-
-
-def _scaled(scaler, X: np.ndarray) -> np.ndarray:
-    """``scaler.transform(X)`` of a fitted StandardScaler or Standardisation, without its input checks (X is
-    ours)."""
-    return (X - scaler.mean_) / scaler.scale_
 
 
 def resolve_families(classifier_family: str | None = None, regressor_family=None,

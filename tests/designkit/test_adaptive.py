@@ -236,8 +236,12 @@ def test_a_campaign_at_another_commit_warns_that_the_stored_runs_do_not_count(tm
         warnings.simplefilter("error")                      # the same commit again: nothing to warn of
         campaign(tmp_path, budget=9, max_batches=0)
     later = {**PROV, "git_commit": "1" * 40}
-    with pytest.warns(RuntimeWarning, match=r"the store holds 9 barrier runs of this campaign's lines at other "
-                                            r"commits \(0000000 \(9\)\), which do not count at this commit "
+    with pytest.warns(RuntimeWarning, match=r"the store holds 9 barrier runs of this campaign's lines at another "
+                                            r"commit or work-tree state \(0000000 \(9\)\), which do not count here "
                                             r"\(1111111\)"):
         campaign(tmp_path, budget=9, max_batches=0, provenance=later)
     assert first.barrier_runs == 9
+    # the same commit from a work tree with changes: its run ids differ too
+    clean, _ = campaign(tmp_path / "other", budget=9, max_batches=0)
+    with pytest.warns(RuntimeWarning, match=r"\(0000000 \(9\)\), which do not count here \(0000000, with changes\)"):
+        campaign(tmp_path / "other", budget=9, max_batches=0, provenance={**PROV, "git_dirty": True})

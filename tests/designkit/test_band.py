@@ -130,6 +130,14 @@ def test_progressive_nowhere_most_probable_on_a_flat_p_takes_the_openings_as_hig
     assert "S/r = 2 to 4 (P(P) within 0.02 of it), of highest P(P) = 0.31 at S/r = 3" in band.why
 
 
+def test_the_alternative_holds_the_highest_p_it_quotes_even_beside_a_longer_range_as_high():
+    # P(P) 0.31 at S/r 2, 0.2 at 3, 0.30 at 4-6 (within 0.02 of the highest, and a longer range): the band is the
+    # range around the highest, S/r 2 alone, whose P(P), rival and E_m the reason quotes
+    p = proba((0.6, 0.31, 0.0), (0.6, 0.2, 0.0), (0.6, 0.3, 0.0), (0.6, 0.3, 0.0), (0.6, 0.3, 0.0), (0.6, 0.0, 0.0))
+    band = select_band("progressive", S, p, np.full(6, 0.5), FLAT)
+    assert (band.rule, band.i, band.j) == ("highest_p", 0, 0) and "S/r = 2, of highest P(P) = 0.31" in band.why
+
+
 # -- energy breaking --------------------------------------------------------------------------------------------
 
 
@@ -148,9 +156,10 @@ def test_energy_breaking_of_two_ranges_takes_the_longer():
     assert (lambda b: (b.i, b.j))(select_band("energy_breaking", S, proba(*[(0.3, 0.3, 0.3)] * 6), FLAT, E_K)) == (2, 4)
 
 
-def test_energy_breaking_below_its_level_on_a_flat_e_k_takes_the_longest_range_as_high():
-    # E_K 0.45, 0.44, 0.46, 0.2, 0.45, 0.445; highest 0.46 at S/r 4; within 0.02: S/r 2-4 and 6-7; the longer
-    E_K = np.array([0.45, 0.44, 0.46, 0.2, 0.45, 0.445])
+def test_energy_breaking_below_its_level_on_a_flat_e_k_takes_the_range_as_high_around_the_highest():
+    # E_K 0.45, 0.442, 0.46, 0.2, 0.45, 0.445; highest 0.46 at S/r 4; within 0.02: S/r 2-4 and 6-7; the range
+    # around the highest
+    E_K = np.array([0.45, 0.442, 0.46, 0.2, 0.45, 0.445])
     band = select_band("energy_breaking", S, proba(*[(0.3, 0.3, 0.3)] * 6), FLAT, E_K)
     assert (band.met, band.rule, band.i, band.j) == (False, "highest_E_K", 0, 2)
     assert "E_K = 0.46 at S/r = 4; the nearest alternative is S/r = 2 to 4" in band.why

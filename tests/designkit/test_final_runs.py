@@ -66,7 +66,7 @@ def test_a_frame_without_the_flag_gets_it_from_how_each_run_ended():
 # a hand-made table: two sampled slopes, four openings each; not final at (1.0, 6), (1.0, 8) and (0.5, 4)
 HAND = pd.DataFrame({
     "theta_over_phi": [0.5] * 4 + [1.0] * 4, "phi": [30.0] * 8, "s_over_r": [2.0, 4.0, 6.0, 8.0] * 2,
-    "theta": [15.0] * 4 + [30.0] * 4,
+    "theta": [15.0] * 4 + [30.0] * 4, "fidelity": ["quick"] * 8,
     "final": [True, False, True, True, True, True, False, False]})
 REGION = SampledRegion(HAND[["theta_over_phi", "phi"]].to_numpy())
 
@@ -90,7 +90,8 @@ def test_the_caveat_names_the_runs_and_what_to_do():
     assert not_final_caveat(HAND.iloc[0:0], "v0") == []
     (text,) = not_final_caveat(HAND.iloc[[6, 7]], "v0")
     assert "2 run(s) of release 'v0'" in text and "theta = 30 deg at S/r = 6, 8" in text
-    assert "--max-time 300" in text and "max_time = 300" in text    # a flag of dem run and a key of a sweep
+    assert "--max-time SECONDS" in text and "longer max_time" in text    # a flag of dem run and a key of a sweep
+    assert "--fidelity quick" in text                                     # the runs' own preset
 
 
 def test_an_answer_warns_of_cut_runs_inside_its_band(cut_narrow):
@@ -121,13 +122,13 @@ def test_an_answer_does_not_warn_of_cut_runs_far_from_its_band(cut_wide):
 def test_a_verdict_few_refits_reach_is_qualified_and_says_what_to_do():
     from designkit.recommend import VERDICT_AGREEMENT, uncertain_verdict_caveat
 
-    where = dict(theta=20.0, phi=30.0, s_over_r=4.5, objective="full_retention")
+    where = dict(theta=20.0, phi=30.0, fidelity="quick", objective="full_retention")
     assert uncertain_verdict_caveat(True, None, **where) == []                     # no refits: nothing to say
     assert uncertain_verdict_caveat(True, VERDICT_AGREEMENT, **where) == []         # enough refits agree
     assert uncertain_verdict_caveat(False, 1.0 - VERDICT_AGREEMENT, **where) == []
     (met,) = uncertain_verdict_caveat(True, 0.55, **where)
-    assert "the objective is met, but only 55 % of the models refitted" in met and "lower part" in met
-    assert "python -m dem run slit-dam --theta 20 --phi 30 --s-over-r 4.5" in met
+    assert "the objective is met, but only 55 % of the models refitted" in met and "tentative" in met
+    assert "python -m dem run slit-dam --theta 20 --phi 30 --s-over-r S_OVER_R --fidelity quick" in met
     (unmet,) = uncertain_verdict_caveat(False, 0.35, **where)
     assert "no opening meets the objective, but 35 % of the models refitted" in unmet and "within reach" in unmet
 
@@ -152,6 +153,6 @@ def test_a_level_above_what_the_models_predict_is_named_with_what_to_ask_for():
     assert unreachable_level_caveat("full_retention", {"probability": 0.9, "holding": top}) == []
     assert unreachable_level_caveat("progressive", {"retained": (0.3, 0.99)}) == []
     (held,) = unreachable_level_caveat("full_retention", {"probability": 0.9, "holding": 0.99})
-    assert held.startswith(f"holding = 0.99 is above {top:g}") and "only rapid clogging R" in held
+    assert held.startswith(f"holding = 0.99 is above {top:g}") and "rests on rapid clogging R" in held
     (level,) = unreachable_level_caveat("energy_breaking", {"E_K_level": 0.995})
-    assert level.startswith("E_K_level = 0.995") and f"Ask for at most {top:g}" in level
+    assert level.startswith("E_K_level = 0.995") and f"Ask for a level below {top:g}" in level

@@ -286,8 +286,8 @@ def test_select_command(store, capsys, monkeypatch, tmp_path, flag, text):
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(designkit.selection, "compare_families",  # the cross-validation is not the point here
-                        lambda table: pd.DataFrame({"target": ["E_m"], "family": ["x"], "rmse": [0.1],
-                                                      "coverage_90_calibrated": [0.9]}))
+                        lambda table, keep=None: pd.DataFrame({"target": ["E_m"], "family": ["x"], "rmse": [0.1],
+                                                                 "coverage_90_calibrated": [0.9]}))
     values = {"--root": str(store), flag: text}
     code, out, err = run_cli(["select"] + [x for kv in values.items() for x in kv], capsys)
     assert code in (0, 2), (code, err)

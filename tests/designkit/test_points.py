@@ -3,8 +3,9 @@ to rounding: the same Gaussian processes, their sums reordered by design point a
 
 Tolerances: probabilities and regressor means and standard deviations agree within 1e-9 (absolute; the
 quantities are of order one and the reordered sums differ by a few ulps of the terms, which reach about 1e3 in the
-latent means); each check is made on the synthetic release (three seeds at most points, so replicates share
-points) and on a bootstrap resample of it (runs repeated and missing), at sampled and unsampled slopes.
+latent means); each check is made on the synthetic release (one seed a point, two at θ = 35°, whose replicates
+share their points) and on a bootstrap resample of it (runs repeated and missing), at sampled and unsampled slopes,
+and on a table of two materials, shuffled, with three seeds a point.
 """
 
 from __future__ import annotations
@@ -33,9 +34,19 @@ def line(theta_over_phi: float, phi: float = 30.0) -> np.ndarray:
 LINES = [line(t) for t in (0.5, 20.0 / 30.0, 0.8, 1.17)] + [line(0.9, 27.0)]
 
 
-@pytest.fixture(scope="module")
-def table(synthetic_store):
-    return training_table(root=synthetic_store)
+def two_materials() -> "pd.DataFrame":
+    """Three seeds a point at φ = 25° and 30°, θ/φ 0.5, 0.8, 1.1, S/r 2-10, in shuffled order (the benchmark's
+    synthetic truth: replicates disagree)."""
+    from benchmarks.first_load import synthetic_table
+
+    points = [{"theta": t * phi, "phi": phi, "s_over_r": s, "seed": k} for phi in (25.0, 30.0)
+              for t in (0.5, 0.8, 1.1) for s in (2.0, 4.0, 6.0, 8.0, 10.0) for k in (1, 2, 3)]
+    return synthetic_table(points).sample(frac=1.0, random_state=4).reset_index(drop=True)
+
+
+@pytest.fixture(scope="module", params=["synthetic release", "two materials"])
+def table(request, synthetic_store):
+    return training_table(root=synthetic_store) if request.param == "synthetic release" else two_materials()
 
 
 @pytest.fixture(scope="module")
@@ -116,5 +127,19 @@ def test_a_query_line_holds_one_slope_and_one_material(table):
     bent[3, 0] = 0.9
     with pytest.raises(ValueError, match="one theta/phi and one phi"):
         QueryLine(bent, points)
-    with pytest.raises(ValueError, match=r"\(m, 3\) array"):
-        QueryLine(np.zeros((0, 3)), points)
+    with pytest.raises(ValueError, match="3 columns"):
+        QueryLine(np.zeros((4, 2)), points)
+    for bad in (np.nan, np.inf):
+        with pytest.raises(ValueError, match="finite"):
+            QueryLine(np.r_[line(0.8)[:3], [[0.8, bad, 30.0]]], points)
+
+
+def test_a_query_of_no_opening_or_of_a_bad_one_is_answered_as_before(table):
+    surrogate = Surrogate(table, "v0", interval_scale={"E_m": 1.0, "E_K": 1.0})
+    empty = surrogate.predict(0.8, 30.0, [])
+    assert empty["proba"].shape == (0, len(MECHANISMS)) and empty["E_m"].shape == (0,)
+    assert all(len(refit["E_m"]) == 0 for refit in surrogate.bootstrap_predict(0.8, 30.0, []))
+    with pytest.raises(ValueError, match="finite"):
+        surrogate.predict(0.8, 30.0, [4.0, np.nan])
+    with pytest.raises(ValueError, match="finite"):
+        surrogate.predict(np.nan, 30.0, [4.0])
