@@ -99,9 +99,9 @@ def drain_rule_end(t, n_upstream, *, earliest: float = 0.0, latest: float = math
     progress bar's time left.
 
     t, n_upstream: the observation times [s] (rising) and the grains upstream of the barrier so far. If they fell
-    over the last ``fit_span`` [s] of observations (at least ``min_samples``; a least-squares line), the time the
-    line reaches zero; clipped to [``earliest``, ``latest``]; ``t[-1]`` when none is left; None while they do not
-    fall or there are too few samples."""
+    by a grain or more over the last ``fit_span`` [s] of observations (at least ``min_samples``; a least-squares
+    line), the time the line reaches zero; clipped to [``earliest``, ``latest``]; ``t[-1]`` when none is left; None
+    while they do not fall or there are too few samples."""
     if len(t) and n_upstream[-1] == 0:
         return min(max(float(t[-1]), earliest), latest)
     if len(t) < min_samples:
@@ -112,7 +112,7 @@ def drain_rule_end(t, n_upstream, *, earliest: float = 0.0, latest: float = math
     if len(t) < min_samples:
         return None
     slope = np.polyfit(t, n, 1)[0]
-    if not (slope < 0.0):
+    if not (slope * (t[-1] - t[0]) <= -1.0):  # less than one grain over the window: not draining (or rounding)
         return None
     return min(max(t[-1] + n[-1] / -slope, earliest), latest)
 

@@ -156,6 +156,8 @@ def test_the_drained_rule_end_follows_the_grains_leaving_the_upstream_region():
     assert drain_rule_end(t, n, earliest=12.0) == 12.0 and drain_rule_end(t, n, latest=8.0) == 8.0
     assert drain_rule_end(t, np.r_[n[:-1], 0.0]) == pytest.approx(3.0)  # none left now: it ends now
     assert drain_rule_end(t, np.full_like(t, 500.0)) is None            # not draining: not foreseeable
+    assert drain_rule_end(t, np.full_like(t, 500.0) - 1e-9 * t) is None  # a fall of rounding size is no drain
+    assert drain_rule_end(t, 500.0 - 0.25 * t) is None                  # nor one of less than a grain
     assert drain_rule_end(t[:3], n[:3]) is None                          # too few observations
 
 
