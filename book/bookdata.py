@@ -99,7 +99,11 @@ def v1_campaign(v1: dict) -> dict | None:
         return None
     sweep = load_sweep(V1_SWEEP)
     lines = {(round(p["theta"] / p["phi"], 6), round(p["phi"], 6)) for p in sweep.points}
-    every = database.load(database.WORKING, root=STORE, physics_version=sweep.physics_version, include_failed=True)
+    try:
+        every = database.load(database.WORKING, root=STORE, physics_version=sweep.physics_version,
+                              include_failed=True)
+    except database.ReleaseError:  # e.g. a sweep without a physics version over a store of several
+        return None
     on_lines = every.apply(lambda r: (round(r["theta"] / r["phi"], 6), round(r["phi"], 6)) in lines, axis=1)
     rows = every[on_lines.astype(bool) & (every["fidelity"] == sweep.fidelity)]
     if rows.empty:

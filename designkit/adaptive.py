@@ -82,14 +82,17 @@ def _line(theta_over_phi, phi) -> tuple:
     return round(float(theta_over_phi), 6), round(float(phi), 6)
 
 
-def campaign_table(runs: pd.DataFrame, initial, commit: str | None) -> pd.DataFrame:
+def campaign_table(runs: pd.DataFrame, initial, commit: str | None, dirty: bool | None = None) -> pd.DataFrame:
     """The campaign's barrier runs among ``runs`` (a store frame): the initial sweep's fidelity, the commit
-    (None: any) and the lines (θ/φ, φ) of its points, with a mechanism and an E_m; columns theta_over_phi, phi,
-    s_over_r, mechanism, E_m, E_K, seed, final, wall_seconds [s], run_id."""
+    (None: any) and work-tree state (``dirty``; None: any) and the lines (θ/φ, φ) of its points, with a mechanism
+    and an E_m; columns theta_over_phi, phi, s_over_r, mechanism, E_m, E_K, seed, final, wall_seconds [s],
+    run_id."""
     lines = {_line(p["theta"] / p["phi"], p["phi"]) for p in initial.points}
     sel = runs[~runs["no_barrier"].astype(bool) & (runs["fidelity"] == initial.fidelity)]
     if commit is not None:
         sel = sel[sel["git_commit"] == commit]
+    if dirty is not None and "git_dirty" in sel:
+        sel = sel[sel["git_dirty"].astype(bool) == dirty]
     sel = sel.dropna(subset=["mechanism", "E_m"])
     table = pd.DataFrame({"theta_over_phi": sel["theta"].to_numpy(float) / sel["phi"].to_numpy(float),
                           "phi": sel["phi"].to_numpy(float), "s_over_r": sel["s_over_r"].to_numpy(float),
@@ -189,7 +192,7 @@ def adaptive_campaign(initial, *, budget: int, batch_dir, root=None, rule: Acqui
         except database.ReleaseError:
             return pd.DataFrame(columns=["theta_over_phi", "phi", "s_over_r", "mechanism", "E_m", "E_K", "seed",
                                          "final", "wall_seconds", "run_id"])
-        return campaign_table(runs, sweep, commit)
+        return campaign_table(runs, sweep, commit, dirty)  # the runs the runner recognises as this campaign's
 
     def table_of_any_commit():
         try:

@@ -12,12 +12,12 @@ with ``allow_pickle=False``. The fits' arrays (about 900 of them, 1.7 MB for v0)
 array per dtype, the header saying where each lies (its offset, shape and memory order, kept so that the
 linear algebra sees the arrays as the fit left them); an archive of a few members reads in milliseconds where
 one of 1200 took half a second. The bootstrap refits are kept over the table's design points
-(:mod:`designkit.points`), p² numbers a process instead of an n × n Cholesky factor: for a table of v1's
-initial design (588 runs at 196 points) an entry of 42 MB instead of 352 MB. The key is the sha256 of everything
-the fits are computed from: the training table's design coordinates and outcomes (its content and order,
-whichever store it came from), the model families and link, the bootstrap's size and seed, :data:`MODEL_FORMAT` (the version of the fitting and
-of the entry's layout, raised whenever either changes), designkit's model code, the versions of numpy, scipy
-and scikit-learn, and the BLAS libraries and the processor kernels they chose (a fit on another processor may
+(:mod:`designkit.points`), p² numbers a process instead of an n × n Cholesky factor: for a table of v1's initial
+design (588 runs at 196 points) an entry of 42 MB instead of 352 MB. The key is the sha256 of everything the fits
+are computed from: the training table's design coordinates and outcomes (its content and order, whichever store it
+came from), the model families and link, the bootstrap's size and seed, :data:`MODEL_FORMAT` (the version of the
+fitting and of the entry's layout, raised whenever either changes), designkit's model code, the versions of numpy,
+scipy and scikit-learn, and the BLAS libraries and the processor kernels they chose (a fit on another processor may
 differ in its last bits). An entry is used only when its header names this key and format, its sha256 matches
 its content, and every array the fits need is there with its dtype, shape and finite values in range
 (:func:`designkit.fitted.fits_from_arrays`); otherwise the models are refitted and the entry rewritten, with a

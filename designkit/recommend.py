@@ -659,7 +659,8 @@ def not_final_caveat(near, release: str) -> list[str]:
         return []
     where = "; ".join(f"theta = {theta:g} deg at S/r = {', '.join(f'{s:g}' for s in group['s_over_r'])}"
                       for theta, group in near.groupby("theta", sort=True))
-    fidelity = "/".join(sorted(set(map(str, near["fidelity"])))) if "fidelity" in near else "FIDELITY"
+    presets = sorted(set(map(str, near["fidelity"]))) if "fidelity" in near else []
+    fidelity = presets[0] if len(presets) == 1 else "FIDELITY"
     return [f"{len(near)} run(s) of release {release!r} next to this band were cut by the time limit while the slit "
             f"still drained (not final: {where}): their E_m and mechanism may change in a longer run (a late arch "
             f"reads as ineffective), and the band with them; before choosing an opening there, rerun those points "
@@ -940,7 +941,8 @@ def recommend_slit(r_star: float, theta: float, phi: float, *, objective: str = 
     warn += not_final_caveat(not_final_near(surrogate.table, surrogate.region, theta_over_phi, phi, float(grid[i]),
                                             float(grid[j])), surrogate.release)
     warn += unreachable_level_caveat(objective, params)
-    fidelity = "/".join(sorted(set(map(str, surrogate.table["fidelity"]))))
+    fidelities = sorted(set(map(str, surrogate.table["fidelity"])))
+    fidelity = fidelities[0] if len(fidelities) == 1 else "FIDELITY"  # a release of several presets: the user's pick
     warn += uncertain_verdict_caveat(band.met, edges.get("met_fraction"), theta=theta, phi=phi, fidelity=fidelity,
                                      objective=objective)
     return Recommendation(

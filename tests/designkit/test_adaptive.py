@@ -241,7 +241,19 @@ def test_a_campaign_at_another_commit_warns_that_the_stored_runs_do_not_count(tm
                                             r"\(1111111\)"):
         campaign(tmp_path, budget=9, max_batches=0, provenance=later)
     assert first.barrier_runs == 9
-    # the same commit from a work tree with changes: its run ids differ too
+    # the same commit from a work tree with changes: its run ids differ too, and its table leaves the clean runs out
     clean, _ = campaign(tmp_path / "other", budget=9, max_batches=0)
     with pytest.warns(RuntimeWarning, match=r"\(0000000 \(9\)\), which do not count here \(0000000, with changes\)"):
         campaign(tmp_path / "other", budget=9, max_batches=0, provenance={**PROV, "git_dirty": True})
+
+
+def test_the_campaign_table_keeps_the_runs_of_one_commit_and_work_tree_state(tmp_path):
+    import database
+    from designkit.adaptive import campaign_table
+    campaign(tmp_path, budget=9, max_batches=0)
+    runs = database.load(database.WORKING, root=tmp_path / "store", physics_version=1)
+    sweep = parse_sweep(INITIAL)
+    assert len(campaign_table(runs, sweep, PROV["git_commit"])) == 9
+    assert len(campaign_table(runs, sweep, PROV["git_commit"], dirty=False)) == 9
+    assert len(campaign_table(runs, sweep, PROV["git_commit"], dirty=True)) == 0     # none from a tree with changes
+    assert len(campaign_table(runs, sweep, "1" * 40)) == 0

@@ -157,12 +157,12 @@ def test_energy_breaking_of_two_ranges_takes_the_longer():
 
 
 def test_energy_breaking_below_its_level_on_a_flat_e_k_takes_the_range_as_high_around_the_highest():
-    # E_K 0.45, 0.442, 0.46, 0.2, 0.45, 0.445; highest 0.46 at S/r 4; within 0.02: S/r 2-4 and 6-7; the range
-    # around the highest
-    E_K = np.array([0.45, 0.442, 0.46, 0.2, 0.45, 0.445])
+    # E_K 0.45, 0.46, 0.2, 0.45, 0.445, 0.448; highest 0.46 at S/r 3; within 0.02: S/r 2-3 and 5-7, the longer
+    # range not holding the highest: the alternative is the range around it
+    E_K = np.array([0.45, 0.46, 0.2, 0.45, 0.445, 0.448])
     band = select_band("energy_breaking", S, proba(*[(0.3, 0.3, 0.3)] * 6), FLAT, E_K)
-    assert (band.met, band.rule, band.i, band.j) == (False, "highest_E_K", 0, 2)
-    assert "E_K = 0.46 at S/r = 4; the nearest alternative is S/r = 2 to 4" in band.why
+    assert (band.met, band.rule, band.i, band.j) == (False, "highest_E_K", 0, 1)
+    assert "E_K = 0.46 at S/r = 3; the nearest alternative is S/r = 2 to 3" in band.why
 
 
 # -- every rule, the arguments ----------------------------------------------------------------------------------
