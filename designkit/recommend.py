@@ -78,7 +78,7 @@ from database.release import list_releases
 from database.sweep import INT64_MAX
 from dem.constitutive import friction_from_repose_angle, max_repose_angle
 
-from .common import FRACTION_CLIP, MECHANISMS, Z90
+from .common import FRACTION_CLIP, MECHANISMS
 from .stores import (FRESH_RUN_NOTE, WORK_DIR, Located, check_release_name, check_root, copy_release_parts,
                      is_fresh_run_release, locate, shipped_root, user_store_root)
 from .surrogate import load_surrogate
@@ -375,13 +375,8 @@ def _runs_of(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _run_around(mask: np.ndarray, k: int) -> tuple[int, int]:
-    """The contiguous run [i, j] (inclusive) of ``mask`` that holds index ``k`` (``mask[k]`` must be True)."""
-    i, j = k, k
-    while i > 0 and mask[i - 1]:
-        i -= 1
-    while j < len(mask) - 1 and mask[j + 1]:
-        j += 1
-    return i, j
+    """The contiguous run [i, j] of ``mask`` (:func:`_runs_of`) that holds index ``k`` (``mask[k]`` must be True)."""
+    return next((i, j) for i, j in _runs_of(mask) if i <= k <= j)
 
 
 def _best_run(feasible: np.ndarray, target: np.ndarray) -> tuple[int, int]:

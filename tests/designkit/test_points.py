@@ -34,7 +34,7 @@ def line(theta_over_phi: float, phi: float = 30.0) -> np.ndarray:
 LINES = [line(t) for t in (0.5, 20.0 / 30.0, 0.8, 1.17)] + [line(0.9, 27.0)]
 
 
-def two_materials() -> "pd.DataFrame":
+def two_materials():
     """Three seeds a point at φ = 25° and 30°, θ/φ 0.5, 0.8, 1.1, S/r 2-10, in shuffled order (the benchmark's
     synthetic truth: replicates disagree)."""
     from benchmarks.first_load import synthetic_table
