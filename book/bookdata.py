@@ -12,7 +12,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"
 REFERENCE = ROOT / "benchmarks" / "reference"
-RELEASE = "v0"
+# the release the pages read, unless SLITDAM_BOOK_RELEASE names another (with SLITDAM_BOOK_STORE, to preview one)
+RELEASE = os.environ.get("SLITDAM_BOOK_RELEASE", "v0")
 # the store the pages read: the shipped one, unless SLITDAM_BOOK_STORE names another (e.g. to preview a release)
 STORE = Path(os.environ.get("SLITDAM_BOOK_STORE", ROOT / "database" / "store"))
 

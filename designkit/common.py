@@ -1,6 +1,7 @@
 """What the estimators of :mod:`designkit.models` and their fitted form (:mod:`designkit.fitted`) share, without
 scikit-learn: the design coordinates, the mechanism labels, the names of the model families, the links of the
-efficiency regressors, the temperature scaling of mechanism probabilities and the one-BLAS-thread context.
+efficiency regressors, the temperature scaling of mechanism probabilities, the one-BLAS-thread context and the
+input standardisation of fitted models with the check of their inputs.
 
 Kept apart from :mod:`designkit.models`, which imports scikit-learn (about 1.5 s of a cold start on two cores),
 so that the modules that need only these names do not import it. :mod:`designkit.models` re-exports every name
@@ -11,13 +12,15 @@ describes the links.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from dem.measurements import MECHANISMS  # R, P, B, I (Fig. 15): the labels the engine gives the runs
 
 __all__ = ["FEATURES", "MECHANISMS", "CLASSIFIER_FAMILIES", "REGRESSOR_FAMILIES", "Z90", "LINKS", "FRACTION_CLIP",
-           "link_forward", "link_inverse", "apply_temperature", "check_temperature", "one_blas_thread"]
+           "link_forward", "link_inverse", "apply_temperature", "check_temperature", "one_blas_thread",
+           "Standardisation", "checked_inputs"]
 
 FEATURES = ("theta_over_phi", "s_over_r", "phi")
 CLASSIFIER_FAMILIES = ("gaussian_process", "logistic", "random_forest")  # of designkit.models
@@ -79,6 +82,28 @@ def apply_temperature(proba: np.ndarray, temperature: float) -> np.ndarray:
     z = np.exp(z - np.where(np.isfinite(top), top, 0.0))
     total = z.sum(axis=1, keepdims=True)
     return np.where(total > 0, z / np.where(total > 0, total, 1.0), 1.0 / len(MECHANISMS))
+
+
+@dataclass(frozen=True)
+class Standardisation:
+    """The input standardisation of a fitted model: z = (x − mean_) / scale_, per input (θ/φ [-], S/r [-],
+    φ [deg]); named as scikit-learn's StandardScaler names them."""
+
+    mean_: np.ndarray
+    scale_: np.ndarray
+
+    def transform(self, X: np.ndarray) -> np.ndarray:
+        return (X - self.mean_) / self.scale_
+
+
+def checked_inputs(X, n_features: int) -> np.ndarray:
+    """X as a 2-d float array of n_features columns of finite numbers, or ValueError."""
+    X = np.asarray(X, dtype=np.float64)
+    if X.ndim != 2 or X.shape[1] != n_features:
+        raise ValueError(f"X must be a 2-d array of {n_features} columns, got shape {X.shape}")
+    if not np.isfinite(X).all():
+        raise ValueError("X must hold finite numbers only (no NaN or infinity)")
+    return X
 
 
 _CONTROLLER = None

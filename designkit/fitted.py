@@ -16,12 +16,15 @@ The kernels are c · RBF(ℓ) (classifier) and c · RBF(ℓ) + σ_n² δ (regres
 :class:`FittedClassifier` and :class:`FittedRegressor` hold these with the input standardisation and predict as
 :class:`designkit.models.MechanismClassifier` and :class:`designkit.models.EfficiencyRegressor` of that family
 do: the operations of scikit-learn's own predictions, on the same arrays and in the same order, so the same
-numbers to the last bit (tests/designkit/test_fitted.py compares them with the installed scikit-learn). A
-:class:`designkit.surrogate.Surrogate` keeps its Gaussian-process fits in this form, fitted at load or read back
-from the model cache (:mod:`designkit.model_cache`); fitting needs scikit-learn, predicting does not.
+numbers to the last bit (tests/designkit/test_fitted.py compares them with the installed scikit-learn). The
+logistic classifier and the Bayesian polynomial regressor have their fitted form too
+(:mod:`designkit.fitted_linear`); the random forests have none. A :class:`designkit.surrogate.Surrogate` keeps
+its fits in this form (:func:`fitted_form`), fitted at load or read back from the model cache
+(:mod:`designkit.model_cache`); fitting needs scikit-learn, predicting does not.
 
 :func:`fits_to_arrays` and :func:`fits_from_arrays` turn a surrogate's fits (:class:`SurrogateFits`) into named
-arrays and back, checking every name, dtype, shape and value on the way back.
+arrays and back, checking every name, dtype, shape and value on the way back; the layout names each model's
+family.
 """
 
 from __future__ import annotations
@@ -34,9 +37,13 @@ from scipy.linalg import solve, solve_triangular
 from scipy.spatial.distance import cdist
 from scipy.special import erf
 
-from .common import FEATURES, LINKS, Z90, link_inverse, one_blas_thread
+from .common import FEATURES, LINKS, Z90, Standardisation, link_inverse, one_blas_thread
+from .common import checked_inputs as _checked_inputs
+from .fitted_linear import (BAYESIAN_POLYNOMIAL, LOGISTIC, FittedLogistic, FittedPolynomialRegressor,
+                            PolynomialFeatures)
 
 __all__ = ["GPKernel", "Standardisation", "BinaryLaplaceGP", "FittedClassifier", "FittedRegressor",
+           "FITTED_CLASSIFIER_FAMILIES", "FITTED_REGRESSOR_FAMILIES",
            "SurrogateFits", "fitted_form", "fits_to_arrays", "fits_from_arrays", "laplace_probability"]
 
 GAUSSIAN_PROCESS = "gaussian_process"
@@ -88,28 +95,6 @@ class GPKernel:
                 and isinstance(kernel.k2, RBF)):
             raise TypeError(f"not a kernel of designkit's Gaussian processes: {kernel!r}")
         return cls(kernel.k1.constant_value, kernel.k2.length_scale, noise)
-
-
-@dataclass(frozen=True)
-class Standardisation:
-    """The input standardisation of a fitted model: z = (x − mean_) / scale_, per input (θ/φ [-], S/r [-],
-    φ [deg]); named as scikit-learn's StandardScaler names them."""
-
-    mean_: np.ndarray
-    scale_: np.ndarray
-
-    def transform(self, X: np.ndarray) -> np.ndarray:
-        return (X - self.mean_) / self.scale_
-
-
-def _checked_inputs(X, n_features: int) -> np.ndarray:
-    """X as a 2-d float array of n_features columns of finite numbers, or ValueError."""
-    X = np.asarray(X, dtype=np.float64)
-    if X.ndim != 2 or X.shape[1] != n_features:
-        raise ValueError(f"X must be a 2-d array of {n_features} columns, got shape {X.shape}")
-    if not np.isfinite(X).all():
-        raise ValueError("X must hold finite numbers only (no NaN or infinity)")
-    return X
 
 
 def laplace_probability(latent_mean: np.ndarray, latent_var: np.ndarray, coefs: np.ndarray,
@@ -265,17 +250,27 @@ class FittedRegressor:
                 link_inverse(mean + half, self.link))
 
 
+# the fitted form of each family that has one: the random forests have none (they stay scikit-learn estimators)
+_CLASSIFIER_FORMS = {GAUSSIAN_PROCESS: FittedClassifier, LOGISTIC: FittedLogistic}
+_REGRESSOR_FORMS = {GAUSSIAN_PROCESS: FittedRegressor, BAYESIAN_POLYNOMIAL: FittedPolynomialRegressor}
+FITTED_CLASSIFIER_FAMILIES = tuple(_CLASSIFIER_FORMS)
+FITTED_REGRESSOR_FAMILIES = tuple(_REGRESSOR_FORMS)
+
+
 def fitted_form(estimator):
-    """A fitted MechanismClassifier or EfficiencyRegressor of the Gaussian-process family as a
-    :class:`FittedClassifier` or :class:`FittedRegressor`; an estimator of another family as it is."""
-    if getattr(estimator, "family", None) != GAUSSIAN_PROCESS:
+    """A fitted MechanismClassifier or EfficiencyRegressor in its fitted form: of the Gaussian-process family a
+    :class:`FittedClassifier` or :class:`FittedRegressor`, of the logistic or Bayesian polynomial family a
+    :class:`designkit.fitted_linear.FittedLogistic` or :class:`designkit.fitted_linear.FittedPolynomialRegressor`;
+    a random forest (or anything else) as it is."""
+    family = getattr(estimator, "family", None)
+    if family not in _CLASSIFIER_FORMS and family not in _REGRESSOR_FORMS:
         return estimator
     from .models import EfficiencyRegressor, MechanismClassifier
 
-    if isinstance(estimator, MechanismClassifier):
-        return FittedClassifier.from_estimator(estimator)
-    if isinstance(estimator, EfficiencyRegressor):
-        return FittedRegressor.from_estimator(estimator)
+    if isinstance(estimator, MechanismClassifier) and family in _CLASSIFIER_FORMS:
+        return _CLASSIFIER_FORMS[family].from_estimator(estimator)
+    if isinstance(estimator, EfficiencyRegressor) and family in _REGRESSOR_FORMS:
+        return _REGRESSOR_FORMS[family].from_estimator(estimator)
     return estimator
 
 
@@ -311,35 +306,56 @@ def _put_binary(out: dict, name: str, b: BinaryLaplaceGP) -> None:
     _put_kernel(out, f"{name}.kernel", b.kernel)
 
 
-def _put_classifier(out: dict, name: str, c: FittedClassifier) -> dict:
+def _put_features(out: dict, name: str, features: PolynomialFeatures) -> None:
+    out[f"{name}.powers"] = np.asarray(features.powers, dtype=np.int64)
+    out[f"{name}.mean"] = np.asarray(features.mean_, dtype=float)
+    out[f"{name}.scale"] = np.asarray(features.scale_, dtype=float)
+
+
+def _put_classifier(out: dict, name: str, c) -> dict:
     out[f"{name}.classes"] = np.asarray(c.classes_, dtype=str)
     _put_scaler(out, f"{name}.scaler", c.scaler_)
+    if isinstance(c, FittedLogistic):
+        if c.coef is not None:
+            _put_features(out, f"{name}.features", c.features)
+            out[f"{name}.coef"] = np.asarray(c.coef, dtype=float)
+            out[f"{name}.intercept"] = np.asarray(c.intercept, dtype=float)
+        return {"family": LOGISTIC, "single": c.coef is None}
     for k, b in enumerate(c.binaries or []):
         _put_binary(out, f"{name}.binary{k}", b)
-    return {"binaries": None if c.binaries is None else len(c.binaries)}
+    return {"family": GAUSSIAN_PROCESS, "binaries": None if c.binaries is None else len(c.binaries)}
 
 
-def _put_regressor(out: dict, name: str, r: FittedRegressor) -> dict:
+def _put_regressor(out: dict, name: str, r) -> dict:
     _put_scaler(out, f"{name}.scaler", r.scaler_)
+    if isinstance(r, FittedPolynomialRegressor):
+        _put_features(out, f"{name}.features", r.features)
+        for field in ("coef", "offset", "sigma"):
+            out[f"{name}.{field}"] = np.asarray(getattr(r, field), dtype=float)
+        out[f"{name}.intercept"] = np.asarray(r.intercept, dtype=float)
+        out[f"{name}.alpha"] = np.asarray(r.alpha, dtype=float)
+        return {"family": BAYESIAN_POLYNOMIAL, "link": r.link}
     for field in ("X_train", "alpha", "L"):
         out[f"{name}.{field}"] = np.asarray(getattr(r, field))
     out[f"{name}.y_mean"] = np.asarray(r.y_mean, dtype=float)
     out[f"{name}.y_std"] = np.asarray(r.y_std, dtype=float)
     _put_kernel(out, f"{name}.kernel", r.kernel)
-    return {"link": r.link}
+    return {"family": GAUSSIAN_PROCESS, "link": r.link}
 
 
 def fits_to_arrays(fits: SurrogateFits) -> tuple[dict, dict]:
-    """(layout, arrays): a JSON-able description of ``fits`` and its named arrays. Only fits of the
-    Gaussian-process families with their bootstrap refits can be written (ValueError otherwise)."""
+    """(layout, arrays): a JSON-able description of ``fits`` and its named arrays. Only fits in their fitted form
+    (:func:`fitted_form`: no random forest) with their bootstrap refits can be written (ValueError otherwise)."""
     from .points import PointForm
 
     if fits.bootstrap is None:
         raise ValueError("the bootstrap refits must be fitted before the fits are written")
     models = (fits.classifier, fits.E_m, fits.E_K)
-    if not (isinstance(fits.classifier, FittedClassifier) and isinstance(fits.E_m, FittedRegressor)
-            and isinstance(fits.E_K, FittedRegressor)):
-        raise ValueError(f"only Gaussian-process fits can be written, got {[type(m).__name__ for m in models]}")
+    classifiers, regressors = tuple(_CLASSIFIER_FORMS.values()), tuple(_REGRESSOR_FORMS.values())
+    if not (isinstance(fits.classifier, classifiers) and isinstance(fits.E_m, regressors)
+            and isinstance(fits.E_K, regressors)):
+        raise ValueError(f"only fits in their fitted form (no random forest) can be written, got "
+                         f"{[type(m).__name__ for m in models]}")
     arrays: dict = {}
     layout = {"classifier": _put_classifier(arrays, "classifier", fits.classifier),
               "E_m": _put_regressor(arrays, "E_m", fits.E_m), "E_K": _put_regressor(arrays, "E_K", fits.E_K),
@@ -351,6 +367,8 @@ def fits_to_arrays(fits: SurrogateFits) -> tuple[dict, dict]:
         models = refit["classifiers"]
         if isinstance(models, FittedClassifier):                     # a release of a single mechanism
             entry["classifiers"] = {"single": _put_classifier(arrays, f"{name}.classifier", models)}
+        elif isinstance(models, FittedLogistic):
+            entry["classifiers"] = {"logistic": _put_classifier(arrays, f"{name}.classifier", models)}
         elif isinstance(models, list) and all(isinstance(m, (float, PointForm)) for m in models):
             kinds = []
             for k, m in enumerate(models):
@@ -362,11 +380,15 @@ def fits_to_arrays(fits: SurrogateFits) -> tuple[dict, dict]:
                     kinds.append("points")
             entry["classifiers"] = {"binaries": kinds}
         else:
-            raise ValueError(f"only Gaussian-process refits can be written, got {type(models).__name__}")
+            raise ValueError(f"only refits in their fitted form can be written, got {type(models).__name__}")
         for target in ("E_m", "E_K"):
-            if not isinstance(refit[target], PointForm):
-                raise ValueError(f"only Gaussian-process refits can be written, got {type(refit[target]).__name__}")
-            entry[target] = _put_point_form(arrays, f"{name}.{target}", refit[target])
+            model = refit[target]
+            if isinstance(model, PointForm):
+                entry[target] = _put_point_form(arrays, f"{name}.{target}", model)
+            elif isinstance(model, FittedPolynomialRegressor):
+                entry[target] = _put_regressor(arrays, f"{name}.{target}", model)
+            else:
+                raise ValueError(f"only refits in their fitted form can be written, got {type(model).__name__}")
         layout["bootstrap"].append(entry)
     return layout, arrays
 
@@ -423,9 +445,43 @@ def _get_binary(r: _Reader, name: str, d: int) -> BinaryLaplaceGP:
                            r.get(f"{name}.coefs", (5, 1)), r.get(f"{name}.lambdas", (5, 1)))
 
 
-def _get_classifier(r: _Reader, name: str, layout: dict, d: int) -> FittedClassifier:
+def _get_features(r: _Reader, name: str, d: int) -> PolynomialFeatures:
+    powers = r.get(f"{name}.powers", (None, d), kind="i")
+    p = powers.shape[0]
+    if powers.min(initial=0) < 0 or powers.sum(axis=1).max(initial=0) > 2:
+        raise ValueError(f"array {name + '.powers'!r} holds powers outside a polynomial of degree 2")
+    scale = r.get(f"{name}.scale", (p,))
+    if np.any(scale <= 0):
+        raise ValueError(f"array {name + '.scale'!r} holds a scale that is not positive")
+    return PolynomialFeatures(powers, r.get(f"{name}.mean", (p,)), scale)
+
+
+def _family_of(layout: dict, name: str, families: tuple) -> str:
+    family = layout.get("family")
+    if family not in families:
+        raise ValueError(f"model {name!r} is of the family {family!r}, not one of {families}")
+    return family
+
+
+def _get_logistic(r: _Reader, name: str, layout: dict, d: int, classes, scaler) -> FittedLogistic:
+    if layout.get("single") is True:
+        if len(classes) != 1:
+            raise ValueError(f"classifier {name!r} has no weights but {len(classes)} classes")
+        return FittedLogistic(classes, scaler, None, None, None)
+    if layout.get("single") is not False or len(classes) < 2:
+        raise ValueError(f"classifier {name!r} has weights for {len(classes)} classes")
+    features = _get_features(r, f"{name}.features", d)
+    rows = 1 if len(classes) == 2 else len(classes)
+    return FittedLogistic(classes, scaler, features, r.get(f"{name}.coef", (rows, features.powers.shape[0])),
+                          r.get(f"{name}.intercept", (rows,)))
+
+
+def _get_classifier(r: _Reader, name: str, layout: dict, d: int):
+    family = _family_of(layout, name, FITTED_CLASSIFIER_FAMILIES)
     classes = r.get(f"{name}.classes", (None,), kind="U")
     scaler = _get_scaler(r, f"{name}.scaler", d)
+    if family == LOGISTIC:
+        return _get_logistic(r, name, layout, d, classes, scaler)
     count = layout.get("binaries")
     if count is None:
         if len(classes) != 1:
@@ -472,9 +528,24 @@ def _get_point_form(r: _Reader, name: str, layout: dict, d: int, n_points: int, 
                      y_std=float(y_std), link=layout["link"])
 
 
-def _get_regressor(r: _Reader, name: str, layout: dict, d: int) -> FittedRegressor:
+def _get_polynomial_regressor(r: _Reader, name: str, layout: dict, d: int) -> FittedPolynomialRegressor:
+    scaler = _get_scaler(r, f"{name}.scaler", d)
+    features = _get_features(r, f"{name}.features", d)
+    p = features.powers.shape[0]
+    alpha = r.get(f"{name}.alpha", ())
+    if alpha <= 0:
+        raise ValueError(f"regressor {name!r} has a noise precision that is not positive")
+    return FittedPolynomialRegressor(layout["link"], scaler, features, r.get(f"{name}.coef", (p,)),
+                                     r.get(f"{name}.intercept", ()), r.get(f"{name}.offset", (p,)),
+                                     r.get(f"{name}.sigma", (p, p)), alpha)
+
+
+def _get_regressor(r: _Reader, name: str, layout: dict, d: int):
+    family = _family_of(layout, name, FITTED_REGRESSOR_FAMILIES)
     if layout.get("link") not in LINKS:
         raise ValueError(f"regressor {name!r} has the link {layout.get('link')!r}, not one of {LINKS}")
+    if family == BAYESIAN_POLYNOMIAL:
+        return _get_polynomial_regressor(r, name, layout, d)
     X_train = r.get(f"{name}.X_train", (None, d))
     n = X_train.shape[0]
     y_std = r.get(f"{name}.y_std", ())
@@ -508,8 +579,11 @@ def fits_from_arrays(layout: dict, arrays: dict, n_runs: int, n_refits: int, *, 
                 raise ValueError(f"array {name + '.rows'!r} indexes runs outside the training table")
             refit = {"classes": [str(c) for c in entry["classes"]], "rows": rows}
             models = entry["classifiers"]
-            if "single" in models:
-                refit["classifiers"] = _get_classifier(r, f"{name}.classifier", models["single"], d)
+            if "single" in models or "logistic" in models:
+                kind = "single" if "single" in models else "logistic"
+                refit["classifiers"] = _get_classifier(r, f"{name}.classifier", models[kind], d)
+                if (kind == "logistic") != isinstance(refit["classifiers"], FittedLogistic):
+                    raise ValueError(f"refit {name!r} has a classifier of another family than its layout says")
             else:
                 binaries = []
                 for k, kind in enumerate(models["binaries"]):
@@ -524,7 +598,10 @@ def fits_from_arrays(layout: dict, arrays: dict, n_runs: int, n_refits: int, *, 
                         raise ValueError(f"refit {name!r} has a classifier of unknown kind {kind!r}")
                 refit["classifiers"] = binaries
             for target in ("E_m", "E_K"):
-                refit[target] = _get_point_form(r, f"{name}.{target}", entry[target], d, n_points, binary=False)
+                if entry[target].get("family") == BAYESIAN_POLYNOMIAL:
+                    refit[target] = _get_regressor(r, f"{name}.{target}", entry[target], d)
+                else:
+                    refit[target] = _get_point_form(r, f"{name}.{target}", entry[target], d, n_points, binary=False)
             refits.append(refit)
     except (KeyError, TypeError, AttributeError) as exc:  # a layout of the wrong shape
         raise ValueError(f"the layout does not describe fits ({type(exc).__name__}: {exc})") from None

@@ -1,4 +1,4 @@
-"""The model cache: the fitted Gaussian processes of a release's surrogates, kept on disk in a safe format.
+"""The model cache: the fitted models of a release's surrogates, kept on disk in a safe format.
 
 Fitting a surrogate (:class:`designkit.surrogate.Surrogate`: the classifier, the two regressors and their 20
 bootstrap refits) takes seconds and needs scikit-learn, whose import alone is about 1.5 s of a cold start on two
@@ -21,8 +21,10 @@ scipy and scikit-learn, and the BLAS libraries and the processor kernels they ch
 differ in its last bits). An entry is used only when its header names this key and format, its sha256 matches
 its content, and every array the fits need is there with its dtype, shape and finite values in range
 (:func:`designkit.fitted.fits_from_arrays`); otherwise the models are refitted and the entry rewritten, with a
-:class:`ModelCacheWarning` naming the file. The cache holds surrogates whose three models are all of the
-Gaussian-process family (the defaults); others are fitted at each load.
+:class:`ModelCacheWarning` naming the file. The cache holds surrogates whose three models have a fitted form: the
+Gaussian-process families (the defaults), the logistic classifier and the Bayesian polynomial regressor, in any
+mix (:mod:`designkit.fitted`, :mod:`designkit.fitted_linear`); a surrogate with a random forest is fitted at each
+load.
 
 The interval calibration has its own cache (:mod:`designkit.surrogate`), read at each load.
 """
@@ -46,10 +48,13 @@ from .fitted import SurrogateFits, fits_from_arrays, fits_to_arrays
 __all__ = ["MODEL_FORMAT", "ModelCacheWarning", "model_cache_dir", "model_cache_key", "read_fits", "write_fits",
            "library_versions"]
 
-MODEL_FORMAT = 2  # 2: the bootstrap refits kept over the design points (designkit.points)
+# 2: the bootstrap refits kept over the design points (designkit.points); 3: the layout names each model's family,
+# and the logistic and Bayesian polynomial families are kept too (designkit.fitted_linear)
+MODEL_FORMAT = 3
 _HEADER = "header"
 # the files whose code the fits and their layout depend on (the table's content is hashed itself)
-_CODE = ("common.py", "data.py", "fitted.py", "model_cache.py", "models.py", "points.py", "surrogate.py")
+_CODE = ("common.py", "data.py", "fitted.py", "fitted_linear.py", "model_cache.py", "models.py", "points.py",
+         "surrogate.py")
 
 
 class ModelCacheWarning(UserWarning):

@@ -1,10 +1,9 @@
 """The fitted surrogates of one database release, and the sampled region they may answer in.
 
 Models are fitted from the release's runs when a :class:`Surrogate` is built (seconds for a few hundred runs,
-with scikit-learn); the Gaussian-process fits are kept as plain arrays (:mod:`designkit.fitted`), and
-:meth:`Surrogate.from_release` keeps them in the model cache when all three models are Gaussian processes (the
-default)
-(:mod:`designkit.model_cache`), from which later loads take them without fitting or importing scikit-learn;
+with scikit-learn); the fits are kept as plain arrays (:mod:`designkit.fitted`), and :meth:`Surrogate.from_release`
+keeps them in the model cache when none of the three models is a random forest (:mod:`designkit.model_cache`), from
+which later loads take them without fitting or importing scikit-learn;
 nothing is read back from a pickle. :func:`load_surrogate` keeps one surrogate per (store, release, manifest
 content, families) in memory.
 
@@ -42,7 +41,8 @@ import pandas as pd
 from .common import (CLASSIFIER_FAMILIES, FEATURES, MECHANISMS, REGRESSOR_FAMILIES, Z90, apply_temperature,
                      check_temperature, link_forward, link_inverse, one_blas_thread)
 from .data import design_matrix, training_table
-from .fitted import BinaryLaplaceGP, FittedClassifier, FittedRegressor, SurrogateFits, fitted_form
+from .fitted import (FITTED_CLASSIFIER_FAMILIES, FITTED_REGRESSOR_FAMILIES, BinaryLaplaceGP, FittedClassifier,
+                     FittedRegressor, SurrogateFits, fitted_form)
 from .points import DesignPoints, PointForm, QueryLine, binary_point_form, regressor_point_form
 from .region import SampledRegion
 
@@ -99,12 +99,13 @@ class Surrogate:
     factor errs on the wide side. A release of fewer than three slopes keeps the factor at 1. ``interval_scale``
     may be given (:meth:`from_release` reads it from its cache, module docstring).
 
-    ``classifier``, ``E_m_model``, ``E_K_model``: the fitted models, of the Gaussian-process family as
-    :class:`designkit.fitted.FittedClassifier` and :class:`designkit.fitted.FittedRegressor` (which predict as
-    the scikit-learn estimators they were taken from), of another family as the estimators of
-    :mod:`designkit.models`. ``fits`` (:class:`designkit.fitted.SurrogateFits` | None) may give them, with or
-    without the bootstrap refits, instead of fitting them (:meth:`from_release` reads them from the model cache);
-    they must be of the named families.
+    ``classifier``, ``E_m_model``, ``E_K_model``: the fitted models in their fitted form
+    (:func:`designkit.fitted.fitted_form`: :class:`designkit.fitted.FittedClassifier` and
+    :class:`designkit.fitted.FittedRegressor` for Gaussian processes, the forms of :mod:`designkit.fitted_linear`
+    for the logistic and Bayesian polynomial families, each predicting as the scikit-learn estimator it was taken
+    from), a random forest as the estimator of :mod:`designkit.models`. ``fits``
+    (:class:`designkit.fitted.SurrogateFits` | None) may give them, with or without the bootstrap refits, instead
+    of fitting them (:meth:`from_release` reads them from the model cache); they must be of the named families.
     """
 
     def __init__(self, table: pd.DataFrame, release: str, *, note: str = "", root=None,
@@ -166,9 +167,9 @@ class Surrogate:
         The interval calibration is read from its cache (:func:`read_calibration`) when an entry for this
         training table, regressor families and code passes its check, else computed and written there; so is the
         temperature of temperature-scaled probabilities (:func:`read_temperature`). The fits of the
-        Gaussian-process family (the default), the bootstrap refits included, are read likewise from the model cache
-        (:func:`designkit.model_cache.read_fits`), else fitted and written there, when all three models are of
-        that family (a surrogate of another family is fitted at each load, and its cold start imports
+        Gaussian-process, logistic and Bayesian polynomial families, the bootstrap refits included, are read likewise
+        from the model cache (:func:`designkit.model_cache.read_fits`), else fitted and written there, when no model
+        is a random forest (a surrogate with a random forest is fitted at each load, and its cold start imports
         scikit-learn). ``families``: the keyword arguments ``classifier_family``, ``regressor_family`` and
         ``temperature_scaled`` of the class. What a load fits instead of reading it from a cache, and how long
         it took, is said on the logger ``designkit`` at level INFO (the command line shows it on stderr).
@@ -187,7 +188,8 @@ class Surrogate:
         if scaled:
             t_key = temperature_key(table, classifier)
             temperature = read_temperature(t_key)
-        cacheable = classifier == regressor["E_m"] == regressor["E_K"] == "gaussian_process"
+        cacheable = (classifier in FITTED_CLASSIFIER_FAMILIES
+                     and all(regressor[target] in FITTED_REGRESSOR_FAMILIES for target in _TARGETS))
         fits = None
         if cacheable:
             fits_key = model_cache_key(table, classifier, regressor_key, link=EFFICIENCY_LINK, n_bootstrap=N_BOOTSTRAP,
@@ -199,7 +201,7 @@ class Surrogate:
         work += ["the temperature of the probabilities (leave-one-slope-out)"] if scaled and temperature is None else []
         if work:
             once = ("once per machine and release: later loads read them from the caches" if cacheable else
-                    "at each load for these families (the model cache keeps the Gaussian-process family only)")
+                    "at each load for these families (the model cache keeps every family but the random forests)")
             _LOG.info(f"fitting {', '.join(work)} to release {manifest['name']} ({len(table)} runs), {once}")
         started = time.perf_counter()
         surrogate = cls(table, manifest["name"], note=manifest.get("note", ""), root=located.root,
@@ -285,9 +287,9 @@ class Surrogate:
         hyper-parameters of the full fit (the classifier's one per mechanism, one-vs-rest as the full fit) and
         refits the rest (latent function, weights) to the resample, so a refit costs milliseconds; it is kept over
         the table's design points (:class:`designkit.points.PointForm`: a classifier's process with its variance,
-        a regressor's mean alone, which is all the band's edges use); the other
-        families are refitted whole. The spread of the refits' answers is the models' uncertainty from the
-        finite set of runs (the intervals of E_m and E_K already carry the run-to-run scatter). Empty below
+        a regressor's mean alone, which is all the band's edges use); the other families are refitted whole, in
+        their fitted form where they have one. The spread of the refits' answers is the models' uncertainty from
+        the finite set of runs (the intervals of E_m and E_K already carry the run-to-run scatter). Empty below
         N_BOOTSTRAP_MIN_RUNS runs. Each refit: ``{"classes", "classifiers", "E_m", "E_K"}``."""
         key = (int(n), int(seed))
         if self._bootstrap.get(key) is None:

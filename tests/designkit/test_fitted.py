@@ -1,5 +1,6 @@
-"""The fitted Gaussian processes as arrays (designkit.fitted) predict as the scikit-learn estimators they are
-taken from, to the last bit: equalities here are exact (``np.testing.assert_array_equal``), never approximate.
+"""The fitted models as arrays (designkit.fitted: the Gaussian processes; designkit.fitted_linear: the logistic and
+Bayesian polynomial families) predict as the scikit-learn estimators they are taken from, to the last bit:
+equalities here are exact (``np.testing.assert_array_equal``), never approximate.
 """
 
 from __future__ import annotations
@@ -8,7 +9,8 @@ import numpy as np
 import pytest
 
 from designkit.data import design_matrix, training_table
-from designkit.fitted import BinaryLaplaceGP, FittedClassifier, FittedRegressor, GPKernel
+from designkit.fitted import BinaryLaplaceGP, FittedClassifier, FittedRegressor, GPKernel, fitted_form
+from designkit.fitted_linear import FittedLogistic, FittedPolynomialRegressor
 from designkit.models import EfficiencyRegressor, MechanismClassifier, regressor_kernel
 
 # the estimators fitted here reach the bounds of their hyper-parameters on the small synthetic grid, as expected
@@ -110,3 +112,56 @@ def test_kernel_of_another_form_is_refused():
 
     with pytest.raises(TypeError, match="not a kernel"):
         GPKernel.from_sklearn(RBF(1.0))
+
+
+# -- the logistic and Bayesian polynomial families ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mechanisms", [("R", "P"), ("R", "P", "B"), ("R", "P", "B", "I")])
+def test_fitted_logistic_predicts_as_the_estimator_to_the_last_bit(synthetic_store, mechanisms):
+    table = training_table(root=synthetic_store)
+    table = table[table["mechanism"].isin(mechanisms)]
+    estimator = MechanismClassifier("logistic").fit(design_matrix(table), table["mechanism"].to_numpy())
+    fitted = fitted_form(estimator)
+    assert isinstance(fitted, FittedLogistic) and fitted.coef.shape[0] == (1 if len(mechanisms) == 2 else
+                                                                           len(mechanisms))
+    X = queries()
+    want = estimator.predict_proba(X)
+    assert want.min() < 0.2 and want.max() > 0.8                     # probabilities far from even
+    np.testing.assert_array_equal(fitted.predict_proba(X), want)
+    np.testing.assert_array_equal(fitted.predict(X), estimator.predict(X))
+    np.testing.assert_array_equal(fitted.classes_, estimator.classes_)
+
+
+def test_fitted_logistic_of_one_mechanism_is_certain():
+    X = np.random.default_rng(0).uniform(size=(6, 3))
+    fitted = fitted_form(MechanismClassifier("logistic").fit(X, ["P"] * 6))
+    assert isinstance(fitted, FittedLogistic) and fitted.predict(X[:2]).tolist() == ["P", "P"]
+    np.testing.assert_array_equal(fitted.predict_proba(X[:2]), [[1.0], [1.0]])
+
+
+@pytest.mark.parametrize("target, link", [("E_m", "logit"), ("E_K", "logit"), ("E_m", "identity")])
+def test_fitted_polynomial_regressor_predicts_as_the_estimator_to_the_last_bit(synthetic_store, target, link):
+    table = training_table(root=synthetic_store)
+    estimator = EfficiencyRegressor("bayesian_polynomial", link=link).fit(design_matrix(table),
+                                                                         table[target].to_numpy())
+    fitted = fitted_form(estimator)
+    assert isinstance(fitted, FittedPolynomialRegressor)
+    X = queries()
+    for got, want in zip(fitted.predict_latent(X), estimator.predict_latent(X)):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(fitted.predict_latent(X, return_std=False)[0],
+                                  estimator.predict_latent(X, return_std=False)[0])
+    np.testing.assert_array_equal(fitted.predict(X), estimator.predict(X))
+    for got, want in zip(fitted.predict_interval(X, factor=1.7), estimator.predict_interval(X, factor=1.7)):
+        np.testing.assert_array_equal(got, want)
+    with pytest.raises(ValueError, match="finite"):
+        fitted.predict(np.array([[0.5, np.inf, 30.0]]))
+
+
+def test_random_forests_have_no_fitted_form(synthetic_store):
+    table = training_table(root=synthetic_store)
+    X = design_matrix(table)
+    for estimator in (MechanismClassifier("random_forest", n_estimators=5).fit(X, table["mechanism"].to_numpy()),
+                      EfficiencyRegressor("random_forest", n_estimators=5).fit(X, table["E_m"].to_numpy())):
+        assert fitted_form(estimator) is estimator

@@ -1,4 +1,4 @@
-"""The cache of the fitted Gaussian processes on disk (designkit.model_cache).
+"""The cache of the fitted models on disk (designkit.model_cache).
 
 A surrogate read back from the cache must answer as the refit does, to the last bit (equalities here are exact,
 ``np.testing.assert_array_equal``); an entry is used only for the inputs it was fitted from, and a damaged one is
@@ -162,16 +162,45 @@ def test_a_new_model_version_refits(synthetic_store, models_dir, fits_counted, m
         assert read_fits(new_key, len(table), N_BOOTSTRAP, n_points=points_of(table)) is None
 
 
-def test_other_families_are_not_cached(synthetic_store, models_dir, fits_counted):
-    Surrogate.from_release(root=synthetic_store, regressor_family="bayesian_polynomial")
-    Surrogate.from_release(root=synthetic_store, classifier_family="logistic")
+# the families of designkit.models with a fitted form, in mixes that designkit.selection.choose_families may pick
+POLYNOMIAL_MIXES = [
+    {"classifier_family": "logistic"},
+    {"regressor_family": "bayesian_polynomial"},
+    {"regressor_family": {"E_m": "gaussian_process", "E_K": "bayesian_polynomial"}},
+    {"classifier_family": "logistic", "regressor_family": {"E_m": "bayesian_polynomial", "E_K": "gaussian_process"},
+     "temperature_scaled": True},
+]
+
+
+@pytest.mark.parametrize("families", POLYNOMIAL_MIXES, ids=lambda f: "-".join(map(str, f.values())))
+def test_a_cached_load_of_the_polynomial_families_answers_as_the_refit_to_the_last_bit(synthetic_store, models_dir,
+                                                                                      fits_counted, families):
+    refit = Surrogate.from_release(root=synthetic_store, **families)
+    (entry,) = models_dir.glob("*.npz")
+    regressor = families.get("regressor_family", "gaussian_process")
+    assert entry.name == f"{key_of(refit.table, refit.classifier_family, regressor)}.npz"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ModelCacheWarning)
+        cached = Surrogate.from_release(root=synthetic_store, **families)
+    assert fits_counted == {"models": 1, "bootstrap": 1}                  # nothing fitted again
+    assert cached.models == refit.models
+    for name in ("classifier", "E_m_model", "E_K_model"):
+        assert type(getattr(cached, name)) is type(getattr(refit, name))
+    assert {type(refit.classifier).__name__, type(refit.E_m_model).__name__, type(refit.E_K_model).__name__} & {
+        "FittedLogistic", "FittedPolynomialRegressor"}
+    assert_same_predictions(refit, cached)
+
+
+def test_random_forests_are_not_cached(synthetic_store, models_dir, fits_counted):
+    Surrogate.from_release(root=synthetic_store, regressor_family={"E_m": "gaussian_process", "E_K": "random_forest"})
+    Surrogate.from_release(root=synthetic_store, classifier_family="random_forest")
     assert fits_counted["models"] == 2 and not models_dir.exists()
 
 
-def test_a_fitted_surrogate_of_other_families_cannot_be_written(synthetic_store, models_dir):
-    surrogate = Surrogate(training_table(root=synthetic_store), "v0", regressor_family="bayesian_polynomial",
+def test_a_fitted_surrogate_with_a_random_forest_cannot_be_written(synthetic_store, models_dir):
+    surrogate = Surrogate(training_table(root=synthetic_store), "v0", regressor_family="random_forest",
                           interval_scale={"E_m": 1.0, "E_K": 1.0})
-    with pytest.raises(ValueError, match="only Gaussian-process fits"):
+    with pytest.raises(ValueError, match="no random forest"):
         write_fits("ab" * 32, SurrogateFits(surrogate.classifier, surrogate.E_m_model, surrogate.E_K_model, []))
 
 
@@ -307,6 +336,72 @@ def test_a_damaged_entry_is_refused_with_a_warning_naming_its_file(written_entry
         assert read_fits(key, n, N_BOOTSTRAP, n_points=p) is None
 
 
+def _layout_edited(path: tuple, value):
+    """An edit of the header's layout at ``path`` (keys and list indices) to ``value``."""
+    def edit(header, arrays):
+        node = header["layout"]
+        for step in path[:-1]:
+            node = node[step]
+        node[path[-1]] = value
+        return header, arrays
+    return edit
+
+
+# damages of the arrays and layout of the logistic and Bayesian polynomial families, each resealed
+POLYNOMIAL_DAMAGES = {
+    "a power above degree 2": _edited("E_m.features.powers", lambda a: a + 1),
+    "a negative feature scale": _edited("E_m.features.scale", lambda a: -a),
+    "a noise precision of zero": _edited("E_m.alpha", lambda a: a * 0.0),
+    "a posterior covariance of another shape": _edited("E_m.sigma", lambda a: a[:-1]),
+    "class weights of another shape": _edited("classifier.coef", lambda a: a[:-1]),
+    "a refit's weights missing": _without("bootstrap2.E_m.coef"),
+    "a refit's classifier missing": _without("bootstrap4.classifier.coef"),
+    "another family in the layout": _layout_edited(("E_m", "family"), "random_forest"),
+    "no family in the layout": _layout_edited(("classifier", "family"), None),
+    "a logistic refit said to be of one class": _layout_edited(("bootstrap", 1, "classifiers", "logistic",
+                                                                "single"), True),
+}
+
+
+@pytest.fixture(scope="module")
+def written_polynomial_entry(tmp_path_factory, synthetic_store):
+    """A valid entry of the logistic classifier and Bayesian polynomial regressors, as written_entry."""
+    folder = tmp_path_factory.mktemp("entry")
+    surrogate = Surrogate(training_table(root=synthetic_store), "v0", classifier_family="logistic",
+                          regressor_family="bayesian_polynomial", interval_scale={"E_m": 1.0, "E_K": 1.0})
+    fits = SurrogateFits(surrogate.classifier, surrogate.E_m_model, surrogate.E_K_model, surrogate.bootstrap())
+    key = key_of(surrogate.table, "logistic", "bayesian_polynomial")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(model_cache, "model_cache_dir", lambda: folder)
+        write_fits(key, fits)
+    return (folder / f"{key}.npz").read_bytes(), key, len(surrogate.table), points_of(surrogate.table)
+
+
+def test_a_written_polynomial_entry_reads_back(written_polynomial_entry, models_dir):
+    data, key, n, p = written_polynomial_entry
+    models_dir.mkdir()
+    (models_dir / f"{key}.npz").write_bytes(data)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ModelCacheWarning)
+        fits = read_fits(key, n, N_BOOTSTRAP, n_points=p)
+    assert (fits.classifier.family, fits.E_m.family, fits.E_K.family) == ("logistic", "bayesian_polynomial",
+                                                                          "bayesian_polynomial")
+    assert len(fits.bootstrap) == N_BOOTSTRAP
+    assert all(refit["classifiers"].family == "logistic" and refit["E_K"].family == "bayesian_polynomial"
+               for refit in fits.bootstrap)
+
+
+@pytest.mark.parametrize("how", POLYNOMIAL_DAMAGES)
+def test_a_damaged_polynomial_entry_is_refused(written_polynomial_entry, models_dir, how):
+    data, key, n, p = written_polynomial_entry
+    models_dir.mkdir()
+    path = models_dir / f"{key}.npz"
+    path.write_bytes(data)
+    _rewrite(path, POLYNOMIAL_DAMAGES[how])
+    with pytest.warns(ModelCacheWarning, match=re.escape(f"model cache {path} failed its check")):
+        assert read_fits(key, n, N_BOOTSTRAP, n_points=p) is None
+
+
 def test_an_entry_of_other_sizes_is_refused(written_entry, models_dir):
     data, key, n, p = written_entry
     models_dir.mkdir()
@@ -351,31 +446,42 @@ import json, sys
 import designkit
 assert "sklearn" not in sys.modules, "import designkit imported scikit-learn"
 designkit.surrogate.DEFAULT_TEMPERATURE_SCALED = sys.argv[2] == "scaled"
+families = json.loads(sys.argv[3])
+designkit.surrogate.DEFAULT_CLASSIFIER = families["classifier"]
+designkit.surrogate.DEFAULT_REGRESSOR = families["regressor"]
 rec = designkit.recommend_slit(0.4, 28.0, 30.0, root=sys.argv[1], on_outside="raise")
 print(json.dumps({"answer": rec.to_dict(), "sklearn": sorted(m for m in sys.modules if m.split(".")[0] == "sklearn"),
                   "matplotlib": "matplotlib" in sys.modules, "scipy.optimize": "scipy.optimize" in sys.modules}))
 """
 
 
-@pytest.mark.parametrize("probabilities", ["as they are", "scaled"])
+@pytest.mark.parametrize("probabilities, classifier, regressor", [
+    ("as they are", "gaussian_process", "gaussian_process"),
+    ("scaled", "gaussian_process", "gaussian_process"),
+    ("as they are", "logistic", {"E_m": "gaussian_process", "E_K": "bayesian_polynomial"}),
+], ids=["gp", "gp-scaled", "logistic-mixed"])
 def test_an_answer_from_the_cache_imports_no_scikit_learn_and_is_the_refit_answer(synthetic_store, tmp_path,
-                                                                                  monkeypatch, probabilities):
+                                                                                  monkeypatch, probabilities,
+                                                                                  classifier, regressor):
     # with temperature-scaled probabilities, the temperature comes from its cache as the factors do; the caches
     # are this test's own, so that what they hold is what this test wrote
     private_cache = tmp_path / "xdg"
     monkeypatch.setenv("XDG_CACHE_HOME", str(private_cache))
     monkeypatch.setattr(surrogate_module, "_CACHE", {})
     monkeypatch.setattr(surrogate_module, "DEFAULT_TEMPERATURE_SCALED", probabilities == "scaled")
+    monkeypatch.setattr(surrogate_module, "DEFAULT_CLASSIFIER", classifier)
+    monkeypatch.setattr(surrogate_module, "DEFAULT_REGRESSOR", regressor)
     here = designkit.recommend_slit(0.4, 28.0, 30.0, root=synthetic_store, on_outside="raise").to_dict()
     table = training_table(root=synthetic_store)
-    assert list(model_cache.model_cache_dir().glob(f"{key_of(table)}.npz"))
+    assert list(model_cache.model_cache_dir().glob(f"{key_of(table, classifier, regressor)}.npz"))
     temperature_entry = surrogate_module.calibration_cache_dir() / (
-        f"temperature-{temperature_key(table, 'gaussian_process')}.json")
+        f"temperature-{temperature_key(table, classifier)}.json")
     assert temperature_entry.exists() == (probabilities == "scaled")
     if probabilities == "scaled":                                       # a temperature that changes the answer
         assert abs(json.loads(temperature_entry.read_text())["temperature"] - 1.0) > 0.05
     env = dict(os.environ, PYTHONPATH=str(REPOSITORY), XDG_CACHE_HOME=str(private_cache))
-    done = subprocess.run([sys.executable, "-c", CHILD, str(synthetic_store), probabilities], env=env,
+    families = json.dumps({"classifier": classifier, "regressor": regressor})
+    done = subprocess.run([sys.executable, "-c", CHILD, str(synthetic_store), probabilities, families], env=env,
                           capture_output=True, text=True, check=True)
     child = json.loads(done.stdout.strip().splitlines()[-1])
     assert child["sklearn"] == [] and not child["matplotlib"] and not child["scipy.optimize"]   # slow imports
@@ -400,10 +506,10 @@ def test_a_load_says_what_it_fits_and_a_load_from_the_caches_says_nothing(tmp_pa
         Surrogate.from_release(root=store)
         again = _said(caplog)
         caplog.clear()
-        Surrogate.from_release(root=store, regressor_family="bayesian_polynomial")
+        Surrogate.from_release(root=store, regressor_family="random_forest")
         other = _said(caplog)
         caplog.clear()
-        Surrogate.from_release(root=store, regressor_family="bayesian_polynomial")
+        Surrogate.from_release(root=store, regressor_family="random_forest")
         other_again = _said(caplog)
     assert len(first) == 2 and re.fullmatch(r"fitted in \d+\.\d s", first[1])
     assert first[0].startswith("fitting the models and their bootstrap refits, the interval calibration")
