@@ -1,4 +1,4 @@
-"""The fitted Gaussian processes of a surrogate as plain arrays, predicting with numpy and scipy alone.
+"""The fitted models of a surrogate as plain arrays, predicting with numpy and scipy alone.
 
 The default families of :mod:`designkit.models` are Gaussian processes: the mechanism classifier is one binary
 Laplace GP per mechanism (one-vs-rest; a single one for two mechanisms), each regressor a GP with white noise.
@@ -29,6 +29,7 @@ family.
 
 from __future__ import annotations
 
+import itertools
 import warnings
 from dataclasses import dataclass
 
@@ -37,7 +38,7 @@ from scipy.linalg import solve, solve_triangular
 from scipy.spatial.distance import cdist
 from scipy.special import erf
 
-from .common import FEATURES, LINKS, Z90, Standardisation, link_inverse, one_blas_thread
+from .common import FEATURES, LINKS, MECHANISMS, Z90, Standardisation, link_inverse, one_blas_thread
 from .common import checked_inputs as _checked_inputs
 from .fitted_linear import (BAYESIAN_POLYNOMIAL, LOGISTIC, FittedLogistic, FittedPolynomialRegressor,
                             PolynomialFeatures)
@@ -445,11 +446,22 @@ def _get_binary(r: _Reader, name: str, d: int) -> BinaryLaplaceGP:
                            r.get(f"{name}.coefs", (5, 1)), r.get(f"{name}.lambdas", (5, 1)))
 
 
+def degree_two_powers(d: int) -> np.ndarray:
+    """(p, d) powers of the features of a full polynomial of degree 2 in d inputs, in scikit-learn's order: the
+    constant, each input, then each product x_i x_j with i <= j."""
+    rows = [np.zeros(d, dtype=np.int64)]
+    for degree in (1, 2):
+        for combination in itertools.combinations_with_replacement(range(d), degree):
+            rows.append(np.bincount(np.asarray(combination, dtype=np.int64), minlength=d))
+    return np.array(rows, dtype=np.int64)
+
+
 def _get_features(r: _Reader, name: str, d: int) -> PolynomialFeatures:
-    powers = r.get(f"{name}.powers", (None, d), kind="i")
+    expected = degree_two_powers(d)
+    powers = r.get(f"{name}.powers", expected.shape, kind="i")
+    if not np.array_equal(powers, expected):
+        raise ValueError(f"array {name + '.powers'!r} is not the powers of a polynomial of degree 2")
     p = powers.shape[0]
-    if powers.min(initial=0) < 0 or powers.sum(axis=1).max(initial=0) > 2:
-        raise ValueError(f"array {name + '.powers'!r} holds powers outside a polynomial of degree 2")
     scale = r.get(f"{name}.scale", (p,))
     if np.any(scale <= 0):
         raise ValueError(f"array {name + '.scale'!r} holds a scale that is not positive")
@@ -479,6 +491,8 @@ def _get_logistic(r: _Reader, name: str, layout: dict, d: int, classes, scaler) 
 def _get_classifier(r: _Reader, name: str, layout: dict, d: int):
     family = _family_of(layout, name, FITTED_CLASSIFIER_FAMILIES)
     classes = r.get(f"{name}.classes", (None,), kind="U")
+    if not (set(classes) <= set(MECHANISMS) and list(classes) == sorted(set(classes))):
+        raise ValueError(f"classifier {name!r} has the classes {list(classes)}, not distinct mechanisms in order")
     scaler = _get_scaler(r, f"{name}.scaler", d)
     if family == LOGISTIC:
         return _get_logistic(r, name, layout, d, classes, scaler)
@@ -535,9 +549,12 @@ def _get_polynomial_regressor(r: _Reader, name: str, layout: dict, d: int) -> Fi
     alpha = r.get(f"{name}.alpha", ())
     if alpha <= 0:
         raise ValueError(f"regressor {name!r} has a noise precision that is not positive")
+    sigma = r.get(f"{name}.sigma", (p, p))
+    bound = 1e-9 * max(float(np.abs(sigma).max(initial=0.0)), np.finfo(float).tiny)
+    if np.abs(sigma - sigma.T).max(initial=0.0) > bound or np.linalg.eigvalsh(sigma).min(initial=0.0) < -bound:
+        raise ValueError(f"array {name + '.sigma'!r} is not a covariance (symmetric, positive semi-definite)")
     return FittedPolynomialRegressor(layout["link"], scaler, features, r.get(f"{name}.coef", (p,)),
-                                     r.get(f"{name}.intercept", ()), r.get(f"{name}.offset", (p,)),
-                                     r.get(f"{name}.sigma", (p, p)), alpha)
+                                     r.get(f"{name}.intercept", ()), r.get(f"{name}.offset", (p,)), sigma, alpha)
 
 
 def _get_regressor(r: _Reader, name: str, layout: dict, d: int):
@@ -554,6 +571,29 @@ def _get_regressor(r: _Reader, name: str, layout: dict, d: int):
     return FittedRegressor(layout["link"], _get_scaler(r, f"{name}.scaler", d), X_train, r.get(f"{name}.alpha", (n,)),
                            r.get(f"{name}.L", (n, n)), r.get(f"{name}.y_mean", ()), y_std,
                            _get_kernel(r, f"{name}.kernel", d, noise=True))
+
+
+def _check_refit(name: str, refit: dict, classifier, regressors: dict) -> None:
+    """ValueError unless a bootstrap refit read back is of its full fit's families, links and classes, as
+    :meth:`designkit.surrogate.Surrogate.bootstrap` makes them (a refit's classes are the full fit's; a refit
+    classifier fitted whole may have seen fewer of them)."""
+    from .points import PointForm
+
+    classes = list(classifier.classes_)
+    if refit["classes"] != classes:
+        raise ValueError(f"refit {name!r} has the classes {refit['classes']}, not the full fit's {classes}")
+    models = refit["classifiers"]
+    if isinstance(models, list):
+        ok = isinstance(classifier, FittedClassifier) and len(models) == (len(classes) if len(classes) > 2 else 1)
+    else:
+        ok = type(models) is type(classifier) and set(models.classes_) <= set(classes)
+    if not ok:
+        raise ValueError(f"refit {name!r} has a classifier of another family or classes than the full fit's")
+    for target, full in regressors.items():
+        model = refit[target]
+        form = PointForm if isinstance(full, FittedRegressor) else FittedPolynomialRegressor
+        if not isinstance(model, form) or model.link != full.link:
+            raise ValueError(f"refit {name!r} has an {target} regressor of another family or link than the full fit's")
 
 
 def fits_from_arrays(layout: dict, arrays: dict, n_runs: int, n_refits: int, *, n_points: int) -> SurrogateFits:
@@ -602,6 +642,7 @@ def fits_from_arrays(layout: dict, arrays: dict, n_runs: int, n_refits: int, *, 
                     refit[target] = _get_regressor(r, f"{name}.{target}", entry[target], d)
                 else:
                     refit[target] = _get_point_form(r, f"{name}.{target}", entry[target], d, n_points, binary=False)
+            _check_refit(name, refit, classifier, {"E_m": E_m, "E_K": E_K})
             refits.append(refit)
     except (KeyError, TypeError, AttributeError) as exc:  # a layout of the wrong shape
         raise ValueError(f"the layout does not describe fits ({type(exc).__name__}: {exc})") from None

@@ -58,13 +58,17 @@ class PolynomialFeatures:
         """(m, p) standardised features of standardised inputs Z (m, d); each product taken factor by factor from
         1, as scikit-learn multiplies them (a product of two numbers is the same either way round)."""
         features = np.empty((Z.shape[0], self.powers.shape[0]))
-        for k, row in enumerate(self.powers):
-            column = np.ones(Z.shape[0])
-            for j, power in enumerate(row):
-                for _ in range(int(power)):
-                    column = column * Z[:, j]
-            features[:, k] = column
-        return (features - self.mean_) / self.scale_
+        with np.errstate(over="ignore"):             # refused below
+            for k, row in enumerate(self.powers):
+                column = np.ones(Z.shape[0])
+                for j, power in enumerate(row):
+                    for _ in range(int(power)):
+                        column = column * Z[:, j]
+                features[:, k] = column
+            features = (features - self.mean_) / self.scale_
+        if not np.isfinite(features).all():   # as scikit-learn's scaler refuses features that overflow
+            raise ValueError("the polynomial features of these inputs are not finite numbers")
+        return features
 
 
 class FittedLogistic:

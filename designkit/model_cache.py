@@ -48,8 +48,9 @@ from .fitted import SurrogateFits, fits_from_arrays, fits_to_arrays
 __all__ = ["MODEL_FORMAT", "ModelCacheWarning", "model_cache_dir", "model_cache_key", "read_fits", "write_fits",
            "library_versions"]
 
-# 2: the bootstrap refits kept over the design points (designkit.points); 3: the layout names each model's family,
-# and the logistic and Bayesian polynomial families are kept too (designkit.fitted_linear)
+# 2: the bootstrap refits kept over the design points (designkit.points); 3: the layout names the family of each
+# full fit and of each refit not kept over the design points, and the logistic and Bayesian polynomial families are
+# kept too (designkit.fitted_linear)
 MODEL_FORMAT = 3
 _HEADER = "header"
 # the files whose code the fits and their layout depend on (the table's content is hashed itself)

@@ -60,7 +60,7 @@ DEFAULT_CLASSIFIER = "gaussian_process"
 DEFAULT_REGRESSOR = "gaussian_process"
 # whether the mechanism probabilities are temperature-scaled (designkit.selection.choose_families may choose it);
 # DEFAULT_REGRESSOR may be one name or {"E_m": name, "E_K": name}; the model cache (the cold start without
-# scikit-learn) holds surrogates whose three models are Gaussian processes only
+# scikit-learn) holds surrogates of every family but the random forests
 DEFAULT_TEMPERATURE_SCALED = False
 # E_m and E_K are fractions: their regressors are fitted to the logit of the (clipped) value, so predictions and
 # intervals stay inside (0, 1) (designkit.models, Links)
@@ -437,8 +437,8 @@ def _canonical(families: dict):
 
 def _fit(X: np.ndarray, table: pd.DataFrame, classifier_family: str, families: dict) -> SurrogateFits:
     """The classifier and the two regressors (``families``: of :func:`regressor_families`) fitted to the design
-    matrix ``X`` of ``table`` (scikit-learn), Gaussian processes in their fitted form
-    (:func:`designkit.fitted.fitted_form`); no bootstrap refits yet."""
+    matrix ``X`` of ``table`` (scikit-learn), each in its fitted form (:func:`designkit.fitted.fitted_form`; a
+    random forest as the estimator); no bootstrap refits yet."""
     from .models import EfficiencyRegressor, MechanismClassifier
 
     classifier = MechanismClassifier(classifier_family).fit(X, table["mechanism"].to_numpy())

@@ -157,6 +157,10 @@ def test_fitted_polynomial_regressor_predicts_as_the_estimator_to_the_last_bit(s
         np.testing.assert_array_equal(got, want)
     with pytest.raises(ValueError, match="finite"):
         fitted.predict(np.array([[0.5, np.inf, 30.0]]))
+    with pytest.raises(ValueError, match="finite"):                     # its square overflows; scikit-learn refuses
+        fitted.predict(np.array([[0.5, 1e160, 30.0]]))
+    with pytest.raises(ValueError, match="infinity"), np.errstate(over="ignore"):
+        estimator.predict(np.array([[0.5, 1e160, 30.0]]))
 
 
 def test_random_forests_have_no_fitted_form(synthetic_store):

@@ -360,6 +360,11 @@ POLYNOMIAL_DAMAGES = {
     "no family in the layout": _layout_edited(("classifier", "family"), None),
     "a logistic refit said to be of one class": _layout_edited(("bootstrap", 1, "classifiers", "logistic",
                                                                 "single"), True),
+    "powers whose sum overflows": _edited("E_K.features.powers",
+                                          lambda a: np.vstack([a[:-1], [[2 ** 62, 2 ** 62, 0]]]).astype(np.int64)),
+    "a negated posterior covariance": _edited("E_K.sigma", lambda a: -a),
+    "a class that is no mechanism": _edited("classifier.classes", lambda a: np.array(["X"] + list(a[1:]))),
+    "a refit's classes other than the full fit's": _layout_edited(("bootstrap", 0, "classes"), ["B", "I", "P"]),
 }
 
 
