@@ -136,11 +136,15 @@ def sweep_text(name: str, fidelity: str, points: list[dict], physics_version: in
 
 
 def _with_line_keys(points: list[dict], initial) -> list[dict]:
-    """Each new point with the other keys of its line's points in the initial sweep."""
+    """Each new point with its line's θ as the initial sweep writes it and the other keys of its line's points there.
+
+    The acquisition reads lines by θ/φ rounded to 6 digits, so θ/φ · φ is not always the line's θ (35/30 gives
+    35.00001); a point at that θ would be another slope in the store, with another undisturbed run per seed."""
     extra = {}
     for p in initial.points:
         key = _line(p["theta"] / p["phi"], p["phi"])
-        extra.setdefault(key, {k: v for k, v in p.items() if k not in ("theta", "phi", "s_over_r", "seed")})
+        extra.setdefault(key, {"theta": p["theta"],
+                               **{k: v for k, v in p.items() if k not in ("theta", "phi", "s_over_r", "seed")}})
     out = []
     for p in points:
         line = extra.get(_line(p["theta"] / p["phi"], p["phi"]), {})

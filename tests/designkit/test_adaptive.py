@@ -257,3 +257,19 @@ def test_the_campaign_table_keeps_the_runs_of_one_commit_and_work_tree_state(tmp
     assert len(campaign_table(runs, sweep, PROV["git_commit"], dirty=False)) == 9
     assert len(campaign_table(runs, sweep, PROV["git_commit"], dirty=True)) == 0     # none from a tree with changes
     assert len(campaign_table(runs, sweep, "1" * 40)) == 0
+
+
+def test_a_batch_keeps_its_lines_slope_and_undisturbed_runs(tmp_path):
+    # θ/φ is rounded to 6 digits in the acquisition: 35/30 read back as 1.166667 gave θ = 35.00001 for the new
+    # openings, so another slope in the store and another undisturbed run for every seed of the line
+    import database
+
+    sweep = INITIAL.replace("theta = 30.0", "theta = 35.0")
+    calls = tmp_path / "calls.jsonl"
+    report = adaptive_campaign(parse_sweep(sweep), root=tmp_path / "store", batch_dir=tmp_path / "batches",
+                               scene_fn=StepScene(str(calls)), parameters_cls=FakeParameters, progress=False,
+                               workers=0, provenance=PROV, budget=100)
+    runs = database.load(database.WORKING, root=tmp_path / "store", physics_version=1)
+    assert report.ended_by == "done" and len(report.batches) > 1                   # batches were placed
+    assert set(runs["theta"]) == {35.0}
+    assert len(runs[runs["no_barrier"]]) == 3                                      # the initial's, one per seed
