@@ -20,7 +20,7 @@ from dem.measurements import MECHANISMS  # R, P, B, I (Fig. 15): the labels the 
 
 __all__ = ["FEATURES", "MECHANISMS", "CLASSIFIER_FAMILIES", "REGRESSOR_FAMILIES", "Z90", "LINKS", "FRACTION_CLIP",
            "link_forward", "link_inverse", "apply_temperature", "check_temperature", "one_blas_thread",
-           "Standardisation", "checked_inputs"]
+           "Standardisation", "checked_inputs", "LatentPrediction"]
 
 FEATURES = ("theta_over_phi", "s_over_r", "phi")
 CLASSIFIER_FAMILIES = ("gaussian_process", "logistic", "random_forest")  # of designkit.models
@@ -104,6 +104,28 @@ def checked_inputs(X, n_features: int) -> np.ndarray:
     if not np.isfinite(X).all():
         raise ValueError("X must hold finite numbers only (no NaN or infinity)")
     return X
+
+
+
+class LatentPrediction:
+    """``predict`` and ``predict_interval`` of an efficiency regressor from its ``predict_latent(X, return_std)``
+    (latent mean and σ in its link space) and its ``link``: shared by the estimators of :mod:`designkit.models` and
+    their fitted forms."""
+
+    def predict(self, X, return_std: bool = False):
+        """The central value (inverse link of the latent mean); with ``return_std``, ``(centre, std)``, std the
+        latent σ."""
+        mean, std = self.predict_latent(X, return_std=return_std)
+        centre = link_inverse(mean, self.link)
+        return (centre, std) if return_std else centre
+
+    def predict_interval(self, X, factor: float = 1.0, z: float = Z90):
+        """(centre, low, high) on y's scale: the inverse link of μ and of μ ∓ z · factor · σ (90 % for the
+        default z)."""
+        mean, std = self.predict_latent(X)
+        half = z * factor * std
+        return (link_inverse(mean, self.link), link_inverse(mean - half, self.link),
+                link_inverse(mean + half, self.link))
 
 
 _CONTROLLER = None

@@ -38,7 +38,7 @@ from scipy.linalg import solve, solve_triangular
 from scipy.spatial.distance import cdist
 from scipy.special import erf
 
-from .common import FEATURES, LINKS, MECHANISMS, Z90, Standardisation, link_inverse, one_blas_thread
+from .common import FEATURES, LINKS, MECHANISMS, LatentPrediction, Standardisation, one_blas_thread
 from .common import checked_inputs as _checked_inputs
 from .fitted_linear import (BAYESIAN_POLYNOMIAL, LOGISTIC, FittedLogistic, FittedPolynomialRegressor,
                             PolynomialFeatures)
@@ -189,7 +189,7 @@ class FittedClassifier:
         return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
 
 
-class FittedRegressor:
+class FittedRegressor(LatentPrediction):
     """A Gaussian-process efficiency regressor, fitted (see :class:`designkit.models.EfficiencyRegressor`).
 
     link (str): "identity" or "logit"; scaler_ (:class:`Standardisation`); X_train (n, d) standardised;
@@ -216,13 +216,6 @@ class FittedRegressor:
                    gpr.X_train_, gpr.alpha_, gpr.L_, gpr._y_train_mean, gpr._y_train_std,
                    GPKernel.from_sklearn(gpr.kernel_))
 
-    def predict(self, X, return_std: bool = False):
-        """The central value (inverse link of the latent mean); with ``return_std``, ``(centre, std)``, std the
-        latent σ."""
-        mean, std = self.predict_latent(X, return_std=return_std)
-        centre = link_inverse(mean, self.link)
-        return (centre, std) if return_std else centre
-
     def predict_latent(self, X, return_std: bool = True):
         """Latent (link-space) mean and standard deviation (std None unless ``return_std``)."""
         X = _checked_inputs(X, self.n_features_in_)
@@ -241,14 +234,6 @@ class FittedRegressor:
                 var[negative] = 0.0
             var = np.outer(var, self.y_std ** 2).reshape(*var.shape, -1)
             return mean, np.sqrt(np.squeeze(var, axis=1))
-
-    def predict_interval(self, X, factor: float = 1.0, z: float = Z90):
-        """(centre, low, high) on y's scale: the inverse link of μ and of μ ∓ z · factor · σ (90 % for the
-        default z)."""
-        mean, std = self.predict_latent(X)
-        half = z * factor * std
-        return (link_inverse(mean, self.link), link_inverse(mean - half, self.link),
-                link_inverse(mean + half, self.link))
 
 
 # the fitted form of each family that has one: the random forests have none (they stay scikit-learn estimators)

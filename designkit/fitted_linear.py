@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import expit
 
-from .common import Z90, Standardisation, checked_inputs, link_inverse, one_blas_thread
+from .common import LatentPrediction, Standardisation, checked_inputs, one_blas_thread
 
 __all__ = ["PolynomialFeatures", "FittedLogistic", "FittedPolynomialRegressor", "LOGISTIC", "BAYESIAN_POLYNOMIAL"]
 
@@ -118,7 +118,7 @@ class FittedLogistic:
         return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
 
 
-class FittedPolynomialRegressor:
+class FittedPolynomialRegressor(LatentPrediction):
     """The Bayesian polynomial efficiency regressor, fitted (see :class:`designkit.models.EfficiencyRegressor`).
 
     link (str): "identity" or "logit"; scaler_ (:class:`designkit.common.Standardisation`); features
@@ -144,13 +144,6 @@ class FittedPolynomialRegressor:
                    ridge.intercept_, np.asarray(ridge.X_offset_, dtype=float), np.asarray(ridge.sigma_, dtype=float),
                    ridge.alpha_)
 
-    def predict(self, X, return_std: bool = False):
-        """The central value (inverse link of the latent mean); with ``return_std``, ``(centre, std)``, std the
-        latent σ."""
-        mean, std = self.predict_latent(X, return_std=return_std)
-        centre = link_inverse(mean, self.link)
-        return (centre, std) if return_std else centre
-
     def predict_latent(self, X, return_std: bool = True):
         """Latent (link-space) mean and standard deviation (std None unless ``return_std``)."""
         X = checked_inputs(X, self.n_features_in_)
@@ -161,11 +154,3 @@ class FittedPolynomialRegressor:
                 return mean, None
             centred = features - self.offset
             return mean, np.sqrt((np.dot(centred, self.sigma) * centred).sum(axis=1) + (1.0 / self.alpha))
-
-    def predict_interval(self, X, factor: float = 1.0, z: float = Z90):
-        """(centre, low, high) on y's scale: the inverse link of μ and of μ ∓ z · factor · σ (90 % for the
-        default z)."""
-        mean, std = self.predict_latent(X)
-        half = z * factor * std
-        return (link_inverse(mean, self.link), link_inverse(mean - half, self.link),
-                link_inverse(mean + half, self.link))

@@ -50,7 +50,7 @@ from sklearn.utils.multiclass import unique_labels
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from .common import (CLASSIFIER_FAMILIES, FEATURES, FRACTION_CLIP, LINKS, MECHANISMS,  # noqa: F401
-                     REGRESSOR_FAMILIES, Z90, link_forward, link_inverse, one_blas_thread)
+                     REGRESSOR_FAMILIES, Z90, LatentPrediction, link_forward, link_inverse, one_blas_thread)
 
 __all__ = ["FEATURES", "MECHANISMS", "Z90", "CLASSIFIER_FAMILIES", "REGRESSOR_FAMILIES", "LINKS", "FRACTION_CLIP",
            "MechanismClassifier", "EfficiencyRegressor", "one_blas_thread", "link_forward", "link_inverse",
@@ -148,7 +148,7 @@ class MechanismClassifier(ClassifierMixin, BaseEstimator):
         return tags
 
 
-class EfficiencyRegressor(RegressorMixin, BaseEstimator):
+class EfficiencyRegressor(LatentPrediction, RegressorMixin, BaseEstimator):
     """Central value and uncertainty of an efficiency (E_m or E_K) over the design coordinates.
 
     family (str): one of :data:`REGRESSOR_FAMILIES`.
@@ -185,11 +185,6 @@ class EfficiencyRegressor(RegressorMixin, BaseEstimator):
             self.model_ = model.fit(self.scaler_.transform(X), z)
         return self
 
-    def predict(self, X, return_std: bool = False):
-        mean, std = self.predict_latent(X, return_std=return_std)
-        centre = link_inverse(mean, self.link)
-        return (centre, std) if return_std else centre
-
     def predict_latent(self, X, return_std: bool = True):
         """Latent (link-space) mean and standard deviation (std None unless ``return_std``)."""
         check_is_fitted(self)
@@ -198,14 +193,6 @@ class EfficiencyRegressor(RegressorMixin, BaseEstimator):
             if return_std:
                 return self._predict(self.scaler_.transform(X), True)
             return self._predict(self.scaler_.transform(X), False), None
-
-    def predict_interval(self, X, factor: float = 1.0, z: float = Z90):
-        """(centre, low, high) on y's scale: the inverse link of μ and of μ ∓ z · factor · σ (90 % for the
-        default z)."""
-        mean, std = self.predict_latent(X)
-        half = z * factor * std
-        return (link_inverse(mean, self.link), link_inverse(mean - half, self.link),
-                link_inverse(mean + half, self.link))
 
     def _predict(self, Z, return_std: bool):
         if not return_std:
