@@ -10,8 +10,8 @@ same batch again (failed runs are retried only on purpose: ``python -m database 
 
 The campaign's runs are the store's runs (every release and none: the "working" set) of the initial sweep's
 fidelity and physics version, made by the code the campaign runs (its git commit), on the lines (θ/φ, φ) the
-initial sweep samples; their count is what the budget counts. A new point takes the other keys of its line's
-points in the initial sweep (overrides such as ``max_time``).
+initial sweep samples; their count is what the budget counts. A new point takes its line's θ as the initial sweep
+writes it and the other keys of its line's points there (overrides such as ``max_time``).
 
 Resuming: the batch files are the campaign's record. A batch file already written is run again (its stored
 runs skipped) instead of a new proposal, so a campaign stopped at any moment continues with the same batches;

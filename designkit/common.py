@@ -1,7 +1,8 @@
-"""What the estimators of :mod:`designkit.models` and their fitted form (:mod:`designkit.fitted`) share, without
-scikit-learn: the design coordinates, the mechanism labels, the names of the model families, the links of the
-efficiency regressors, the temperature scaling of mechanism probabilities, the one-BLAS-thread context and the
-input standardisation of fitted models with the check of their inputs.
+"""What the estimators of :mod:`designkit.models` and their fitted forms (:mod:`designkit.fitted`,
+:mod:`designkit.fitted_linear`) share, without scikit-learn: the design coordinates, the mechanism labels, the
+names of the model families, the links of the efficiency regressors and the regressors' predictions read from
+their link space (:class:`LatentPrediction`), the temperature scaling of mechanism probabilities, the
+one-BLAS-thread context and the input standardisation of fitted models with the check of their inputs.
 
 Kept apart from :mod:`designkit.models`, which imports scikit-learn (about 1.5 s of a cold start on two cores),
 so that the modules that need only these names do not import it. :mod:`designkit.models` re-exports every name
@@ -104,7 +105,6 @@ def checked_inputs(X, n_features: int) -> np.ndarray:
     if not np.isfinite(X).all():
         raise ValueError("X must hold finite numbers only (no NaN or infinity)")
     return X
-
 
 
 class LatentPrediction:

@@ -431,7 +431,7 @@ def _get_binary(r: _Reader, name: str, d: int) -> BinaryLaplaceGP:
                            r.get(f"{name}.coefs", (5, 1)), r.get(f"{name}.lambdas", (5, 1)))
 
 
-def degree_two_powers(d: int) -> np.ndarray:
+def _degree_two_powers(d: int) -> np.ndarray:
     """(p, d) powers of the features of a full polynomial of degree 2 in d inputs, in scikit-learn's order: the
     constant, each input, then each product x_i x_j with i <= j."""
     rows = [np.zeros(d, dtype=np.int64)]
@@ -442,7 +442,7 @@ def degree_two_powers(d: int) -> np.ndarray:
 
 
 def _get_features(r: _Reader, name: str, d: int) -> PolynomialFeatures:
-    expected = degree_two_powers(d)
+    expected = _degree_two_powers(d)
     powers = r.get(f"{name}.powers", expected.shape, kind="i")
     if not np.array_equal(powers, expected):
         raise ValueError(f"array {name + '.powers'!r} is not the powers of a polynomial of degree 2")
@@ -535,9 +535,10 @@ def _get_polynomial_regressor(r: _Reader, name: str, layout: dict, d: int) -> Fi
     if alpha <= 0:
         raise ValueError(f"regressor {name!r} has a noise precision that is not positive")
     sigma = r.get(f"{name}.sigma", (p, p))
+    # a Bayesian ridge's posterior covariance is symmetric (to rounding) and positive definite (its prior is)
     bound = 1e-9 * max(float(np.abs(sigma).max(initial=0.0)), np.finfo(float).tiny)
-    if np.abs(sigma - sigma.T).max(initial=0.0) > bound or np.linalg.eigvalsh(sigma).min(initial=0.0) < -bound:
-        raise ValueError(f"array {name + '.sigma'!r} is not a covariance (symmetric, positive semi-definite)")
+    if np.abs(sigma - sigma.T).max(initial=0.0) > bound or not np.linalg.eigvalsh(sigma).min(initial=1.0) > 0:
+        raise ValueError(f"array {name + '.sigma'!r} is not a covariance (symmetric, positive definite)")
     return FittedPolynomialRegressor(layout["link"], scaler, features, r.get(f"{name}.coef", (p,)),
                                      r.get(f"{name}.intercept", ()), r.get(f"{name}.offset", (p,)), sigma, alpha)
 
@@ -568,10 +569,12 @@ def _check_refit(name: str, refit: dict, classifier, regressors: dict) -> None:
     if refit["classes"] != classes:
         raise ValueError(f"refit {name!r} has the classes {refit['classes']}, not the full fit's {classes}")
     models = refit["classifiers"]
-    if isinstance(models, list):
-        ok = isinstance(classifier, FittedClassifier) and len(models) == (len(classes) if len(classes) > 2 else 1)
-    else:
-        ok = type(models) is type(classifier) and set(models.classes_) <= set(classes)
+    if isinstance(models, list):            # a Gaussian process's binaries: the full fit has them too
+        ok = (isinstance(classifier, FittedClassifier) and classifier.binaries is not None
+              and len(models) == (len(classes) if len(classes) > 2 else 1))
+    else:                                   # fitted whole: logistic, or a Gaussian process of a single mechanism
+        ok = (type(models) is type(classifier) and set(models.classes_) <= set(classes)
+              and not (isinstance(classifier, FittedClassifier) and classifier.binaries is not None))
     if not ok:
         raise ValueError(f"refit {name!r} has a classifier of another family or classes than the full fit's")
     for target, full in regressors.items():

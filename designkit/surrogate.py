@@ -1,9 +1,9 @@
 """The fitted surrogates of one database release, and the sampled region they may answer in.
 
 Models are fitted from the release's runs when a :class:`Surrogate` is built (seconds for a few hundred runs,
-with scikit-learn); the fits are kept as plain arrays (:mod:`designkit.fitted`), and :meth:`Surrogate.from_release`
-keeps them in the model cache when none of the three models is a random forest (:mod:`designkit.model_cache`), from
-which later loads take them without fitting or importing scikit-learn;
+with scikit-learn); the fits are kept as plain arrays (:mod:`designkit.fitted`; a random forest as the estimator),
+and :meth:`Surrogate.from_release` keeps them in the model cache when none of the three models is a random forest
+(:mod:`designkit.model_cache`), from which later loads take them without fitting or importing scikit-learn;
 nothing is read back from a pickle. :func:`load_surrogate` keeps one surrogate per (store, release, manifest
 content, families) in memory.
 

@@ -538,3 +538,25 @@ def test_the_command_line_shows_what_a_load_fits_and_leaves_the_logger_as_it_was
     assert designkit_main(query) == 0
     assert "designkit: fitt" not in capsys.readouterr().err
     assert (log.handlers, log.level) == (handlers, level)
+
+
+def test_a_refit_of_another_shape_than_its_full_fit_is_refused(written_entry, models_dir):
+    # read checks of what Surrogate.bootstrap never makes: a Gaussian process of several mechanisms is refitted as
+    # binaries, never as one whole classifier; a Gaussian process of one mechanism, never as binaries
+    from designkit.fitted import Standardisation, _check_refit
+
+    data, key, n, p = written_entry
+    models_dir.mkdir()
+    (models_dir / f"{key}.npz").write_bytes(data)
+    fits = read_fits(key, n, N_BOOTSTRAP, n_points=p)
+    refit = dict(fits.bootstrap[0])
+    _check_refit("bootstrap0", refit, fits.classifier, {"E_m": fits.E_m, "E_K": fits.E_K})      # as written
+    single = FittedClassifier(["B"], Standardisation(np.zeros(3), np.ones(3)), None)
+    with pytest.raises(ValueError, match="another family or classes"):
+        _check_refit("bootstrap0", {**refit, "classifiers": single}, fits.classifier,
+                     {"E_m": fits.E_m, "E_K": fits.E_K})
+    with pytest.raises(ValueError, match="another family or classes"):
+        _check_refit("bootstrap0", {**refit, "classes": ["B"], "classifiers": [1.0]}, single,
+                     {"E_m": fits.E_m, "E_K": fits.E_K})
+    with pytest.raises(ValueError, match="E_K regressor of another family"):
+        _check_refit("bootstrap0", {**refit, "E_K": fits.E_K}, fits.classifier, {"E_m": fits.E_m, "E_K": fits.E_K})
