@@ -23,6 +23,19 @@ def queries(n: int = 200) -> np.ndarray:
     return np.column_stack([rng.uniform(0.1, 1.8, n), rng.uniform(0.5, 16.0, n), rng.uniform(25.0, 35.0, n)])
 
 
+def assert_regressor_predicts_as(fitted, estimator):
+    """The fitted regressor's latent mean and σ, its prediction and its interval equal the estimator's, bit for
+    bit, at the queries."""
+    X = queries()
+    for got, want in zip(fitted.predict_latent(X), estimator.predict_latent(X)):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(fitted.predict_latent(X, return_std=False)[0],
+                                  estimator.predict_latent(X, return_std=False)[0])
+    np.testing.assert_array_equal(fitted.predict(X), estimator.predict(X))
+    for got, want in zip(fitted.predict_interval(X, factor=1.7), estimator.predict_interval(X, factor=1.7)):
+        np.testing.assert_array_equal(got, want)
+
+
 @pytest.mark.parametrize("mechanisms", [("R", "P"), ("R", "P", "B", "I")])
 def test_fitted_classifier_predicts_as_the_estimator_to_the_last_bit(synthetic_store, mechanisms):
     table = training_table(root=synthetic_store)
@@ -48,14 +61,7 @@ def test_fitted_regressor_predicts_as_the_estimator_to_the_last_bit(synthetic_st
     table = training_table(root=synthetic_store)
     estimator = EfficiencyRegressor(link=link).fit(design_matrix(table), table[target].to_numpy())
     fitted = FittedRegressor.from_estimator(estimator)
-    X = queries()
-    for got, want in zip(fitted.predict_latent(X), estimator.predict_latent(X)):
-        np.testing.assert_array_equal(got, want)
-    np.testing.assert_array_equal(fitted.predict_latent(X, return_std=False)[0],
-                                  estimator.predict_latent(X, return_std=False)[0])
-    np.testing.assert_array_equal(fitted.predict(X), estimator.predict(X))
-    for got, want in zip(fitted.predict_interval(X, factor=1.7), estimator.predict_interval(X, factor=1.7)):
-        np.testing.assert_array_equal(got, want)
+    assert_regressor_predicts_as(fitted, estimator)
 
 
 def test_fitted_models_refuse_inputs_that_are_not_design_points(synthetic_store):
@@ -147,14 +153,7 @@ def test_fitted_polynomial_regressor_predicts_as_the_estimator_to_the_last_bit(s
                                                                          table[target].to_numpy())
     fitted = fitted_form(estimator)
     assert isinstance(fitted, FittedPolynomialRegressor)
-    X = queries()
-    for got, want in zip(fitted.predict_latent(X), estimator.predict_latent(X)):
-        np.testing.assert_array_equal(got, want)
-    np.testing.assert_array_equal(fitted.predict_latent(X, return_std=False)[0],
-                                  estimator.predict_latent(X, return_std=False)[0])
-    np.testing.assert_array_equal(fitted.predict(X), estimator.predict(X))
-    for got, want in zip(fitted.predict_interval(X, factor=1.7), estimator.predict_interval(X, factor=1.7)):
-        np.testing.assert_array_equal(got, want)
+    assert_regressor_predicts_as(fitted, estimator)
     with pytest.raises(ValueError, match="finite"):
         fitted.predict(np.array([[0.5, np.inf, 30.0]]))
     with pytest.raises(ValueError, match="finite"):                     # its square overflows; scikit-learn refuses

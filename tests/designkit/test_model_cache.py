@@ -301,17 +301,24 @@ DAMAGES = {
 }
 
 
-@pytest.fixture(scope="module")
-def written_entry(tmp_path_factory, synthetic_store):
-    """A valid entry of the synthetic release, its key and the numbers of runs and design points of its table."""
+def _written(tmp_path_factory, store, *families):
+    """A valid entry of the synthetic release fitted with ``families`` (classifier, regressor; none: the
+    defaults): its bytes, its key and the numbers of runs and design points of its table."""
     folder = tmp_path_factory.mktemp("entry")
-    surrogate = Surrogate(training_table(root=synthetic_store), "v0", interval_scale={"E_m": 1.0, "E_K": 1.0})
+    chosen = dict(zip(("classifier_family", "regressor_family"), families))
+    surrogate = Surrogate(training_table(root=store), "v0", interval_scale={"E_m": 1.0, "E_K": 1.0}, **chosen)
     fits = SurrogateFits(surrogate.classifier, surrogate.E_m_model, surrogate.E_K_model, surrogate.bootstrap())
-    key = key_of(surrogate.table)
+    key = key_of(surrogate.table, *families)
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(model_cache, "model_cache_dir", lambda: folder)
         write_fits(key, fits)
     return (folder / f"{key}.npz").read_bytes(), key, len(surrogate.table), points_of(surrogate.table)
+
+
+@pytest.fixture(scope="module")
+def written_entry(tmp_path_factory, synthetic_store):
+    """A valid entry of the synthetic release with the default families, as :func:`_written`."""
+    return _written(tmp_path_factory, synthetic_store)
 
 
 def test_a_written_entry_reads_back(written_entry, models_dir):
@@ -370,16 +377,8 @@ POLYNOMIAL_DAMAGES = {
 
 @pytest.fixture(scope="module")
 def written_polynomial_entry(tmp_path_factory, synthetic_store):
-    """A valid entry of the logistic classifier and Bayesian polynomial regressors, as written_entry."""
-    folder = tmp_path_factory.mktemp("entry")
-    surrogate = Surrogate(training_table(root=synthetic_store), "v0", classifier_family="logistic",
-                          regressor_family="bayesian_polynomial", interval_scale={"E_m": 1.0, "E_K": 1.0})
-    fits = SurrogateFits(surrogate.classifier, surrogate.E_m_model, surrogate.E_K_model, surrogate.bootstrap())
-    key = key_of(surrogate.table, "logistic", "bayesian_polynomial")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(model_cache, "model_cache_dir", lambda: folder)
-        write_fits(key, fits)
-    return (folder / f"{key}.npz").read_bytes(), key, len(surrogate.table), points_of(surrogate.table)
+    """A valid entry of the logistic classifier and Bayesian polynomial regressors, as :func:`_written`."""
+    return _written(tmp_path_factory, synthetic_store, "logistic", "bayesian_polynomial")
 
 
 def test_a_written_polynomial_entry_reads_back(written_polynomial_entry, models_dir):
