@@ -15,7 +15,9 @@ Caches: the runs share a temporary XDG_CACHE_HOME (the user's own caches are nei
 untimed run of each version fills it (the interval calibration, and designkit's model cache in a version that
 has one) and compiles the byte code; the timed runs are then cold processes with warm caches. ``--refit``
 empties the model cache before each run of both versions, so a version that has one fits its models each time
-(a release's first load). No numba kernel is compiled on this path, so numba's cache plays no part.
+(a release's first load). No numba kernel is compiled on this path with the Gaussian-process, logistic or Bayesian
+polynomial families; a random forest's answer calls one (designkit.fitted_forest), read from numba's cache once the
+first untimed run has compiled it.
 
     python benchmarks/cold_start.py --before /tmp/base [--runs 5] [--refit] [-- --r-star 0.5 --theta 20 --phi 30]
 """

@@ -18,7 +18,8 @@ The kernels are c · RBF(ℓ) (classifier) and c · RBF(ℓ) + σ_n² δ (regres
 do: the operations of scikit-learn's own predictions, on the same arrays and in the same order, so the same
 numbers to the last bit (tests/designkit/test_fitted.py compares them with the installed scikit-learn). The
 logistic classifier and the Bayesian polynomial regressor have their fitted form too
-(:mod:`designkit.fitted_linear`); the random forests have none. A :class:`designkit.surrogate.Surrogate` keeps
+(:mod:`designkit.fitted_linear`), and so have the random forests (:mod:`designkit.fitted_forest`). A
+:class:`designkit.surrogate.Surrogate` keeps
 its fits in this form (:func:`fitted_form`), fitted at load or read back from the model cache
 (:mod:`designkit.model_cache`); fitting needs scikit-learn, predicting does not.
 
@@ -40,6 +41,7 @@ from scipy.special import erf
 
 from .common import FEATURES, LINKS, MECHANISMS, LatentPrediction, Standardisation, one_blas_thread
 from .common import checked_inputs as _checked_inputs
+from .fitted_forest import LEAF, RANDOM_FOREST, FittedForestClassifier, FittedForestRegressor, Trees
 from .fitted_linear import (BAYESIAN_POLYNOMIAL, LOGISTIC, FittedLogistic, FittedPolynomialRegressor,
                             PolynomialFeatures)
 
@@ -236,9 +238,11 @@ class FittedRegressor(LatentPrediction):
             return mean, np.sqrt(np.squeeze(var, axis=1))
 
 
-# the fitted form of each family that has one: the random forests have none (they stay scikit-learn estimators)
-_CLASSIFIER_FORMS = {GAUSSIAN_PROCESS: FittedClassifier, LOGISTIC: FittedLogistic}
-_REGRESSOR_FORMS = {GAUSSIAN_PROCESS: FittedRegressor, BAYESIAN_POLYNOMIAL: FittedPolynomialRegressor}
+# the fitted form of each family
+_CLASSIFIER_FORMS = {GAUSSIAN_PROCESS: FittedClassifier, LOGISTIC: FittedLogistic,
+                     RANDOM_FOREST: FittedForestClassifier}
+_REGRESSOR_FORMS = {GAUSSIAN_PROCESS: FittedRegressor, BAYESIAN_POLYNOMIAL: FittedPolynomialRegressor,
+                    RANDOM_FOREST: FittedForestRegressor}
 FITTED_CLASSIFIER_FAMILIES = tuple(_CLASSIFIER_FORMS)
 FITTED_REGRESSOR_FAMILIES = tuple(_REGRESSOR_FORMS)
 
@@ -246,8 +250,9 @@ FITTED_REGRESSOR_FAMILIES = tuple(_REGRESSOR_FORMS)
 def fitted_form(estimator):
     """A fitted MechanismClassifier or EfficiencyRegressor in its fitted form: of the Gaussian-process family a
     :class:`FittedClassifier` or :class:`FittedRegressor`, of the logistic or Bayesian polynomial family a
-    :class:`designkit.fitted_linear.FittedLogistic` or :class:`designkit.fitted_linear.FittedPolynomialRegressor`;
-    a random forest (or anything else) as it is."""
+    :class:`designkit.fitted_linear.FittedLogistic` or :class:`designkit.fitted_linear.FittedPolynomialRegressor`,
+    of the random-forest family a :class:`designkit.fitted_forest.FittedForestClassifier` or
+    :class:`designkit.fitted_forest.FittedForestRegressor`; anything else as it is."""
     family = getattr(estimator, "family", None)
     if family not in _CLASSIFIER_FORMS and family not in _REGRESSOR_FORMS:
         return estimator
@@ -298,9 +303,20 @@ def _put_features(out: dict, name: str, features: PolynomialFeatures) -> None:
     out[f"{name}.scale"] = np.asarray(features.scale_, dtype=float)
 
 
+def _put_trees(out: dict, name: str, trees: Trees) -> None:
+    for field in ("left", "right", "feature", "roots"):
+        out[f"{name}.{field}"] = np.asarray(getattr(trees, field), dtype=np.int64)
+    out[f"{name}.threshold"] = np.asarray(trees.threshold, dtype=float)
+    out[f"{name}.value"] = np.asarray(trees.value, dtype=float)
+
+
 def _put_classifier(out: dict, name: str, c) -> dict:
     out[f"{name}.classes"] = np.asarray(c.classes_, dtype=str)
     _put_scaler(out, f"{name}.scaler", c.scaler_)
+    if isinstance(c, FittedForestClassifier):
+        if c.trees is not None:
+            _put_trees(out, f"{name}.trees", c.trees)
+        return {"family": RANDOM_FOREST, "single": c.trees is None}
     if isinstance(c, FittedLogistic):
         if c.coef is not None:
             _put_features(out, f"{name}.features", c.features)
@@ -314,6 +330,9 @@ def _put_classifier(out: dict, name: str, c) -> dict:
 
 def _put_regressor(out: dict, name: str, r) -> dict:
     _put_scaler(out, f"{name}.scaler", r.scaler_)
+    if isinstance(r, FittedForestRegressor):
+        _put_trees(out, f"{name}.trees", r.trees)
+        return {"family": RANDOM_FOREST, "link": r.link}
     if isinstance(r, FittedPolynomialRegressor):
         _put_features(out, f"{name}.features", r.features)
         for field in ("coef", "offset", "sigma"):
@@ -331,7 +350,7 @@ def _put_regressor(out: dict, name: str, r) -> dict:
 
 def fits_to_arrays(fits: SurrogateFits) -> tuple[dict, dict]:
     """(layout, arrays): a JSON-able description of ``fits`` and its named arrays. Only fits in their fitted form
-    (:func:`fitted_form`: no random forest) with their bootstrap refits can be written (ValueError otherwise)."""
+    (:func:`fitted_form`) with their bootstrap refits can be written (ValueError otherwise)."""
     from .points import PointForm
 
     if fits.bootstrap is None:
@@ -340,7 +359,7 @@ def fits_to_arrays(fits: SurrogateFits) -> tuple[dict, dict]:
     classifiers, regressors = tuple(_CLASSIFIER_FORMS.values()), tuple(_REGRESSOR_FORMS.values())
     if not (isinstance(fits.classifier, classifiers) and isinstance(fits.E_m, regressors)
             and isinstance(fits.E_K, regressors)):
-        raise ValueError(f"only fits in their fitted form (no random forest) can be written, got "
+        raise ValueError(f"only fits in their fitted form (designkit.fitted.fitted_form) can be written, got "
                          f"{[type(m).__name__ for m in models]}")
     arrays: dict = {}
     layout = {"classifier": _put_classifier(arrays, "classifier", fits.classifier),
@@ -353,8 +372,8 @@ def fits_to_arrays(fits: SurrogateFits) -> tuple[dict, dict]:
         models = refit["classifiers"]
         if isinstance(models, FittedClassifier):                     # a release of a single mechanism
             entry["classifiers"] = {"single": _put_classifier(arrays, f"{name}.classifier", models)}
-        elif isinstance(models, FittedLogistic):
-            entry["classifiers"] = {"logistic": _put_classifier(arrays, f"{name}.classifier", models)}
+        elif isinstance(models, (FittedLogistic, FittedForestClassifier)):
+            entry["classifiers"] = {models.family: _put_classifier(arrays, f"{name}.classifier", models)}
         elif isinstance(models, list) and all(isinstance(m, (float, PointForm)) for m in models):
             kinds = []
             for k, m in enumerate(models):
@@ -371,7 +390,7 @@ def fits_to_arrays(fits: SurrogateFits) -> tuple[dict, dict]:
             model = refit[target]
             if isinstance(model, PointForm):
                 entry[target] = _put_point_form(arrays, f"{name}.{target}", model)
-            elif isinstance(model, FittedPolynomialRegressor):
+            elif isinstance(model, (FittedPolynomialRegressor, FittedForestRegressor)):
                 entry[target] = _put_regressor(arrays, f"{name}.{target}", model)
             else:
                 raise ValueError(f"only refits in their fitted form can be written, got {type(model).__name__}")
@@ -453,6 +472,33 @@ def _get_features(r: _Reader, name: str, d: int) -> PolynomialFeatures:
     return PolynomialFeatures(powers, r.get(f"{name}.mean", (p,)), scale)
 
 
+def _get_trees(r: _Reader, name: str, d: int, classes: int | None = None) -> Trees:
+    """A forest's :class:`designkit.fitted_forest.Trees`, checked so that every descent ends at a leaf of its own
+    tree: each tree's nodes consecutive from its root, an internal node's children after it in its tree, its split
+    on one of the ``d`` inputs; a classifier's values fractions of its ``classes`` classes."""
+    left = r.get(f"{name}.left", (None,), kind="i")
+    n = left.shape[0]
+    right, feature = r.get(f"{name}.right", (n,), kind="i"), r.get(f"{name}.feature", (n,), kind="i")
+    threshold = r.get(f"{name}.threshold", (n,))
+    value = r.get(f"{name}.value", (n,) if classes is None else (n, classes))
+    roots = r.get(f"{name}.roots", (None,), kind="i")
+    if len(roots) == 0 or roots[0] != 0 or np.any(np.diff(roots) <= 0) or roots[-1] >= n:
+        raise ValueError(f"array {name + '.roots'!r} does not start consecutive trees of its {n} nodes")
+    end = np.repeat(np.append(roots[1:], n), np.diff(np.append(roots, n)))  # one past the last node of its tree
+    leaf = left == LEAF
+    inner, node = ~leaf, np.arange(n)
+    if np.any(leaf != (right == LEAF)):
+        raise ValueError(f"trees {name!r} have a node with a single child")
+    for child in (left, right):
+        if np.any(child[inner] <= node[inner]) or np.any(child[inner] >= end[inner]):
+            raise ValueError(f"trees {name!r} have a child outside its tree or not after its parent")
+    if np.any(feature[inner] < 0) or np.any(feature[inner] >= d):
+        raise ValueError(f"trees {name!r} split on an input that is not one of the {d}")
+    if classes is not None and (np.any(value < 0) or np.any(value > 1)):
+        raise ValueError(f"array {name + '.value'!r} holds class fractions outside [0, 1]")
+    return Trees(left, right, feature, threshold, value, roots)
+
+
 def _family_of(layout: dict, name: str, families: tuple) -> str:
     family = layout.get("family")
     if family not in families:
@@ -481,6 +527,11 @@ def _get_classifier(r: _Reader, name: str, layout: dict, d: int):
     scaler = _get_scaler(r, f"{name}.scaler", d)
     if family == LOGISTIC:
         return _get_logistic(r, name, layout, d, classes, scaler)
+    if family == RANDOM_FOREST:
+        if layout.get("single") is not (len(classes) == 1):
+            raise ValueError(f"classifier {name!r} has trees for {len(classes)} classes, or none for several")
+        trees = None if len(classes) == 1 else _get_trees(r, f"{name}.trees", d, len(classes))
+        return FittedForestClassifier(classes, scaler, trees)
     count = layout.get("binaries")
     if count is None:
         if len(classes) != 1:
@@ -549,6 +600,9 @@ def _get_regressor(r: _Reader, name: str, layout: dict, d: int):
         raise ValueError(f"regressor {name!r} has the link {layout.get('link')!r}, not one of {LINKS}")
     if family == BAYESIAN_POLYNOMIAL:
         return _get_polynomial_regressor(r, name, layout, d)
+    if family == RANDOM_FOREST:
+        return FittedForestRegressor(layout["link"], _get_scaler(r, f"{name}.scaler", d),
+                                     _get_trees(r, f"{name}.trees", d))
     X_train = r.get(f"{name}.X_train", (None, d))
     n = X_train.shape[0]
     y_std = r.get(f"{name}.y_std", ())
@@ -572,14 +626,14 @@ def _check_refit(name: str, refit: dict, classifier, regressors: dict) -> None:
     if isinstance(models, list):            # a Gaussian process's binaries: the full fit has them too
         ok = (isinstance(classifier, FittedClassifier) and classifier.binaries is not None
               and len(models) == (len(classes) if len(classes) > 2 else 1))
-    else:                                   # fitted whole: logistic, or a Gaussian process of a single mechanism
+    else:                       # fitted whole: logistic, a forest, or a Gaussian process of a single mechanism
         ok = (type(models) is type(classifier) and set(models.classes_) <= set(classes)
               and not (isinstance(classifier, FittedClassifier) and classifier.binaries is not None))
     if not ok:
         raise ValueError(f"refit {name!r} has a classifier of another family or classes than the full fit's")
     for target, full in regressors.items():
         model = refit[target]
-        form = PointForm if isinstance(full, FittedRegressor) else FittedPolynomialRegressor
+        form = PointForm if isinstance(full, FittedRegressor) else type(full)
         if not isinstance(model, form) or model.link != full.link:
             raise ValueError(f"refit {name!r} has an {target} regressor of another family or link than the full fit's")
 
@@ -607,10 +661,11 @@ def fits_from_arrays(layout: dict, arrays: dict, n_runs: int, n_refits: int, *, 
                 raise ValueError(f"array {name + '.rows'!r} indexes runs outside the training table")
             refit = {"classes": [str(c) for c in entry["classes"]], "rows": rows}
             models = entry["classifiers"]
-            if "single" in models or "logistic" in models:
-                kind = "single" if "single" in models else "logistic"
+            whole = {"single": FittedClassifier, LOGISTIC: FittedLogistic, RANDOM_FOREST: FittedForestClassifier}
+            if len(models) == 1 and next(iter(models)) in whole:
+                kind = next(iter(models))
                 refit["classifiers"] = _get_classifier(r, f"{name}.classifier", models[kind], d)
-                if (kind == "logistic") != isinstance(refit["classifiers"], FittedLogistic):
+                if type(refit["classifiers"]) is not whole[kind]:
                     raise ValueError(f"refit {name!r} has a classifier of another family than its layout says")
             else:
                 binaries = []
@@ -626,7 +681,7 @@ def fits_from_arrays(layout: dict, arrays: dict, n_runs: int, n_refits: int, *, 
                         raise ValueError(f"refit {name!r} has a classifier of unknown kind {kind!r}")
                 refit["classifiers"] = binaries
             for target in ("E_m", "E_K"):
-                if entry[target].get("family") == BAYESIAN_POLYNOMIAL:
+                if entry[target].get("family") in (BAYESIAN_POLYNOMIAL, RANDOM_FOREST):
                     refit[target] = _get_regressor(r, f"{name}.{target}", entry[target], d)
                 else:
                     refit[target] = _get_point_form(r, f"{name}.{target}", entry[target], d, n_points, binary=False)

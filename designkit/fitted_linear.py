@@ -12,8 +12,8 @@ the polynomial features φ(z) (1, z_i, z_i z_j), their standardisation f = (φ �
 
 They predict with the operations of scikit-learn's own predictions, on the same arrays and in the same order, so
 the same numbers to the last bit (tests/designkit/test_fitted.py compares them with the installed scikit-learn).
-With the Gaussian processes of :mod:`designkit.fitted` they let the model cache (:mod:`designkit.model_cache`)
-hold every family but the random forests; fitting needs scikit-learn, predicting does not.
+With the Gaussian processes of :mod:`designkit.fitted` and the forests of :mod:`designkit.fitted_forest` they let
+the model cache (:mod:`designkit.model_cache`) hold every family; fitting needs scikit-learn, predicting does not.
 """
 
 from __future__ import annotations

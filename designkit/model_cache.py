@@ -21,10 +21,10 @@ scipy and scikit-learn, and the BLAS libraries and the processor kernels they ch
 differ in its last bits). An entry is used only when its header names this key and format, its sha256 matches
 its content, and every array the fits need is there with its dtype, shape and finite values in range
 (:func:`designkit.fitted.fits_from_arrays`); otherwise the models are refitted and the entry rewritten, with a
-:class:`ModelCacheWarning` naming the file. The cache holds surrogates whose three models have a fitted form: the
-Gaussian-process families (the defaults), the logistic classifier and the Bayesian polynomial regressor, in any
-mix (:mod:`designkit.fitted`, :mod:`designkit.fitted_linear`); a surrogate with a random forest is fitted at each
-load.
+:class:`ModelCacheWarning` naming the file. The cache holds surrogates of every family in any mix, each model in its
+fitted form: the Gaussian processes (the defaults; :mod:`designkit.fitted`), the logistic classifier and the
+Bayesian polynomial regressor (:mod:`designkit.fitted_linear`), the random forests (:mod:`designkit.fitted_forest`;
+their nodes make the largest entries: some 40 bytes a node, about 70 nodes a tree of 200 on 147 runs).
 
 The interval calibration has its own cache (:mod:`designkit.surrogate`), read at each load.
 """
@@ -50,12 +50,12 @@ __all__ = ["MODEL_FORMAT", "ModelCacheWarning", "model_cache_dir", "model_cache_
 
 # 2: the bootstrap refits kept over the design points (designkit.points); 3: the layout names the family of each
 # full fit and of each refit not kept over the design points, and the logistic and Bayesian polynomial families are
-# kept too (designkit.fitted_linear)
-MODEL_FORMAT = 3
+# kept too (designkit.fitted_linear); 4: the random forests are kept too (designkit.fitted_forest)
+MODEL_FORMAT = 4
 _HEADER = "header"
 # the files whose code the fits and their layout depend on (the table's content is hashed itself)
-_CODE = ("common.py", "data.py", "fitted.py", "fitted_linear.py", "model_cache.py", "models.py", "points.py",
-         "surrogate.py")
+_CODE = ("common.py", "data.py", "fitted.py", "fitted_forest.py", "fitted_linear.py", "model_cache.py", "models.py",
+         "points.py", "surrogate.py")
 
 
 class ModelCacheWarning(UserWarning):

@@ -32,8 +32,8 @@ factor on σ keeps its meaning. ``link="identity"`` (the default of the class; t
 "logit") fits y itself.
 
 The coordinates, the links and :func:`one_blas_thread` are defined in :mod:`designkit.common`, which answers from
-fitted models import without scikit-learn, and re-exported here; the fitted models of every family but the random
-forests predict as plain arrays (:mod:`designkit.fitted`, :mod:`designkit.fitted_linear`).
+fitted models import without scikit-learn, and re-exported here; the fitted models of every family predict as
+plain arrays (:mod:`designkit.fitted`, :mod:`designkit.fitted_linear`, :mod:`designkit.fitted_forest`).
 """
 
 from __future__ import annotations

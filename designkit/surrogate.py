@@ -1,9 +1,9 @@
 """The fitted surrogates of one database release, and the sampled region they may answer in.
 
 Models are fitted from the release's runs when a :class:`Surrogate` is built (seconds for a few hundred runs,
-with scikit-learn); the fits are kept as plain arrays (:mod:`designkit.fitted`; a random forest as the estimator),
-and :meth:`Surrogate.from_release` keeps them in the model cache when none of the three models is a random forest
-(:mod:`designkit.model_cache`), from which later loads take them without fitting or importing scikit-learn;
+with scikit-learn); the fits are kept as plain arrays (:mod:`designkit.fitted`), and :meth:`Surrogate.from_release`
+keeps them in the model cache (:mod:`designkit.model_cache`), from which later loads take them without fitting or
+importing scikit-learn;
 nothing is read back from a pickle. :func:`load_surrogate` keeps one surrogate per (store, release, manifest
 content, families) in memory.
 
@@ -41,8 +41,7 @@ import pandas as pd
 from .common import (CLASSIFIER_FAMILIES, FEATURES, MECHANISMS, REGRESSOR_FAMILIES, Z90, apply_temperature,
                      check_temperature, link_forward, link_inverse, one_blas_thread)
 from .data import design_matrix, training_table
-from .fitted import (FITTED_CLASSIFIER_FAMILIES, FITTED_REGRESSOR_FAMILIES, BinaryLaplaceGP, FittedClassifier,
-                     FittedRegressor, SurrogateFits, fitted_form)
+from .fitted import BinaryLaplaceGP, FittedClassifier, FittedRegressor, SurrogateFits, fitted_form
 from .points import DesignPoints, PointForm, QueryLine, binary_point_form, regressor_point_form
 from .region import SampledRegion
 
@@ -60,7 +59,7 @@ DEFAULT_CLASSIFIER = "gaussian_process"
 DEFAULT_REGRESSOR = "gaussian_process"
 # whether the mechanism probabilities are temperature-scaled (designkit.selection.choose_families may choose it);
 # DEFAULT_REGRESSOR may be one name or {"E_m": name, "E_K": name}; the model cache (the cold start without
-# scikit-learn) holds surrogates of every family but the random forests
+# scikit-learn) holds surrogates of every family
 DEFAULT_TEMPERATURE_SCALED = False
 # E_m and E_K are fractions: their regressors are fitted to the logit of the (clipped) value, so predictions and
 # intervals stay inside (0, 1) (designkit.models, Links)
@@ -102,8 +101,8 @@ class Surrogate:
     ``classifier``, ``E_m_model``, ``E_K_model``: the fitted models in their fitted form
     (:func:`designkit.fitted.fitted_form`: :class:`designkit.fitted.FittedClassifier` and
     :class:`designkit.fitted.FittedRegressor` for Gaussian processes, the forms of :mod:`designkit.fitted_linear`
-    for the logistic and Bayesian polynomial families, each predicting as the scikit-learn estimator it was taken
-    from), a random forest as the estimator of :mod:`designkit.models`. ``fits``
+    for the logistic and Bayesian polynomial families, those of :mod:`designkit.fitted_forest` for the random
+    forests, each predicting as the scikit-learn estimator it was taken from). ``fits``
     (:class:`designkit.fitted.SurrogateFits` | None) may give them, with or without the bootstrap refits, instead
     of fitting them (:meth:`from_release` reads them from the model cache); they must be of the named families.
     """
@@ -166,12 +165,10 @@ class Surrogate:
 
         The interval calibration is read from its cache (:func:`read_calibration`) when an entry for this
         training table, regressor families and code passes its check, else computed and written there; so is the
-        temperature of temperature-scaled probabilities (:func:`read_temperature`). The fits of the
-        Gaussian-process, logistic and Bayesian polynomial families, the bootstrap refits included, are read likewise
-        from the model cache (:func:`designkit.model_cache.read_fits`), else fitted and written there, when no model
-        is a random forest (a surrogate with a random forest is fitted at each load, and its cold start imports
-        scikit-learn). ``families``: the keyword arguments ``classifier_family``, ``regressor_family`` and
-        ``temperature_scaled`` of the class. What a load fits instead of reading it from a cache, and how long
+        temperature of temperature-scaled probabilities (:func:`read_temperature`). The fits of every family,
+        the bootstrap refits included, are read likewise from the model cache
+        (:func:`designkit.model_cache.read_fits`), else fitted and written there. ``families``: the keyword
+        arguments ``classifier_family``, ``regressor_family`` and ``temperature_scaled`` of the class. What a load fits instead of reading it from a cache, and how long
         it took, is said on the logger ``designkit`` at level INFO (the command line shows it on stderr).
         """
         from .model_cache import model_cache_key, read_fits, write_fits
@@ -188,21 +185,16 @@ class Surrogate:
         if scaled:
             t_key = temperature_key(table, classifier)
             temperature = read_temperature(t_key)
-        cacheable = (classifier in FITTED_CLASSIFIER_FAMILIES
-                     and all(regressor[target] in FITTED_REGRESSOR_FAMILIES for target in _TARGETS))
-        fits = None
-        if cacheable:
-            fits_key = model_cache_key(table, classifier, regressor_key, link=EFFICIENCY_LINK, n_bootstrap=N_BOOTSTRAP,
-                                       bootstrap_seed=BOOTSTRAP_SEED)
-            n_refits = N_BOOTSTRAP if len(table) >= N_BOOTSTRAP_MIN_RUNS else 0  # as _fit_bootstrap makes them
-            fits = read_fits(fits_key, len(table), n_refits, n_points=len(DesignPoints(design_matrix(table))))
-        work = ([] if fits is not None else ["the models" + (" and their bootstrap refits" if cacheable else "")])
+        fits_key = model_cache_key(table, classifier, regressor_key, link=EFFICIENCY_LINK, n_bootstrap=N_BOOTSTRAP,
+                                   bootstrap_seed=BOOTSTRAP_SEED)
+        n_refits = N_BOOTSTRAP if len(table) >= N_BOOTSTRAP_MIN_RUNS else 0  # as _fit_bootstrap makes them
+        fits = read_fits(fits_key, len(table), n_refits, n_points=len(DesignPoints(design_matrix(table))))
+        work = [] if fits is not None else ["the models and their bootstrap refits"]
         work += ["the interval calibration (leave-one-slope-out)"] if scale is None else []
         work += ["the temperature of the probabilities (leave-one-slope-out)"] if scaled and temperature is None else []
         if work:
-            once = ("once per machine and release: later loads read them from the caches" if cacheable else
-                    "at each load for these families (the model cache keeps every family but the random forests)")
-            _LOG.info(f"fitting {', '.join(work)} to release {manifest['name']} ({len(table)} runs), {once}")
+            _LOG.info(f"fitting {', '.join(work)} to release {manifest['name']} ({len(table)} runs), once per machine "
+                      "and release: later loads read them from the caches")
         started = time.perf_counter()
         surrogate = cls(table, manifest["name"], note=manifest.get("note", ""), root=located.root,
                         classifier_family=classifier, regressor_family=regressor, temperature_scaled=scaled,
@@ -211,7 +203,7 @@ class Surrogate:
             write_calibration(key, surrogate.interval_scale)
         if surrogate.temperature is not None and temperature is None:
             write_temperature(t_key, surrogate.temperature)
-        if cacheable and fits is None:
+        if fits is None:
             write_fits(fits_key, SurrogateFits(surrogate.classifier, surrogate.E_m_model, surrogate.E_K_model,
                                                surrogate.bootstrap()))
         if work:
@@ -437,8 +429,8 @@ def _canonical(families: dict):
 
 def _fit(X: np.ndarray, table: pd.DataFrame, classifier_family: str, families: dict) -> SurrogateFits:
     """The classifier and the two regressors (``families``: of :func:`regressor_families`) fitted to the design
-    matrix ``X`` of ``table`` (scikit-learn), each in its fitted form (:func:`designkit.fitted.fitted_form`; a
-    random forest as the estimator); no bootstrap refits yet."""
+    matrix ``X`` of ``table`` (scikit-learn), each in its fitted form (:func:`designkit.fitted.fitted_form`); no
+    bootstrap refits yet."""
     from .models import EfficiencyRegressor, MechanismClassifier
 
     classifier = MechanismClassifier(classifier_family).fit(X, table["mechanism"].to_numpy())

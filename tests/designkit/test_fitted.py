@@ -1,6 +1,7 @@
 """The fitted models as arrays (designkit.fitted: the Gaussian processes; designkit.fitted_linear: the logistic and
-Bayesian polynomial families) predict as the scikit-learn estimators they are taken from, to the last bit:
-equalities here are exact (``np.testing.assert_array_equal``), never approximate.
+Bayesian polynomial families; designkit.fitted_forest: the random forests) predict as the scikit-learn estimators
+they are taken from, to the last bit: equalities here are exact (``np.testing.assert_array_equal``), never
+approximate.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import pytest
 
 from designkit.data import design_matrix, training_table
 from designkit.fitted import BinaryLaplaceGP, FittedClassifier, FittedRegressor, GPKernel, fitted_form
+from designkit.fitted_forest import FittedForestClassifier, FittedForestRegressor
 from designkit.fitted_linear import FittedLogistic, FittedPolynomialRegressor
 from designkit.models import EfficiencyRegressor, MechanismClassifier, regressor_kernel
 
@@ -162,9 +164,58 @@ def test_fitted_polynomial_regressor_predicts_as_the_estimator_to_the_last_bit(s
         estimator.predict(np.array([[0.5, 1e160, 30.0]]))
 
 
-def test_random_forests_have_no_fitted_form(synthetic_store):
+# -- the random forests ------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mechanisms", [("R", "P"), ("R", "P", "B", "I")])
+def test_fitted_forest_classifier_predicts_as_the_estimator_to_the_last_bit(synthetic_store, mechanisms):
+    table = training_table(root=synthetic_store)
+    table = table[table["mechanism"].isin(mechanisms)]
+    estimator = MechanismClassifier("random_forest", n_estimators=50).fit(design_matrix(table),
+                                                                         table["mechanism"].to_numpy())
+    fitted = fitted_form(estimator)
+    assert isinstance(fitted, FittedForestClassifier) and fitted.trees.n_trees == 50
+    X = queries()
+    want = estimator.predict_proba(X)
+    assert len(np.unique(want.round(6))) > 10                          # the trees disagree: sums of many fractions
+    np.testing.assert_array_equal(fitted.predict_proba(X), want)
+    np.testing.assert_array_equal(fitted.predict(X), estimator.predict(X))
+    np.testing.assert_array_equal(fitted.classes_, estimator.classes_)
+
+
+def test_fitted_forest_classifier_of_one_mechanism_is_certain():
+    X = np.random.default_rng(0).uniform(size=(6, 3))
+    fitted = fitted_form(MechanismClassifier("random_forest", n_estimators=5).fit(X, ["I"] * 6))
+    assert isinstance(fitted, FittedForestClassifier) and fitted.trees is None
+    assert fitted.predict(X[:2]).tolist() == ["I", "I"]
+    np.testing.assert_array_equal(fitted.predict_proba(X[:2]), [[1.0], [1.0]])
+
+
+@pytest.mark.parametrize("target, link", [("E_m", "logit"), ("E_K", "logit"), ("E_m", "identity")])
+def test_fitted_forest_regressor_predicts_as_the_estimator_to_the_last_bit(synthetic_store, target, link):
+    table = training_table(root=synthetic_store)
+    estimator = EfficiencyRegressor("random_forest", n_estimators=50, link=link).fit(design_matrix(table),
+                                                                                    table[target].to_numpy())
+    fitted = fitted_form(estimator)
+    assert isinstance(fitted, FittedForestRegressor) and fitted.trees.n_trees == 50
+    assert_regressor_predicts_as(fitted, estimator)
+    with pytest.raises(ValueError, match="finite"):
+        fitted.predict(np.array([[0.5, np.nan, 30.0]]))
+
+
+def test_points_at_the_splits_descend_as_in_the_estimator(synthetic_store):
+    # inputs put at the thresholds, within the rounding of their way there and back: the trees compare an input in
+    # single precision, so a descent that compared the input before its rounding to single precision parts from
+    # scikit-learn's here (it does not at random points)
     table = training_table(root=synthetic_store)
     X = design_matrix(table)
-    for estimator in (MechanismClassifier("random_forest", n_estimators=5).fit(X, table["mechanism"].to_numpy()),
-                      EfficiencyRegressor("random_forest", n_estimators=5).fit(X, table["E_m"].to_numpy())):
-        assert fitted_form(estimator) is estimator
+    estimator = EfficiencyRegressor("random_forest", n_estimators=20).fit(X, table["E_K"].to_numpy())
+    fitted = fitted_form(estimator)
+    inner = fitted.trees.left >= 0
+    feature, threshold = fitted.trees.feature[inner], fitted.trees.threshold[inner]
+    scale, mean = estimator.scaler_.scale_, estimator.scaler_.mean_
+    Z = np.tile(np.median(estimator.scaler_.transform(X), axis=0), (len(feature), 1))
+    Z[np.arange(len(feature)), feature] = threshold
+    on_split = Z * scale + mean
+    for got, want in zip(fitted.predict_latent(on_split), estimator.predict_latent(on_split)):
+        np.testing.assert_array_equal(got, want)

@@ -25,7 +25,9 @@ import designkit.model_cache as model_cache
 import designkit.surrogate as surrogate_module
 from designkit.__main__ import main as designkit_main
 from designkit.data import design_matrix, training_table
-from designkit.fitted import FittedClassifier, FittedRegressor, SurrogateFits
+from designkit.common import CLASSIFIER_FAMILIES, REGRESSOR_FAMILIES
+from designkit.fitted import (FITTED_CLASSIFIER_FAMILIES, FITTED_REGRESSOR_FAMILIES, FittedClassifier, FittedRegressor,
+                              SurrogateFits)
 from designkit.model_cache import ModelCacheWarning, model_cache_key, read_fits, write_fits
 from designkit.points import DesignPoints
 from designkit.surrogate import BOOTSTRAP_SEED, EFFICIENCY_LINK, N_BOOTSTRAP, Surrogate, temperature_key
@@ -162,19 +164,20 @@ def test_a_new_model_version_refits(synthetic_store, models_dir, fits_counted, m
         assert read_fits(new_key, len(table), N_BOOTSTRAP, n_points=points_of(table)) is None
 
 
-# the families of designkit.models with a fitted form, in mixes that designkit.selection.choose_families may pick
-POLYNOMIAL_MIXES = [
+# the other families of designkit.models, in mixes that designkit.selection.choose_families may pick
+OTHER_MIXES = [
     {"classifier_family": "logistic"},
     {"regressor_family": "bayesian_polynomial"},
     {"regressor_family": {"E_m": "gaussian_process", "E_K": "bayesian_polynomial"}},
     {"classifier_family": "logistic", "regressor_family": {"E_m": "bayesian_polynomial", "E_K": "gaussian_process"},
      "temperature_scaled": True},
+    {"classifier_family": "random_forest", "regressor_family": {"E_m": "gaussian_process", "E_K": "random_forest"}},
 ]
 
 
-@pytest.mark.parametrize("families", POLYNOMIAL_MIXES, ids=lambda f: "-".join(map(str, f.values())))
-def test_a_cached_load_of_the_polynomial_families_answers_as_the_refit_to_the_last_bit(synthetic_store, models_dir,
-                                                                                      fits_counted, families):
+@pytest.mark.parametrize("families", OTHER_MIXES, ids=lambda f: "-".join(map(str, f.values())))
+def test_a_cached_load_of_the_other_families_answers_as_the_refit_to_the_last_bit(synthetic_store, models_dir,
+                                                                                 fits_counted, families):
     refit = Surrogate.from_release(root=synthetic_store, **families)
     (entry,) = models_dir.glob("*.npz")
     regressor = families.get("regressor_family", "gaussian_process")
@@ -187,21 +190,23 @@ def test_a_cached_load_of_the_polynomial_families_answers_as_the_refit_to_the_la
     for name in ("classifier", "E_m_model", "E_K_model"):
         assert type(getattr(cached, name)) is type(getattr(refit, name))
     assert {type(refit.classifier).__name__, type(refit.E_m_model).__name__, type(refit.E_K_model).__name__} & {
-        "FittedLogistic", "FittedPolynomialRegressor"}
+        "FittedLogistic", "FittedPolynomialRegressor", "FittedForestClassifier", "FittedForestRegressor"}
     assert_same_predictions(refit, cached)
 
 
-def test_random_forests_are_not_cached(synthetic_store, models_dir, fits_counted):
-    Surrogate.from_release(root=synthetic_store, regressor_family={"E_m": "gaussian_process", "E_K": "random_forest"})
-    Surrogate.from_release(root=synthetic_store, classifier_family="random_forest")
-    assert fits_counted["models"] == 2 and not models_dir.exists()
+def test_every_family_has_a_fitted_form_the_cache_keeps():
+    assert set(FITTED_CLASSIFIER_FAMILIES) == set(CLASSIFIER_FAMILIES)
+    assert set(FITTED_REGRESSOR_FAMILIES) == set(REGRESSOR_FAMILIES)
 
 
-def test_a_fitted_surrogate_with_a_random_forest_cannot_be_written(synthetic_store, models_dir):
-    surrogate = Surrogate(training_table(root=synthetic_store), "v0", regressor_family="random_forest",
-                          interval_scale={"E_m": 1.0, "E_K": 1.0})
-    with pytest.raises(ValueError, match="no random forest"):
-        write_fits("ab" * 32, SurrogateFits(surrogate.classifier, surrogate.E_m_model, surrogate.E_K_model, []))
+def test_a_model_not_in_its_fitted_form_cannot_be_written(synthetic_store, models_dir):
+    from designkit.models import EfficiencyRegressor
+
+    table = training_table(root=synthetic_store)
+    surrogate = Surrogate(table, "v0", interval_scale={"E_m": 1.0, "E_K": 1.0})
+    estimator = EfficiencyRegressor("random_forest", n_estimators=5).fit(design_matrix(table), table["E_K"].to_numpy())
+    with pytest.raises(ValueError, match="fitted form"):
+        write_fits("ab" * 32, SurrogateFits(surrogate.classifier, surrogate.E_m_model, estimator, []))
 
 
 # -- damaged entries ----------------------------------------------------------------------------------------------
@@ -381,27 +386,76 @@ def written_polynomial_entry(tmp_path_factory, synthetic_store):
     return _written(tmp_path_factory, synthetic_store, "logistic", "bayesian_polynomial")
 
 
-def test_a_written_polynomial_entry_reads_back(written_polynomial_entry, models_dir):
-    data, key, n, p = written_polynomial_entry
+
+
+def _first_inner(edit):
+    """An edit of a node array at its first internal node (of the first tree) alone."""
+    def at(a):
+        a = a.copy()
+        a[0] = edit(a[0])
+        return a
+    return at
+
+
+def _child_in_the_next_tree(header, arrays):
+    """The first tree's root of a refit's regressor gets the second tree's root as its left child."""
+    arrays["bootstrap1.E_K.trees.left"][0] = arrays["bootstrap1.E_K.trees.roots"][1]
+    return header, arrays
+
+
+# damages of the random forests' node arrays and layout, each resealed: every one would send a descent outside its
+# tree, into a loop, onto an input that is not there, or give fractions that are not probabilities
+FOREST_DAMAGES = {
+    "a child before its parent (a loop)": _edited("E_K.trees.left", _first_inner(lambda v: 0)),
+    "a child past the end of its tree": _edited("E_K.trees.right", _first_inner(lambda v: 10 ** 9)),
+    "a child in the next tree": _child_in_the_next_tree,
+    "a node with a single child": _edited("classifier.trees.right", _first_inner(lambda v: -1)),
+    "a split on a fourth input": _edited("E_K.trees.feature", _first_inner(lambda v: 3)),
+    "a split on a negative input": _edited("bootstrap0.classifier.trees.feature", _first_inner(lambda v: -1)),
+    "roots out of order": _edited("bootstrap4.E_K.trees.roots", lambda a: a[::-1].copy()),
+    "a root past the nodes": _edited("E_K.trees.roots", lambda a: a + 10 ** 6),
+    "a class fraction above one": _edited("classifier.trees.value", lambda a: a * 2.0),
+    "thresholds of another length": _edited("E_K.trees.threshold", lambda a: a[:-1]),
+    "node indices of another dtype": _edited("E_K.trees.left", lambda a: a.astype(np.int32)),
+    "a refit's trees missing": _without("bootstrap2.E_K.trees.left"),
+    "another family in the layout": _layout_edited(("E_K", "family"), "bayesian_polynomial"),
+    "a forest refit said to be of one class": _layout_edited(("bootstrap", 1, "classifiers", "random_forest",
+                                                              "single"), True),
+}
+OTHER_DAMAGES = ([("written_polynomial_entry", how, edit) for how, edit in POLYNOMIAL_DAMAGES.items()]
+                 + [("written_forest_entry", how, edit) for how, edit in FOREST_DAMAGES.items()])
+
+
+@pytest.fixture(scope="module")
+def written_forest_entry(tmp_path_factory, synthetic_store):
+    """A valid entry of the random-forest classifier and E_K regressor (E_m a Gaussian process), as :func:`_written`."""
+    return _written(tmp_path_factory, synthetic_store, "random_forest",
+                    {"E_m": "gaussian_process", "E_K": "random_forest"})
+
+
+@pytest.mark.parametrize("entry, families", [
+    ("written_polynomial_entry", ("logistic", "bayesian_polynomial", "bayesian_polynomial")),
+    ("written_forest_entry", ("random_forest", "gaussian_process", "random_forest"))])
+def test_a_written_entry_of_the_other_families_reads_back(request, models_dir, entry, families):
+    data, key, n, p = request.getfixturevalue(entry)
     models_dir.mkdir()
     (models_dir / f"{key}.npz").write_bytes(data)
     with warnings.catch_warnings():
         warnings.simplefilter("error", ModelCacheWarning)
         fits = read_fits(key, n, N_BOOTSTRAP, n_points=p)
-    assert (fits.classifier.family, fits.E_m.family, fits.E_K.family) == ("logistic", "bayesian_polynomial",
-                                                                          "bayesian_polynomial")
+    assert (fits.classifier.family, fits.E_m.family, fits.E_K.family) == families
     assert len(fits.bootstrap) == N_BOOTSTRAP
-    assert all(refit["classifiers"].family == "logistic" and refit["E_K"].family == "bayesian_polynomial"
+    assert all(refit["classifiers"].family == families[0] and refit["E_K"].family == families[2]
                for refit in fits.bootstrap)
 
 
-@pytest.mark.parametrize("how", POLYNOMIAL_DAMAGES)
-def test_a_damaged_polynomial_entry_is_refused(written_polynomial_entry, models_dir, how):
-    data, key, n, p = written_polynomial_entry
+@pytest.mark.parametrize("entry, how, edit", OTHER_DAMAGES, ids=[f"{e[8:-6]}: {h}" for e, h, _ in OTHER_DAMAGES])
+def test_a_damaged_entry_of_the_other_families_is_refused(request, models_dir, entry, how, edit):
+    data, key, n, p = request.getfixturevalue(entry)
     models_dir.mkdir()
     path = models_dir / f"{key}.npz"
     path.write_bytes(data)
-    _rewrite(path, POLYNOMIAL_DAMAGES[how])
+    _rewrite(path, edit)
     with pytest.warns(ModelCacheWarning, match=re.escape(f"model cache {path} failed its check")):
         assert read_fits(key, n, N_BOOTSTRAP, n_points=p) is None
 
@@ -519,8 +573,8 @@ def test_a_load_says_what_it_fits_and_a_load_from_the_caches_says_nothing(tmp_pa
     assert first[0].startswith("fitting the models and their bootstrap refits, the interval calibration")
     assert f"to release v0 ({n_runs} runs), once per machine and release" in first[0]
     assert again == []                                            # read back from both caches
-    assert "the interval calibration" in other[0] and "at each load for these families" in other[0]
-    assert len(other_again) == 2 and "the interval calibration" not in other_again[0]   # its calibration is cached
+    assert other[0].startswith("fitting the models and their bootstrap refits, the interval calibration")
+    assert other_again == []                                      # the forests are read back from the caches too
 
 
 def test_the_command_line_shows_what_a_load_fits_and_leaves_the_logger_as_it_was(tmp_path, monkeypatch, capsys):

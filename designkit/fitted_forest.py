@@ -1,0 +1,181 @@
+"""The fitted random forests of a surrogate as plain arrays, predicting with numpy and a numba kernel alone.
+
+The ``"random_forest"`` families of :mod:`designkit.models` are scikit-learn forests of binary decision trees on
+the standardised inputs z = (x − m)/s. Each tree sends a point left at an internal node when z[feature] ≤
+threshold, z taken in single precision as scikit-learn takes it (the comparison itself in double precision),
+down to a leaf that holds the tree's answer: the mean latent value of its training runs (regressor) or the
+fractions of each mechanism among them (classifier). The forest's answer is the mean over its trees:
+
+- classifier: P = Σ_t p_t / n_trees (:class:`FittedForestClassifier`);
+- regressor: the latent mean Σ_t y_t / n_trees, and with σ the trees' mean and standard deviation, as
+  :class:`designkit.models.EfficiencyRegressor` reads a forest's spread (:class:`FittedForestRegressor`).
+
+The trees of a forest are kept as one set of flat node arrays (:class:`Trees`): for every node its left and right
+child (−1 at a leaf), the feature and threshold it splits on and its value, and the index of each tree's root.
+The descent of all (tree, point) pairs is the kernel :func:`forest_leaves` (numba, compiled once and cached on
+disk: the first call in a process pays numba's start, about a second on the project's 2-core machine under load;
+then some 2 ms for 200 trees at the 211 openings of a query, where a descent in numpy, level by level, took ten
+times as long). The sums are taken in scikit-learn's order, so the numbers are the same to the last bit
+(tests/designkit/test_fitted.py compares them with the installed scikit-learn). With :mod:`designkit.fitted` and
+:mod:`designkit.fitted_linear` they let the model cache (:mod:`designkit.model_cache`) hold every family.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from .common import LatentPrediction, Standardisation, checked_inputs
+
+__all__ = ["RANDOM_FOREST", "Trees", "forest_leaves", "FittedForestClassifier", "FittedForestRegressor"]
+
+RANDOM_FOREST = "random_forest"
+LEAF = -1  # the child index of a leaf (scikit-learn's TREE_LEAF)
+
+
+# -- kernel --------------------------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def forest_leaves(left, right, feature, threshold, roots, Z32):
+    """(n_trees, m) index of the leaf each point of ``Z32`` (m, d) float32 reaches in each tree: from the tree's
+    root, left while Z32[i, feature] <= threshold (float32 against float64, compared in float64), else right."""
+    n_trees, m = roots.shape[0], Z32.shape[0]
+    out = np.empty((n_trees, m), dtype=np.int64)
+    for t in range(n_trees):
+        for i in range(m):
+            node = roots[t]
+            while left[node] != LEAF:
+                if Z32[i, feature[node]] <= threshold[node]:
+                    node = left[node]
+                else:
+                    node = right[node]
+            out[t, i] = node
+    return out
+
+
+# -- orchestration -------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Trees:
+    """A forest's trees as flat node arrays: ``left``, ``right`` (nodes,) int64, the children of each node (−1 at a
+    leaf), ``feature`` (nodes,) int64 and ``threshold`` (nodes,) float64, the split of each internal node (a leaf's
+    are scikit-learn's placeholders), ``value`` (nodes,) or (nodes, c) float64, the answer of each node, and
+    ``roots`` (n_trees,) int64, the first node of each tree (a tree's nodes are consecutive, its root first)."""
+
+    left: np.ndarray
+    right: np.ndarray
+    feature: np.ndarray
+    threshold: np.ndarray
+    value: np.ndarray
+    roots: np.ndarray
+
+    @classmethod
+    def from_forest(cls, forest, classes: int | None = None) -> "Trees":
+        """From a fitted scikit-learn forest: the regressor's value of each node, or the classifier's fractions of
+        its first ``classes`` classes."""
+        parts = {name: [] for name in ("left", "right", "feature", "threshold", "value")}
+        roots, offset = [], 0
+        for estimator in forest.estimators_:
+            tree = estimator.tree_
+            roots.append(offset)
+            internal = tree.children_left != LEAF
+            parts["left"].append(np.where(internal, tree.children_left + offset, LEAF))
+            parts["right"].append(np.where(internal, tree.children_right + offset, LEAF))
+            parts["feature"].append(tree.feature)
+            parts["threshold"].append(tree.threshold)
+            parts["value"].append(tree.value[:, 0, 0] if classes is None else tree.value[:, 0, :classes])
+            offset += tree.node_count
+        kinds = {"left": np.int64, "right": np.int64, "feature": np.int64, "threshold": np.float64,
+                 "value": np.float64}
+        return cls(**{name: np.ascontiguousarray(np.concatenate(parts[name]), dtype=kinds[name]) for name in parts},
+                   roots=np.asarray(roots, dtype=np.int64))
+
+    @property
+    def n_trees(self) -> int:
+        return len(self.roots)
+
+    def values(self, Z: np.ndarray) -> np.ndarray:
+        """Each tree's value at each row of the standardised inputs Z (m, d): (n_trees, m) or (n_trees, m, c)."""
+        leaves = forest_leaves(self.left, self.right, self.feature, self.threshold, self.roots,
+                               np.ascontiguousarray(Z, dtype=np.float32))
+        return self.value[leaves]
+
+
+class FittedForestClassifier:
+    """The random-forest mechanism classifier, fitted: probabilities of the mechanisms over (θ/φ, S/r, φ).
+
+    classes_ (array of str): the mechanisms seen in the fit, sorted; scaler_
+    (:class:`designkit.common.Standardisation`); trees (:class:`Trees`, values (nodes, classes)): None for a
+    single class (then predicted with probability one).
+    """
+
+    family = RANDOM_FOREST
+
+    def __init__(self, classes, scaler: Standardisation, trees: Trees | None):
+        self.classes_ = np.asarray(classes)
+        self.scaler_ = scaler
+        self.trees = trees
+        self.n_features_in_ = len(scaler.mean_)
+
+    @classmethod
+    def from_estimator(cls, estimator) -> "FittedForestClassifier":
+        """From a fitted :class:`designkit.models.MechanismClassifier` of the random-forest family."""
+        scaler = Standardisation(np.asarray(estimator.scaler_.mean_, dtype=float),
+                                 np.asarray(estimator.scaler_.scale_, dtype=float))
+        if estimator.model_ is None:
+            return cls(estimator.classes_, scaler, None)
+        return cls(estimator.classes_, scaler, Trees.from_forest(estimator.model_, len(estimator.classes_)))
+
+    def predict_proba(self, X) -> np.ndarray:
+        """(n, n_classes) probabilities, columns in the order of ``classes_``: the trees' fractions summed tree by
+        tree, then divided by their number."""
+        X = checked_inputs(X, self.n_features_in_)
+        if self.trees is None:
+            return np.ones((X.shape[0], 1))
+        per_tree = self.trees.values(self.scaler_.transform(X))
+        proba = np.zeros((X.shape[0], len(self.classes_)))
+        for p in per_tree:
+            proba += p
+        proba /= self.trees.n_trees
+        return proba
+
+    def predict(self, X) -> np.ndarray:
+        """The most probable mechanism of each row."""
+        return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
+
+
+class FittedForestRegressor(LatentPrediction):
+    """The random-forest efficiency regressor, fitted (see :class:`designkit.models.EfficiencyRegressor`).
+
+    link (str): "identity" or "logit"; scaler_ (:class:`designkit.common.Standardisation`); trees
+    (:class:`Trees`, values (nodes,): the latent mean of each node's training runs).
+    """
+
+    family = RANDOM_FOREST
+
+    def __init__(self, link: str, scaler: Standardisation, trees: Trees):
+        self.link, self.scaler_, self.trees = link, scaler, trees
+        self.n_features_in_ = len(scaler.mean_)
+
+    @classmethod
+    def from_estimator(cls, estimator) -> "FittedForestRegressor":
+        """From a fitted :class:`designkit.models.EfficiencyRegressor` of the random-forest family."""
+        scaler = Standardisation(np.asarray(estimator.scaler_.mean_, dtype=float),
+                                 np.asarray(estimator.scaler_.scale_, dtype=float))
+        return cls(estimator.link, scaler, Trees.from_forest(estimator.model_))
+
+    def predict_latent(self, X, return_std: bool = True):
+        """Latent (link-space) mean and standard deviation over the trees (std None unless ``return_std``)."""
+        X = checked_inputs(X, self.n_features_in_)
+        per_tree = self.trees.values(self.scaler_.transform(X))
+        if return_std:
+            return per_tree.mean(axis=0), per_tree.std(axis=0)
+        mean = np.zeros(X.shape[0])
+        for y in per_tree:
+            mean += y
+        mean /= self.trees.n_trees
+        return mean, None
