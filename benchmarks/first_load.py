@@ -84,9 +84,8 @@ def main(argv=None) -> int:
     tic = time.perf_counter()
     built.bootstrap()
     print(f"  {surrogate.N_BOOTSTRAP} bootstrap refits: {time.perf_counter() - tic:.1f} s", flush=True)
-    if "random_forest" not in (classifier, families["E_m"], families["E_K"]):   # the families the cache keeps
-        _, arrays = fits_to_arrays(SurrogateFits(built.classifier, built.E_m_model, built.E_K_model, built.bootstrap()))
-        print(f"  model cache entry: {sum(a.nbytes for a in arrays.values()) / 1e6:.1f} MB of arrays")
+    _, arrays = fits_to_arrays(SurrogateFits(built.classifier, built.E_m_model, built.E_K_model, built.bootstrap()))
+    print(f"  model cache entry: {sum(a.nbytes for a in arrays.values()) / 1e6:.1f} MB of arrays")
     # then every answer: the predictions along the scanned openings and the band's edges over the refits, at
     # three sampled slopes of the middle material, each the median of five
     lines = table[["theta_over_phi", "phi"]].drop_duplicates()

@@ -8,8 +8,9 @@ Modules: :mod:`designkit.models` (scikit-learn estimators of the mechanism, E_m 
 :mod:`designkit.selection` (cross-validation by slope, calibration), :mod:`designkit.region` (the sampled
 region), :mod:`designkit.surrogate` (the models fitted to a release), :mod:`designkit.stores` (the shipped store, which
 designkit only reads, and the user stores its fresh runs go to), :mod:`designkit.recommend` (``recommend_slit``),
-:mod:`designkit.plots` (design charts), :mod:`designkit.fitted`, :mod:`designkit.fitted_linear` and
-:mod:`designkit.model_cache` (the fitted models as arrays, and their cache on disk), :mod:`designkit.common` (what
+:mod:`designkit.plots` (design charts), :mod:`designkit.fitted`, :mod:`designkit.fitted_linear`,
+:mod:`designkit.fitted_forest` and :mod:`designkit.model_cache` (the fitted models as arrays, and their cache on
+disk), :mod:`designkit.common` (what
 the models share).
 Command line: ``python -m designkit --help``.
 """

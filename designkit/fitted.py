@@ -410,8 +410,8 @@ class _Reader:
             raise ValueError(f"array {name!r} is missing")
         a = self.arrays[name]
         self.taken.add(name)
-        if a.dtype.kind != kind or (kind in "fi" and a.dtype.itemsize != 8):
-            raise ValueError(f"array {name!r} is of dtype {a.dtype}, not the expected one")
+        if a.dtype.kind != kind or (kind in "fi" and a.dtype.itemsize != 8) or not a.dtype.isnative:
+            raise ValueError(f"array {name!r} is of dtype {a.dtype.str}, not the expected one (native byte order)")
         if a.ndim != len(shape) or any(want is not None and got != want for got, want in zip(a.shape, shape)):
             raise ValueError(f"array {name!r} has shape {a.shape}, not {shape}")
         if kind == "f" and not np.isfinite(a).all():

@@ -270,6 +270,15 @@ def _saved(path: Path, *, header=None, blobs=None, npy=None) -> None:
             np.savez(f, **({} if header is None else {"header": np.array(header)}), **blobs)
 
 
+def _big_endian_integers(path: Path) -> None:
+    """The blob of the integer arrays stored in the other byte order (big-endian), the checksum resealed."""
+    text, blobs = _entry(path)
+    header = json.loads(text)
+    blobs = {**blobs, "blob_i8": blobs["blob_i8"].astype(">i8")}
+    header["sha256"] = model_cache._checksum(header, blobs)
+    _saved(path, header=json.dumps(header), blobs=blobs)
+
+
 def _misplace(path: Path) -> None:
     """The index places an array past the end of its blob, the checksum resealed."""
     text, blobs = _entry(path)
@@ -303,6 +312,7 @@ DAMAGES = {
     "a refit missing from the layout, resealed": lambda p: _rewrite(
         p, lambda h, a: ({**h, "layout": {**h["layout"], "bootstrap": h["layout"]["bootstrap"][:-1]}}, a)),
     "an index outside its blob, resealed": _misplace,
+    "integers of the other byte order, resealed": _big_endian_integers,
 }
 
 
@@ -397,14 +407,21 @@ def _first_inner(edit):
     return at
 
 
+def _last_root_past_the_nodes(header, arrays):
+    """The last tree of the classifier starts one past its last node."""
+    arrays["classifier.trees.roots"][-1] = len(arrays["classifier.trees.left"])
+    return header, arrays
+
+
 def _child_in_the_next_tree(header, arrays):
     """The first tree's root of a refit's regressor gets the second tree's root as its left child."""
     arrays["bootstrap1.E_K.trees.left"][0] = arrays["bootstrap1.E_K.trees.roots"][1]
     return header, arrays
 
 
-# damages of the random forests' node arrays and layout, each resealed: every one would send a descent outside its
-# tree, into a loop, onto an input that is not there, or give fractions that are not probabilities
+# damages of the random forests' node arrays and layout, each resealed: the first ten would send a descent outside
+# its tree, into a loop or onto an input that is not there, or give fractions that are not probabilities, if read;
+# the others leave arrays of the wrong length or dtype, or missing, or a layout that does not match
 FOREST_DAMAGES = {
     "a child before its parent (a loop)": _edited("E_K.trees.left", _first_inner(lambda v: 0)),
     "a child past the end of its tree": _edited("E_K.trees.right", _first_inner(lambda v: 10 ** 9)),
@@ -413,7 +430,7 @@ FOREST_DAMAGES = {
     "a split on a fourth input": _edited("E_K.trees.feature", _first_inner(lambda v: 3)),
     "a split on a negative input": _edited("bootstrap0.classifier.trees.feature", _first_inner(lambda v: -1)),
     "roots out of order": _edited("bootstrap4.E_K.trees.roots", lambda a: a[::-1].copy()),
-    "a root past the nodes": _edited("E_K.trees.roots", lambda a: a + 10 ** 6),
+    "a last root past the nodes": _last_root_past_the_nodes,
     "a class fraction above one": _edited("classifier.trees.value", lambda a: a * 2.0),
     "thresholds of another length": _edited("E_K.trees.threshold", lambda a: a[:-1]),
     "node indices of another dtype": _edited("E_K.trees.left", lambda a: a.astype(np.int32)),
@@ -517,7 +534,8 @@ print(json.dumps({"answer": rec.to_dict(), "sklearn": sorted(m for m in sys.modu
     ("as they are", "gaussian_process", "gaussian_process"),
     ("scaled", "gaussian_process", "gaussian_process"),
     ("as they are", "logistic", {"E_m": "gaussian_process", "E_K": "bayesian_polynomial"}),
-], ids=["gp", "gp-scaled", "logistic-mixed"])
+    ("as they are", "random_forest", {"E_m": "gaussian_process", "E_K": "random_forest"}),
+], ids=["gp", "gp-scaled", "logistic-mixed", "forests"])
 def test_an_answer_from_the_cache_imports_no_scikit_learn_and_is_the_refit_answer(synthetic_store, tmp_path,
                                                                                   monkeypatch, probabilities,
                                                                                   classifier, regressor):
