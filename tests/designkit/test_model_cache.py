@@ -466,6 +466,17 @@ def test_a_written_entry_of_the_other_families_reads_back(request, models_dir, e
                for refit in fits.bootstrap)
 
 
+@pytest.mark.parametrize("entry", ["written_entry", "written_polynomial_entry", "written_forest_entry"])
+def test_integers_of_the_other_byte_order_are_refused_in_every_family(request, models_dir, entry):
+    data, key, n, p = request.getfixturevalue(entry)
+    models_dir.mkdir()
+    path = models_dir / f"{key}.npz"
+    path.write_bytes(data)
+    _big_endian_integers(path)
+    with pytest.warns(ModelCacheWarning, match=r"failed its check: array .* is of dtype >i8"):
+        assert read_fits(key, n, N_BOOTSTRAP, n_points=p) is None
+
+
 @pytest.mark.parametrize("entry, how, edit", OTHER_DAMAGES, ids=[f"{e[8:-6]}: {h}" for e, h, _ in OTHER_DAMAGES])
 def test_a_damaged_entry_of_the_other_families_is_refused(request, models_dir, entry, how, edit):
     data, key, n, p = request.getfixturevalue(entry)
