@@ -24,7 +24,8 @@ its content, and every array the fits need is there with its dtype, shape and fi
 :class:`ModelCacheWarning` naming the file. The cache holds surrogates of every family in any mix, each model in its
 fitted form: the Gaussian processes (the defaults; :mod:`designkit.fitted`), the logistic classifier and the
 Bayesian polynomial regressor (:mod:`designkit.fitted_linear`), the random forests (:mod:`designkit.fitted_forest`;
-their nodes make the largest entries: some 40 bytes a node, about 70 nodes a tree of 200 on 147 runs).
+their nodes make the largest entries: some 40 bytes a node, about 70 nodes a tree on 147 runs and 290 on 588, so
+a forest regressor with its 20 refits is about 48 MB of a release of v1's size).
 
 The interval calibration has its own cache (:mod:`designkit.surrogate`), read at each load.
 """
