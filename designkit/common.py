@@ -93,6 +93,11 @@ class Standardisation:
     mean_: np.ndarray
     scale_: np.ndarray
 
+    @classmethod
+    def from_scaler(cls, scaler) -> "Standardisation":
+        """The standardisation of a fitted scikit-learn StandardScaler (its ``mean_`` and ``scale_``)."""
+        return cls(np.asarray(scaler.mean_, dtype=float), np.asarray(scaler.scale_, dtype=float))
+
     def transform(self, X: np.ndarray) -> np.ndarray:
         return (X - self.mean_) / self.scale_
 

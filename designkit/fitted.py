@@ -163,7 +163,7 @@ class FittedClassifier:
     @classmethod
     def from_estimator(cls, estimator) -> "FittedClassifier":
         """From a fitted :class:`designkit.models.MechanismClassifier` of the Gaussian-process family."""
-        scaler = Standardisation(estimator.scaler_.mean_, estimator.scaler_.scale_)
+        scaler = Standardisation.from_scaler(estimator.scaler_)
         if estimator.model_ is None:
             return cls(estimator.classes_, scaler, None)
         base = estimator.model_.base_estimator_
@@ -214,7 +214,7 @@ class FittedRegressor(LatentPrediction):
         gpr = estimator.model_
         if gpr.alpha_.ndim != 1:
             raise ValueError("a regressor of one target was expected")
-        return cls(estimator.link, Standardisation(estimator.scaler_.mean_, estimator.scaler_.scale_),
+        return cls(estimator.link, Standardisation.from_scaler(estimator.scaler_),
                    gpr.X_train_, gpr.alpha_, gpr.L_, gpr._y_train_mean, gpr._y_train_std,
                    GPKernel.from_sklearn(gpr.kernel_))
 

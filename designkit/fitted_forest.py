@@ -124,8 +124,7 @@ class FittedForestClassifier:
     @classmethod
     def from_estimator(cls, estimator) -> "FittedForestClassifier":
         """From a fitted :class:`designkit.models.MechanismClassifier` of the random-forest family."""
-        scaler = Standardisation(np.asarray(estimator.scaler_.mean_, dtype=float),
-                                 np.asarray(estimator.scaler_.scale_, dtype=float))
+        scaler = Standardisation.from_scaler(estimator.scaler_)
         if estimator.model_ is None:
             return cls(estimator.classes_, scaler, None)
         return cls(estimator.classes_, scaler, Trees.from_forest(estimator.model_, len(estimator.classes_)))
@@ -164,8 +163,7 @@ class FittedForestRegressor(LatentPrediction):
     @classmethod
     def from_estimator(cls, estimator) -> "FittedForestRegressor":
         """From a fitted :class:`designkit.models.EfficiencyRegressor` of the random-forest family."""
-        scaler = Standardisation(np.asarray(estimator.scaler_.mean_, dtype=float),
-                                 np.asarray(estimator.scaler_.scale_, dtype=float))
+        scaler = Standardisation.from_scaler(estimator.scaler_)
         return cls(estimator.link, scaler, Trees.from_forest(estimator.model_))
 
     def predict_latent(self, X, return_std: bool = True):

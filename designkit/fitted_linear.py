@@ -31,10 +31,6 @@ LOGISTIC = "logistic"
 BAYESIAN_POLYNOMIAL = "bayesian_polynomial"
 
 
-def _standardisation(scaler) -> Standardisation:
-    return Standardisation(np.asarray(scaler.mean_, dtype=float), np.asarray(scaler.scale_, dtype=float))
-
-
 @dataclass(frozen=True)
 class PolynomialFeatures:
     """Polynomial features of standardised inputs, then standardised: f = (φ(z) − mean_) / scale_.
@@ -91,7 +87,7 @@ class FittedLogistic:
     @classmethod
     def from_estimator(cls, estimator) -> "FittedLogistic":
         """From a fitted :class:`designkit.models.MechanismClassifier` of the logistic family."""
-        scaler = _standardisation(estimator.scaler_)
+        scaler = Standardisation.from_scaler(estimator.scaler_)
         if estimator.model_ is None:
             return cls(estimator.classes_, scaler, None, None, None)
         logistic = estimator.model_[-1]
@@ -139,7 +135,7 @@ class FittedPolynomialRegressor(LatentPrediction):
     def from_estimator(cls, estimator) -> "FittedPolynomialRegressor":
         """From a fitted :class:`designkit.models.EfficiencyRegressor` of the Bayesian polynomial family."""
         ridge = estimator.model_[-1]
-        return cls(estimator.link, _standardisation(estimator.scaler_),
+        return cls(estimator.link, Standardisation.from_scaler(estimator.scaler_),
                    PolynomialFeatures.from_pipeline(estimator.model_), np.asarray(ridge.coef_, dtype=float),
                    ridge.intercept_, np.asarray(ridge.X_offset_, dtype=float), np.asarray(ridge.sigma_, dtype=float),
                    ridge.alpha_)
