@@ -14,8 +14,10 @@ The trees of a forest are kept as one set of flat node arrays (:class:`Trees`): 
 child (−1 at a leaf), the feature and threshold it splits on and its value, and the index of each tree's root.
 The descent of all (tree, point) pairs is the kernel :func:`forest_leaves` (numba, compiled once and cached on
 disk: the first call in a process pays numba's start, about a second on the project's 2-core machine under load;
-then some 2 ms for 200 trees at the 211 openings of a query, where a descent in numpy, level by level, took ten
-times as long). The sums are taken in scikit-learn's order, so the numbers are the same to the last bit
+then 3-4 ms for 200 trees of 65,000 nodes at 211 points, where a descent in numpy, level by level, took some ten
+times as long). The openings of a query lie on a line (one θ/φ and φ, S/r rising), and there
+:func:`forest_leaves_along` descends each tree once by ranges of points, reaching the same leaves in under a
+tenth of a millisecond. The sums are taken in scikit-learn's order, so the numbers are the same to the last bit
 (tests/designkit/test_fitted.py compares them with the installed scikit-learn). With :mod:`designkit.fitted` and
 :mod:`designkit.fitted_linear` they let the model cache (:mod:`designkit.model_cache`) hold every family.
 """
@@ -29,7 +31,8 @@ import numpy as np
 
 from .common import LatentPrediction, Standardisation, checked_inputs
 
-__all__ = ["RANDOM_FOREST", "Trees", "forest_leaves", "FittedForestClassifier", "FittedForestRegressor"]
+__all__ = ["RANDOM_FOREST", "Trees", "forest_leaves", "forest_leaves_along", "line_axis", "FittedForestClassifier",
+           "FittedForestRegressor"]
 
 RANDOM_FOREST = "random_forest"
 LEAF = -1  # the child index of a leaf (scikit-learn's TREE_LEAF)
@@ -54,6 +57,59 @@ def forest_leaves(left, right, feature, threshold, roots, Z32):
                     node = right[node]
             out[t, i] = node
     return out
+
+
+@numba.njit(cache=True)
+def forest_leaves_along(left, right, feature, threshold, roots, Z32, k, stack_size):
+    """:func:`forest_leaves` for points on a line along input ``k``: rows of ``Z32`` (m, d) float32 equal but in
+    column k, non-decreasing there (the openings of one query). Each tree is descended once by ranges of rows:
+    a split on input k parts the range where the rows pass its threshold (a binary search, the same comparison
+    as a point's), a split on another input sends the whole range one way. ``stack_size``: at least the most
+    nodes of a tree (a tree's path holds no node twice, so its pending ranges never outnumber its nodes)."""
+    n_trees, m = roots.shape[0], Z32.shape[0]
+    out = np.empty((n_trees, m), dtype=np.int64)
+    stack = np.empty((stack_size, 3), dtype=np.int64)  # pending (node, first row, row past the last)
+    for t in range(n_trees):
+        stack[0, 0], stack[0, 1], stack[0, 2] = roots[t], 0, m
+        top = 1
+        while top > 0:
+            top -= 1
+            node, lo, hi = stack[top, 0], stack[top, 1], stack[top, 2]
+            if left[node] == LEAF:
+                out[t, lo:hi] = node
+                continue
+            f = feature[node]
+            if f == k:
+                a, b = lo, hi  # first row of [lo, hi) above the threshold
+                while a < b:
+                    mid = (a + b) // 2
+                    if Z32[mid, k] <= threshold[node]:
+                        a = mid + 1
+                    else:
+                        b = mid
+                if a > lo:
+                    stack[top, 0], stack[top, 1], stack[top, 2] = left[node], lo, a
+                    top += 1
+                if hi > a:
+                    stack[top, 0], stack[top, 1], stack[top, 2] = right[node], a, hi
+                    top += 1
+            else:
+                stack[top, 0] = left[node] if Z32[lo, f] <= threshold[node] else right[node]
+                stack[top, 1], stack[top, 2] = lo, hi
+                top += 1
+    return out
+
+
+def line_axis(Z32: np.ndarray) -> int | None:
+    """The input along which the rows of ``Z32`` (m >= 2, d) lie on a line, non-decreasing (the one column that
+    varies, or 0 when none does), else None."""
+    if Z32.shape[0] < 2:
+        return None
+    varies = np.flatnonzero((Z32 != Z32[0]).any(axis=0))
+    if len(varies) > 1:
+        return None
+    k = int(varies[0]) if len(varies) else 0
+    return k if bool(np.all(Z32[1:, k] >= Z32[:-1, k])) else None
 
 
 # -- orchestration -------------------------------------------------------------------------------------------------
@@ -98,10 +154,22 @@ class Trees:
     def n_trees(self) -> int:
         return len(self.roots)
 
+    @property
+    def most_nodes(self) -> int:
+        """The most nodes of a tree."""
+        return int(np.diff(np.append(self.roots, len(self.left))).max())
+
     def values(self, Z: np.ndarray) -> np.ndarray:
-        """Each tree's value at each row of the standardised inputs Z (m, d): (n_trees, m) or (n_trees, m, c)."""
-        leaves = forest_leaves(self.left, self.right, self.feature, self.threshold, self.roots,
-                               np.ascontiguousarray(Z, dtype=np.float32))
+        """Each tree's value at each row of the standardised inputs Z (m, d): (n_trees, m) or (n_trees, m, c); the
+        leaves from :func:`forest_leaves_along` when the rows lie on a line (:func:`line_axis`), else from
+        :func:`forest_leaves`."""
+        Z32 = np.ascontiguousarray(Z, dtype=np.float32)
+        k = line_axis(Z32)
+        if k is None:
+            leaves = forest_leaves(self.left, self.right, self.feature, self.threshold, self.roots, Z32)
+        else:
+            leaves = forest_leaves_along(self.left, self.right, self.feature, self.threshold, self.roots, Z32, k,
+                                         self.most_nodes)
         return self.value[leaves]
 
 

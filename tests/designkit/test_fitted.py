@@ -11,7 +11,8 @@ import pytest
 
 from designkit.data import design_matrix, training_table
 from designkit.fitted import BinaryLaplaceGP, FittedClassifier, FittedRegressor, GPKernel, fitted_form
-from designkit.fitted_forest import FittedForestClassifier, FittedForestRegressor
+from designkit.fitted_forest import (FittedForestClassifier, FittedForestRegressor, forest_leaves,
+                                     forest_leaves_along, line_axis)
 from designkit.fitted_linear import FittedLogistic, FittedPolynomialRegressor
 from designkit.models import EfficiencyRegressor, MechanismClassifier, regressor_kernel
 
@@ -219,3 +220,41 @@ def test_points_at_the_splits_descend_as_in_the_estimator(synthetic_store):
     on_split = Z * scale + mean
     for got, want in zip(fitted.predict_latent(on_split), estimator.predict_latent(on_split)):
         np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_points_on_a_line_descend_as_in_the_estimator(synthetic_store, axis):
+    # a query's openings lie on a line (one θ/φ and φ, S/r rising): the descent by ranges of points must reach each
+    # point's leaf, here on lines along each input, with points on the splits of that input and repeated points
+    table = training_table(root=synthetic_store)
+    X = design_matrix(table)
+    estimator = EfficiencyRegressor("random_forest", n_estimators=20).fit(X, table["E_K"].to_numpy())
+    fitted = fitted_form(estimator)
+    trees = fitted.trees
+    inner = (trees.left >= 0) & (trees.feature == axis)
+    scale, mean = estimator.scaler_.scale_, estimator.scaler_.mean_
+    along = np.concatenate([trees.threshold[inner], np.linspace(-3.0, 3.0, 101), trees.threshold[inner][:5]])
+    Z = np.tile(np.median(estimator.scaler_.transform(X), axis=0), (len(along), 1))
+    Z[:, axis] = np.sort(along)
+    line = Z * scale + mean
+    Z32 = np.ascontiguousarray(fitted.scaler_.transform(line), dtype=np.float32)
+    assert line_axis(Z32) == axis
+    np.testing.assert_array_equal(
+        forest_leaves_along(trees.left, trees.right, trees.feature, trees.threshold, trees.roots, Z32, axis,
+                            trees.most_nodes),
+        forest_leaves(trees.left, trees.right, trees.feature, trees.threshold, trees.roots, Z32))
+    for got, want in zip(fitted.predict_latent(line), estimator.predict_latent(line)):
+        np.testing.assert_array_equal(got, want)
+    classifier = MechanismClassifier("random_forest", n_estimators=20).fit(X, table["mechanism"].to_numpy())
+    np.testing.assert_array_equal(fitted_form(classifier).predict_proba(line), classifier.predict_proba(line))
+
+
+def test_only_rows_on_a_rising_line_take_the_descent_by_ranges():
+    line = np.column_stack([np.full(5, 0.5), np.arange(5.0), np.full(5, 30.0)]).astype(np.float32)
+    assert line_axis(line) == 1
+    assert line_axis(np.repeat(line[:1], 3, axis=0)) == 0               # one point repeated: any axis is a line
+    assert line_axis(line[::-1]) is None                                # falling
+    bent = line.copy()
+    bent[2, 0] = 0.6
+    assert line_axis(bent) is None                                      # two inputs vary
+    assert line_axis(line[:1]) is None                                  # one point
