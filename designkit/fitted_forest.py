@@ -101,9 +101,9 @@ def forest_leaves_along(left, right, feature, threshold, roots, Z32, k, stack_si
 
 
 def line_axis(Z32: np.ndarray) -> int | None:
-    """The input along which the rows of ``Z32`` (m >= 2, d) lie on a line, non-decreasing (the one column that
-    varies, or 0 when none does), else None."""
-    if Z32.shape[0] < 2:
+    """The input along which the rows of ``Z32`` (m, d) lie on a line, non-decreasing (the one column that varies,
+    or 0 when none does, as for a single point), else None (and for no rows)."""
+    if Z32.shape[0] == 0:
         return None
     varies = np.flatnonzero((Z32 != Z32[0]).any(axis=0))
     if len(varies) > 1:

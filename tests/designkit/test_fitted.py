@@ -257,4 +257,5 @@ def test_only_rows_on_a_rising_line_take_the_descent_by_ranges():
     bent = line.copy()
     bent[2, 0] = 0.6
     assert line_axis(bent) is None                                      # two inputs vary
-    assert line_axis(line[:1]) is None                                  # one point
+    assert line_axis(line[:1]) == 0                                     # one point
+    assert line_axis(line[:0]) is None
