@@ -14,7 +14,7 @@ The trees of a forest are kept as one set of flat node arrays (:class:`Trees`): 
 child (−1 at a leaf), the feature and threshold it splits on and its value, and the index of each tree's root.
 The descent of all (tree, point) pairs is the kernel :func:`forest_leaves` (numba, compiled once and cached on
 disk: the first call in a process pays numba's start, about a second on the project's 2-core machine under load;
-then 3-4 ms for 200 trees of 65,000 nodes at 211 points, where a descent in numpy, level by level, took some ten
+then 3-4 ms for 200 trees, 65,000 nodes in all, at 211 points, where a descent in numpy, level by level, took some ten
 times as long). The openings of a query lie on a line (one θ/φ and φ, S/r rising), and there
 :func:`forest_leaves_along` descends each tree once by ranges of points, reaching the same leaves in under a
 tenth of a millisecond. The sums are taken in scikit-learn's order, so the numbers are the same to the last bit
@@ -65,9 +65,12 @@ def forest_leaves_along(left, right, feature, threshold, roots, Z32, k, stack_si
     column k, non-decreasing there (the openings of one query). Each tree is descended once by ranges of rows:
     a split on input k parts the range where the rows pass its threshold (a binary search, the same comparison
     as a point's), a split on another input sends the whole range one way. ``stack_size``: at least the most
-    nodes of a tree (a tree's path holds no node twice, so its pending ranges never outnumber its nodes)."""
+    nodes of a tree (the pending ranges are at most one a level of the path being descended, plus one, and a
+    path, its children after their parent, holds no more nodes than its tree)."""
     n_trees, m = roots.shape[0], Z32.shape[0]
     out = np.empty((n_trees, m), dtype=np.int64)
+    if m == 0:
+        return out
     stack = np.empty((stack_size, 3), dtype=np.int64)  # pending (node, first row, row past the last)
     for t in range(n_trees):
         stack[0, 0], stack[0, 1], stack[0, 2] = roots[t], 0, m
@@ -162,8 +165,11 @@ class Trees:
     def values(self, Z: np.ndarray) -> np.ndarray:
         """Each tree's value at each row of the standardised inputs Z (m, d): (n_trees, m) or (n_trees, m, c); the
         leaves from :func:`forest_leaves_along` when the rows lie on a line (:func:`line_axis`), else from
-        :func:`forest_leaves`."""
-        Z32 = np.ascontiguousarray(Z, dtype=np.float32)
+        :func:`forest_leaves`. ValueError for an input too large for single precision (as scikit-learn)."""
+        with np.errstate(over="ignore"):
+            Z32 = np.ascontiguousarray(Z, dtype=np.float32)
+        if not np.isfinite(Z32).all():
+            raise ValueError("X holds a value too large for single precision, as the trees compare it")
         k = line_axis(Z32)
         if k is None:
             leaves = forest_leaves(self.left, self.right, self.feature, self.threshold, self.roots, Z32)

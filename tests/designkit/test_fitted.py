@@ -222,34 +222,63 @@ def test_points_at_the_splits_descend_as_in_the_estimator(synthetic_store):
         np.testing.assert_array_equal(got, want)
 
 
+def forests_of_three_inputs(n_estimators: int = 20):
+    """A forest regressor (logit link) and classifier fitted to 300 points where all three inputs vary (θ/φ
+    0.33-1.33, S/r 2-14, φ 20-35 deg in four values), with the design matrix."""
+    rng = np.random.default_rng(3)
+    X = np.column_stack([rng.uniform(0.33, 1.33, 300), rng.uniform(2.0, 14.0, 300),
+                         rng.choice([20.0, 25.0, 30.0, 35.0], 300)])
+    E = np.clip(1.0 / (1.0 + np.exp(X[:, 1] - 8.0 + 4.0 * X[:, 0] - X[:, 2] / 10.0)) + rng.normal(0, 0.05, 300),
+                0.01, 0.99)
+    mechanisms = np.where(E > 0.7, "R", np.where(E > 0.4, "P", np.where(X[:, 2] > 27.0, "B", "I")))
+    regressor = EfficiencyRegressor("random_forest", n_estimators=n_estimators).fit(X, E)
+    classifier = MechanismClassifier("random_forest", n_estimators=n_estimators).fit(X, mechanisms)
+    return X, regressor, classifier
+
+
 @pytest.mark.parametrize("axis", [0, 1, 2])
-def test_points_on_a_line_descend_as_in_the_estimator(synthetic_store, axis):
+def test_points_on_a_line_descend_as_in_the_estimator(axis):
     # a query's openings lie on a line (one θ/φ and φ, S/r rising): the descent by ranges of points must reach each
-    # point's leaf, here on lines along each input, with points on the splits of that input and repeated points
-    table = training_table(root=synthetic_store)
-    X = design_matrix(table)
-    estimator = EfficiencyRegressor("random_forest", n_estimators=20).fit(X, table["E_K"].to_numpy())
-    fitted = fitted_form(estimator)
+    # point's leaf, here on lines along each input through the trees' splits on it (each split's threshold, and the
+    # single-precision numbers either side of it) and with repeated points, the other inputs at training points'
+    X, regressor, classifier = forests_of_three_inputs()
+    fitted = fitted_form(regressor)
     trees = fitted.trees
     inner = (trees.left >= 0) & (trees.feature == axis)
-    scale, mean = estimator.scaler_.scale_, estimator.scaler_.mean_
-    along = np.concatenate([trees.threshold[inner], np.linspace(-3.0, 3.0, 101), trees.threshold[inner][:5]])
-    Z = np.tile(np.median(estimator.scaler_.transform(X), axis=0), (len(along), 1))
-    Z[:, axis] = np.sort(along)
-    line = Z * scale + mean
-    Z32 = np.ascontiguousarray(fitted.scaler_.transform(line), dtype=np.float32)
-    assert line_axis(Z32) == axis
-    np.testing.assert_array_equal(
-        forest_leaves_along(trees.left, trees.right, trees.feature, trees.threshold, trees.roots, Z32, axis,
-                            trees.most_nodes),
-        forest_leaves(trees.left, trees.right, trees.feature, trees.threshold, trees.roots, Z32))
-    for got, want in zip(fitted.predict_latent(line), estimator.predict_latent(line)):
-        np.testing.assert_array_equal(got, want)
-    classifier = MechanismClassifier("random_forest", n_estimators=20).fit(X, table["mechanism"].to_numpy())
-    np.testing.assert_array_equal(fitted_form(classifier).predict_proba(line), classifier.predict_proba(line))
+    at = trees.threshold[inner].astype(np.float32)
+    along = np.concatenate([at, np.nextafter(at, np.float32(-np.inf)), np.nextafter(at, np.float32(np.inf)),
+                            np.linspace(-3.0, 3.0, 101), at[:5]])
+    scale, mean = regressor.scaler_.scale_, regressor.scaler_.mean_
+    reached = np.zeros(len(trees.left), dtype=bool)
+    for row in regressor.scaler_.transform(X[:12]):
+        Z = np.tile(row, (len(along), 1))
+        Z[:, axis] = np.sort(along)
+        line = Z * scale + mean
+        Z32 = np.ascontiguousarray(fitted.scaler_.transform(line), dtype=np.float32)
+        assert line_axis(Z32) == axis
+        np.testing.assert_array_equal(
+            forest_leaves_along(trees.left, trees.right, trees.feature, trees.threshold, trees.roots, Z32, axis,
+                                trees.most_nodes),
+            forest_leaves(trees.left, trees.right, trees.feature, trees.threshold, trees.roots, Z32))
+        for got, want in zip(fitted.predict_latent(line), regressor.predict_latent(line)):
+            np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(fitted_form(classifier).predict_proba(line), classifier.predict_proba(line))
+        reached |= np.asarray(regressor.model_.decision_path(Z32)[0].sum(axis=0)).ravel() > 0
+    assert reached[inner].mean() > 0.5                  # the lines pass through most of the splits on their input
 
 
-def test_only_rows_on_a_rising_line_take_the_descent_by_ranges():
+def test_a_single_point_predicts_as_in_the_estimator():
+    X, regressor, classifier = forests_of_three_inputs()
+    for x in X[:20]:
+        for got, want in zip(fitted_form(regressor).predict_latent(x[None, :]), regressor.predict_latent(x[None, :])):
+            np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(fitted_form(classifier).predict_proba(x[None, :]),
+                                      classifier.predict_proba(x[None, :]))
+
+
+def test_only_rows_on_a_rising_line_take_the_descent_by_ranges(monkeypatch):
+    import designkit.fitted_forest as fitted_forest
+
     line = np.column_stack([np.full(5, 0.5), np.arange(5.0), np.full(5, 30.0)]).astype(np.float32)
     assert line_axis(line) == 1
     assert line_axis(np.repeat(line[:1], 3, axis=0)) == 0               # one point repeated: any axis is a line
@@ -259,3 +288,21 @@ def test_only_rows_on_a_rising_line_take_the_descent_by_ranges():
     assert line_axis(bent) is None                                      # two inputs vary
     assert line_axis(line[:1]) == 0                                     # one point
     assert line_axis(line[:0]) is None
+
+    X, regressor, _ = forests_of_three_inputs(5)
+    fitted = fitted_form(regressor)
+    openings = np.column_stack([np.full(50, 0.8), np.linspace(2.0, 14.0, 50), np.full(50, 25.0)])
+    want_line, want_scattered = regressor.predict_latent(openings), regressor.predict_latent(X)
+
+    def refuse(*args):
+        raise AssertionError("this kernel must not be used here")
+
+    monkeypatch.setattr(fitted_forest, "forest_leaves", refuse)          # a line takes the descent by ranges
+    for got, want in zip(fitted.predict_latent(openings), want_line):
+        np.testing.assert_array_equal(got, want)
+    monkeypatch.undo()
+    monkeypatch.setattr(fitted_forest, "forest_leaves_along", refuse)    # scattered points, one at a time
+    for got, want in zip(fitted.predict_latent(X), want_scattered):
+        np.testing.assert_array_equal(got, want)
+    with pytest.raises(ValueError, match="single precision"):
+        fitted.predict_latent(np.array([[0.5, 1e300, 30.0]]))
