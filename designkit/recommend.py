@@ -24,8 +24,10 @@ the nearest alternative (``met`` False, ``band_rule`` naming its rule, one of :d
 saying why the objective fails and what the alternative is): for full retention the openings up to the widest
 whose P(stop) is within :data:`NEAREST_TOLERANCE` of the highest (``"highest_stop_probability"``); for
 progressive clogging the range where P is the most probable mechanism, whatever its E_m
-(``"p_most_probable_outside_range"``), else the openings around the one of highest P(P) whose P(P) is within the
-tolerance of it (``"highest_p"``); for energy breaking the openings around the one of highest E_K whose E_K is
+(``"p_most_probable_outside_range"``), else, P being nowhere the most probable, the range where E_m lies in
+[low, high] whatever the mechanism, the barrier still letting part of the flow through (``"retained_in_range"``;
+of several, the one of largest summed P(P)), else the openings around the one of highest P(P) whose P(P) is
+within the tolerance of it (``"highest_p"``); for energy breaking the openings around the one of highest E_K whose E_K is
 within the tolerance of it (``"highest_E_K"``). The tolerance keeps an alternative from jumping along S/r with the
 slope where the curve is flat. When met, ``band_rule`` is ``"as_asked"``.
 
@@ -97,7 +99,7 @@ OBJECTIVE_DEFAULTS = {"full_retention": {"probability": 0.9, "holding": 0.9},
                       "energy_breaking": {"E_K_level": 0.5}}
 ON_OUTSIDE = ("simulate", "raise")
 BAND_RULES = ("as_asked", "highest_stop_probability", "p_most_probable_outside_range",
-              "highest_p", "highest_E_K")
+              "retained_in_range", "highest_p", "highest_E_K")
 S_OVER_R_STEP = 0.1
 GENTLE_SLOPE = 0.5  # theta/phi below which the mass halts on the slope by itself (article, gentle slopes)
 # fraction of the bootstrap refits that must reach the answer's verdict (met, or not met) for it to stand unqualified
@@ -463,6 +465,14 @@ def _progressive(s, proba, E_m, E_K, *, retained):
             f"no sampled opening has {asked}. P is the most probable mechanism at S/r = {s[i]:g} to {s[j]:g} (P(P) "
             f"up to {P[i:j + 1].max():.2f}), the nearest alternative, but {what}. Widen the retained range if "
             f"that suits the site")
+    if in_range.any():
+        i, j = _best_run(in_range, P)
+        rival = MECHANISMS[int(np.argmax(proba[i:j + 1].mean(axis=0)))]
+        return i, j, "retained_in_range", (
+            f"no sampled opening has {asked}: progressive clogging is nowhere the most probable mechanism. At S/r = "
+            f"{s[i]:g} to {s[j]:g}, the nearest alternative, the barrier still retains E_m = {_span(E_m[i:j + 1])} "
+            f"of the mass, but {rival} is the most probable mechanism there, on average (P(P) up to {P[i:j + 1].max():.2f}). "
+            f"Accept that mechanism's partial retention, or choose another objective for this slope")
     k = int(np.argmax(P))
     i, j = _run_around(P >= P[k] - NEAREST_TOLERANCE, k)  # the openings as high around it, within the tolerance
     rival = MECHANISMS[int(np.argmax(proba[k]))]

@@ -113,9 +113,26 @@ def test_progressive_that_retains_everything_is_no_answer_but_the_nearest_altern
     assert not band.met and "below 0.3" in band.why
 
 
-def test_progressive_nowhere_most_probable_takes_the_opening_of_highest_p():
+def test_progressive_nowhere_most_probable_retaining_part_takes_the_openings_in_the_range():
+    # R, R, R, B, B, I most probable, P never; E_m in [0.3, 0.9] at S/r 3-4 and 6-7: of the two ranges the one of
+    # larger summed P(P) (S/r 3-4: 0.65 against 0.1), whose mechanism, on average, is R
     p = proba((0.7, 0.2, 0.1), (0.6, 0.3, 0.1), (0.5, 0.35, 0.1), (0.1, 0.2, 0.6), (0.0, 0.1, 0.2), (0.0, 0.0, 0.1))
-    band = select_band("progressive", S, p, np.full(6, 0.5), FLAT)
+    E_m = np.array([0.95, 0.9, 0.6, 0.9 + EPS, 0.4, 0.3])
+    band = select_band("progressive", S, p, E_m, FLAT)
+    assert (band.met, band.rule, band.i, band.j) == (False, "retained_in_range", 1, 2)
+    assert "At S/r = 3 to 4, the nearest alternative, the barrier still retains E_m = 0.60 to 0.90" in band.why
+    assert "R is the most probable mechanism there, on average (P(P) up to 0.35)" in band.why
+    # a range up to 0.95 holds every opening; one of [0.2, 0.5] only S/r 6-7 (E_m 0.4 and 0.3)
+    band = select_band("progressive", S, p, E_m, FLAT, retained=(0.3, 0.95))
+    assert (band.rule, band.i, band.j) == ("retained_in_range", 0, 5)
+    band = select_band("progressive", S, p, E_m, FLAT, retained=(0.2, 0.5))
+    assert (band.rule, band.i, band.j) == ("retained_in_range", 4, 5) and "I is the most probable" in band.why
+
+
+def test_progressive_nowhere_most_probable_takes_the_opening_of_highest_p():
+    # E_m above the retained range everywhere: no opening lets part of the flow through
+    p = proba((0.7, 0.2, 0.1), (0.6, 0.3, 0.1), (0.5, 0.35, 0.1), (0.1, 0.2, 0.6), (0.0, 0.1, 0.2), (0.0, 0.0, 0.1))
+    band = select_band("progressive", S, p, np.full(6, 0.95), FLAT)
     assert (band.met, band.rule, band.i, band.j) == (False, "highest_p", 2, 2)
     assert "P(P) = 0.35" in band.why and "where R is more probable" in band.why
 
@@ -125,7 +142,7 @@ def test_progressive_nowhere_most_probable_on_a_flat_p_takes_the_openings_as_hig
     # of the two ranges the one of larger summed P(P) (S/r 2-4)
     p = proba((0.6, 0.3, 0.0), (0.6, 0.31, 0.0), (0.6, 0.295, 0.0), (0.6, 0.1, 0.0), (0.6, 0.305, 0.0),
               (0.6, 0.0, 0.0))
-    band = select_band("progressive", S, p, np.full(6, 0.5), FLAT)
+    band = select_band("progressive", S, p, np.full(6, 0.2), FLAT)
     assert (band.met, band.rule, band.i, band.j) == (False, "highest_p", 0, 2)
     assert "S/r = 2 to 4 (P(P) within 0.02 of it), of highest P(P) = 0.31 at S/r = 3" in band.why
 
@@ -134,7 +151,7 @@ def test_the_alternative_holds_the_highest_p_it_quotes_even_beside_a_longer_rang
     # P(P) 0.31 at S/r 2, 0.2 at 3, 0.30 at 4-6 (within 0.02 of the highest, and a longer range): the band is the
     # range around the highest, S/r 2 alone, whose P(P), rival and E_m the reason quotes
     p = proba((0.6, 0.31, 0.0), (0.6, 0.2, 0.0), (0.6, 0.3, 0.0), (0.6, 0.3, 0.0), (0.6, 0.3, 0.0), (0.6, 0.0, 0.0))
-    band = select_band("progressive", S, p, np.full(6, 0.5), FLAT)
+    band = select_band("progressive", S, p, np.full(6, 0.95), FLAT)
     assert (band.rule, band.i, band.j) == ("highest_p", 0, 0) and "S/r = 2, of highest P(P) = 0.31" in band.why
 
 
@@ -169,8 +186,8 @@ def test_energy_breaking_below_its_level_on_a_flat_e_k_takes_the_range_as_high_a
 
 
 def test_every_rule_is_named():
-    assert set(BAND_RULES) == {"as_asked", "highest_stop_probability", "p_most_probable_outside_range", "highest_p",
-                               "highest_E_K"}
+    assert set(BAND_RULES) == {"as_asked", "highest_stop_probability", "p_most_probable_outside_range",
+                               "retained_in_range", "highest_p", "highest_E_K"}
 
 
 def test_a_single_opening_is_both_ends():
