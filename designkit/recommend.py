@@ -27,9 +27,9 @@ progressive clogging the range where P is the most probable mechanism, whatever 
 (``"p_most_probable_outside_range"``), else, P being nowhere the most probable, the range where E_m lies in
 [low, high] whatever the mechanism, the barrier still letting part of the flow through (``"retained_in_range"``;
 of several, the one of largest summed P(P)), else the openings around the one of highest P(P) whose P(P) is
-within the tolerance of it (``"highest_p"``); for energy breaking the openings around the one of highest E_K whose E_K is
-within the tolerance of it (``"highest_E_K"``). The tolerance keeps an alternative from jumping along S/r with the
-slope where the curve is flat. When met, ``band_rule`` is ``"as_asked"``.
+within the tolerance of it (``"highest_p"``); for energy breaking the openings around the one of highest E_K
+whose E_K is within the tolerance of it (``"highest_E_K"``). The tolerance keeps an alternative from jumping
+along S/r with the slope where the curve is flat. When met, ``band_rule`` is ``"as_asked"``.
 
 Warnings are only those that may change the choice, each saying what to do: a full-retention or
 energy-breaking band that reaches the widest sampled opening (a wider one may meet it too), a gentle slope,
@@ -471,7 +471,8 @@ def _progressive(s, proba, E_m, E_K, *, retained):
         return i, j, "retained_in_range", (
             f"no sampled opening has {asked}: progressive clogging is nowhere the most probable mechanism. At S/r = "
             f"{s[i]:g} to {s[j]:g}, the nearest alternative, the barrier still retains E_m = {_span(E_m[i:j + 1])} "
-            f"of the mass, but {rival} is the most probable mechanism there, on average (P(P) up to {P[i:j + 1].max():.2f}). "
+            f"of the mass, but {rival} is the most probable mechanism there, on average (P(P) up to "
+            f"{P[i:j + 1].max():.2f}). "
             f"Accept that mechanism's partial retention, or choose another objective for this slope")
     k = int(np.argmax(P))
     i, j = _run_around(P >= P[k] - NEAREST_TOLERANCE, k)  # the openings as high around it, within the tolerance
