@@ -26,8 +26,9 @@ whose P(stop) is within :data:`NEAREST_TOLERANCE` of the highest (``"highest_sto
 progressive clogging the range where P is the most probable mechanism, whatever its E_m
 (``"p_most_probable_outside_range"``), else, P being nowhere the most probable, the range where E_m lies in
 [low, high] whatever the mechanism, the barrier still letting part of the flow through (``"retained_in_range"``;
-of several, the one of largest summed P(P)), else the openings around the one of highest P(P) whose P(P) is
-within the tolerance of it (``"highest_p"``); for energy breaking the openings around the one of highest E_K
+of several, the longest, the narrower on a tie), else the openings around the one whose E_m comes closest to
+[low, high] and as close within the tolerance (``"e_m_nearest_range"``: the narrowest openings where all pass,
+the widest where all is retained); for energy breaking the openings around the one of highest E_K
 whose E_K is within the tolerance of it (``"highest_E_K"``). The tolerance keeps an alternative from jumping
 along S/r with the slope where the curve is flat. When met, ``band_rule`` is ``"as_asked"``.
 
@@ -99,13 +100,14 @@ OBJECTIVE_DEFAULTS = {"full_retention": {"probability": 0.9, "holding": 0.9},
                       "energy_breaking": {"E_K_level": 0.5}}
 ON_OUTSIDE = ("simulate", "raise")
 BAND_RULES = ("as_asked", "highest_stop_probability", "p_most_probable_outside_range",
-              "retained_in_range", "highest_p", "highest_E_K")
+              "retained_in_range", "e_m_nearest_range", "highest_E_K")
 S_OVER_R_STEP = 0.1
 GENTLE_SLOPE = 0.5  # theta/phi below which the mass halts on the slope by itself (article, gentle slopes)
 # fraction of the bootstrap refits that must reach the answer's verdict (met, or not met) for it to stand unqualified
 VERDICT_AGREEMENT = 0.8
-# a nearest alternative takes the openings whose P(stop), P(P) or E_K is this close to the highest [-]: differences
-# this small are far inside the models' uncertainty, and an argmax over a flat curve jumps with the slope
+# a nearest alternative takes the openings whose P(stop) or E_K is this close to the highest, or whose E_m is this
+# close to the retained range as the closest [-]: differences this small are far inside the models' uncertainty,
+# and an argmax over a flat curve jumps with the slope
 NEAREST_TOLERANCE = 0.02
 # the slit-dam presets the speed-versus-accuracy study accepted for design data (dem/scenes/presets.py,
 # benchmarks/fidelity_study.py); "tiny" and "smoke" only check the pipeline and are meaningless as physics
@@ -388,6 +390,12 @@ def _best_run(feasible: np.ndarray, target: np.ndarray) -> tuple[int, int]:
     return runs[int(np.argmax(sums))]
 
 
+def _longest_run(feasible: np.ndarray) -> tuple[int, int]:
+    """The longest contiguous run of ``feasible`` (the first, i.e. narrower, on a tie)."""
+    runs = _runs_of(feasible)
+    return runs[int(np.argmax([j - i for i, j in runs]))]
+
+
 def _check_fractions(name, values, n):
     if values is None:
         raise ValueError(f"{name} must be an array of shape ({n},) of fractions in [0, 1], got None")
@@ -465,31 +473,37 @@ def _progressive(s, proba, E_m, E_K, *, retained):
             f"no sampled opening has {asked}. P is the most probable mechanism at S/r = {s[i]:g} to {s[j]:g} (P(P) "
             f"up to {P[i:j + 1].max():.2f}), the nearest alternative, but {what}. Widen the retained range if "
             f"that suits the site")
+    not_p = [m for m in MECHANISMS if m != "P"]
     if in_range.any():
-        i, j = _best_run(in_range, P)
-        rival = MECHANISMS[int(np.argmax(proba[i:j + 1].mean(axis=0)))]
+        i, j = _longest_run(in_range)
+        rival = not_p[int(np.argmax(np.delete(proba[i:j + 1].mean(axis=0), MECHANISMS.index("P"))))]
         return i, j, "retained_in_range", (
             f"no sampled opening has {asked}: progressive clogging is nowhere the most probable mechanism. At S/r = "
             f"{s[i]:g} to {s[j]:g}, the nearest alternative, the barrier still retains E_m = {_span(E_m[i:j + 1])} "
-            f"of the mass, but {rival} is the most probable mechanism there, on average (P(P) up to "
-            f"{P[i:j + 1].max():.2f}). "
-            f"Accept that mechanism's partial retention, or choose another objective for this slope")
-    k = int(np.argmax(P))
-    i, j = _run_around(P >= P[k] - NEAREST_TOLERANCE, k)  # the openings as high around it, within the tolerance
+            f"of the mass; of the other mechanisms {rival} is the most probable there on average (P(P) up to "
+            f"{P[i:j + 1].max():.2f}). Accept that mechanism's partial retention, or choose another objective for "
+            f"this slope")
+    # E_m nowhere in the range: the openings whose E_m comes closest to it
+    distance = np.maximum(lo - E_m, 0.0) + np.maximum(E_m - hi, 0.0)
+    k = int(np.argmin(distance))
+    i, j = _run_around(distance <= distance[k] + NEAREST_TOLERANCE, k)  # as close around it, within the tolerance
     rival = MECHANISMS[int(np.argmax(proba[k]))]
-    where = f"S/r = {s[k]:g}" if i == j else f"S/r = {s[i]:g} to {s[j]:g} (P(P) within {NEAREST_TOLERANCE:g} of it)"
-    return i, j, "highest_p", (
-        f"no sampled opening has {asked}: progressive clogging is nowhere the most probable mechanism. The nearest "
-        f"alternative is {where}, of highest P(P) = {P[k]:.2f} at S/r = {s[k]:g}, where {rival} is more probable "
-        f"({proba[k].max():.2f}, E_m = {E_m[k]:.2f}). Choose another objective for this slope")
+    where = f"S/r = {s[k]:g}" if i == j else f"S/r = {s[i]:g} to {s[j]:g} (E_m within {NEAREST_TOLERANCE:g} as close)"
+    if E_m[k] > hi:
+        what = ("the barrier retains almost everything at every sampled opening: the full_retention objective "
+                "describes this slope")
+    else:
+        what = "most of the mass passes at every sampled opening: choose another objective for this slope"
+    return i, j, "e_m_nearest_range", (
+        f"no sampled opening has {asked}: P is nowhere the most probable mechanism (P(P) at most {P.max():.2f}) and "
+        f"E_m nowhere in the range. The nearest alternative is {where}, where E_m = {E_m[k]:.2f} comes closest to "
+        f"it and {rival} is the most probable mechanism ({proba[k].max():.2f}); {what}")
 
 
 def _energy_breaking(s, proba, E_m, E_K, *, E_K_level):
     feasible = E_K >= E_K_level
     if feasible.any():
-        runs = _runs_of(feasible)
-        lengths = [j - i for i, j in runs]
-        i, j = runs[int(np.argmax(lengths))]
+        i, j = _longest_run(feasible)
         return i, j, "as_asked", ""
     k = int(np.argmax(E_K))
     i, j = _run_around(E_K >= E_K[k] - NEAREST_TOLERANCE, k)  # the openings as high around it, within the tolerance

@@ -114,45 +114,56 @@ def test_progressive_that_retains_everything_is_no_answer_but_the_nearest_altern
 
 
 def test_progressive_nowhere_most_probable_retaining_part_takes_the_openings_in_the_range():
-    # R, R, R, B, B, I most probable, P never; E_m in [0.3, 0.9] at S/r 3-4 and 6-7: of the two ranges the one of
-    # larger summed P(P) (S/r 3-4: 0.65 against 0.1), whose mechanism, on average, is R
+    # R, R, R, B, I, I most probable, P never; E_m in [0.3, 0.9] at S/r 3-4 and 6-7: of the two ranges the first
+    # (as long; the narrower on a tie), whose most probable mechanism other than P, on average, is R
     p = proba((0.7, 0.2, 0.1), (0.6, 0.3, 0.1), (0.5, 0.35, 0.1), (0.1, 0.2, 0.6), (0.0, 0.1, 0.2), (0.0, 0.0, 0.1))
     E_m = np.array([0.95, 0.9, 0.6, 0.9 + EPS, 0.4, 0.3])
     band = select_band("progressive", S, p, E_m, FLAT)
     assert (band.met, band.rule, band.i, band.j) == (False, "retained_in_range", 1, 2)
     assert "At S/r = 3 to 4, the nearest alternative, the barrier still retains E_m = 0.60 to 0.90" in band.why
-    assert "R is the most probable mechanism there, on average (P(P) up to 0.35)" in band.why
-    # a range up to 0.95 holds every opening; one of [0.2, 0.5] only S/r 6-7 (E_m 0.4 and 0.3)
+    assert "of the other mechanisms R is the most probable there on average (P(P) up to 0.35)" in band.why
+    # a range up to 0.95 holds every opening; one of [0.2, 0.5] only S/r 6-7 (E_m 0.4 and 0.3), where I
     band = select_band("progressive", S, p, E_m, FLAT, retained=(0.3, 0.95))
     assert (band.rule, band.i, band.j) == ("retained_in_range", 0, 5)
     band = select_band("progressive", S, p, E_m, FLAT, retained=(0.2, 0.5))
-    assert (band.rule, band.i, band.j) == ("retained_in_range", 4, 5) and "I is the most probable" in band.why
+    assert (band.rule, band.i, band.j) == ("retained_in_range", 4, 5) and "mechanisms I is" in band.why
+    # the longer range wins whatever its P(P): S/r 5-7 (three openings) over S/r 2 (one, P(P) 0.35)
+    band = select_band("progressive", S, p, np.array([0.5, 0.95, 0.95, 0.5, 0.5, 0.5]), FLAT)
+    assert (band.i, band.j) == (3, 5)
+    # a single opening in the range
+    band = select_band("progressive", S, p, np.array([0.95, 0.95, 0.95, 0.95, 0.6, 0.95]), FLAT)
+    assert (band.rule, band.i, band.j) == ("retained_in_range", 4, 4) and "E_m = 0.60 of the mass" in band.why
 
 
-def test_progressive_nowhere_most_probable_takes_the_opening_of_highest_p():
-    # E_m above the retained range everywhere: no opening lets part of the flow through
+def test_the_mechanism_quoted_beside_progressive_clogging_is_another():
+    # P second at every opening (R, then B, ahead), but first on average over the band: the reason names R or B
+    p = proba(*[(0.5, 0.45, 0.05), (0.05, 0.45, 0.5)] * 3)
+    band = select_band("progressive", S, p, FLAT, FLAT)
+    assert (band.rule, band.i, band.j) == ("retained_in_range", 0, 5)
+    assert "of the other mechanisms R is the most probable" in band.why   # R and B tie at 0.275: the first
+
+
+def test_progressive_with_e_m_nowhere_in_the_range_takes_the_openings_closest_to_it():
+    # P nowhere the most probable, E_m above 0.9 everywhere, falling with S/r: the widest openings come closest
+    # (0.92 at S/r 7, and 0.93 at S/r 6 within 0.02 as close)
     p = proba((0.7, 0.2, 0.1), (0.6, 0.3, 0.1), (0.5, 0.35, 0.1), (0.1, 0.2, 0.6), (0.0, 0.1, 0.2), (0.0, 0.0, 0.1))
-    band = select_band("progressive", S, p, np.full(6, 0.95), FLAT)
-    assert (band.met, band.rule, band.i, band.j) == (False, "highest_p", 2, 2)
-    assert "P(P) = 0.35" in band.why and "where R is more probable" in band.why
+    band = select_band("progressive", S, p, np.array([1.0, 0.99, 0.97, 0.95, 0.93, 0.92]), FLAT)
+    assert (band.met, band.rule, band.i, band.j) == (False, "e_m_nearest_range", 4, 5)
+    assert "(P(P) at most 0.35)" in band.why and "where E_m = 0.92 comes closest to it and I is" in band.why
+    assert "full_retention" in band.why
+    # E_m below 0.3 everywhere: the narrowest opening, alone (0.25; 0.2 at S/r 3 is 0.05 further)
+    band = select_band("progressive", S, p, np.array([0.25, 0.2, 0.1, 0.05, 0.05, 0.0]), FLAT)
+    assert (band.rule, band.i, band.j) == ("e_m_nearest_range", 0, 0) and "most of the mass passes" in band.why
 
 
-def test_progressive_nowhere_most_probable_on_a_flat_p_takes_the_openings_as_high():
-    # P(P) 0.30, 0.31, 0.295, 0.1, 0.305, 0.0; R more probable everywhere: within 0.02 of 0.31 are S/r 2-4 and 6;
-    # of the two ranges the one of larger summed P(P) (S/r 2-4)
-    p = proba((0.6, 0.3, 0.0), (0.6, 0.31, 0.0), (0.6, 0.295, 0.0), (0.6, 0.1, 0.0), (0.6, 0.305, 0.0),
-              (0.6, 0.0, 0.0))
-    band = select_band("progressive", S, p, np.full(6, 0.2), FLAT)
-    assert (band.met, band.rule, band.i, band.j) == (False, "highest_p", 0, 2)
-    assert "S/r = 2 to 4 (P(P) within 0.02 of it), of highest P(P) = 0.31 at S/r = 3" in band.why
-
-
-def test_the_alternative_holds_the_highest_p_it_quotes_even_beside_a_longer_range_as_high():
-    # P(P) 0.31 at S/r 2, 0.2 at 3, 0.30 at 4-6 (within 0.02 of the highest, and a longer range): the band is the
-    # range around the highest, S/r 2 alone, whose P(P), rival and E_m the reason quotes
-    p = proba((0.6, 0.31, 0.0), (0.6, 0.2, 0.0), (0.6, 0.3, 0.0), (0.6, 0.3, 0.0), (0.6, 0.3, 0.0), (0.6, 0.0, 0.0))
-    band = select_band("progressive", S, p, np.full(6, 0.95), FLAT)
-    assert (band.rule, band.i, band.j) == ("highest_p", 0, 0) and "S/r = 2, of highest P(P) = 0.31" in band.why
+def test_the_alternative_closest_to_the_range_is_the_range_around_the_closest():
+    # distances to [0.3, 0.9]: 0.05, 0.1, 0.06, 0.06, 0.06, 0.1; within 0.02 of the closest: S/r 2 and 4-6 (the
+    # longer); the band is the range around the closest, S/r 2 alone, whose E_m the reason quotes
+    p = proba(*[(0.6, 0.3, 0.0)] * 6)
+    band = select_band("progressive", S, p, np.array([0.95, 1.0, 0.96, 0.96, 0.96, 1.0]), FLAT)
+    assert (band.rule, band.i, band.j) == ("e_m_nearest_range", 0, 0) and "S/r = 2, where E_m = 0.95" in band.why
+    band = select_band("progressive", S, p, np.array([0.95, 0.96, 0.96, 0.96, 0.965, 1.0]), FLAT)
+    assert (band.i, band.j) == (0, 4) and "S/r = 2 to 6 (E_m within 0.02 as close)" in band.why
 
 
 # -- energy breaking --------------------------------------------------------------------------------------------
@@ -187,7 +198,7 @@ def test_energy_breaking_below_its_level_on_a_flat_e_k_takes_the_range_as_high_a
 
 def test_every_rule_is_named():
     assert set(BAND_RULES) == {"as_asked", "highest_stop_probability", "p_most_probable_outside_range",
-                               "retained_in_range", "highest_p", "highest_E_K"}
+                               "retained_in_range", "e_m_nearest_range", "highest_E_K"}
 
 
 def test_a_single_opening_is_both_ends():
