@@ -27,10 +27,11 @@ progressive clogging the range where P is the most probable mechanism, whatever 
 (``"p_most_probable_outside_range"``), else, P being nowhere the most probable, the range where E_m lies in
 [low, high] whatever the mechanism, the barrier still letting part of the flow through (``"retained_in_range"``;
 of several, the longest, the narrower on a tie), else the openings around the one whose E_m comes closest to
-[low, high] and as close within the tolerance (``"e_m_nearest_range"``: the narrowest openings where all pass,
-the widest where all is retained); for energy breaking the openings around the one of highest E_K
-whose E_K is within the tolerance of it (``"highest_E_K"``). The tolerance keeps an alternative from jumping
-along S/r with the slope where the curve is flat. When met, ``band_rule`` is ``"as_asked"``.
+[low, high] and as close within the tolerance (``"e_m_nearest_range"``; with E_m falling as S/r rises, the
+narrowest openings where most of the mass passes everywhere, the widest where almost all is retained); for energy
+breaking the openings around the one of highest E_K whose E_K is within the tolerance of it (``"highest_E_K"``).
+The tolerance keeps an alternative from jumping along S/r with the slope where the curve is flat. When met,
+``band_rule`` is ``"as_asked"``.
 
 Warnings are only those that may change the choice, each saying what to do: a full-retention or
 energy-breaking band that reaches the widest sampled opening (a wider one may meet it too), a gentle slope,

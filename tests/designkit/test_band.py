@@ -127,9 +127,12 @@ def test_progressive_nowhere_most_probable_retaining_part_takes_the_openings_in_
     assert (band.rule, band.i, band.j) == ("retained_in_range", 0, 5)
     band = select_band("progressive", S, p, E_m, FLAT, retained=(0.2, 0.5))
     assert (band.rule, band.i, band.j) == ("retained_in_range", 4, 5) and "mechanisms I is" in band.why
-    # the longer range wins whatever its P(P): S/r 5-7 (three openings) over S/r 2 (one, P(P) 0.35)
-    band = select_band("progressive", S, p, np.array([0.5, 0.95, 0.95, 0.5, 0.5, 0.5]), FLAT)
-    assert (band.i, band.j) == (3, 5)
+    # the longer range wins whatever its summed P(P): S/r 6-7 (P(P) 0.1 in all) over S/r 4 (0.35)
+    band = select_band("progressive", S, p, np.array([0.95, 0.95, 0.5, 0.95, 0.5, 0.5]), FLAT)
+    assert (band.i, band.j) == (4, 5)
+    # of ranges as long the narrower, whatever its P(P): S/r 2 (0.2) before S/r 4 (0.35)
+    band = select_band("progressive", S, p, np.array([0.5, 0.95, 0.5, 0.95, 0.95, 0.95]), FLAT)
+    assert (band.i, band.j) == (0, 0)
     # a single opening in the range
     band = select_band("progressive", S, p, np.array([0.95, 0.95, 0.95, 0.95, 0.6, 0.95]), FLAT)
     assert (band.rule, band.i, band.j) == ("retained_in_range", 4, 4) and "E_m = 0.60 of the mass" in band.why
