@@ -14,8 +14,8 @@ The trees of a forest are kept as one set of flat node arrays (:class:`Trees`): 
 child (−1 at a leaf), the feature and threshold it splits on and its value, and the index of each tree's root.
 The descent of all (tree, point) pairs is the kernel :func:`forest_leaves` (numba, compiled once and cached on
 disk: the first call in a process pays numba's start, about a second on the project's 2-core machine under load;
-then about 4 ms for 200 trees, 65,000 nodes in all, at 211 points, where a descent in numpy, level by level, took some ten
-times as long). The openings of a query lie on a line (one θ/φ and φ, S/r rising), and there
+then about 4 ms for 200 trees, 65,000 nodes in all, at 211 points, where a descent in numpy, level by level,
+took some ten times as long). The openings of a query lie on a line (one θ/φ and φ, S/r rising), and there
 :func:`forest_leaves_along` descends each tree once by ranges of points, reaching the same leaves in under a
 tenth of a millisecond. The sums are taken in scikit-learn's order, so the numbers are the same to the last bit
 (tests/designkit/test_fitted.py compares them with the installed scikit-learn). With :mod:`designkit.fitted` and
