@@ -490,11 +490,14 @@ def _progressive(s, proba, E_m, E_K, *, retained):
     i, j = _run_around(distance <= distance[k] + NEAREST_TOLERANCE, k)  # as close around it, within the tolerance
     rival = MECHANISMS[int(np.argmax(proba[k]))]
     where = f"S/r = {s[k]:g}" if i == j else f"S/r = {s[i]:g} to {s[j]:g} (E_m within {NEAREST_TOLERANCE:g} as close)"
-    if E_m[k] > hi:
+    if E_m.min() > hi:
         what = ("the barrier retains almost everything at every sampled opening: the full_retention objective "
                 "describes this slope")
-    else:
+    elif E_m.max() < lo:
         what = "most of the mass passes at every sampled opening: choose another objective for this slope"
+    else:
+        what = ("E_m passes from one side of the range to the other between two neighbouring scanned openings: "
+                "the retention changes too fast with the opening here to filter")
     return i, j, "e_m_nearest_range", (
         f"no sampled opening has {asked}: P is nowhere the most probable mechanism (P(P) at most {P.max():.2f}) and "
         f"E_m nowhere in the range. The nearest alternative is {where}, where E_m = {E_m[k]:.2f} comes closest to "

@@ -157,6 +157,10 @@ def test_progressive_with_e_m_nowhere_in_the_range_takes_the_openings_closest_to
     # E_m below 0.3 everywhere: the narrowest opening, alone (0.25; 0.2 at S/r 3 is 0.05 further)
     band = select_band("progressive", S, p, np.array([0.25, 0.2, 0.1, 0.05, 0.05, 0.0]), FLAT)
     assert (band.rule, band.i, band.j) == ("e_m_nearest_range", 0, 0) and "most of the mass passes" in band.why
+    # E_m jumping over the range between two openings: the closer side, and the reason says it jumps
+    band = select_band("progressive", S, p, np.array([1.0, 0.98, 0.95, 0.2, 0.1, 0.0]), FLAT)
+    assert (band.rule, band.i, band.j) == ("e_m_nearest_range", 2, 2) and "passes from one side" in band.why
+    assert "full_retention" not in band.why and "most of the mass passes" not in band.why
 
 
 def test_the_alternative_closest_to_the_range_is_the_range_around_the_closest():
