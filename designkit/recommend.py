@@ -28,10 +28,11 @@ progressive clogging the range where P is the most probable mechanism, whatever 
 [low, high] whatever the mechanism, the barrier still letting part of the flow through (``"retained_in_range"``;
 of several, the longest, the narrower on a tie), else the openings around the one whose E_m comes closest to
 [low, high] and as close within the tolerance (``"e_m_nearest_range"``; with E_m falling as S/r rises, the
-narrowest openings where most of the mass passes everywhere, the widest where almost all is retained); for energy
-breaking the openings around the one of highest E_K whose E_K is within the tolerance of it (``"highest_E_K"``).
-The tolerance keeps an alternative from jumping along S/r with the slope where the curve is flat. When met,
-``band_rule`` is ``"as_asked"``.
+narrowest openings where most of the mass passes everywhere, the widest where almost all is retained, and where
+E_m jumps over the range between two openings those on the closer side); for energy breaking the openings around
+the one of highest E_K whose E_K is within the tolerance of it (``"highest_E_K"``). The tolerance keeps an
+alternative from jumping along S/r with the slope where the curve is flat. When met, ``band_rule`` is
+``"as_asked"``.
 
 Warnings are only those that may change the choice, each saying what to do: a full-retention or
 energy-breaking band that reaches the widest sampled opening (a wider one may meet it too), a gentle slope,
@@ -474,9 +475,9 @@ def _progressive(s, proba, E_m, E_K, *, retained):
             f"no sampled opening has {asked}. P is the most probable mechanism at S/r = {s[i]:g} to {s[j]:g} (P(P) "
             f"up to {P[i:j + 1].max():.2f}), the nearest alternative, but {what}. Widen the retained range if "
             f"that suits the site")
-    not_p = [m for m in MECHANISMS if m != "P"]
     if in_range.any():
         i, j = _longest_run(in_range)
+        not_p = [m for m in MECHANISMS if m != "P"]
         rival = not_p[int(np.argmax(np.delete(proba[i:j + 1].mean(axis=0), MECHANISMS.index("P"))))]
         return i, j, "retained_in_range", (
             f"no sampled opening has {asked}: progressive clogging is nowhere the most probable mechanism. At S/r = "
